@@ -1,0 +1,140 @@
+"""The design stage: Config -> Design, the one contract read by Python and C alike."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import lqr
+from .config import Config
+from .linearize import linearize, zoh
+from .model import X_MID, build_model, thetas
+from .prediction import predictions
+from .terminal_set import size_terminal_set
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything the balancing MPC, the swing-up law and the supervisor need.
+
+    Convention: u = K x for the deviation state x = (q1 - q1*, dq1, q2 - q2*, dq2
+    [, eps]), angles wrapped to (-pi, pi]; eps is the integrator of q1 - q1*.
+
+    The QP of Algorithm 1 in f (N perturbations) is
+        min  s f'f   s.t.  lo - Lx x - Lu u_prev <= Aqp f <= hi - Lx x - Lu u_prev
+    with rows [amplitude (N); rate (N or N+1); terminal (n_W)].
+    """
+    config: Config
+    # model and linearization (eqs. 4-8)
+    thetas: np.ndarray        # theta1..theta5
+    x_ref: np.ndarray         # x* (4)
+    u_ref: float
+    A: np.ndarray
+    B: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    # plain LQ (eqs. 12-15), reported for reference
+    K_lq: np.ndarray          # 1 x 4
+    P_lq: np.ndarray          # 4 x 4
+    # the MPC's prediction system: augmented with the integrator when enabled (eq. 27)
+    integral: bool
+    A_mpc: np.ndarray         # n x n
+    B_mpc: np.ndarray         # n x 1
+    Q_mpc: np.ndarray
+    K: np.ndarray             # 1 x n
+    P: np.ndarray             # n x n
+    Phi: np.ndarray           # A_mpc + B_mpc K
+    # predictions (eqs. 19-24)
+    M: np.ndarray
+    Nu: np.ndarray
+    Mdu: np.ndarray
+    Ndu: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+    s: float
+    # terminal set (eq. 23)
+    W: np.ndarray
+    alpha_lo: np.ndarray
+    alpha_hi: np.ndarray
+    terminal_modes: tuple
+    terminal_scale: float
+    # the stacked QP
+    Aqp: np.ndarray
+    Lx: np.ndarray
+    Lu: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.Phi.shape[0]
+
+    @property
+    def N(self) -> int:
+        return self.config.mpc.N
+
+    @property
+    def n_rows(self) -> int:
+        return self.Aqp.shape[0]
+
+    @property
+    def row_kinds(self) -> dict[str, slice]:
+        N, nr = self.N, self.Mdu.shape[0]
+        return {"amplitude": slice(0, N), "rate": slice(N, N + nr),
+                "terminal": slice(N + nr, self.n_rows)}
+
+    def qp_bounds(self, x: np.ndarray, u_prev: float) -> tuple[np.ndarray, np.ndarray]:
+        """l, u of the QP at deviation state x (length n) and the last applied torque."""
+        off = self.Lx @ x + self.Lu * u_prev
+        return self.lo - off, self.hi - off
+
+
+def make_design(cfg: Config) -> Design:
+    """Linearize, discretize, design LQ (+ integrator), predictions and terminal set."""
+    m = cfg.mpc
+    model = build_model(cfg.plant)
+    x_ref = X_MID.copy()
+    A, B = linearize(model, x_ref, 0.0)
+    Ad, Bd = zoh(A, B, m.T)
+    Q = m.Q_array
+    K_lq, P_lq, _ = lqr.dlqr(Ad, Bd, Q, m.r)
+    if m.integral.enabled:
+        C_int = np.array([[1.0, 0.0, 0.0, 0.0]])
+        A_mpc, B_mpc = lqr.augment_integrator(Ad, Bd, C_int)
+        Q_mpc = np.zeros((5, 5))
+        Q_mpc[:4, :4] = Q
+        Q_mpc[4, 4] = m.integral.weight
+    else:
+        A_mpc, B_mpc, Q_mpc = Ad, Bd, Q
+    K, P, _ = lqr.dlqr(A_mpc, B_mpc, Q_mpc, m.r)
+    Phi = A_mpc + B_mpc @ K
+    pr = predictions(Phi, B_mpc, K, P, m.r, m.N, junction=m.junction_rate_row)
+    ts = size_terminal_set(Phi, K, P, m.u_min, m.u_max, m.du_min, m.du_max,
+                           method=m.terminal_set.method, max_sides=m.terminal_set.polygon_sides_max)
+    nW = ts.W.shape[0]
+    nr = pr.Mdu.shape[0]
+    Aqp = np.vstack([pr.Nu, pr.Ndu, ts.W @ pr.H])
+    Lx = np.vstack([pr.M, pr.Mdu, ts.W @ pr.G])
+    # u0 = [-u(k-1), 0, ...] enters the first rate row (eq. 22)
+    Lu = np.zeros(Aqp.shape[0])
+    Lu[m.N] = -1.0
+    lo = np.concatenate([np.full(m.N, m.u_min), np.full(nr, m.du_min), ts.alpha_lo])
+    hi = np.concatenate([np.full(m.N, m.u_max), np.full(nr, m.du_max), ts.alpha_hi])
+    return Design(
+        config=cfg, thetas=np.array(thetas(cfg.plant)), x_ref=x_ref, u_ref=0.0,
+        A=A, B=B, Ad=Ad, Bd=Bd, K_lq=K_lq, P_lq=P_lq,
+        integral=m.integral.enabled, A_mpc=A_mpc, B_mpc=B_mpc, Q_mpc=Q_mpc, K=K, P=P, Phi=Phi,
+        M=pr.M, Nu=pr.Nu, Mdu=pr.Mdu, Ndu=pr.Ndu, G=pr.G, H=pr.H, s=pr.s,
+        W=ts.W, alpha_lo=ts.alpha_lo, alpha_hi=ts.alpha_hi, terminal_modes=ts.modes,
+        terminal_scale=ts.scale, Aqp=Aqp, Lx=Lx, Lu=Lu, lo=lo, hi=hi)
+
+
+def design_arrays(d: Design) -> dict[str, np.ndarray | float | bool]:
+    """The numeric fields of a Design by name (for export and hashing)."""
+    out = {}
+    for f in dataclasses.fields(d):
+        if f.name in ("config", "terminal_modes"):
+            continue
+        out[f.name] = getattr(d, f.name)
+    return out

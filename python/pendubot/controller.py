@@ -1,0 +1,78 @@
+"""The whole reference controller: supervisor + swing-up law + balancing MPC.
+
+It keeps, between steps, the mode, the last applied torque u(k-1) (also through
+the swing-up, so the rate bound holds at the hand-over) and the integrator of
+q1 - q1* (reset to 0 at each hand-over, clamped at +-mpc.integral.limit).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendubot_codegen.design import Design
+
+from . import supervisor
+from .angles import deviation
+from .mpc import BalancingMpc, Fallback, Status, rate_limited
+from .swingup import swingup_torque
+
+
+@dataclass
+class StepResult:
+    u: float
+    mode: int
+    status: Status
+    iterations: int
+    shortcut: bool
+    fallback: Fallback
+
+
+class Controller:
+    def __init__(self, design: Design, **osqp_overrides):
+        self.d = design
+        self.mpc = BalancingMpc(design, **osqp_overrides)
+        self.reset()
+
+    def reset(self) -> None:
+        self.mode = supervisor.SWINGUP
+        self.u_prev = 0.0
+        self.eps = 0.0
+        self.mpc.reset()
+
+    def mpc_state(self, x) -> np.ndarray:
+        """The balancing controller's state: wrapped deviation, then the integrator."""
+        e = deviation(x, self.d.x_ref)
+        return np.append(e, self.eps) if self.d.integral else e
+
+    def step(self, x) -> StepResult:
+        d = self.d
+        x = np.asarray(x, float)
+        if x.shape != (4,):
+            raise ValueError(f"measured state x has shape {x.shape}, expected (4,)")
+        if not np.all(np.isfinite(x)):
+            # the state is unknown: no law applies; bring the torque to 0 at the rate bound
+            u = rate_limited(0.0, self.u_prev, d)
+            self.u_prev = u
+            return StepResult(u, self.mode, Status.NONFINITE_MEASUREMENT, 0, False,
+                              Fallback.HOLD_RAMP)
+        cost = supervisor.lq_cost(x, d.P[:4, :4], d.x_ref)
+        new_mode = supervisor.next_mode(self.mode, x, d.config.switching, d.x_ref[0], cost)
+        if new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING:
+            self.eps = 0.0
+            self.mpc.reset()
+        self.mode = new_mode
+        if self.mode == supervisor.SWINGUP:
+            u = swingup_torque(x, d.config.plant, d.config.swingup, d.x_ref[0])
+            res = StepResult(u, self.mode, Status.OK, 0, False, Fallback.NONE)
+        else:
+            r = self.mpc.solve(self.mpc_state(x), self.u_prev)
+            res = StepResult(r.u, self.mode, r.status, r.iterations, r.shortcut, r.fallback)
+            if d.integral:
+                lim = d.config.mpc.integral.limit
+                self.eps = min(lim, max(-lim, self.eps + (x[0] - d.x_ref[0])))
+        if not math.isfinite(res.u):  # never reached by construction; a last guard
+            res.u = rate_limited(0.0, self.u_prev, d)
+        self.u_prev = res.u
+        return res
