@@ -1,0 +1,158 @@
+"""`pendubot`: the command line of the toolchain.
+
+    pendubot design    [--config F] [--out DIR]            design.json and its key numbers
+    pendubot simulate  [--config F] [--duration S] [--out DIR]   closed loop, CSV, metrics, figures
+    pendubot campaign  [--config F] [--touches N] [--seed S]     success rate over many touches
+
+Exit codes: 0 success, 1 the run failed its success criteria, 2 bad input
+(configuration or arguments; one line on stderr names the bad value).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pendubot_codegen.config import ConfigError, load_config
+
+
+def _design(args):
+    from pendubot_codegen.design import make_design
+    cfg = load_config(args.config)
+    return cfg, make_design(cfg)
+
+
+def cmd_design(args) -> int:
+    from pendubot_codegen.contract import design_json
+    cfg, d = _design(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = design_json(d)
+    (out / "design.json").write_text(text, encoding="utf-8")
+    eig = np.linalg.eigvals(d.Phi)
+    np.set_printoptions(precision=6, suppress=False, linewidth=120)
+    print(f"config      {cfg.source}")
+    print(f"plant       x* = (-pi/2, 0, pi, 0), T = {cfg.mpc.T} s, N = {d.N}")
+    print(f"LQ gain     K_lq = {d.K_lq.ravel()}   (u = K x)")
+    print(f"MPC gain    K    = {d.K.ravel()}" + ("   (last: integrator of q1)" if d.integral else ""))
+    print("eig(Phi)    " + ", ".join(f"{e.real:.6f}{e.imag:+.6f}j" for e in eig)
+          + f"   max |.| = {np.abs(eig).max():.6f}")
+    print(f"terminal    {d.W.shape[0]} faces, modes " + ", ".join(
+        f"{'pair' if m.sides > 2 else 'real'}({m.sides} sides)" for m in d.terminal_modes)
+        + f", alpha_hi = {np.array2string(d.alpha_hi, precision=5)}")
+    print(f"QP          {d.N} variables, {d.n_rows} rows "
+          f"({d.N} amplitude, {d.Mdu.shape[0]} rate, {d.W.shape[0]} terminal), S = {d.s:.6f} I")
+    print(f"wrote       {out / 'design.json'}")
+    return 0
+
+
+def _summary_lines(m: dict) -> list[str]:
+    st = m["switch_time_s"]
+    return [
+        f"switch to balancing at  {st:.2f} s" if st is not None else "never switched to balancing",
+        f"balanced to the end     {'yes' if m['balanced'] else 'NO'}",
+        "final error (q1,dq1,q2,dq2) " + ", ".join(f"{e:+.2e}" for e in m["final_error"]),
+        f"max |u|                 {m['max_abs_u']:.6f} N m",
+        f"max |du| balancing      {m['max_abs_du_balancing']:.6f} N m/sample",
+        f"QP iterations max       {m['qp_iterations_max']}",
+        f"mode switches           {m['mode_switches']}",
+    ]
+
+
+def cmd_simulate(args) -> int:
+    from . import plots
+    from .controller import Controller
+    from .simulate import initial_state, metrics, simulate, write_csv, write_json
+    cfg, d = _design(args)
+    duration = args.duration if args.duration is not None else cfg.simulation.duration
+    if not duration > 0:
+        raise ConfigError(f"--duration = {duration!r}: must be > 0")
+    ctrl = Controller(d)
+    traj = simulate(cfg, ctrl, initial_state(cfg, args.touch_q2, args.touch_dq2), duration)
+    m = metrics(traj, cfg)
+    m["controller"] = "python"
+    m["config"] = cfg.source
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(traj, out / "trajectory.csv")
+    write_json(m, out / "metrics.json")
+    plots.fig6(traj, out / "fig6_states.png", title=f"pendubot swing-up and MPC balancing ({Path(cfg.source).name})")
+    plots.fig5(traj, cfg.plant, out / "fig5_snapshots.png")
+    for line in _summary_lines(m):
+        print(line)
+    print(f"wrote {out}/trajectory.csv, metrics.json, fig6_states.png, fig5_snapshots.png")
+    return 0 if m["balanced"] else 1
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import run_campaign, seeded_touches
+    from .controller import Controller
+    from .simulate import write_json
+    cfg, d = _design(args)
+    if args.touches < 1:
+        raise ConfigError(f"--touches = {args.touches!r}: must be >= 1")
+    res = run_campaign(cfg, lambda: Controller(d), seeded_touches(args.touches, args.seed),
+                       args.duration)
+    s = res["summary"]
+    print(f"{s['successes']}/{s['runs']} touches caught and balanced within {s['duration_s']:g} s "
+          f"({100 * s['success_rate']:.1f} %)")
+    if "switch_time_s" in s:
+        t = s["switch_time_s"]
+        print(f"switch time: min {t['min']:.2f} s, median {t['median']:.2f} s, "
+              f"max {t['max']:.2f} s, std {t['std']:.2f} s")
+    for r in res["runs"]:
+        if not r["success"]:
+            print(f"  failed: touch q2 = {r['touch_q2']:+.4f} rad, dq2 = {r['touch_dq2']:+.4f} rad/s")
+    if args.json:
+        write_json(res, args.json)
+        print(f"wrote {args.json}")
+    return 0 if s["success_rate"] >= args.require else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pendubot", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def add_config(sp):
+        sp.add_argument("--config", default=None,
+                        help="TOML configuration (default: the paper's, configs/paper.toml)")
+
+    sp = sub.add_parser("design", help="design the controller, write design.json")
+    add_config(sp)
+    sp.add_argument("--out", default="out/design")
+    sp.set_defaults(func=cmd_design)
+
+    sp = sub.add_parser("simulate", help="closed-loop simulation with the Python reference controller")
+    add_config(sp)
+    sp.add_argument("--duration", type=float, default=None, help="seconds (default: the config's)")
+    sp.add_argument("--out", default="out/simulate")
+    sp.add_argument("--touch-q2", type=float, default=None, help="initial pendulum offset, rad")
+    sp.add_argument("--touch-dq2", type=float, default=None, help="initial pendulum rate, rad/s")
+    sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")
+    add_config(sp)
+    sp.add_argument("--touches", type=int, default=20)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--duration", type=float, default=15.0)
+    sp.add_argument("--require", type=float, default=0.95,
+                    help="exit 1 when the success rate is below this (default 0.95)")
+    sp.add_argument("--json", default=None, help="write every run's figures here")
+    sp.set_defaults(func=cmd_campaign)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"pendubot: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pendubot_codegen.config import load_config
+from pendubot_codegen.design import make_design
+
+
+@pytest.fixture(scope="session")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="session")
+def design(cfg):
+    return make_design(cfg)
+
+
+def replace_section(cfg, section, **changes):
+    """cfg with fields of one section (or a nested one, 'mpc.integral') replaced."""
+    parts = section.split(".")
+    objs = [cfg]
+    for p in parts:
+        objs.append(getattr(objs[-1], p))
+    new = dataclasses.replace(objs[-1], **changes)
+    for obj, p in zip(reversed(objs[:-1]), reversed(parts)):
+        new = dataclasses.replace(obj, **{p: new})
+    return new
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
