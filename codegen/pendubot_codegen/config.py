@@ -108,7 +108,7 @@ class Solver:
     eps_abs: float = 1e-7
     eps_rel: float = 1e-7
     max_iter: int = 4000
-    rho: float = 0.1
+    rho: float = 1.0
     sigma: float = 1e-6
     alpha: float = 1.6
     scaling: int = 10

@@ -106,7 +106,7 @@ class BalancingMpc:
             self.f_prev = f
             return MpcResult(Kx, f, Status.OK, 0, True, Fallback.NONE)
         self.solver.update(l=lo, u=hi)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         st = res.info.status_val
         f = np.asarray(res.x, float)
         iters = int(res.info.iter)

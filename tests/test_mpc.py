@@ -1,0 +1,134 @@
+"""The balancing QP (Algorithm 1): answers against an independent exact solve and KKT,
+the f = 0 shortcut, and the fallbacks."""
+import math
+
+import numpy as np
+import pytest
+
+from pendubot.controller import Controller
+from pendubot.mpc import BalancingMpc, Fallback, Status
+from pendubot.supervisor import BALANCING
+from qp_truth import exact_solve, kkt_residuals
+
+
+def sample_qps(design, rng, count):
+    """Seeded states in and near the balancing region, feasible QPs only."""
+    out = []
+    scale = np.array([0.3, 2.0, 0.2, 3.0, 30.0])[: design.n]
+    while len(out) < count:
+        x = rng.normal(size=design.n) * scale * rng.uniform(0, 1)
+        u_prev = rng.uniform(-1, 1)
+        lo, hi = design.qp_bounds(x, u_prev)
+        try:
+            f = exact_solve(design.s, design.Aqp, lo, hi)
+        except ValueError:   # quadprog: constraints inconsistent (x outside the feasible set)
+            continue
+        out.append((x, u_prev, lo, hi, f))
+    return out
+
+
+def test_exact_solutions_are_kkt_points_with_every_row_kind_active(design, rng):
+    kinds = set()
+    for x, u_prev, lo, hi, f in sample_qps(design, rng, 60):
+        viol, stat, sign_err, act = kkt_residuals(design.s, design.Aqp, lo, hi, f)
+        assert viol < 1e-9 and stat < 1e-9 and sign_err < 1e-9
+        for kind, sl in design.row_kinds.items():
+            if any(sl.start <= a < sl.stop for a in act):
+                kinds.add(kind)
+    assert kinds == {"amplitude", "rate", "terminal"}
+
+
+def test_osqp_answers_match_the_exact_solve(design, rng):
+    mpc = BalancingMpc(design)
+    solved = 0
+    for x, u_prev, lo, hi, f_exact in sample_qps(design, rng, 60):
+        r = mpc.solve(x, u_prev)
+        if r.status != Status.OK:
+            # a hard state may hit the iteration cap: then the fallback must be sane
+            assert r.fallback in (Fallback.SHIFTED_TAIL, Fallback.SATURATED_LQ)
+            continue
+        solved += 1
+        assert np.abs(r.f - f_exact).max() < 1e-4
+        viol, _, _, _ = kkt_residuals(design.s, design.Aqp, lo, hi, r.f)
+        assert viol < 1e-5
+        m = design.config.mpc
+        assert m.u_min <= r.u <= m.u_max
+        assert m.du_min - 1e-12 <= r.u - u_prev <= m.du_max + 1e-12
+    assert solved >= 50
+
+
+def test_shortcut_is_the_exact_optimum(design, rng):
+    mpc = BalancingMpc(design)
+    hits = 0
+    for _ in range(200):
+        x = rng.normal(size=design.n) * 0.005
+        lo, hi = design.qp_bounds(x, 0.0)
+        r = mpc.solve(x, float(design.K[0] @ x))
+        if r.shortcut:
+            hits += 1
+            assert r.iterations == 0 and np.all(r.f == 0)
+            np.testing.assert_allclose(exact_solve(design.s, design.Aqp, lo, hi), 0, atol=1e-12)
+    assert hits > 150
+
+
+def test_iteration_cap_falls_back_within_bounds(design, rng):
+    mpc = BalancingMpc(design, max_iter=3)
+    m = design.config.mpc
+    seen = set()
+    for x, u_prev, *_ in sample_qps(design, rng, 30):
+        r = mpc.solve(x, u_prev)
+        if r.shortcut:
+            continue
+        assert r.status == Status.QP_MAX_ITER
+        seen.add(r.fallback)
+        assert math.isfinite(r.u) and m.u_min <= r.u <= m.u_max
+        assert m.du_min - 1e-12 <= r.u - u_prev <= m.du_max + 1e-12
+    assert Fallback.SATURATED_LQ in seen
+
+
+def test_infeasible_qp_falls_back_within_bounds(design):
+    mpc = BalancingMpc(design)
+    x = np.zeros(design.n)
+    x[0], x[1], x[2], x[3] = 1.0, 5.0, -1.0, -8.0   # far outside anything 1 N m can bring back
+    lo, hi = design.qp_bounds(x, 0.9)
+    with pytest.raises(ValueError):                  # quadprog agrees: no feasible f
+        exact_solve(design.s, design.Aqp, lo, hi)
+    r = mpc.solve(x, 0.9)
+    assert r.status in (Status.QP_INFEASIBLE, Status.QP_MAX_ITER)
+    m = design.config.mpc
+    assert math.isfinite(r.u) and m.u_min <= r.u <= m.u_max and abs(r.u - 0.9) <= m.du_max + 1e-12
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_nonfinite_measurement_ramps_torque_down(design, bad):
+    c = Controller(design)
+    c.u_prev = 0.9
+    r = c.step([-math.pi / 2, 0.0, bad, 0.0])
+    assert r.status == Status.NONFINITE_MEASUREMENT and r.fallback == Fallback.HOLD_RAMP
+    assert r.u == pytest.approx(0.4)
+    r = c.step([bad, 0.0, 0.0, 0.0])
+    assert r.u == pytest.approx(0.0)
+
+
+def test_wrong_shape_is_named(design):
+    with pytest.raises(ValueError, match=r"measured state x has shape \(3,\)"):
+        Controller(design).step([0.0, 0.0, 0.0])
+
+
+def test_warm_started_sequence_matches_exact(design):
+    """Along a balancing transient the warm-started OSQP stays within tolerance of exact."""
+    from pendubot_codegen.model import X_MID, build_model
+    c = Controller(design)
+    model = build_model(design.config.plant)
+    x = X_MID + np.array([0.1, 0.5, -0.08, -0.6])
+    c.mode = BALANCING
+    worst = 0.0
+    for _ in range(150):
+        xs = c.mpc_state(x)
+        lo, hi = design.qp_bounds(xs, c.u_prev)
+        r = c.step(x)
+        assert r.status == Status.OK
+        if not r.shortcut:
+            worst = max(worst, np.abs(c.mpc.f_prev - exact_solve(design.s, design.Aqp, lo, hi)).max())
+        x = model.step(x, r.u, design.config.mpc.T)
+    assert worst < 1e-4
