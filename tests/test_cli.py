@@ -1,0 +1,58 @@
+"""The command line as a user meets it: what it writes and prints."""
+import csv
+import json
+
+import numpy as np
+
+from pendubot.cli import main
+from pendubot_codegen.contract import read_design_json
+
+
+def test_design_writes_the_contract(tmp_path, capsys, design):
+    assert main(["design", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "eig(Phi)" in out and "QP          100 variables, 206 rows" in out
+    body = read_design_json(tmp_path / "design.json")     # hash verified on read
+    for key in ("A", "B", "Ad", "Bd", "K", "P", "K_lq", "P_lq", "A_mpc", "B_mpc", "Phi",
+                "W", "alpha_lo", "alpha_hi", "M", "Nu", "Mdu", "Ndu", "G", "H", "s", "config"):
+        assert key in body, key
+    np.testing.assert_array_equal(np.array(body["K"]), design.K)    # repr floats round-trip
+    np.testing.assert_array_equal(np.array(body["Aqp"]), design.Aqp)
+    assert body["config"]["mpc"]["N"] == 100
+
+
+def test_tampered_design_json_is_refused(tmp_path):
+    main(["design", "--out", str(tmp_path)])
+    p = tmp_path / "design.json"
+    body = json.loads(p.read_text())
+    body["s"] = 2.0
+    p.write_text(json.dumps(body))
+    try:
+        read_design_json(p)
+    except ValueError as e:
+        assert "hash does not match" in str(e)
+    else:
+        raise AssertionError("a tampered design.json was accepted")
+
+
+def test_simulate_writes_trajectory_metrics_and_figures(tmp_path, capsys):
+    rc = main(["simulate", "--duration", "3", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "switch to balancing at" in out or "never switched" in out
+    assert rc in (0, 1)
+    with open(tmp_path / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "q1", "dq1", "q2", "dq2", "u", "mode", "qp_iterations", "status"]
+    assert len(rows) == 1 + 300
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("switch_time_s", "balanced", "final_error", "max_abs_u", "max_abs_du_balancing",
+                "qp_iterations_max", "mode_switches"):
+        assert key in m
+    for fig in ("fig6_states.png", "fig5_snapshots.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
+
+
+def test_bad_arguments_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--duration", "-1", "--out", str(tmp_path)]) == 2
+    assert "--duration = -1.0: must be > 0" in capsys.readouterr().err
+    assert main(["campaign", "--touches", "0"]) == 2
