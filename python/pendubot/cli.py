@@ -1,6 +1,8 @@
 """`pendubot`: the command line of the toolchain.
 
     pendubot design    [--config F] [--out DIR]            design.json and its key numbers
+    pendubot generate  [--config F] [--out DIR]            C code into generated/ (or DIR)
+    pendubot build     [--generated DIR] [--sanitize]      CMake: static + shared library, C self-test
     pendubot simulate  [--config F] [--duration S] [--out DIR]   closed loop, CSV, metrics, figures
     pendubot campaign  [--config F] [--touches N] [--seed S]     success rate over many touches
 
@@ -111,6 +113,24 @@ def cmd_campaign(args) -> int:
     return 0 if s["success_rate"] >= args.require else 1
 
 
+def cmd_generate(args) -> int:
+    from pendubot_codegen.export import generate
+    cfg, d = _design(args)
+    res = generate(d, Path(args.out))
+    print(f"config      {cfg.source}")
+    print(f"design hash {res['hash']}")
+    print(f"wrote       {len(res['files'])} files into {args.out}")
+    return 0
+
+
+def cmd_build(args) -> int:
+    from .build import build
+    lib = build(Path(args.generated), Path(args.build_dir) if args.build_dir else None,
+                sanitize=args.sanitize)
+    print(f"built       {lib}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pendubot", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -123,6 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_config(sp)
     sp.add_argument("--out", default="out/design")
     sp.set_defaults(func=cmd_design)
+
+    sp = sub.add_parser("generate", help="generate the C code (model, data, OSQP solver)")
+    add_config(sp)
+    sp.add_argument("--out", default="generated")
+    sp.set_defaults(func=cmd_generate)
+
+    sp = sub.add_parser("build", help="build a generated folder with CMake")
+    sp.add_argument("--generated", default="generated")
+    sp.add_argument("--build-dir", default=None, help="default: build/<folder name>[-san]")
+    sp.add_argument("--sanitize", action="store_true", help="ASan + UBSan build")
+    sp.set_defaults(func=cmd_build)
 
     sp = sub.add_parser("simulate", help="closed-loop simulation with the Python reference controller")
     add_config(sp)

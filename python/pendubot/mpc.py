@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import osqp
-import scipy.sparse as sp
 
 from pendubot_codegen.design import Design
+from pendubot_codegen.qp import osqp_settings, qp_matrices
 
 
 class Status(enum.IntEnum):
@@ -46,24 +46,6 @@ class MpcResult:
     iterations: int
     shortcut: bool
     fallback: Fallback
-
-
-def osqp_settings(design: Design) -> dict:
-    """OSQP settings shared by the Python reference and the generated solver."""
-    s = design.config.solver
-    return dict(eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter, rho=s.rho,
-                sigma=s.sigma, alpha=s.alpha, scaling=s.scaling,
-                check_termination=s.check_termination, adaptive_rho=False,
-                polishing=False, warm_starting=True, verbose=False,
-                eps_prim_inf=1e-6, eps_dual_inf=1e-6)
-
-
-def qp_matrices(design: Design):
-    """P (upper triangle, CSC) and A (CSC) of the QP in OSQP's form 1/2 f'Pf."""
-    N = design.N
-    P = sp.csc_matrix(sp.eye(N) * (2.0 * design.s))
-    A = sp.csc_matrix(design.Aqp)
-    return sp.triu(P, format="csc"), A
 
 
 def make_osqp(design: Design, **overrides) -> osqp.OSQP:
@@ -135,6 +117,6 @@ class BalancingMpc:
         r = d.Aqp @ tail
         if np.all(r >= lo - self.feas_tol) and np.all(r <= hi + self.feas_tol):
             self.f_prev = tail
-            return float(self.k @ x) + tail[0], tail, Fallback.SHIFTED_TAIL
+            return rate_limited(float(self.k @ x) + tail[0], u_prev, d), tail, Fallback.SHIFTED_TAIL
         self.f_prev = np.zeros(d.N)
         return rate_limited(float(self.k @ x), u_prev, d), self.f_prev, Fallback.SATURATED_LQ

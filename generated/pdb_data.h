@@ -1,0 +1,78 @@
+/*
+ * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
+ * Configuration: paper.toml
+ * Design hash:   84430a05b41ae4b011e881cfd2c8197705bf411759ae6bd5353b85a04e84bb6f
+ * Tools: casadi 3.8.2, osqp 1.1.3, numpy 2.4.6, scipy 1.17.1, jinja2 3.1.6
+ *
+ * Deviation state x = (q1 - q1*, dq1, q2 - q2*, dq2, eps), angles wrapped; u = K x + f0.
+ * QP rows: [0, N) amplitude, [N, N + N_RATE) rate, then N_TERMINAL terminal rows;
+ * bounds l = LO - LX x - LU u_prev, u = HI - LX x - LU u_prev; matrices row-major.
+ */
+#ifndef PDB_DATA_H
+#define PDB_DATA_H
+
+#define PDB_DESIGN_HASH "84430a05b41ae4b011e881cfd2c8197705bf411759ae6bd5353b85a04e84bb6f"
+#define PDB_N_STATE 5
+#define PDB_N 100
+#define PDB_N_ROWS 206
+#define PDB_N_RATE 101
+#define PDB_N_TERMINAL 5
+#define PDB_INTEGRAL 1
+#define PDB_T (0.01)
+#define PDB_U_MIN (-1.0)
+#define PDB_U_MAX (1.0)
+#define PDB_DU_MIN (-0.5)
+#define PDB_DU_MAX (0.5)
+#define PDB_S (1.434741768295515)
+#define PDB_Q1_REF (-1.5707963267948966)
+#define PDB_Q2_REF (3.141592653589793)
+#define PDB_INTEGRAL_LIMIT (100.0)
+#define PDB_SW_KS (1.4)
+#define PDB_SW_USAT (1.0)
+#define PDB_SW_ARM_LIMIT (1.2)
+#define PDB_SW_ARM_GAIN (2.0)
+#define PDB_SW_ARM_KP (0.0)
+#define PDB_SW_ARM_KD (0.0)
+#define PDB_ENTER_Q1 (0.6)
+#define PDB_ENTER_PEND (0.25)
+#define PDB_ENTER_DPEND (6.0)
+#define PDB_ENTER_COST (0.0)
+#define PDB_EXIT_Q1 (1.2)
+#define PDB_EXIT_PEND (0.6)
+#define PDB_EXIT_DPEND (12.0)
+#define PDB_FEAS_TOL (1e-06)
+#define PDB_SW_ENERGY_PAPER 0
+#define PDB_SW_GEOMETRY_RELATIVE 1
+#define PDB_OSQP_MAX_ITER 4000
+
+/* Work-array sizes of the generated model functions (pdb_model.c) */
+#define PDB_F_SZ_ARG 2
+#define PDB_F_SZ_RES 1
+#define PDB_F_SZ_IW 0
+#define PDB_F_SZ_W 14
+#define PDB_JAC_SZ_ARG 2
+#define PDB_JAC_SZ_RES 2
+#define PDB_JAC_SZ_IW 0
+#define PDB_JAC_SZ_W 30
+#define PDB_RK4_SZ_ARG 5
+#define PDB_RK4_SZ_RES 2
+#define PDB_RK4_SZ_IW 0
+#define PDB_RK4_SZ_W 34
+#define PDB_ENERGY_TOTAL_SZ_ARG 1
+#define PDB_ENERGY_TOTAL_SZ_RES 1
+#define PDB_ENERGY_TOTAL_SZ_IW 0
+#define PDB_ENERGY_TOTAL_SZ_W 7
+#define PDB_ENERGY_PENDULUM_SZ_ARG 1
+#define PDB_ENERGY_PENDULUM_SZ_RES 1
+#define PDB_ENERGY_PENDULUM_SZ_IW 0
+#define PDB_ENERGY_PENDULUM_SZ_W 4
+
+extern const double PDB_K[PDB_N_STATE];
+extern const double PDB_P4[16];
+extern const double PDB_LX[PDB_N_ROWS * PDB_N_STATE];
+extern const double PDB_LU[PDB_N_ROWS];
+extern const double PDB_LO[PDB_N_ROWS];
+extern const double PDB_HI[PDB_N_ROWS];
+extern const double PDB_AQP[PDB_N_ROWS * PDB_N];
+
+#endif /* PDB_DATA_H */

@@ -1,0 +1,292 @@
+/*
+ * pdb_controller.c: swing-up law (eqs. 9-11), supervisor (Section 4.3) and
+ * Algorithm 1, the same as python/pendubot/{swingup,supervisor,mpc,controller}.py.
+ */
+#include "pdb_controller.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "osqp.h"
+#include "pdb_model.h"
+#include "pdb_workspace.h"
+
+#define PDB_PI 3.14159265358979323846
+
+static double wrap(double a)
+{
+    /* (a + pi) mod 2 pi - pi, into [-pi, pi), as numpy's % does */
+    double r = fmod(a + PDB_PI, 2.0 * PDB_PI);
+    if (r < 0.0) {
+        r += 2.0 * PDB_PI;
+    }
+    return r - PDB_PI;
+}
+
+static double clamp(double v, double lo, double hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+static double sgn(double v)
+{
+    return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
+}
+
+static double rate_limited(double u, double u_prev)
+{
+    u = clamp(u, PDB_U_MIN, PDB_U_MAX);
+    return clamp(u, u_prev + PDB_DU_MIN, u_prev + PDB_DU_MAX);
+}
+
+static double pendulum_energy(const double y[4])
+{
+    const casadi_real *arg[PDB_ENERGY_PENDULUM_SZ_ARG + 1];
+    casadi_real *res[PDB_ENERGY_PENDULUM_SZ_RES + 1];
+    casadi_int iw[PDB_ENERGY_PENDULUM_SZ_IW + 1];
+    casadi_real w[PDB_ENERGY_PENDULUM_SZ_W + 1];
+    double e = 0.0;
+    arg[0] = y;
+    res[0] = &e;
+    (void)pdb_energy_pendulum(arg, res, iw, w, 0);
+    return e;
+}
+
+static double swingup_torque(const double y[4])
+{
+    double e = pendulum_energy(y);
+    double w = y[1] + y[3];
+    double c = PDB_SW_GEOMETRY_RELATIVE ? -cos(y[2]) : cos(y[0] + y[2] - PDB_PI / 2.0);
+    double phi = wrap(y[0] - PDB_Q1_REF);
+    double u = clamp(PDB_SW_KS * (0.0 - e) * sgn(w * c) - PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1],
+                     -PDB_SW_USAT, PDB_SW_USAT);
+    double excess = fabs(phi) - PDB_SW_ARM_LIMIT;
+    if (excess > 0.0 && u * phi >= 0.0) {
+        double m = PDB_SW_ARM_GAIN * excess;
+        u = -sgn(phi) * (m < PDB_SW_USAT ? m : PDB_SW_USAT);
+    }
+    return u;
+}
+
+static double lq_cost(const double y[4])
+{
+    double e[4];
+    double c = 0.0;
+    int i, j;
+    e[0] = wrap(y[0] - PDB_Q1_REF);
+    e[1] = y[1];
+    e[2] = wrap(y[2] - PDB_Q2_REF);
+    e[3] = y[3];
+    for (i = 0; i < 4; ++i) {
+        for (j = 0; j < 4; ++j) {
+            c += e[i] * PDB_P4[4 * i + j] * e[j];
+        }
+    }
+    return c;
+}
+
+static int next_mode(int mode, const double y[4])
+{
+    double a = fabs(wrap(y[0] - PDB_Q1_REF));
+    double p = fabs(wrap(y[0] + y[2] - PDB_PI / 2.0));
+    double w = fabs(y[1] + y[3]);
+    if (mode == PDB_MODE_SWINGUP) {
+        int in = a < PDB_ENTER_Q1 && p < PDB_ENTER_PEND && w < PDB_ENTER_DPEND
+                 && (PDB_ENTER_COST <= 0.0 || lq_cost(y) < PDB_ENTER_COST);
+        return in ? PDB_MODE_BALANCING : PDB_MODE_SWINGUP;
+    }
+    return (a < PDB_EXIT_Q1 && p < PDB_EXIT_PEND && w < PDB_EXIT_DPEND) ? PDB_MODE_BALANCING
+                                                                        : PDB_MODE_SWINGUP;
+}
+
+static double dot(const double *a, const double *b, int n)
+{
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; ++i) {
+        s += a[i] * b[i];
+    }
+    return s;
+}
+
+/* 1 when lo - tol <= AQP f <= hi + tol for every row */
+static int rows_feasible(pdb_ws_t *ws, const double *f, double tol)
+{
+    int i;
+    for (i = 0; i < PDB_N_ROWS; ++i) {
+        double r = dot(&PDB_AQP[i * PDB_N], f, PDB_N);
+        if (r < ws->l[i] - tol || r > ws->u[i] + tol) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int all_finite(const double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+pdb_status_t pdb_reset(pdb_ws_t *ws)
+{
+    if (ws == NULL) {
+        return PDB_ERR_ARG;
+    }
+    memset(ws, 0, sizeof *ws);
+    ws->mode = PDB_MODE_SWINGUP;
+    (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+    return PDB_OK;
+}
+
+pdb_status_t pdb_init(pdb_ws_t *ws)
+{
+    return pdb_reset(ws);
+}
+
+pdb_status_t pdb_set_max_iter(int max_iter)
+{
+    if (max_iter < 1) {
+        return PDB_ERR_ARG;
+    }
+    pdb_solver.settings->max_iter = max_iter;
+    return PDB_OK;
+}
+
+/* Algorithm 1 at the deviation state ws->x; returns the status, sets *u and info. */
+static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
+{
+    double kx = dot(PDB_K, ws->x, PDB_N_STATE);
+    int i, feasible0 = 1, st;
+    const double *f;
+    pdb_status_t status;
+    for (i = 0; i < PDB_N_ROWS; ++i) {
+        double off = dot(&PDB_LX[i * PDB_N_STATE], ws->x, PDB_N_STATE) + PDB_LU[i] * ws->u_prev;
+        ws->l[i] = PDB_LO[i] - off;
+        ws->u[i] = PDB_HI[i] - off;
+        if (ws->l[i] > 0.0 || ws->u[i] < 0.0) {
+            feasible0 = 0;
+        }
+    }
+    if (feasible0) {  /* f = 0 is feasible: with cost s f'f it is the exact optimum */
+        memset(ws->f_prev, 0, sizeof ws->f_prev);
+        info->shortcut = 1;
+        *u = kx;
+        return PDB_OK;
+    }
+    if (osqp_update_data_vec(&pdb_solver, OSQP_NULL, ws->l, ws->u) != 0) {
+        status = PDB_ERR_QP_FAILED;
+    } else {
+        (void)osqp_solve(&pdb_solver);
+        st = (int)pdb_solver.info->status_val;
+        info->iterations = (int)pdb_solver.info->iter;
+        f = pdb_solver.solution->x;
+        if (st == OSQP_SOLVED && all_finite(f, PDB_N)) {
+            memcpy(ws->f_prev, f, sizeof ws->f_prev);
+            /* the QP meets its bounds to the solver tolerance; the torque meets them exactly */
+            *u = rate_limited(kx + f[0], ws->u_prev);
+            return PDB_OK;
+        }
+        if (!all_finite(f, PDB_N)) {
+            status = PDB_ERR_QP_NONFINITE;
+        } else if (st == OSQP_MAX_ITER_REACHED) {
+            status = PDB_ERR_QP_MAXITER;
+        } else if (st == OSQP_PRIMAL_INFEASIBLE || st == OSQP_PRIMAL_INFEASIBLE_INACCURATE) {
+            status = PDB_ERR_QP_INFEASIBLE;
+        } else {
+            status = PDB_ERR_QP_FAILED;
+        }
+    }
+    /* fallback: the shifted tail if it is still feasible, else the saturated LQ law */
+    memmove(ws->f_prev, ws->f_prev + 1, (PDB_N - 1) * sizeof ws->f_prev[0]);
+    ws->f_prev[PDB_N - 1] = 0.0;
+    if (rows_feasible(ws, ws->f_prev, PDB_FEAS_TOL)) {
+        info->fallback = PDB_FALLBACK_SHIFTED_TAIL;
+        *u = rate_limited(kx + ws->f_prev[0], ws->u_prev);
+    } else {
+        memset(ws->f_prev, 0, sizeof ws->f_prev);
+        info->fallback = PDB_FALLBACK_SATURATED_LQ;
+        *u = rate_limited(kx, ws->u_prev);
+    }
+    (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+    return status;
+}
+
+pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info)
+{
+    pdb_status_t status = PDB_OK;
+    double out;
+    int mode;
+    if (ws == NULL || y == NULL || u == NULL || info == NULL) {
+        return PDB_ERR_ARG;
+    }
+    memset(info, 0, sizeof *info);
+    if (!all_finite(y, 4)) {
+        out = rate_limited(0.0, ws->u_prev);
+        info->mode = ws->mode;
+        info->status = PDB_ERR_NONFINITE;
+        info->fallback = PDB_FALLBACK_HOLD_RAMP;
+        ws->u_prev = out;
+        *u = out;
+        return PDB_ERR_NONFINITE;
+    }
+    mode = next_mode(ws->mode, y);
+    if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING) {
+        ws->eps = 0.0;
+        memset(ws->f_prev, 0, sizeof ws->f_prev);
+        (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+    }
+    ws->mode = mode;
+    if (mode == PDB_MODE_SWINGUP) {
+        out = swingup_torque(y);
+    } else {
+        ws->x[0] = wrap(y[0] - PDB_Q1_REF);
+        ws->x[1] = y[1];
+        ws->x[2] = wrap(y[2] - PDB_Q2_REF);
+        ws->x[3] = y[3];
+#if PDB_INTEGRAL
+        ws->x[4] = ws->eps;
+#endif
+        status = mpc_solve(ws, &out, info);
+#if PDB_INTEGRAL
+        ws->eps = clamp(ws->eps + (y[0] - PDB_Q1_REF), -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
+#endif
+    }
+    if (!isfinite(out)) {  /* unreachable by construction; a last guard */
+        out = rate_limited(0.0, ws->u_prev);
+    }
+    info->mode = mode;
+    info->status = (int)status;
+    ws->u_prev = out;
+    *u = out;
+    return status;
+}
+
+const char *pdb_status_str(int status)
+{
+    switch (status) {
+    case PDB_OK: return "ok";
+    case PDB_ERR_NONFINITE: return "non-finite measurement: torque ramped toward 0";
+    case PDB_ERR_QP_MAXITER: return "QP iteration cap reached: fallback applied";
+    case PDB_ERR_QP_INFEASIBLE: return "QP infeasible: fallback applied";
+    case PDB_ERR_QP_NONFINITE: return "QP returned a non-finite value: fallback applied";
+    case PDB_ERR_QP_FAILED: return "QP solver failed: fallback applied";
+    case PDB_ERR_ARG: return "NULL argument";
+    default: return "unknown status";
+    }
+}
+
+size_t pdb_ws_size(void)
+{
+    return sizeof(pdb_ws_t);
+}
+
+const char *pdb_design_hash(void)
+{
+    return PDB_DESIGN_HASH;
+}

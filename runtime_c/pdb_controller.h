@@ -1,0 +1,68 @@
+/*
+ * pdb_controller.h: the pendubot controller (swing-up, supervisor, balancing MPC).
+ *
+ * Hand-written C99 that reads only the generated headers (pdb_data.h, pdb_model.h,
+ * OSQP's workspace). No malloc, no printf; all state is in pdb_ws_t and in the
+ * generated OSQP workspace (one per program: pdb_solver).
+ */
+#ifndef PDB_CONTROLLER_H
+#define PDB_CONTROLLER_H
+
+#include <stddef.h>
+
+#include "pdb_data.h"
+
+/* Step status. The torque is always finite and within the bounds; a non-zero
+ * status says which safe fallback produced it. */
+typedef enum {
+    PDB_OK = 0,                 /* the law of the current mode, as designed */
+    PDB_ERR_NONFINITE = 1,      /* measurement not finite: torque ramped toward 0 at the rate bound */
+    PDB_ERR_QP_MAXITER = 2,     /* QP hit its iteration cap: fallback */
+    PDB_ERR_QP_INFEASIBLE = 3,  /* QP found infeasible: fallback */
+    PDB_ERR_QP_NONFINITE = 4,   /* QP returned a non-finite value: fallback */
+    PDB_ERR_QP_FAILED = 5,      /* any other solver outcome: fallback */
+    PDB_ERR_ARG = 6             /* a NULL argument; nothing was done */
+} pdb_status_t;
+
+typedef enum { PDB_MODE_SWINGUP = 0, PDB_MODE_BALANCING = 1 } pdb_mode_t;
+
+/* Fallbacks, in the order they are tried after a failed QP. */
+typedef enum {
+    PDB_FALLBACK_NONE = 0,
+    PDB_FALLBACK_SHIFTED_TAIL = 1,  /* last good perturbations shifted by one, if still feasible */
+    PDB_FALLBACK_SATURATED_LQ = 2,  /* u = K x clipped to the torque and rate bounds */
+    PDB_FALLBACK_HOLD_RAMP = 3      /* (non-finite input) previous torque moved toward 0 */
+} pdb_fallback_t;
+
+typedef struct {
+    int mode;        /* pdb_mode_t */
+    int status;      /* pdb_status_t */
+    int iterations;  /* QP iterations (0 for swing-up and for the f = 0 shortcut) */
+    int shortcut;    /* 1 when f = 0 was feasible and returned without iterating */
+    int fallback;    /* pdb_fallback_t */
+} pdb_info_t;
+
+typedef struct {
+    int mode;
+    double u_prev;                /* torque applied at the previous step */
+    double eps;                   /* integrator of q1 - q1* */
+    double f_prev[PDB_N];         /* last accepted perturbation sequence */
+    double x[PDB_N_STATE];        /* deviation state of this step */
+    double l[PDB_N_ROWS];         /* QP bounds of this step */
+    double u[PDB_N_ROWS];
+    double r[PDB_N_ROWS];         /* scratch: rows times a candidate f */
+    double zeros_n[PDB_N];
+    double zeros_m[PDB_N_ROWS];
+} pdb_ws_t;
+
+pdb_status_t pdb_init(pdb_ws_t *ws);
+pdb_status_t pdb_reset(pdb_ws_t *ws);
+/* y = measured (q1, dq1, q2, dq2); *u receives the torque to apply. */
+pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info);
+/* The QP's iteration cap (tests use a tiny one); returns PDB_ERR_ARG if < 1. */
+pdb_status_t pdb_set_max_iter(int max_iter);
+const char *pdb_status_str(int status);
+size_t pdb_ws_size(void);
+const char *pdb_design_hash(void);
+
+#endif /* PDB_CONTROLLER_H */
