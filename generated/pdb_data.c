@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   84430a05b41ae4b011e881cfd2c8197705bf411759ae6bd5353b85a04e84bb6f
+ * Design hash:   9b42aae1826013ad3050e662a09762932cc1e3a6a2af0e7550945559d0b68f01
  */
 #include "pdb_data.h"
 

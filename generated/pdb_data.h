@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   84430a05b41ae4b011e881cfd2c8197705bf411759ae6bd5353b85a04e84bb6f
+ * Design hash:   9b42aae1826013ad3050e662a09762932cc1e3a6a2af0e7550945559d0b68f01
  * Tools: casadi 3.8.2, osqp 1.1.3, numpy 2.4.6, scipy 1.17.1, jinja2 3.1.6
  *
  * Deviation state x = (q1 - q1*, dq1, q2 - q2*, dq2, eps), angles wrapped; u = K x + f0.
@@ -11,7 +11,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "84430a05b41ae4b011e881cfd2c8197705bf411759ae6bd5353b85a04e84bb6f"
+#define PDB_DESIGN_HASH "9b42aae1826013ad3050e662a09762932cc1e3a6a2af0e7550945559d0b68f01"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -27,16 +27,17 @@
 #define PDB_Q1_REF (-1.5707963267948966)
 #define PDB_Q2_REF (3.141592653589793)
 #define PDB_INTEGRAL_LIMIT (100.0)
-#define PDB_SW_KS (1.4)
+#define PDB_SW_KS (10.0)
+#define PDB_SW_E_TARGET (0.05)
 #define PDB_SW_USAT (1.0)
 #define PDB_SW_ARM_LIMIT (1.2)
 #define PDB_SW_ARM_GAIN (2.0)
-#define PDB_SW_ARM_KP (0.0)
-#define PDB_SW_ARM_KD (0.0)
+#define PDB_SW_ARM_KP (0.3)
+#define PDB_SW_ARM_KD (0.05)
 #define PDB_ENTER_Q1 (0.6)
 #define PDB_ENTER_PEND (0.25)
 #define PDB_ENTER_DPEND (6.0)
-#define PDB_ENTER_COST (0.0)
+#define PDB_ENTER_COST (150.0)
 #define PDB_EXIT_Q1 (1.2)
 #define PDB_EXIT_PEND (0.6)
 #define PDB_EXIT_DPEND (12.0)

@@ -58,7 +58,7 @@ static double swingup_torque(const double y[4])
     double w = y[1] + y[3];
     double c = PDB_SW_GEOMETRY_RELATIVE ? -cos(y[2]) : cos(y[0] + y[2] - PDB_PI / 2.0);
     double phi = wrap(y[0] - PDB_Q1_REF);
-    double u = clamp(PDB_SW_KS * (0.0 - e) * sgn(w * c) - PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1],
+    double u = clamp(PDB_SW_KS * (PDB_SW_E_TARGET - e) * sgn(w * c) - PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1],
                      -PDB_SW_USAT, PDB_SW_USAT);
     double excess = fabs(phi) - PDB_SW_ARM_LIMIT;
     if (excess > 0.0 && u * phi >= 0.0) {

@@ -90,6 +90,7 @@ class SwingUp:
     arm_gain: float = 2.0
     arm_kp: float = 0.0
     arm_kd: float = 0.0
+    energy_target: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -271,6 +272,10 @@ def _validate(cfg: Config) -> None:
              'must be "relative" or "paper"')
     _require(s.arm_limit > 0, "swingup.arm_limit", s.arm_limit, "must be > 0")
     _require(s.arm_gain >= 0, "swingup.arm_gain", s.arm_gain, "must be >= 0")
+    _require(s.arm_kp >= 0, "swingup.arm_kp", s.arm_kp, "must be >= 0")
+    _require(s.arm_kd >= 0, "swingup.arm_kd", s.arm_kd, "must be >= 0")
+    _require(s.energy_target >= 0, "swingup.energy_target", s.energy_target,
+             "must be >= 0 (below the upright's energy the pendulum cannot reach it)")
 
     w = cfg.switching
     for name in ("enter_q1", "enter_pendulum", "enter_dpendulum"):
@@ -280,6 +285,8 @@ def _validate(cfg: Config) -> None:
         ev = getattr(w, exit_name)
         _require(ev >= v, f"switching.{exit_name}", ev,
                  f"must be >= switching.{name} = {v!r} (hysteresis)")
+    _require(w.enter_cost >= 0, "switching.enter_cost", w.enter_cost,
+             "must be >= 0 (0: no LQ-cost test)")
 
     so = cfg.solver
     for name in ("eps_abs", "eps_rel", "rho", "sigma"):

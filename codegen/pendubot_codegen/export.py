@@ -134,7 +134,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dic
             ("DU_MIN", m.du_min), ("DU_MAX", m.du_max), ("S", design.s),
             ("Q1_REF", design.x_ref[0]), ("Q2_REF", design.x_ref[2]),
             ("INTEGRAL_LIMIT", m.integral.limit),
-            ("SW_KS", s.k_s), ("SW_USAT", s.u_sat), ("SW_ARM_LIMIT", s.arm_limit),
+            ("SW_KS", s.k_s), ("SW_E_TARGET", s.energy_target), ("SW_USAT", s.u_sat), ("SW_ARM_LIMIT", s.arm_limit),
             ("SW_ARM_GAIN", s.arm_gain), ("SW_ARM_KP", s.arm_kp), ("SW_ARM_KD", s.arm_kd),
             ("ENTER_Q1", w.enter_q1), ("ENTER_PEND", w.enter_pendulum),
             ("ENTER_DPEND", w.enter_dpendulum), ("ENTER_COST", w.enter_cost),

@@ -1,8 +1,11 @@
 """The energy swing-up law (eqs. 9-11) with the arm-swing limit.
 
-u = sat_n(k_s (E0 - E)) sign(w c) with w = dq1 + dq2 the pendulum's absolute rate
-and c the geometric factor of the energy rate. Why E0 - E and not the paper's
-E - E0: for link 2 on the moving elbow, dE/dt = -theta3 cos(q2) w ddq1 + ...
+u = sat_n(k_s (E0 + dE - E) sign(w c) - kp phi - kd dq1) with w = dq1 + dq2 the
+pendulum's absolute rate, c the geometric factor of the energy rate, phi the arm's
+deflection and dE = SwingUp.energy_target: a small surplus over the upright's energy,
+so that the pendulum passes the top at a finite rate (about sqrt(2 dE / theta2))
+instead of creeping towards it and falling short through the arm's friction.
+Why E0 - E and not the paper's E - E0: for link 2 on the moving elbow, dE/dt = -theta3 cos(q2) w ddq1 + ...
 (row 2 of eq. 3), and ddq1 grows with u; the paper's sign drains energy instead.
 "relative" geometry uses c = -cos q2 = cos(theta_2a - phi), exact for that rate;
 "paper" uses c = cos(theta_2a), equal only for a small arm deflection phi.
@@ -16,7 +19,7 @@ from pendubot_codegen.model import thetas
 
 from .angles import wrap_scalar
 
-E0 = 0.0  # the upright pendulum has zero energy (eq. 10)
+E0 = 0.0  # the upright pendulum has zero energy (eq. 10); see SwingUp.energy_target
 
 
 def pendulum_energy(x, p: Plant, variant: str) -> float:
@@ -47,7 +50,8 @@ def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float) -> float:
     else:
         c = math.cos(x[0] + x[2] - math.pi / 2)
     phi = wrap_scalar(x[0] - q1_ref)
-    u = _sat(s.k_s * (E0 - E) * _sign(w * c) - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
+    u = _sat(s.k_s * (E0 + s.energy_target - E) * _sign(w * c)
+             - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
     # arm-swing limit: beyond it the law may only bring the arm back
     excess = abs(phi) - s.arm_limit
     if excess > 0 and u * phi >= 0:

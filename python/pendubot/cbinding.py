@@ -1,0 +1,146 @@
+"""ctypes binding of the generated C library (libpdb.so built by `pendubot build`).
+
+The workspace is an opaque buffer of pdb_ws_size() bytes, so Python never mirrors
+the struct. The library must carry the design hash of the design.json it is used
+with; otherwise it is refused (regenerate or rebuild).
+"""
+from __future__ import annotations
+
+import ctypes as ct
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .mpc import Fallback, Status
+
+_D = ct.POINTER(ct.c_double)
+
+
+class _Info(ct.Structure):
+    _fields_ = [("mode", ct.c_int), ("status", ct.c_int), ("iterations", ct.c_int),
+                ("shortcut", ct.c_int), ("fallback", ct.c_int)]
+
+
+class StaleLibraryError(RuntimeError):
+    """The library was built from another design than the design.json given."""
+
+
+_LOADED: dict[str, ct.CDLL] = {}
+
+
+def load_library(path) -> ct.CDLL:
+    """Load libpdb once per path and declare every symbol's types."""
+    path = str(Path(path).resolve())
+    if path in _LOADED:
+        return _LOADED[path]
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such library (run `pendubot build`)")
+    lib = ct.CDLL(path)
+    lib.pdb_init.argtypes = [ct.c_void_p]
+    lib.pdb_init.restype = ct.c_int
+    lib.pdb_reset.argtypes = [ct.c_void_p]
+    lib.pdb_reset.restype = ct.c_int
+    lib.pdb_step.argtypes = [ct.c_void_p, _D, _D, ct.POINTER(_Info)]
+    lib.pdb_step.restype = ct.c_int
+    lib.pdb_set_max_iter.argtypes = [ct.c_int]
+    lib.pdb_set_max_iter.restype = ct.c_int
+    lib.pdb_status_str.argtypes = [ct.c_int]
+    lib.pdb_status_str.restype = ct.c_char_p
+    lib.pdb_ws_size.argtypes = []
+    lib.pdb_ws_size.restype = ct.c_size_t
+    lib.pdb_design_hash.argtypes = []
+    lib.pdb_design_hash.restype = ct.c_char_p
+    for name in ("pdb_f", "pdb_rk4", "pdb_jac", "pdb_energy_total", "pdb_energy_pendulum"):
+        fn = getattr(lib, name)
+        fn.argtypes = [ct.POINTER(_D), ct.POINTER(_D), ct.c_void_p, _D, ct.c_int]
+        fn.restype = ct.c_int
+    _LOADED[path] = lib
+    return lib
+
+
+def _vec(a, n: int, name: str) -> np.ndarray:
+    v = np.ascontiguousarray(a, dtype=float).reshape(-1)
+    if v.shape != (n,):
+        raise ValueError(f"{name} has shape {np.shape(a)}, expected ({n},)")
+    return v
+
+
+def _ptr(v: np.ndarray):
+    return v.ctypes.data_as(_D)
+
+
+@dataclass
+class CStepResult:
+    u: float
+    mode: int
+    status: Status
+    iterations: int
+    shortcut: bool
+    fallback: Fallback
+    message: str
+
+
+class CController:
+    """The generated C controller with the Python controller's interface."""
+
+    def __init__(self, lib_path, design_hash: str):
+        self.lib = load_library(lib_path)
+        got = self.lib.pdb_design_hash().decode()
+        if got != design_hash:
+            raise StaleLibraryError(
+                f"{lib_path} was built for design {got[:12]}..., but design.json is "
+                f"{design_hash[:12]}...: regenerate (pendubot generate) and rebuild (pendubot build)")
+        self.ws = ct.create_string_buffer(int(self.lib.pdb_ws_size()))
+        self._y = np.zeros(4)
+        self._u = ct.c_double(0.0)
+        self._info = _Info()
+        st = self.lib.pdb_init(self.ws)
+        if st != 0:
+            raise RuntimeError(f"pdb_init: {self.lib.pdb_status_str(st).decode()}")
+
+    def reset(self) -> None:
+        self.lib.pdb_reset(self.ws)
+
+    def set_max_iter(self, n: int) -> None:
+        if self.lib.pdb_set_max_iter(int(n)) != 0:
+            raise ValueError(f"max_iter = {n!r}: must be >= 1")
+
+    def step(self, x) -> CStepResult:
+        self._y[:] = _vec(x, 4, "measured state x")
+        st = self.lib.pdb_step(self.ws, _ptr(self._y), ct.byref(self._u), ct.byref(self._info))
+        if st == 6:
+            raise ValueError("pdb_step: NULL argument")
+        i = self._info
+        return CStepResult(self._u.value, i.mode, Status(st), i.iterations, bool(i.shortcut),
+                           Fallback(i.fallback), self.lib.pdb_status_str(st).decode())
+
+
+class CModel:
+    """The generated CasADi model functions (f, RK4 step) from C."""
+
+    def __init__(self, lib_path):
+        self.lib = load_library(lib_path)
+        self._w = np.zeros(4096)   # larger than any sz_w of these functions
+        self._args = (_D * 8)()
+        self._res = (_D * 8)()
+
+    def _call(self, fn, inputs, n_out: int) -> np.ndarray:
+        out = np.zeros(n_out)
+        keep = [np.ascontiguousarray(v, float) for v in inputs]
+        for k, v in enumerate(keep):
+            self._args[k] = _ptr(v)
+        self._res[0] = _ptr(out)
+        if fn(self._args, self._res, None, _ptr(self._w), 0) != 0:
+            raise RuntimeError("generated model function failed")
+        return out
+
+    def f(self, x, u: float) -> np.ndarray:
+        return self._call(self.lib.pdb_f, [_vec(x, 4, "x"), np.array([float(u)])], 4)
+
+    def rk4(self, x, u: float, h: float) -> np.ndarray:
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"h = {h!r}: must be a finite step > 0")
+        return self._call(self.lib.pdb_rk4, [_vec(x, 4, "x"), np.array([float(u)]),
+                                             np.array([float(h)])], 4)
