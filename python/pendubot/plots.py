@@ -29,7 +29,8 @@ def fig6(traj, path, title: str = "") -> None:
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     axes[0].axhline(-np.pi / 2, color="tab:blue", lw=0.6, ls="--")
-    axes[2].axhline(np.pi, color="tab:blue", lw=0.6, ls="--")
+    for ref in (np.pi, -np.pi):   # q2* = pi and its wrapped twin
+        axes[2].axhline(ref, color="tab:blue", lw=0.6, ls="--")
     axes[-1].set_xlabel("t [s]")
     if title:
         axes[0].set_title(title)
