@@ -7,8 +7,14 @@ from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
-#: the repository root holds CMakeLists.txt and runtime_c/
-SOURCE_DIR = Path(__file__).resolve().parents[2]
+def source_dir() -> Path:
+    """The checkout holding CMakeLists.txt and runtime_c/: the one this package was
+    installed from in editable mode, else the current directory."""
+    for cand in (Path(__file__).resolve().parents[2], Path.cwd()):
+        if (cand / "CMakeLists.txt").is_file() and (cand / "runtime_c").is_dir():
+            return cand
+    raise BuildError(f"no CMakeLists.txt with runtime_c/ in {Path.cwd()}: run "
+                     "`pendubot build` from the repository's top folder")
 
 
 class BuildError(RuntimeError):
@@ -21,15 +27,13 @@ def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False
     if not (generated / "pdb_data.h").is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no pdb_data.h there "
                           "(run `pendubot generate --out DIR` first)")
-    if not (SOURCE_DIR / "CMakeLists.txt").is_file():
-        raise BuildError(f"CMakeLists.txt not found in {SOURCE_DIR}: build from a checkout "
-                         "of the repository (pip install -e .)")
+    src = source_dir()
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
     if build_dir is None:
-        build_dir = SOURCE_DIR / "build" / (generated.name + ("-san" if sanitize else ""))
+        build_dir = src / "build" / (generated.name + ("-san" if sanitize else ""))
     build_dir = Path(build_dir).resolve()
-    cfg = ["cmake", "-S", str(SOURCE_DIR), "-B", str(build_dir),
+    cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DPDB_GENERATED_DIR={generated}", "-DCMAKE_BUILD_TYPE=Release",
            f"-DPDB_SANITIZE={'ON' if sanitize else 'OFF'}"]
     for cmd in (cfg, ["cmake", "--build", str(build_dir), "-j2"]):

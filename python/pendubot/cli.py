@@ -183,6 +183,9 @@ def main(argv=None) -> int:
     except ConfigError as exc:
         print(f"pendubot: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:   # BuildError, StaleLibraryError: said in full, exit 1
+        print(f"pendubot: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
