@@ -56,3 +56,22 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["simulate", "--duration", "-1", "--out", str(tmp_path)]) == 2
     assert "--duration = -1.0: must be > 0" in capsys.readouterr().err
     assert main(["campaign", "--touches", "0"]) == 2
+
+
+def test_simulate_with_the_c_controller(tmp_path, capsys):
+    from pathlib import Path
+    gen = Path(__file__).resolve().parents[1] / "generated"
+    rc = main(["simulate", "--controller", "c", "--generated", str(gen), "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "balanced to the end     yes" in out
+    assert json.loads((tmp_path / "metrics.json").read_text())["controller"] == "c"
+
+
+def test_simulate_c_refuses_another_design(tmp_path, capsys):
+    from pathlib import Path
+    gen = Path(__file__).resolve().parents[1] / "generated"
+    cfgfile = tmp_path / "other.toml"
+    cfgfile.write_text((gen.parent / "configs" / "paper.toml").read_text().replace("r = 1.0", "r = 2.0"))
+    rc = main(["simulate", "--config", str(cfgfile), "--controller", "c", "--generated", str(gen),
+               "--out", str(tmp_path)])
+    assert rc == 1 and "regenerate" in capsys.readouterr().err

@@ -63,6 +63,26 @@ def _summary_lines(m: dict) -> list[str]:
     ]
 
 
+def _c_controller(d, generated: Path):
+    """The generated C controller for design d, built from `generated` if needed."""
+    import json
+
+    from pendubot_codegen.contract import content_hash, design_dict
+
+    from .build import build
+    from .cbinding import CController, StaleLibraryError
+    gen_json = generated / "design.json"
+    if not gen_json.is_file():
+        raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
+                          "(run `pendubot generate --out DIR` first)")
+    want = content_hash(design_dict(d))
+    have = json.loads(gen_json.read_text())["hash"]
+    if want != have:
+        raise StaleLibraryError(f"{generated} holds design {have[:12]}..., the configuration "
+                                f"gives {want[:12]}...: regenerate with `pendubot generate`")
+    return CController(build(generated), have)
+
+
 def cmd_simulate(args) -> int:
     from . import plots
     from .controller import Controller
@@ -71,10 +91,13 @@ def cmd_simulate(args) -> int:
     duration = args.duration if args.duration is not None else cfg.simulation.duration
     if not duration > 0:
         raise ConfigError(f"--duration = {duration!r}: must be > 0")
-    ctrl = Controller(d)
+    if args.controller == "c":
+        ctrl = _c_controller(d, Path(args.generated))
+    else:
+        ctrl = Controller(d)
     traj = simulate(cfg, ctrl, initial_state(cfg, args.touch_q2, args.touch_dq2), duration)
     m = metrics(traj, cfg)
-    m["controller"] = "python"
+    m["controller"] = args.controller
     m["config"] = cfg.source
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,6 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_config(sp)
     sp.add_argument("--duration", type=float, default=None, help="seconds (default: the config's)")
     sp.add_argument("--out", default="out/simulate")
+    sp.add_argument("--controller", choices=("python", "c"), default="python",
+                    help="the Python reference or the generated C (built from --generated)")
+    sp.add_argument("--generated", default="generated", help="generated folder for --controller c")
     sp.add_argument("--touch-q2", type=float, default=None, help="initial pendulum offset, rad")
     sp.add_argument("--touch-dq2", type=float, default=None, help="initial pendulum rate, rad/s")
     sp.set_defaults(func=cmd_simulate)
