@@ -26,7 +26,7 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .model import dynamics_expr, pendulum_energy_expr, total_energy_expr
+from .model import dynamics_expr, rk4_expr, pendulum_energy_expr, total_energy_expr
 
 PREFIX = "pdb_"
 TEMPLATES = Path(__file__).with_name("templates")
@@ -50,14 +50,7 @@ def model_functions(design: Design) -> list[ca.Function]:
                       [ca.densify(ca.jacobian(xdot, x).T), ca.densify(ca.jacobian(xdot, u))],
                       ["x", "u"], ["A_rowmajor", "B"])
     X, U, H = ca.MX.sym("x", 4), ca.MX.sym("u"), ca.MX.sym("h")
-    M = cfg.simulation.substeps
-    xk, dt = X, H / M
-    for _ in range(M):
-        k1 = f(xk, U)
-        k2 = f(xk + dt / 2 * k1, U)
-        k3 = f(xk + dt / 2 * k2, U)
-        k4 = f(xk + dt * k3, U)
-        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xk = rk4_expr(f, X, U, H, cfg.simulation.substeps)
     rk4 = ca.Function(PREFIX + "rk4", [X, U, H], [xk], ["x", "u", "h"], ["xnext"])
     e_tot = ca.Function(PREFIX + "energy_total", [x], [total_energy_expr(p, x)], ["x"], ["E"])
     e_pend = ca.Function(PREFIX + "energy_pendulum", [x],
