@@ -99,3 +99,16 @@ def test_controller_objects_reference_no_allocation_or_printing(lib):
     undefined = {line.split()[-1] for line in p.stdout.splitlines() if line.strip() and ":" not in line}
     for sym in ("malloc", "calloc", "realloc", "free", "printf", "puts", "fprintf", "putchar"):
         assert sym not in undefined, sym
+
+
+def test_selftest_clean_under_asan_ubsan(tmp_path):
+    lib = build(GEN, tmp_path / "san", sanitize=True)
+    p = subprocess.run([str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
+    assert p.returncode == 0 and "0 failed" in p.stdout, p.stderr[-3000:]
+    assert "runtime error" not in p.stderr and "AddressSanitizer" not in p.stderr
+
+
+def test_selftest_clean_under_valgrind(lib):
+    p = subprocess.run(["valgrind", "--error-exitcode=3", "--leak-check=full", "-q",
+                        str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-3000:]
