@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .controller import StepResult
 from .mpc import Fallback, Status
 
 _D = ct.POINTER(ct.c_double)
@@ -72,14 +73,8 @@ def _ptr(v: np.ndarray):
 
 
 @dataclass
-class CStepResult:
-    u: float
-    mode: int
-    status: Status
-    iterations: int
-    shortcut: bool
-    fallback: Fallback
-    message: str
+class CStepResult(StepResult):
+    message: str = ""
 
 
 class CController:
