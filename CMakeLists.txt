@@ -2,6 +2,7 @@
 #   pdb_controller   static library: model, controller data, OSQP solver, runtime
 #   pdb_shared       shared library of the same, for the ctypes binding
 #   pdb_selftest     a small C test program
+#   pdb_replay       host tool: recorded measurements in, torques and step times out
 # Options: -DPDB_GENERATED_DIR=/path/to/generated  -DPDB_SANITIZE=ON (ASan + UBSan)
 cmake_minimum_required(VERSION 3.16)
 project(pendubot_mpc C)
@@ -56,6 +57,11 @@ add_executable(pdb_selftest runtime_c/pdb_selftest.c)
 target_include_directories(pdb_selftest PRIVATE "${G}" runtime_c ${OSQP_INC})
 target_compile_options(pdb_selftest PRIVATE ${PDB_STRICT})
 target_link_libraries(pdb_selftest PRIVATE pdb_controller)
+
+add_executable(pdb_replay runtime_c/pdb_replay.c)
+target_include_directories(pdb_replay PRIVATE "${G}" runtime_c ${OSQP_INC})
+target_compile_options(pdb_replay PRIVATE ${PDB_STRICT})
+target_link_libraries(pdb_replay PRIVATE pdb_controller)
 
 enable_testing()
 add_test(NAME pdb_selftest COMMAND pdb_selftest)

@@ -149,6 +149,28 @@ pdb_status_t pdb_init(pdb_ws_t *ws)
     return pdb_reset(ws);
 }
 
+pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
+{
+    if (ws == NULL || (mode != PDB_MODE_SWINGUP && mode != PDB_MODE_BALANCING)
+        || !isfinite(u_prev) || !isfinite(eps) || u_prev < PDB_U_MIN || u_prev > PDB_U_MAX) {
+        return PDB_ERR_ARG;
+    }
+    ws->mode = mode;
+    ws->u_prev = u_prev;
+    ws->eps = clamp(eps, -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
+    return PDB_OK;
+}
+
+const double *pdb_perturbations(const pdb_ws_t *ws)
+{
+    return ws == NULL ? NULL : ws->f_prev;
+}
+
+int pdb_n_perturbations(void)
+{
+    return PDB_N;
+}
+
 pdb_status_t pdb_set_max_iter(int max_iter)
 {
     if (max_iter < 1) {
@@ -194,7 +216,8 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
         }
         if (!all_finite(f, PDB_N)) {
             status = PDB_ERR_QP_NONFINITE;
-        } else if (st == OSQP_MAX_ITER_REACHED) {
+        } else if (st == OSQP_MAX_ITER_REACHED || st == OSQP_SOLVED_INACCURATE) {
+            /* OSQP says "solved inaccurate" only when it stopped at the cap */
             status = PDB_ERR_QP_MAXITER;
         } else if (st == OSQP_PRIMAL_INFEASIBLE || st == OSQP_PRIMAL_INFEASIBLE_INACCURATE) {
             status = PDB_ERR_QP_INFEASIBLE;

@@ -59,6 +59,15 @@ pdb_status_t pdb_init(pdb_ws_t *ws);
 pdb_status_t pdb_reset(pdb_ws_t *ws);
 /* y = measured (q1, dq1, q2, dq2); *u receives the torque to apply. */
 pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info);
+/* Bumpless transfer: start from a known mode, last applied torque u_prev and
+ * integrator eps (e.g. when taking over from another controller). PDB_ERR_ARG,
+ * and nothing changed, if ws is NULL, mode unknown, u_prev outside the torque
+ * bounds or either value not finite. The next step does not reset eps. */
+pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps);
+/* The perturbation sequence f behind the last balancing torque (PDB_N values):
+ * the QP solution, zeros after the f = 0 shortcut, or the fallback's sequence. */
+const double *pdb_perturbations(const pdb_ws_t *ws);
+int pdb_n_perturbations(void);   /* PDB_N, for bindings */
 /* The QP's iteration cap (tests use a tiny one); returns PDB_ERR_ARG if < 1. */
 pdb_status_t pdb_set_max_iter(int max_iter);
 const char *pdb_status_str(int status);

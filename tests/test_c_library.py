@@ -12,7 +12,7 @@ from pendubot.cbinding import CController, CModel, StaleLibraryError
 from pendubot.controller import Controller
 from pendubot.mpc import Status
 from pendubot.simulate import initial_state, metrics, simulate
-from pendubot_codegen.model import build_model
+from pendubot import verify as V
 
 REPO = Path(__file__).resolve().parents[1]
 GEN = REPO / "generated"
@@ -34,32 +34,95 @@ def test_c_selftest_passes(lib):
     assert "0 failed" in p.stdout
 
 
-def test_model_functions_match_casadi(lib, cfg, rng):
+def test_model_functions_match_casadi(lib, design):
+    """f, Jacobians, RK4 step and both energies, C vs CasADi, 1000 seeded states."""
+    r = V.check_model(lib, design, n=1000, seed=3)
+    assert r["passed"], r["max_rel_gap"]
+
+
+def test_c_jacobian_matches_finite_differences_of_c_f(lib, rng):
     c = CModel(lib)
-    m = build_model(cfg.plant, substeps=cfg.simulation.substeps)
-    worst_f = worst_step = 0.0
-    for _ in range(1000):
-        x = rng.uniform([-np.pi, -8, -np.pi, -15], [np.pi, 8, np.pi, 15])
-        u = rng.uniform(-1, 1)
-        f_py = np.asarray(m.f(x, u)).ravel()
-        worst_f = max(worst_f, np.abs(c.f(x, u) - f_py).max() / max(1.0, np.abs(f_py).max()))
-        s_py = m.step(x, u, cfg.mpc.T)
-        worst_step = max(worst_step, np.abs(c.rk4(x, u, cfg.mpc.T) - s_py).max() / max(1.0, np.abs(s_py).max()))
-    assert worst_f <= 1e-12 and worst_step <= 1e-12
+    for _ in range(20):
+        x, u, h = rng.uniform(-3, 3, 4), rng.uniform(-1, 1), 1e-6
+        A, B = c.jac(x, u)
+        A_fd = np.column_stack([(c.f(x + h * e, u) - c.f(x - h * e, u)) / (2 * h) for e in np.eye(4)])
+        B_fd = (c.f(x, u + h) - c.f(x, u - h)) / (2 * h)
+        assert np.allclose(A, A_fd, rtol=1e-6, atol=1e-5) and np.allclose(B, B_fd, rtol=1e-6, atol=1e-5)
+    with pytest.raises(ValueError, match=r"x has shape \(5,\)"):
+        c.jac(np.zeros(5), 0.0)
+    with pytest.raises(ValueError, match="u = nan"):
+        c.f(np.zeros(4), float("nan"))
 
 
-def test_replay_matches_python(lib, cfg, design, design_hash):
+@pytest.fixture(scope="module")
+def reference(design):
+    return V.reference_run(design)
+
+
+def test_replay_matches_python(lib, reference):
     """The Python closed loop's measured states, fed to the C controller step by step."""
-    py = Controller(design)
-    traj = simulate(cfg, py, initial_state(cfg), 10.0)
-    c = CController(lib, design_hash)
-    c.reset()
-    gaps = []
-    for k in range(len(traj.u)):
-        r = c.step(traj.x[k])
-        assert r.mode == traj.mode[k], f"mode differs at step {k}"
-        gaps.append(abs(r.u - traj.u[k]))
-    assert max(gaps) <= 1e-6
+    r = V.check_replay(lib.parent / "pdb_replay", reference)
+    assert r["mode_mismatches"] == 0 and r["max_torque_gap"] <= 1e-6, r
+    assert r["steps"] == len(reference.u)
+
+
+def test_replay_tool_names_the_bad_line(lib):
+    p = subprocess.run([str(lib.parent / "pdb_replay")], input="0 0 0 0\n# c\n1 2 x\n",
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "line 3" in p.stderr
+    p = subprocess.run([str(lib.parent / "pdb_replay")], input="history 1 7.5 0\n0 0 0 0\n",
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "history 1 7.5 0 refused" in p.stderr
+
+
+def test_random_states_match_python_and_exact(lib, design, design_hash):
+    """1000 seeded states in and near the balancing region, u(k-1) and integrator
+    random: C torque = Python torque, C QP solution = the qpOASES solution, and
+    every kind of row (amplitude, rate, terminal) active in some of them."""
+    r = V.check_random(lib, design, design_hash, n=1000, seed=0)
+    assert r["status_mismatches"] == 0
+    assert r["max_torque_gap"] <= 1e-6
+    assert r["exact_solve_failures"] == 0
+    assert r["max_solution_gap_vs_exact"] <= V.qp_tolerance(design) <= 1e-5
+    assert min(r["states_with_active_rows"].values()) >= 50, r["states_with_active_rows"]
+    assert r["outcomes"]["solved"] >= 300 and r["outcomes"]["shortcut"] >= 50, r["outcomes"]
+
+
+def test_exact_qp_agrees_with_quadprog(design):
+    """The verifier's own truth (qpOASES) against a second, unrelated one."""
+    from qp_truth import exact_solve, kkt_residuals
+    ex = V.ExactQp(design)
+    xs, ups, eps = V.random_cases(design, 60, seed=5)
+    checked = 0
+    for x, up, ep in zip(xs, ups, eps):
+        c = Controller(design)
+        c.set_history(1, up, ep)
+        lo, hi = design.qp_bounds(c.mpc_state(x), up)
+        try:
+            f_q = exact_solve(design.s, design.Aqp, lo, hi)
+        except ValueError:      # infeasible: quadprog says so by raising
+            continue
+        f_o = ex.solve(lo, hi)
+        assert f_o is not None and np.abs(f_o - f_q).max() <= 1e-9
+        viol, stat, sign, _ = kkt_residuals(design.s, design.Aqp, lo, hi, f_o)
+        assert viol <= 1e-9 and stat <= 1e-8 and sign <= 1e-9
+        checked += 1
+    assert checked >= 30
+
+
+def test_set_history_refuses_bad_values(lib, design, design_hash):
+    c, py = CController(lib, design_hash), Controller(design)
+    for bad in [(2, 0.0, 0.0), (1, 1.5, 0.0), (1, np.nan, 0.0), (1, 0.0, np.inf)]:
+        with pytest.raises(ValueError, match="u_prev|mode|eps"):
+            c.set_history(*bad)
+        with pytest.raises(ValueError, match="u_prev|mode|eps"):
+            py.set_history(*bad)
+
+
+def test_closed_loop_c_and_python_agree(lib, design, design_hash, reference):
+    r = V.check_closed_loop(lib, design, design_hash, reference)
+    assert r["passed"], r
+    assert r["max_state_gap_before_switch"] <= 1e-9
 
 
 def test_c_closed_loop_balances(lib, cfg, design_hash):
@@ -101,14 +164,19 @@ def test_controller_objects_reference_no_allocation_or_printing(lib):
         assert sym not in undefined, sym
 
 
-def test_selftest_clean_under_asan_ubsan(tmp_path):
+def test_selftest_and_replay_clean_under_asan_ubsan(tmp_path, reference):
     lib = build(GEN, tmp_path / "san", sanitize=True)
     p = subprocess.run([str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
     assert p.returncode == 0 and "0 failed" in p.stdout, p.stderr[-3000:]
     assert "runtime error" not in p.stderr and "AddressSanitizer" not in p.stderr
+    r = V.check_replay(lib.parent / "pdb_replay", reference, name="ASan/UBSan")
+    assert r["passed"] and r["tool_reports"] == 0, r
 
 
-def test_selftest_clean_under_valgrind(lib):
-    p = subprocess.run(["valgrind", "--error-exitcode=3", "--leak-check=full", "-q",
-                        str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
+def test_selftest_and_replay_clean_under_valgrind(lib, reference):
+    vg = V.valgrind_wrapper()
+    assert vg is not None, "valgrind is not installed (.ci/run installs it)"
+    p = subprocess.run([*vg, str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-3000:]
+    r = V.check_replay(lib.parent / "pdb_replay", reference, wrapper=vg, name="valgrind")
+    assert r["passed"] and r["tool_reports"] == 0, r

@@ -75,3 +75,32 @@ def test_simulate_c_refuses_another_design(tmp_path, capsys):
     rc = main(["simulate", "--config", str(cfgfile), "--controller", "c", "--generated", str(gen),
                "--out", str(tmp_path)])
     assert rc == 1 and "regenerate" in capsys.readouterr().err
+
+
+def test_verify_prints_the_gap_table_and_json(tmp_path, capsys):
+    out = tmp_path / "verify.json"
+    rc = main(["verify", "--states", "40", "--no-sanitizers", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    for what in ("model: f, jac, rk4, energies", "replay (plain)", "random states", "closed loop",
+                 "all checks passed (2 skipped)"):
+        assert what in text
+    r = json.loads(out.read_text())
+    assert r["passed"] and r["random"]["states"] == 40
+    assert main(["verify", "--states", "0"]) == 2
+
+
+def test_bench_prints_the_table_and_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--min-steps", "2000", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "C step, balancing" in text and "workspace_bytes" in text
+    b = json.loads(out.read_text())
+    for mode in ("balancing", "swingup"):
+        s = b["c_step_us"][mode]
+        assert 0 < s["median"] <= s["p99"] <= s["max"]
+    assert b["steps"] >= 2000 and b["qp_iterations"]["max"] >= b["qp_iterations"]["median"] > 0
+    assert 0 <= b["shortcut_fraction"] <= 1 and b["python_step_us"]["median"] > 0
+    # the per-instance workspace is the C struct; ctypes agrees with the symbol table's view
+    assert b["workspace_bytes"] > b["memory_bytes"]["per_instance"] > 8 * 206 * 3
+    assert b["torque_gap_vs_python"] <= 1e-6

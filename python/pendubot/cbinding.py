@@ -45,17 +45,23 @@ def load_library(path) -> ct.CDLL:
     lib.pdb_reset.restype = ct.c_int
     lib.pdb_step.argtypes = [ct.c_void_p, _D, _D, ct.POINTER(_Info)]
     lib.pdb_step.restype = ct.c_int
+    lib.pdb_set_history.argtypes = [ct.c_void_p, ct.c_int, ct.c_double, ct.c_double]
+    lib.pdb_set_history.restype = ct.c_int
+    lib.pdb_perturbations.argtypes = [ct.c_void_p]
+    lib.pdb_perturbations.restype = _D
     lib.pdb_set_max_iter.argtypes = [ct.c_int]
     lib.pdb_set_max_iter.restype = ct.c_int
     lib.pdb_status_str.argtypes = [ct.c_int]
     lib.pdb_status_str.restype = ct.c_char_p
     lib.pdb_ws_size.argtypes = []
     lib.pdb_ws_size.restype = ct.c_size_t
+    lib.pdb_n_perturbations.argtypes = []
+    lib.pdb_n_perturbations.restype = ct.c_int
     lib.pdb_design_hash.argtypes = []
     lib.pdb_design_hash.restype = ct.c_char_p
     for name in ("pdb_f", "pdb_rk4", "pdb_jac", "pdb_energy_total", "pdb_energy_pendulum"):
         fn = getattr(lib, name)
-        fn.argtypes = [ct.POINTER(_D), ct.POINTER(_D), ct.c_void_p, _D, ct.c_int]
+        fn.argtypes = [ct.POINTER(_D), ct.POINTER(_D), ct.POINTER(ct.c_int), _D, ct.c_int]
         fn.restype = ct.c_int
     _LOADED[path] = lib
     return lib
@@ -88,6 +94,7 @@ class CController:
                 f"{lib_path} was built for design {got[:12]}..., but design.json is "
                 f"{design_hash[:12]}...: regenerate (pendubot generate) and rebuild (pendubot build)")
         self.ws = ct.create_string_buffer(int(self.lib.pdb_ws_size()))
+        self.n_f = int(self.lib.pdb_n_perturbations())
         self._y = np.zeros(4)
         self._u = ct.c_double(0.0)
         self._info = _Info()
@@ -97,6 +104,18 @@ class CController:
 
     def reset(self) -> None:
         self.lib.pdb_reset(self.ws)
+
+    def set_history(self, mode: int, u_prev: float, eps: float = 0.0) -> None:
+        """Bumpless transfer: continue from a known mode, last torque and integrator."""
+        if self.lib.pdb_set_history(self.ws, int(mode), float(u_prev), float(eps)) != 0:
+            raise ValueError(f"set_history(mode = {mode!r}, u_prev = {u_prev!r}, eps = {eps!r}): "
+                             "mode must be 0 or 1, u_prev finite and within the torque bounds, "
+                             "eps finite")
+
+    def perturbations(self) -> np.ndarray:
+        """The perturbation sequence f behind the last balancing torque (a copy)."""
+        p = self.lib.pdb_perturbations(self.ws)
+        return np.ctypeslib.as_array(p, shape=(self.n_f,)).copy()
 
     def set_max_iter(self, n: int) -> None:
         if self.lib.pdb_set_max_iter(int(n)) != 0:
@@ -113,29 +132,61 @@ class CController:
 
 
 class CModel:
-    """The generated CasADi model functions (f, RK4 step) from C."""
+    """The generated CasADi model functions from C: f, Jacobians, RK4 step, energies.
+
+    Work arrays are sized from each function's own *_work() query, as a C caller
+    sizes them from the PDB_<FN>_SZ_* defines."""
+
+    _NAMES = ("pdb_f", "pdb_jac", "pdb_rk4", "pdb_energy_total", "pdb_energy_pendulum")
 
     def __init__(self, lib_path):
         self.lib = load_library(lib_path)
-        self._w = np.zeros(4096)   # larger than any sz_w of these functions
-        self._args = (_D * 8)()
-        self._res = (_D * 8)()
+        self._work = {}
+        for name in self._NAMES:
+            work = getattr(self.lib, name + "_work")
+            work.argtypes = [ct.POINTER(ct.c_int)] * 4
+            work.restype = ct.c_int
+            sz = [ct.c_int(0) for _ in range(4)]
+            if work(*[ct.byref(v) for v in sz]) != 0:
+                raise RuntimeError(f"{name}_work failed")
+            n_arg, n_res, n_iw, n_w = (v.value for v in sz)
+            self._work[name] = ((_D * max(n_arg, 1))(), (_D * max(n_res, 1))(),
+                                (ct.c_int * max(n_iw, 1))(), np.zeros(max(n_w, 1)))
 
-    def _call(self, fn, inputs, n_out: int) -> np.ndarray:
-        out = np.zeros(n_out)
+    def _call(self, name, inputs, out_sizes):
+        args, res, iw, w = self._work[name]
         keep = [np.ascontiguousarray(v, float) for v in inputs]
+        outs = [np.zeros(n) for n in out_sizes]
         for k, v in enumerate(keep):
-            self._args[k] = _ptr(v)
-        self._res[0] = _ptr(out)
-        if fn(self._args, self._res, None, _ptr(self._w), 0) != 0:
-            raise RuntimeError("generated model function failed")
-        return out
+            args[k] = _ptr(v)
+        for k, v in enumerate(outs):
+            res[k] = _ptr(v)
+        if getattr(self.lib, name)(args, res, iw, _ptr(w), 0) != 0:
+            raise RuntimeError(f"generated model function {name} failed")
+        return outs
+
+    @staticmethod
+    def _u(u) -> np.ndarray:
+        if not math.isfinite(float(u)):
+            raise ValueError(f"u = {u!r}: must be finite")
+        return np.array([float(u)])
 
     def f(self, x, u: float) -> np.ndarray:
-        return self._call(self.lib.pdb_f, [_vec(x, 4, "x"), np.array([float(u)])], 4)
+        """dx/dt, eqs. (4)-(5)."""
+        return self._call("pdb_f", [_vec(x, 4, "x"), self._u(u)], [4])[0]
+
+    def jac(self, x, u: float) -> tuple[np.ndarray, np.ndarray]:
+        """(df/dx as 4x4, df/du as 4)."""
+        a, b = self._call("pdb_jac", [_vec(x, 4, "x"), self._u(u)], [16, 4])
+        return a.reshape(4, 4), b
 
     def rk4(self, x, u: float, h: float) -> np.ndarray:
         if not (math.isfinite(h) and h > 0):
             raise ValueError(f"h = {h!r}: must be a finite step > 0")
-        return self._call(self.lib.pdb_rk4, [_vec(x, 4, "x"), np.array([float(u)]),
-                                             np.array([float(h)])], 4)
+        return self._call("pdb_rk4", [_vec(x, 4, "x"), self._u(u), np.array([float(h)])], [4])[0]
+
+    def energy_total(self, x) -> float:
+        return float(self._call("pdb_energy_total", [_vec(x, 4, "x")], [1])[0][0])
+
+    def energy_pendulum(self, x) -> float:
+        return float(self._call("pdb_energy_pendulum", [_vec(x, 4, "x")], [1])[0][0])

@@ -5,6 +5,8 @@
     pendubot build     [--generated DIR] [--sanitize]      CMake: static + shared library, C self-test
     pendubot simulate  [--config F] [--duration S] [--out DIR]   closed loop, CSV, metrics, figures
     pendubot campaign  [--config F] [--touches N] [--seed S]     success rate over many touches
+    pendubot verify    [--config F] [--generated DIR] [--json F]  C vs Python gap table
+    pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
 
 Exit codes: 0 success, 1 the run failed its success criteria, 2 bad input
 (configuration or arguments; one line on stderr names the bad value).
@@ -63,14 +65,15 @@ def _summary_lines(m: dict) -> list[str]:
     ]
 
 
-def _c_controller(d, generated: Path):
-    """The generated C controller for design d, built from `generated` if needed."""
+def _generated_lib(d, generated: Path, sanitize: bool = False):
+    """(shared library, design hash) of `generated`, built if needed; refused when
+    the folder was generated from another design than d."""
     import json
 
     from pendubot_codegen.contract import content_hash, design_dict
 
     from .build import build
-    from .cbinding import CController, StaleLibraryError
+    from .cbinding import StaleLibraryError
     gen_json = generated / "design.json"
     if not gen_json.is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
@@ -80,7 +83,14 @@ def _c_controller(d, generated: Path):
     if want != have:
         raise StaleLibraryError(f"{generated} holds design {have[:12]}..., the configuration "
                                 f"gives {want[:12]}...: regenerate with `pendubot generate`")
-    return CController(build(generated), have)
+    return build(generated, sanitize=sanitize), have
+
+
+def _c_controller(d, generated: Path):
+    """The generated C controller for design d, built from `generated` if needed."""
+    from .cbinding import CController
+    lib, have = _generated_lib(d, generated)
+    return CController(lib, have)
 
 
 def cmd_simulate(args) -> int:
@@ -136,6 +146,104 @@ def cmd_campaign(args) -> int:
     return 0 if s["success_rate"] >= args.require else 1
 
 
+def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
+    """(check, measure, value, limit, passed) for the gap table."""
+    rows = []
+    m = r["model"]
+    rows.append(("model: f, jac, rk4, energies", f"max relative gap, {m['states']} states",
+                 f"{max(m['max_rel_gap'].values()):.1e}", f"{m['threshold']:.0e}", m["passed"]))
+    for rp in r["replay"]:
+        if rp.get("skipped"):
+            rows.append((f"replay ({rp['run']})", rp["skipped"], "-", "-", None))
+            continue
+        extra = "modes identical" if rp["mode_mismatches"] == 0 else f"{rp['mode_mismatches']} modes differ"
+        if rp["tool_reports"]:
+            extra += f"; report: {rp['first_report'][:60]}"
+        rows.append((f"replay ({rp['run']})", f"max |u_C - u_Py|, {rp['steps']} steps; {extra}",
+                     f"{rp['max_torque_gap']:.1e}", f"{rp['threshold']:.0e}", rp["passed"]))
+    q = r["random"]
+    rows.append(("random states", f"max |u_C - u_Py|, {q['states']} states",
+                 f"{q['max_torque_gap']:.1e}", f"{q['torque_threshold']:.0e}",
+                 q["max_torque_gap"] <= q["torque_threshold"] and q["status_mismatches"] == 0))
+    rows.append(("random states", "max |f_C - f*| vs qpOASES, solved QPs",
+                 f"{q['max_solution_gap_vs_exact']:.1e}", f"{q['solution_threshold']:.0e}",
+                 q["max_solution_gap_vs_exact"] <= q["solution_threshold"] and q["exact_solve_failures"] == 0))
+    a = q["states_with_active_rows"]
+    rows.append(("random states", "states with active rows: " + ", ".join(f"{k} {v}" for k, v in a.items()),
+                 "", "each > 0", all(v > 0 for v in a.values())))
+    rows.append(("random states", "outcomes: " + ", ".join(f"{k} {v}" for k, v in q["outcomes"].items()),
+                 "", "", True))
+    c = r["closed_loop"]
+
+    def t(v):
+        return "never" if v is None else f"{v:.2f} s"
+    rows.append(("closed loop", f"switch time Python {t(c['switch_time_python_s'])}, C {t(c['switch_time_c_s'])}; "
+                 f"balanced {c['balanced_python']}/{c['balanced_c']}", "", "same", c["passed"]))
+    rows.append(("closed loop", "max state gap before the first switch",
+                 f"{c['max_state_gap_before_switch']:.1e}", "", True))
+    return rows
+
+
+def cmd_verify(args) -> int:
+    from . import verify as V
+    from .simulate import write_json
+    cfg, d = _design(args)
+    if args.states < 1:
+        raise ConfigError(f"--states = {args.states!r}: must be >= 1")
+    generated = Path(args.generated)
+    lib, h = _generated_lib(d, generated)
+    traj = V.reference_run(d)
+    r = {"generated": str(generated), "design_hash": h, "config": cfg.source}
+    r["model"] = V.check_model(lib, d, n=args.states, seed=args.seed)
+    r["replay"] = [V.check_replay(lib.parent / "pdb_replay", traj, name="plain")]
+    if args.no_sanitizers:
+        r["replay"].append(dict(run="ASan/UBSan", skipped="skipped (--no-sanitizers)", passed=None))
+    else:
+        san_lib, _ = _generated_lib(d, generated, sanitize=True)
+        r["replay"].append(V.check_replay(san_lib.parent / "pdb_replay", traj, name="ASan/UBSan"))
+    vg = V.valgrind_wrapper()
+    if vg is None or args.no_sanitizers:
+        why = "skipped (--no-sanitizers)" if args.no_sanitizers else "skipped (valgrind not installed)"
+        r["replay"].append(dict(run="valgrind memcheck", skipped=why, passed=None))
+    else:
+        r["replay"].append(V.check_replay(lib.parent / "pdb_replay", traj, wrapper=vg,
+                                          name="valgrind memcheck"))
+    r["random"] = V.check_random(lib, d, h, n=args.states, seed=args.seed)
+    r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
+    rows = _verify_rows(r)
+    r["passed"] = all(row[4] is not False for row in rows)   # None: skipped
+    w = max(len(row[0]) for row in rows)
+    print(f"verify {generated} (design {h[:12]}...) against the Python reference")
+    print(f"{'check':<{w}}  {'value':>8}  {'limit':>8}  result  measure")
+    for check, measure, value, limit, ok in rows:
+        print(f"{check:<{w}}  {value:>8}  {limit:>8}  {'skip' if ok is None else 'pass' if ok else 'FAIL':<6}  {measure}")
+    skipped = sum(row[4] is None for row in rows)
+    print(("all checks passed" if r["passed"] else "SOME CHECKS FAILED")
+          + (f" ({skipped} skipped)" if skipped else ""))
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if r["passed"] else 1
+
+
+def cmd_bench(args) -> int:
+    from . import bench as B
+    from .simulate import write_json
+    from .verify import reference_run
+    cfg, d = _design(args)
+    if args.min_steps < 1:
+        raise ConfigError(f"--min-steps = {args.min_steps!r}: must be >= 1")
+    lib, h = _generated_lib(d, Path(args.generated))
+    b = B.run_bench(d, lib, reference_run(d), min_steps=args.min_steps)
+    b["design_hash"] = h
+    for line in B.table_lines(b):
+        print(line)
+    if args.json:
+        write_json(b, args.json)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_generate(args) -> int:
     from pendubot_codegen.export import generate
     cfg, d = _design(args)
@@ -188,6 +296,23 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--touch-q2", type=float, default=None, help="initial pendulum offset, rad")
     sp.add_argument("--touch-dq2", type=float, default=None, help="initial pendulum rate, rad/s")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("verify", help="the generated C beside the Python reference: gap table")
+    add_config(sp)
+    sp.add_argument("--generated", default="generated")
+    sp.add_argument("--states", type=int, default=1000, help="random states (and model states)")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--no-sanitizers", action="store_true", help="skip the ASan/UBSan and valgrind runs")
+    sp.add_argument("--json", default=None, help="write every figure here")
+    sp.set_defaults(func=cmd_verify)
+
+    sp = sub.add_parser("bench", help="C step time, iterations and memory of the generated controller")
+    add_config(sp)
+    sp.add_argument("--generated", default="generated")
+    sp.add_argument("--min-steps", type=int, default=10_000,
+                    help="repeat the scenario until at least this many steps")
+    sp.add_argument("--json", default=None, help="write the figures here")
+    sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")
     add_config(sp)

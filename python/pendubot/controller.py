@@ -41,6 +41,20 @@ class Controller:
         self.eps = 0.0
         self.mpc.reset()
 
+    def set_history(self, mode: int, u_prev: float, eps: float = 0.0) -> None:
+        """Bumpless transfer: continue from a known mode, last torque and integrator."""
+        m = self.d.config.mpc
+        if mode not in (supervisor.SWINGUP, supervisor.BALANCING):
+            raise ValueError(f"mode = {mode!r}: must be {supervisor.SWINGUP} (swing-up) "
+                             f"or {supervisor.BALANCING} (balancing)")
+        if not (math.isfinite(u_prev) and m.u_min <= u_prev <= m.u_max):
+            raise ValueError(f"u_prev = {u_prev!r}: must be finite and within "
+                             f"[{m.u_min}, {m.u_max}]")
+        if not math.isfinite(eps):
+            raise ValueError(f"eps = {eps!r}: must be finite")
+        lim = m.integral.limit
+        self.mode, self.u_prev, self.eps = mode, float(u_prev), min(lim, max(-lim, float(eps)))
+
     def mpc_state(self, x) -> np.ndarray:
         """The balancing controller's state: wrapped deviation, then the integrator."""
         e = deviation(x, self.d.x_ref)

@@ -99,7 +99,9 @@ class BalancingMpc:
             return MpcResult(u, f, Status.OK, iters, False, Fallback.NONE)
         if not np.all(np.isfinite(f)):
             status = Status.QP_NONFINITE
-        elif st == osqp.SolverStatus.OSQP_MAX_ITER_REACHED:
+        elif st in (osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                    osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+            # OSQP says "solved inaccurate" only when it stopped at the cap
             status = Status.QP_MAX_ITER
         elif st in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
                     osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):

@@ -1,0 +1,271 @@
+"""The generated C beside the Python reference: every gap `pendubot verify` reports.
+
+Each check is a pure-ish function returning a small dict (figures + pass/fail)
+so the command and the tests use the same code and the same thresholds:
+
+  model       C f, Jacobians, RK4 step and energies vs CasADi on seeded random states
+  replay      the Python closed loop's measured states fed to the C step (pdb_replay),
+              plain, under ASan/UBSan and under valgrind memcheck
+  random      seeded states in and near the balancing region with random u(k-1) and
+              integrator: C vs Python torque, and the C QP solution vs an independent
+              active-set solve (qpOASES through CasADi)
+  closed loop the whole scenario with the Python and with the C controller
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pendubot_codegen.design import Design
+
+from . import supervisor
+from .cbinding import CController, CModel
+from .controller import Controller
+from .mpc import Status
+from .simulate import initial_state, metrics, simulate
+
+MODEL_REL_GAP = 1e-12     # C model functions vs CasADi, relative to max(1, |value|)
+TORQUE_GAP = 1e-6         # |u_C - u_Py|, replay and random states
+ACTIVE_TOL = 1e-9         # a row is active at the exact solution when this close to a bound
+
+
+def qp_tolerance(design: Design) -> float:
+    """What "within the solver tolerance" means for the QP solution |f - f*|_inf.
+
+    OSQP stops on residuals, each below eps_abs + eps_rel * (a norm of order 1
+    here), not on the distance to f*; that distance is the residual times the
+    conditioning of the active rows. We allow ten times eps_abs + eps_rel."""
+    s = design.config.solver
+    return 10.0 * (s.eps_abs + s.eps_rel)
+
+
+@dataclass(frozen=True)
+class Libraries:
+    """A generated folder built for verification: plain, and (optionally) sanitized."""
+    lib: Path
+    replay: Path
+    replay_san: Path | None
+    design_hash: str
+
+
+def replay_run(exe: Path, lines: list[str], extra_args=(), wrapper=()) -> tuple[np.ndarray, str]:
+    """Run pdb_replay on the given input lines; return its rows and its stderr."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as fh:
+        fh.write("\n".join(lines) + "\n")
+        name = fh.name
+    try:
+        with open(name) as inp:
+            p = subprocess.run([*wrapper, str(exe), *extra_args], stdin=inp,
+                               capture_output=True, text=True)
+    finally:
+        Path(name).unlink()
+    if p.returncode != 0:
+        raise RuntimeError(f"{exe.name} exited with {p.returncode}:\n{p.stderr[-3000:]}")
+    rows = [ln.split() for ln in p.stdout.splitlines() if ln and not ln.startswith("model ")]
+    return np.array(rows, float).reshape(-1, 7), p.stderr
+
+
+def state_lines(xs: np.ndarray) -> list[str]:
+    return [" ".join(repr(float(v)) for v in x) for x in xs]
+
+
+# --- model -----------------------------------------------------------------------
+
+def check_model(lib: Path, design: Design, n: int = 1000, seed: int = 0) -> dict:
+    """Largest relative gap of each generated model function over n seeded states."""
+    from pendubot_codegen.model import build_model
+    cfg = design.config
+    c = CModel(lib)
+    m = build_model(cfg.plant, substeps=cfg.simulation.substeps, energy_variant=cfg.swingup.energy)
+    rng = np.random.default_rng(seed)
+
+    def rel(a, b):
+        a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+        return float(np.abs(a - b).max() / max(1.0, np.abs(b).max()))
+
+    gaps = dict(f=0.0, jac=0.0, rk4=0.0, energy_total=0.0, energy_pendulum=0.0)
+    for _ in range(n):
+        x = rng.uniform([-np.pi, -8, -np.pi, -15], [np.pi, 8, np.pi, 15])
+        u = rng.uniform(cfg.mpc.u_min, cfg.mpc.u_max)
+        A_py, B_py = (np.asarray(v) for v in m.jac(x, u))
+        A_c, B_c = c.jac(x, u)
+        gaps["f"] = max(gaps["f"], rel(c.f(x, u), m.f(x, u)))
+        gaps["jac"] = max(gaps["jac"], rel(np.concatenate([A_c.ravel(), B_c]),
+                                           np.concatenate([A_py.ravel(), B_py.ravel()])))
+        gaps["rk4"] = max(gaps["rk4"], rel(c.rk4(x, u, cfg.mpc.T), m.step(x, u, cfg.mpc.T)))
+        gaps["energy_total"] = max(gaps["energy_total"], rel(c.energy_total(x), m.energy_total(x)))
+        gaps["energy_pendulum"] = max(gaps["energy_pendulum"],
+                                      rel(c.energy_pendulum(x), m.energy_pendulum(x)))
+    return dict(states=n, seed=seed, max_rel_gap=gaps, threshold=MODEL_REL_GAP,
+                passed=all(g <= MODEL_REL_GAP for g in gaps.values()))
+
+
+# --- replay ----------------------------------------------------------------------
+
+def reference_run(design: Design):
+    """The Python closed loop of the configured scenario (the replay's input)."""
+    cfg = design.config
+    return simulate(cfg, Controller(design), initial_state(cfg), cfg.simulation.duration)
+
+
+def check_replay(exe: Path, traj, wrapper=(), name="plain") -> dict:
+    """Feed the recorded measured states to pdb_replay; compare torques and modes."""
+    K = len(traj.u)
+    rows, err = replay_run(exe, state_lines(traj.x[:K]), wrapper=wrapper)
+    if rows.shape[0] != K:
+        raise RuntimeError(f"{exe.name} returned {rows.shape[0]} steps for {K} states")
+    gap = float(np.abs(rows[:, 0] - traj.u).max())
+    modes_differ = int(np.count_nonzero(rows[:, 1] != traj.mode))
+    reports = [ln for ln in err.splitlines() if ln.strip()]
+    return dict(run=name, steps=K, max_torque_gap=gap, mode_mismatches=modes_differ,
+                tool_reports=len(reports), first_report=reports[0] if reports else "",
+                threshold=TORQUE_GAP,
+                passed=gap <= TORQUE_GAP and modes_differ == 0 and not reports)
+
+
+def valgrind_wrapper() -> tuple[str, ...] | None:
+    exe = shutil.which("valgrind")
+    if exe is None:
+        return None
+    return (exe, "--error-exitcode=3", "--leak-check=full", "--errors-for-leak-kinds=all", "-q")
+
+
+# --- random states ---------------------------------------------------------------
+
+def random_cases(design: Design, n: int = 1000, seed: int = 0):
+    """n seeded cases (measured state, u(k-1), integrator) inside the balancing exit
+    region, in three bands: near the equilibrium, farther, and up to the region's edge.
+    The far bands make the amplitude, rate and terminal rows active."""
+    sw = design.config.switching
+    m = design.config.mpc
+    rng = np.random.default_rng(seed)
+    q1_ref = design.x_ref[0]
+    scales = [np.array([0.03, 0.2, 0.03, 0.3]), np.array([0.1, 0.8, 0.08, 1.2]),
+              np.array([0.4, 3.0, 0.3, 5.0])]
+    xs, ups, eps = [], [], []
+    while len(xs) < n:
+        band = len(xs) % 3
+        e = rng.normal(0.0, scales[band])
+        x = design.x_ref + e
+        if not supervisor.in_exit_region(x, sw, q1_ref):
+            continue
+        xs.append(x)
+        ups.append(rng.uniform(m.u_min, m.u_max))
+        eps.append(rng.normal(0.0, 0.02 * (band + 1)))
+    return np.array(xs), np.array(ups), np.array(eps)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout (not just sys.stdout) for the duration."""
+    import ctypes
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+            libc.fflush(None)   # C stdio buffers: empty them while they still go nowhere
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+class ExactQp:
+    """argmin s f'f s.t. lo <= A f <= hi by qpOASES (an active-set method, unlike
+    OSQP's ADMM), through CasADi: the independent high-accuracy solve."""
+
+    def __init__(self, design: Design):
+        import casadi as ca
+        self.ca = ca
+        self.H = ca.DM(2.0 * design.s * np.eye(design.N))
+        self.A = ca.DM(design.Aqp)
+        self.g = np.zeros(design.N)
+        self.solver = ca.conic("exact", "qpoases", {"h": self.H.sparsity(), "a": self.A.sparsity()},
+                               {"printLevel": "none", "sparse": False, "error_on_fail": False})
+        with _quiet_stdout():   # qpOASES prints its licence banner on the first call
+            self.solve(design.lo, design.hi)
+
+    def solve(self, lo, hi) -> np.ndarray | None:
+        r = self.solver(h=self.H, a=self.A, g=self.g, lba=lo, uba=hi)
+        if not self.solver.stats()["success"]:
+            return None
+        return np.asarray(r["x"], float).ravel()
+
+
+def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, seed: int = 0) -> dict:
+    """C vs Python torque on n random cases; the C QP solution vs the exact one."""
+    xs, ups, eps = random_cases(design, n, seed)
+    c = CController(lib, design_hash)
+    py = Controller(design)
+    exact = ExactQp(design)
+    kinds = design.row_kinds
+    tol = qp_tolerance(design)
+    u_gap = f_gap = 0.0
+    status_mismatch = 0
+    outcome = {"shortcut": 0, "solved": 0}
+    active = {k: 0 for k in kinds}
+    no_exact = 0
+    for x, up, ep in zip(xs, ups, eps):
+        for ctrl in (c, py):
+            ctrl.reset()
+            ctrl.set_history(supervisor.BALANCING, up, ep)
+        lo, hi = design.qp_bounds(py.mpc_state(x), up)
+        rc, rp = c.step(x), py.step(x)
+        f_c = c.perturbations()
+        u_gap = max(u_gap, abs(rc.u - rp.u))
+        status_mismatch += int(rc.status != rp.status or rc.mode != rp.mode)
+        if rc.status != Status.OK:
+            key = Status(rc.status).name.lower()
+            outcome[key] = outcome.get(key, 0) + 1
+            continue
+        outcome["shortcut" if rc.shortcut else "solved"] += 1
+        f_star = np.zeros(design.N) if rc.shortcut else exact.solve(lo, hi)
+        if f_star is None:
+            no_exact += 1
+            continue
+        f_gap = max(f_gap, float(np.abs(f_c - f_star).max()))
+        r = design.Aqp @ f_star
+        on = (r - lo <= ACTIVE_TOL * (1 + np.abs(lo))) | (hi - r <= ACTIVE_TOL * (1 + np.abs(hi)))
+        for k, sl in kinds.items():
+            active[k] += int(on[sl].any())
+    passed = (u_gap <= TORQUE_GAP and f_gap <= tol and status_mismatch == 0 and no_exact == 0
+              and all(v > 0 for v in active.values()))
+    return dict(states=n, seed=seed, max_torque_gap=u_gap, torque_threshold=TORQUE_GAP,
+                max_solution_gap_vs_exact=f_gap, solution_threshold=tol,
+                status_mismatches=status_mismatch, outcomes=outcome,
+                states_with_active_rows=active, exact_solve_failures=no_exact, passed=passed)
+
+
+# --- closed loop -----------------------------------------------------------------
+
+def check_closed_loop(lib: Path, design: Design, design_hash: str, traj_py=None) -> dict:
+    """The scenario with each controller on the Python plant."""
+    cfg = design.config
+    traj_py = traj_py if traj_py is not None else reference_run(design)
+    traj_c = simulate(cfg, CController(lib, design_hash), initial_state(cfg), cfg.simulation.duration)
+    m_py, m_c = metrics(traj_py, cfg), metrics(traj_c, cfg)
+
+    def first_switch(tr):
+        on = np.flatnonzero(tr.mode == supervisor.BALANCING)
+        return int(on[0]) if on.size else len(tr.u)
+
+    k = min(first_switch(traj_py), first_switch(traj_c))
+    # both start from the same state and run the same law until the first switch
+    gap = float(np.abs(traj_c.x[: k + 1] - traj_py.x[: k + 1]).max())
+    return dict(switch_time_python_s=m_py["switch_time_s"], switch_time_c_s=m_c["switch_time_s"],
+                balanced_python=m_py["balanced"], balanced_c=m_c["balanced"],
+                max_state_gap_before_switch=gap,
+                final_error_c=m_c["final_error"], max_abs_u_c=m_c["max_abs_u"],
+                passed=bool(m_c["balanced"] and m_py["balanced"]
+                            and m_c["switch_time_s"] == m_py["switch_time_s"]))
+
