@@ -29,24 +29,44 @@ endif()
 set(G "${PDB_GENERATED_DIR}")
 set(OSQP_INC "${G}/osqp/inc/public" "${G}/osqp/inc/private" "${G}/osqp")
 
-# OSQP's vendored sources: its own warnings are not ours to fix (unused helpers,
-# empty print macros in embedded mode, one missing initializer field).
-file(GLOB OSQP_SRC "${G}/osqp/src/*.c")
-add_library(pdb_osqp OBJECT ${OSQP_SRC} "${G}/osqp/pdb_workspace.c")
-target_include_directories(pdb_osqp PUBLIC ${OSQP_INC})
-target_compile_options(pdb_osqp PRIVATE -Wall -Wextra -Werror -Wno-unused-parameter
-  -Wno-unused-function -Wno-empty-body -Wno-missing-field-initializers -Wno-parentheses)
+# The QP backend is the one the folder was generated for: OSQP's generated
+# solver (osqp/) or DAQP's vendored core (runtime_c/vendor/daqp) on the generated
+# PDB_DAQP_* data. Vendored sources get their own warning flags (their warnings
+# are not ours to fix: unused helpers, empty print macros in embedded mode).
+if(EXISTS "${G}/osqp/pdb_workspace.c")
+  set(PDB_BACKEND osqp)
+  file(GLOB QP_SRC "${G}/osqp/src/*.c")
+  add_library(pdb_qp OBJECT ${QP_SRC} "${G}/osqp/pdb_workspace.c")
+  target_include_directories(pdb_qp PUBLIC ${OSQP_INC})
+  target_compile_options(pdb_qp PRIVATE -Wall -Wextra -Werror -Wno-unused-parameter
+    -Wno-unused-function -Wno-empty-body -Wno-missing-field-initializers -Wno-parentheses)
+  set(PDB_QP_GLUE runtime_c/pdb_qp_osqp.c)
+  set(QP_INC ${OSQP_INC})
+else()
+  set(PDB_BACKEND daqp)
+  set(DAQP_DIR "${CMAKE_CURRENT_SOURCE_DIR}/runtime_c/vendor/daqp")
+  add_library(pdb_qp OBJECT "${DAQP_DIR}/src/daqp.c" "${DAQP_DIR}/src/auxiliary.c"
+    "${DAQP_DIR}/src/factorization.c")
+  target_include_directories(pdb_qp PUBLIC "${DAQP_DIR}/include")
+  # DAQP_NO_SOFT_WEIGHTS: no soft constraints here, so no per-row weights
+  target_compile_definitions(pdb_qp PUBLIC DAQP_NO_SOFT_WEIGHTS)
+  target_compile_options(pdb_qp PRIVATE ${PDB_STRICT})
+  set(PDB_QP_GLUE runtime_c/pdb_qp_daqp.c)
+  set(QP_INC "${DAQP_DIR}/include")
+endif()
+message(STATUS "pendubot QP backend: ${PDB_BACKEND}")
 
 # CasADi's code keeps parameters (iw, w, mem) that some functions do not use.
 add_library(pdb_model OBJECT "${G}/pdb_model.c")
 target_include_directories(pdb_model PUBLIC "${G}")
 target_compile_options(pdb_model PRIVATE ${PDB_STRICT} -Wno-unused-parameter)
 
-add_library(pdb_runtime OBJECT "${G}/pdb_data.c" runtime_c/pdb_controller.c)
-target_include_directories(pdb_runtime PUBLIC "${G}" runtime_c ${OSQP_INC})
+add_library(pdb_runtime OBJECT "${G}/pdb_data.c" runtime_c/pdb_controller.c ${PDB_QP_GLUE})
+target_include_directories(pdb_runtime PUBLIC "${G}" runtime_c ${QP_INC})
+target_compile_definitions(pdb_runtime PRIVATE DAQP_NO_SOFT_WEIGHTS)
 target_compile_options(pdb_runtime PRIVATE ${PDB_STRICT})
 
-set(PDB_OBJECTS $<TARGET_OBJECTS:pdb_osqp> $<TARGET_OBJECTS:pdb_model> $<TARGET_OBJECTS:pdb_runtime>)
+set(PDB_OBJECTS $<TARGET_OBJECTS:pdb_qp> $<TARGET_OBJECTS:pdb_model> $<TARGET_OBJECTS:pdb_runtime>)
 add_library(pdb_controller STATIC ${PDB_OBJECTS})
 add_library(pdb_shared SHARED ${PDB_OBJECTS})
 set_target_properties(pdb_shared PROPERTIES OUTPUT_NAME pdb)
@@ -54,12 +74,12 @@ target_link_libraries(pdb_controller PUBLIC m)
 target_link_libraries(pdb_shared PUBLIC m)
 
 add_executable(pdb_selftest runtime_c/pdb_selftest.c)
-target_include_directories(pdb_selftest PRIVATE "${G}" runtime_c ${OSQP_INC})
+target_include_directories(pdb_selftest PRIVATE "${G}" runtime_c)
 target_compile_options(pdb_selftest PRIVATE ${PDB_STRICT})
 target_link_libraries(pdb_selftest PRIVATE pdb_controller)
 
 add_executable(pdb_replay runtime_c/pdb_replay.c)
-target_include_directories(pdb_replay PRIVATE "${G}" runtime_c ${OSQP_INC})
+target_include_directories(pdb_replay PRIVATE "${G}" runtime_c)
 target_compile_options(pdb_replay PRIVATE ${PDB_STRICT})
 target_link_libraries(pdb_replay PRIVATE pdb_controller)
 

@@ -1,8 +1,9 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   9b42aae1826013ad3050e662a09762932cc1e3a6a2af0e7550945559d0b68f01
- * Tools: casadi 3.8.2, osqp 1.1.3, numpy 2.4.6, scipy 1.17.1, jinja2 3.1.6
+ * Design hash:   ac6c59a64b287fb29b9d16ce9e58f90dbd407d29ae8e30dccb419dce964f1fbd
+ * QP backend: daqp
+ * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
  * Deviation state x = (q1 - q1*, dq1, q2 - q2*, dq2, eps), angles wrapped; u = K x + f0.
  * QP rows: [0, N) amplitude, [N, N + N_RATE) rate, then N_TERMINAL terminal rows;
@@ -11,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "9b42aae1826013ad3050e662a09762932cc1e3a6a2af0e7550945559d0b68f01"
+#define PDB_DESIGN_HASH "ac6c59a64b287fb29b9d16ce9e58f90dbd407d29ae8e30dccb419dce964f1fbd"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -42,9 +43,13 @@
 #define PDB_EXIT_PEND (0.6)
 #define PDB_EXIT_DPEND (12.0)
 #define PDB_FEAS_TOL (1e-06)
+#define PDB_DAQP_PRIMAL_TOL (1e-10)
 #define PDB_SW_ENERGY_PAPER 0
 #define PDB_SW_GEOMETRY_RELATIVE 1
-#define PDB_OSQP_MAX_ITER 4000
+#define PDB_QP_BACKEND_DAQP 1
+#define PDB_QP_BACKEND_OSQP 0
+#define PDB_QP_WARM_SHIFT 0
+#define PDB_QP_MAX_ITER 4000
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2
@@ -75,5 +80,8 @@ extern const double PDB_LU[PDB_N_ROWS];
 extern const double PDB_LO[PDB_N_ROWS];
 extern const double PDB_HI[PDB_N_ROWS];
 extern const double PDB_AQP[PDB_N_ROWS * PDB_N];
+extern const double PDB_DAQP_M[PDB_N_ROWS * PDB_N];
+extern const double PDB_DAQP_SCALING[PDB_N_ROWS];
+extern const double PDB_DAQP_RINVD[PDB_N];
 
 #endif /* PDB_DATA_H */

@@ -7,9 +7,8 @@
 #include <math.h>
 #include <string.h>
 
-#include "osqp.h"
 #include "pdb_model.h"
-#include "pdb_workspace.h"
+#include "pdb_qp.h"
 
 #define PDB_PI 3.14159265358979323846
 
@@ -140,7 +139,7 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     }
     memset(ws, 0, sizeof *ws);
     ws->mode = PDB_MODE_SWINGUP;
-    (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+    pdb_qp_reset();
     return PDB_OK;
 }
 
@@ -176,16 +175,15 @@ pdb_status_t pdb_set_max_iter(int max_iter)
     if (max_iter < 1) {
         return PDB_ERR_ARG;
     }
-    pdb_solver.settings->max_iter = max_iter;
-    return PDB_OK;
+    return pdb_qp_set_max_iter(max_iter) == 0 ? PDB_OK : PDB_ERR_ARG;
 }
 
 /* Algorithm 1 at the deviation state ws->x; returns the status, sets *u and info. */
 static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
 {
     double kx = dot(PDB_K, ws->x, PDB_N_STATE);
-    int i, feasible0 = 1, st;
-    const double *f;
+    int i, feasible0 = 1;
+    pdb_qp_status_t st;
     pdb_status_t status;
     for (i = 0; i < PDB_N_ROWS; ++i) {
         double off = dot(&PDB_LX[i * PDB_N_STATE], ws->x, PDB_N_STATE) + PDB_LU[i] * ws->u_prev;
@@ -197,34 +195,25 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
     }
     if (feasible0) {  /* f = 0 is feasible: with cost s f'f it is the exact optimum */
         memset(ws->f_prev, 0, sizeof ws->f_prev);
+        ws->qp_warm = 0;   /* the working set, if any, is older than one sample */
         info->shortcut = 1;
         *u = kx;
         return PDB_OK;
     }
-    if (osqp_update_data_vec(&pdb_solver, OSQP_NULL, ws->l, ws->u) != 0) {
-        status = PDB_ERR_QP_FAILED;
-    } else {
-        (void)osqp_solve(&pdb_solver);
-        st = (int)pdb_solver.info->status_val;
-        info->iterations = (int)pdb_solver.info->iter;
-        f = pdb_solver.solution->x;
-        if (st == OSQP_SOLVED && all_finite(f, PDB_N)) {
-            memcpy(ws->f_prev, f, sizeof ws->f_prev);
-            /* the QP meets its bounds to the solver tolerance; the torque meets them exactly */
-            *u = rate_limited(kx + f[0], ws->u_prev);
-            return PDB_OK;
-        }
-        if (!all_finite(f, PDB_N)) {
-            status = PDB_ERR_QP_NONFINITE;
-        } else if (st == OSQP_MAX_ITER_REACHED || st == OSQP_SOLVED_INACCURATE) {
-            /* OSQP says "solved inaccurate" only when it stopped at the cap */
-            status = PDB_ERR_QP_MAXITER;
-        } else if (st == OSQP_PRIMAL_INFEASIBLE || st == OSQP_PRIMAL_INFEASIBLE_INACCURATE) {
-            status = PDB_ERR_QP_INFEASIBLE;
-        } else {
-            status = PDB_ERR_QP_FAILED;
-        }
+    if (PDB_QP_WARM_SHIFT && ws->qp_warm) {
+        pdb_qp_shift();   /* the last solve was one sample ago */
     }
+    st = pdb_qp_solve(ws->l, ws->u, ws->f_qp, &info->iterations);
+    if (st == PDB_QP_SOLVED) {
+        memcpy(ws->f_prev, ws->f_qp, sizeof ws->f_prev);
+        ws->qp_warm = 1;
+        /* the QP meets its bounds to the solver tolerance; the torque meets them exactly */
+        *u = rate_limited(kx + ws->f_prev[0], ws->u_prev);
+        return PDB_OK;
+    }
+    status = st == PDB_QP_MAXITER ? PDB_ERR_QP_MAXITER
+             : st == PDB_QP_INFEASIBLE ? PDB_ERR_QP_INFEASIBLE
+             : st == PDB_QP_NONFINITE ? PDB_ERR_QP_NONFINITE : PDB_ERR_QP_FAILED;
     /* fallback: the shifted tail if it is still feasible, else the saturated LQ law */
     memmove(ws->f_prev, ws->f_prev + 1, (PDB_N - 1) * sizeof ws->f_prev[0]);
     ws->f_prev[PDB_N - 1] = 0.0;
@@ -236,7 +225,8 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
         info->fallback = PDB_FALLBACK_SATURATED_LQ;
         *u = rate_limited(kx, ws->u_prev);
     }
-    (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+    pdb_qp_reset();
+    ws->qp_warm = 0;
     return status;
 }
 
@@ -262,7 +252,8 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING) {
         ws->eps = 0.0;
         memset(ws->f_prev, 0, sizeof ws->f_prev);
-        (void)osqp_warm_start(&pdb_solver, ws->zeros_n, ws->zeros_m);
+        ws->qp_warm = 0;
+        pdb_qp_reset();
     }
     ws->mode = mode;
     if (mode == PDB_MODE_SWINGUP) {

@@ -2,8 +2,8 @@
  * pdb_controller.h: the pendubot controller (swing-up, supervisor, balancing MPC).
  *
  * Hand-written C99 that reads only the generated headers (pdb_data.h, pdb_model.h,
- * OSQP's workspace). No malloc, no printf; all state is in pdb_ws_t and in the
- * generated OSQP workspace (one per program: pdb_solver).
+ * the QP solver's, pdb_qp.h). No malloc, no printf; all state is in pdb_ws_t and
+ * in the QP solver's static workspace (one per program).
  */
 #ifndef PDB_CONTROLLER_H
 #define PDB_CONTROLLER_H
@@ -50,9 +50,8 @@ typedef struct {
     double x[PDB_N_STATE];        /* deviation state of this step */
     double l[PDB_N_ROWS];         /* QP bounds of this step */
     double u[PDB_N_ROWS];
-    double r[PDB_N_ROWS];         /* scratch: rows times a candidate f */
-    double zeros_n[PDB_N];
-    double zeros_m[PDB_N_ROWS];
+    double f_qp[PDB_N];           /* the QP's solution of this step */
+    int qp_warm;                  /* the QP was solved at the previous step */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);
@@ -73,5 +72,6 @@ pdb_status_t pdb_set_max_iter(int max_iter);
 const char *pdb_status_str(int status);
 size_t pdb_ws_size(void);
 const char *pdb_design_hash(void);
+const char *pdb_qp_backend(void);   /* "daqp" or "osqp" (pdb_qp.h) */
 
 #endif /* PDB_CONTROLLER_H */

@@ -3,13 +3,16 @@
  * and prints what it returns, for verification (also under ASan/UBSan and
  * valgrind) and for timing. Not part of the controller: it may print.
  *
- *   pdb_replay [--repeat R] [--model-bench N] < input
+ *   pdb_replay [--repeat R] [--warmup W] [--lock] [--model-bench N] < input
  *
  * Input, one item per line ('#' starts a comment):
  *   q1 dq1 q2 dq2                  one controller step on this measured state
  *   history MODE U_PREV EPS        pdb_set_history (bumpless start of a case)
  *   reset                          pdb_reset
- * The whole input is run R times (default 1), each time from pdb_reset.
+ * The whole input is run W times untimed and unprinted (default 0: warm caches
+ * and faulted-in pages, as a real-time target has them after its start-up), then
+ * R times (default 1), each time from pdb_reset. --lock locks the memory
+ * (mlockall, when allowed) before timing, as a real-time target does.
  * Output, one line per step:
  *   u mode status iterations shortcut fallback ns
  * with u printed to round-trip (%.17g) and ns the step's wall time (CLOCK_MONOTONIC).
@@ -22,12 +25,13 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <time.h>
 
 #include "pdb_controller.h"
 #include "pdb_model.h"
 
-#define MAX_ITEMS 200000
+#define MAX_ITEMS 400000   /* 100,000 cases of three lines each, and room */
 #define MAX_BENCH 200000
 
 enum { ITEM_STEP = 0, ITEM_HISTORY = 1, ITEM_RESET = 2 };
@@ -95,7 +99,7 @@ static int read_items(FILE *in, int *n_items)
     return 0;
 }
 
-static int replay(int n_items, int repeat)
+static int replay(int n_items, int repeat, int quiet)
 {
     static pdb_ws_t ws;
     int r, i;
@@ -117,6 +121,9 @@ static int replay(int n_items, int repeat)
                 long t0 = now_ns(), t1;
                 (void)pdb_step(&ws, it->v, &u, &info);
                 t1 = now_ns();
+                if (quiet) {
+                    continue;
+                }
                 printf("%.17g %d %d %d %d %d %ld\n", u, info.mode, info.status, info.iterations,
                        info.shortcut, info.fallback, t1 - t0);
             }
@@ -159,19 +166,24 @@ static void bench_model(const char *name, model_fn fn, int n)
 
 int main(int argc, char **argv)
 {
-    int repeat = 1, model_n = 0, n_items = 0, i, st;
+    int repeat = 1, warmup = 0, lock = 0, model_n = 0, n_items = 0, i, st;
     for (i = 1; i < argc; ++i) {
         if (strcmp(argv[i], "--repeat") == 0 && i + 1 < argc) {
             repeat = atoi(argv[++i]);
+        } else if (strcmp(argv[i], "--lock") == 0) {
+            lock = 1;
+        } else if (strcmp(argv[i], "--warmup") == 0 && i + 1 < argc) {
+            warmup = atoi(argv[++i]);
         } else if (strcmp(argv[i], "--model-bench") == 0 && i + 1 < argc) {
             model_n = atoi(argv[++i]);
         } else {
-            fprintf(stderr, "usage: pdb_replay [--repeat R] [--model-bench N] < input\n");
+            fprintf(stderr, "usage: pdb_replay [--repeat R] [--warmup W] [--lock] [--model-bench N] < input\n");
             return 2;
         }
     }
-    if (repeat < 1 || model_n < 0 || model_n > MAX_BENCH) {
-        fprintf(stderr, "pdb_replay: --repeat must be >= 1 and --model-bench within 0..%d\n", MAX_BENCH);
+    if (repeat < 1 || warmup < 0 || model_n < 0 || model_n > MAX_BENCH) {
+        fprintf(stderr, "pdb_replay: --repeat must be >= 1, --warmup >= 0 and --model-bench within 0..%d\n",
+                MAX_BENCH);
         return 2;
     }
     /* the work arrays of bench_model must hold every function's */
@@ -183,7 +195,16 @@ int main(int argc, char **argv)
     if (st != 0) {
         return st;
     }
-    st = replay(n_items, repeat);
+    if (lock) {
+        (void)mlockall(MCL_CURRENT | MCL_FUTURE);   /* best effort: no page faults while timing */
+    }
+    if (warmup > 0) {
+        st = replay(n_items, warmup, 1);
+        if (st != 0) {
+            return st;
+        }
+    }
+    st = replay(n_items, repeat, 0);
     if (st != 0) {
         return st;
     }

@@ -81,7 +81,7 @@ int main(void)
         CHECK(st == PDB_ERR_QP_MAXITER, "capped status");
         CHECK(info.fallback != PDB_FALLBACK_NONE && bounded(u, u_prev), "capped torque");
     }
-    CHECK(pdb_set_max_iter(PDB_OSQP_MAX_ITER) == PDB_OK, "restore max_iter");
+    CHECK(pdb_set_max_iter(PDB_QP_MAX_ITER) == PDB_OK, "restore max_iter");
 
     /* NULL arguments */
     CHECK(pdb_step(NULL, x, &u, &info) == PDB_ERR_ARG, "null ws");

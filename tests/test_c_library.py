@@ -1,21 +1,43 @@
 """The generated C beside the Python reference: model functions, controller replay,
-failure paths, and the no-allocation rule."""
+random states against an exact solve, failure paths, sanitizers, and the
+no-allocation rule. Every controller test runs for both QP backends: the
+committed generated/ (DAQP, the default) and an OSQP folder generated here."""
+import dataclasses
+import importlib.metadata
 import json
 import subprocess
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from pendubot import verify as V
 from pendubot.build import build
 from pendubot.cbinding import CController, CModel, StaleLibraryError
 from pendubot.controller import Controller
 from pendubot.mpc import Status
 from pendubot.simulate import initial_state, metrics, simulate
-from pendubot import verify as V
+from pendubot_codegen.design import make_design
+from pendubot_codegen.export import generate
 
 REPO = Path(__file__).resolve().parents[1]
 GEN = REPO / "generated"
+
+
+@pytest.fixture(scope="module", params=["daqp", "osqp"])
+def variant(request, cfg, design, tmp_path_factory):
+    """A generated folder of one backend, built: design, lib, hash, folder."""
+    if request.param == cfg.solver.backend:
+        d, gen = design, GEN
+    else:
+        d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=request.param)))
+        gen = tmp_path_factory.mktemp(request.param) / "generated"
+        generate(d, gen)
+    lib = build(gen, tmp_path_factory.mktemp("build-" + request.param))
+    h = json.loads((gen / "design.json").read_text())["hash"]
+    return SimpleNamespace(backend=request.param, design=d, lib=lib, hash=h, gen=gen,
+                           reference=V.reference_run(d))
 
 
 @pytest.fixture(scope="module")
@@ -23,13 +45,16 @@ def lib(tmp_path_factory):
     return build(GEN, tmp_path_factory.mktemp("build"))
 
 
-@pytest.fixture(scope="module")
-def design_hash():
-    return json.loads((GEN / "design.json").read_text())["hash"]
+def test_default_backend_is_daqp_and_pinned_to_the_vendored_core(cfg):
+    assert cfg.solver.backend == "daqp"
+    vendored = (REPO / "runtime_c" / "vendor" / "daqp" / "VERSION").read_text().strip()
+    assert importlib.metadata.version("daqp") == vendored
+    assert "QP backend: daqp" in (GEN / "pdb_data.h").read_text()
+    assert not (GEN / "osqp").exists()
 
 
-def test_c_selftest_passes(lib):
-    p = subprocess.run([str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
+def test_c_selftest_passes(variant):
+    p = subprocess.run([str(variant.lib.parent / "pdb_selftest")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert "0 failed" in p.stdout
 
@@ -54,16 +79,11 @@ def test_c_jacobian_matches_finite_differences_of_c_f(lib, rng):
         c.f(np.zeros(4), float("nan"))
 
 
-@pytest.fixture(scope="module")
-def reference(design):
-    return V.reference_run(design)
-
-
-def test_replay_matches_python(lib, reference):
+def test_replay_matches_python(variant):
     """The Python closed loop's measured states, fed to the C controller step by step."""
-    r = V.check_replay(lib.parent / "pdb_replay", reference)
+    r = V.check_replay(variant.lib.parent / "pdb_replay", variant.reference)
     assert r["mode_mismatches"] == 0 and r["max_torque_gap"] <= 1e-6, r
-    assert r["steps"] == len(reference.u)
+    assert r["steps"] == len(variant.reference.u)
 
 
 def test_replay_tool_names_the_bad_line(lib):
@@ -75,17 +95,46 @@ def test_replay_tool_names_the_bad_line(lib):
     assert p.returncode == 2 and "history 1 7.5 0 refused" in p.stderr
 
 
-def test_random_states_match_python_and_exact(lib, design, design_hash):
+def test_random_states_match_python_and_exact(variant):
     """1000 seeded states in and near the balancing region, u(k-1) and integrator
-    random: C torque = Python torque, C QP solution = the qpOASES solution, and
-    every kind of row (amplitude, rate, terminal) active in some of them."""
-    r = V.check_random(lib, design, design_hash, n=1000, seed=0)
-    assert r["status_mismatches"] == 0
+    random: C torque = Python torque, C QP solution = the qpOASES solution (to the
+    backend's tolerance), torques within bounds (also where the QP is infeasible),
+    and every kind of row (amplitude, rate, terminal) active in some of them."""
+    d = variant.design
+    r = V.check_random(variant.lib, d, variant.hash, n=1000, seed=0)
+    assert r["status_mismatches"] == 0 and r["torques_out_of_bounds"] == 0
     assert r["max_torque_gap"] <= 1e-6
     assert r["exact_solve_failures"] == 0
-    assert r["max_solution_gap_vs_exact"] <= V.qp_tolerance(design) <= 1e-5
+    limit = 1e-9 if variant.backend == "daqp" else V.qp_tolerance(d)
+    assert r["max_solution_gap_vs_exact"] <= limit
     assert min(r["states_with_active_rows"].values()) >= 50, r["states_with_active_rows"]
     assert r["outcomes"]["solved"] >= 300 and r["outcomes"]["shortcut"] >= 50, r["outcomes"]
+    assert r["outcomes"].get("qp_infeasible", 0) >= 20, r["outcomes"]
+
+
+def test_c_daqp_equals_the_daqp_package(lib, design):
+    """The generated DAQP step (the default generated/) against the daqp Python
+    package on the same QPs."""
+    import daqp
+    d = design
+    c = CController(lib, json.loads((GEN / "design.json").read_text())["hash"])
+    ref = Controller(d)
+    xs, ups, eps = V.random_cases(d, 300, seed=9)
+    compared = 0
+    for x, up, ep in zip(xs, ups, eps):
+        c.reset()
+        c.set_history(1, up, ep)
+        ref.set_history(1, up, ep)
+        lo, hi = d.qp_bounds(ref.mpc_state(x), up)
+        r = c.step(x)
+        if r.status != Status.OK or r.shortcut:
+            continue
+        f, _, flag, _ = daqp.solve(2 * d.s * np.eye(d.N), np.zeros(d.N), d.Aqp, hi, lo,
+                                   np.zeros(d.n_rows, dtype=np.intc), primal_tol=1e-10)
+        assert flag == 1
+        assert np.abs(c.perturbations() - f).max() <= 1e-9
+        compared += 1
+    assert compared >= 100
 
 
 def test_exact_qp_agrees_with_quadprog(design):
@@ -110,8 +159,8 @@ def test_exact_qp_agrees_with_quadprog(design):
     assert checked >= 30
 
 
-def test_set_history_refuses_bad_values(lib, design, design_hash):
-    c, py = CController(lib, design_hash), Controller(design)
+def test_set_history_refuses_bad_values(variant):
+    c, py = CController(variant.lib, variant.hash), Controller(variant.design)
     for bad in [(2, 0.0, 0.0), (1, 1.5, 0.0), (1, np.nan, 0.0), (1, 0.0, np.inf)]:
         with pytest.raises(ValueError, match="u_prev|mode|eps"):
             c.set_history(*bad)
@@ -119,30 +168,36 @@ def test_set_history_refuses_bad_values(lib, design, design_hash):
             py.set_history(*bad)
 
 
-def test_closed_loop_c_and_python_agree(lib, design, design_hash, reference):
-    r = V.check_closed_loop(lib, design, design_hash, reference)
+def test_closed_loop_c_and_python_agree(variant):
+    r = V.check_closed_loop(variant.lib, variant.design, variant.hash, variant.reference)
     assert r["passed"], r
     assert r["max_state_gap_before_switch"] <= 1e-9
 
 
-def test_c_closed_loop_balances(lib, cfg, design_hash):
-    traj = simulate(cfg, CController(lib, design_hash), initial_state(cfg), 10.0)
+def test_c_closed_loop_balances(variant):
+    cfg = variant.design.config
+    traj = simulate(cfg, CController(variant.lib, variant.hash), initial_state(cfg), 10.0)
     m = metrics(traj, cfg)
     assert m["balanced"] and m["max_abs_final_angle_error"] < 1e-3
     assert m["max_abs_u"] <= cfg.mpc.u_max
 
 
-def test_nonfinite_and_capped_in_c(lib, design_hash):
-    c = CController(lib, design_hash)
+def test_nonfinite_far_and_capped_in_c(variant):
+    c = CController(variant.lib, variant.hash)
     r = c.step([np.nan, 0, 0, 0])
     assert r.status == Status.NONFINITE_MEASUREMENT and np.isfinite(r.u) and "non-finite" in r.message
+    # far outside the balancing region: the swing-up law, bounded
     c.reset()
-    c.set_max_iter(2)
+    c.set_history(1, 0.0, 0.0)
+    r = c.step([2.0, 30.0, -1.0, -40.0])
+    assert r.mode == 0 and r.status == Status.OK and -1 <= r.u <= 1
+    c.reset()
+    c.set_max_iter(1)
     try:
         r = c.step([-np.pi / 2 + 0.2, 1.0, np.pi - 0.2, -0.5])
-        assert r.status == Status.QP_MAX_ITER and -1 <= r.u <= 1
+        assert r.status == Status.QP_MAX_ITER and -0.5 <= r.u <= 0.5 and "iteration cap" in r.message
     finally:
-        c.set_max_iter(4000)
+        c.set_max_iter(variant.design.config.solver.max_iter)
     with pytest.raises(ValueError, match="max_iter = 0"):
         c.set_max_iter(0)
     with pytest.raises(ValueError, match=r"measured state x has shape \(3,\)"):
@@ -154,29 +209,34 @@ def test_stale_library_is_refused(lib):
         CController(lib, "0" * 64)
 
 
-def test_controller_objects_reference_no_allocation_or_printing(lib):
-    objs = [p for p in lib.parent.rglob("*.o") if "pdb_osqp" in str(p) or "pdb_model" in str(p)
-            or "pdb_runtime" in str(p)]
-    assert len(objs) > 10
+def test_controller_objects_reference_no_allocation_or_printing(variant):
+    objs = [p for p in variant.lib.parent.rglob("*.o")
+            if any(t in str(p) for t in ("pdb_qp.dir", "pdb_model.dir", "pdb_runtime.dir"))]
+    assert len(objs) >= (5 if variant.backend == "daqp" else 10)
     p = subprocess.run(["nm", "-u", *map(str, objs)], capture_output=True, text=True, check=True)
     undefined = {line.split()[-1] for line in p.stdout.splitlines() if line.strip() and ":" not in line}
     for sym in ("malloc", "calloc", "realloc", "free", "printf", "puts", "fprintf", "putchar"):
         assert sym not in undefined, sym
 
 
-def test_selftest_and_replay_clean_under_asan_ubsan(tmp_path, reference):
-    lib = build(GEN, tmp_path / "san", sanitize=True)
+def test_selftest_and_replay_clean_under_asan_ubsan(variant, tmp_path):
+    lib = build(variant.gen, tmp_path / "san", sanitize=True)
     p = subprocess.run([str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
     assert p.returncode == 0 and "0 failed" in p.stdout, p.stderr[-3000:]
     assert "runtime error" not in p.stderr and "AddressSanitizer" not in p.stderr
-    r = V.check_replay(lib.parent / "pdb_replay", reference, name="ASan/UBSan")
+    r = V.check_replay(lib.parent / "pdb_replay", variant.reference, name="ASan/UBSan")
     assert r["passed"] and r["tool_reports"] == 0, r
+    # the random cases too: every row kind active, infeasible QPs, fallbacks
+    xs, ups, eps = V.random_cases(variant.design, 200, seed=2)
+    from pendubot.bench import case_lines
+    rows, err = V.replay_run(lib.parent / "pdb_replay", case_lines(xs, ups, eps))
+    assert rows.shape[0] == 200 and not err.strip(), err[-3000:]
 
 
-def test_selftest_and_replay_clean_under_valgrind(lib, reference):
+def test_selftest_and_replay_clean_under_valgrind(variant):
     vg = V.valgrind_wrapper()
     assert vg is not None, "valgrind is not installed (.ci/run installs it)"
-    p = subprocess.run([*vg, str(lib.parent / "pdb_selftest")], capture_output=True, text=True)
+    p = subprocess.run([*vg, str(variant.lib.parent / "pdb_selftest")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-3000:]
-    r = V.check_replay(lib.parent / "pdb_replay", reference, wrapper=vg, name="valgrind")
+    r = V.check_replay(variant.lib.parent / "pdb_replay", variant.reference, wrapper=vg, name="valgrind")
     assert r["passed"] and r["tool_reports"] == 0, r

@@ -92,10 +92,20 @@ def test_verify_prints_the_gap_table_and_json(tmp_path, capsys):
 
 def test_bench_prints_the_table_and_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--min-steps", "2000", "--json", str(out)]) == 0
+    assert main(["bench", "--min-steps", "2000", "--states", "60", "--large-set", "300",
+                 "--out", str(tmp_path), "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "C step, balancing" in text and "workspace_bytes" in text
+    assert "C step [daqp], balancing" in text and "C step [osqp], random states" in text
+    assert "workspace_bytes" in text and "qpOASES" not in text
+    assert (tmp_path / "bench_steps.png").stat().st_size > 10_000
     b = json.loads(out.read_text())
+    assert b["default_backend"] == "daqp" and set(b["backends"]) == {"daqp", "osqp"}
+    for be in b["backends"].values():
+        for key in ("median", "p99", "max"):
+            assert be["random_states"][key] > 0
+        assert be["max_error_vs_exact"] >= 0
+    assert b["backends"]["daqp"]["max_error_vs_exact"] <= 1e-9
+    assert b["backends"]["daqp"]["large_set"]["states"] == 300
     for mode in ("balancing", "swingup"):
         s = b["c_step_us"][mode]
         assert 0 < s["median"] <= s["p99"] <= s["max"]

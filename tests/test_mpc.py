@@ -38,8 +38,9 @@ def test_exact_solutions_are_kkt_points_with_every_row_kind_active(design, rng):
     assert kinds == {"amplitude", "rate", "terminal"}
 
 
-def test_osqp_answers_match_the_exact_solve(design, rng):
-    mpc = BalancingMpc(design)
+@pytest.mark.parametrize("backend, tol", [("daqp", 1e-9), ("osqp", 1e-4)])
+def test_qp_answers_match_the_exact_solve(design, rng, backend, tol):
+    mpc = BalancingMpc(design, backend)
     solved = 0
     for x, u_prev, lo, hi, f_exact in sample_qps(design, rng, 60):
         r = mpc.solve(x, u_prev)
@@ -48,9 +49,9 @@ def test_osqp_answers_match_the_exact_solve(design, rng):
             assert r.fallback in (Fallback.SHIFTED_TAIL, Fallback.SATURATED_LQ)
             continue
         solved += 1
-        assert np.abs(r.f - f_exact).max() < 1e-4
+        assert np.abs(r.f - f_exact).max() < tol
         viol, _, _, _ = kkt_residuals(design.s, design.Aqp, lo, hi, r.f)
-        assert viol < 1e-5
+        assert viol < 10 * tol
         m = design.config.mpc
         assert m.u_min <= r.u <= m.u_max
         assert m.du_min - 1e-12 <= r.u - u_prev <= m.du_max + 1e-12
@@ -71,8 +72,9 @@ def test_shortcut_is_the_exact_optimum(design, rng):
     assert hits > 150
 
 
-def test_iteration_cap_falls_back_within_bounds(design, rng):
-    mpc = BalancingMpc(design, max_iter=3)
+@pytest.mark.parametrize("backend, cap", [("daqp", 1), ("osqp", 3)])
+def test_iteration_cap_falls_back_within_bounds(design, rng, backend, cap):
+    mpc = BalancingMpc(design, backend, max_iter=cap)
     m = design.config.mpc
     seen = set()
     for x, u_prev, *_ in sample_qps(design, rng, 30):
@@ -86,15 +88,17 @@ def test_iteration_cap_falls_back_within_bounds(design, rng):
     assert Fallback.SATURATED_LQ in seen
 
 
-def test_infeasible_qp_falls_back_within_bounds(design):
-    mpc = BalancingMpc(design)
+@pytest.mark.parametrize("backend", ["daqp", "osqp"])
+def test_infeasible_qp_falls_back_within_bounds(design, backend):
+    mpc = BalancingMpc(design, backend)
     x = np.zeros(design.n)
     x[0], x[1], x[2], x[3] = 1.0, 5.0, -1.0, -8.0   # far outside anything 1 N m can bring back
     lo, hi = design.qp_bounds(x, 0.9)
     with pytest.raises(ValueError):                  # quadprog agrees: no feasible f
         exact_solve(design.s, design.Aqp, lo, hi)
     r = mpc.solve(x, 0.9)
-    assert r.status in (Status.QP_INFEASIBLE, Status.QP_MAX_ITER)
+    assert r.status in ((Status.QP_INFEASIBLE,) if backend == "daqp"   # DAQP proves it
+                        else (Status.QP_INFEASIBLE, Status.QP_MAX_ITER))
     m = design.config.mpc
     assert math.isfinite(r.u) and m.u_min <= r.u <= m.u_max and abs(r.u - 0.9) <= m.du_max + 1e-12
 
@@ -115,10 +119,11 @@ def test_wrong_shape_is_named(design):
         Controller(design).step([0.0, 0.0, 0.0])
 
 
-def test_warm_started_sequence_matches_exact(design):
-    """Along a balancing transient the warm-started OSQP stays within tolerance of exact."""
+@pytest.mark.parametrize("backend, tol", [("daqp", 1e-9), ("osqp", 1e-4)])
+def test_warm_started_sequence_matches_exact(design, backend, tol):
+    """Along a balancing transient the warm-started solver stays within tolerance of exact."""
     from pendubot_codegen.model import X_MID, build_model
-    c = Controller(design)
+    c = Controller(design, backend)
     model = build_model(design.config.plant)
     x = X_MID + np.array([0.1, 0.5, -0.08, -0.6])
     c.mode = BALANCING
@@ -131,4 +136,4 @@ def test_warm_started_sequence_matches_exact(design):
         if not r.shortcut:
             worst = max(worst, np.abs(c.mpc.f_prev - exact_solve(design.s, design.Aqp, lo, hi)).max())
         x = model.step(x, r.u, design.config.mpc.T)
-    assert worst < 1e-4
+    assert worst < tol

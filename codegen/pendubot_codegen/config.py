@@ -106,6 +106,12 @@ class Switching:
 
 @dataclass(frozen=True)
 class Solver:
+    """The balancing QP's solver. backend "daqp": a dual active-set method, exact
+    (primal_tol is its feasibility tolerance); "osqp": ADMM, with the eps_*, rho,
+    sigma, alpha, scaling and check_termination settings. max_iter caps both."""
+    backend: str = "daqp"
+    primal_tol: float = 1e-10
+    warm_start: str = "keep"      # DAQP: "keep" the last working set, or "shift" it by one sample
     eps_abs: float = 1e-7
     eps_rel: float = 1e-7
     max_iter: int = 4000
@@ -293,6 +299,10 @@ def _validate(cfg: Config) -> None:
         v = getattr(so, name)
         _require(v > 0, f"solver.{name}", v, "must be > 0")
     _require(0 < so.alpha < 2, "solver.alpha", so.alpha, "must be in (0, 2)")
+    _require(so.backend in ("daqp", "osqp"), "solver.backend", so.backend, 'must be "daqp" or "osqp"')
+    _require(so.warm_start in ("keep", "shift"), "solver.warm_start", so.warm_start,
+             'must be "keep" or "shift"')
+    _require(0 < so.primal_tol < 1e-3, "solver.primal_tol", so.primal_tol, "must be in (0, 1e-3)")
     _require(so.max_iter >= 1, "solver.max_iter", so.max_iter, "must be >= 1")
     _require(so.scaling >= 0, "solver.scaling", so.scaling, "must be >= 0")
     _require(so.check_termination >= 1, "solver.check_termination", so.check_termination,

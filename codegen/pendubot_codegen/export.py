@@ -12,6 +12,7 @@ folder it was written to.
 """
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import re
 import shutil
@@ -134,10 +135,14 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dic
             ("EXIT_Q1", w.exit_q1), ("EXIT_PEND", w.exit_pendulum),
             ("EXIT_DPEND", w.exit_dpendulum),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
-        ],
+        ] + ([("DAQP_PRIMAL_TOL", so.primal_tol)] if so.backend == "daqp" else []),
+        "backend": so.backend,
         "ints": [("SW_ENERGY_PAPER", int(s.energy == "paper")),
                  ("SW_GEOMETRY_RELATIVE", int(s.geometry == "relative")),
-                 ("OSQP_MAX_ITER", so.max_iter)],
+                 ("QP_BACKEND_DAQP", int(so.backend == "daqp")),
+                 ("QP_BACKEND_OSQP", int(so.backend == "osqp")),
+                 ("QP_WARM_SHIFT", int(so.warm_start == "shift")),
+                 ("QP_MAX_ITER", so.max_iter)],
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -146,9 +151,26 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dic
             ("LO", "n_rows", c_array(design.lo)),
             ("HI", "n_rows", c_array(design.hi)),
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
-        ],
+        ] + (daqp_arrays(design) if so.backend == "daqp" else []),
         "work": work,
     }
+
+
+def daqp_ldp(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The QP as DAQP's least-distance problem: with H = 2 s I = R'R, u = R f,
+    min 1/2 |u|^2 s.t. lo <= A R^-1 u <= hi, each row of M = A R^-1 normalized.
+    Returns (M normalized, row scaling 1/|row|, diagonal of R^-1)."""
+    rinv = 1.0 / np.sqrt(2.0 * design.s)
+    M = design.Aqp * rinv
+    scaling = 1.0 / np.linalg.norm(M, axis=1)
+    return M * scaling[:, None], scaling, np.full(design.N, rinv)
+
+
+def daqp_arrays(design: Design) -> list[tuple[str, str, str]]:
+    M, scaling, rinvd = daqp_ldp(design)
+    return [("DAQP_M", "n_rows * PDB_N", c_array(M)),
+            ("DAQP_SCALING", "n_rows", c_array(scaling)),
+            ("DAQP_RINVD", "PDB_N", c_array(rinvd))]
 
 
 def render(template: str, ctx: dict) -> str:
@@ -166,10 +188,16 @@ def _c_size(expr: str) -> str:
     return " ".join(names.get(tok, tok) for tok in expr.split())
 
 
-def tool_versions() -> dict:
+def tool_versions(backend: str) -> dict:
     import scipy
-    return {"casadi": ca.__version__, "osqp": osqp.__version__, "numpy": np.__version__,
-            "scipy": scipy.__version__, "jinja2": jinja2.__version__}
+    v = {"casadi": ca.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+         "jinja2": jinja2.__version__}
+    if backend == "osqp":
+        v["osqp"] = osqp.__version__
+    else:
+        # the Python package pinned to the version whose C core runtime_c/vendor/daqp holds
+        v["daqp"] = importlib.metadata.version("daqp")
+    return v
 
 
 def generate(design: Design, out: Path) -> dict:
@@ -180,8 +208,12 @@ def generate(design: Design, out: Path) -> dict:
     (out / "design.json").write_text(text, encoding="utf-8")
     design_hash = json.loads(text)["hash"]
     funcs = export_model(design, out)
-    export_osqp(design, out)
-    ctx = data_context(design, funcs, design_hash, tool_versions())
+    backend = design.config.solver.backend
+    if backend == "osqp":
+        export_osqp(design, out)
+    elif (out / "osqp").is_dir():      # generated before for the other backend
+        shutil.rmtree(out / "osqp")
+    ctx = data_context(design, funcs, design_hash, tool_versions(backend))
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())

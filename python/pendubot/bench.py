@@ -32,10 +32,14 @@ def stats_us(ns) -> dict:
                 max=float(a.max()))
 
 
+TIMING_ARGS = ("--warmup", "1", "--lock")   # one untimed pass, memory locked: as on a target
+
+
 def c_step_figures(replay_exe: Path, traj, min_steps: int = 10_000) -> dict:
     K = len(traj.u)
     repeat = max(1, math.ceil(min_steps / K))
-    rows, _ = replay_run(replay_exe, state_lines(traj.x[:K]), extra_args=("--repeat", str(repeat)))
+    rows, _ = replay_run(replay_exe, state_lines(traj.x[:K]),
+                         extra_args=("--repeat", str(repeat), *TIMING_ARGS))
     bal = rows[:, 1] == supervisor.BALANCING
     qp = bal & (rows[:, 4] == 0)          # balancing steps that ran the solver
     it = rows[qp, 3]
@@ -47,7 +51,78 @@ def c_step_figures(replay_exe: Path, traj, min_steps: int = 10_000) -> dict:
                            max=int(it.max()) if it.size else 0, solves=int(it.size)),
         shortcut_fraction=float(np.count_nonzero(bal & (rows[:, 4] == 1)) / max(1, np.count_nonzero(bal))),
         torque_gap_vs_python=float(np.abs(rows[:K, 0] - traj.u).max()),
+        step_us_first_run=(rows[:K, 6] / 1e3).tolist(),
     )
+
+
+def case_lines(xs, ups, eps) -> list[str]:
+    """pdb_replay input: each case from a cold start in balancing with its history."""
+    lines = []
+    for x, up, ep in zip(xs, ups, eps):
+        lines += ["reset", f"history {supervisor.BALANCING} {float(up)!r} {float(ep)!r}",
+                  " ".join(repr(float(v)) for v in x)]
+    return lines
+
+
+def c_random_figures(replay_exe: Path, cases) -> dict:
+    """The C step on random cases, each from a cold start (like the hand-over)."""
+    rows, _ = replay_run(replay_exe, case_lines(*cases), extra_args=TIMING_ARGS)
+    qp = rows[:, 4] == 0
+    st = rows[:, 2].astype(int)
+    it = rows[qp, 3]
+    return dict(states=int(rows.shape[0]), step_us=stats_us(rows[:, 6]),
+                qp_step_us=stats_us(rows[qp, 6]),
+                iterations=dict(median=float(np.median(it)) if it.size else 0.0,
+                                max=int(it.max()) if it.size else 0),
+                outcomes={name: int(np.count_nonzero(st == code)) for code, name in
+                          ((0, "ok"), (2, "qp_max_iter"), (3, "qp_infeasible"),
+                           (4, "qp_nonfinite"), (5, "qp_failed"))},
+                torques=rows[:, 0])
+
+
+def c_exactness(lib: Path, design: Design, design_hash: str, cases, exact) -> float:
+    """Largest |f_C - f*| over the cases the C solved by QP (ctypes, for f)."""
+    from .cbinding import CController
+    c = CController(lib, design_hash)
+    ref = Controller(design)
+    worst = 0.0
+    for x, up, ep in zip(*cases):
+        c.reset()
+        c.set_history(supervisor.BALANCING, up, ep)
+        ref.set_history(supervisor.BALANCING, up, ep)
+        lo, hi = design.qp_bounds(ref.mpc_state(x), up)
+        r = c.step(x)
+        if r.status != 0 or r.shortcut:
+            continue
+        f_star = exact.solve(lo, hi)
+        if f_star is not None:
+            worst = max(worst, float(np.abs(c.perturbations() - f_star).max()))
+    return worst
+
+
+def python_qp_figures(design: Design, cases, exact) -> dict:
+    """The Python interfaces of OSQP and DAQP on the same QPs (those f = 0 does not solve)."""
+    from .qpsolvers import make_qp
+    ref = Controller(design)
+    qps = []
+    for x, up, ep in zip(*cases):
+        ref.set_history(supervisor.BALANCING, up, ep)
+        lo, hi = design.qp_bounds(ref.mpc_state(x), up)
+        if not (np.all(lo <= 0) and np.all(hi >= 0)):
+            qps.append((lo, hi, exact.solve(lo, hi)))
+    out = {}
+    for backend in ("daqp", "osqp"):
+        qp = make_qp(design, backend)
+        ns, worst = [], 0.0
+        for lo, hi, f_star in qps:
+            qp.reset()
+            t0 = time.perf_counter_ns()
+            res = qp.solve(lo, hi)
+            ns.append(time.perf_counter_ns() - t0)
+            if res.status == 0 and f_star is not None:
+                worst = max(worst, float(np.abs(res.f - f_star).max()))
+        out[backend] = dict(solve_us=stats_us(ns), max_error_vs_exact=worst, qps=len(qps))
+    return out
 
 
 def python_step_figures(design: Design, traj, repeat: int = 3) -> dict:
@@ -76,11 +151,14 @@ def model_figures(replay_exe: Path, n: int = 100_000) -> dict:
     return out
 
 
+TARGETS = ("pdb_qp.dir", "pdb_model.dir", "pdb_runtime.dir")   # the controller's objects
+
+
 def _group(obj: Path) -> str:
     name = obj.name
-    if name.startswith("pdb_workspace"):
+    if name.startswith(("pdb_workspace", "pdb_qp_")):
         return "solver_workspace"
-    if "pdb_osqp" in str(obj):
+    if "pdb_qp.dir" in str(obj):
         return "solver_code"
     if name.startswith("pdb_data"):
         return "controller_data"
@@ -92,8 +170,7 @@ def _group(obj: Path) -> str:
 def memory_figures(build_dir: Path, ws_size: int) -> dict:
     """Static bytes by part and kind (const / mutable) from the symbol table, and
     the per-instance workspace (sizeof pdb_ws_t)."""
-    objs = sorted(p for p in build_dir.rglob("*.o")
-                  if any(t in str(p) for t in ("pdb_osqp", "pdb_model", "pdb_runtime")))
+    objs = sorted(p for p in build_dir.rglob("*.o") if any(t in str(p) for t in TARGETS))
     p = subprocess.run(["nm", "-S", "--defined-only", *map(str, objs)], capture_output=True,
                        text=True, check=True)
     parts: dict[str, dict[str, int]] = {}
@@ -127,41 +204,130 @@ def machine() -> str:
     return platform.processor() or platform.machine()
 
 
-def run_bench(design: Design, lib: Path, traj, min_steps: int = 10_000) -> dict:
+def backend_library(design: Design, backend: str, work_dir: Path) -> tuple[Design, Path, str]:
+    """The design with the QP backend replaced, generated and built under work_dir."""
+    import dataclasses
+    import json
+
+    from pendubot_codegen.design import make_design
+    from pendubot_codegen.export import generate
+
+    from .build import build
+    cfg = design.config
+    d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=backend)))
+    gen = Path(work_dir) / backend / "generated"
+    generate(d, gen)
+    lib = build(gen, Path(work_dir) / backend / "build")
+    return d, lib, json.loads((gen / "design.json").read_text())["hash"]
+
+
+def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
+              min_steps: int = 10_000, random_n: int = 1000, big_n: int = 100_000,
+              seed: int = 0) -> dict:
+    """Every figure of `pendubot bench`, both backends measured in this one run."""
     from .cbinding import load_library
-    exe = lib.parent / "pdb_replay"
-    res = c_step_figures(exe, traj, min_steps)
+    from .verify import ExactQp, random_cases
+    default = design.config.solver.backend
+    exact = ExactQp(design)
+    cases = random_cases(design, random_n, seed)
+    res = {"default_backend": default, "backends": {}, "machine": machine(),
+           "scenario": dict(steps=len(traj.u), duration_s=len(traj.u) * design.config.mpc.T),
+           "random_states_n": random_n, "seed": seed}
+    for backend in ("daqp", "osqp"):
+        if backend == default:
+            d, blib, h = design, lib, design_hash
+        else:
+            d, blib, h = backend_library(design, backend, work_dir)
+        exe = blib.parent / "pdb_replay"
+        b = c_step_figures(exe, traj, min_steps)
+        rnd = c_random_figures(exe, cases)
+        b["random_states"] = rnd["step_us"]
+        b["random_states_qp_only"] = rnd["qp_step_us"]
+        b["random_iterations"] = rnd["iterations"]
+        b["random_outcomes"] = rnd["outcomes"]
+        b["max_error_vs_exact"] = c_exactness(blib, d, h, cases, exact)
+        b["iteration_cap"] = d.config.solver.max_iter
+        if backend == "daqp" and big_n > 0:
+            big = c_random_figures(exe, random_cases(design, big_n, seed + 1))
+            worst = max(big["iterations"]["max"], b["qp_iterations"]["max"], rnd["iterations"]["max"])
+            b["large_set"] = dict(states=big_n, iterations=big["iterations"], outcomes=big["outcomes"],
+                                  step_us=big["step_us"], max_iterations_seen=worst,
+                                  cap_margin=d.config.solver.max_iter / max(1, worst))
+        mem = memory_figures(blib.parent, int(load_library(blib).pdb_ws_size()))
+        b["workspace_bytes"] = mem.pop("workspace_bytes")
+        b["memory_bytes"] = mem
+        res["backends"][backend] = b
+    top = res["backends"][default]
+    for key in ("c_step_us", "qp_iterations", "shortcut_fraction", "workspace_bytes", "memory_bytes",
+                "steps", "repeat", "torque_gap_vs_python"):
+        res[key] = top[key]
     res["python_step_us"] = python_step_figures(design, traj)
-    res["model_function_us"] = model_figures(exe)
-    mem = memory_figures(lib.parent, int(load_library(lib).pdb_ws_size()))
-    res["workspace_bytes"] = mem.pop("workspace_bytes")
-    res["memory_bytes"] = mem
-    res["machine"] = machine()
-    res["scenario"] = dict(steps=len(traj.u), duration_s=len(traj.u) * design.config.mpc.T)
+    res["python_qp_us"] = python_qp_figures(design, cases, exact)
+    res["model_function_us"] = model_figures(lib.parent / "pdb_replay")
     return res
 
 
+def plot_steps(res: dict, traj, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = np.arange(len(traj.u)) * (res["scenario"]["duration_s"] / len(traj.u))
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    for name, b in res["backends"].items():
+        ax.semilogy(t, np.maximum(b["step_us_first_run"], 1e-2), lw=0.8, label=f"C step, {name}")
+    bal = np.flatnonzero(traj.mode == supervisor.BALANCING)
+    if bal.size:
+        ax.axvline(t[bal[0]], color="k", lw=0.6, ls="--", label="switch to balancing")
+    ax.set_xlabel("time in the closed-loop scenario, s")
+    ax.set_ylabel("step time, µs")
+    ax.set_title("generated C controller step time, per sample (first timed pass)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def table_lines(b: dict) -> list[str]:
-    def row(name, s):
-        if not s or s.get("n", 1) == 0 or s.get("median") is None:
-            return f"{name:<34} {'-':>9} {'-':>9} {'-':>9}"
-        n = f"  ({s['n']} steps)" if "n" in s else ""
-        return f"{name:<34} {s['median']:9.2f} {s['p99']:9.2f} {s['max']:9.2f}{n}"
-    c = b["c_step_us"]
-    lines = [f"machine: {b['machine']}; scenario {b['scenario']['steps']} steps x {b['repeat']}",
-             f"{'step time, µs':<34} {'median':>9} {'p99':>9} {'max':>9}",
-             row("C step, balancing", c["balancing"]),
-             row("C step, balancing, QP solved", c["balancing_qp_only"]),
-             row("C step, swing-up", c["swingup"]),
-             row("Python step, balancing", b["python_step_us"]["balancing"]),
-             row("Python step, swing-up", b["python_step_us"]["swingup"])]
+    def row(name, s, extra=""):
+        if not s or s.get("median") is None:
+            return f"{name:<40} {'-':>9} {'-':>9} {'-':>9}"
+        n = f"  ({s['n']})" if "n" in s else ""
+        return f"{name:<40} {s['median']:9.2f} {s['p99']:9.2f} {s['max']:9.2f}{n}{extra}"
+    lines = [f"machine: {b['machine']}; closed-loop scenario {b['scenario']['steps']} steps x "
+             f"{b['repeat']}, {b['random_states_n']} random states (cold start each); "
+             f"default backend: {b['default_backend']}",
+             f"{'time, µs':<40} {'median':>9} {'p99':>9} {'max':>9}  (samples)"]
+    for name, be in b["backends"].items():
+        c = be["c_step_us"]
+        lines += [row(f"C step [{name}], balancing", c["balancing"]),
+                  row(f"C step [{name}], balancing, QP solved", c["balancing_qp_only"]),
+                  row(f"C step [{name}], swing-up", c["swingup"]),
+                  row(f"C step [{name}], random states", be["random_states"])]
+    lines += [row("Python reference step, balancing", b["python_step_us"]["balancing"]),
+              row("Python reference step, swing-up", b["python_step_us"]["swingup"])]
+    for name, q in b["python_qp_us"].items():
+        lines.append(row(f"Python {name} solve, random-state QPs", q["solve_us"]))
     for name, s in b["model_function_us"].items():
         lines.append(row(f"C {name}", s))
-    q = b["qp_iterations"]
+    lines.append("")
+    lines.append(f"{'backend':<8} {'closed-loop iters':>18} {'random iters':>13} {'max |f - f*|':>13} "
+                 f"{'shortcut':>9} {'workspace B':>12}")
+    for name, be in b["backends"].items():
+        q, r = be["qp_iterations"], be["random_iterations"]
+        lines.append(f"{name:<8} {q['median']:>8g} / {q['max']:<7} {r['median']:>5g} / {r['max']:<5} "
+                     f"{be['max_error_vs_exact']:13.1e} {100 * be['shortcut_fraction']:8.2f}% "
+                     f"{be['workspace_bytes']:12d}")
+        if "large_set" in be:
+            ls = be["large_set"]
+            lines.append(f"         {ls['states']} more states: iterations median {ls['iterations']['median']:g}, "
+                         f"max {ls['iterations']['max']}; largest seen {ls['max_iterations_seen']}, "
+                         f"cap {be['iteration_cap']} ({ls['cap_margin']:.0f}x margin); outcomes "
+                         + ", ".join(f"{k} {v}" for k, v in ls["outcomes"].items() if v))
+    for name, q in b["python_qp_us"].items():
+        lines.append(f"Python {name}: max |f - f*| {q['max_error_vs_exact']:.1e} over {q['qps']} QPs")
     m = b["memory_bytes"]
-    lines += [f"QP iterations: median {q['median']:g}, max {q['max']} over {q['solves']} solves; "
-              f"f = 0 shortcut on {100 * b['shortcut_fraction']:.2f} % of balancing steps",
-              f"memory: per instance {m['per_instance']} B (pdb_ws_t), static mutable "
-              f"{m['static_mutable']} B, static const {m['static_const']} B; "
-              f"workspace_bytes = {b['workspace_bytes']}"]
+    lines.append(f"memory [{b['default_backend']}]: per instance {m['per_instance']} B (pdb_ws_t), "
+                 f"static mutable {m['static_mutable']} B, static const {m['static_const']} B; "
+                 f"workspace_bytes = {b['workspace_bytes']}")
     return lines

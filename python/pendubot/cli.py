@@ -231,16 +231,27 @@ def cmd_bench(args) -> int:
     from .simulate import write_json
     from .verify import reference_run
     cfg, d = _design(args)
-    if args.min_steps < 1:
-        raise ConfigError(f"--min-steps = {args.min_steps!r}: must be >= 1")
+    for name in ("min_steps", "states"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')} = {getattr(args, name)!r}: must be >= 1")
+    if args.large_set < 0:
+        raise ConfigError(f"--large-set = {args.large_set!r}: must be >= 0")
     lib, h = _generated_lib(d, Path(args.generated))
-    b = B.run_bench(d, lib, reference_run(d), min_steps=args.min_steps)
+    traj = reference_run(d)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    b = B.run_bench(d, lib, h, traj, work_dir=lib.parent.parent / "bench", min_steps=args.min_steps,
+                    random_n=args.states, big_n=args.large_set, seed=args.seed)
     b["design_hash"] = h
     for line in B.table_lines(b):
         print(line)
-    if args.json:
-        write_json(b, args.json)
-        print(f"wrote {args.json}")
+    B.plot_steps(b, traj, out / "bench_steps.png")
+    for be in b["backends"].values():
+        be.pop("step_us_first_run")
+    paths = [out / "bench.json"] + ([Path(args.json)] if args.json else [])
+    for p in paths:
+        write_json(b, p)
+    print("wrote " + ", ".join(str(p) for p in paths) + f", {out / 'bench_steps.png'}")
     return 0
 
 
@@ -311,7 +322,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--generated", default="generated")
     sp.add_argument("--min-steps", type=int, default=10_000,
                     help="repeat the scenario until at least this many steps")
-    sp.add_argument("--json", default=None, help="write the figures here")
+    sp.add_argument("--states", type=int, default=1000, help="random states, each backend")
+    sp.add_argument("--large-set", type=int, default=100_000,
+                    help="more random states for DAQP's largest iteration count (0: skip)")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--out", default="out/bench", help="bench.json and bench_steps.png go here")
+    sp.add_argument("--json", default=None, help="also write the figures here")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")

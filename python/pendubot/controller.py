@@ -30,9 +30,9 @@ class StepResult:
 
 
 class Controller:
-    def __init__(self, design: Design, **osqp_overrides):
+    def __init__(self, design: Design, backend: str | None = None, **solver_overrides):
         self.d = design
-        self.mpc = BalancingMpc(design, **osqp_overrides)
+        self.mpc = BalancingMpc(design, backend, **solver_overrides)
         self.reset()
 
     def reset(self) -> None:

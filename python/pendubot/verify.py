@@ -14,10 +14,9 @@ so the command and the tests use the same code and the same thresholds:
 from __future__ import annotations
 
 import contextlib
-import os
+import io
 import shutil
 import subprocess
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,19 +164,9 @@ def random_cases(design: Design, n: int = 1000, seed: int = 0):
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence C-level stdout (not just sys.stdout) for the duration."""
-    import ctypes
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-            libc.fflush(None)   # C stdio buffers: empty them while they still go nowhere
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    """Swallow what CasADi prints (it writes its plugins' output to sys.stdout)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        yield
 
 
 class ExactQp:
@@ -190,9 +179,9 @@ class ExactQp:
         self.H = ca.DM(2.0 * design.s * np.eye(design.N))
         self.A = ca.DM(design.Aqp)
         self.g = np.zeros(design.N)
-        self.solver = ca.conic("exact", "qpoases", {"h": self.H.sparsity(), "a": self.A.sparsity()},
-                               {"printLevel": "none", "sparse": False, "error_on_fail": False})
-        with _quiet_stdout():   # qpOASES prints its licence banner on the first call
+        with _quiet_stdout():   # qpOASES prints its licence banner once per process
+            self.solver = ca.conic("exact", "qpoases", {"h": self.H.sparsity(), "a": self.A.sparsity()},
+                                   {"printLevel": "none", "sparse": False, "error_on_fail": False})
             self.solve(design.lo, design.hi)
 
     def solve(self, lo, hi) -> np.ndarray | None:
@@ -215,6 +204,8 @@ def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, see
     outcome = {"shortcut": 0, "solved": 0}
     active = {k: 0 for k in kinds}
     no_exact = 0
+    out_of_bounds = 0
+    m = design.config.mpc
     for x, up, ep in zip(xs, ups, eps):
         for ctrl in (c, py):
             ctrl.reset()
@@ -223,6 +214,8 @@ def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, see
         rc, rp = c.step(x), py.step(x)
         f_c = c.perturbations()
         u_gap = max(u_gap, abs(rc.u - rp.u))
+        out_of_bounds += int(not (np.isfinite(rc.u) and m.u_min <= rc.u <= m.u_max
+                                  and up + m.du_min - 1e-12 <= rc.u <= up + m.du_max + 1e-12))
         status_mismatch += int(rc.status != rp.status or rc.mode != rp.mode)
         if rc.status != Status.OK:
             key = Status(rc.status).name.lower()
@@ -239,10 +232,11 @@ def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, see
         for k, sl in kinds.items():
             active[k] += int(on[sl].any())
     passed = (u_gap <= TORQUE_GAP and f_gap <= tol and status_mismatch == 0 and no_exact == 0
-              and all(v > 0 for v in active.values()))
+              and out_of_bounds == 0 and all(v > 0 for v in active.values()))
     return dict(states=n, seed=seed, max_torque_gap=u_gap, torque_threshold=TORQUE_GAP,
                 max_solution_gap_vs_exact=f_gap, solution_threshold=tol,
                 status_mismatches=status_mismatch, outcomes=outcome,
+                torques_out_of_bounds=out_of_bounds,
                 states_with_active_rows=active, exact_solve_failures=no_exact, passed=passed)
 
 
