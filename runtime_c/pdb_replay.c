@@ -11,8 +11,9 @@
  *   reset                          pdb_reset
  * The whole input is run W times untimed and unprinted (default 0: warm caches
  * and faulted-in pages, as a real-time target has them after its start-up), then
- * R times (default 1), each time from pdb_reset. --lock locks the memory
- * (mlockall, when allowed) before timing, as a real-time target does.
+ * R times (default 1), each time from pdb_reset. --lock locks the memory, asks
+ * for SCHED_FIFO and pins to CPU 1 (each when allowed) before timing, as a
+ * real-time target does.
  * Output, one line per step:
  *   u mode status iterations shortcut fallback ns
  * with u printed to round-trip (%.17g) and ns the step's wall time (CLOCK_MONOTONIC).
@@ -20,11 +21,12 @@
  *   model NAME median_ns p99_ns max_ns
  * Exit status: 0, or 2 on bad input (the message names the line).
  */
-#define _POSIX_C_SOURCE 199309L
+#define _GNU_SOURCE   /* sched_setaffinity, for --lock */
 
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sched.h>
 #include <sys/mman.h>
 #include <time.h>
 
@@ -196,7 +198,17 @@ int main(int argc, char **argv)
         return st;
     }
     if (lock) {
-        (void)mlockall(MCL_CURRENT | MCL_FUTURE);   /* best effort: no page faults while timing */
+        /* best effort, as a real-time target does it: no page faults, no preemption by
+         * ordinary processes, one core (each refused silently when not permitted) */
+        struct sched_param sp;
+        cpu_set_t cpus;
+        (void)mlockall(MCL_CURRENT | MCL_FUTURE);
+        memset(&sp, 0, sizeof sp);
+        sp.sched_priority = 80;
+        (void)sched_setscheduler(0, SCHED_FIFO, &sp);
+        CPU_ZERO(&cpus);
+        CPU_SET(1, &cpus);
+        (void)sched_setaffinity(0, sizeof cpus, &cpus);
     }
     if (warmup > 0) {
         st = replay(n_items, warmup, 1);

@@ -25,19 +25,25 @@ REPO = Path(__file__).resolve().parents[1]
 GEN = REPO / "generated"
 
 
-@pytest.fixture(scope="module", params=["daqp", "osqp"])
+VARIANTS = {"daqp": dict(backend="daqp", warm_start="keep"),
+            "daqp-shift": dict(backend="daqp", warm_start="shift"),
+            "osqp": dict(backend="osqp", warm_start="keep")}
+
+
+@pytest.fixture(scope="module", params=list(VARIANTS))
 def variant(request, cfg, design, tmp_path_factory):
-    """A generated folder of one backend, built: design, lib, hash, folder."""
-    if request.param == cfg.solver.backend:
+    """A generated folder of one backend (and warm start), built: design, lib, hash, folder."""
+    solver = dataclasses.replace(cfg.solver, **VARIANTS[request.param])
+    if solver == cfg.solver:
         d, gen = design, GEN
     else:
-        d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=request.param)))
+        d = make_design(dataclasses.replace(cfg, solver=solver))
         gen = tmp_path_factory.mktemp(request.param) / "generated"
         generate(d, gen)
     lib = build(gen, tmp_path_factory.mktemp("build-" + request.param))
     h = json.loads((gen / "design.json").read_text())["hash"]
-    return SimpleNamespace(backend=request.param, design=d, lib=lib, hash=h, gen=gen,
-                           reference=V.reference_run(d))
+    return SimpleNamespace(backend=solver.backend, name=request.param, design=d, lib=lib, hash=h,
+                           gen=gen, reference=V.reference_run(d))
 
 
 @pytest.fixture(scope="module")
@@ -105,11 +111,17 @@ def test_random_states_match_python_and_exact(variant):
     assert r["status_mismatches"] == 0 and r["torques_out_of_bounds"] == 0
     assert r["max_torque_gap"] <= 1e-6
     assert r["exact_solve_failures"] == 0
-    limit = 1e-9 if variant.backend == "daqp" else V.qp_tolerance(d)
-    assert r["max_solution_gap_vs_exact"] <= limit
+    assert r["max_solution_gap_vs_exact"] <= V.qp_tolerance(d) <= (1e-9 if variant.backend == "daqp" else 1e-5)
     assert min(r["states_with_active_rows"].values()) >= 50, r["states_with_active_rows"]
     assert r["outcomes"]["solved"] >= 300 and r["outcomes"]["shortcut"] >= 50, r["outcomes"]
     assert r["outcomes"].get("qp_infeasible", 0) >= 20, r["outcomes"]
+
+
+def test_consecutive_warm_started_qps_match_python(variant):
+    """Balancing transients: hundreds of consecutive QPs, each warm-started from the
+    last (kept or shifted working set, OSQP iterates), C against Python."""
+    r = V.check_transients(variant.lib, variant.design, variant.hash, n=8, seed=1)
+    assert r["qp_steps"] >= 100 and r["max_torque_gap"] <= 1e-6, r
 
 
 def test_c_daqp_equals_the_daqp_package(lib, design):

@@ -70,7 +70,11 @@ def c_random_figures(replay_exe: Path, cases) -> dict:
     qp = rows[:, 4] == 0
     st = rows[:, 2].astype(int)
     it = rows[qp, 3]
-    return dict(states=int(rows.shape[0]), step_us=stats_us(rows[:, 6]),
+    band = np.arange(rows.shape[0]) % 3     # random_cases cycles through its three bands
+    by_band = {name: dict(step_us=stats_us(rows[band == b, 6]),
+                          iterations_max=int(rows[(band == b) & qp, 3].max(initial=0)))
+               for b, name in enumerate(("near", "far", "edge"))}
+    return dict(states=int(rows.shape[0]), step_us=stats_us(rows[:, 6]), by_band=by_band,
                 qp_step_us=stats_us(rows[qp, 6]),
                 iterations=dict(median=float(np.median(it)) if it.size else 0.0,
                                 max=int(it.max()) if it.size else 0),
@@ -245,6 +249,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
         b["random_states_qp_only"] = rnd["qp_step_us"]
         b["random_iterations"] = rnd["iterations"]
         b["random_outcomes"] = rnd["outcomes"]
+        b["random_states_by_band"] = rnd["by_band"]
         b["max_error_vs_exact"] = c_exactness(blib, d, h, cases, exact)
         b["iteration_cap"] = d.config.solver.max_iter
         if backend == "daqp" and big_n > 0:
@@ -304,6 +309,9 @@ def table_lines(b: dict) -> list[str]:
                   row(f"C step [{name}], balancing, QP solved", c["balancing_qp_only"]),
                   row(f"C step [{name}], swing-up", c["swingup"]),
                   row(f"C step [{name}], random states", be["random_states"])]
+        for band, v in be["random_states_by_band"].items():
+            lines.append(row(f"  random states, {band} band", v["step_us"],
+                             f"  max iterations {v['iterations_max']}"))
     lines += [row("Python reference step, balancing", b["python_step_us"]["balancing"]),
               row("Python reference step, swing-up", b["python_step_us"]["swingup"])]
     for name, q in b["python_qp_us"].items():

@@ -173,6 +173,10 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
                  "", "each > 0", all(v > 0 for v in a.values())))
     rows.append(("random states", "outcomes: " + ", ".join(f"{k} {v}" for k, v in q["outcomes"].items()),
                  "", "", True))
+    tr = r["transients"]
+    rows.append(("balancing transients", f"max |u_C - u_Py|, {tr['runs']} runs, {tr['qp_steps']} "
+                 "consecutive warm-started QP steps", f"{tr['max_torque_gap']:.1e}",
+                 f"{tr['threshold']:.0e}", tr["passed"]))
     c = r["closed_loop"]
 
     def t(v):
@@ -209,6 +213,7 @@ def cmd_verify(args) -> int:
         r["replay"].append(V.check_replay(lib.parent / "pdb_replay", traj, wrapper=vg,
                                           name="valgrind memcheck"))
     r["random"] = V.check_random(lib, d, h, n=args.states, seed=args.seed)
+    r["transients"] = V.check_transients(lib, d, h, seed=args.seed)
     r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
     rows = _verify_rows(r)
     r["passed"] = all(row[4] is not False for row in rows)   # None: skipped

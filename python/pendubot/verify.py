@@ -36,13 +36,19 @@ TORQUE_GAP = 1e-6         # |u_C - u_Py|, replay and random states
 ACTIVE_TOL = 1e-9         # a row is active at the exact solution when this close to a bound
 
 
+EXACT_GAP = 1e-9          # an exact backend's |f - f*|_inf
+
+
 def qp_tolerance(design: Design) -> float:
     """What "within the solver tolerance" means for the QP solution |f - f*|_inf.
 
-    OSQP stops on residuals, each below eps_abs + eps_rel * (a norm of order 1
-    here), not on the distance to f*; that distance is the residual times the
-    conditioning of the active rows. We allow ten times eps_abs + eps_rel."""
+    DAQP is exact: 1e-9. OSQP stops on residuals, each below eps_abs + eps_rel *
+    (a norm of order 1 here), not on the distance to f*; that distance is the
+    residual times the conditioning of the active rows. We allow ten times
+    eps_abs + eps_rel."""
     s = design.config.solver
+    if s.backend == "daqp":
+        return EXACT_GAP
     return 10.0 * (s.eps_abs + s.eps_rel)
 
 
@@ -238,6 +244,40 @@ def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, see
                 status_mismatches=status_mismatch, outcomes=outcome,
                 torques_out_of_bounds=out_of_bounds,
                 states_with_active_rows=active, exact_solve_failures=no_exact, passed=passed)
+
+
+# --- balancing transients ----------------------------------------------------------
+
+def check_transients(lib: Path, design: Design, design_hash: str, n: int = 10, seed: int = 0,
+                     duration: float = 2.0) -> dict:
+    """Consecutive QPs, where the warm start matters: the C controller balances from
+    n seeded perturbed states on the Python plant; its measured states are then fed to
+    the Python reference with the same history, and the torques compared."""
+    cfg = design.config
+    rng = np.random.default_rng(seed)
+    c, py = CController(lib, design_hash), Controller(design)
+
+    class FromBalancing:
+        """The C controller, started in balancing with u(k-1) = 0 at each reset."""
+        def reset(self):
+            c.reset()
+            c.set_history(supervisor.BALANCING, 0.0, 0.0)
+
+        def step(self, x):
+            return c.step(x)
+
+    gap, qp_steps, runs_to_end = 0.0, 0, 0
+    for _ in range(n):
+        x0 = design.x_ref + rng.normal(0.0, [0.1, 0.8, 0.08, 1.2])
+        tr = simulate(cfg, FromBalancing(), x0, duration)
+        py.reset()
+        py.set_history(supervisor.BALANCING, 0.0, 0.0)
+        for k in range(len(tr.u)):
+            gap = max(gap, abs(py.step(tr.x[k]).u - tr.u[k]))
+        qp_steps += int(np.count_nonzero(tr.iterations > 0))
+        runs_to_end += int(np.all(tr.mode == supervisor.BALANCING))
+    return dict(runs=n, seed=seed, qp_steps=qp_steps, runs_balancing_throughout=runs_to_end,
+                max_torque_gap=gap, threshold=TORQUE_GAP, passed=gap <= TORQUE_GAP and qp_steps > 0)
 
 
 # --- closed loop -----------------------------------------------------------------
