@@ -3,6 +3,7 @@
 #   pdb_shared       shared library of the same, for the ctypes binding
 #   pdb_selftest     a small C test program
 #   pdb_replay       host tool: recorded measurements in, torques and step times out
+#   pendubot_target  the real-time target: fixed-step loop, sim or udp driver, telemetry
 # Options: -DPDB_GENERATED_DIR=/path/to/generated  -DPDB_SANITIZE=ON (ASan + UBSan)
 cmake_minimum_required(VERSION 3.16)
 project(pendubot_mpc C)
@@ -82,6 +83,13 @@ add_executable(pdb_replay runtime_c/pdb_replay.c)
 target_include_directories(pdb_replay PRIVATE "${G}" runtime_c)
 target_compile_options(pdb_replay PRIVATE ${PDB_STRICT})
 target_link_libraries(pdb_replay PRIVATE pdb_controller)
+
+# The real-time target (Linux/POSIX): periodic loop, drivers, telemetry
+add_executable(pendubot_target runtime_c/target/pdb_target.c runtime_c/target/pdb_driver_sim.c
+  runtime_c/target/pdb_driver_udp.c runtime_c/target/pdb_packet.c)
+target_include_directories(pendubot_target PRIVATE "${G}" runtime_c runtime_c/target)
+target_compile_options(pendubot_target PRIVATE ${PDB_STRICT})
+target_link_libraries(pendubot_target PRIVATE pdb_controller)
 
 enable_testing()
 add_test(NAME pdb_selftest COMMAND pdb_selftest)

@@ -43,6 +43,10 @@
 #define PDB_EXIT_PEND (0.6)
 #define PDB_EXIT_DPEND (12.0)
 #define PDB_FEAS_TOL (1e-06)
+#define PDB_X0_Q1 (-1.5707963267948966)
+#define PDB_X0_DQ1 (0.0)
+#define PDB_X0_Q2 (0.0)
+#define PDB_X0_DQ2 (0.5)
 #define PDB_DAQP_PRIMAL_TOL (1e-10)
 #define PDB_SW_ENERGY_PAPER 0
 #define PDB_SW_GEOMETRY_RELATIVE 1

@@ -27,7 +27,7 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .model import dynamics_expr, rk4_expr, pendulum_energy_expr, total_energy_expr
+from .model import EQUILIBRIA, dynamics_expr, rk4_expr, pendulum_energy_expr, total_energy_expr
 
 PREFIX = "pdb_"
 TEMPLATES = Path(__file__).with_name("templates")
@@ -135,6 +135,9 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dic
             ("EXIT_Q1", w.exit_q1), ("EXIT_PEND", w.exit_pendulum),
             ("EXIT_DPEND", w.exit_dpendulum),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
+            # the simulated scenario's start (down-down and the gentle touch), for the target
+            ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
+            ("X0_Q2", cfg.simulation.touch_q2), ("X0_DQ2", cfg.simulation.touch_dq2),
         ] + ([("DAQP_PRIMAL_TOL", so.primal_tol)] if so.backend == "daqp" else []),
         "backend": so.backend,
         "ints": [("SW_ENERGY_PAPER", int(s.energy == "paper")),

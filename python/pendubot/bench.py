@@ -145,7 +145,7 @@ def python_step_figures(design: Design, traj, repeat: int = 3) -> dict:
 
 
 def model_figures(replay_exe: Path, n: int = 100_000) -> dict:
-    p = subprocess.run([str(replay_exe), "--model-bench", str(n)], stdin=subprocess.DEVNULL,
+    p = subprocess.run([str(replay_exe), "--lock", "--model-bench", str(n)], stdin=subprocess.DEVNULL,
                        capture_output=True, text=True, check=True)
     out = {}
     for line in p.stdout.splitlines():

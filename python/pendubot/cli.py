@@ -7,6 +7,7 @@
     pendubot campaign  [--config F] [--touches N] [--seed S]     success rate over many touches
     pendubot verify    [--config F] [--generated DIR] [--json F]  C vs Python gap table
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
+    pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
 
 Exit codes: 0 success, 1 the run failed its success criteria, 2 bad input
 (configuration or arguments; one line on stderr names the bad value).
@@ -260,6 +261,41 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_target_run(args) -> int:
+    from . import plots
+    from .simulate import write_csv, write_json
+    from .target import plot_timing, run_target
+    cfg, d = _design(args)
+    if not args.duration > 0:
+        raise ConfigError(f"--duration = {args.duration!r}: must be > 0")
+    lib, h = _generated_lib(d, Path(args.generated))
+    res, traj = run_target(cfg, lib.parent, Path(args.out), args.driver, args.duration,
+                           target_args=args.target_arg or (), plant_args=args.plant_arg or ())
+    out = Path(args.out)
+    m = res["metrics"]
+    m.update(controller="c", runner=f"pendubot_target --driver {args.driver}", config=cfg.source,
+             timing=res["timing"], target=res["target_stdout"])
+    if "plant" in res:
+        m["plant"] = res["plant"]
+    write_csv(traj, out / "trajectory.csv")
+    write_json(m, out / "metrics.json")
+    plots.fig6(traj, out / "fig6_states.png", title=f"pendubot on the real-time target ({args.driver})")
+    plots.fig5(traj, cfg.plant, out / "fig5_snapshots.png")
+    plot_timing(traj, out / "timing.png", f"pendubot_target --driver {args.driver}: every step")
+    for line in _summary_lines(m):
+        print(line)
+    tm = res["timing"]
+    print(f"target                  {res['target_stdout']}")
+    print(f"timing                  {tm['overruns']} overruns; execution median {tm['exec_us']['median']:.1f} µs, "
+          f"max {tm['exec_us']['max']:.1f} µs; start jitter median {tm['jitter_us']['median']:.1f} µs, "
+          f"max {tm['jitter_us']['max']:.1f} µs")
+    if res["target_stderr"]:
+        print(f"target said             {res['target_stderr']}")
+    print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, fig6_states.png, "
+          "fig5_snapshots.png, timing.png")
+    return 0 if m["balanced"] else 1
+
+
 def cmd_generate(args) -> int:
     from pendubot_codegen.export import generate
     cfg, d = _design(args)
@@ -334,6 +370,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="out/bench", help="bench.json and bench_steps.png go here")
     sp.add_argument("--json", default=None, help="also write the figures here")
     sp.set_defaults(func=cmd_bench)
+
+    sp = sub.add_parser("target", help="the real-time target: run it and collect its telemetry")
+    tsub = sp.add_subparsers(dest="target_command", required=True)
+    tp = tsub.add_parser("run", help="run pendubot_target with the sim or udp driver")
+    add_config(tp)
+    tp.add_argument("--generated", default="generated")
+    tp.add_argument("--driver", choices=("sim", "udp"), default="sim")
+    tp.add_argument("--duration", type=float, default=10.0, help="seconds of real time")
+    tp.add_argument("--out", default="out/target")
+    tp.add_argument("--target-arg", action="append", metavar="ARG",
+                    help="passed to pendubot_target (repeat: --target-arg=--noise-angle --target-arg=1e-3)")
+    tp.add_argument("--plant-arg", action="append", metavar="ARG",
+                    help="passed to the udp plant (e.g. --plant-arg=--drop --plant-arg=0.05)")
+    tp.set_defaults(func=cmd_target_run)
 
     sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")
     add_config(sp)

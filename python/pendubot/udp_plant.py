@@ -1,0 +1,154 @@
+"""The plant over UDP: the nonlinear model served to the real-time target
+(`pendubot_target --driver udp`), as a rig's I/O box would serve the real one.
+
+    python -m pendubot.udp_plant --port P [--config F] [--x0 q1,dq1,q2,dq2]
+        [--drop p] [--duplicate p] [--corrupt p] [--reorder p] [--drop-commands p]
+        [--silent-after S] [--cmd-timeout-ms MS] [--idle-exit S] [--seed N] [--stats FILE]
+
+It answers the target's hello with the measurement of sample 0. Each new command
+(seq k) is held for one period of plant time: the model steps from sample k to
+k + 1 and the measurement of k + 1 goes back. Commands that skip samples (lost on
+the way) are made up with the held command, and a command held for longer than
+--cmd-timeout-ms is replaced by zero torque (flagged in the sensor packets): a
+stale command is never applied for ever. Fault injection on the way back: drop,
+duplicate, corrupt (one flipped byte) or reorder (sent after the next one) each
+measurement with the given probabilities, or stop answering at plant time S.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import sys
+import time
+
+import numpy as np
+
+from pendubot_codegen.config import load_config
+from pendubot_codegen.model import build_model
+
+from . import packets
+from .simulate import initial_state
+
+
+def serve(args) -> dict:
+    cfg = load_config(args.config)
+    T = cfg.mpc.T
+    model = build_model(cfg.plant, substeps=cfg.simulation.substeps)
+    x = np.array(initial_state(cfg) if args.x0 is None else args.x0, float)
+    rng = np.random.default_rng(args.seed)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", args.port))
+    sock.settimeout(0.05)
+    stats = dict(commands=0, hello=0, bad=0, old=0, made_up=0, zeroed=0, sent=0, dropped=0,
+                 duplicated=0, corrupted=0, reordered=0, silent=0, commands_dropped=0)
+    timeout_steps = int(args.cmd_timeout_ms * 1e-3 / T)
+    k_next, u_held, held_for, peer, pending, flags = 0, 0.0, 0, None, None, 0
+    last_heard = time.monotonic()
+
+    def send(seq: int, y, f: int) -> None:
+        nonlocal pending
+        if args.silent_after is not None and seq * T >= args.silent_after:
+            stats["silent"] += 1
+            return
+        data = packets.encode_sensor(seq, y, f)
+        r = rng.random(4)
+        if r[0] < args.drop:
+            stats["dropped"] += 1
+            return
+        if r[1] < args.corrupt:
+            i = int(rng.integers(len(data)))
+            data = data[:i] + bytes([data[i] ^ 0x5A]) + data[i + 1:]
+            stats["corrupted"] += 1
+        if r[2] < args.reorder and pending is None:
+            pending = data             # goes out after the next one
+            stats["reordered"] += 1
+            return
+        sock.sendto(data, peer)
+        stats["sent"] += 1
+        if r[3] < args.duplicate:
+            sock.sendto(data, peer)
+            stats["duplicated"] += 1
+        if pending is not None:
+            sock.sendto(pending, peer)
+            pending = None
+
+    def advance(u: float) -> None:
+        nonlocal x
+        x = model.step(x, u, T)
+
+    while time.monotonic() - last_heard < args.idle_exit:
+        try:
+            data, addr = sock.recvfrom(256)
+        except socket.timeout:
+            continue
+        last_heard = time.monotonic()
+        cmd = packets.decode_actuator(data)
+        if cmd is None:
+            stats["bad"] += 1
+            continue
+        seq, _, u = cmd
+        peer = addr
+        if seq == packets.HELLO_SEQ:
+            stats["hello"] += 1
+            if k_next == 0:
+                send(0, x, 0)
+            continue
+        if seq < k_next:
+            stats["old"] += 1
+            continue
+        if rng.random() < args.drop_commands:
+            stats["commands_dropped"] += 1
+            continue
+        while k_next < seq:           # commands lost on the way: the held one, then zero
+            held_for += 1
+            if held_for > timeout_steps:
+                u_held, flags = 0.0, packets.CMD_TIMEOUT
+                stats["zeroed"] += 1
+            advance(u_held)
+            stats["made_up"] += 1
+            k_next += 1
+        stats["commands"] += 1
+        stats["last_command"] = u
+        u_held, held_for, flags = u, 0, 0
+        advance(u)
+        k_next = seq + 1
+        send(k_next, x, flags)
+    stats["final_state"] = [float(v) for v in x]
+    stats["samples"] = k_next
+    return stats
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="python -m pendubot.udp_plant", description=__doc__.split("\n")[0])
+    p.add_argument("--port", type=int, required=True)
+    p.add_argument("--config", default=None)
+    p.add_argument("--x0", type=lambda s: [float(v) for v in s.split(",")], default=None)
+    for name in ("drop", "duplicate", "corrupt", "reorder", "drop-commands"):
+        p.add_argument("--" + name, type=float, default=0.0, help="probability per packet")
+    p.add_argument("--silent-after", type=float, default=None, help="stop answering at this plant time, s")
+    p.add_argument("--cmd-timeout-ms", type=float, default=50.0)
+    p.add_argument("--idle-exit", type=float, default=3.0, help="exit after this long without a command, s")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stats", default=None, help="write the counters here (JSON)")
+    args = p.parse_args(argv)
+    for name in ("drop", "duplicate", "corrupt", "reorder", "drop_commands"):
+        v = getattr(args, name)
+        if not 0.0 <= v <= 1.0:
+            p.error(f"--{name.replace('_', '-')} = {v!r}: must be a probability in [0, 1]")
+    if args.x0 is not None and len(args.x0) != 4:
+        p.error(f"--x0 = {args.x0!r}: must be q1,dq1,q2,dq2")
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    stats = serve(args)
+    if args.stats:
+        with open(args.stats, "w") as fh:
+            json.dump(stats, fh, indent=1, sort_keys=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,326 @@
+/*
+ * pdb_target.c: the xPC-like real-time target. A periodic loop at the design's T
+ * on absolute CLOCK_MONOTONIC deadlines (no drift): read the sensors, run the
+ * controller step, write the actuator, record telemetry.
+ *
+ *   pendubot_target [--duration S] [--driver sim|udp] [--log FILE] [--priority P]
+ *                   [--overrun-limit N] [--x0 q1,dq1,q2,dq2]
+ *                   sim: [--disturbance NM] [--noise-angle RAD] [--noise-rate RAD_S]
+ *                        [--counts-per-rev N] [--seed S]
+ *                   udp: [--plant-host IP] [--plant-port P] [--local-port P]
+ *                        [--timeout-ms MS] [--connect-ms MS]
+ *
+ * Real time: memory is locked and SCHED_FIFO requested; when the process is not
+ * allowed them it says so in one warning line and runs best effort.
+ * Overruns (a step that ends after the next release time) are counted; the
+ * releases it missed are skipped, not made up in a burst, so two steps never run
+ * back to back; after --overrun-limit overruns in a row (default 10) the target
+ * stops with the torque at zero (exit status 3).
+ * No measurement for longer than the driver's timeout: the controller gets a
+ * non-finite measurement, so its documented fallback ramps the torque to zero at
+ * the rate bound (PDB_ERR_NONFINITE) until measurements return.
+ * SIGINT/SIGTERM: the loop ends at the next step, the actuator is set to zero and
+ * the log is written. Telemetry is kept in a static buffer (no allocation in the
+ * loop) and written after the loop: one CSV row per step.
+ * Exit status: 0 done, 1 driver failed to start, 2 bad arguments, 3 overrun limit.
+ */
+#define _GNU_SOURCE
+
+#include <errno.h>
+#include <math.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <time.h>
+
+#include "pdb_controller.h"
+#include "pdb_driver.h"
+#include "pdb_driver_sim.h"
+#include "pdb_driver_udp.h"
+
+#define MAX_STEPS 360000L   /* one hour at 100 Hz */
+#define NS_PER_S 1000000000LL
+
+typedef struct {
+    double y[4];
+    double u;
+    int32_t exec_ns, jitter_ns;
+    int16_t mode, status, iterations;
+    uint8_t overrun, io_flags;
+} record_t;
+
+static record_t telemetry[MAX_STEPS];
+static volatile sig_atomic_t stop_requested = 0;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    stop_requested = 1;
+}
+
+static int64_t ts_ns(const struct timespec *t)
+{
+    return (int64_t)t->tv_sec * NS_PER_S + t->tv_nsec;
+}
+
+static struct timespec ns_ts(int64_t ns)
+{
+    struct timespec t;
+    t.tv_sec = (time_t)(ns / NS_PER_S);
+    t.tv_nsec = (long)(ns % NS_PER_S);
+    return t;
+}
+
+static int64_t now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return ts_ns(&t);
+}
+
+static int parse_double(const char *s, double *v)
+{
+    char *end;
+    errno = 0;
+    *v = strtod(s, &end);
+    return errno == 0 && end != s && *end == '\0' && isfinite(*v);
+}
+
+static int parse_long(const char *s, long *v)
+{
+    char *end;
+    errno = 0;
+    *v = strtol(s, &end, 10);
+    return errno == 0 && end != s && *end == '\0';
+}
+
+static int bad(const char *opt, const char *val, const char *why)
+{
+    fprintf(stderr, "pendubot_target: %s = %s: %s\n", opt, val, why);
+    return 2;
+}
+
+static void realtime_setup(int priority)
+{
+    struct sched_param sp;
+    int locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    int fifo;
+    memset(&sp, 0, sizeof sp);
+    sp.sched_priority = priority;
+    fifo = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
+    if (!locked || !fifo) {
+        fprintf(stderr, "pendubot_target: warning: %s%s%s: running best effort\n",
+                locked ? "" : "memory not locked", (!locked && !fifo) ? ", " : "",
+                fifo ? "" : "no SCHED_FIFO (needs CAP_SYS_NICE or rtprio)");
+    }
+}
+
+static int write_log(const char *path, long n, const pdb_driver_t *drv, const double final_y[4])
+{
+    FILE *f = fopen(path, "w");
+    long k;
+    if (f == NULL) {
+        perror("pendubot_target: log");
+        return -1;
+    }
+    fprintf(f, "# pendubot_target log: design %s, backend %s, driver %s, T %.17g s\n",
+            pdb_design_hash(), pdb_qp_backend(), drv->name, PDB_T);
+    fprintf(f, "k,t,q1,dq1,q2,dq2,u,mode,status,qp_iterations,exec_us,jitter_us,overrun,io_flags\n");
+    for (k = 0; k < n; ++k) {
+        const record_t *r = &telemetry[k];
+        fprintf(f, "%ld,%.4f,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d,%.3f,%.3f,%d,%d\n", k,
+                (double)k * PDB_T, r->y[0], r->y[1], r->y[2], r->y[3], r->u, r->mode, r->status,
+                r->iterations, r->exec_ns / 1e3, r->jitter_ns / 1e3, r->overrun, r->io_flags);
+    }
+    fprintf(f, "# final,%.17g,%.17g,%.17g,%.17g\n", final_y[0], final_y[1], final_y[2], final_y[3]);
+    return fclose(f);
+}
+
+int main(int argc, char **argv)
+{
+    static pdb_ws_t ws;
+    static pdb_sim_t sim;
+    static pdb_udp_t udp;
+    pdb_driver_t drv;
+    double duration = 10.0, timeout_ms = 50.0, final_y[4];
+    const char *driver = "sim", *log_path = "telemetry.csv";
+    long priority = 80, overrun_limit = 10, steps, k, overruns = 0, in_a_row = 0, skipped = 0;
+    int64_t period = (int64_t)llround(PDB_T * 1e9), release, worst_exec = 0, worst_jitter = 0;
+    int i, exit_status = 0;
+    struct sigaction sa;
+
+    sim.x[0] = PDB_X0_Q1;
+    sim.x[1] = PDB_X0_DQ1;
+    sim.x[2] = PDB_X0_Q2;
+    sim.x[3] = PDB_X0_DQ2;
+    udp.plant_host = "127.0.0.1";
+    udp.plant_port = 47110;
+    udp.connect_ms = 2000;
+    udp.fd = -1;
+    for (i = 1; i < argc; ++i) {
+        const char *o = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        double d;
+        long l;
+        if (v == NULL) {
+            return bad(o, "(missing)", "every option takes a value");
+        }
+        ++i;
+        if (strcmp(o, "--duration") == 0) {
+            if (!parse_double(v, &duration) || duration <= 0 || duration * (1.0 / PDB_T) > MAX_STEPS) {
+                return bad(o, v, "must be > 0 s and at most one hour");
+            }
+        } else if (strcmp(o, "--driver") == 0) {
+            if (strcmp(v, "sim") != 0 && strcmp(v, "udp") != 0) {
+                return bad(o, v, "must be sim or udp");
+            }
+            driver = v;
+        } else if (strcmp(o, "--log") == 0) {
+            log_path = v;
+        } else if (strcmp(o, "--priority") == 0) {
+            if (!parse_long(v, &priority) || priority < 1 || priority > 99) {
+                return bad(o, v, "must be within 1..99");
+            }
+        } else if (strcmp(o, "--overrun-limit") == 0) {
+            if (!parse_long(v, &overrun_limit) || overrun_limit < 1) {
+                return bad(o, v, "must be >= 1");
+            }
+        } else if (strcmp(o, "--x0") == 0) {
+            if (sscanf(v, "%lf,%lf,%lf,%lf", &sim.x[0], &sim.x[1], &sim.x[2], &sim.x[3]) != 4) {
+                return bad(o, v, "must be q1,dq1,q2,dq2");
+            }
+        } else if (strcmp(o, "--disturbance") == 0) {
+            if (!parse_double(v, &sim.disturbance)) {
+                return bad(o, v, "must be a finite torque, N m");
+            }
+        } else if (strcmp(o, "--noise-angle") == 0 || strcmp(o, "--noise-rate") == 0) {
+            if (!parse_double(v, &d) || d < 0) {
+                return bad(o, v, "must be a standard deviation >= 0");
+            }
+            *(o[8] == 'a' ? &sim.noise_angle : &sim.noise_rate) = d;
+        } else if (strcmp(o, "--counts-per-rev") == 0) {
+            if (!parse_long(v, &sim.counts_per_rev) || sim.counts_per_rev < 0) {
+                return bad(o, v, "must be >= 0 (0: no quantization)");
+            }
+        } else if (strcmp(o, "--seed") == 0) {
+            if (!parse_long(v, &l) || l < 0) {
+                return bad(o, v, "must be >= 0");
+            }
+            sim.rng = (uint64_t)l * 0x9E3779B97F4A7C15ULL + 1u;
+        } else if (strcmp(o, "--plant-host") == 0) {
+            udp.plant_host = v;
+        } else if (strcmp(o, "--plant-port") == 0 || strcmp(o, "--local-port") == 0) {
+            if (!parse_long(v, &l) || l < 0 || l > 65535) {
+                return bad(o, v, "must be a port within 0..65535");
+            }
+            *(o[2] == 'p' ? &udp.plant_port : &udp.local_port) = (int)l;
+        } else if (strcmp(o, "--timeout-ms") == 0) {
+            if (!parse_double(v, &timeout_ms) || timeout_ms < 0) {
+                return bad(o, v, "must be >= 0 ms");
+            }
+        } else if (strcmp(o, "--connect-ms") == 0) {
+            if (!parse_long(v, &l) || l < 1) {
+                return bad(o, v, "must be >= 1 ms");
+            }
+            udp.connect_ms = (int)l;
+        } else {
+            return bad(o, v, "unknown option (see the comment at the top of pdb_target.c)");
+        }
+    }
+    udp.timeout_steps = (int)floor(timeout_ms * 1e-3 / PDB_T);
+    steps = lround(duration / PDB_T);
+    drv = strcmp(driver, "udp") == 0 ? pdb_driver_udp(&udp) : pdb_driver_sim(&sim);
+
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    (void)sigaction(SIGINT, &sa, NULL);
+    (void)sigaction(SIGTERM, &sa, NULL);
+
+    if (pdb_init(&ws) != PDB_OK || drv.open(drv.state) != 0) {
+        drv.close(drv.state);
+        return 1;
+    }
+    realtime_setup((int)priority);
+    memset(telemetry, 0, sizeof telemetry);   /* fault the buffer in before the loop */
+
+    release = now_ns() + period;
+    for (k = 0; k < steps && !stop_requested; ++k) {
+        struct timespec rt = ns_ts(release);
+        int64_t wake, done;
+        record_t *r = &telemetry[k];
+        pdb_info_t info;
+        double u = 0.0;
+        uint32_t io;
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &rt, NULL) == EINTR && !stop_requested) {
+        }
+        if (stop_requested) {
+            break;
+        }
+        wake = now_ns();
+        io = drv.read(drv.state, (uint32_t)k, r->y);
+        if (io & PDB_IO_TIMEOUT) {
+            double none[4] = {NAN, NAN, NAN, NAN};   /* no measurement: the ramp to zero */
+            (void)pdb_step(&ws, none, &u, &info);
+        } else {
+            (void)pdb_step(&ws, r->y, &u, &info);
+        }
+        drv.write(drv.state, (uint32_t)k, u, info.status);
+        done = now_ns();
+        r->u = u;
+        r->mode = (int16_t)info.mode;
+        r->status = (int16_t)info.status;
+        r->iterations = (int16_t)(info.iterations > 32767 ? 32767 : info.iterations);
+        r->io_flags = (uint8_t)io;
+        r->exec_ns = (int32_t)(done - wake);
+        r->jitter_ns = (int32_t)(wake - release);
+        if (done - wake > worst_exec) {
+            worst_exec = done - wake;
+        }
+        if (wake - release > worst_jitter) {
+            worst_jitter = wake - release;
+        }
+        release += period;
+        if (done > release) {           /* overrun: skip the releases already missed */
+            r->overrun = 1;
+            ++overruns;
+            while (release < done) {
+                release += period;
+                ++skipped;
+            }
+            if (++in_a_row >= overrun_limit) {
+                fprintf(stderr, "pendubot_target: %ld overruns in a row: stopping\n", in_a_row);
+                exit_status = 3;
+                ++k;
+                break;
+            }
+        } else {
+            in_a_row = 0;
+        }
+    }
+    {   /* the last measurement (a remote plant answers the last command within
+         * a fraction of a period), then the actuator to zero */
+        struct timespec half = ns_ts(period / 2);
+        (void)nanosleep(&half, NULL);
+        (void)drv.read(drv.state, (uint32_t)k, final_y);
+    }
+    drv.write(drv.state, (uint32_t)k, 0.0, PDB_OK);
+    drv.close(drv.state);
+    if (write_log(log_path, k, &drv, final_y) != 0) {
+        return 1;
+    }
+    printf("steps %ld of %ld%s, overruns %ld (skipped releases %ld), worst exec %.1f us, "
+           "worst jitter %.1f us",
+           k, steps, stop_requested ? " (stopped by signal)" : "", overruns, skipped,
+           worst_exec / 1e3, worst_jitter / 1e3);
+    if (drv.write == pdb_driver_udp(&udp).write) {
+        printf(", udp received %u, rejected bad %u, rejected old %u, stale %u, timeout %u",
+               udp.stats.received, udp.stats.rejected_bad, udp.stats.rejected_old,
+               udp.stats.stale_steps, udp.stats.timeout_steps);
+    }
+    printf("\n");
+    return exit_status;
+}
