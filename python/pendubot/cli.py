@@ -8,6 +8,7 @@
     pendubot verify    [--config F] [--generated DIR] [--json F]  C vs Python gap table
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
+    pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
 
 Exit codes: 0 success, 1 the run failed its success criteria, 2 bad input
 (configuration or arguments; one line on stderr names the bad value).
@@ -296,6 +297,39 @@ def cmd_target_run(args) -> int:
     return 0 if m["balanced"] else 1
 
 
+def cmd_pil(args) -> int:
+    from . import pil
+    from .simulate import write_json
+    from .verify import TORQUE_GAP, random_cases, reference_run
+    cfg, d = _design(args)
+    if args.cases < 0:
+        raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
+    generated = Path(args.generated)
+    _generated_lib(d, generated)          # the hash check, and the host build to compare with
+    r = pil.run_pil(d, generated, Path(args.build_dir), reference_run(d), random_cases(d, args.cases, args.seed))
+    cl, cs, h, sz, st = r["closed_loop"], r["cases"], r["host"], r["sizes"], r["stack_static"]
+    ok = (cl["max_torque_gap"] <= TORQUE_GAP and cs["max_torque_gap"] <= TORQUE_GAP
+          and cl["max_torque_gap"] <= h["closed_loop_max_torque_gap"]
+          and cs["max_torque_gap"] <= h["cases_max_torque_gap"] and cl["mode_mismatches"] == 0)
+    r["passed"] = ok
+    print(f"board       {r['board']}")
+    print(f"closed loop {cl['steps']} steps: max |u_PIL - u_Py| {cl['max_torque_gap']:.1e} "
+          f"(host C {h['closed_loop_max_torque_gap']:.1e}), modes identical: {cl['mode_mismatches'] == 0}")
+    print(f"cases       {cs['n']} balancing cases from a cold start: max |u_PIL - u_Py| "
+          f"{cs['max_torque_gap']:.1e} (host C {h['cases_max_torque_gap']:.1e}); "
+          f"QP iterations max {cs['qp_iterations_max']}, infeasible {cs['infeasible']}")
+    print(f"PIL vs host C: max |difference| {h['max_abs_difference_to_pil']:.1e}")
+    print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B")
+    print(f"stack       measured high-water {r['stack_measured_bytes']} B below main (pdb_step and "
+          f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
+          f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
+    print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if ok else 1
+
+
 def cmd_generate(args) -> int:
     from pendubot_codegen.export import generate
     cfg, d = _design(args)
@@ -384,6 +418,15 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--plant-arg", action="append", metavar="ARG",
                     help="passed to the udp plant (e.g. --plant-arg=--drop --plant-arg=0.05)")
     tp.set_defaults(func=cmd_target_run)
+
+    sp = sub.add_parser("pil", help="processor in the loop: the controller on a Cortex-M7 under QEMU")
+    add_config(sp)
+    sp.add_argument("--generated", default="generated")
+    sp.add_argument("--build-dir", default="build/pil")
+    sp.add_argument("--cases", type=int, default=200, help="balancing cases besides the closed loop")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--json", default=None)
+    sp.set_defaults(func=cmd_pil)
 
     sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")
     add_config(sp)

@@ -1,0 +1,186 @@
+"""`pendubot pil`: processor in the loop. The generated controller, cross-compiled
+for a Cortex-M7 (QEMU's mps2-an500, double-precision FPU), replays the measured
+states of the Python closed loop under emulation; its torques are compared with
+the Python reference, and the image's size and the controller's worst stack use
+are reported."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from .build import BuildError, source_dir
+
+TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm", "cmake")
+
+
+def check_tools() -> None:
+    missing = [t for t in TOOLS if shutil.which(t) is None]
+    if missing:
+        raise BuildError(f"{', '.join(missing)} not found: apt-get install gcc-arm-none-eabi "
+                         "libnewlib-arm-none-eabi qemu-system-arm cmake")
+
+
+def _rows(a) -> str:
+    return ",\n".join("    {" + ", ".join(repr(float(v)) for v in r) + "}" for r in a)
+
+
+def write_states_header(xs: np.ndarray, cases, path: Path) -> None:
+    """The recorded measurements and the balancing cases (u(k-1), eps, state) as
+    const C arrays (round-trip doubles)."""
+    c = np.column_stack([cases[1], cases[2], cases[0]])
+    path.write_text("/* replayed by the PIL firmware; written by pendubot pil */\n"
+                    "#ifndef PDB_PIL_STATES_H\n#define PDB_PIL_STATES_H\n"
+                    f"#define PDB_PIL_STEPS {len(xs)}\n#define PDB_PIL_N_CASES {len(c)}\n"
+                    f"static const double PDB_PIL_STATES[{len(xs)}][4] = {{\n{_rows(xs)}\n}};\n"
+                    f"static const double PDB_PIL_CASES[{len(c)}][6] = {{\n{_rows(c)}\n}};\n#endif\n")
+
+
+def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases) -> Path:
+    check_tools()
+    src = source_dir()
+    build_dir = Path(build_dir).resolve()
+    build_dir.mkdir(parents=True, exist_ok=True)
+    write_states_header(states, cases, build_dir / "pdb_pil_states.h")
+    cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
+           f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
+           f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
+           f"-DPDB_PIL_STATES_DIR={build_dir}"]
+    for cmd in (cfg, ["cmake", "--build", str(build_dir), "-j2"]):
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode != 0:
+            raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
+    return build_dir / "pdb_pil.elf"
+
+
+def run_qemu(elf: Path, timeout_s: float = 300.0) -> list[str]:
+    cmd = ["qemu-system-arm", "-M", "mps2-an500", "-nographic", "-monitor", "none",
+           "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired as exc:
+        raise RuntimeError(f"the firmware did not finish within {timeout_s:g} s under QEMU "
+                           "(a fault stops it in pdb_fault_handler)") from exc
+    if p.returncode != 0:
+        raise RuntimeError(f"the firmware exited with {p.returncode}:\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}")
+    return p.stdout.splitlines()
+
+
+def parse_output(lines: list[str], steps: int, n_cases: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(closed-loop rows, case rows, stack bytes) of the firmware's output."""
+    rows = [ln.split() for ln in lines if ln and ln[0] in "-0123456789" and len(ln.split()) == 4]
+    stack = [int(ln.split()[1]) for ln in lines if ln.startswith("stack ")]
+    if (not any(ln.strip() == f"done {steps} {n_cases}" for ln in lines)
+            or len(rows) != steps + n_cases or len(stack) != 1):
+        raise RuntimeError(f"the firmware printed {len(rows)} of {steps + n_cases} steps:\n"
+                           + "\n".join(lines[-10:]))
+    a = np.array(rows, float)
+    return a[:steps], a[steps:], stack[0]
+
+
+def image_sizes(elf: Path) -> dict:
+    p = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True)
+    text, data, bss = (int(v) for v in p.stdout.splitlines()[1].split()[:3])
+    return dict(text=text, data=data, bss=bss)
+
+
+def worst_stack(build_dir: Path, root: str = "pdb_step", recursion_bound: int = 101) -> dict:
+    """The deepest stack of `root` over GCC's call graph (-fcallgraph-info=su): each
+    function's own frame (static or bounded) plus its deepest callee. Calls out of
+    the controller's objects (libm, libc) are listed, not counted.
+
+    DAQP recurses in its pivoting (daqp_pivot_last calls daqp_remove_constraint and
+    daqp_add_constraint_keep_slack, which call it again); the depth depends on the
+    data, so the static figure is the deepest path without recursion plus the cost
+    of one level of each cycle; `pendubot pil` reports the measured high-water mark
+    beside it. `bound_if_depth` is the static figure if no cycle ran deeper than
+    recursion_bound levels (the working set holds at most N + 1 constraints)."""
+    frames: dict[str, int] = {}
+    calls: dict[str, set[str]] = {}
+    dynamic: set[str] = set()
+    node = re.compile(r'node: \{ title: "([^"]+)" label: "[^\\]*\\n[^\\]*\\n(\d+) bytes \(([^)]+)\)')
+    edge = re.compile(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"')
+    for ci in Path(build_dir).rglob("*.ci"):
+        text = ci.read_text()
+        for name, size, kind in node.findall(text):
+            frames[name] = max(frames.get(name, 0), int(size))
+            if "dynamic" in kind and "bounded" not in kind:
+                dynamic.add(name)
+        for a, b in edge.findall(text):
+            calls.setdefault(a, set()).add(b)
+    outside: set[str] = set()
+    memo: dict[str, tuple[int, list[str]]] = {}
+    cycles: dict[tuple, int] = {}
+
+    def deepest(f: str, path: tuple) -> tuple[int, list[str]]:
+        if f in memo:
+            return memo[f]
+        if f not in frames:
+            outside.add(f)
+            return 0, []
+        best = (0, [])
+        for g in calls.get(f, ()):
+            if g in path:
+                loop = path[path.index(g):]
+                cycles[loop] = sum(frames.get(h, 0) for h in loop)
+                continue
+            d = deepest(g, path + (g,))
+            if d[0] > best[0]:
+                best = d
+        memo[f] = (frames[f] + best[0], [f] + best[1])
+        return memo[f]
+
+    if root not in frames:  # noqa: SIM102
+        raise RuntimeError(f"{root} not in the call graph: was the library built with -fcallgraph-info?")
+    total, chain = deepest(root, (root,))
+    per_level = max(cycles.values(), default=0)
+    short = [[name.rsplit(":", 1)[-1] for name in c] for c in cycles]
+    return dict(root=root, without_recursion=total, chain=[c.rsplit(":", 1)[-1] for c in chain],
+                recursion_cycles=short, bytes_per_recursion_level=per_level,
+                bound_if_depth=dict(levels=recursion_bound, bytes=total + per_level * recursion_bound),
+                dynamic_frames=sorted(dynamic & set(chain)),
+                external_calls=sorted(c.rsplit(":", 1)[-1] for c in outside))
+
+
+def host_rows(generated: Path, traj, cases) -> np.ndarray:
+    """The same inputs through the host build of the same generated folder."""
+    from .bench import case_lines
+    from .build import build
+    from .verify import replay_run, state_lines
+    exe = build(generated).parent / "pdb_replay"
+    lines = state_lines(traj.x[: len(traj.u)]) + case_lines(*cases)
+    rows, _ = replay_run(exe, lines)
+    return rows
+
+
+def run_pil(design, generated: Path, build_dir: Path, traj, cases) -> dict:
+    """Build, run under QEMU, compare with the Python reference; the figures."""
+    from .controller import Controller
+    from .supervisor import BALANCING
+    K = len(traj.u)
+    elf = build_firmware(generated, build_dir, traj.x[:K], cases)
+    lines = run_qemu(elf)
+    loop, case_rows, stack = parse_output(lines, K, len(cases[0]))
+    host = host_rows(generated, traj, cases)
+    ref = Controller(design)
+    u_ref = []
+    for x, up, ep in zip(*cases):
+        ref.reset()
+        ref.set_history(BALANCING, up, ep)
+        u_ref.append(ref.step(x).u)
+    u_ref = np.array(u_ref)
+    return dict(
+        board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
+        closed_loop=dict(steps=K, max_torque_gap=float(np.abs(loop[:, 0] - traj.u).max()),
+                         mode_mismatches=int(np.count_nonzero(loop[:, 1] != traj.mode))),
+        cases=dict(n=len(u_ref), max_torque_gap=float(np.abs(case_rows[:, 0] - u_ref).max()),
+                   qp_iterations_max=int(case_rows[:, 3].max()),
+                   infeasible=int(np.count_nonzero(case_rows[:, 2] == 3))),
+        host=dict(closed_loop_max_torque_gap=float(np.abs(host[:K, 0] - traj.u).max()),
+                  cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max()),
+                  max_abs_difference_to_pil=float(np.abs(host[:, 0] - np.concatenate(
+                      [loop[:, 0], case_rows[:, 0]])).max())),
+        sizes=image_sizes(elf), stack_measured_bytes=stack, stack_static=worst_stack(build_dir))

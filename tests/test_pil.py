@@ -1,0 +1,30 @@
+"""Processor in the loop: the generated controller cross-compiled for a Cortex-M7
+and run under QEMU (mps2-an500) gives the host C's torques."""
+import json
+import os
+import shutil
+
+import pytest
+
+from pendubot.cli import main
+
+HAVE_TOOLS = shutil.which("arm-none-eabi-gcc") is not None and shutil.which("qemu-system-arm") is not None
+# .ci/run installs the tools and sets PDB_REQUIRE_PIL=1: there, missing tools fail
+pytestmark = pytest.mark.skipif(not HAVE_TOOLS and os.environ.get("PDB_REQUIRE_PIL") != "1",
+                                reason="needs gcc-arm-none-eabi, libnewlib-arm-none-eabi, qemu-system-arm")
+
+
+def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
+    out = tmp_path / "pil.json"
+    rc = main(["pil", "--build-dir", str(tmp_path / "pil"), "--cases", "60", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    r = json.loads(out.read_text())
+    assert r["passed"] and r["closed_loop"]["mode_mismatches"] == 0
+    assert r["closed_loop"]["max_torque_gap"] <= 1e-6 and r["cases"]["max_torque_gap"] <= 1e-6
+    assert r["host"]["max_abs_difference_to_pil"] == 0.0
+    assert r["cases"]["qp_iterations_max"] > 10          # the cases exercise the QP
+    assert r["sizes"]["text"] > 100_000 and r["sizes"]["bss"] > 0
+    assert 0 < r["stack_measured_bytes"] < 32 * 1024
+    assert r["stack_static"]["chain"][0] == "pdb_step" and r["stack_static"]["without_recursion"] > 0
+    assert "stack       measured high-water" in text
