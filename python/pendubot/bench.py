@@ -278,8 +278,10 @@ def plot_steps(res: dict, traj, path: Path) -> None:
     import matplotlib.pyplot as plt
     t = np.arange(len(traj.u)) * (res["scenario"]["duration_s"] / len(traj.u))
     fig, ax = plt.subplots(figsize=(9, 3.6))
-    for name, b in res["backends"].items():
-        ax.semilogy(t, np.maximum(b["step_us_first_run"], 1e-2), lw=0.8, label=f"C step, {name}")
+    # the slower backend first, so the other stays visible on top
+    for name, b in sorted(res["backends"].items(), key=lambda kv: -max(kv[1]["step_us_first_run"])):
+        ax.semilogy(t, np.maximum(b["step_us_first_run"], 1e-2), lw=0.8, marker=".", ms=2,
+                    label=f"C step, {name}")
     bal = np.flatnonzero(traj.mode == supervisor.BALANCING)
     if bal.size:
         ax.axvline(t[bal[0]], color="k", lw=0.6, ls="--", label="switch to balancing")

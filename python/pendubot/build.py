@@ -36,8 +36,13 @@ def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DPDB_GENERATED_DIR={generated}", "-DCMAKE_BUILD_TYPE=Release",
            f"-DPDB_SANITIZE={'ON' if sanitize else 'OFF'}"]
-    for cmd in (cfg, ["cmake", "--build", str(build_dir), "-j2"]):
+    configure_and_build(cfg, build_dir)
+    return build_dir / "libpdb.so"
+
+
+def configure_and_build(configure: list[str], build_dir: Path) -> None:
+    """Run a CMake configure command, then the build; a failure says what CMake said."""
+    for cmd in (configure, ["cmake", "--build", str(build_dir), "-j2"]):
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode != 0:
             raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
-    return build_dir / "libpdb.so"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import BuildError, source_dir
+from .build import BuildError, configure_and_build, source_dir
 
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm", "cmake")
 
@@ -49,10 +49,7 @@ def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases) 
            f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
            f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
            f"-DPDB_PIL_STATES_DIR={build_dir}"]
-    for cmd in (cfg, ["cmake", "--build", str(build_dir), "-j2"]):
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
+    configure_and_build(cfg, build_dir)
     return build_dir / "pdb_pil.elf"
 
 

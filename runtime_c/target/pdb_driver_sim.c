@@ -6,6 +6,7 @@
 #include "pdb_driver_sim.h"
 
 #include <math.h>
+#include <stddef.h>
 
 #include "pdb_data.h"
 #include "pdb_model.h"
@@ -90,12 +91,7 @@ static void sim_close(void *state)
 
 pdb_driver_t pdb_driver_sim(pdb_sim_t *sim)
 {
-    pdb_driver_t d;
-    d.name = "sim";
-    d.state = sim;
-    d.open = sim_open;
-    d.read = sim_read;
-    d.write = sim_write;
-    d.close = sim_close;
+    pdb_driver_t d = {"sim", NULL, sim_open, sim_read, sim_write, sim_close};
+    d.state = sim;   /* C99: not a constant, so assigned after the initializer */
     return d;
 }

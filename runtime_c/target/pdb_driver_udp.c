@@ -159,12 +159,7 @@ static void udp_close(void *state)
 
 pdb_driver_t pdb_driver_udp(pdb_udp_t *udp)
 {
-    pdb_driver_t d;
-    d.name = "udp";
-    d.state = udp;
-    d.open = udp_open;
-    d.read = udp_read;
-    d.write = udp_write;
-    d.close = udp_close;
+    pdb_driver_t d = {"udp", NULL, udp_open, udp_read, udp_write, udp_close};
+    d.state = udp;   /* C99: not a constant, so assigned after the initializer */
     return d;
 }

@@ -316,7 +316,7 @@ int main(int argc, char **argv)
            "worst jitter %.1f us",
            k, steps, stop_requested ? " (stopped by signal)" : "", overruns, skipped,
            worst_exec / 1e3, worst_jitter / 1e3);
-    if (drv.write == pdb_driver_udp(&udp).write) {
+    if (strcmp(drv.name, "udp") == 0) {
         printf(", udp received %u, rejected bad %u, rejected old %u, stale %u, timeout %u",
                udp.stats.received, udp.stats.rejected_bad, udp.stats.rejected_old,
                udp.stats.stale_steps, udp.stats.timeout_steps);
