@@ -112,5 +112,9 @@ target_include_directories(pendubot_target PRIVATE "${G}" runtime_c runtime_c/ta
 target_compile_options(pendubot_target PRIVATE ${PDB_STRICT})
 target_link_libraries(pendubot_target PRIVATE pdb_controller)
 
+# how long the machine takes the CPU away (context for the target's timing)
+add_executable(pdb_latency runtime_c/target/pdb_latency.c)
+target_compile_options(pdb_latency PRIVATE ${PDB_STRICT})
+
 enable_testing()
 add_test(NAME pdb_selftest COMMAND pdb_selftest)
