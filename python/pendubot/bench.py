@@ -43,10 +43,16 @@ def c_step_figures(replay_exe: Path, traj, min_steps: int = 10_000) -> dict:
     bal = rows[:, 1] == supervisor.BALANCING
     qp = bal & (rows[:, 4] == 0)          # balancing steps that ran the solver
     it = rows[qp, 3]
+    # each step's best of the repeats: the step's own cost without what the machine
+    # added (the repeats see the same states, so the same work)
+    best = rows[:, 6].reshape(repeat, K).min(axis=0)
+    bal1 = bal[:K]
     return dict(
         repeat=repeat, steps=int(rows.shape[0]),
         c_step_us=dict(balancing=stats_us(rows[bal, 6]), swingup=stats_us(rows[~bal, 6]),
-                       balancing_qp_only=stats_us(rows[qp, 6])),
+                       balancing_qp_only=stats_us(rows[qp, 6]),
+                       balancing_best_of_repeats=stats_us(best[bal1]),
+                       swingup_best_of_repeats=stats_us(best[~bal1])),
         qp_iterations=dict(median=float(np.median(it)) if it.size else 0.0,
                            max=int(it.max()) if it.size else 0, solves=int(it.size)),
         shortcut_fraction=float(np.count_nonzero(bal & (rows[:, 4] == 1)) / max(1, np.count_nonzero(bal))),
@@ -64,9 +70,14 @@ def case_lines(xs, ups, eps) -> list[str]:
     return lines
 
 
-def c_random_figures(replay_exe: Path, cases) -> dict:
-    """The C step on random cases, each from a cold start (like the hand-over)."""
-    rows, _ = replay_run(replay_exe, case_lines(*cases), extra_args=TIMING_ARGS)
+def c_random_figures(replay_exe: Path, cases, repeat: int = 3) -> dict:
+    """The C step on random cases, each from a cold start (like the hand-over),
+    timed `repeat` times; each case's best of them is reported beside the raw times."""
+    n = len(cases[0])
+    allrows, _ = replay_run(replay_exe, case_lines(*cases),
+                            extra_args=("--repeat", str(repeat), *TIMING_ARGS))
+    best = allrows[:, 6].reshape(repeat, n).min(axis=0)
+    rows = allrows[:n]
     qp = rows[:, 4] == 0
     st = rows[:, 2].astype(int)
     it = rows[qp, 3]
@@ -74,7 +85,10 @@ def c_random_figures(replay_exe: Path, cases) -> dict:
     by_band = {name: dict(step_us=stats_us(rows[band == b, 6]),
                           iterations_max=int(rows[(band == b) & qp, 3].max(initial=0)))
                for b, name in enumerate(("near", "far", "edge"))}
-    return dict(states=int(rows.shape[0]), step_us=stats_us(rows[:, 6]), by_band=by_band,
+    for b, name in enumerate(("near", "far", "edge")):
+        by_band[name]["best_of_repeats"] = stats_us(best[band == b])
+    return dict(states=int(rows.shape[0]), step_us=stats_us(allrows[:, 6]), by_band=by_band,
+                best_of_repeats=stats_us(best), repeat=repeat,
                 qp_step_us=stats_us(rows[qp, 6]),
                 iterations=dict(median=float(np.median(it)) if it.size else 0.0,
                                 max=int(it.max()) if it.size else 0),
@@ -246,6 +260,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
         b = c_step_figures(exe, traj, min_steps)
         rnd = c_random_figures(exe, cases)
         b["random_states"] = rnd["step_us"]
+        b["random_states_best_of_repeats"] = rnd["best_of_repeats"]
         b["random_states_qp_only"] = rnd["qp_step_us"]
         b["random_iterations"] = rnd["iterations"]
         b["random_outcomes"] = rnd["outcomes"]
@@ -253,7 +268,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
         b["max_error_vs_exact"] = c_exactness(blib, d, h, cases, exact)
         b["iteration_cap"] = d.config.solver.max_iter
         if backend == "daqp" and big_n > 0:
-            big = c_random_figures(exe, random_cases(design, big_n, seed + 1))
+            big = c_random_figures(exe, random_cases(design, big_n, seed + 1), repeat=1)
             worst = max(big["iterations"]["max"], b["qp_iterations"]["max"], rnd["iterations"]["max"])
             b["large_set"] = dict(states=big_n, iterations=big["iterations"], outcomes=big["outcomes"],
                                   step_us=big["step_us"], max_iterations_seen=worst,
@@ -302,17 +317,19 @@ def table_lines(b: dict) -> list[str]:
         n = f"  ({s['n']})" if "n" in s else ""
         return f"{name:<40} {s['median']:9.2f} {s['p99']:9.2f} {s['max']:9.2f}{n}{extra}"
     lines = [f"machine: {b['machine']}; closed-loop scenario {b['scenario']['steps']} steps x "
-             f"{b['repeat']}, {b['random_states_n']} random states (cold start each); "
+             f"{b['repeat']}, {b['random_states_n']} random states x 3 (cold start each); "
              f"default backend: {b['default_backend']}",
              f"{'time, µs':<40} {'median':>9} {'p99':>9} {'max':>9}  (samples)"]
     for name, be in b["backends"].items():
         c = be["c_step_us"]
         lines += [row(f"C step [{name}], balancing", c["balancing"]),
+                  row("  each step's best of the repeats", c["balancing_best_of_repeats"]),
                   row(f"C step [{name}], balancing, QP solved", c["balancing_qp_only"]),
                   row(f"C step [{name}], swing-up", c["swingup"]),
-                  row(f"C step [{name}], random states", be["random_states"])]
+                  row(f"C step [{name}], random states", be["random_states"]),
+                  row("  each state's best of the repeats", be["random_states_best_of_repeats"])]
         for band, v in be["random_states_by_band"].items():
-            lines.append(row(f"  random states, {band} band", v["step_us"],
+            lines.append(row(f"  {band} band, best of the repeats", v["best_of_repeats"],
                              f"  max iterations {v['iterations_max']}"))
     lines += [row("Python reference step, balancing", b["python_step_us"]["balancing"]),
               row("Python reference step, swing-up", b["python_step_us"]["swingup"])]
