@@ -92,6 +92,6 @@ static void sim_close(void *state)
 pdb_driver_t pdb_driver_sim(pdb_sim_t *sim)
 {
     pdb_driver_t d = {"sim", NULL, sim_open, sim_read, sim_write, sim_close};
-    d.state = sim;   /* C99: not a constant, so assigned after the initializer */
+    d.state = sim;
     return d;
 }

@@ -160,6 +160,6 @@ static void udp_close(void *state)
 pdb_driver_t pdb_driver_udp(pdb_udp_t *udp)
 {
     pdb_driver_t d = {"udp", NULL, udp_open, udp_read, udp_write, udp_close};
-    d.state = udp;   /* C99: not a constant, so assigned after the initializer */
+    d.state = udp;
     return d;
 }
