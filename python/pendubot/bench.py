@@ -267,6 +267,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
         b["random_states_by_band"] = rnd["by_band"]
         b["max_error_vs_exact"] = c_exactness(blib, d, h, cases, exact)
         b["iteration_cap"] = d.config.solver.max_iter
+        b["python_step_us"] = python_step_figures(d, traj)   # the reference on this backend
         if backend == "daqp" and big_n > 0:
             big = c_random_figures(exe, random_cases(design, big_n, seed + 1), repeat=1)
             worst = max(big["iterations"]["max"], b["qp_iterations"]["max"], rnd["iterations"]["max"])
@@ -281,7 +282,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
     for key in ("c_step_us", "qp_iterations", "shortcut_fraction", "workspace_bytes", "memory_bytes",
                 "steps", "repeat", "torque_gap_vs_python"):
         res[key] = top[key]
-    res["python_step_us"] = python_step_figures(design, traj)
+    res["python_step_us"] = top["python_step_us"]
     res["python_qp_us"] = python_qp_figures(design, cases, exact)
     res["model_function_us"] = model_figures(lib.parent / "pdb_replay")
     return res
@@ -331,8 +332,9 @@ def table_lines(b: dict) -> list[str]:
         for band, v in be["random_states_by_band"].items():
             lines.append(row(f"  {band} band, best of the repeats", v["best_of_repeats"],
                              f"  max iterations {v['iterations_max']}"))
-    lines += [row("Python reference step, balancing", b["python_step_us"]["balancing"]),
-              row("Python reference step, swing-up", b["python_step_us"]["swingup"])]
+    for name, be in b["backends"].items():
+        lines += [row(f"Python reference step [{name}], balancing", be["python_step_us"]["balancing"]),
+                  row(f"Python reference step [{name}], swing-up", be["python_step_us"]["swingup"])]
     for name, q in b["python_qp_us"].items():
         lines.append(row(f"Python {name} solve, random-state QPs", q["solve_us"]))
     for name, s in b["model_function_us"].items():
