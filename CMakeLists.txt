@@ -72,6 +72,7 @@ target_compile_options(pdb_runtime PRIVATE ${PDB_STRICT})
 
 set(PDB_OBJECTS $<TARGET_OBJECTS:pdb_qp> $<TARGET_OBJECTS:pdb_model> $<TARGET_OBJECTS:pdb_runtime>)
 add_library(pdb_controller STATIC ${PDB_OBJECTS})
+set_target_properties(pdb_controller PROPERTIES OUTPUT_NAME pdb)   # libpdb.a
 if(PDB_BAREMETAL)
   # per-function stack use (.su) and the call graph with it (.ci), for the worst case
   foreach(t pdb_qp pdb_model pdb_runtime)

@@ -222,10 +222,13 @@ def test_stale_library_is_refused(lib):
 
 
 def test_controller_objects_reference_no_allocation_or_printing(variant):
-    objs = [p for p in variant.lib.parent.rglob("*.o")
-            if any(t in str(p) for t in ("pdb_qp.dir", "pdb_model.dir", "pdb_runtime.dir"))]
-    assert len(objs) >= (5 if variant.backend == "daqp" else 10)
-    p = subprocess.run(["nm", "-u", *map(str, objs)], capture_output=True, text=True, check=True)
+    """Every object of libpdb.a (model, data, runtime, QP solver): exactly what a
+    firmware or the target links."""
+    archive = variant.lib.parent / "libpdb.a"
+    members = subprocess.run(["ar", "t", str(archive)], capture_output=True, text=True, check=True).stdout.split()
+    assert len(members) >= (7 if variant.backend == "daqp" else 10)
+    assert any(m.startswith("pdb_qp_" + variant.backend) for m in members)
+    p = subprocess.run(["nm", "-u", str(archive)], capture_output=True, text=True, check=True)
     undefined = {line.split()[-1] for line in p.stdout.splitlines() if line.strip() and ":" not in line}
     for sym in ("malloc", "calloc", "realloc", "free", "printf", "puts", "fprintf", "putchar"):
         assert sym not in undefined, sym

@@ -74,7 +74,8 @@ def test_simulate_c_refuses_another_design(tmp_path, capsys):
     cfgfile.write_text((gen.parent / "configs" / "paper.toml").read_text().replace("r = 1.0", "r = 2.0"))
     rc = main(["simulate", "--config", str(cfgfile), "--controller", "c", "--generated", str(gen),
                "--out", str(tmp_path)])
-    assert rc == 1 and "regenerate" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert rc == 2 and "--config it was made from" in err and "made from paper.toml" in err
 
 
 def test_verify_prints_the_gap_table_and_json(tmp_path, capsys):

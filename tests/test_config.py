@@ -109,3 +109,11 @@ def test_cli_exits_2_with_one_line(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and re.search(r"plant\.m1 = -0\.265: must be > 0", lines[0])
     assert p.stdout == ""
+
+
+def test_every_shipped_configuration_loads():
+    from pathlib import Path
+    shipped = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+    assert len(shipped) >= 2
+    for path in shipped:
+        load_config(path)

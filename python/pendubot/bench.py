@@ -169,33 +169,30 @@ def model_figures(replay_exe: Path, n: int = 100_000) -> dict:
     return out
 
 
-TARGETS = ("pdb_qp.dir", "pdb_model.dir", "pdb_runtime.dir")   # the controller's objects
-
-
-def _group(obj: Path) -> str:
-    name = obj.name
-    if name.startswith(("pdb_workspace", "pdb_qp_")):
+def _group(member: str) -> str:
+    """The part of the controller an object of libpdb.a belongs to."""
+    if member.startswith(("pdb_workspace", "pdb_qp_")):
         return "solver_workspace"
-    if "pdb_qp.dir" in str(obj):
-        return "solver_code"
-    if name.startswith("pdb_data"):
+    if member.startswith("pdb_data"):
         return "controller_data"
-    if name.startswith("pdb_model"):
+    if member.startswith("pdb_model"):
         return "model"
-    return "runtime"
+    if member.startswith("pdb_controller"):
+        return "runtime"
+    return "solver_code"
 
 
 def memory_figures(build_dir: Path, ws_size: int) -> dict:
-    """Static bytes by part and kind (const / mutable) from the symbol table, and
-    the per-instance workspace (sizeof pdb_ws_t)."""
-    objs = sorted(p for p in build_dir.rglob("*.o") if any(t in str(p) for t in TARGETS))
-    p = subprocess.run(["nm", "-S", "--defined-only", *map(str, objs)], capture_output=True,
-                       text=True, check=True)
+    """Static bytes by part and kind (const / mutable) from the symbol table of the
+    static library (exactly the objects the controller is linked from), and the
+    per-instance workspace (sizeof pdb_ws_t)."""
+    p = subprocess.run(["nm", "-S", "--defined-only", str(Path(build_dir) / "libpdb.a")],
+                       capture_output=True, text=True, check=True)
     parts: dict[str, dict[str, int]] = {}
     current = None
     for line in p.stdout.splitlines():
         if line.endswith(":"):
-            current = _group(Path(line[:-1]))
+            current = _group(line[:-1])
             parts.setdefault(current, {"const": 0, "mutable": 0})
             continue
         f = line.split()

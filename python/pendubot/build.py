@@ -21,8 +21,19 @@ class BuildError(RuntimeError):
     pass
 
 
+def default_build_name(generated: Path, src: Path) -> str:
+    """build/<name> for the repository's own generated/, else build/<name>-<8 hex of
+    its absolute path>: two folders called the same never share a build."""
+    import hashlib
+    generated = Path(generated).resolve()
+    if generated == (src / "generated").resolve():
+        return generated.name
+    return f"{generated.name}-{hashlib.sha256(str(generated).encode()).hexdigest()[:8]}"
+
+
 def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False) -> Path:
-    """Configure and build; return the path of the shared library."""
+    """Configure and build; return the path of the shared library (libpdb.so; the
+    static libpdb.a, pdb_selftest, pdb_replay and pendubot_target beside it)."""
     generated = Path(generated).resolve()
     if not (generated / "pdb_data.h").is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no pdb_data.h there "
@@ -31,7 +42,7 @@ def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
     if build_dir is None:
-        build_dir = src / "build" / (generated.name + ("-san" if sanitize else ""))
+        build_dir = src / "build" / (default_build_name(generated, src) + ("-san" if sanitize else ""))
     build_dir = Path(build_dir).resolve()
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DPDB_GENERATED_DIR={generated}", "-DCMAKE_BUILD_TYPE=Release",

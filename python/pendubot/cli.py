@@ -10,8 +10,9 @@
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
     pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
 
-Exit codes: 0 success, 1 the run failed its success criteria, 2 bad input
-(configuration or arguments; one line on stderr names the bad value).
+Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
+tool failed: said in full), 2 bad input (configuration, arguments, or a generated
+folder that does not match the configuration; one line on stderr names it).
 """
 from __future__ import annotations
 
@@ -75,7 +76,6 @@ def _generated_lib(d, generated: Path, sanitize: bool = False):
     from pendubot_codegen.contract import content_hash, design_dict
 
     from .build import build
-    from .cbinding import StaleLibraryError
     gen_json = generated / "design.json"
     if not gen_json.is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
@@ -83,8 +83,16 @@ def _generated_lib(d, generated: Path, sanitize: bool = False):
     want = content_hash(design_dict(d))
     have = json.loads(gen_json.read_text())["hash"]
     if want != have:
-        raise StaleLibraryError(f"{generated} holds design {have[:12]}..., the configuration "
-                                f"gives {want[:12]}...: regenerate with `pendubot generate`")
+        made_from = "another configuration"
+        header = generated / "pdb_data.h"
+        if header.is_file():
+            for line in header.read_text().splitlines()[:6]:
+                if "Configuration:" in line:
+                    made_from = line.split("Configuration:", 1)[1].strip()
+        raise ConfigError(
+            f"--generated = {str(generated)!r}: holds design {have[:12]}... made from {made_from}, "
+            f"but the configuration {Path(d.config.source).name} gives {want[:12]}...: pass the "
+            f"--config it was made from, or regenerate it (pendubot generate --config ... --out {generated})")
     return build(generated, sanitize=sanitize), have
 
 

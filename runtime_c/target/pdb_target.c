@@ -166,7 +166,8 @@ int main(int argc, char **argv)
         double d;
         long l;
         if (v == NULL) {
-            return bad(o, "(missing)", "every option takes a value");
+            fprintf(stderr, "pendubot_target: %s: needs a value (every option takes one)\n", o);
+            return 2;
         }
         ++i;
         if (strcmp(o, "--duration") == 0) {
