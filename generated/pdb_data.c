@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   ac6c59a64b287fb29b9d16ce9e58f90dbd407d29ae8e30dccb419dce964f1fbd
+ * Design hash:   dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09
  */
 #include "pdb_data.h"
 

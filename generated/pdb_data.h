@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   ac6c59a64b287fb29b9d16ce9e58f90dbd407d29ae8e30dccb419dce964f1fbd
+ * Design hash:   dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "ac6c59a64b287fb29b9d16ce9e58f90dbd407d29ae8e30dccb419dce964f1fbd"
+#define PDB_DESIGN_HASH "dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -53,7 +53,7 @@
 #define PDB_QP_BACKEND_DAQP 1
 #define PDB_QP_BACKEND_OSQP 0
 #define PDB_QP_WARM_SHIFT 0
-#define PDB_QP_MAX_ITER 4000
+#define PDB_QP_MAX_ITER 400
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2

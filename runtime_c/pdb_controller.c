@@ -257,7 +257,8 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     }
     ws->mode = mode;
     if (mode == PDB_MODE_SWINGUP) {
-        out = swingup_torque(y);
+        /* a saturated sign law: the rate bound is the MPC's; the torque bounds hold always */
+        out = clamp(swingup_torque(y), PDB_U_MIN, PDB_U_MAX);
     } else {
         ws->x[0] = wrap(y[0] - PDB_Q1_REF);
         ws->x[1] = y[1];
@@ -268,7 +269,8 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
 #endif
         status = mpc_solve(ws, &out, info);
 #if PDB_INTEGRAL
-        ws->eps = clamp(ws->eps + (y[0] - PDB_Q1_REF), -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
+        /* the wrapped deviation, as the state is: a multi-turn encoder must not wind it up */
+        ws->eps = clamp(ws->eps + ws->x[0], -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
 #endif
     }
     if (!isfinite(out)) {  /* unreachable by construction; a last guard */
@@ -290,7 +292,7 @@ const char *pdb_status_str(int status)
     case PDB_ERR_QP_INFEASIBLE: return "QP infeasible: fallback applied";
     case PDB_ERR_QP_NONFINITE: return "QP returned a non-finite value: fallback applied";
     case PDB_ERR_QP_FAILED: return "QP solver failed: fallback applied";
-    case PDB_ERR_ARG: return "NULL argument";
+    case PDB_ERR_ARG: return "NULL argument or invalid value";
     default: return "unknown status";
     }
 }

@@ -12,8 +12,8 @@
 
 #include "pdb_data.h"
 
-/* Step status. The torque is always finite and within the bounds; a non-zero
- * status says which safe fallback produced it. */
+/* Step status. The torque is always finite and within the torque bounds (and, in
+ * balancing, the rate bounds); a non-zero status says which fallback produced it. */
 typedef enum {
     PDB_OK = 0,                 /* the law of the current mode, as designed */
     PDB_ERR_NONFINITE = 1,      /* measurement not finite: torque ramped toward 0 at the rate bound */
@@ -21,7 +21,7 @@ typedef enum {
     PDB_ERR_QP_INFEASIBLE = 3,  /* QP found infeasible: fallback */
     PDB_ERR_QP_NONFINITE = 4,   /* QP returned a non-finite value: fallback */
     PDB_ERR_QP_FAILED = 5,      /* any other solver outcome: fallback */
-    PDB_ERR_ARG = 6             /* a NULL argument; nothing was done */
+    PDB_ERR_ARG = 6             /* a NULL argument or an invalid value; nothing was done */
 } pdb_status_t;
 
 typedef enum { PDB_MODE_SWINGUP = 0, PDB_MODE_BALANCING = 1 } pdb_mode_t;
@@ -61,7 +61,8 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
 /* Bumpless transfer: start from a known mode, last applied torque u_prev and
  * integrator eps (e.g. when taking over from another controller). PDB_ERR_ARG,
  * and nothing changed, if ws is NULL, mode unknown, u_prev outside the torque
- * bounds or either value not finite. The next step does not reset eps. */
+ * bounds or either value not finite. With mode BALANCING the next step keeps eps;
+ * with SWINGUP, entering balancing resets it as at every hand-over. */
 pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps);
 /* The perturbation sequence f behind the last balancing torque (PDB_N values):
  * the QP solution, zeros after the f = 0 shortcut, or the fallback's sequence. */

@@ -29,29 +29,29 @@ pdb_qp_status_t pdb_qp_solve(const double *l, const double *u, double *f, int *i
     (void)osqp_solve(&pdb_solver);
     st = pdb_solver.info->status_val;
     *iterations = (int)pdb_solver.info->iter;
-    for (i = 0; i < PDB_N; ++i) {
-        if (!isfinite(pdb_solver.solution->x[i])) {
-            return PDB_QP_NONFINITE;
-        }
-    }
-    if (st == OSQP_SOLVED) {
-        memcpy(f, pdb_solver.solution->x, PDB_N * sizeof f[0]);
-        return PDB_QP_SOLVED;
+    /* the status first: OSQP writes NaN into x when it proves infeasibility */
+    if (st == OSQP_PRIMAL_INFEASIBLE || st == OSQP_PRIMAL_INFEASIBLE_INACCURATE) {
+        return PDB_QP_INFEASIBLE;
     }
     if (st == OSQP_MAX_ITER_REACHED || st == OSQP_SOLVED_INACCURATE) {
         /* OSQP says "solved inaccurate" only when it stopped at the cap */
         return PDB_QP_MAXITER;
     }
-    if (st == OSQP_PRIMAL_INFEASIBLE || st == OSQP_PRIMAL_INFEASIBLE_INACCURATE) {
-        return PDB_QP_INFEASIBLE;
+    if (st != OSQP_SOLVED) {
+        return PDB_QP_FAILED;
     }
-    return PDB_QP_FAILED;
+    for (i = 0; i < PDB_N; ++i) {
+        if (!isfinite(pdb_solver.solution->x[i])) {
+            return PDB_QP_NONFINITE;
+        }
+    }
+    memcpy(f, pdb_solver.solution->x, PDB_N * sizeof f[0]);
+    return PDB_QP_SOLVED;
 }
 
 void pdb_qp_shift(void)
 {
-    /* OSQP warm-starts from its last iterates as they are (measured: shifting them
-     * does not reduce its iterations enough to matter next to its cost per iteration) */
+    /* OSQP warm-starts from its last iterates as they are */
 }
 
 int pdb_qp_set_max_iter(int max_iter)

@@ -27,7 +27,8 @@ GEN = REPO / "generated"
 
 VARIANTS = {"daqp": dict(backend="daqp", warm_start="keep"),
             "daqp-shift": dict(backend="daqp", warm_start="shift"),
-            "osqp": dict(backend="osqp", warm_start="keep")}
+            # OSQP with the iteration cap it needs to converge on the random states
+            "osqp": dict(backend="osqp", warm_start="keep", max_iter=4000)}
 
 
 @pytest.fixture(scope="module", params=list(VARIANTS))
@@ -122,6 +123,22 @@ def test_consecutive_warm_started_qps_match_python(variant):
     last (kept or shifted working set, OSQP iterates), C against Python."""
     r = V.check_transients(variant.lib, variant.design, variant.hash, n=8, seed=1)
     assert r["qp_steps"] >= 100 and r["max_torque_gap"] <= 1e-6, r
+
+
+def test_multi_turn_angle_does_not_wind_up_the_integrator(variant):
+    """q1 one turn away from q1* is the same equilibrium: the integrator (of the
+    wrapped deviation) stays at 0 and the torque at 0, in C and in Python."""
+    d = variant.design
+    x = d.x_ref.copy()
+    x[0] += 2 * np.pi
+    c, py = CController(variant.lib, variant.hash), Controller(d)
+    for ctrl in (c, py):
+        ctrl.reset()
+        ctrl.set_history(1, 0.0, 0.0)
+        for _ in range(200):
+            r = ctrl.step(x)
+            assert r.mode == 1 and r.status == Status.OK and abs(r.u) < 1e-9
+    assert py.eps == 0.0
 
 
 def test_c_daqp_equals_the_daqp_package(lib, design):

@@ -229,7 +229,11 @@ def backend_library(design: Design, backend: str, work_dir: Path) -> tuple[Desig
 
     from .build import build
     cfg = design.config
-    d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=backend)))
+    # OSQP gets the iteration cap it needs to converge on the random states (4000);
+    # DAQP keeps the configured one
+    cap = max(cfg.solver.max_iter, 4000) if backend == "osqp" else cfg.solver.max_iter
+    d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=backend,
+                                                                        max_iter=cap)))
     gen = Path(work_dir) / backend / "generated"
     generate(d, gen)
     lib = build(gen, Path(work_dir) / backend / "build")

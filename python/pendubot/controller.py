@@ -2,7 +2,7 @@
 
 It keeps, between steps, the mode, the last applied torque u(k-1) (also through
 the swing-up, so the rate bound holds at the hand-over) and the integrator of
-q1 - q1* (reset to 0 at each hand-over, clamped at +-mpc.integral.limit).
+q1 - q1* (wrapped; reset to 0 at each hand-over, clamped at +-mpc.integral.limit).
 """
 from __future__ import annotations
 
@@ -78,14 +78,18 @@ class Controller:
             self.mpc.reset()
         self.mode = new_mode
         if self.mode == supervisor.SWINGUP:
-            u = swingup_torque(x, d.config.plant, d.config.swingup, d.x_ref[0])
+            # the swing-up law is a saturated sign law: the rate bound is the MPC's, but
+            # the torque bounds hold in every mode
+            m = d.config.mpc
+            u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, d.config.swingup, d.x_ref[0])))
             res = StepResult(u, self.mode, Status.OK, 0, False, Fallback.NONE)
         else:
             r = self.mpc.solve(self.mpc_state(x), self.u_prev)
             res = StepResult(r.u, self.mode, r.status, r.iterations, r.shortcut, r.fallback)
             if d.integral:
                 lim = d.config.mpc.integral.limit
-                self.eps = min(lim, max(-lim, self.eps + (x[0] - d.x_ref[0])))
+                # the wrapped deviation, as the state is: a multi-turn encoder must not wind it up
+                self.eps = min(lim, max(-lim, self.eps + float(deviation(x, d.x_ref)[0])))
         if not math.isfinite(res.u):  # never reached by construction; a last guard
             res.u = rate_limited(0.0, self.u_prev, d)
         self.u_prev = res.u

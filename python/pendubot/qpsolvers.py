@@ -48,17 +48,18 @@ class OsqpQp:
         res = self.solver.solve(raise_error=False)
         f = np.asarray(res.x, float)
         st = res.info.status_val
-        if not np.all(np.isfinite(f)):
-            status = Status.QP_NONFINITE
-        elif st == S.OSQP_SOLVED:
-            status = Status.OK
+        # the status first (as the C glue): OSQP writes NaN into x when it proves infeasibility
+        if st in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            status = Status.QP_INFEASIBLE
         elif st in (S.OSQP_MAX_ITER_REACHED, S.OSQP_SOLVED_INACCURATE):
             # OSQP says "solved inaccurate" only when it stopped at the cap
             status = Status.QP_MAX_ITER
-        elif st in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            status = Status.QP_INFEASIBLE
-        else:
+        elif st != S.OSQP_SOLVED:
             status = Status.QP_FAILED
+        elif not np.all(np.isfinite(f)):
+            status = Status.QP_NONFINITE
+        else:
+            status = Status.OK
         return QpOutcome(status, f, int(res.info.iter))
 
 

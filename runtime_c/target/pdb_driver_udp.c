@@ -6,7 +6,8 @@
  * drains the socket without blocking and keeps the newest valid measurement with
  * seq <= k and newer than the last one; malformed packets (length, magic, version,
  * checksum, non-finite values), duplicates and late or reordered ones are dropped
- * and counted. With no fresh measurement the last one is held (PDB_IO_STALE); after
+ * and counted; at most MAX_PACKETS_PER_STEP datagrams are taken per step, and the
+ * socket is connected to the plant, so other senders are not heard. With no fresh measurement the last one is held (PDB_IO_STALE); after
  * more than timeout_steps samples without one, PDB_IO_TIMEOUT tells the target to
  * bring the torque to zero. write() sends the torque for sample k.
  */
@@ -26,6 +27,8 @@
 #include "pdb_packet.h"
 
 #define HELLO_SEQ 0xFFFFFFFFu
+/* at most this many datagrams are taken per step: a flood cannot hold the step */
+#define MAX_PACKETS_PER_STEP 32
 
 static struct sockaddr_in plant_addr(const pdb_udp_t *s)
 {
@@ -46,7 +49,7 @@ static void send_actuator(pdb_udp_t *s, uint32_t seq, double u, uint32_t flags)
     a.flags = flags;
     a.u = u;
     pdb_pkt_encode_actuator(&a, buf);
-    (void)sendto(s->fd, buf, sizeof buf, 0, (const struct sockaddr *)&to, sizeof to);
+    (void)sendto(s->fd, buf, sizeof buf, 0, (const struct sockaddr *)&to, sizeof to);   /* connected: same peer */
 }
 
 /* take every pending datagram; keep the newest valid measurement with seq <= k_max */
@@ -54,7 +57,8 @@ static uint32_t drain(pdb_udp_t *s, uint32_t k_max, int *fresh)
 {
     unsigned char buf[256];
     uint32_t flags = 0u;
-    for (;;) {
+    int taken;
+    for (taken = 0; taken < MAX_PACKETS_PER_STEP; ++taken) {
         pdb_sensor_pkt_t p;
         ssize_t n = recv(s->fd, buf, sizeof buf, MSG_DONTWAIT);
         if (n < 0) {
@@ -102,6 +106,13 @@ static int udp_open(void *state)
     if (bind(s->fd, (const struct sockaddr *)&local, sizeof local) != 0) {
         perror("pendubot_target: udp bind");
         return -1;
+    }
+    {   /* connected: only the plant's datagrams are received */
+        struct sockaddr_in to = plant_addr(s);
+        if (connect(s->fd, (const struct sockaddr *)&to, sizeof to) != 0) {
+            perror("pendubot_target: udp connect");
+            return -1;
+        }
     }
     s->have = 0;
     s->age = 0;

@@ -94,7 +94,10 @@ static pdb_pkt_status_t check(const unsigned char *p, size_t n, uint32_t magic, 
     if (get_u16(p + 4) != PDB_PKT_VERSION) {
         return PDB_PKT_BAD_VERSION;
     }
-    if (get_u16(p + 6) != len || get_u32(p + len - 4) != pdb_crc32(p, len - 4)) {
+    if (get_u16(p + 6) != len) {
+        return PDB_PKT_BAD_LENGTH;
+    }
+    if (get_u32(p + len - 4) != pdb_crc32(p, len - 4)) {
         return PDB_PKT_BAD_CRC;
     }
     return PDB_PKT_OK;

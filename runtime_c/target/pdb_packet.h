@@ -9,7 +9,7 @@
  *  16 f64 q1, dq1, q2, dq2              48 u32 crc32 of bytes [0, 48)
  * actuator (target -> plant), 28 bytes:
  *   0 u32 magic 0x41424450 ("PDBA")   4 u16 version = 1   6 u16 length = 28
- *   8 u32 seq (the sample k it is for) 12 u32 flags (the controller status, PDB_IO_* bits << 8)
+ *   8 u32 seq (the sample k it is for) 12 u32 flags (the controller's status, pdb_status_t)
  *  16 f64 u (N m, to hold from sample k on)  24 u32 crc32 of bytes [0, 24)
  */
 #ifndef PDB_PACKET_H

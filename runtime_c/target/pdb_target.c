@@ -46,6 +46,7 @@
 #define NS_PER_S 1000000000LL
 
 typedef struct {
+    double t;            /* release time since the first release, s */
     double y[4];
     double u;
     int32_t exec_ns, jitter_ns;
@@ -98,6 +99,29 @@ static int parse_long(const char *s, long *v)
     return errno == 0 && end != s && *end == '\0';
 }
 
+/* "q1,dq1,q2,dq2": four finite numbers and nothing else */
+static int parse_x0(const char *s, double x[4])
+{
+    char buf[256], *tok, *save = NULL;
+    int i = 0;
+    if (strlen(s) >= sizeof buf) {
+        return 0;
+    }
+    strcpy(buf, s);
+    for (tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
+        if (i >= 4 || !parse_double(tok, &x[i])) {
+            return 0;
+        }
+        ++i;
+    }
+    return i == 4;
+}
+
+static int32_t sat32(int64_t v)
+{
+    return v > INT32_MAX ? INT32_MAX : (v < INT32_MIN ? INT32_MIN : (int32_t)v);
+}
+
 static int bad(const char *opt, const char *val, const char *why)
 {
     fprintf(stderr, "pendubot_target: %s = %s: %s\n", opt, val, why);
@@ -129,11 +153,13 @@ static int write_log(const char *path, long n, const pdb_driver_t *drv, const do
     }
     fprintf(f, "# pendubot_target log: design %s, backend %s, driver %s, T %.17g s\n",
             pdb_design_hash(), pdb_qp_backend(), drv->name, PDB_T);
+    /* t: the step's release time (wall clock, from the first release); sample k of the
+     * plant is at k T (the plants advance one period per command) */
     fprintf(f, "k,t,q1,dq1,q2,dq2,u,mode,status,qp_iterations,exec_us,jitter_us,overrun,io_flags\n");
     for (k = 0; k < n; ++k) {
         const record_t *r = &telemetry[k];
-        fprintf(f, "%ld,%.4f,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d,%.3f,%.3f,%d,%d\n", k,
-                (double)k * PDB_T, r->y[0], r->y[1], r->y[2], r->y[3], r->u, r->mode, r->status,
+        fprintf(f, "%ld,%.6f,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d,%.3f,%.3f,%d,%d\n", k,
+                r->t, r->y[0], r->y[1], r->y[2], r->y[3], r->u, r->mode, r->status,
                 r->iterations, r->exec_ns / 1e3, r->jitter_ns / 1e3, r->overrun, r->io_flags);
     }
     fprintf(f, "# final,%.17g,%.17g,%.17g,%.17g\n", final_y[0], final_y[1], final_y[2], final_y[3]);
@@ -149,7 +175,7 @@ int main(int argc, char **argv)
     double duration = 10.0, timeout_ms = 50.0, final_y[4];
     const char *driver = "sim", *log_path = "telemetry.csv";
     long priority = 80, overrun_limit = 10, steps, k, overruns = 0, in_a_row = 0, skipped = 0;
-    int64_t period = (int64_t)llround(PDB_T * 1e9), release, worst_exec = 0, worst_jitter = 0;
+    int64_t period = (int64_t)llround(PDB_T * 1e9), release, first_release, worst_exec = 0, worst_jitter = 0;
     int i, exit_status = 0;
     struct sigaction sa;
 
@@ -190,8 +216,8 @@ int main(int argc, char **argv)
                 return bad(o, v, "must be >= 1");
             }
         } else if (strcmp(o, "--x0") == 0) {
-            if (sscanf(v, "%lf,%lf,%lf,%lf", &sim.x[0], &sim.x[1], &sim.x[2], &sim.x[3]) != 4) {
-                return bad(o, v, "must be q1,dq1,q2,dq2");
+            if (!parse_x0(v, sim.x)) {
+                return bad(o, v, "must be q1,dq1,q2,dq2 (four finite numbers)");
             }
         } else if (strcmp(o, "--disturbance") == 0) {
             if (!parse_double(v, &sim.disturbance)) {
@@ -219,8 +245,8 @@ int main(int argc, char **argv)
             }
             *(o[2] == 'p' ? &udp.plant_port : &udp.local_port) = (int)l;
         } else if (strcmp(o, "--timeout-ms") == 0) {
-            if (!parse_double(v, &timeout_ms) || timeout_ms < 0) {
-                return bad(o, v, "must be >= 0 ms");
+            if (!parse_double(v, &timeout_ms) || timeout_ms < 0 || timeout_ms > 60000) {
+                return bad(o, v, "must be within 0..60000 ms");
             }
         } else if (strcmp(o, "--connect-ms") == 0) {
             if (!parse_long(v, &l) || l < 1) {
@@ -231,7 +257,7 @@ int main(int argc, char **argv)
             return bad(o, v, "unknown option (see the comment at the top of pdb_target.c)");
         }
     }
-    udp.timeout_steps = (int)floor(timeout_ms * 1e-3 / PDB_T);
+    udp.timeout_steps = (int)lround(timeout_ms * 1e-3 / PDB_T);   /* in range: checked above */
     steps = lround(duration / PDB_T);
     drv = strcmp(driver, "udp") == 0 ? pdb_driver_udp(&udp) : pdb_driver_sim(&sim);
 
@@ -249,6 +275,7 @@ int main(int argc, char **argv)
     memset(telemetry, 0, sizeof telemetry);   /* fault the buffer in before the loop */
 
     release = now_ns() + period;
+    first_release = release;
     for (k = 0; k < steps && !stop_requested; ++k) {
         struct timespec rt = ns_ts(release);
         int64_t wake, done;
@@ -276,8 +303,9 @@ int main(int argc, char **argv)
         r->status = (int16_t)info.status;
         r->iterations = (int16_t)(info.iterations > 32767 ? 32767 : info.iterations);
         r->io_flags = (uint8_t)io;
-        r->exec_ns = (int32_t)(done - wake);
-        r->jitter_ns = (int32_t)(wake - release);
+        r->t = (double)(release - first_release) * 1e-9;
+        r->exec_ns = sat32(done - wake);
+        r->jitter_ns = sat32(wake - release);
         if (done - wake > worst_exec) {
             worst_exec = done - wake;
         }
