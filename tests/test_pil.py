@@ -3,6 +3,7 @@ and run under QEMU (mps2-an500) gives the host C's torques."""
 import json
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -28,3 +29,22 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert 0 < r["stack_measured_bytes"] < 32 * 1024
     assert r["stack_static"]["chain"][0] == "pdb_step" and r["stack_static"]["without_recursion"] > 0
     assert "stack       measured high-water" in text
+
+
+def test_pil_with_the_osqp_backend(tmp_path, cfg, capsys):
+    """The other backend's generated solver builds and runs on the Cortex-M7 too."""
+    import dataclasses
+
+    from pendubot_codegen.design import make_design
+    from pendubot_codegen.export import generate
+    solver = dataclasses.replace(cfg.solver, backend="osqp", max_iter=4000)
+    toml = (tmp_path / "osqp.toml")
+    text = (Path(__file__).resolve().parents[1] / "configs" / "paper.toml").read_text()
+    toml.write_text(text.replace('backend = "daqp"', 'backend = "osqp"').replace("max_iter = 400", "max_iter = 4000"))
+    generate(make_design(dataclasses.replace(cfg, solver=solver)), tmp_path / "gen")
+    out = tmp_path / "pil.json"
+    rc = main(["pil", "--config", str(toml), "--generated", str(tmp_path / "gen"),
+               "--build-dir", str(tmp_path / "pil"), "--cases", "10", "--json", str(out)])
+    assert rc == 0, capsys.readouterr().out
+    r = json.loads(out.read_text())
+    assert r["host"]["max_abs_difference_to_pil"] == 0.0 and r["closed_loop"]["mode_mismatches"] == 0
