@@ -112,7 +112,6 @@ def make_design(cfg: Config) -> Design:
     pr = predictions(Phi, B_mpc, K, P, m.r, m.N, junction=m.junction_rate_row)
     ts = size_terminal_set(Phi, K, P, m.u_min, m.u_max, m.du_min, m.du_max,
                            method=m.terminal_set.method, max_sides=m.terminal_set.polygon_sides_max)
-    nW = ts.W.shape[0]
     nr = pr.Mdu.shape[0]
     Aqp = np.vstack([pr.Nu, pr.Ndu, ts.W @ pr.H])
     Lx = np.vstack([pr.M, pr.Mdu, ts.W @ pr.G])
