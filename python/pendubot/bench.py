@@ -98,26 +98,6 @@ def c_random_figures(replay_exe: Path, cases, repeat: int = 3) -> dict:
                 torques=rows[:, 0])
 
 
-def c_exactness(lib: Path, design: Design, design_hash: str, cases, exact) -> float:
-    """Largest |f_C - f*| over the cases the C solved by QP (ctypes, for f)."""
-    from .cbinding import CController
-    c = CController(lib, design_hash)
-    ref = Controller(design)
-    worst = 0.0
-    for x, up, ep in zip(*cases):
-        c.reset()
-        c.set_history(supervisor.BALANCING, up, ep)
-        ref.set_history(supervisor.BALANCING, up, ep)
-        lo, hi = design.qp_bounds(ref.mpc_state(x), up)
-        r = c.step(x)
-        if r.status != 0 or r.shortcut:
-            continue
-        f_star = exact.solve(lo, hi)
-        if f_star is not None:
-            worst = max(worst, float(np.abs(c.perturbations() - f_star).max()))
-    return worst
-
-
 def python_qp_figures(design: Design, cases, exact) -> dict:
     """The Python interfaces of OSQP and DAQP on the same QPs (those f = 0 does not solve)."""
     from .qpsolvers import make_qp
@@ -245,7 +225,7 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
               seed: int = 0) -> dict:
     """Every figure of `pendubot bench`, both backends measured in this one run."""
     from .cbinding import load_library
-    from .verify import ExactQp, random_cases
+    from .verify import ExactQp, check_random, random_cases
     default = design.config.solver.backend
     exact = ExactQp(design)
     cases = random_cases(design, random_n, seed)
@@ -266,7 +246,8 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
         b["random_iterations"] = rnd["iterations"]
         b["random_outcomes"] = rnd["outcomes"]
         b["random_states_by_band"] = rnd["by_band"]
-        b["max_error_vs_exact"] = c_exactness(blib, d, h, cases, exact)
+        # the C QP solutions against the exact ones: verify's own check, on the same cases
+        b["max_error_vs_exact"] = check_random(blib, d, h, n=random_n, seed=seed)["max_solution_gap_vs_exact"]
         b["iteration_cap"] = d.config.solver.max_iter
         b["python_step_us"] = python_step_figures(d, traj)   # the reference on this backend
         if backend == "daqp" and big_n > 0:

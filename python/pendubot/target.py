@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot_codegen.config import Config
+from pendubot_codegen.config import Config, ConfigError
 
 from .simulate import Trajectory, metrics
 
@@ -87,10 +87,8 @@ def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", dur
                 plant.kill()
                 plant_out = plant.communicate()
     if p.returncode == 2:     # the target named a bad option
-        from pendubot_codegen.config import ConfigError
         raise ConfigError(p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "bad target option")
     if plant is not None and plant_out is not None and plant.returncode == 2:
-        from pendubot_codegen.config import ConfigError
         raise ConfigError("udp plant: " + plant_out[1].strip().splitlines()[-1])
     if p.returncode not in (0, 3) or not log.is_file():
         raise RuntimeError(f"pendubot_target exited with {p.returncode}:\n{p.stderr[-2000:]}"
