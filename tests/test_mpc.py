@@ -137,3 +137,38 @@ def test_warm_started_sequence_matches_exact(design, backend, tol):
             worst = max(worst, np.abs(c.mpc.f_prev - exact_solve(design.s, design.Aqp, lo, hi)).max())
         x = model.step(x, r.u, design.config.mpc.T)
     assert worst < tol
+
+
+def test_daqp_handed_the_exact_working_set_needs_one_iteration(design):
+    """The premise of the bench's warm-start floor: given the optimal working set (here
+    from quadprog's answer, not DAQP's), DAQP factors it and stops after one iteration
+    at the exact answer, so no warm start can do less work than that factorization."""
+    import daqp
+    from pendubot import verify
+    xs, ups, eps = verify.random_cases(design, 90, seed=3)
+    ref = Controller(design)
+    N, m = design.N, design.n_rows
+    model = daqp.Model()
+    model.setup(2.0 * design.s * np.eye(N), np.zeros(N), np.ascontiguousarray(design.Aqp),
+                design.hi.copy(), design.lo.copy(), np.zeros(m, dtype=np.intc))
+    model.settings = dict(primal_tol=design.config.solver.primal_tol)
+    largest = 0
+    for x, up, ep in list(zip(xs, ups, eps))[2::3]:          # the edge band
+        ref.set_history(BALANCING, up, ep)
+        lo, hi = design.qp_bounds(ref.mpc_state(x), up)
+        try:
+            f = exact_solve(design.s, design.Aqp, lo, hi)
+        except ValueError:
+            continue
+        r = design.Aqp @ f
+        upper = hi - r <= 1e-9 * (1 + np.abs(hi))
+        lower = (r - lo <= 1e-9 * (1 + np.abs(lo))) & ~upper
+        if not (upper | lower).any():
+            continue
+        sense = (upper | lower).astype(np.intc) | np.where(lower, 2, 0).astype(np.intc)
+        model.update(bupper=hi.copy(), blower=lo.copy(), sense=sense)
+        x_daqp, _, flag, info = model.solve()
+        assert flag == 1 and info["iterations"] == 1
+        assert np.abs(np.asarray(x_daqp) - f).max() < 1e-9
+        largest = max(largest, int((upper | lower).sum()))
+    assert largest >= 30      # the hard states: tens of active rows to factor

@@ -98,9 +98,9 @@ def c_random_figures(replay_exe: Path, cases, repeat: int = 3) -> dict:
                 torques=rows[:, 0])
 
 
-def python_qp_figures(design: Design, cases, exact) -> dict:
-    """The Python interfaces of OSQP and DAQP on the same QPs (those f = 0 does not solve)."""
-    from .qpsolvers import make_qp
+def random_qps(design: Design, cases, exact) -> list[tuple]:
+    """(lo, hi, f*) of the random cases whose QP f = 0 does not solve; f* the exact
+    answer (None where the exact solver finds it infeasible)."""
     ref = Controller(design)
     qps = []
     for x, up, ep in zip(*cases):
@@ -108,6 +108,12 @@ def python_qp_figures(design: Design, cases, exact) -> dict:
         lo, hi = design.qp_bounds(ref.mpc_state(x), up)
         if not (np.all(lo <= 0) and np.all(hi >= 0)):
             qps.append((lo, hi, exact.solve(lo, hi)))
+    return qps
+
+
+def python_qp_figures(design: Design, qps) -> dict:
+    """The Python interfaces of OSQP and DAQP on the same QPs (those f = 0 does not solve)."""
+    from .qpsolvers import make_qp
     out = {}
     for backend in ("daqp", "osqp"):
         qp = make_qp(design, backend)
@@ -121,6 +127,59 @@ def python_qp_figures(design: Design, cases, exact) -> dict:
                 worst = max(worst, float(np.abs(res.f - f_star).max()))
         out[backend] = dict(solve_us=stats_us(ns), max_error_vs_exact=worst, qps=len(qps))
     return out
+
+
+def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
+    """What the best possible warm start would give DAQP on the random-state QPs.
+
+    Each feasible QP is solved cold, then again with DAQP handed its own optimal
+    working set (sense flags from the duals): no guess of the working set can do
+    better, since the solve still factors every active row. Timed through the
+    `daqp` package (the vendored version's C core) as update + solve, each the best
+    of `repeat`; `call_us` is the same call on a QP with no active row, the Python
+    overhead inside both figures."""
+    import daqp
+    N, m = design.N, design.n_rows
+    zeros = np.zeros(m, dtype=np.intc)
+    model = daqp.Model()
+    model.setup(2.0 * design.s * np.eye(N), np.zeros(N), np.ascontiguousarray(design.Aqp),
+                design.hi.copy(), design.lo.copy(), zeros.copy())
+    model.settings = dict(primal_tol=design.config.solver.primal_tol, iter_limit=design.config.solver.max_iter)
+
+    def timed(lo, hi, sense):
+        best, out = math.inf, None
+        for _ in range(repeat):
+            args = dict(bupper=hi.copy(), blower=lo.copy(), sense=sense.copy())
+            t0 = time.perf_counter_ns()
+            model.update(**args)
+            out = model.solve()
+            best = min(best, time.perf_counter_ns() - t0)
+        return best, out
+
+    call_ns, _ = timed(design.lo, design.hi, zeros)
+    cold, oracle, active, iters, gap = [], [], [], [], 0.0
+    for lo, hi, _f in qps:
+        t_cold, (x, _fv, flag, info) = timed(lo, hi, zeros)
+        if flag != 1:
+            continue
+        lam = np.asarray(info["lam"], float)
+        on = lam != 0.0
+        sense = np.where(on, 1, 0).astype(np.intc) | np.where(on & (lam < 0), 2, 0).astype(np.intc)
+        t_or, (x2, _fv2, flag2, info2) = timed(lo, hi, sense)
+        cold.append(t_cold)
+        oracle.append(t_or)
+        active.append(int(on.sum()))
+        iters.append(int(info2["iterations"]))
+        gap = max(gap, float(np.abs(np.asarray(x2) - np.asarray(x)).max()) if flag2 == 1 else math.inf)
+    active = np.asarray(active)
+    hardest = int(np.argmax(active)) if active.size else None
+    return dict(qps=int(active.size), rows=m, call_us=call_ns / 1e3, cold_us=stats_us(cold), oracle_us=stats_us(oracle),
+                active_rows=dict(median=float(np.median(active)) if active.size else 0.0,
+                                 max=int(active.max(initial=0))),
+                hardest=None if hardest is None else dict(active_rows=int(active[hardest]),
+                                                          cold_us=cold[hardest] / 1e3,
+                                                          oracle_us=oracle[hardest] / 1e3),
+                oracle_iterations_max=max(iters, default=0), oracle_vs_cold_max_gap=gap)
 
 
 def python_step_figures(design: Design, traj, repeat: int = 3) -> dict:
@@ -265,7 +324,9 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
                 "steps", "repeat", "torque_gap_vs_python"):
         res[key] = top[key]
     res["python_step_us"] = top["python_step_us"]
-    res["python_qp_us"] = python_qp_figures(design, cases, exact)
+    qps = random_qps(design, cases, exact)
+    res["python_qp_us"] = python_qp_figures(design, qps)
+    res["daqp_warm_start_floor"] = warm_start_floor(design, qps)
     res["model_function_us"] = model_figures(lib.parent / "pdb_replay")
     return res
 
@@ -319,6 +380,10 @@ def table_lines(b: dict) -> list[str]:
                   row(f"Python reference step [{name}], swing-up", be["python_step_us"]["swingup"])]
     for name, q in b["python_qp_us"].items():
         lines.append(row(f"Python {name} solve, random-state QPs", q["solve_us"]))
+    fl = b.get("daqp_warm_start_floor")
+    if fl:
+        lines += [row("Python daqp update + solve, cold", fl["cold_us"]),
+                  row("  the same, handed the optimal working set", fl["oracle_us"])]
     for name, s in b["model_function_us"].items():
         lines.append(row(f"C {name}", s))
     lines.append("")
@@ -337,6 +402,14 @@ def table_lines(b: dict) -> list[str]:
                          + ", ".join(f"{k} {v}" for k, v in ls["outcomes"].items() if v))
     for name, q in b["python_qp_us"].items():
         lines.append(f"Python {name}: max |f - f*| {q['max_error_vs_exact']:.1e} over {q['qps']} QPs")
+    if fl and fl["hardest"]:
+        h = fl["hardest"]
+        lines.append(f"DAQP's floor: handed its own optimal working set it still takes up to "
+                     f"{fl['oracle_us']['max']:.0f} µs ({fl['oracle_iterations_max']} iteration, answer "
+                     f"equal to {fl['oracle_vs_cold_max_gap']:.0e}); the QP with the most active rows "
+                     f"({h['active_rows']} of {fl['rows']}) "
+                     f"{h['oracle_us']:.0f} µs against {h['cold_us']:.0f} µs cold; "
+                     f"Python call {fl['call_us']:.0f} µs")
     m = b["memory_bytes"]
     lines.append(f"memory [{b['default_backend']}]: per instance {m['per_instance']} B (pdb_ws_t), "
                  f"static mutable {m['static_mutable']} B, static const {m['static_const']} B; "
