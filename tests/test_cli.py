@@ -56,6 +56,9 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["simulate", "--duration", "-1", "--out", str(tmp_path)]) == 2
     assert "--duration = -1.0: must be > 0" in capsys.readouterr().err
     assert main(["campaign", "--touches", "0"]) == 2
+    for bad in ("0", "-480", "nan", "inf"):
+        assert main(["pil", "--mhz", bad]) == 2
+        assert f"--mhz = {float(bad)!r}: must be a finite number > 0" in capsys.readouterr().err
 
 
 def test_simulate_with_the_c_controller(tmp_path, capsys):

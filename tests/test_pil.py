@@ -29,6 +29,19 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert 0 < r["stack_measured_bytes"] < 32 * 1024
     assert r["stack_static"]["chain"][0] == "pdb_step" and r["stack_static"]["without_recursion"] > 0
     assert "stack       measured high-water" in text
+    ins = r["instructions"]
+    assert ins["per_timer_tick"] > 0 and ins["per_iteration"] > 0
+    # the counter measures the work done: a cold case's count follows its QP iterations
+    import numpy as np
+    from pendubot import pil
+    lines = pil.run_qemu(Path(r["elf"]))
+    _, cases, _, _ = pil.parse_output(lines, r["closed_loop"]["steps"], r["cases"]["n"])
+    qp = cases[:, 3] > 0
+    assert np.corrcoef(cases[qp, 3], cases[qp, 4])[0, 1] > 0.9
+    assert ins["swingup"]["max"] < ins["balancing"]["max"] <= ins["cases"]["max"] < ins["at_cap"]
+    # -icount makes the counts exact: a second run prints the same
+    assert pil.run_qemu(Path(r["elf"])) == lines
+    assert "instructions per step (exact, QEMU -icount)" in text and "the cap that fits T" in text
 
 
 def test_pil_with_the_osqp_backend(tmp_path, cfg, capsys):

@@ -17,6 +17,7 @@ folder that does not match the configuration; one line on stderr names it).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -312,9 +313,12 @@ def cmd_pil(args) -> int:
     cfg, d = _design(args)
     if args.cases < 0:
         raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
+    if not (math.isfinite(args.mhz) and args.mhz > 0):
+        raise ConfigError(f"--mhz = {args.mhz!r}: must be a finite number > 0")
     generated = Path(args.generated)
     _generated_lib(d, generated)          # the hash check, and the host build to compare with
-    r = pil.run_pil(d, generated, Path(args.build_dir), reference_run(d), random_cases(d, args.cases, args.seed))
+    r = pil.run_pil(d, generated, Path(args.build_dir), reference_run(d), random_cases(d, args.cases, args.seed),
+                    mhz=args.mhz)
     cl, cs, h, sz, st = r["closed_loop"], r["cases"], r["host"], r["sizes"], r["stack_static"]
     ok = (cl["max_torque_gap"] <= TORQUE_GAP and cs["max_torque_gap"] <= TORQUE_GAP
           and cl["max_torque_gap"] <= h["closed_loop_max_torque_gap"]
@@ -331,6 +335,17 @@ def cmd_pil(args) -> int:
     print(f"stack       measured high-water {r['stack_measured_bytes']} B below main (pdb_step and "
           f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
           f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
+    ins = r["instructions"]
+    print(f"instructions per step (exact, QEMU -icount): swing-up median {ins['swingup']['median']:.0f}, "
+          f"max {ins['swingup']['max']:.0f}; balancing median {ins['balancing']['median']:.0f}, "
+          f"max {ins['balancing']['max']:.0f}; cases median {ins['cases']['median']:.0f}, "
+          f"max {ins['cases']['max']:.0f}")
+    if ins["per_iteration"] is not None:
+        print(f"             per QP iteration {ins['per_iteration']:.0f}; at the cap of {ins['cap']} "
+              f"iterations {ins['at_cap']:.0f}")
+        print(f"at {ins['mhz']:g} MHz, one instruction per cycle (an estimate): worst step "
+              f"{ins['worst_ms_at_mhz']:.2f} ms, a step at the cap {ins['cap_ms_at_mhz']:.2f} ms; "
+              f"the cap that fits T = {d.config.mpc.T * 1e3:g} ms: {ins['cap_within_T_at_mhz']} iterations")
     print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
     if args.json:
         write_json(r, args.json)
@@ -433,6 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--build-dir", default="build/pil")
     sp.add_argument("--cases", type=int, default=200, help="balancing cases besides the closed loop")
     sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--mhz", type=float, default=480.0,
+                    help="processor clock for the time estimates from instruction counts (default 480)")
     sp.add_argument("--json", default=None)
     sp.set_defaults(func=cmd_pil)
 

@@ -54,7 +54,9 @@ def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases) 
 
 
 def run_qemu(elf: Path, timeout_s: float = 300.0) -> list[str]:
-    cmd = ["qemu-system-arm", "-M", "mps2-an500", "-nographic", "-monitor", "none",
+    # -icount shift=0: one instruction per ns of virtual time, so the firmware's
+    # timer counts instructions and the run is deterministic
+    cmd = ["qemu-system-arm", "-M", "mps2-an500", "-icount", "shift=0", "-nographic", "-monitor", "none",
            "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)]
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
@@ -66,16 +68,23 @@ def run_qemu(elf: Path, timeout_s: float = 300.0) -> list[str]:
     return p.stdout.splitlines()
 
 
-def parse_output(lines: list[str], steps: int, n_cases: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """(closed-loop rows, case rows, stack bytes) of the firmware's output."""
-    rows = [ln.split() for ln in lines if ln and ln[0] in "-0123456789" and len(ln.split()) == 4]
+def parse_output(lines: list[str], steps: int, n_cases: int) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """(closed-loop rows, case rows, stack bytes, instructions per tick) of the
+    firmware's output; a row is u, mode, status, iterations, instructions."""
+    rows = [ln.split() for ln in lines if ln and ln[0] in "-0123456789" and len(ln.split()) == 5]
     stack = [int(ln.split()[1]) for ln in lines if ln.startswith("stack ")]
+    calib = [ln.split()[1:] for ln in lines if ln.startswith("calib ")]
     if (not any(ln.strip() == f"done {steps} {n_cases}" for ln in lines)
-            or len(rows) != steps + n_cases or len(stack) != 1):
+            or len(rows) != steps + n_cases or len(stack) != 1 or len(calib) != 1):
         raise RuntimeError(f"the firmware printed {len(rows)} of {steps + n_cases} steps:\n"
                            + "\n".join(lines[-10:]))
+    ticks, insns = (int(v) for v in calib[0])
+    if ticks <= 0:
+        raise RuntimeError("the firmware's timer did not count (is QEMU run with -icount?)")
     a = np.array(rows, float)
-    return a[:steps], a[steps:], stack[0]
+    per_tick = insns / ticks
+    a[:, 4] *= per_tick
+    return a[:steps], a[steps:], stack[0], per_tick
 
 
 def image_sizes(elf: Path) -> dict:
@@ -153,14 +162,49 @@ def host_rows(generated: Path, traj, cases) -> np.ndarray:
     return rows
 
 
-def run_pil(design, generated: Path, build_dir: Path, traj, cases) -> dict:
+def _stats(a) -> dict:
+    a = np.asarray(a, float)
+    if a.size == 0:
+        return dict(n=0, median=None, max=None)
+    return dict(n=int(a.size), median=float(np.median(a)), max=float(a.max()))
+
+
+def instruction_figures(loop: np.ndarray, case_rows: np.ndarray, cap: int, T: float,
+                        mhz: float) -> dict:
+    """Instructions per step on the Cortex-M7 (exact counts under QEMU's -icount).
+
+    The cost of one QP iteration is the slope of a least-squares line through the
+    cases' (iterations, instructions); the step at the iteration cap is its value
+    at the cap. The times are those instruction counts at `mhz` and one instruction
+    per cycle: an estimate for a real part, whose caches, flash wait states and
+    multi-cycle double-precision operations move it either way."""
+    from .supervisor import BALANCING
+    bal = loop[:, 1] == BALANCING
+    qp = case_rows[:, 3] > 0
+    out = dict(swingup=_stats(loop[~bal, 4]), balancing=_stats(loop[bal, 4]),
+               balancing_qp=_stats(loop[bal & (loop[:, 3] > 0), 4]), cases=_stats(case_rows[:, 4]),
+               mhz=mhz, per_iteration=None, at_cap=None, cap=cap)
+    if np.count_nonzero(qp) >= 2 and np.ptp(case_rows[qp, 3]) > 0:
+        slope, base = np.polyfit(case_rows[qp, 3], case_rows[qp, 4], 1)
+        out["per_iteration"] = float(slope)
+        out["at_cap"] = float(base + slope * cap)
+    worst = max(out["cases"]["max"] or 0.0, out["balancing"]["max"] or 0.0)
+    out["worst_ms_at_mhz"] = worst / (mhz * 1e3)
+    if out["at_cap"] is not None:
+        out["cap_ms_at_mhz"] = out["at_cap"] / (mhz * 1e3)
+        # the largest cap whose step still fits in the sample time at that clock
+        out["cap_within_T_at_mhz"] = int(max(0.0, (T * mhz * 1e6 - base) / slope))
+    return out
+
+
+def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 480.0) -> dict:
     """Build, run under QEMU, compare with the Python reference; the figures."""
     from .controller import Controller
     from .supervisor import BALANCING
     K = len(traj.u)
     elf = build_firmware(generated, build_dir, traj.x[:K], cases)
     lines = run_qemu(elf)
-    loop, case_rows, stack = parse_output(lines, K, len(cases[0]))
+    loop, case_rows, stack, per_tick = parse_output(lines, K, len(cases[0]))
     host = host_rows(generated, traj, cases)
     ref = Controller(design)
     u_ref = []
@@ -180,4 +224,6 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases) -> dict:
                   cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max()),
                   max_abs_difference_to_pil=float(np.abs(host[:, 0] - np.concatenate(
                       [loop[:, 0], case_rows[:, 0]])).max())),
-        sizes=image_sizes(elf), stack_measured_bytes=stack, stack_static=worst_stack(build_dir))
+        sizes=image_sizes(elf), stack_measured_bytes=stack, stack_static=worst_stack(build_dir),
+        instructions=dict(instruction_figures(loop, case_rows, design.config.solver.max_iter,
+                                              design.config.mpc.T, mhz), per_timer_tick=per_tick))

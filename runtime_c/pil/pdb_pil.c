@@ -5,10 +5,13 @@
  *   2. seeded balancing cases (PDB_PIL_CASES: u(k-1), integrator, state), each from
  *      a cold start, where the QP has many active rows;
  * all written by `pendubot pil` into pdb_pil_states.h. 32 KB of stack below
- * main's frame are painted first and the high-water mark measured over every step. Then it
- * prints over semihosting, one line per step: "u mode status iterations", a line
- * "cases" between the two parts, "stack BYTES" and "done N M". The controller code
- * is the same as on the host; only this harness prints.
+ * main's frame are painted first and the high-water mark measured over every step.
+ * Each step is also counted in ticks of the board's timer 0; under QEMU's -icount
+ * the ticks follow the instructions executed, and a loop of a known instruction
+ * count calibrates them (line "calib TICKS INSTRUCTIONS"). Then it prints over
+ * semihosting, one line per step: "u mode status iterations ticks", a line "cases" between the two parts,
+ * "stack BYTES" and "done N M". The controller code is the same as on the host;
+ * only this harness prints.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -23,6 +26,36 @@
 
 static double u_out[N_ALL];
 static int info_out[N_ALL][3];
+static uint32_t ticks_out[N_ALL];
+
+/* the MPS2 board's CMSDK APB timer 0: a 32-bit down counter on the 25 MHz
+ * peripheral clock (SysTick's 24 bits wrap within one OSQP step) */
+#define TIMER0_CTRL (*(volatile uint32_t *)0x40000000u)
+#define TIMER0_VALUE (*(volatile uint32_t *)0x40000004u)
+#define TIMER0_RELOAD (*(volatile uint32_t *)0x40000008u)
+
+#define CALIB_LOOPS 1000000u   /* two instructions each: subs, bne */
+
+static uint32_t ticks_at_start;
+
+static void ticks_start(void)
+{
+    ticks_at_start = TIMER0_VALUE;
+}
+
+/* ticks since ticks_start (modulo 2^32: 171 s of virtual time under -icount) */
+static uint32_t ticks_stop(void)
+{
+    return ticks_at_start - TIMER0_VALUE;
+}
+
+static uint32_t calibrate(void)
+{
+    uint32_t n = CALIB_LOOPS;
+    ticks_start();
+    __asm volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc");
+    return ticks_stop();
+}
 
 static void run(pdb_ws_t *ws)
 {
@@ -39,7 +72,9 @@ static void run(pdb_ws_t *ws)
             (void)pdb_set_history(ws, PDB_MODE_BALANCING, c[0], c[1]);
             y = c + 2;
         }
+        ticks_start();
         (void)pdb_step(ws, y, &u, &info);
+        ticks_out[k] = ticks_stop();
         u_out[k] = u;
         info_out[k][0] = info.mode;
         info_out[k][1] = info.status;
@@ -53,7 +88,11 @@ int main(void)
     uintptr_t sp;
     volatile uint32_t *here, *bottom, *p;
     uintptr_t used;
+    uint32_t calib;
     int k;
+    TIMER0_RELOAD = 0xFFFFFFFFu;
+    TIMER0_VALUE = 0xFFFFFFFFu;
+    TIMER0_CTRL = 1u;         /* enable, no interrupt */
     if (pdb_init(&ws) != PDB_OK) {
         printf("init failed\n");
         return 1;
@@ -65,6 +104,7 @@ int main(void)
     for (p = bottom; p < here; ++p) {
         *p = PAINT;
     }
+    calib = calibrate();
     run(&ws);
     for (p = bottom; p < here && *p == PAINT; ++p) {
     }
@@ -73,8 +113,10 @@ int main(void)
         if (k == PDB_PIL_STEPS) {
             printf("cases\n");
         }
-        printf("%.17g %d %d %d\n", u_out[k], info_out[k][0], info_out[k][1], info_out[k][2]);
+        printf("%.17g %d %d %d %lu\n", u_out[k], info_out[k][0], info_out[k][1], info_out[k][2],
+               (unsigned long)ticks_out[k]);
     }
+    printf("calib %lu %lu\n", (unsigned long)calib, (unsigned long)(2u * CALIB_LOOPS));
     printf("stack %lu\n", (unsigned long)used);
     printf("done %d %d\n", PDB_PIL_STEPS, PDB_PIL_N_CASES);
     return 0;
