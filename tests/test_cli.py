@@ -94,13 +94,14 @@ def test_verify_prints_the_gap_table_and_json(tmp_path, capsys):
     assert main(["verify", "--states", "0"]) == 2
 
 
-def test_bench_prints_the_table_and_json(tmp_path, capsys):
+def test_bench_prints_the_table_and_json(tmp_path, capfd):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--min-steps", "2000", "--states", "60", "--large-set", "300",
+    assert main(["bench", "--min-steps", "2000", "--states", "300", "--large-set", "300",
                  "--out", str(tmp_path), "--json", str(out)]) == 0
-    text = capsys.readouterr().out
+    text = capfd.readouterr().out      # file descriptor 1: what C code prints too
     assert "C step [daqp], balancing" in text and "C step [osqp], random states" in text
-    assert "workspace_bytes" in text and "qpOASES" not in text
+    # nothing from the exact solver (its banner, its infeasibility messages)
+    assert "workspace_bytes" in text and "qpOASES" not in text and "ERROR" not in text
     assert (tmp_path / "bench_steps.png").stat().st_size > 10_000
     b = json.loads(out.read_text())
     assert b["default_backend"] == "daqp" and set(b["backends"]) == {"daqp", "osqp"}

@@ -191,7 +191,10 @@ class ExactQp:
             self.solve(design.lo, design.hi)
 
     def solve(self, lo, hi) -> np.ndarray | None:
-        r = self.solver(h=self.H, a=self.A, g=self.g, lba=lo, uba=hi)
+        # qpOASES reports some infeasible QPs through CasADi's output (sys.stdout)
+        # despite printLevel "none": bench and verify print tables there
+        with _quiet_stdout():
+            r = self.solver(h=self.H, a=self.A, g=self.g, lba=lo, uba=hi)
         if not self.solver.stats()["success"]:
             return None
         return np.asarray(r["x"], float).ravel()
