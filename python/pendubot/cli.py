@@ -256,8 +256,9 @@ def cmd_bench(args) -> int:
     traj = reference_run(d)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    b = B.run_bench(d, lib, h, traj, work_dir=lib.parent.parent / "bench", min_steps=args.min_steps,
-                    random_n=args.states, big_n=args.large_set, seed=args.seed)
+    # beside this folder's build, not shared with another folder's bench
+    b = B.run_bench(d, lib, h, traj, work_dir=lib.parent.parent / f"{lib.parent.name}-bench",
+                    min_steps=args.min_steps, random_n=args.states, big_n=args.large_set, seed=args.seed)
     b["design_hash"] = h
     for line in B.table_lines(b):
         print(line)
