@@ -93,23 +93,57 @@ def image_sizes(elf: Path) -> dict:
     return dict(text=text, data=data, bss=bss)
 
 
+def _cycles(nodes: set[str], calls: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """Every simple cycle of the call graph through `nodes`, each once, starting at its
+    smallest name (the recursive part of this graph has a handful of functions)."""
+    found = []
+    for start in sorted(nodes):
+        stack = [(start, (start,))]
+        while stack:
+            f, path = stack.pop()
+            for g in sorted(calls.get(f, ())):
+                if g == start:
+                    found.append(path)
+                elif g in nodes and g > start and g not in path:
+                    stack.append((g, path + (g,)))
+    return sorted(found)
+
+
+def _recursive_nodes(calls: dict[str, set[str]]) -> set[str]:
+    """Functions on some cycle of the call graph (reachable from themselves)."""
+    out = set()
+    for f in calls:
+        seen, todo = set(), list(calls[f])
+        while todo:
+            g = todo.pop()
+            if g == f:
+                out.add(f)
+                break
+            if g not in seen:
+                seen.add(g)
+                todo.extend(calls.get(g, ()))
+    return out
+
+
 def worst_stack(build_dir: Path, root: str = "pdb_step", recursion_bound: int = 101) -> dict:
-    """The deepest stack of `root` over GCC's call graph (-fcallgraph-info=su): each
-    function's own frame (static or bounded) plus its deepest callee. Calls out of
-    the controller's objects (libm, libc) are listed, not counted.
+    """The deepest stack of `root` over GCC's call graph (-fcallgraph-info=su): the
+    largest sum of frames (static or bounded) along a call chain in which no function
+    appears twice. Calls out of the controller's objects (libm, libc) are listed, not
+    counted. The search is exhaustive where the chain can reach a recursive function and
+    memoized elsewhere, in name order: the same graph always gives the same answer.
 
     DAQP recurses in its pivoting (daqp_pivot_last calls daqp_remove_constraint and
     daqp_add_constraint_keep_slack, which call it again); the depth depends on the
-    data, so the static figure is the deepest path without recursion plus the cost
-    of one level of each cycle; `pendubot pil` reports the measured high-water mark
-    beside it. `bound_if_depth` is the static figure if no cycle ran deeper than
+    data, so the static figure is the deepest chain without recursion plus the cost
+    of one level of the dearest cycle; `pendubot pil` reports the measured high-water
+    mark beside it. `bound_if_depth` is the static figure if no cycle ran deeper than
     recursion_bound levels (the working set holds at most N + 1 constraints)."""
     frames: dict[str, int] = {}
     calls: dict[str, set[str]] = {}
     dynamic: set[str] = set()
     node = re.compile(r'node: \{ title: "([^"]+)" label: "[^\\]*\\n[^\\]*\\n(\d+) bytes \(([^)]+)\)')
     edge = re.compile(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"')
-    for ci in Path(build_dir).rglob("*.ci"):
+    for ci in sorted(Path(build_dir).rglob("*.ci")):
         text = ci.read_text()
         for name, size, kind in node.findall(text):
             frames[name] = max(frames.get(name, 0), int(size))
@@ -117,31 +151,41 @@ def worst_stack(build_dir: Path, root: str = "pdb_step", recursion_bound: int = 
                 dynamic.add(name)
         for a, b in edge.findall(text):
             calls.setdefault(a, set()).add(b)
+    if root not in frames:
+        raise RuntimeError(f"{root} not in the call graph: was the library built with -fcallgraph-info?")
+    recursive = _recursive_nodes(calls)
+    reaches: dict[str, bool] = {}
+
+    def reaches_recursion(f: str) -> bool:
+        if f not in reaches:
+            reaches[f] = False          # a cycle back here is found through `recursive`
+            reaches[f] = f in recursive or any(reaches_recursion(g) for g in calls.get(f, ()))
+        return reaches[f]
+
     outside: set[str] = set()
     memo: dict[str, tuple[int, list[str]]] = {}
-    cycles: dict[tuple, int] = {}
 
-    def deepest(f: str, path: tuple) -> tuple[int, list[str]]:
-        if f in memo:
-            return memo[f]
+    def deepest(f: str, path: frozenset) -> tuple[int, list[str]]:
         if f not in frames:
             outside.add(f)
             return 0, []
-        best = (0, [])
-        for g in calls.get(f, ()):
+        exhaustive = reaches_recursion(f)
+        if not exhaustive and f in memo:
+            return memo[f]
+        best: tuple[int, list[str]] = (0, [])
+        for g in sorted(calls.get(f, ())):
             if g in path:
-                loop = path[path.index(g):]
-                cycles[loop] = sum(frames.get(h, 0) for h in loop)
                 continue
-            d = deepest(g, path + (g,))
+            d = deepest(g, path | {g})
             if d[0] > best[0]:
                 best = d
-        memo[f] = (frames[f] + best[0], [f] + best[1])
-        return memo[f]
+        out = (frames[f] + best[0], [f] + best[1])
+        if not exhaustive:
+            memo[f] = out
+        return out
 
-    if root not in frames:  # noqa: SIM102
-        raise RuntimeError(f"{root} not in the call graph: was the library built with -fcallgraph-info?")
-    total, chain = deepest(root, (root,))
+    total, chain = deepest(root, frozenset({root}))
+    cycles = {c: sum(frames.get(h, 0) for h in c) for c in _cycles(recursive & set(frames), calls)}
     per_level = max(cycles.values(), default=0)
     short = [[name.rsplit(":", 1)[-1] for name in c] for c in cycles]
     return dict(root=root, without_recursion=total, chain=[c.rsplit(":", 1)[-1] for c in chain],
