@@ -30,18 +30,23 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert r["stack_static"]["chain"][0] == "pdb_step" and r["stack_static"]["without_recursion"] > 0
     assert "stack       measured high-water" in text
     ins = r["instructions"]
-    assert ins["per_timer_tick"] > 0 and ins["per_iteration"] > 0
+    assert ins["per_iteration"] > 0 and not ins["at_cap_measured"]
     # the counter measures the work done: a cold case's count follows its QP iterations
     import numpy as np
     from pendubot import pil
     lines = pil.run_qemu(Path(r["elf"]))
-    _, cases, _, _ = pil.parse_output(lines, r["closed_loop"]["steps"], r["cases"]["n"])
-    qp = cases[:, 3] > 0
-    assert np.corrcoef(cases[qp, 3], cases[qp, 4])[0, 1] > 0.9
+    out = pil.parse_output(lines, r["closed_loop"]["steps"], r["cases"]["n"])
+    qp = out.cases[:, 3] > 0
+    assert np.corrcoef(out.cases[qp, 3], out.cases[qp, 4])[0, 1] > 0.9
     assert ins["swingup"]["max"] < ins["balancing"]["max"] <= ins["cases"]["max"] < ins["at_cap"]
-    # -icount makes the counts exact: a second run prints the same
+    # the sweep: only caps some case exceeds; a case that reaches a cap reaches every smaller one
+    sweep = ins["sweep"]
+    assert sweep and all(c["cap"] < r["cases"]["qp_iterations_max"] for c in sweep)
+    assert [c["capped"] for c in sweep] == sorted((c["capped"] for c in sweep), reverse=True)
+    assert sweep[0]["capped"] > 0 and sweep[0]["worst"] < ins["cases"]["max"]
+    # -icount makes the counts repeatable: a second run prints the same
     assert pil.run_qemu(Path(r["elf"])) == lines
-    assert "instructions per step (exact, QEMU -icount)" in text and "the cap that fits T" in text
+    assert "instructions per step (QEMU -icount" in text and "cap sweep" in text
 
 
 def test_pil_with_the_osqp_backend(tmp_path, cfg, capsys):

@@ -337,16 +337,26 @@ def cmd_pil(args) -> int:
           f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
           f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
     ins = r["instructions"]
-    print(f"instructions per step (exact, QEMU -icount): swing-up median {ins['swingup']['median']:.0f}, "
-          f"max {ins['swingup']['max']:.0f}; balancing median {ins['balancing']['median']:.0f}, "
-          f"max {ins['balancing']['max']:.0f}; cases median {ins['cases']['median']:.0f}, "
-          f"max {ins['cases']['max']:.0f}")
+    print(f"instructions per step (QEMU -icount, to one timer tick = 40): swing-up median "
+          f"{ins['swingup']['median']:.0f}, max {ins['swingup']['max']:.0f}; balancing median "
+          f"{ins['balancing']['median']:.0f}, max {ins['balancing']['max']:.0f}; cases median "
+          f"{ins['cases']['median']:.0f}, solved max {ins['cases_solved']['max'] or 0:.0f} "
+          f"({ins['iterations_solved_max']} iterations), infeasible max "
+          f"{ins['cases_infeasible']['max'] or 0:.0f} ({ins['iterations_infeasible_max']} iterations)")
     if ins["per_iteration"] is not None:
-        print(f"             per QP iteration {ins['per_iteration']:.0f}; at the cap of {ins['cap']} "
-              f"iterations {ins['at_cap']:.0f}")
-        print(f"at {ins['mhz']:g} MHz, one instruction per cycle (an estimate): worst step "
-              f"{ins['worst_ms_at_mhz']:.2f} ms, a step at the cap {ins['cap_ms_at_mhz']:.2f} ms; "
-              f"the cap that fits T = {d.config.mpc.T * 1e3:g} ms: {ins['cap_within_T_at_mhz']} iterations")
+        how = "measured" if ins["at_cap_measured"] else "extrapolated"
+        print(f"             per QP iteration at most {ins['per_iteration']:.0f}; at the cap of "
+              f"{ins['cap']} iterations {ins['at_cap']:.0f} ({how})")
+    if ins["sweep"]:
+        print("cap sweep    the cases again under a smaller cap, worst step (cases that reached it): "
+              + ", ".join(f"{c['cap']}: {c['worst']} ({c['capped']})" for c in ins["sweep"]))
+    fit = ins["cap_within_T_at_mhz"]
+    print(f"at {ins['mhz']:g} MHz, one instruction per cycle (an estimate: confirm on the part): worst step "
+          f"{ins['worst_ms_at_mhz']:.2f} ms"
+          + (f", a step at the cap {ins['cap_ms_at_mhz']:.2f} ms" if ins["at_cap"] is not None else "")
+          + f"; T = {d.config.mpc.T * 1e3:g} ms is {ins['budget_at_mhz']:.0f} instructions; "
+          + (f"the largest swept cap that fits it: {fit}" if fit is not None
+             else "no swept cap that binds fits it"))
     print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
     if args.json:
         write_json(r, args.json)

@@ -9,6 +9,7 @@ import re
 import shutil
 import subprocess
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,23 +29,32 @@ def _rows(a) -> str:
     return ",\n".join("    {" + ", ".join(repr(float(v)) for v in r) + "}" for r in a)
 
 
-def write_states_header(xs: np.ndarray, cases, path: Path) -> None:
-    """The recorded measurements and the balancing cases (u(k-1), eps, state) as
-    const C arrays (round-trip doubles)."""
+# iteration caps the firmware tries the cases under (those below the configured cap)
+CAP_SWEEP = (5, 10, 15, 20, 25, 30, 35, 40, 50, 60, 80, 100, 150, 200, 300)
+
+
+def write_states_header(xs: np.ndarray, cases, path: Path, caps=()) -> None:
+    """The recorded measurements, the balancing cases (u(k-1), eps, state) as const C
+    arrays (round-trip doubles), and the iteration caps to sweep."""
     c = np.column_stack([cases[1], cases[2], cases[0]])
+    caps = [int(k) for k in caps]
     path.write_text("/* replayed by the PIL firmware; written by pendubot pil */\n"
                     "#ifndef PDB_PIL_STATES_H\n#define PDB_PIL_STATES_H\n"
                     f"#define PDB_PIL_STEPS {len(xs)}\n#define PDB_PIL_N_CASES {len(c)}\n"
                     f"static const double PDB_PIL_STATES[{len(xs)}][4] = {{\n{_rows(xs)}\n}};\n"
-                    f"static const double PDB_PIL_CASES[{len(c)}][6] = {{\n{_rows(c)}\n}};\n#endif\n")
+                    f"static const double PDB_PIL_CASES[{len(c)}][6] = {{\n{_rows(c)}\n}};\n"
+                    f"#define PDB_PIL_N_CAPS {len(caps)}\n"
+                    # C99 has no empty array: one unused entry when there is nothing to sweep
+                    f"static const int PDB_PIL_CAPS[{max(1, len(caps))}] = {{{', '.join(map(str, caps or [0]))}}};\n"
+                    "#endif\n")
 
 
-def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases) -> Path:
+def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases, caps=()) -> Path:
     check_tools()
     src = source_dir()
     build_dir = Path(build_dir).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
-    write_states_header(states, cases, build_dir / "pdb_pil_states.h")
+    write_states_header(states, cases, build_dir / "pdb_pil_states.h", caps)
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
            f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
@@ -68,9 +78,20 @@ def run_qemu(elf: Path, timeout_s: float = 300.0) -> list[str]:
     return p.stdout.splitlines()
 
 
-def parse_output(lines: list[str], steps: int, n_cases: int) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """(closed-loop rows, case rows, stack bytes, instructions per tick) of the
-    firmware's output; a row is u, mode, status, iterations, instructions."""
+# QEMU's MPS2 timer runs at 25 MHz; under -icount shift=0 an instruction takes 1 ns
+INSTRUCTIONS_PER_TICK = 40
+
+
+class PilOutput(NamedTuple):
+    loop: np.ndarray       # closed-loop rows: u, mode, status, iterations, instructions
+    cases: np.ndarray      # the cases' rows, the same columns
+    stack: int             # measured high-water bytes
+    caps: list             # (cap, worst instructions, cases that reached the cap)
+
+
+def parse_output(lines: list[str], steps: int, n_cases: int) -> PilOutput:
+    """The firmware's output, timer ticks turned into instructions (one tick is 40,
+    checked against the firmware's loop of a known instruction count)."""
     rows = [ln.split() for ln in lines if ln and ln[0] in "-0123456789" and len(ln.split()) == 5]
     stack = [int(ln.split()[1]) for ln in lines if ln.startswith("stack ")]
     calib = [ln.split()[1:] for ln in lines if ln.startswith("calib ")]
@@ -79,12 +100,14 @@ def parse_output(lines: list[str], steps: int, n_cases: int) -> tuple[np.ndarray
         raise RuntimeError(f"the firmware printed {len(rows)} of {steps + n_cases} steps:\n"
                            + "\n".join(lines[-10:]))
     ticks, insns = (int(v) for v in calib[0])
-    if ticks <= 0:
-        raise RuntimeError("the firmware's timer did not count (is QEMU run with -icount?)")
+    if ticks <= 0 or abs(insns / ticks - INSTRUCTIONS_PER_TICK) > 0.01:
+        raise RuntimeError(f"the firmware's timer counted {ticks} ticks for {insns} instructions, "
+                           f"not one per {INSTRUCTIONS_PER_TICK}: is QEMU run with -icount shift=0?")
     a = np.array(rows, float)
-    per_tick = insns / ticks
-    a[:, 4] *= per_tick
-    return a[:steps], a[steps:], stack[0], per_tick
+    a[:, 4] *= INSTRUCTIONS_PER_TICK
+    caps = [(int(c), int(t) * INSTRUCTIONS_PER_TICK, int(n))
+            for c, t, n in (ln.split()[1:] for ln in lines if ln.startswith("cap "))]
+    return PilOutput(a[:steps], a[steps:], stack[0], caps)
 
 
 def image_sizes(elf: Path) -> dict:
@@ -213,32 +236,49 @@ def _stats(a) -> dict:
     return dict(n=int(a.size), median=float(np.median(a)), max=float(a.max()))
 
 
-def instruction_figures(loop: np.ndarray, case_rows: np.ndarray, cap: int, T: float,
-                        mhz: float) -> dict:
-    """Instructions per step on the Cortex-M7 (exact counts under QEMU's -icount).
+def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
+    """Instructions per step on the Cortex-M7 (QEMU's -icount; to one timer tick).
 
-    The cost of one QP iteration is the slope of a least-squares line through the
-    cases' (iterations, instructions); the step at the iteration cap is its value
-    at the cap. The times are those instruction counts at `mhz` and one instruction
-    per cycle: an estimate for a real part, whose caches, flash wait states and
-    multi-cycle double-precision operations move it either way."""
+    A QP iteration costs at most `per_iteration`: the upper envelope over the cases of
+    (instructions - the cheapest QP-free case) / iterations (the cost grows with the
+    working set, so a mean would understate the long solves). The step at the
+    configured cap is that envelope extrapolated, unless a case reached the cap. The
+    sweep is measured: the cases again under smaller caps (those that reach one take
+    the fallback). Times are instructions at `mhz` and one instruction per cycle: an
+    estimate for a real part, whose flash wait states, caches and multi-cycle
+    double-precision operations move it either way."""
+    from .status import Status
     from .supervisor import BALANCING
+    loop, rows = out.loop, out.cases
     bal = loop[:, 1] == BALANCING
-    qp = case_rows[:, 3] > 0
-    out = dict(swingup=_stats(loop[~bal, 4]), balancing=_stats(loop[bal, 4]),
-               balancing_qp=_stats(loop[bal & (loop[:, 3] > 0), 4]), cases=_stats(case_rows[:, 4]),
-               mhz=mhz, per_iteration=None, at_cap=None, cap=cap)
-    if np.count_nonzero(qp) >= 2 and np.ptp(case_rows[qp, 3]) > 0:
-        slope, base = np.polyfit(case_rows[qp, 3], case_rows[qp, 4], 1)
-        out["per_iteration"] = float(slope)
-        out["at_cap"] = float(base + slope * cap)
-    worst = max(out["cases"]["max"] or 0.0, out["balancing"]["max"] or 0.0)
-    out["worst_ms_at_mhz"] = worst / (mhz * 1e3)
-    if out["at_cap"] is not None:
-        out["cap_ms_at_mhz"] = out["at_cap"] / (mhz * 1e3)
-        # the largest cap whose step still fits in the sample time at that clock
-        out["cap_within_T_at_mhz"] = int(max(0.0, (T * mhz * 1e6 - base) / slope))
-    return out
+    qp = rows[:, 3] > 0
+    infeasible = rows[:, 2] == Status.QP_INFEASIBLE
+    solved = qp & (rows[:, 2] == Status.OK)
+    budget = T * mhz * 1e6
+    res = dict(mhz=mhz, budget_at_mhz=budget, cap=cap,
+               swingup=_stats(loop[~bal, 4]), balancing=_stats(loop[bal, 4]),
+               balancing_qp=_stats(loop[bal & (loop[:, 3] > 0), 4]), cases=_stats(rows[:, 4]),
+               cases_solved=_stats(rows[solved, 4]), cases_infeasible=_stats(rows[infeasible, 4]),
+               iterations_solved_max=int(rows[solved, 3].max(initial=0)),
+               iterations_infeasible_max=int(rows[infeasible, 3].max(initial=0)),
+               per_iteration=None, at_cap=None, at_cap_measured=False,
+               sweep=[dict(cap=c, worst=w, capped=n) for c, w, n in out.caps])
+    base = rows[~qp, 4].min() if np.any(~qp) else 0.0
+    if np.any(qp):
+        res["per_iteration"] = float(np.max((rows[qp, 4] - base) / rows[qp, 3]))
+        if rows[:, 3].max() >= cap:
+            res["at_cap"], res["at_cap_measured"] = float(rows[rows[:, 3] >= cap, 4].max()), True
+        else:
+            res["at_cap"] = float(base + res["per_iteration"] * cap)
+    worst = float(max(loop[:, 4].max(), rows[:, 4].max() if rows.size else 0.0))
+    res["worst"] = worst
+    res["worst_ms_at_mhz"] = worst / (mhz * 1e3)
+    if res["at_cap"] is not None:
+        res["cap_ms_at_mhz"] = res["at_cap"] / (mhz * 1e3)
+    # the largest swept cap that some case reached and under which every case fits T
+    fits = [r["cap"] for r in res["sweep"] if r["capped"] > 0 and r["worst"] <= budget]
+    res["cap_within_T_at_mhz"] = max(fits, default=None)
+    return res
 
 
 def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 480.0) -> dict:
@@ -246,9 +286,10 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 
     from .controller import Controller
     from .supervisor import BALANCING
     K = len(traj.u)
-    elf = build_firmware(generated, build_dir, traj.x[:K], cases)
-    lines = run_qemu(elf)
-    loop, case_rows, stack, per_tick = parse_output(lines, K, len(cases[0]))
+    cap = design.config.solver.max_iter
+    elf = build_firmware(generated, build_dir, traj.x[:K], cases, [c for c in CAP_SWEEP if c < cap])
+    out = parse_output(run_qemu(elf), K, len(cases[0]))
+    loop, case_rows = out.loop, out.cases
     host = host_rows(generated, traj, cases)
     ref = Controller(design)
     u_ref = []
@@ -268,6 +309,5 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 
                   cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max()),
                   max_abs_difference_to_pil=float(np.abs(host[:, 0] - np.concatenate(
                       [loop[:, 0], case_rows[:, 0]])).max())),
-        sizes=image_sizes(elf), stack_measured_bytes=stack, stack_static=worst_stack(build_dir),
-        instructions=dict(instruction_figures(loop, case_rows, design.config.solver.max_iter,
-                                              design.config.mpc.T, mhz), per_timer_tick=per_tick))
+        sizes=image_sizes(elf), stack_measured_bytes=out.stack, stack_static=worst_stack(build_dir),
+        instructions=instruction_figures(out, cap, design.config.mpc.T, mhz))

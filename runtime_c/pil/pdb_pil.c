@@ -10,6 +10,9 @@
  * the ticks follow the instructions executed, and a loop of a known instruction
  * count calibrates them (line "calib TICKS INSTRUCTIONS"). Then it prints over
  * semihosting, one line per step: "u mode status iterations ticks", a line "cases" between the two parts,
+ * then for each iteration cap of PDB_PIL_CAPS below the most iterations a case took
+ * (the cases again, capped with pdb_set_max_iter: those reaching it take the fallback)
+ * a line "cap CAP MAX_TICKS N_CAPPED",
  * "stack BYTES" and "done N M". The controller code is the same as on the host;
  * only this harness prints.
  */
@@ -57,29 +60,63 @@ static uint32_t calibrate(void)
     return ticks_stop();
 }
 
+/* case i from a cold start in balancing; the ticks of its pdb_step */
+static uint32_t run_case(pdb_ws_t *ws, int i, double *u, pdb_info_t *info)
+{
+    const double *c = PDB_PIL_CASES[i];
+    (void)pdb_reset(ws);
+    (void)pdb_set_history(ws, PDB_MODE_BALANCING, c[0], c[1]);
+    ticks_start();
+    (void)pdb_step(ws, c + 2, u, info);
+    return ticks_stop();
+}
+
 static void run(pdb_ws_t *ws)
 {
     pdb_info_t info;
     int k;
     for (k = 0; k < N_ALL; ++k) {
-        const double *y;
         double u = 0.0;
         if (k < PDB_PIL_STEPS) {
-            y = PDB_PIL_STATES[k];
+            ticks_start();
+            (void)pdb_step(ws, PDB_PIL_STATES[k], &u, &info);
+            ticks_out[k] = ticks_stop();
         } else {
-            const double *c = PDB_PIL_CASES[k - PDB_PIL_STEPS];
-            (void)pdb_reset(ws);
-            (void)pdb_set_history(ws, PDB_MODE_BALANCING, c[0], c[1]);
-            y = c + 2;
+            ticks_out[k] = run_case(ws, k - PDB_PIL_STEPS, &u, &info);
         }
-        ticks_start();
-        (void)pdb_step(ws, y, &u, &info);
-        ticks_out[k] = ticks_stop();
         u_out[k] = u;
         info_out[k][0] = info.mode;
         info_out[k][1] = info.status;
         info_out[k][2] = info.iterations;
     }
+}
+
+/* the cases again under each cap below the most iterations they took: the worst
+ * step and how many reached the cap; then the generated cap again */
+static void sweep_caps(pdb_ws_t *ws)
+{
+    int most = 0, c, i;
+    for (i = 0; i < PDB_PIL_N_CASES; ++i) {
+        if (info_out[PDB_PIL_STEPS + i][2] > most) {
+            most = info_out[PDB_PIL_STEPS + i][2];
+        }
+    }
+    for (c = 0; c < PDB_PIL_N_CAPS; ++c) {
+        uint32_t worst = 0u;
+        int capped = 0;
+        if (PDB_PIL_CAPS[c] >= most || pdb_set_max_iter(PDB_PIL_CAPS[c]) != PDB_OK) {
+            continue;
+        }
+        for (i = 0; i < PDB_PIL_N_CASES; ++i) {
+            pdb_info_t info;
+            double u = 0.0;
+            const uint32_t t = run_case(ws, i, &u, &info);
+            worst = t > worst ? t : worst;
+            capped += info.status == PDB_ERR_QP_MAXITER;
+        }
+        printf("cap %d %lu %d\n", PDB_PIL_CAPS[c], (unsigned long)worst, capped);
+    }
+    (void)pdb_set_max_iter(PDB_QP_MAX_ITER);
 }
 
 int main(void)
@@ -117,6 +154,7 @@ int main(void)
                (unsigned long)ticks_out[k]);
     }
     printf("calib %lu %lu\n", (unsigned long)calib, (unsigned long)(2u * CALIB_LOOPS));
+    sweep_caps(&ws);
     printf("stack %lu\n", (unsigned long)used);
     printf("done %d %d\n", PDB_PIL_STEPS, PDB_PIL_N_CASES);
     return 0;

@@ -1,10 +1,14 @@
-"""The static worst-stack analysis of `pendubot pil` on a call graph whose answer is
-known by hand, in GCC's -fcallgraph-info format."""
+"""What `pendubot pil` makes of its inputs, without the cross tools: the static
+worst-stack analysis on call graphs whose answer is known by hand (GCC's
+-fcallgraph-info format), and the firmware's output turned into instruction counts."""
 import json
 import os
 import subprocess
 import sys
 
+import pytest
+
+from pendubot import pil
 from pendubot.pil import worst_stack
 
 
@@ -54,3 +58,12 @@ def test_the_deepest_chain_whichever_way_the_cycle_is_entered(tmp_path):
     r = json.loads(outs.pop())
     assert r["without_recursion"] == 160 and r["chain"] == ["root", "r", "p", "big"]
     assert r["bytes_per_recursion_level"] == 50
+
+
+def test_the_timer_must_count_instructions():
+    """Without -icount the board's timer follows the host's clock: refused, not reported."""
+    lines = ["pil x daqp 1 0", "0.5 0 0 0 12", "cases", "calib 23030 2000000", "stack 480", "done 1 0"]
+    with pytest.raises(RuntimeError, match="23030 ticks for 2000000 instructions"):
+        pil.parse_output(lines, 1, 0)
+    out = pil.parse_output(lines[:3] + ["calib 50000 2000000", "cap 5 100 3"] + lines[4:], 1, 0)
+    assert out.loop[0, 4] == 12 * 40 and out.caps == [(5, 4000, 3)]
