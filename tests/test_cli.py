@@ -114,7 +114,7 @@ def test_bench_prints_the_table_and_json(tmp_path, capfd):
     fl = b["daqp_warm_start_floor"]
     assert fl["oracle_iterations_max"] == 1 and fl["oracle_vs_cold_max_gap"] <= 1e-9
     assert fl["qps"] > 0 and fl["hardest"]["active_rows"] > 0
-    assert "DAQP's floor: handed its own optimal working set" in text
+    assert "feasible QPs: handed its own optimal working set" in text
     for mode in ("balancing", "swingup"):
         s = b["c_step_us"][mode]
         assert 0 < s["median"] <= s["p99"] <= s["max"]

@@ -142,7 +142,8 @@ def test_warm_started_sequence_matches_exact(design, backend, tol):
 def test_daqp_handed_the_exact_working_set_needs_one_iteration(design):
     """The premise of the bench's warm-start floor: given the optimal working set (here
     from quadprog's answer, not DAQP's), DAQP factors it and stops after one iteration
-    at the exact answer, so no warm start can do less work than that factorization."""
+    at the exact answer, so no guess of the working set saves more than the iterations:
+    the factorization remains."""
     import daqp
     from pendubot import verify
     xs, ups, eps = verify.random_cases(design, 90, seed=3)

@@ -130,14 +130,18 @@ def python_qp_figures(design: Design, qps) -> dict:
 
 
 def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
-    """What the best possible warm start would give DAQP on the random-state QPs.
+    """What the best guess of the working set would give DAQP on the feasible
+    random-state QPs.
 
     Each feasible QP is solved cold, then again with DAQP handed its own optimal
-    working set (sense flags from the duals): no guess of the working set can do
-    better, since the solve still factors every active row. Timed through the
-    `daqp` package (the vendored version's C core) as update + solve, each the best
-    of `repeat`; `call_us` is the same call on a QP with no active row, the Python
-    overhead inside both figures."""
+    working set (sense flags from the duals): no guess handed to a solve that must
+    factor it does better, since DAQP still factors every active row. (Only factors
+    kept from an earlier solve with the same working set avoid that, as
+    warm_start = "keep" does along a trajectory; a cold start has none.) Infeasible
+    QPs are left out: this says nothing about proving infeasibility. Timed through
+    the `daqp` package (the vendored version's C core) as update + solve, each the
+    best of `repeat`; `call_us` is the same call on a QP with no active row, the
+    Python overhead inside both figures."""
     import daqp
     N, m = design.N, design.n_rows
     zeros = np.zeros(m, dtype=np.intc)
@@ -147,9 +151,13 @@ def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
     model.settings = dict(primal_tol=design.config.solver.primal_tol, iter_limit=design.config.solver.max_iter)
 
     def timed(lo, hi, sense):
+        """update + solve, best of `repeat`; sense None keeps the last working set and
+        its factors (DAQP's own warm start)"""
         best, out = math.inf, None
         for _ in range(repeat):
-            args = dict(bupper=hi.copy(), blower=lo.copy(), sense=sense.copy())
+            args = dict(bupper=hi.copy(), blower=lo.copy())
+            if sense is not None:
+                args["sense"] = sense.copy()
             t0 = time.perf_counter_ns()
             model.update(**args)
             out = model.solve()
@@ -157,7 +165,7 @@ def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
         return best, out
 
     call_ns, _ = timed(design.lo, design.hi, zeros)
-    cold, oracle, active, iters, gap = [], [], [], [], 0.0
+    cold, oracle, kept, active, iters, gap = [], [], [], [], [], 0.0
     for lo, hi, _f in qps:
         t_cold, (x, _fv, flag, info) = timed(lo, hi, zeros)
         if flag != 1:
@@ -166,19 +174,23 @@ def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
         on = lam != 0.0
         sense = np.where(on, 1, 0).astype(np.intc) | np.where(on & (lam < 0), 2, 0).astype(np.intc)
         t_or, (x2, _fv2, flag2, info2) = timed(lo, hi, sense)
+        t_kept, _ = timed(lo, hi, None)      # again: the same working set, its factors kept
         cold.append(t_cold)
         oracle.append(t_or)
+        kept.append(t_kept)
         active.append(int(on.sum()))
         iters.append(int(info2["iterations"]))
         gap = max(gap, float(np.abs(np.asarray(x2) - np.asarray(x)).max()) if flag2 == 1 else math.inf)
     active = np.asarray(active)
     hardest = int(np.argmax(active)) if active.size else None
-    return dict(qps=int(active.size), rows=m, call_us=call_ns / 1e3, cold_us=stats_us(cold), oracle_us=stats_us(oracle),
+    return dict(qps=int(active.size), rows=m, call_us=call_ns / 1e3, cold_us=stats_us(cold),
+                oracle_us=stats_us(oracle), kept_factors_us=stats_us(kept),
                 active_rows=dict(median=float(np.median(active)) if active.size else 0.0,
                                  max=int(active.max(initial=0))),
                 hardest=None if hardest is None else dict(active_rows=int(active[hardest]),
                                                           cold_us=cold[hardest] / 1e3,
-                                                          oracle_us=oracle[hardest] / 1e3),
+                                                          oracle_us=oracle[hardest] / 1e3,
+                                                          kept_factors_us=kept[hardest] / 1e3),
                 oracle_iterations_max=max(iters, default=0), oracle_vs_cold_max_gap=gap)
 
 
@@ -382,8 +394,9 @@ def table_lines(b: dict) -> list[str]:
         lines.append(row(f"Python {name} solve, random-state QPs", q["solve_us"]))
     fl = b.get("daqp_warm_start_floor")
     if fl:
-        lines += [row("Python daqp update + solve, cold", fl["cold_us"]),
-                  row("  the same, handed the optimal working set", fl["oracle_us"])]
+        lines += [row("Python daqp update + solve, cold, feasible", fl["cold_us"]),
+                  row("  the same, handed the optimal working set", fl["oracle_us"]),
+                  row("  and again, its factors kept", fl["kept_factors_us"])]
     for name, s in b["model_function_us"].items():
         lines.append(row(f"C {name}", s))
     lines.append("")
@@ -404,11 +417,13 @@ def table_lines(b: dict) -> list[str]:
         lines.append(f"Python {name}: max |f - f*| {q['max_error_vs_exact']:.1e} over {q['qps']} QPs")
     if fl and fl["hardest"]:
         h = fl["hardest"]
-        lines.append(f"DAQP's floor: handed its own optimal working set it still takes up to "
-                     f"{fl['oracle_us']['max']:.0f} µs ({fl['oracle_iterations_max']} iteration, answer "
-                     f"equal to {fl['oracle_vs_cold_max_gap']:.0e}); the QP with the most active rows "
-                     f"({h['active_rows']} of {fl['rows']}) "
-                     f"{h['oracle_us']:.0f} µs against {h['cold_us']:.0f} µs cold; "
+        its = fl["oracle_iterations_max"]
+        lines.append(f"DAQP's floor over {fl['qps']} feasible QPs: handed its own optimal working set "
+                     f"it still takes up to {fl['oracle_us']['max']:.0f} µs ({its} iteration"
+                     f"{'s' if its != 1 else ''} at most, answers agree to "
+                     f"{fl['oracle_vs_cold_max_gap']:.0e}); the QP with the most active rows "
+                     f"({h['active_rows']} of {fl['rows']}) {h['oracle_us']:.0f} µs against "
+                     f"{h['cold_us']:.0f} µs cold, {h['kept_factors_us']:.0f} µs with the factors kept; "
                      f"Python call {fl['call_us']:.0f} µs")
     m = b["memory_bytes"]
     lines.append(f"memory [{b['default_backend']}]: per instance {m['per_instance']} B (pdb_ws_t), "
