@@ -394,7 +394,7 @@ def table_lines(b: dict) -> list[str]:
         lines.append(row(f"Python {name} solve, random-state QPs", q["solve_us"]))
     fl = b.get("daqp_warm_start_floor")
     if fl:
-        lines += [row("Python daqp update + solve, cold, feasible", fl["cold_us"]),
+        lines += [row("Python daqp, feasible QPs, cold", fl["cold_us"]),
                   row("  the same, handed the optimal working set", fl["oracle_us"]),
                   row("  and again, its factors kept", fl["kept_factors_us"])]
     for name, s in b["model_function_us"].items():
