@@ -211,6 +211,28 @@ def test_c_closed_loop_balances(variant):
     assert m["max_abs_u"] <= cfg.mpc.u_max
 
 
+def test_a_smaller_cap_falls_back_as_in_python(variant):
+    """The cap a slower processor needs (README, PIL section): the capped states take
+    the same fallback, with the same torque, in C and in the Python reference."""
+    from pendubot.supervisor import BALANCING
+    cap = {"osqp": 50}.get(variant.backend, 20)
+    c = CController(variant.lib, variant.hash)
+    py = Controller(variant.design, max_iter=cap)
+    c.set_max_iter(cap)
+    capped = 0
+    try:
+        for x, up, ep in zip(*V.random_cases(variant.design, 150, seed=7)):
+            for ctrl in (c, py):
+                ctrl.reset()
+                ctrl.set_history(BALANCING, up, ep)
+            rc, rp = c.step(x), py.step(x)
+            assert rc.status == rp.status and abs(rc.u - rp.u) <= 1e-9
+            capped += int(rc.status == Status.QP_MAX_ITER)
+    finally:
+        c.set_max_iter(variant.design.config.solver.max_iter)
+    assert capped >= 10
+
+
 def test_nonfinite_far_and_capped_in_c(variant):
     c = CController(variant.lib, variant.hash)
     r = c.step([np.nan, 0, 0, 0])
