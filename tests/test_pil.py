@@ -49,6 +49,14 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert "instructions per step (QEMU -icount" in text and "cap sweep" in text
 
 
+def test_pil_with_the_closed_loop_only(tmp_path, capsys):
+    """--cases 0: the firmware still builds (C99 has no empty array) and reports."""
+    rc = main(["pil", "--build-dir", str(tmp_path / "pil"), "--cases", "0"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "cases       0 balancing cases" in text and "no smaller cap swept" in text
+
+
 def test_pil_with_the_osqp_backend(tmp_path, cfg, capsys):
     """The other backend's generated solver builds and runs on the Cortex-M7 too."""
     import dataclasses

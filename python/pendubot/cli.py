@@ -337,12 +337,15 @@ def cmd_pil(args) -> int:
           f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
           f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
     ins = r["instructions"]
+
+    def n(v):
+        return "-" if v is None else f"{v:.0f}"
     print(f"instructions per step (QEMU -icount, to one timer tick = 40): swing-up median "
-          f"{ins['swingup']['median']:.0f}, max {ins['swingup']['max']:.0f}; balancing median "
-          f"{ins['balancing']['median']:.0f}, max {ins['balancing']['max']:.0f}; cases median "
-          f"{ins['cases']['median']:.0f}, solved max {ins['cases_solved']['max'] or 0:.0f} "
+          f"{n(ins['swingup']['median'])}, max {n(ins['swingup']['max'])}; balancing median "
+          f"{n(ins['balancing']['median'])}, max {n(ins['balancing']['max'])}; cases median "
+          f"{n(ins['cases']['median'])}, solved max {n(ins['cases_solved']['max'])} "
           f"({ins['iterations_solved_max']} iterations), infeasible max "
-          f"{ins['cases_infeasible']['max'] or 0:.0f} ({ins['iterations_infeasible_max']} iterations)")
+          f"{n(ins['cases_infeasible']['max'])} ({ins['iterations_infeasible_max']} iterations)")
     if ins["per_iteration"] is not None:
         how = "measured" if ins["at_cap_measured"] else "extrapolated"
         print(f"             per QP iteration at most {ins['per_iteration']:.0f}; at the cap of "
@@ -356,7 +359,8 @@ def cmd_pil(args) -> int:
           + (f", a step at the cap {ins['cap_ms_at_mhz']:.2f} ms" if ins["at_cap"] is not None else "")
           + f"; T = {d.config.mpc.T * 1e3:g} ms is {ins['budget_at_mhz']:.0f} instructions; "
           + (f"the largest swept cap that fits it: {fit}" if fit is not None
-             else "no swept cap that binds fits it"))
+             else "none of the swept caps fits it" if ins["sweep"]
+             else "no smaller cap swept (no case went past one)"))
     print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
     if args.json:
         write_json(r, args.json)

@@ -36,11 +36,14 @@ CAP_SWEEP = (5, 10, 15, 20, 25, 30, 35, 40, 50, 60, 80, 100, 150, 200, 300)
 def write_states_header(xs: np.ndarray, cases, path: Path, caps=()) -> None:
     """The recorded measurements, the balancing cases (u(k-1), eps, state) as const C
     arrays (round-trip doubles), and the iteration caps to sweep."""
-    c = np.column_stack([cases[1], cases[2], cases[0]])
+    c = np.column_stack([cases[1], cases[2], cases[0]]) if len(cases[0]) else np.zeros((0, 6))
+    n_cases = len(c)
+    if n_cases == 0:   # C99 has no empty array: one unused row
+        c = np.zeros((1, 6))
     caps = [int(k) for k in caps]
     path.write_text("/* replayed by the PIL firmware; written by pendubot pil */\n"
                     "#ifndef PDB_PIL_STATES_H\n#define PDB_PIL_STATES_H\n"
-                    f"#define PDB_PIL_STEPS {len(xs)}\n#define PDB_PIL_N_CASES {len(c)}\n"
+                    f"#define PDB_PIL_STEPS {len(xs)}\n#define PDB_PIL_N_CASES {n_cases}\n"
                     f"static const double PDB_PIL_STATES[{len(xs)}][4] = {{\n{_rows(xs)}\n}};\n"
                     f"static const double PDB_PIL_CASES[{len(c)}][6] = {{\n{_rows(c)}\n}};\n"
                     f"#define PDB_PIL_N_CAPS {len(caps)}\n"
@@ -302,11 +305,11 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 
         board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
         closed_loop=dict(steps=K, max_torque_gap=float(np.abs(loop[:, 0] - traj.u).max()),
                          mode_mismatches=int(np.count_nonzero(loop[:, 1] != traj.mode))),
-        cases=dict(n=len(u_ref), max_torque_gap=float(np.abs(case_rows[:, 0] - u_ref).max()),
-                   qp_iterations_max=int(case_rows[:, 3].max()),
+        cases=dict(n=len(u_ref), max_torque_gap=float(np.abs(case_rows[:, 0] - u_ref).max(initial=0.0)),
+                   qp_iterations_max=int(case_rows[:, 3].max(initial=0)),
                    infeasible=int(np.count_nonzero(case_rows[:, 2] == 3))),
         host=dict(closed_loop_max_torque_gap=float(np.abs(host[:K, 0] - traj.u).max()),
-                  cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max()),
+                  cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max(initial=0.0)),
                   max_abs_difference_to_pil=float(np.abs(host[:, 0] - np.concatenate(
                       [loop[:, 0], case_rows[:, 0]])).max())),
         sizes=image_sizes(elf), stack_measured_bytes=out.stack, stack_static=worst_stack(build_dir),
