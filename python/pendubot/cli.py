@@ -348,8 +348,10 @@ def cmd_pil(args) -> int:
           f"{n(ins['cases_infeasible']['max'])} ({ins['iterations_infeasible_max']} iterations)")
     if ins["per_iteration"] is not None:
         how = "measured" if ins["at_cap_measured"] else "extrapolated"
-        print(f"             per QP iteration at most {ins['per_iteration']:.0f}; at the cap of "
-              f"{ins['cap']} iterations {ins['at_cap']:.0f} ({how})")
+        big = ins["per_iteration_large_working_set"]
+        print(f"             per QP iteration: at most {ins['per_iteration']:.0f} averaged over a solve"
+              + (f", {big:.0f} on a large working set (the sweep's steepest slope)" if big else "")
+              + f"; at the cap of {ins['cap']} iterations {ins['at_cap']:.0f} ({how})")
     if ins["sweep"]:
         print("cap sweep    the cases again under a smaller cap, worst step (cases that reached it): "
               + ", ".join(f"{c['cap']}: {c['worst']} ({c['capped']})" for c in ins["sweep"]))
@@ -360,7 +362,9 @@ def cmd_pil(args) -> int:
           + f"; T = {d.config.mpc.T * 1e3:g} ms is {ins['budget_at_mhz']:.0f} instructions; "
           + (f"the largest swept cap that fits it: {fit}" if fit is not None
              else "none of the swept caps fits it" if ins["sweep"]
-             else "no smaller cap swept (no case went past one)"))
+             else "no smaller cap swept (no case went past one)")
+          + (f"; the conservative cap (every iteration at the largest cost): {ins['cap_conservative_at_mhz']}"
+             if ins["cap_conservative_at_mhz"] is not None else ""))
     print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
     if args.json:
         write_json(r, args.json)

@@ -242,12 +242,13 @@ def _stats(a) -> dict:
 def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     """Instructions per step on the Cortex-M7 (QEMU's -icount; to one timer tick).
 
-    A QP iteration costs at most `per_iteration`: the upper envelope over the cases of
-    (instructions - the cheapest QP-free case) / iterations (the cost grows with the
-    working set, so a mean would understate the long solves). The step at the
-    configured cap is that envelope extrapolated, unless a case reached the cap. The
-    sweep is measured: the cases again under smaller caps (those that reach one take
-    the fallback). Times are instructions at `mhz` and one instruction per cycle: an
+    `per_iteration` is the upper envelope over the cases of (instructions - the
+    cheapest QP-free case) / iterations: an average per solve. An iteration costs
+    more on a larger working set; `per_iteration_large_working_set` is the sweep's
+    steepest slope, and `cap_conservative_at_mhz` the cap whose step fits T even if
+    every iteration costs that much; the step at the configured cap is extrapolated
+    at that cost, unless a case reached the cap. The sweep is measured: the cases
+    again under smaller caps (those that reach one take the fallback). Times are instructions at `mhz` and one instruction per cycle: an
     estimate for a real part, whose flash wait states, caches and multi-cycle
     double-precision operations move it either way."""
     from .status import Status
@@ -266,13 +267,21 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
                iterations_infeasible_max=int(rows[infeasible, 3].max(initial=0)),
                per_iteration=None, at_cap=None, at_cap_measured=False,
                sweep=[dict(cap=c, worst=w, capped=n) for c, w, n in out.caps])
-    base = rows[~qp, 4].min() if np.any(~qp) else 0.0
+    base = float(rows[~qp, 4].min()) if np.any(~qp) else 0.0
     if np.any(qp):
         res["per_iteration"] = float(np.max((rows[qp, 4] - base) / rows[qp, 3]))
-        if rows[:, 3].max() >= cap:
-            res["at_cap"], res["at_cap_measured"] = float(rows[rows[:, 3] >= cap, 4].max()), True
-        else:
-            res["at_cap"] = float(base + res["per_iteration"] * cap)
+    # An iteration costs more as the working set grows: the sweep's steepest slope is
+    # the cost of an iteration on a large working set, which a warm-started step can
+    # meet from its first iteration. The conservative figures charge every iteration
+    # that much.
+    sw = sorted(res["sweep"], key=lambda r: r["cap"])
+    slopes = [(b["worst"] - a["worst"]) / (b["cap"] - a["cap"]) for a, b in zip(sw, sw[1:])]
+    res["per_iteration_large_working_set"] = max(slopes, default=None)
+    per_it = max(slopes + ([res["per_iteration"]] if res["per_iteration"] else []), default=None)
+    if rows.size and rows[:, 3].max() >= cap:
+        res["at_cap"], res["at_cap_measured"] = float(rows[rows[:, 3] >= cap, 4].max()), True
+    elif per_it:
+        res["at_cap"] = base + per_it * cap
     worst = float(max(loop[:, 4].max(), rows[:, 4].max() if rows.size else 0.0))
     res["worst"] = worst
     res["worst_ms_at_mhz"] = worst / (mhz * 1e3)
@@ -281,6 +290,7 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     # the largest swept cap that some case reached and under which every case fits T
     fits = [r["cap"] for r in res["sweep"] if r["capped"] > 0 and r["worst"] <= budget]
     res["cap_within_T_at_mhz"] = max(fits, default=None)
+    res["cap_conservative_at_mhz"] = int(max(0.0, (budget - base) / per_it)) if per_it else None
     return res
 
 
