@@ -31,6 +31,8 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert "stack       measured high-water" in text
     ins = r["instructions"]
     assert ins["per_iteration"] > 0 and not ins["at_cap_measured"]
+    # the steepest slope of the sweep is an iteration on a large working set
+    assert ins["per_iteration_large_working_set"] > 0 and ins["cap_conservative_at_mhz"] > 0
     # the counter measures the work done: a cold case's count follows its QP iterations
     import numpy as np
     from pendubot import pil
