@@ -23,13 +23,18 @@ from .controller import Controller
 from .verify import replay_run, state_lines
 
 
-def stats_us(ns) -> dict:
-    """median, p99, max (and count) of step times given in ns, in µs."""
-    a = np.asarray(ns, float) / 1e3
+def stats(values) -> dict:
+    """median, p99, max (and count) of some values; None for none."""
+    a = np.asarray(values, float)
     if a.size == 0:
         return dict(n=0, median=None, p99=None, max=None)
     return dict(n=int(a.size), median=float(np.median(a)), p99=float(np.percentile(a, 99)),
                 max=float(a.max()))
+
+
+def stats_us(ns) -> dict:
+    """stats of step times given in ns, in µs."""
+    return stats(np.asarray(ns, float) / 1e3)
 
 
 TIMING_ARGS = ("--warmup", "1", "--lock")   # one untimed pass, memory locked: as on a target

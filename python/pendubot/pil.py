@@ -232,13 +232,6 @@ def host_rows(generated: Path, traj, cases) -> np.ndarray:
     return rows
 
 
-def _stats(a) -> dict:
-    a = np.asarray(a, float)
-    if a.size == 0:
-        return dict(n=0, median=None, max=None)
-    return dict(n=int(a.size), median=float(np.median(a)), max=float(a.max()))
-
-
 def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     """Instructions per step on the Cortex-M7 (QEMU's -icount; to one timer tick).
 
@@ -251,6 +244,7 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     again under smaller caps (those that reach one take the fallback). Times are instructions at `mhz` and one instruction per cycle: an
     estimate for a real part, whose flash wait states, caches and multi-cycle
     double-precision operations move it either way."""
+    from .bench import stats
     from .status import Status
     from .supervisor import BALANCING
     loop, rows = out.loop, out.cases
@@ -260,9 +254,9 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     solved = qp & (rows[:, 2] == Status.OK)
     budget = T * mhz * 1e6
     res = dict(mhz=mhz, budget_at_mhz=budget, cap=cap,
-               swingup=_stats(loop[~bal, 4]), balancing=_stats(loop[bal, 4]),
-               balancing_qp=_stats(loop[bal & (loop[:, 3] > 0), 4]), cases=_stats(rows[:, 4]),
-               cases_solved=_stats(rows[solved, 4]), cases_infeasible=_stats(rows[infeasible, 4]),
+               swingup=stats(loop[~bal, 4]), balancing=stats(loop[bal, 4]),
+               balancing_qp=stats(loop[bal & (loop[:, 3] > 0), 4]), cases=stats(rows[:, 4]),
+               cases_solved=stats(rows[solved, 4]), cases_infeasible=stats(rows[infeasible, 4]),
                iterations_solved_max=int(rows[solved, 3].max(initial=0)),
                iterations_infeasible_max=int(rows[infeasible, 3].max(initial=0)),
                per_iteration=None, at_cap=None, at_cap_measured=False,
