@@ -147,13 +147,10 @@ def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
     the `daqp` package (the vendored version's C core) as update + solve, each the
     best of `repeat`; `call_us` is the same call on a QP with no active row, the
     Python overhead inside both figures."""
-    import daqp
-    N, m = design.N, design.n_rows
+    from .qpsolvers import DaqpQp
+    m = design.n_rows
     zeros = np.zeros(m, dtype=np.intc)
-    model = daqp.Model()
-    model.setup(2.0 * design.s * np.eye(N), np.zeros(N), np.ascontiguousarray(design.Aqp),
-                design.hi.copy(), design.lo.copy(), zeros.copy())
-    model.settings = dict(primal_tol=design.config.solver.primal_tol, iter_limit=design.config.solver.max_iter)
+    model = DaqpQp(design).new_model(design.lo, design.hi)
 
     def timed(lo, hi, sense):
         """update + solve, best of `repeat`; sense None keeps the last working set and

@@ -80,14 +80,20 @@ class DaqpQp:
     def reset(self) -> None:
         self.model = None
 
+    def new_model(self, lo, hi):
+        """A daqp.Model of this QP with bounds lo, hi, cold, with these settings."""
+        model = self._daqp.Model()
+        # DAQP takes the upper bounds first
+        model.setup(self.H, np.zeros(self.d.N), self.A, np.array(hi, float), np.array(lo, float),
+                    np.zeros(self.d.n_rows, dtype=np.intc))
+        model.settings = self.settings
+        return model
+
     def solve(self, lo, hi) -> QpOutcome:
         lo = np.ascontiguousarray(lo, float)
         hi = np.ascontiguousarray(hi, float)
         if self.model is None:
-            self.model = self._daqp.Model()
-            self.model.setup(self.H, np.zeros(self.d.N), self.A, hi.copy(), lo.copy(),
-                             np.zeros(self.d.n_rows, dtype=np.intc))
-            self.model.settings = self.settings
+            self.model = self.new_model(lo, hi)
         else:
             self.model.update(bupper=hi.copy(), blower=lo.copy())
         x, _fval, flag, info = self.model.solve()
