@@ -12,12 +12,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pendubot import verify as V
-from pendubot.build import build
-from pendubot.cbinding import CController, CModel, StaleLibraryError
-from pendubot.controller import Controller
-from pendubot.mpc import Status
-from pendubot.simulate import initial_state, metrics, simulate
+from pendubot.cside import verify as V
+from pendubot.cside.build import build
+from pendubot.cside.cbinding import CController, CModel, StaleLibraryError
+from pendubot.reference.controller import Controller
+from pendubot.reference.mpc import Status
+from pendubot.sim.simulate import initial_state, metrics, simulate
 from pendubot_codegen.design import make_design
 from pendubot_codegen.export import generate
 
@@ -214,7 +214,7 @@ def test_c_closed_loop_balances(variant):
 def test_a_smaller_cap_falls_back_as_in_python(variant):
     """The cap a slower processor needs (README, PIL section): the capped states take
     the same fallback, with the same torque, in C and in the Python reference."""
-    from pendubot.supervisor import BALANCING
+    from pendubot.reference.supervisor import BALANCING
     cap = {"osqp": 50}.get(variant.backend, 20)
     c = CController(variant.lib, variant.hash)
     py = Controller(variant.design, max_iter=cap)
@@ -282,7 +282,7 @@ def test_selftest_and_replay_clean_under_asan_ubsan(variant, tmp_path):
     assert r["passed"] and r["tool_reports"] == 0, r
     # the random cases too: every row kind active, infeasible QPs, fallbacks
     xs, ups, eps = V.random_cases(variant.design, 200, seed=2)
-    from pendubot.bench import case_lines
+    from pendubot.cside.bench import case_lines
     rows, err = V.replay_run(lib.parent / "pdb_replay", case_lines(xs, ups, eps))
     assert rows.shape[0] == 200 and not err.strip(), err[-3000:]
 

@@ -4,9 +4,9 @@ import pytest
 
 from pendubot_codegen.design import make_design
 from pendubot_codegen.model import X_MID
-from pendubot.campaign import run_campaign, seeded_touches
-from pendubot.controller import Controller
-from pendubot.simulate import initial_state, metrics, simulate
+from pendubot.sim.campaign import run_campaign, seeded_touches
+from pendubot.reference.controller import Controller
+from pendubot.sim.simulate import initial_state, metrics, simulate
 
 from conftest import replace_section
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pendubot_codegen.model import EQUILIBRIA, build_model, thetas
-from pendubot.swingup import pendulum_energy
+from pendubot.reference.swingup import pendulum_energy
 
 
 def f_from_eq3(p, x, u):

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from pendubot.controller import Controller
-from pendubot.mpc import BalancingMpc, Fallback, Status
-from pendubot.supervisor import BALANCING
+from pendubot.reference.controller import Controller
+from pendubot.reference.mpc import BalancingMpc, Fallback, Status
+from pendubot.reference.supervisor import BALANCING
 from qp_truth import exact_solve, kkt_residuals
 
 
@@ -145,7 +145,7 @@ def test_daqp_handed_the_exact_working_set_needs_one_iteration(design):
     at the exact answer, so no guess of the working set saves more than the iterations:
     the factorization remains."""
     import daqp
-    from pendubot import verify
+    from pendubot.cside import verify
     xs, ups, eps = verify.random_cases(design, 90, seed=3)
     ref = Controller(design)
     N, m = design.N, design.n_rows

@@ -35,7 +35,7 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert ins["per_iteration_large_working_set"] > 0 and ins["cap_conservative_at_mhz"] > 0
     # the counter measures the work done: a cold case's count follows its QP iterations
     import numpy as np
-    from pendubot import pil
+    from pendubot.target import pil
     lines = pil.run_qemu(Path(r["elf"]))
     out = pil.parse_output(lines, r["closed_loop"]["steps"], r["cases"]["n"])
     qp = out.cases[:, 3] > 0

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from pendubot import pil
-from pendubot.pil import worst_stack
+from pendubot.target import pil
+from pendubot.target.pil import worst_stack
 
 
 def node(name, size):
@@ -49,7 +49,7 @@ CYCLE_ENTRY = (node("root", 10) + node("p", 20) + node("r", 30) + node("big", 10
 def test_the_deepest_chain_whichever_way_the_cycle_is_entered(tmp_path):
     """Set order changes with the hash seed; the answer must not."""
     (tmp_path / "x.c.ci").write_text('graph: { title: "x.c"\n' + CYCLE_ENTRY + "}\n")
-    code = ("import json, sys; from pendubot.pil import worst_stack; "
+    code = ("import json, sys; from pendubot.target.pil import worst_stack; "
             "print(json.dumps(worst_stack(sys.argv[1], root='root')))")
     outs = {subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True,
                            check=True, env={**os.environ, "PYTHONHASHSEED": str(seed)}).stdout

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pendubot import packets
-from pendubot.build import build
-from pendubot.cbinding import CController
-from pendubot.simulate import initial_state, simulate
-from pendubot.target import IO_TIMEOUT, free_udp_port, read_telemetry, run_target
+from pendubot.target import packets
+from pendubot.cside.build import build
+from pendubot.cside.cbinding import CController
+from pendubot.sim.simulate import initial_state, simulate
+from pendubot.target.run import IO_TIMEOUT, free_udp_port, read_telemetry, run_target
 
 GEN = Path(__file__).resolve().parents[1] / "generated"
 
@@ -90,7 +90,7 @@ def test_silent_plant_brings_the_torque_to_zero(build_dir, cfg, tmp_path):
 def test_sigint_stops_cleanly_with_zero_torque(build_dir, tmp_path):
     port = free_udp_port()
     stats = tmp_path / "plant.json"
-    plant = subprocess.Popen([sys.executable, "-m", "pendubot.udp_plant", "--port", str(port),
+    plant = subprocess.Popen([sys.executable, "-m", "pendubot.target.udp_plant", "--port", str(port),
                               "--stats", str(stats), "--idle-exit", "1.0"])
     time.sleep(0.5)
     log = tmp_path / "tel.csv"

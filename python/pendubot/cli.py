@@ -76,7 +76,7 @@ def _generated_lib(d, generated: Path, sanitize: bool = False):
 
     from pendubot_codegen.contract import content_hash, design_dict
 
-    from .build import build
+    from pendubot.cside.build import build
     gen_json = generated / "design.json"
     if not gen_json.is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
@@ -99,15 +99,15 @@ def _generated_lib(d, generated: Path, sanitize: bool = False):
 
 def _c_controller(d, generated: Path):
     """The generated C controller for design d, built from `generated` if needed."""
-    from .cbinding import CController
+    from pendubot.cside.cbinding import CController
     lib, have = _generated_lib(d, generated)
     return CController(lib, have)
 
 
 def cmd_simulate(args) -> int:
-    from . import plots
-    from .controller import Controller
-    from .simulate import initial_state, metrics, simulate, write_csv, write_json
+    from pendubot.sim import plots
+    from pendubot.reference.controller import Controller
+    from pendubot.sim.simulate import initial_state, metrics, simulate, write_csv, write_json
     cfg, d = _design(args)
     duration = args.duration if args.duration is not None else cfg.simulation.duration
     if not duration > 0:
@@ -133,9 +133,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_campaign(args) -> int:
-    from .campaign import run_campaign, seeded_touches
-    from .controller import Controller
-    from .simulate import write_json
+    from pendubot.sim.campaign import run_campaign, seeded_touches
+    from pendubot.reference.controller import Controller
+    from pendubot.sim.simulate import write_json
     cfg, d = _design(args)
     if args.touches < 1:
         raise ConfigError(f"--touches = {args.touches!r}: must be >= 1")
@@ -200,8 +200,8 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
 
 
 def cmd_verify(args) -> int:
-    from . import verify as V
-    from .simulate import write_json
+    from pendubot.cside import verify as V
+    from pendubot.sim.simulate import write_json
     cfg, d = _design(args)
     if args.states < 1:
         raise ConfigError(f"--states = {args.states!r}: must be >= 1")
@@ -243,9 +243,9 @@ def cmd_verify(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from . import bench as B
-    from .simulate import write_json
-    from .verify import reference_run
+    from pendubot.cside import bench as B
+    from pendubot.sim.simulate import write_json
+    from pendubot.cside.verify import reference_run
     cfg, d = _design(args)
     for name in ("min_steps", "states"):
         if getattr(args, name) < 1:
@@ -273,9 +273,9 @@ def cmd_bench(args) -> int:
 
 
 def cmd_target_run(args) -> int:
-    from . import plots
-    from .simulate import write_csv, write_json
-    from .target import plot_timing, run_target
+    from pendubot.sim import plots
+    from pendubot.sim.simulate import write_csv, write_json
+    from pendubot.target.run import plot_timing, run_target
     cfg, d = _design(args)
     if not args.duration > 0:
         raise ConfigError(f"--duration = {args.duration!r}: must be > 0")
@@ -308,9 +308,9 @@ def cmd_target_run(args) -> int:
 
 
 def cmd_pil(args) -> int:
-    from . import pil
-    from .simulate import write_json
-    from .verify import TORQUE_GAP, random_cases, reference_run
+    from pendubot.target import pil
+    from pendubot.sim.simulate import write_json
+    from pendubot.cside.verify import TORQUE_GAP, random_cases, reference_run
     cfg, d = _design(args)
     if args.cases < 0:
         raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
@@ -383,7 +383,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_build(args) -> int:
-    from .build import build
+    from pendubot.cside.build import build
     lib = build(Path(args.generated), Path(args.build_dir) if args.build_dir else None,
                 sanitize=args.sanitize)
     print(f"built       {lib}")

@@ -10,7 +10,7 @@ from pendubot_codegen.config import ConfigError
 def source_dir() -> Path:
     """The checkout holding CMakeLists.txt and runtime_c/: the one this package was
     installed from in editable mode, else the current directory."""
-    for cand in (Path(__file__).resolve().parents[2], Path.cwd()):
+    for cand in (Path(__file__).resolve().parents[3], Path.cwd()):
         if (cand / "CMakeLists.txt").is_file() and (cand / "runtime_c").is_dir():
             return cand
     raise BuildError(f"no CMakeLists.txt with runtime_c/ in {Path.cwd()}: run "

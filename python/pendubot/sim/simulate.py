@@ -13,8 +13,8 @@ import numpy as np
 from pendubot_codegen.config import Config, Plant
 from pendubot_codegen.model import EQUILIBRIA, X_MID, build_model
 
-from .angles import deviation
-from .supervisor import BALANCING, in_exit_region
+from pendubot.reference.angles import deviation
+from pendubot.reference.supervisor import BALANCING, in_exit_region
 
 
 def initial_state(cfg: Config, touch_q2: float | None = None,

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .build import BuildError, configure_and_build, source_dir
+from pendubot.cside.build import BuildError, configure_and_build, source_dir
 
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm", "cmake")
 
@@ -223,9 +223,9 @@ def worst_stack(build_dir: Path, root: str = "pdb_step", recursion_bound: int = 
 
 def host_rows(generated: Path, traj, cases) -> np.ndarray:
     """The same inputs through the host build of the same generated folder."""
-    from .bench import case_lines
-    from .build import build
-    from .verify import replay_run, state_lines
+    from pendubot.cside.bench import case_lines
+    from pendubot.cside.build import build
+    from pendubot.cside.verify import replay_run, state_lines
     exe = build(generated).parent / "pdb_replay"
     lines = state_lines(traj.x[: len(traj.u)]) + case_lines(*cases)
     rows, _ = replay_run(exe, lines)
@@ -244,9 +244,9 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     again under smaller caps (those that reach one take the fallback). Times are instructions at `mhz` and one instruction per cycle: an
     estimate for a real part, whose flash wait states, caches and multi-cycle
     double-precision operations move it either way."""
-    from .bench import stats
-    from .status import Status
-    from .supervisor import BALANCING
+    from pendubot.cside.bench import stats
+    from pendubot.reference.status import Status
+    from pendubot.reference.supervisor import BALANCING
     loop, rows = out.loop, out.cases
     bal = loop[:, 1] == BALANCING
     qp = rows[:, 3] > 0
@@ -290,8 +290,8 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
 
 def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 480.0) -> dict:
     """Build, run under QEMU, compare with the Python reference; the figures."""
-    from .controller import Controller
-    from .supervisor import BALANCING
+    from pendubot.reference.controller import Controller
+    from pendubot.reference.supervisor import BALANCING
     K = len(traj.u)
     cap = design.config.solver.max_iter
     elf = build_firmware(generated, build_dir, traj.x[:K], cases, [c for c in CAP_SWEEP if c < cap])

@@ -10,7 +10,7 @@ import math
 
 from pendubot_codegen.config import Switching
 
-from .angles import wrap_scalar
+from pendubot.reference.angles import wrap_scalar
 
 SWINGUP, BALANCING = 0, 1
 MODE_NAMES = {SWINGUP: "swing-up", BALANCING: "balancing"}

@@ -18,9 +18,9 @@ import numpy as np
 
 from pendubot_codegen.design import Design
 
-from . import supervisor
-from .controller import Controller
-from .verify import replay_run, state_lines
+from pendubot.reference import supervisor
+from pendubot.reference.controller import Controller
+from pendubot.cside.verify import replay_run, state_lines
 
 
 def stats(values) -> dict:
@@ -118,7 +118,7 @@ def random_qps(design: Design, cases, exact) -> list[tuple]:
 
 def python_qp_figures(design: Design, qps) -> dict:
     """The Python interfaces of OSQP and DAQP on the same QPs (those f = 0 does not solve)."""
-    from .qpsolvers import make_qp
+    from pendubot.reference.qpsolvers import make_qp
     out = {}
     for backend in ("daqp", "osqp"):
         qp = make_qp(design, backend)
@@ -147,7 +147,7 @@ def warm_start_floor(design: Design, qps, repeat: int = 3) -> dict:
     the `daqp` package (the vendored version's C core) as update + solve, each the
     best of `repeat`; `call_us` is the same call on a QP with no active row, the
     Python overhead inside both figures."""
-    from .qpsolvers import DaqpQp
+    from pendubot.reference.qpsolvers import DaqpQp
     m = design.n_rows
     zeros = np.zeros(m, dtype=np.intc)
     model = DaqpQp(design).new_model(design.lo, design.hi)
@@ -280,7 +280,7 @@ def backend_library(design: Design, backend: str, work_dir: Path) -> tuple[Desig
     from pendubot_codegen.design import make_design
     from pendubot_codegen.export import generate
 
-    from .build import build
+    from pendubot.cside.build import build
     cfg = design.config
     # OSQP gets the iteration cap it needs to converge on the random states (4000);
     # DAQP keeps the configured one
@@ -297,8 +297,8 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
               min_steps: int = 10_000, random_n: int = 1000, big_n: int = 100_000,
               seed: int = 0) -> dict:
     """Every figure of `pendubot bench`, both backends measured in this one run."""
-    from .cbinding import load_library
-    from .verify import ExactQp, check_random, random_cases
+    from pendubot.cside.cbinding import load_library
+    from pendubot.cside.verify import ExactQp, check_random, random_cases
     default = design.config.solver.backend
     exact = ExactQp(design)
     cases = random_cases(design, random_n, seed)

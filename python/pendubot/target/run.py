@@ -15,7 +15,7 @@ import numpy as np
 
 from pendubot_codegen.config import Config, ConfigError
 
-from .simulate import Trajectory, metrics
+from pendubot.sim.simulate import Trajectory, metrics
 
 IO_STALE, IO_TIMEOUT, IO_REJECTED, IO_PLANT_FLAG = 1, 2, 4, 8
 
@@ -68,7 +68,7 @@ def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", dur
     stats_path = out / "plant_stats.json"
     if driver == "udp":
         port = free_udp_port()
-        pcmd = [sys.executable, "-m", "pendubot.udp_plant", "--port", str(port), "--stats", str(stats_path),
+        pcmd = [sys.executable, "-m", "pendubot.target.udp_plant", "--port", str(port), "--stats", str(stats_path),
                 "--idle-exit", "1.0", *map(str, plant_args)]
         if cfg.source and cfg.source != "<dict>":
             pcmd += ["--config", cfg.source]

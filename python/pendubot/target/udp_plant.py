@@ -1,7 +1,7 @@
 """The plant over UDP: the nonlinear model served to the real-time target
 (`pendubot_target --driver udp`), as a rig's I/O box would serve the real one.
 
-    python -m pendubot.udp_plant --port P [--config F] [--x0 q1,dq1,q2,dq2]
+    python -m pendubot.target.udp_plant --port P [--config F] [--x0 q1,dq1,q2,dq2]
         [--drop p] [--duplicate p] [--corrupt p] [--reorder p] [--drop-commands p]
         [--silent-after S] [--cmd-timeout-ms MS] [--idle-exit S] [--seed N] [--stats FILE]
 
@@ -27,8 +27,8 @@ import numpy as np
 from pendubot_codegen.config import load_config
 from pendubot_codegen.model import build_model
 
-from . import packets
-from .simulate import initial_state
+from pendubot.target import packets
+from pendubot.sim.simulate import initial_state
 
 
 def serve(args) -> dict:
@@ -120,7 +120,7 @@ def serve(args) -> dict:
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="python -m pendubot.udp_plant", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m pendubot.target.udp_plant", description=__doc__.split("\n")[0])
     p.add_argument("--port", type=int, required=True)
     p.add_argument("--config", default=None)
     p.add_argument("--x0", type=lambda s: [float(v) for v in s.split(",")], default=None)

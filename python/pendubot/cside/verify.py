@@ -25,11 +25,11 @@ import numpy as np
 
 from pendubot_codegen.design import Design
 
-from . import supervisor
-from .cbinding import CController, CModel
-from .controller import Controller
-from .mpc import Status
-from .simulate import initial_state, metrics, simulate
+from pendubot.reference import supervisor
+from pendubot.cside.cbinding import CController, CModel
+from pendubot.reference.controller import Controller
+from pendubot.reference.mpc import Status
+from pendubot.sim.simulate import initial_state, metrics, simulate
 
 MODEL_REL_GAP = 1e-12     # C model functions vs CasADi, relative to max(1, |value|)
 TORQUE_GAP = 1e-6         # |u_C - u_Py|, replay and random states

@@ -18,8 +18,8 @@ import numpy as np
 
 from pendubot_codegen.design import Design
 
-from .qpsolvers import make_qp
-from .status import Fallback, Status
+from pendubot.reference.qpsolvers import make_qp
+from pendubot.reference.status import Fallback, Status
 
 __all__ = ["BalancingMpc", "MpcResult", "Status", "Fallback", "rate_limited"]
 

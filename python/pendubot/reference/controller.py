@@ -13,10 +13,10 @@ import numpy as np
 
 from pendubot_codegen.design import Design
 
-from . import supervisor
-from .angles import deviation
-from .mpc import BalancingMpc, Fallback, Status, rate_limited
-from .swingup import swingup_torque
+from pendubot.reference import supervisor
+from pendubot.reference.angles import deviation
+from pendubot.reference.mpc import BalancingMpc, Fallback, Status, rate_limited
+from pendubot.reference.swingup import swingup_torque
 
 
 @dataclass

@@ -7,7 +7,7 @@ import numpy as np
 
 from pendubot_codegen.config import Config
 
-from .simulate import initial_state, metrics, simulate
+from pendubot.sim.simulate import initial_state, metrics, simulate
 
 
 @dataclass(frozen=True)

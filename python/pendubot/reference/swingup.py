@@ -17,7 +17,7 @@ import math
 from pendubot_codegen.config import Plant, SwingUp
 from pendubot_codegen.model import thetas
 
-from .angles import wrap_scalar
+from pendubot.reference.angles import wrap_scalar
 
 E0 = 0.0  # the upright pendulum has zero energy (eq. 10); see SwingUp.energy_target
 

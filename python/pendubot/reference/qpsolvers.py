@@ -16,7 +16,7 @@ import numpy as np
 from pendubot_codegen.design import Design
 from pendubot_codegen.qp import osqp_settings, qp_matrices
 
-from .status import Status
+from pendubot.reference.status import Status
 
 
 class QpOutcome(NamedTuple):

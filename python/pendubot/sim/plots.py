@@ -7,7 +7,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .supervisor import SWINGUP  # noqa: E402
+from pendubot.reference.supervisor import SWINGUP  # noqa: E402
 
 
 def _shade_swingup(ax, t, mode):

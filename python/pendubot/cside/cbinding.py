@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import StepResult
-from .mpc import Fallback, Status
+from pendubot.reference.controller import StepResult
+from pendubot.reference.mpc import Fallback, Status
 
 _D = ct.POINTER(ct.c_double)
 

@@ -1,0 +1,1 @@
+"""Stage: the generated C seen from Python (build, ctypes binding, verify, bench)."""

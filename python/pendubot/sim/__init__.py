@@ -1,0 +1,1 @@
+"""Stage: closed-loop simulation, campaigns of imperfect rigs, and their figures."""
