@@ -4,6 +4,7 @@
 #   pdb_selftest     a small C test program
 #   pdb_replay       host tool: recorded measurements in, torques and step times out
 #   pendubot_target  the real-time target: fixed-step loop, sim or udp driver, telemetry
+#   pdb_campaign     closed loops on simulated rigs (truth plant, measurement chain, metrics)
 # Options: -DPDB_GENERATED_DIR=/path/to/generated  -DPDB_SANITIZE=ON (ASan + UBSan)
 cmake_minimum_required(VERSION 3.16)
 project(pendubot_mpc C)
@@ -112,6 +113,16 @@ add_executable(pendubot_target runtime_c/target/pdb_target.c runtime_c/target/pd
 target_include_directories(pendubot_target PRIVATE "${G}" runtime_c runtime_c/target)
 target_compile_options(pendubot_target PRIVATE ${PDB_STRICT})
 target_link_libraries(pendubot_target PRIVATE pdb_controller)
+
+# campaigns: the controller on simulated rigs (the truth plant pdb_plant.c, the
+# measurement chain and the run metrics), one run per input line
+add_library(pdb_plant OBJECT "${G}/pdb_plant.c")
+target_include_directories(pdb_plant PUBLIC "${G}")
+target_compile_options(pdb_plant PRIVATE ${PDB_STRICT} -Wno-unused-parameter)
+add_executable(pdb_campaign runtime_c/sim/pdb_campaign.c runtime_c/sim/pdb_rig.c $<TARGET_OBJECTS:pdb_plant>)
+target_include_directories(pdb_campaign PRIVATE "${G}" runtime_c runtime_c/sim)
+target_compile_options(pdb_campaign PRIVATE ${PDB_STRICT})
+target_link_libraries(pdb_campaign PRIVATE pdb_controller)
 
 # how long the machine takes the CPU away (context for the target's timing)
 add_executable(pdb_latency runtime_c/target/pdb_latency.c)

@@ -4,7 +4,7 @@ import pytest
 
 from pendubot_codegen.design import make_design
 from pendubot_codegen.model import X_MID
-from pendubot.sim.campaign import run_campaign, seeded_touches
+from pendubot.sim.touches import run_campaign, seeded_touches
 from pendubot.reference.controller import Controller
 from pendubot.sim.simulate import initial_state, metrics, simulate
 

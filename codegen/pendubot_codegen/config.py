@@ -170,6 +170,13 @@ def config_from_dict(raw: dict, source: str = "<dict>") -> Config:
     return cfg
 
 
+def build_section(cls, raw, prefix: str = ""):
+    """A frozen dataclass `cls` from a TOML table, checked as the configuration is
+    (unknown and missing keys, types; errors name `prefix` + key). For other files
+    of the toolchain (campaign scenarios) that follow the same rules."""
+    return _build(cls, raw, prefix)
+
+
 def _build(cls, raw, prefix: str, exclude=()):
     if not isinstance(raw, dict):
         raise ConfigError(f"{prefix.rstrip('.') or 'configuration'} = {raw!r}: must be a table")
@@ -191,6 +198,8 @@ def _build(cls, raw, prefix: str, exclude=()):
 
 
 def _convert(tp, value, key):
+    if hasattr(tp, "from_toml"):   # a type that parses its own TOML form (e.g. a range)
+        return tp.from_toml(value, key)
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, key + ".")
     if tp is bool:

@@ -4,6 +4,9 @@
     pdb_model.c/.h                 CasADi CodeGenerator: dynamics, Jacobians, RK4 step, energies
     pdb_model_work.h               work-array sizes of those functions (no malloc anywhere)
     pdb_data.c/.h                  jinja2: const controller data and #defines
+    pdb_plant.c/.h                 CasADi: the simulated rig's plant, parameters as an input
+                                   (campaigns; not part of the controller library)
+    pdb_truth.h                    jinja2: its parameter order and work-array sizes
     osqp/                          OSQP's generated embedded solver (vector updates only)
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
@@ -27,7 +30,8 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .model import EQUILIBRIA, dynamics_expr, rk4_expr, pendulum_energy_expr, total_energy_expr
+from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, pendulum_energy_expr, rk4_expr,
+                    total_energy_expr, truth_functions)
 
 PREFIX = "pdb_"
 TEMPLATES = Path(__file__).with_name("templates")
@@ -59,14 +63,25 @@ def model_functions(design: Design) -> list[ca.Function]:
     return [f, jac, rk4, e_tot, e_pend]
 
 
-def export_model(design: Design, out: Path) -> list[ca.Function]:
-    funcs = model_functions(design)
-    cg = ca.CodeGenerator(PREFIX + "model.c", {
+def _casadi_c(name: str, funcs: list[ca.Function], out: Path) -> None:
+    cg = ca.CodeGenerator(PREFIX + name + ".c", {
         "with_header": True, "casadi_int": "int", "casadi_real": "double",
         "with_export": False, "verbose": False, "static_aux": True})
     for fn in funcs:
         cg.add(fn)
     cg.generate(str(out) + "/")
+
+
+def export_model(design: Design, out: Path) -> list[ca.Function]:
+    funcs = model_functions(design)
+    _casadi_c("model", funcs, out)
+    return funcs
+
+
+def export_plant(design: Design, out: Path) -> list[ca.Function]:
+    """The campaign's truth plant (model.truth_functions) as pdb_plant.c/.h."""
+    funcs = list(truth_functions(design.config.simulation.substeps, PREFIX))
+    _casadi_c("plant", funcs, out)
     return funcs
 
 
@@ -113,11 +128,16 @@ def c_array(values, per_line: int = 4) -> str:
     return ",\n    ".join(lines)
 
 
-def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dict:
+def _work_sizes(funcs) -> dict:
+    return {fn.name(): dict(arg=fn.sz_arg(), res=fn.sz_res(), iw=fn.sz_iw(), w=fn.sz_w())
+            for fn in funcs}
+
+
+def data_context(design: Design, funcs, design_hash: str, versions: dict,
+                 plant_funcs=()) -> dict:
     cfg = design.config
     m, s, w, so = cfg.mpc, cfg.swingup, cfg.switching, cfg.solver
-    work = {fn.name(): dict(arg=fn.sz_arg(), res=fn.sz_res(), iw=fn.sz_iw(), w=fn.sz_w())
-            for fn in funcs}
+    work = _work_sizes(funcs)
     return {
         "hash": design_hash, "versions": versions, "source": Path(cfg.source).name,
         "n": design.n, "N": design.N, "n_rows": design.n_rows,
@@ -156,6 +176,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict) -> dic
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
         ] + (daqp_arrays(design) if so.backend == "daqp" else []),
         "work": work,
+        "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
+        "substeps": cfg.simulation.substeps,
     }
 
 
@@ -211,12 +233,13 @@ def generate(design: Design, out: Path) -> dict:
     (out / "design.json").write_text(text, encoding="utf-8")
     design_hash = json.loads(text)["hash"]
     funcs = export_model(design, out)
+    plant_funcs = export_plant(design, out)
     backend = design.config.solver.backend
     if backend == "osqp":
         export_osqp(design, out)
     elif (out / "osqp").is_dir():      # generated before for the other backend
         shutil.rmtree(out / "osqp")
-    ctx = data_context(design, funcs, design_hash, tool_versions(backend))
+    ctx = data_context(design, funcs, design_hash, tool_versions(backend), plant_funcs)
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())

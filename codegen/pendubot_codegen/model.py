@@ -32,24 +32,65 @@ def thetas(p: Plant) -> tuple[float, float, float, float, float]:
     return th1, th2, th3, th4, th5
 
 
-def dynamics_expr(p: Plant, x, u):
-    """xdot = f(x) + F(x) u as an expression, transcribed from eqs. (4)-(5)."""
+def dynamics_expr(p: Plant, x, u, friction=None):
+    """xdot = f(x) + F(x) u as an expression, transcribed from eqs. (4)-(5).
+
+    friction: the two joints' friction torques (phi1, phi2) in place of eq. (3)'s
+    viscous (b1 dq1, b2 dq2), e.g. with Coulomb terms for a simulated rig. Without
+    it the expression is exactly the paper's (so the generated model is unchanged).
+    """
     th1, th2, th3, th4, th5 = thetas(p)
     g, b1, b2 = p.g, p.b1, p.b2
     q1, dq1, q2, dq2 = x[0], x[1], x[2], x[3]
     c2, s2 = ca.cos(q2), ca.sin(q2)
     c1, c12 = ca.cos(q1), ca.cos(q1 + q2)
     den = th1 * th2 - th3**2 * c2**2
+    if friction is None:
+        fr1_a, fr2_a = th2 * b1 * dq1, (th2 + th3 * c2) * b2 * dq2
+        fr1_b, fr2_b = (th2 + th3 * c2) * b1 * dq1, (th1 + th2 + 2 * th3 * c2) * b2 * dq2
+    else:
+        phi1, phi2 = friction
+        fr1_a, fr2_a = th2 * phi1, (th2 + th3 * c2) * phi2
+        fr1_b, fr2_b = (th2 + th3 * c2) * phi1, (th1 + th2 + 2 * th3 * c2) * phi2
     ddq1 = (th2 * th3 * s2 * (dq1 + dq2) ** 2 + th3**2 * c2 * s2 * dq1**2
             - th2 * th4 * g * c1 + th3 * th5 * g * c2 * c12
-            + th2 * u - th2 * b1 * dq1 + (th2 + th3 * c2) * b2 * dq2) / den
+            + th2 * u - fr1_a + fr2_a) / den
     ddq2 = (-th3 * (th2 + th3 * c2) * s2 * (dq1 + dq2) ** 2
             - (th1 + th3 * c2) * th3 * s2 * dq1**2
             + (th2 + th3 * c2) * (th4 * g * c1 - u)
             - (th1 + th3 * c2) * th5 * g * c12
-            + (th2 + th3 * c2) * b1 * dq1
-            - (th1 + th2 + 2 * th3 * c2) * b2 * dq2) / den
+            + fr1_b
+            - fr2_b) / den
     return ca.vertcat(dq1, ddq1, dq2, ddq2)
+
+
+#: The truth plant's parameter vector p of `truth_functions`, in this order: the
+#: physical parameters of Table 1 and g, then the joints' Coulomb friction torques
+#: (N m) and the velocity width (rad/s) of their smooth sign tanh(dq / width).
+TRUTH_PARAMS = ("m1", "l1", "lc1", "I1", "b1", "m2", "l2", "lc2", "I2", "b2", "g",
+                "coulomb1", "coulomb2", "coulomb_width")
+
+
+def truth_functions(substeps: int, prefix: str = "") -> tuple[ca.Function, ca.Function]:
+    """A simulated rig's plant with its parameters as an input: (f(x, u, p), rk4(x, u, p, h)).
+
+    Eqs. (4)-(5) with joint friction phi_i = b_i dq_i + c_i tanh(dq_i / width):
+    viscous as in eq. (3), plus a smooth Coulomb term. p is TRUTH_PARAMS. One
+    compiled function serves every drawn rig of a campaign: nothing is regenerated
+    per run. rk4 takes `substeps` RK4 steps over h with u held (zero-order hold).
+    """
+    x, u, p = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("p", len(TRUTH_PARAMS))
+    par = dict(zip(TRUTH_PARAMS, (p[i] for i in range(len(TRUTH_PARAMS)))))
+    plant = Plant(**{k: par[k] for k in TRUTH_PARAMS[:11]})
+    w = par["coulomb_width"]
+    friction = (par["b1"] * x[1] + par["coulomb1"] * ca.tanh(x[1] / w),
+                par["b2"] * x[3] + par["coulomb2"] * ca.tanh(x[3] / w))
+    f = ca.Function(prefix + "truth_f", [x, u, p], [dynamics_expr(plant, x, u, friction)],
+                    ["x", "u", "p"], ["xdot"])
+    X, U, P, H = ca.MX.sym("x", 4), ca.MX.sym("u"), ca.MX.sym("p", len(TRUTH_PARAMS)), ca.MX.sym("h")
+    xk = rk4_expr(lambda xx, uu: f(xx, uu, P), X, U, H, substeps)
+    rk4 = ca.Function(prefix + "truth_rk4", [X, U, P, H], [xk], ["x", "u", "p", "h"], ["xnext"])
+    return f, rk4
 
 
 def total_energy_expr(p: Plant, x):

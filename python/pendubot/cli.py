@@ -4,7 +4,8 @@
     pendubot generate  [--config F] [--out DIR]            C code into generated/ (or DIR)
     pendubot build     [--generated DIR] [--sanitize]      CMake: static + shared library, C self-test
     pendubot simulate  [--config F] [--duration S] [--out DIR]   closed loop, CSV, metrics, figures
-    pendubot campaign  [--config F] [--touches N] [--seed S]     success rate over many touches
+    pendubot campaign  --scenario F [--runs N] [--workers W | --scheduler A]  imperfect rigs, on Dask
+    pendubot campaign  --replay DIR --run I                     one campaign run again, C and Python
     pendubot verify    [--config F] [--generated DIR] [--json F]  C vs Python gap table
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
@@ -133,27 +134,53 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_campaign(args) -> int:
-    from pendubot.sim.campaign import run_campaign, seeded_touches
-    from pendubot.reference.controller import Controller
-    from pendubot.sim.simulate import write_json
+    from pendubot.sim import campaign_command as C
+    from pendubot.sim.campaign import campaign_exe
+    from pendubot.sim.scenario import load_scenario
     cfg, d = _design(args)
-    if args.touches < 1:
-        raise ConfigError(f"--touches = {args.touches!r}: must be >= 1")
-    res = run_campaign(cfg, lambda: Controller(d), seeded_touches(args.touches, args.seed),
-                       args.duration)
-    s = res["summary"]
-    print(f"{s['successes']}/{s['runs']} touches caught and balanced within {s['duration_s']:g} s "
-          f"({100 * s['success_rate']:.1f} %)")
-    if "switch_time_s" in s:
-        t = s["switch_time_s"]
-        print(f"switch time: min {t['min']:.2f} s, median {t['median']:.2f} s, "
-              f"max {t['max']:.2f} s, std {t['std']:.2f} s")
-    for r in res["runs"]:
-        if not r["success"]:
-            print(f"  failed: touch q2 = {r['touch_q2']:+.4f} rad, dq2 = {r['touch_dq2']:+.4f} rad/s")
-    if args.json:
-        write_json(res, args.json)
-        print(f"wrote {args.json}")
+    generated = Path(args.generated)
+    lib, have = _generated_lib(d, generated)
+    exe = campaign_exe(lib)
+    if args.replay:
+        if args.run is None:
+            raise ConfigError("--replay needs --run I (the run's index)")
+        r = C.replay(Path(args.replay), args.run, d, exe, have,
+                     Path(args.out) if args.out else None)
+        g = r["gap"]
+        print(f"run {r['index']}: C {r['c']['class']}, Python {r['python']['class']}; "
+              f"switch at {r['c']['switch_time']:.2f} s (C), {r['python']['switch_time']:.2f} s (Python)")
+        print(f"first {g['seconds']:.2f} s: max gap state {g['state_gap']:.1e}, measurement "
+              f"{g['measurement_gap']:.1e}, torque {g['torque_gap']:.1e} "
+              f"({'within' if g['ok'] else 'ABOVE'} 1e-9)"
+              + (f"; the two part by more than 1e-9 at {g['parted_at_s']:.2f} s" if g["parted_at_s"] else ""))
+        print(f"spec   {r['spec']}")
+        print(f"wrote  {Path(args.out or Path(args.replay) / 'replay')}/run_{r['index']}_c.png, "
+              f"run_{r['index']}_python.png, run_{r['index']}_c.csv, run_{r['index']}.json")
+        return 0 if g["ok"] else 1
+    if not args.scenario:
+        raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
+    sc = load_scenario(args.scenario)
+    runs = args.runs if args.runs is not None else sc.campaign.runs
+    if not 1 <= runs <= 10_000_000:
+        raise ConfigError(f"--runs = {runs!r}: must be in [1, 10000000]")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
+    if args.chunk is not None and not 1 <= args.chunk <= 100_000:
+        raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
+    out = Path(args.out or f"out/campaign/{sc.name}")
+    s = C.run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
+                       C.parse_inject(args.inject, runs), args.csv, not args.no_progress,
+                       args.worst, generated)
+    from pendubot.sim.campaign_report import table_lines
+    for line in table_lines(s):
+        print(line)
+    t = s["timing"]
+    print(f"  wall {t['wall_s']:.1f} s on {t['workers']} workers: {t['runs_per_s']:.1f} runs/s")
+    print(f"wrote {out}/runs.parquet{', runs.csv' if args.csv else ''}, summary.json, timing.json, "
+          + ", ".join(s["figures"]))
+    if s["interrupted"]:
+        print("interrupted: the runs that finished are kept", file=sys.stderr)
+        return 130
     return 0 if s["success_rate"] >= args.require else 1
 
 
@@ -472,14 +499,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", default=None)
     sp.set_defaults(func=cmd_pil)
 
-    sp = sub.add_parser("campaign", help="success rate over many seeded gentle touches")
+    sp = sub.add_parser("campaign", help="the controller on many imperfect rigs (a scenario), "
+                        "compiled, on Dask; or --replay one run")
     add_config(sp)
-    sp.add_argument("--touches", type=int, default=20)
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--duration", type=float, default=15.0)
-    sp.add_argument("--require", type=float, default=0.95,
-                    help="exit 1 when the success rate is below this (default 0.95)")
-    sp.add_argument("--json", default=None, help="write every run's figures here")
+    sp.add_argument("--scenario", default=None, help="scenario TOML (configs/campaigns/*.toml)")
+    sp.add_argument("--generated", default="generated", help="generated folder (built if needed)")
+    sp.add_argument("--runs", type=int, default=None, help="runs (default: the scenario's)")
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None,
+                   help="local Dask cluster of W worker processes (default: the cores)")
+    g.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    sp.add_argument("--chunk", type=int, default=None, help="runs per task (default: about 8 tasks a worker, at most 50)")
+    sp.add_argument("--out", default=None, help="output folder (default out/campaign/<scenario>)")
+    sp.add_argument("--csv", action="store_true", help="also write runs.csv")
+    sp.add_argument("--worst", type=int, default=3, help="Fig. 6 of this many worst runs")
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sp.add_argument("--require", type=float, default=0.0,
+                    help="exit 1 when the success rate is below this (default 0: a campaign measures)")
+    sp.add_argument("--inject", action="append", metavar="I:KIND",
+                    help="make run I crash, hang or go non-finite (to check the tool records it)")
+    sp.add_argument("--replay", default=None, metavar="DIR", help="a campaign's output folder")
+    sp.add_argument("--run", type=int, default=None, help="with --replay: the run's index")
     sp.set_defaults(func=cmd_campaign)
     return p
 

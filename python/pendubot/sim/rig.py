@@ -1,0 +1,321 @@
+"""One run of a campaign: the drawn rig (a pure function of scenario and index),
+and the Python reference of what runtime_c/sim/pdb_rig.c does with it.
+
+`draw_run(scenario, cfg, index)` gives a `RunSpec`: the truth plant's parameters,
+the actuator and the measurement chain of that run, its start and its kick. The
+random numbers come from numpy's SeedSequence([seed, index]) only, never from a
+worker or the clock, so any machine, in any order, draws the same rig.
+
+`simulate_rig` and `rig_metrics` are the reference the C is checked against: the
+same chain and the same figures, written again in Python (the truth plant is the
+CasADi function the C was generated from, the controller any with `step(x)`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendubot_codegen.config import Config, ConfigError
+from pendubot_codegen.model import EQUILIBRIA, TRUTH_PARAMS, X_MID
+
+from pendubot.reference.supervisor import BALANCING, SWINGUP
+from .scenario import SPREAD_PARAMS, Scenario
+
+MAX_DELAY = 16          # PDB_RIG_MAX_DELAY
+MAX_WINDOW = 20000      # PDB_RIG_MAX_WINDOW
+INJECT = {"none": 0, "crash": 1, "hang": 2, "nonfinite": 3}
+
+#: Failure classes, in the C's numbering, then the two the campaign sees from outside.
+CLASSES = ("success", "never_switched", "fell", "limit_cycle", "not_settled", "nonfinite",
+           "crashed", "hung")
+
+#: What is drawn per run (the runs table's parameter columns, true values).
+DRAWN_COLUMNS = SPREAD_PARAMS + ("coulomb1", "coulomb2", "offset", "touch_q2", "touch_dq2",
+                                 "kick_dq1", "kick_dq2", "zero1", "zero2")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """pdb_rig_spec_t, field for field."""
+    index: int
+    duration: float
+    p: tuple                 # TRUTH_PARAMS order
+    offset: float
+    deadband: float
+    act_delay: int
+    meas_kind: int           # 0 state, 1 encoder
+    counts: tuple
+    zero: tuple
+    noise: tuple
+    meas_delay: int
+    rate_tau: float
+    noise_seed: int
+    x0: tuple
+    start_mode: int
+    kick_k: int
+    kick: tuple
+    tol: float
+    hold: float
+    window: float
+    inject: int = 0
+
+    def line(self) -> str:
+        """The run as pdb_campaign reads it: key=value, floats by repr (they round-trip)."""
+        def num(v):
+            return repr(float(v)) if isinstance(v, float) else str(int(v))
+        parts = []
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            parts.append(f"{f.name}=" + (",".join(num(x) for x in v) if isinstance(v, tuple)
+                                         else num(v)))
+        return " ".join(parts)
+
+    def drawn(self) -> dict:
+        """The drawn values, as the runs table holds them."""
+        p = dict(zip(TRUTH_PARAMS, self.p))
+        out = {k: p[k] for k in SPREAD_PARAMS}
+        out.update(coulomb1=p["coulomb1"], coulomb2=p["coulomb2"], offset=self.offset,
+                   zero1=self.zero[0], zero2=self.zero[1])
+        return out
+
+
+def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> RunSpec:
+    """Run `index` of scenario `sc` for a controller designed from `cfg` (pure)."""
+    if not 0 <= index < 2**62:
+        raise ConfigError(f"run index = {index!r}: must be in [0, 2**62)")
+    T = cfg.mpc.T
+    if round(sc.success.window / T) > MAX_WINDOW:
+        raise ConfigError(f"success.window = {sc.success.window!r}: more than {MAX_WINDOW} "
+                          f"samples of T = {T!r}")
+    rng = np.random.default_rng(np.random.SeedSequence([sc.campaign.seed, index]))
+    t = sc.truth
+    plant = cfg.plant
+    true = {}
+    for name in SPREAD_PARAMS:   # one draw per parameter, always: the stream layout is fixed
+        s = getattr(t.spreads, name)
+        s = t.spread if s == -1.0 else s
+        if t.distribution == "uniform":
+            factor = rng.uniform(1.0 - s, 1.0 + s)
+        else:
+            factor = 1.0 + s * float(np.clip(rng.standard_normal(), -3.0, 3.0))
+        true[name] = getattr(plant, name) * float(factor)
+    f = t.friction
+    true["b1"] += float(rng.uniform(f.viscous1.lo, f.viscous1.hi))
+    true["b2"] += float(rng.uniform(f.viscous2.lo, f.viscous2.hi))
+    c1 = float(rng.uniform(f.coulomb1.lo, f.coulomb1.hi))
+    c2 = float(rng.uniform(f.coulomb2.lo, f.coulomb2.hi))
+    offset = float(rng.uniform(t.actuator.offset.lo, t.actuator.offset.hi))
+    ini = sc.initial
+    tq2 = float(rng.uniform(ini.touch_q2.lo, ini.touch_q2.hi))
+    tdq2 = float(rng.uniform(ini.touch_dq2.lo, ini.touch_dq2.hi)) * (1.0 if rng.random() < 0.5 else -1.0)
+    kdq1 = float(rng.uniform(ini.kick_dq1.lo, ini.kick_dq1.hi))
+    kdq2 = float(rng.uniform(ini.kick_dq2.lo, ini.kick_dq2.hi))
+    m = sc.measurement
+    zero = (float(rng.random()), float(rng.random())) if m.random_zero else (0.0, 0.0)
+    noise_seed = int(rng.integers(0, 2**63))
+    if ini.kind == "touch":
+        x0 = np.array(EQUILIBRIA["down-down"], float)
+        x0[2] += tq2
+        x0[3] += tdq2
+        start = SWINGUP
+    else:
+        x0, start = np.array(X_MID, float), BALANCING
+    p = tuple(float(true[k]) if k in true else float(getattr(plant, k)) for k in TRUTH_PARAMS[:11])
+    p += (c1, c2, float(f.width))
+    kick_k = int(round(ini.kick_time / T)) if ini.kick_time >= 0 else -1
+    return RunSpec(
+        index=index, duration=sc.campaign.duration, p=p, offset=offset,
+        deadband=t.actuator.deadband, act_delay=t.actuator.delay,
+        meas_kind=1 if m.kind == "encoder" else 0, counts=m.counts.v, zero=zero,
+        noise=m.noise.v, meas_delay=m.delay, rate_tau=m.rate_filter, noise_seed=noise_seed,
+        x0=tuple(float(v) for v in x0), start_mode=start, kick_k=kick_k,
+        kick=(0.0, kdq1, 0.0, kdq2), tol=sc.success.tol, hold=sc.success.hold,
+        window=sc.success.window, inject=INJECT[inject])
+
+
+def drawn_row(spec: RunSpec, sc: Scenario) -> dict:
+    """The runs table's parameter columns of one run."""
+    row = spec.drawn()
+    x0 = spec.x0
+    row["touch_q2"] = x0[2] - EQUILIBRIA["down-down"][2] if sc.initial.kind == "touch" else 0.0
+    row["touch_dq2"] = x0[3] if sc.initial.kind == "touch" else 0.0
+    row["kick_dq1"], row["kick_dq2"] = spec.kick[1], spec.kick[3]
+    return row
+
+
+# --- the reference of pdb_rig.c ---------------------------------------------------
+
+_M64 = (1 << 64) - 1
+
+
+class Xoshiro256:
+    """xoshiro256** seeded by splitmix64, as pdb_rng_* in pdb_rig.c."""
+
+    def __init__(self, seed: int):
+        x = seed & _M64
+        self.s = []
+        for _ in range(4):
+            x = (x + 0x9E3779B97F4A7C15) & _M64
+            z = x
+            z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _M64
+            z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _M64
+            self.s.append(z ^ (z >> 31))
+
+    @staticmethod
+    def _rotl(x: int, k: int) -> int:
+        return ((x << k) | (x >> (64 - k))) & _M64
+
+    def next(self) -> int:
+        s = self.s
+        out = (self._rotl((s[1] * 5) & _M64, 7) * 9) & _M64
+        t = (s[1] << 17) & _M64
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = self._rotl(s[3], 45)
+        return out
+
+    def uniform(self) -> float:
+        return (self.next() >> 11) * 2.0**-53
+
+    def normal(self) -> float:
+        u1 = 1.0 - self.uniform()
+        u2 = self.uniform()
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+def _wrap(a: float) -> float:
+    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    if w < 0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+@dataclass
+class RigTrajectory:
+    t: np.ndarray         # K sample times
+    x: np.ndarray         # K x 4 true states x_k
+    y: np.ndarray         # K x 4 what the controller received at k
+    u: np.ndarray         # K commanded torques
+    u_applied: np.ndarray  # K torques that reached the plant over [t_k, t_k+1)
+    mode: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    nonfinite: bool
+
+
+def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajectory:
+    """What pdb_rig_run does, in Python: controller is the reference or the C one."""
+    K = int(math.floor(spec.duration / T + 0.5))
+    rng = Xoshiro256(spec.noise_seed)
+    controller.reset()
+    if spec.start_mode == BALANCING:
+        controller.set_history(BALANCING, 0.0, 0.0)
+    filt = math.exp(-T / spec.rate_tau) if spec.rate_tau > 0 else 0.0
+    x = np.array(spec.x0, float)
+    meas, cmds = [], []
+    q_prev, rate = [0.0, 0.0], [0.0, 0.0]
+    rows = {k: [] for k in ("x", "y", "u", "ua", "mode", "status", "it")}
+    p = np.array(spec.p, float)
+    nonfinite = False
+    for k in range(K):
+        if k == spec.kick_k:
+            x = x + np.array(spec.kick)
+        if spec.inject == INJECT["nonfinite"] and k == 10:
+            x[1] = math.nan
+        n = [rng.normal() for _ in range(4)]
+        if spec.meas_kind == 0:
+            ym = [float(x[i]) + spec.noise[i] * n[i] for i in range(4)]
+        else:
+            ym = [0.0] * 4
+            for i in range(2):
+                res = 2.0 * math.pi / spec.counts[i]
+                a = float(x[2 * i]) + spec.noise[2 * i] * n[2 * i]
+                q = res * (math.floor(a / res + spec.zero[i]) - spec.zero[i]) if math.isfinite(a) else a
+                d = 0.0 if k == 0 else (q - q_prev[i]) / T
+                rate[i] = 0.0 if k == 0 else filt * rate[i] + (1.0 - filt) * d
+                q_prev[i] = q
+                ym[2 * i], ym[2 * i + 1] = q, rate[i]
+        meas.append(ym)
+        y = meas[k - spec.meas_delay if k >= spec.meas_delay else 0]
+        r = controller.step(np.array(y))
+        cmds.append(r.u)
+        u = cmds[k - spec.act_delay] if k >= spec.act_delay else 0.0
+        if spec.deadband > 0:
+            u = 0.0 if abs(u) <= spec.deadband else u - math.copysign(spec.deadband, u)
+        ua = u + spec.offset
+        for key, v in (("x", x.copy()), ("y", list(y)), ("u", r.u), ("ua", ua), ("mode", r.mode),
+                       ("status", int(r.status)), ("it", r.iterations)):
+            rows[key].append(v)
+        xn = np.asarray(truth_rk4(x, ua, p, T)).reshape(4)
+        if not (np.all(np.isfinite(xn)) and math.isfinite(ua)):
+            nonfinite = True
+            break
+        x = xn
+    n = len(rows["u"])
+    return RigTrajectory(t=np.arange(n) * T, x=np.array(rows["x"]).reshape(n, 4),
+                         y=np.array(rows["y"]).reshape(n, 4), u=np.array(rows["u"]),
+                         u_applied=np.array(rows["ua"]), mode=np.array(rows["mode"], int),
+                         status=np.array(rows["status"], int), iterations=np.array(rows["it"], int),
+                         nonfinite=nonfinite)
+
+
+def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_MID[2])) -> dict:
+    """The figures of one run, as pdb_rig.c reports them (its docstring says which)."""
+    K = int(math.floor(spec.duration / T + 0.5))
+    W = min(int(math.floor(spec.window / T + 0.5)), K)
+    H = min(int(math.floor(spec.hold / T + 0.5)), K)
+    bal = tr.mode == BALANCING
+    prev = np.concatenate([[spec.start_mode == BALANCING], bal[:-1]])
+    entries = np.flatnonzero(bal & ~prev)
+    exits = np.flatnonzero(~bal & prev)
+    out = {"samples": len(tr.u), "catches": len(entries), "falls": len(exits),
+           "max_abs_u": float(np.abs(tr.u).max()) if len(tr.u) else 0.0,
+           "qp_iter_max": int(tr.iterations.max()) if len(tr.u) else 0,
+           "status_counts": [int(np.count_nonzero(tr.status == s)) for s in range(7)]}
+    out["switch_time"] = (0.0 if spec.start_mode == BALANCING
+                          else (float(entries[0] * T) if len(entries) else math.nan))
+    nan2 = [math.nan, math.nan]
+    out.update(settling_time=math.nan, kick_recovery=math.nan, chatter=math.nan,
+               max_err=nan2, rms_err=nan2, p2p_err=nan2, crossings=[0, 0])
+    if tr.nonfinite:
+        out["class"] = "nonfinite"
+        return out
+    e = np.array([[_wrap(x[0] - q_ref[0]), _wrap(x[2] - q_ref[1])] for x in tr.x])
+    win = e[K - W:]
+    out["max_err"] = np.abs(win).max(axis=0).tolist()
+    out["rms_err"] = np.sqrt((win**2).mean(axis=0)).tolist()
+    out["p2p_err"] = (win.max(axis=0) - win.min(axis=0)).tolist()
+    cross = []
+    for j in range(2):
+        d = win[:, j] - win[:, j].mean()
+        s = np.sign(d[d != 0])
+        cross.append(int(np.count_nonzero(s[1:] != s[:-1])))
+    out["crossings"] = cross
+    kk = np.arange(K)
+    both = (kk > K - W) & bal & prev
+    du = np.diff(np.concatenate([[0.0], tr.u]))
+    out["chatter"] = float(np.sqrt(np.mean(du[both] ** 2))) if both.any() else math.nan
+    last_entry = (int(entries[-1]) if len(entries) else (0 if spec.start_mode == BALANCING else -1))
+    last_fall = int(exits[-1]) if len(exits) else -1
+    bad = ~bal | (np.abs(e) > spec.tol).any(axis=1)
+    if len(entries) == 0 and spec.start_mode != BALANCING:
+        cls = "never_switched"
+    elif not bal[-1] or last_entry > K - H or last_fall >= K - H:
+        cls = "fell"
+    elif max(out["max_err"]) <= spec.tol:
+        cls = "success"
+        out["settling_time"] = float((np.flatnonzero(bad)[-1] + 1 if bad.any() else 0) * T)
+    elif max(cross) >= 4:
+        cls = "limit_cycle"
+    else:
+        cls = "not_settled"
+    out["class"] = cls
+    if 0 <= spec.kick_k < K and bal[-1] and cls != "fell":
+        out["kick_recovery"] = float((last_entry - spec.kick_k) * T) if last_fall >= spec.kick_k else 0.0
+    return out

@@ -1,0 +1,293 @@
+"""A campaign scenario: the rigs a controller is tried on, as one TOML file.
+
+The scenario says how each run's *truth* differs from the design (parameter
+spreads, extra friction, actuator offset, deadband and delay), what the
+controller measures (the full state, or encoder angles with differenced rates,
+noise and delay), where runs start (a gentle touch, or balancing then a kick)
+and what success means. The controller's design never sees these numbers.
+
+The file is checked like the configuration: unknown keys, types and ranges, one
+line naming the key and the value (ConfigError). The library of scenarios is
+configs/campaigns/ (docs/campaigns.md describes each key).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pendubot_codegen.config import ConfigError, build_section
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: The physical parameters a scenario may spread (relative to the design's values).
+SPREAD_PARAMS = ("m1", "l1", "lc1", "I1", "b1", "m2", "l2", "lc2", "I2", "b2")
+
+
+@dataclass(frozen=True)
+class Range:
+    """A uniform range [lo, hi]: written as a number (lo = hi) or a pair [lo, hi]."""
+    lo: float
+    hi: float
+
+    @classmethod
+    def from_toml(cls, value, key: str) -> "Range":
+        if isinstance(value, bool):
+            raise ConfigError(f"{key} = {value!r}: must be a number or a pair [lo, hi]")
+        if isinstance(value, (int, float)):
+            value = [value, value]
+        if (not isinstance(value, list) or len(value) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            raise ConfigError(f"{key} = {value!r}: must be a number or a pair [lo, hi]")
+        lo, hi = (float(v) for v in value)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ConfigError(f"{key} = {value!r}: must be finite")
+        if lo > hi:
+            raise ConfigError(f"{key} = {value!r}: lo must not exceed hi")
+        return cls(lo, hi)
+
+    @property
+    def fixed(self) -> bool:
+        return self.lo == self.hi
+
+
+@dataclass(frozen=True)
+class Vector4:
+    """Four numbers, in state order (q1, dq1, q2, dq2)."""
+    v: tuple
+
+    @classmethod
+    def from_toml(cls, value, key: str) -> "Vector4":
+        if (not isinstance(value, list) or len(value) != 4
+                or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                       or not math.isfinite(v) for v in value)):
+            raise ConfigError(f"{key} = {value!r}: must be four finite numbers "
+                              "(q1, dq1, q2, dq2)")
+        return cls(tuple(float(v) for v in value))
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Two numbers: arm, then pendulum."""
+    v: tuple
+
+    @classmethod
+    def from_toml(cls, value, key: str) -> "Pair":
+        if (not isinstance(value, list) or len(value) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                       or not math.isfinite(v) for v in value)):
+            raise ConfigError(f"{key} = {value!r}: must be two finite numbers (arm, pendulum)")
+        return cls(tuple(float(v) for v in value))
+
+
+@dataclass(frozen=True)
+class Campaign:
+    runs: int = 1000
+    seed: int = 0
+    duration: float = 15.0
+    per_run_timeout: float = 60.0   # wall seconds a run may take before it is called hung
+
+
+@dataclass(frozen=True)
+class Success:
+    tol: float = 1e-2       # rad: both angle errors within it over the steady window
+    hold: float = 2.0       # s the run must end in balancing for
+    window: float = 1.0     # s: the steady window at the end
+
+
+@dataclass(frozen=True)
+class Initial:
+    kind: str = "touch"                          # "touch": from hanging; "balance": from the mid equilibrium
+    touch_q2: Range = Range(-0.15, 0.15)         # pendulum angle offset from hanging, rad
+    touch_dq2: Range = Range(0.1, 1.0)           # |pendulum rate|, rad/s, either sign
+    kick_time: float = -1.0                      # s; < 0: no kick
+    kick_dq1: Range = Range(0.0, 0.0)            # rate impulses added at kick_time, rad/s
+    kick_dq2: Range = Range(0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Spreads:
+    """Per-parameter relative spreads; a parameter not named takes truth.spread
+    (friction b1, b2 take 0 unless named: their extra is truth.friction's)."""
+    m1: float = -1.0
+    l1: float = -1.0
+    lc1: float = -1.0
+    I1: float = -1.0
+    b1: float = 0.0
+    m2: float = -1.0
+    l2: float = -1.0
+    lc2: float = -1.0
+    I2: float = -1.0
+    b2: float = 0.0
+
+
+@dataclass(frozen=True)
+class Friction:
+    viscous1: Range = Range(0.0, 0.0)    # N m s added to the arm's b1
+    viscous2: Range = Range(0.0, 0.0)    # N m s added to the pendulum's b2
+    coulomb1: Range = Range(0.0, 0.0)    # N m, arm
+    coulomb2: Range = Range(0.0, 0.0)    # N m, pendulum
+    width: float = 0.01                  # rad/s of the smooth sign tanh(dq / width)
+
+
+@dataclass(frozen=True)
+class Actuator:
+    offset: Range = Range(0.0, 0.0)      # N m added to every torque
+    deadband: float = 0.0                # N m
+    delay: int = 0                       # samples
+
+
+@dataclass(frozen=True)
+class Truth:
+    spread: float = 0.0                  # relative, every physical parameter (Spreads overrides)
+    distribution: str = "uniform"        # "uniform": factor in [1-s, 1+s]; "normal": 1 + s N(0,1), clipped at 3 s
+    spreads: Spreads = field(default_factory=Spreads)
+    friction: Friction = field(default_factory=Friction)
+    actuator: Actuator = field(default_factory=Actuator)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    kind: str = "state"                  # "state": the full state; "encoder": angles only
+    counts: Pair = Pair((8000.0, 8000.0))   # counts per revolution (encoder)
+    random_zero: bool = True             # each run's encoders start at a random fraction of a count
+    noise: Vector4 = Vector4((0.0, 0.0, 0.0, 0.0))   # std per state (encoder: angles only)
+    delay: int = 0                       # samples
+    rate_filter: float = 0.0             # s: low-pass time constant on the differenced rates
+
+
+@dataclass(frozen=True)
+class Names2:
+    """Two column names of the runs table."""
+    v: tuple
+
+    @classmethod
+    def from_toml(cls, value, key: str) -> "Names2":
+        if (not isinstance(value, list) or len(value) != 2
+                or not all(isinstance(v, str) for v in value)):
+            raise ConfigError(f"{key} = {value!r}: must name two columns, e.g. [\"m2\", \"b2\"]")
+        return cls(tuple(value))
+
+
+@dataclass(frozen=True)
+class Report:
+    map: Names2 = Names2(("m2", "b2"))   # two drawn columns for the success map
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    campaign: Campaign = field(default_factory=Campaign)
+    success: Success = field(default_factory=Success)
+    initial: Initial = field(default_factory=Initial)
+    truth: Truth = field(default_factory=Truth)
+    measurement: Measurement = field(default_factory=Measurement)
+    report: Report = field(default_factory=Report)
+    source: str = "<dict>"
+
+    def with_runs(self, runs: int) -> "Scenario":
+        return dataclasses.replace(self, campaign=dataclasses.replace(self.campaign, runs=runs))
+
+
+def load_scenario(path) -> Scenario:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--scenario = {str(p)!r}: cannot read it ({exc.strerror})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    return scenario_from_dict(raw, name=p.stem, source=str(p))
+
+
+def scenario_from_dict(raw: dict, name: str = "scenario", source: str = "<dict>") -> Scenario:
+    sections = {f.name: f.type for f in dataclasses.fields(Scenario)
+                if f.name not in ("name", "source")}
+    for key in raw:
+        if key not in sections:
+            raise ConfigError(f"{key}: unknown section (known: {', '.join(sections)})")
+    parts = {}
+    for fname in sections:
+        cls = {"campaign": Campaign, "success": Success, "initial": Initial, "truth": Truth,
+               "measurement": Measurement, "report": Report}[fname]
+        parts[fname] = build_section(cls, raw.get(fname, {}), fname + ".")
+    sc = Scenario(name=name, source=source, **parts)
+    _validate(sc)
+    return sc
+
+
+def _require(cond: bool, key: str, value, why: str) -> None:
+    if not cond:
+        raise ConfigError(f"{key} = {value!r}: {why}")
+
+
+def _range_in(r: Range, key: str, lo: float, hi: float, why: str) -> None:
+    _require(lo <= r.lo and r.hi <= hi, key, [r.lo, r.hi], why)
+
+
+def _validate(sc: Scenario) -> None:
+    c = sc.campaign
+    _require(1 <= c.runs <= 10_000_000, "campaign.runs", c.runs, "must be in [1, 10000000]")
+    _require(0 <= c.seed < 2**63, "campaign.seed", c.seed, "must be in [0, 2**63)")
+    _require(0 < c.duration <= 3600, "campaign.duration", c.duration, "must be in (0, 3600] s")
+    _require(0 < c.per_run_timeout <= 3600, "campaign.per_run_timeout", c.per_run_timeout,
+             "must be in (0, 3600] s")
+    s = sc.success
+    _require(0 < s.tol <= 3.2, "success.tol", s.tol, "must be in (0, pi] rad")
+    _require(0 <= s.hold <= c.duration, "success.hold", s.hold,
+             f"must be in [0, campaign.duration = {c.duration!r}]")
+    _require(0 < s.window <= min(c.duration, 200.0), "success.window", s.window,
+             "must be in (0, min(campaign.duration, 200)] s")
+    i = sc.initial
+    _require(i.kind in ("touch", "balance"), "initial.kind", i.kind, 'must be "touch" or "balance"')
+    _range_in(i.touch_q2, "initial.touch_q2", -math.pi, math.pi, "must lie within [-pi, pi] rad")
+    _range_in(i.touch_dq2, "initial.touch_dq2", 0.0, 50.0,
+              "is a |rate| range: must lie within [0, 50] rad/s")
+    _require(i.kick_time < c.duration, "initial.kick_time", i.kick_time,
+             f"must be before the end (campaign.duration = {c.duration!r}); < 0 for no kick")
+    for k in ("kick_dq1", "kick_dq2"):
+        _range_in(getattr(i, k), f"initial.{k}", -100.0, 100.0, "must lie within [-100, 100] rad/s")
+    t = sc.truth
+    _require(t.distribution in ("uniform", "normal"), "truth.distribution", t.distribution,
+             'must be "uniform" or "normal"')
+    top = 0.95 if t.distribution == "uniform" else 0.3
+    why = (f"must be in [0, {top}] (a {t.distribution} spread must keep every parameter "
+           "positive)")
+    _require(0 <= t.spread <= top, "truth.spread", t.spread, why)
+    for name in SPREAD_PARAMS:
+        v = getattr(t.spreads, name)
+        if v != -1.0 or name in ("b1", "b2"):
+            _require(0 <= v <= top, f"truth.spreads.{name}", v, why)
+    f = t.friction
+    for k in ("viscous1", "viscous2", "coulomb1", "coulomb2"):
+        _range_in(getattr(f, k), f"truth.friction.{k}", 0.0, 10.0,
+                  "must lie within [0, 10] (friction is not negative)")
+    _require(1e-6 <= f.width <= 10, "truth.friction.width", f.width, "must be in [1e-6, 10] rad/s")
+    a = t.actuator
+    _range_in(a.offset, "truth.actuator.offset", -10.0, 10.0, "must lie within [-10, 10] N m")
+    _require(0 <= a.deadband <= 10, "truth.actuator.deadband", a.deadband, "must be in [0, 10] N m")
+    _require(0 <= a.delay <= 16, "truth.actuator.delay", a.delay, "must be in [0, 16] samples")
+    m = sc.measurement
+    _require(m.kind in ("state", "encoder"), "measurement.kind", m.kind,
+             'must be "state" or "encoder"')
+    for v in m.counts.v:
+        _require(v == int(v) and 4 <= v <= 2**31, "measurement.counts", list(m.counts.v),
+                 "must be whole counts per revolution in [4, 2**31]")
+    for v in m.noise.v:
+        _require(0 <= v <= 10, "measurement.noise", list(m.noise.v), "each std must be in [0, 10]")
+    _require(0 <= m.delay <= 16, "measurement.delay", m.delay, "must be in [0, 16] samples")
+    _require(0 <= m.rate_filter <= 10, "measurement.rate_filter", m.rate_filter,
+             "must be in [0, 10] s (0: no filter)")
+    _require(m.kind == "encoder" or m.rate_filter == 0, "measurement.rate_filter",
+             m.rate_filter, 'filters differenced rates: only with measurement.kind = "encoder"')
+    from .rig import DRAWN_COLUMNS
+    for v in sc.report.map.v:
+        _require(v in DRAWN_COLUMNS, "report.map", list(sc.report.map.v),
+                 f"{v!r} is not a drawn column (known: {', '.join(DRAWN_COLUMNS)})")

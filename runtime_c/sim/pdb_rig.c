@@ -1,0 +1,291 @@
+/* pdb_rig.c: one closed loop of the generated controller on a simulated rig (pdb_rig.h). */
+#include "pdb_rig.h"
+
+#include <math.h>
+#include <signal.h>
+#include <string.h>
+
+#include "pdb_plant.h"
+
+#define PI 3.14159265358979323846
+
+/* --- the noise stream: xoshiro256** (Blackman and Vigna), seeded by splitmix64 --- */
+
+static uint64_t splitmix64(uint64_t *x)
+{
+    uint64_t z = (*x += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+static uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+
+void pdb_rng_seed(pdb_rng_t *r, uint64_t seed)
+{
+    int i;
+    for (i = 0; i < 4; ++i) r->s[i] = splitmix64(&seed);
+}
+
+uint64_t pdb_rng_next(pdb_rng_t *r)
+{
+    uint64_t *s = r->s;
+    const uint64_t out = rotl(s[1] * 5u, 7) * 9u;
+    const uint64_t t = s[1] << 17;
+    s[2] ^= s[0];
+    s[3] ^= s[1];
+    s[1] ^= s[2];
+    s[0] ^= s[3];
+    s[2] ^= t;
+    s[3] = rotl(s[3], 45);
+    return out;
+}
+
+double pdb_rng_uniform(pdb_rng_t *r) { return (double)(pdb_rng_next(r) >> 11) * 0x1.0p-53; }
+
+double pdb_rng_normal(pdb_rng_t *r)
+{
+    const double u1 = 1.0 - pdb_rng_uniform(r);   /* (0, 1]: log is finite */
+    const double u2 = pdb_rng_uniform(r);
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * PI * u2);
+}
+
+/* --- helpers --- */
+
+static double wrap(double a)
+{
+    double w = fmod(a + PI, 2.0 * PI);
+    if (w < 0) w += 2.0 * PI;
+    return w - PI;
+}
+
+static int finite4(const double v[4])
+{
+    return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]) && isfinite(v[3]);
+}
+
+static long samples_of(double seconds) { return (long)floor(seconds / PDB_T + 0.5); }
+
+const char *pdb_rig_check(const pdb_rig_spec_t *s)
+{
+    int i;
+    if (s == NULL) return "spec is NULL";
+    if (!(isfinite(s->duration) && s->duration > 0 && samples_of(s->duration) >= 1
+          && s->duration < 1e6))
+        return "duration must be finite, at least one sample and below 1e6 s";
+    for (i = 0; i < PDB_TRUTH_NP; ++i)
+        if (!isfinite(s->p[i])) return "truth parameters must be finite";
+    if (!(s->p[PDB_TRUTH_P_COULOMB_WIDTH] > 0)) return "coulomb_width must be > 0";
+    if (!(isfinite(s->offset) && isfinite(s->deadband) && s->deadband >= 0))
+        return "offset must be finite and deadband finite and >= 0";
+    if (s->act_delay < 0 || s->act_delay > PDB_RIG_MAX_DELAY
+        || s->meas_delay < 0 || s->meas_delay > PDB_RIG_MAX_DELAY)
+        return "delays must be within [0, PDB_RIG_MAX_DELAY] samples";
+    if (s->meas_kind != PDB_MEAS_STATE && s->meas_kind != PDB_MEAS_ENCODER)
+        return "meas_kind must be 0 (state) or 1 (encoder)";
+    for (i = 0; i < 2; ++i) {
+        if (s->meas_kind == PDB_MEAS_ENCODER && !(isfinite(s->counts[i]) && s->counts[i] >= 1))
+            return "encoder counts must be >= 1";
+        if (!(s->zero[i] >= 0 && s->zero[i] < 1)) return "encoder zero phase must be in [0, 1)";
+    }
+    for (i = 0; i < 4; ++i)
+        if (!(isfinite(s->noise[i]) && s->noise[i] >= 0)) return "noise std must be finite, >= 0";
+    if (!(isfinite(s->rate_tau) && s->rate_tau >= 0)) return "rate_tau must be finite, >= 0";
+    if (!finite4(s->x0) || !finite4(s->kick)) return "x0 and kick must be finite";
+    if (s->start_mode != PDB_MODE_SWINGUP && s->start_mode != PDB_MODE_BALANCING)
+        return "start_mode must be 0 (swing-up) or 1 (balancing)";
+    if (!(isfinite(s->tol) && s->tol > 0)) return "tol must be finite, > 0";
+    if (!(isfinite(s->hold) && s->hold >= 0 && isfinite(s->window) && s->window > 0))
+        return "hold must be >= 0 and window > 0";
+    if (samples_of(s->window) > PDB_RIG_MAX_WINDOW) return "window holds too many samples";
+    if (s->inject < PDB_INJECT_NONE || s->inject > PDB_INJECT_NONFINITE) return "inject unknown";
+    return NULL;
+}
+
+/* --- the measurement chain --- */
+
+typedef struct {
+    double q_prev[2];   /* last quantized angles (encoder) */
+    double rate[2];     /* differenced (and filtered) rates */
+    double filt;        /* low-pass coefficient exp(-T / tau), 0 without the filter */
+    double buf[PDB_RIG_MAX_DELAY + 1][4];   /* measurements, ring */
+} chain_t;
+
+static void measure(const pdb_rig_spec_t *s, chain_t *c, pdb_rng_t *rng, long k,
+                    const double x[4], double y[4])
+{
+    double n[4];
+    int i;
+    for (i = 0; i < 4; ++i) n[i] = pdb_rng_normal(rng);   /* always four: one stream layout */
+    if (s->meas_kind == PDB_MEAS_STATE) {
+        for (i = 0; i < 4; ++i) y[i] = x[i] + s->noise[i] * n[i];
+        return;
+    }
+    for (i = 0; i < 2; ++i) {
+        const double res = 2.0 * PI / s->counts[i];
+        const double a = x[2 * i] + s->noise[2 * i] * n[2 * i];
+        const double q = res * (floor(a / res + s->zero[i]) - s->zero[i]);
+        const double d = (k == 0) ? 0.0 : (q - c->q_prev[i]) / PDB_T;
+        c->rate[i] = (k == 0) ? 0.0 : c->filt * c->rate[i] + (1.0 - c->filt) * d;
+        c->q_prev[i] = q;
+        y[2 * i] = q;
+        y[2 * i + 1] = c->rate[i];
+    }
+}
+
+static double actuate(const pdb_rig_spec_t *s, double u)
+{
+    double a = u;
+    if (s->deadband > 0) a = (fabs(u) <= s->deadband) ? 0.0 : u - copysign(s->deadband, u);
+    return a + s->offset;
+}
+
+/* the steady window's stored errors (the crossings need the window mean) */
+static double win_err[2][PDB_RIG_MAX_WINDOW];
+
+static void window_stats(long n, pdb_rig_result_t *r)
+{
+    int j;
+    long k;
+    for (j = 0; j < 2; ++j) {
+        double sum = 0, sq = 0, lo = INFINITY, hi = -INFINITY, mx = 0, mean, prev = 0;
+        int cross = 0;
+        for (k = 0; k < n; ++k) {
+            const double e = win_err[j][k];
+            sum += e;
+            sq += e * e;
+            if (e < lo) lo = e;
+            if (e > hi) hi = e;
+            if (fabs(e) > mx) mx = fabs(e);
+        }
+        mean = n > 0 ? sum / (double)n : 0.0;
+        for (k = 0; k < n; ++k) {
+            const double d = win_err[j][k] - mean;
+            if (d != 0.0) {
+                if (prev != 0.0 && (d > 0) != (prev > 0)) ++cross;
+                prev = d;
+            }
+        }
+        r->max_err[j] = mx;
+        r->rms_err[j] = n > 0 ? sqrt(sq / (double)n) : NAN;
+        r->p2p_err[j] = n > 0 ? hi - lo : NAN;
+        r->crossings[j] = cross;
+    }
+}
+
+/* --- one run --- */
+
+int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn trace, void *ctx)
+{
+    static pdb_ws_t ws;
+    static chain_t chain;
+    static double u_hist[PDB_RIG_MAX_DELAY + 1];
+    double x[4], y[4], xn[4], u_app, du_sq = 0.0, h = PDB_T;
+    const double *arg[PDB_TRUTH_RK4_SZ_ARG];
+    double *res[PDB_TRUTH_RK4_SZ_RES];
+    int iw[PDB_TRUTH_RK4_SZ_IW + 1];
+    double w[PDB_TRUTH_RK4_SZ_W + 1];
+    pdb_rng_t rng;
+    pdb_info_t info;
+    long K, W, H, k, last_bad = -1, last_entry = -1, last_fall = -1, n_du = 0;
+    int prev_mode, nonfinite = 0, i;
+
+    if (r == NULL || pdb_rig_check(s) != NULL) return -1;
+    memset(r, 0, sizeof *r);
+    memset(&chain, 0, sizeof chain);
+    memset(u_hist, 0, sizeof u_hist);
+    K = samples_of(s->duration);
+    W = samples_of(s->window);
+    if (W > K) W = K;
+    H = samples_of(s->hold);
+    if (H > K) H = K;
+    chain.filt = s->rate_tau > 0 ? exp(-PDB_T / s->rate_tau) : 0.0;
+    pdb_rng_seed(&rng, s->noise_seed);
+    pdb_init(&ws);   /* also resets the QP solver: runs do not see each other */
+    if (s->start_mode == PDB_MODE_BALANCING) pdb_set_history(&ws, PDB_MODE_BALANCING, 0.0, 0.0);
+    prev_mode = s->start_mode;
+    if (s->start_mode == PDB_MODE_BALANCING) last_entry = 0;
+    memcpy(x, s->x0, sizeof x);
+    r->switch_time = s->start_mode == PDB_MODE_BALANCING ? 0.0 : NAN;
+    arg[0] = x; arg[1] = &u_app; arg[2] = s->p; arg[3] = &h;
+    res[0] = xn;
+
+    for (k = 0; k < K; ++k) {
+        double u = 0.0, e0, e2;
+        if (k == s->kick_k)
+            for (i = 0; i < 4; ++i) x[i] += s->kick[i];
+        if (s->inject != PDB_INJECT_NONE && k == 10) {
+            volatile long spin = 0;
+            if (s->inject == PDB_INJECT_CRASH) raise(SIGSEGV);
+            if (s->inject == PDB_INJECT_HANG) for (;;) ++spin;
+            x[1] = NAN;
+        }
+        measure(s, &chain, &rng, k, x, chain.buf[k % (PDB_RIG_MAX_DELAY + 1)]);
+        memcpy(y, chain.buf[(k >= s->meas_delay ? k - s->meas_delay : 0) % (PDB_RIG_MAX_DELAY + 1)],
+               sizeof y);
+        pdb_step(&ws, y, &u, &info);
+        u_hist[k % (PDB_RIG_MAX_DELAY + 1)] = u;
+        u_app = actuate(s, k >= s->act_delay ? u_hist[(k - s->act_delay) % (PDB_RIG_MAX_DELAY + 1)]
+                                             : 0.0);
+        if (trace != NULL) trace(ctx, k, x, y, u, u_app, &info);
+
+        /* the figures of sample k: the true state x_k and the mode the step chose */
+        r->samples = k + 1;
+        if (info.status >= 0 && info.status < 7) ++r->status_counts[info.status];
+        if (fabs(u) > r->max_abs_u) r->max_abs_u = fabs(u);
+        if (info.iterations > r->qp_iter_max) r->qp_iter_max = info.iterations;
+        if (info.mode == PDB_MODE_BALANCING && prev_mode != PDB_MODE_BALANCING) {
+            ++r->catches;
+            last_entry = k;
+            if (isnan(r->switch_time)) r->switch_time = (double)k * PDB_T;
+        }
+        if (info.mode != PDB_MODE_BALANCING && prev_mode == PDB_MODE_BALANCING) {
+            ++r->falls;
+            last_fall = k;
+        }
+        e0 = wrap(x[0] - PDB_Q1_REF);
+        e2 = wrap(x[2] - PDB_Q2_REF);
+        if (info.mode != PDB_MODE_BALANCING || fabs(e0) > s->tol || fabs(e2) > s->tol) last_bad = k;
+        if (k >= K - W) {
+            win_err[0][k - (K - W)] = e0;
+            win_err[1][k - (K - W)] = e2;
+            if (k > K - W && info.mode == PDB_MODE_BALANCING && prev_mode == PDB_MODE_BALANCING) {
+                const double du = u - u_hist[(k - 1) % (PDB_RIG_MAX_DELAY + 1)];
+                du_sq += du * du;
+                ++n_du;
+            }
+        }
+        prev_mode = info.mode;
+
+        pdb_truth_rk4(arg, res, iw, w, 0);
+        if (!finite4(xn) || !isfinite(u_app)) {
+            nonfinite = 1;
+            break;
+        }
+        memcpy(x, xn, sizeof x);
+    }
+
+    window_stats(nonfinite ? 0 : W, r);
+    if (nonfinite) r->max_err[0] = r->max_err[1] = NAN;
+    r->chatter = n_du > 0 ? sqrt(du_sq / (double)n_du) : NAN;
+    r->settling_time = NAN;
+    r->kick_recovery = NAN;
+    if (nonfinite) {
+        r->run_class = PDB_RUN_NONFINITE;
+    } else if (r->catches == 0 && s->start_mode != PDB_MODE_BALANCING) {
+        r->run_class = PDB_RUN_NEVER_SWITCHED;
+    } else if (prev_mode != PDB_MODE_BALANCING || last_entry > K - H || last_fall >= K - H) {
+        r->run_class = PDB_RUN_FELL;
+    } else if (r->max_err[0] <= s->tol && r->max_err[1] <= s->tol) {
+        r->run_class = PDB_RUN_SUCCESS;
+        r->settling_time = (double)(last_bad + 1) * PDB_T;
+    } else if (r->crossings[0] >= 4 || r->crossings[1] >= 4) {
+        r->run_class = PDB_RUN_LIMIT_CYCLE;
+    } else {
+        r->run_class = PDB_RUN_NOT_SETTLED;
+    }
+    if (!nonfinite && s->kick_k >= 0 && s->kick_k < K && prev_mode == PDB_MODE_BALANCING
+        && r->run_class != PDB_RUN_FELL)
+        r->kick_recovery = (last_fall >= s->kick_k) ? (double)(last_entry - s->kick_k) * PDB_T : 0.0;
+    return 0;
+}
