@@ -157,31 +157,45 @@ def cmd_campaign(args) -> int:
         print(f"wrote  {Path(args.out or Path(args.replay) / 'replay')}/run_{r['index']}_c.png, "
               f"run_{r['index']}_python.png, run_{r['index']}_c.csv, run_{r['index']}.json")
         return 0 if g["ok"] else 1
+    from pendubot.sim.campaign_report import markdown_table, table_lines
     if not args.scenario:
         raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
-    sc = load_scenario(args.scenario)
-    runs = args.runs if args.runs is not None else sc.campaign.runs
-    if not 1 <= runs <= 10_000_000:
-        raise ConfigError(f"--runs = {runs!r}: must be in [1, 10000000]")
+    scenarios = [load_scenario(f) for f in args.scenario]   # all checked before any runs
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
     if args.chunk is not None and not 1 <= args.chunk <= 100_000:
         raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
-    out = Path(args.out or f"out/campaign/{sc.name}")
-    s = C.run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
-                       C.parse_inject(args.inject, runs), args.csv, not args.no_progress,
-                       args.worst, generated)
-    from pendubot.sim.campaign_report import table_lines
-    for line in table_lines(s):
-        print(line)
-    t = s["timing"]
-    print(f"  wall {t['wall_s']:.1f} s on {t['workers']} workers: {t['runs_per_s']:.1f} runs/s")
-    print(f"wrote {out}/runs.parquet{', runs.csv' if args.csv else ''}, summary.json, timing.json, "
-          + ", ".join(s["figures"]))
-    if s["interrupted"]:
-        print("interrupted: the runs that finished are kept", file=sys.stderr)
-        return 130
-    return 0 if s["success_rate"] >= args.require else 1
+    if args.runs is not None and not 1 <= args.runs <= 10_000_000:
+        raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
+    if len(scenarios) > 1 and (args.inject or args.replay):
+        raise ConfigError("--inject works with one --scenario")
+    summaries, worst_rate = [], 1.0
+    for sc in scenarios:
+        runs = args.runs if args.runs is not None else sc.campaign.runs
+        base = Path(args.out or "out/campaign")
+        out = base if (args.out and len(scenarios) == 1) else base / sc.name
+        s = C.run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
+                           C.parse_inject(args.inject, runs), args.csv, not args.no_progress,
+                           args.worst, generated)
+        for line in table_lines(s):
+            print(line)
+        t = s["timing"]
+        print(f"  wall {t['wall_s']:.1f} s on {t['workers']} workers: {t['runs_per_s']:.1f} runs/s")
+        print(f"wrote {out}/runs.parquet{', runs.csv' if args.csv else ''}, summary.json, "
+              "timing.json, " + ", ".join(s["figures"]))
+        summaries.append(s)
+        worst_rate = min(worst_rate, s["success_rate"])
+        if s["interrupted"]:
+            print("interrupted: the runs that finished are kept", file=sys.stderr)
+            return 130
+    if len(summaries) > 1 or args.table:
+        table = markdown_table(summaries)
+        print()
+        print("\n".join(table))
+        if args.table:
+            Path(args.table).write_text("\n".join(table) + "\n", encoding="utf-8")
+            print(f"wrote {args.table}")
+    return 0 if worst_rate >= args.require else 1
 
 
 def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
@@ -502,7 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("campaign", help="the controller on many imperfect rigs (a scenario), "
                         "compiled, on Dask; or --replay one run")
     add_config(sp)
-    sp.add_argument("--scenario", default=None, help="scenario TOML (configs/campaigns/*.toml)")
+    sp.add_argument("--scenario", nargs="+", default=None,
+                    help="scenario TOML file(s) (configs/campaigns/*.toml); several: one table")
+    sp.add_argument("--table", default=None, help="write the scenarios' markdown table here")
     sp.add_argument("--generated", default="generated", help="generated folder (built if needed)")
     sp.add_argument("--runs", type=int, default=None, help="runs (default: the scenario's)")
     g = sp.add_mutually_exclusive_group()

@@ -200,3 +200,27 @@ def worst_runs(rows: list[dict], k: int = 3) -> list[int]:
                   key=lambda r: (r["success"], -(r["max_err_q2"] if math.isfinite(r["max_err_q2"]) else 0)))
     picked += [r["index"] for r in rest]
     return picked[:k]
+
+
+def markdown_table(summaries: list[dict]) -> list[str]:
+    """The README's campaign table: one row per scenario summary."""
+    def med(s, key, fmt):
+        v = s.get(key)
+        return format(v["median"], fmt) if v else "-"
+    out = ["| scenario | runs | success (95 % interval) | never switched | fell | limit cycle "
+           "| not settled | other | switch s (median) | settling s (median) | steady RMS q2 rad "
+           "(median) | chatter N m (median) | runs/s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        c = s["classes"]
+        lo, hi = s["success_rate_95"]
+        other = c["nonfinite"] + c["crashed"] + c["hung"]
+        rate = s.get("timing", {}).get("runs_per_s")
+        out.append(
+            f"| `{s['scenario']}` | {s['runs']} | **{100 * s['success_rate']:.1f} %** "
+            f"({100 * lo:.1f}-{100 * hi:.1f}) | {c['never_switched']} | {c['fell']} "
+            f"| {c['limit_cycle']} | {c['not_settled']} | {other} "
+            f"| {med(s, 'switch_time_s', '.2f')} | {med(s, 'settling_time_s', '.2f')} "
+            f"| {med(s, 'steady_rms_q2_rad', '.1e')} | {med(s, 'chatter_Nm', '.1e')} "
+            f"| {rate:.0f} |" if rate else "| - |")
+    return out

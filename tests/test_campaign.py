@@ -1,0 +1,359 @@
+"""Campaigns: scenarios checked, rigs drawn as pure functions of (scenario, index),
+pdb_campaign against its Python reference, faults recorded, Dask results that do
+not depend on the workers or the scheduler."""
+import dataclasses
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendubot.cli import main
+from pendubot.cside.build import build
+from pendubot.sim import campaign_report as R
+from pendubot.sim.campaign import chunk_task, run_chunk
+from pendubot.sim.campaign_dask import run_campaign
+from pendubot.sim.replay import TRAJECTORY_GAP, compare, reference_run, trace_run
+from pendubot.sim.rig import RunSpec, Xoshiro256, draw_run
+from pendubot.sim.scenario import load_scenario, scenario_from_dict
+from pendubot_codegen.config import ConfigError
+from pendubot_codegen.model import TRUTH_PARAMS, truth_functions
+
+REPO = Path(__file__).resolve().parents[1]
+LIB = REPO / "configs" / "campaigns"
+
+# a rig with everything at once: spreads, friction, offset, deadband, both delays,
+# encoders with noise and a rate filter, a kick
+HARD = {"campaign": {"runs": 20, "seed": 11, "duration": 4.0},
+        "initial": {"kick_time": 1.5, "kick_dq2": [-1.0, 1.0]},
+        "truth": {"spread": 0.1, "spreads": {"b1": 0.1},
+                  "friction": {"viscous2": [0, 2e-3], "coulomb1": [0, 0.03], "coulomb2": [0, 1e-3]},
+                  "actuator": {"offset": [-0.02, 0.02], "deadband": 0.002, "delay": 1}},
+        "measurement": {"kind": "encoder", "counts": [8000, 4096], "noise": [1e-4, 0, 2e-4, 0],
+                        "delay": 1, "rate_filter": 0.005}}
+
+
+@pytest.fixture(scope="module")
+def exe():
+    lib = build(REPO / "generated")
+    return lib.with_name("pdb_campaign")
+
+
+# --- scenarios -------------------------------------------------------------------
+
+def test_the_library_loads():
+    names = sorted(p.stem for p in LIB.glob("*.toml"))
+    for want in ("nominal", "mismatch10", "mismatch20", "encoder", "friction", "delay", "kicks", "rig"):
+        assert want in names
+    for p in LIB.glob("*.toml"):
+        assert load_scenario(p).campaign.runs >= 1000
+
+
+@pytest.mark.parametrize("raw, key", [
+    ({"campaign": {"runs": 0}}, "campaign.runs"),
+    ({"campaign": {"duration": -1.0}}, "campaign.duration"),
+    ({"campaign": {"rums": 3}}, "campaign.rums"),
+    ({"truth": {"spread": 1.5}}, "truth.spread"),
+    ({"truth": {"distribution": "normal", "spread": 0.5}}, "truth.spread"),
+    ({"truth": {"friction": {"coulomb1": [0.1, 0.0]}}}, "truth.friction.coulomb1"),
+    ({"truth": {"friction": {"viscous2": -1e-3}}}, "truth.friction.viscous2"),
+    ({"truth": {"actuator": {"delay": 17}}}, "truth.actuator.delay"),
+    ({"measurement": {"kind": "camera"}}, "measurement.kind"),
+    ({"measurement": {"counts": [8000.5, 8000]}}, "measurement.counts"),
+    ({"measurement": {"noise": [0, 0, 0]}}, "measurement.noise"),
+    ({"measurement": {"rate_filter": 0.02}}, "measurement.rate_filter"),
+    ({"initial": {"kind": "drop"}}, "initial.kind"),
+    ({"initial": {"kick_time": 20.0}}, "initial.kick_time"),
+    ({"success": {"tol": 0.0}}, "success.tol"),
+    ({"report": {"map": ["m2", "colour"]}}, "report.map"),
+    ({"plant": {}}, "plant"),
+])
+def test_bad_scenarios_name_the_key(raw, key):
+    with pytest.raises(ConfigError) as e:
+        scenario_from_dict(raw)
+    assert str(e.value).startswith(key), str(e.value)
+
+
+def test_bad_scenario_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[truth]\nspread = 2.0\n")
+    assert main(["campaign", "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "truth.spread = 2.0" in err[0]
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--inject", "5:explode"]) == 2
+
+
+# --- drawing ------------------------------------------------------------------------
+
+def test_a_run_is_a_pure_function_of_scenario_and_index(cfg):
+    sc = scenario_from_dict(HARD)
+    a = [draw_run(sc, cfg, i) for i in range(6)]
+    b = [draw_run(sc, cfg, i) for i in reversed(range(6))][::-1]
+    assert a == b
+    assert len({s.noise_seed for s in a}) == 6 and len({s.p for s in a}) == 6
+    other = scenario_from_dict({**HARD, "campaign": {**HARD["campaign"], "seed": 12}})
+    assert draw_run(other, cfg, 0) != a[0]
+
+
+def test_draws_stay_in_their_ranges(cfg):
+    sc = scenario_from_dict(HARD)
+    p = cfg.plant
+    for i in range(200):
+        s = draw_run(sc, cfg, i)
+        v = dict(zip(TRUTH_PARAMS, s.p))
+        for name in ("m1", "l1", "lc1", "I1", "m2", "l2", "lc2", "I2"):
+            assert 0.9 * getattr(p, name) <= v[name] <= 1.1 * getattr(p, name)
+        assert 0.9 * p.b2 <= v["b2"] <= 1.1 * p.b2 + 2e-3
+        assert 0 <= v["coulomb1"] <= 0.03 and -0.02 <= s.offset <= 0.02
+        assert 0.1 <= abs(s.x0[3]) <= 1.0 and abs(s.x0[2]) <= 0.15
+        assert 0 <= s.zero[0] < 1 and -1 <= s.kick[3] <= 1 and s.kick_k == 150
+
+
+def test_xoshiro256_matches_the_reference_algorithm():
+    # xoshiro256** with state (1, 2, 3, 4): the first output is rotl(2 * 5, 7) * 9 = 11520
+    r = Xoshiro256(0)
+    r.s = [1, 2, 3, 4]
+    assert r.next() == 11520
+    assert r.next() == 0            # s[1] became 0 after the first update: 0 * 5 -> 0
+    u = [Xoshiro256(7).uniform() for _ in range(3)]
+    assert all(0 <= v < 1 for v in u)
+    z = np.array([Xoshiro256(9).normal()] + [0.0])
+    g = Xoshiro256(3)
+    zs = np.array([g.normal() for _ in range(20000)])
+    assert abs(zs.mean()) < 0.03 and abs(zs.std() - 1) < 0.03 and np.isfinite(z).all()
+
+
+# --- C against Python -----------------------------------------------------------------
+
+def test_truth_plant_is_the_design_model_at_the_design_parameters(cfg):
+    from pendubot_codegen.model import build_model
+    f, rk4 = truth_functions(cfg.simulation.substeps)
+    m = build_model(cfg.plant, cfg.simulation.substeps)
+    pv = [getattr(cfg.plant, k) for k in TRUTH_PARAMS[:11]] + [0.0, 0.0, 0.01]
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.uniform(-3, 3, 4)
+        u = rng.uniform(-1, 1)
+        want = np.array(m.f(x, u)).ravel()
+        assert np.max(np.abs(np.array(f(x, u, pv)).ravel() - want)) <= 1e-13 * max(1, np.abs(want).max())
+
+
+def test_coulomb_friction_against_finite_energy_balance(cfg):
+    """With only Coulomb friction c on the arm and u = 0, the total energy falls at
+    the rate c tanh(dq1/w) dq1 (an independent identity of the mechanics)."""
+    from pendubot_codegen.model import build_model
+    f, _ = truth_functions(1)
+    p0 = dataclasses.replace(cfg.plant, b1=0.0, b2=0.0)
+    pv = [getattr(p0, k) for k in TRUTH_PARAMS[:11]] + [0.05, 0.0, 0.01]
+    e = build_model(p0).energy_total
+    x = np.array([-1.2, 2.0, 2.5, -1.0])
+    xdot = np.array(f(x, 0.0, pv)).ravel()
+    h = 1e-6
+    de = (float(e(x + h * xdot)) - float(e(x - h * xdot))) / (2 * h)
+    assert de == pytest.approx(-0.05 * math.tanh(2.0 / 0.01) * 2.0, rel=1e-6)
+
+
+def test_c_rig_matches_the_python_reference(exe, cfg, design):
+    """Same rig in pdb_campaign and in Python (CasADi truth, Python controller, the
+    chain written again): the same trajectory to 1e-9 over the first 2 s, and each
+    sample's plant step is the CasADi RK4 of the state and applied torque."""
+    sc = scenario_from_dict(HARD)
+    _, rk4 = truth_functions(cfg.simulation.substeps)
+    T = cfg.mpc.T
+    for i in range(4):
+        spec = draw_run(sc, cfg, i)
+        row, ctr = trace_run(exe, spec)
+        pym, pytr = reference_run(spec, design)
+        gap = compare(ctr, pytr, T)
+        assert gap["ok"] and gap["mode_equal"], gap
+        assert gap["measurement_gap"] <= TRAJECTORY_GAP
+        for k in range(0, 300, 7):
+            want = np.asarray(rk4(ctr.x[k], ctr.u_applied[k], np.array(spec.p), T)).ravel()
+            assert np.max(np.abs(ctr.x[k + 1] - want)) <= 1e-12 * max(1, np.abs(want).max())
+        if gap["parted_at_s"] is None:    # the whole run agrees: so must its figures
+            assert row["class"] == pym["class"]
+            assert row["switch_time"] == pytest.approx(pym["switch_time"], nan_ok=True)
+
+
+def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
+    """pdb_rig.c computes its figures online; rig_metrics from the trajectory."""
+    from pendubot.sim.rig import rig_metrics
+    for raw in (HARD, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
+                {"initial": {"kind": "balance", "kick_time": 1.0, "kick_dq2": [2.5, 2.8]},
+                 "campaign": {"duration": 6.0}}):
+        sc = scenario_from_dict(raw)
+        for i in range(3):
+            spec = draw_run(sc, cfg, i)
+            row, tr = trace_run(exe, spec)
+            m = rig_metrics(tr, spec, cfg.mpc.T)
+            assert row["class"] == m["class"]
+            for k in ("switch_time", "settling_time", "kick_recovery", "chatter", "max_abs_u"):
+                assert row[k] == pytest.approx(m[k], rel=1e-12, abs=1e-15, nan_ok=True), k
+            for k in ("max_err", "rms_err", "p2p_err"):
+                assert [row[f"{k}_q1"], row[f"{k}_q2"]] == pytest.approx(m[k], rel=1e-9, nan_ok=True)
+            assert (row["catches"], row["falls"]) == (m["catches"], m["falls"])
+            assert [row[f"steps_{n}"] for n in ("ok", "nonfinite", "qp_maxiter", "qp_infeasible",
+                                                 "qp_nonfinite", "qp_failed")] == m["status_counts"][:6]
+
+
+def test_balancing_at_rest_is_a_success_from_the_first_sample(exe, cfg):
+    """Closed form: start at the equilibrium, balancing, no kick, ideal rig: every
+    sample is inside the tolerance, so settling is at 0 s and nothing is ever caught."""
+    sc = scenario_from_dict({"initial": {"kind": "balance"}, "campaign": {"duration": 3.0}})
+    row = run_chunk(exe, [draw_run(sc, cfg, 0)], 30)[0]
+    assert row["class"] == "success" and row["catches"] == 0 and row["falls"] == 0
+    assert row["settling_time"] == 0.0 and row["switch_time"] == 0.0
+    assert row["max_err_q1"] < 1e-12 and row["max_abs_u"] < 1e-9
+
+
+def test_a_run_does_not_depend_on_what_ran_before_it(exe, cfg):
+    sc = scenario_from_dict(HARD)
+    specs = [draw_run(sc, cfg, i) for i in range(5)]
+    fwd = run_chunk(exe, specs, 30)
+    back = run_chunk(exe, specs[::-1], 30)[::-1]
+    alone = [run_chunk(exe, [s], 30)[0] for s in specs]
+    assert _same(fwd, back) and _same(fwd, alone)
+
+
+def _same(a, b) -> bool:
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+# --- faults ---------------------------------------------------------------------------------
+
+def test_crashes_hangs_and_nonfinite_runs_are_recorded(exe, cfg):
+    sc = scenario_from_dict({"campaign": {"runs": 8, "seed": 1, "duration": 1.0,
+                                          "per_run_timeout": 3.0},
+                             "success": {"hold": 0.5, "window": 0.5}})
+    rows = chunk_task(str(exe), sc, cfg, list(range(8)), {2: "crash", 4: "hang", 5: "nonfinite"})
+    assert [r["index"] for r in rows] == list(range(8))
+    cls = {r["index"]: r["class"] for r in rows}
+    assert cls[2] == "crashed" and "SIGSEGV" in rows[2]["message"]
+    assert cls[4] == "hung" and "killed" in rows[4]["message"]
+    assert cls[5] == "nonfinite"
+    healthy = chunk_task(str(exe), sc, cfg, [0, 1, 3, 6, 7])
+    assert _same([r for r in rows if r["index"] not in (2, 4, 5)], healthy)
+
+
+def test_a_bad_spec_is_a_tool_error_not_a_failed_run(exe, cfg):
+    from pendubot.sim.campaign import CampaignToolError
+    sc = scenario_from_dict({"campaign": {"duration": 1.0}, "success": {"hold": 0.5}})
+    spec = dataclasses.replace(draw_run(sc, cfg, 0), tol=-1.0)
+    with pytest.raises(CampaignToolError, match="tol"):
+        run_chunk(exe, [spec], 10)
+
+
+# --- Dask -----------------------------------------------------------------------------------
+
+def _campaign_files(out: Path) -> dict:
+    return {n: (out / n).read_bytes() for n in ("runs.parquet", "summary.json")}
+
+
+def test_one_and_two_workers_give_identical_files(tmp_path, capsys):
+    outs = []
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        assert main(["campaign", "--scenario", str(LIB / "rig.toml"), "--runs", "24",
+                     "--workers", str(w), "--chunk", "5", "--no-progress", "--worst", "1",
+                     "--out", str(out), "--csv"]) == 0
+        outs.append(out)
+    assert _campaign_files(outs[0]) == _campaign_files(outs[1])
+    assert (outs[0] / "runs.csv").read_bytes() == (outs[1] / "runs.csv").read_bytes()
+    rows = R.read_table(outs[0] / "runs.parquet")
+    assert [r["index"] for r in rows] == list(range(24))
+    s = json.loads((outs[0] / "summary.json").read_text())
+    assert s["runs"] == 24 and sum(s["classes"].values()) == 24
+    for f in ("success_map.png", "switch_settling.png", "timing.json", "scenario.toml"):
+        assert (outs[0] / f).is_file()
+    assert list((outs[0] / "worst_runs").glob("run_*.png"))
+    printed = capsys.readouterr().out
+    assert "scenario rig:" in printed and "runs/s" in printed
+
+
+def test_an_injected_failure_is_in_the_result_files(tmp_path):
+    out = tmp_path / "f"
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--runs", "6",
+                 "--workers", "1", "--no-progress", "--worst", "0", "--out", str(out),
+                 "--inject", "3:crash", "--inject", "4:nonfinite"]) == 0
+    rows = R.read_table(out / "runs.parquet")
+    assert [r["class"] for r in rows][3:5] == ["crashed", "nonfinite"]
+    assert json.loads((out / "summary.json").read_text())["failed_runs"]["crashed"] == [3]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_campaign_through_a_separate_scheduler_and_worker(tmp_path):
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    bindir = Path(sys.executable).parent
+    sched = subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1", "--port",
+                              str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    worker = None
+    try:
+        worker = subprocess.Popen([str(bindir / "dask"), "worker", addr, "--nthreads", "1",
+                                   "--nworkers", "1", "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+        from dask.distributed import Client
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with Client(addr, timeout="5s") as c:
+                    if c.scheduler_info()["workers"]:
+                        break
+            except OSError:
+                pass
+            time.sleep(0.5)
+        else:
+            pytest.fail("the Dask scheduler and worker did not come up within 60 s")
+        out = tmp_path / "s"
+        assert main(["campaign", "--scenario", str(LIB / "kicks.toml"), "--runs", "12",
+                     "--scheduler", addr, "--no-progress", "--worst", "0", "--out", str(out)]) == 0
+        local = tmp_path / "l"
+        assert main(["campaign", "--scenario", str(LIB / "kicks.toml"), "--runs", "12",
+                     "--workers", "1", "--no-progress", "--worst", "0", "--out", str(local)]) == 0
+        assert _campaign_files(out) == _campaign_files(local)
+        assert json.loads((out / "timing.json").read_text())["where"] == addr
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                os.killpg(p.pid, signal.SIGTERM)
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+
+
+def test_replay_gives_the_run_again_in_c_and_python(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["campaign", "--scenario", str(LIB / "encoder.toml"), "--runs", "3",
+                 "--workers", "1", "--no-progress", "--worst", "0", "--out", str(out)]) == 0
+    assert main(["campaign", "--replay", str(out), "--run", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "run 2: C" in printed and "within 1e-9" in printed
+    r = json.loads((out / "replay" / "run_2.json").read_text())
+    assert r["gap"]["ok"] and r["c"]["index"] == 2
+    assert R.read_table(out / "runs.parquet")[2]["class"] == r["c"]["class"]
+    for f in ("run_2_c.png", "run_2_python.png", "run_2_c.csv"):
+        assert (out / "replay" / f).is_file()
+    assert main(["campaign", "--replay", str(out), "--run", "3"]) == 2
+    assert main(["campaign", "--replay", str(tmp_path), "--run", "0"]) == 2
+
+
+def test_wilson_interval_closed_form():
+    lo, hi = R.wilson(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = R.wilson(50, 100)
+    assert (lo, hi) == pytest.approx((0.4038, 0.5962), abs=1e-4)
