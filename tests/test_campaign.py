@@ -175,6 +175,8 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design):
         assert gap["ok"] and gap["mode_equal"], gap
         assert gap["measurement_gap"] <= TRAJECTORY_GAP
         for k in range(0, 300, 7):
+            if k + 1 == spec.kick_k:
+                continue
             want = np.asarray(rk4(ctr.x[k], ctr.u_applied[k], np.array(spec.p), T)).ravel()
             assert np.max(np.abs(ctr.x[k + 1] - want)) <= 1e-12 * max(1, np.abs(want).max())
         if gap["parted_at_s"] is None:    # the whole run agrees: so must its figures
@@ -357,3 +359,29 @@ def test_wilson_interval_closed_form():
     assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
     lo, hi = R.wilson(50, 100)
     assert (lo, hi) == pytest.approx((0.4038, 0.5962), abs=1e-4)
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_what_finished(tmp_path):
+    out = tmp_path / "int"
+    p = subprocess.Popen([str(Path(sys.executable).parent / "pendubot"), "campaign", "--scenario",
+                          str(LIB / "nominal.toml"), "--runs", "20000", "--workers", "2", "--chunk", "20",
+                          "--no-progress", "--worst", "0", "--out", str(out)],
+                         start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and p.poll() is None:
+            time.sleep(2)
+            if time.monotonic() > deadline - 110:   # about 10 s of runs, then Ctrl-C
+                break
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "interrupted: the runs that finished are kept" in err
+    s = json.loads((out / "summary.json").read_text())
+    rows = R.read_table(out / "runs.parquet")
+    assert s["interrupted"] and not s["complete"] and 0 < s["runs"] == len(rows) < 20000
+    assert len({r["index"] for r in rows}) == len(rows)

@@ -237,6 +237,20 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
                  f"balanced {c['balanced_python']}/{c['balanced_c']}", "", "same", c["passed"]))
     rows.append(("closed loop", "max state gap before the first switch",
                  f"{c['max_state_gap_before_switch']:.1e}", "", True))
+    g = r.get("rig")
+    if g:
+        mg = g["max_gap"]
+        rows.append(("campaign rig (pdb_campaign)", f"max gap of state, measurement, torque over the "
+                     f"first {g['seconds']:g} s, {g['runs']} runs of verify's rig",
+                     f"{max(mg['state'], mg['measurement'], mg['torque']):.1e}",
+                     f"{g['threshold']:.0e}", g["passed"]))
+        rows.append(("campaign rig (pdb_campaign)", "truth plant steps vs CasADi RK4, relative",
+                     f"{mg['plant']:.1e}", f"{g['plant_threshold']:.0e}", mg["plant"] <= g["plant_threshold"]))
+        rows.append(("campaign rig (pdb_campaign)", f"same failure class, {g['agreeing_runs']} runs "
+                     "that agree to the end" + ("" if g["sanitized_same"] is None else
+                     "; ASan/UBSan build: same results" if g["sanitized_same"] else "; ASan/UBSan build DIFFERS"),
+                     f"{g['same_class']}/{g['agreeing_runs']}", "all", g["same_class"] == g["agreeing_runs"]
+                     and g["sanitized_same"] is not False))
     return rows
 
 
@@ -267,6 +281,8 @@ def cmd_verify(args) -> int:
     r["random"] = V.check_random(lib, d, h, n=args.states, seed=args.seed)
     r["transients"] = V.check_transients(lib, d, h, seed=args.seed)
     r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
+    san_exe = None if args.no_sanitizers else _generated_lib(d, generated, sanitize=True)[0].with_name("pdb_campaign")
+    r["rig"] = V.check_rig(lib.with_name("pdb_campaign"), d, san_exe=san_exe)
     rows = _verify_rows(r)
     r["passed"] = all(row[4] is not False for row in rows)   # None: skipped
     w = max(len(row[0]) for row in rows)

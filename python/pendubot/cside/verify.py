@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import shutil
 import subprocess
 import tempfile
@@ -306,3 +307,65 @@ def check_closed_loop(lib: Path, design: Design, design_hash: str, traj_py=None)
                 passed=bool(m_c["balanced"] and m_py["balanced"]
                             and m_c["switch_time_s"] == m_py["switch_time_s"]))
 
+
+
+# --- the campaign's simulated rig -------------------------------------------------
+
+#: A rig with every imperfection at once, for verify: spreads, viscous and Coulomb
+#: friction, offset, deadband, both delays, encoders with noise and a rate filter, a kick.
+VERIFY_RIG = {"campaign": {"seed": 2024, "duration": 4.0},
+              "success": {"hold": 1.0},
+              "initial": {"kick_time": 1.5, "kick_dq2": [-1.0, 1.0]},
+              "truth": {"spread": 0.1, "spreads": {"b1": 0.1},
+                        "friction": {"viscous2": [0, 2e-3], "coulomb1": [0, 0.03],
+                                     "coulomb2": [0, 1e-3]},
+                        "actuator": {"offset": [-0.02, 0.02], "deadband": 0.002, "delay": 1}},
+              "measurement": {"kind": "encoder", "counts": [8000, 4096],
+                              "noise": [1e-4, 0, 2e-4, 0], "delay": 1, "rate_filter": 0.005}}
+PLANT_STEP_GAP = 1e-12    # pdb_truth_rk4 in C vs the CasADi function, relative
+
+
+def check_rig(exe: Path, design: Design, n: int = 5, san_exe: Path | None = None) -> dict:
+    """pdb_campaign against the Python reference on n runs of VERIFY_RIG: the
+    trajectories (true state, measurement, torque) over the first 2 s, every traced
+    plant step against CasADi's RK4, and the run figures where the runs agree to
+    the end; with san_exe, the sanitized build must print the same result lines."""
+    from pendubot_codegen.model import truth_functions
+
+    from pendubot.sim.replay import TRAJECTORY_GAP, compare, reference_run, trace_run
+    from pendubot.sim.rig import draw_run
+    from pendubot.sim.campaign import run_chunk
+    from pendubot.sim.scenario import scenario_from_dict
+    cfg = design.config
+    sc = scenario_from_dict(VERIFY_RIG, name="verify-rig")
+    _, rk4 = truth_functions(cfg.simulation.substeps)
+    T = cfg.mpc.T
+    worst = dict(state=0.0, measurement=0.0, torque=0.0, plant=0.0)
+    same_class = agreeing = 0
+    specs = [draw_run(sc, cfg, i) for i in range(n)]
+    for spec in specs:
+        row, ctr = trace_run(exe, spec)
+        pym, pytr = reference_run(spec, design)
+        g = compare(ctr, pytr, T)
+        worst["state"] = max(worst["state"], g["state_gap"])
+        worst["measurement"] = max(worst["measurement"], g["measurement_gap"])
+        worst["torque"] = max(worst["torque"], g["torque_gap"])
+        for k in range(len(ctr.u) - 1):
+            if k + 1 == spec.kick_k:   # the trace shows x after the kick was added
+                continue
+            want = np.asarray(rk4(ctr.x[k], ctr.u_applied[k], np.array(spec.p), T)).ravel()
+            worst["plant"] = max(worst["plant"], float(np.abs(ctr.x[k + 1] - want).max()
+                                                       / max(1.0, np.abs(want).max())))
+        if g["parted_at_s"] is None:
+            agreeing += 1
+            same_class += row["class"] == pym["class"]
+    san = None
+    if san_exe is not None and san_exe.is_file():
+        a = run_chunk(exe, specs, 600)
+        b = run_chunk(san_exe, specs, 600)
+        san = json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)   # NaN-safe
+    passed = (max(worst["state"], worst["measurement"], worst["torque"]) <= TRAJECTORY_GAP
+              and worst["plant"] <= PLANT_STEP_GAP and same_class == agreeing and san is not False)
+    return dict(runs=n, seconds=2.0, max_gap=worst, threshold=TRAJECTORY_GAP,
+                plant_threshold=PLANT_STEP_GAP, agreeing_runs=agreeing, same_class=same_class,
+                sanitized_same=san, passed=passed)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -63,8 +64,14 @@ def run_campaign(sc: Scenario, cfg: Config, exe, runs: int | None = None,
         where = scheduler
     else:
         n_workers = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        # Ctrl-C is the client's to handle: worker processes inherit an ignored SIGINT
+        # (kept across exec), so they stay quiet until the client closes the cluster
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        finally:
+            signal.signal(signal.SIGINT, previous)
         client = Client(cluster)
         where = "local cluster"
     size = chunk or default_chunk(runs, n_workers)
