@@ -55,7 +55,11 @@ def test_simulate_writes_trajectory_metrics_and_figures(tmp_path, capsys):
 def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["simulate", "--duration", "-1", "--out", str(tmp_path)]) == 2
     assert "--duration = -1.0: must be > 0" in capsys.readouterr().err
-    assert main(["campaign", "--touches", "0"]) == 2
+    assert main(["campaign", "--scenario", "configs/campaigns/nominal.toml", "--runs", "0"]) == 2
+    assert "--runs = 0: must be in [1, 10000000]" in capsys.readouterr().err
+    assert main(["campaign", "--scenario", "nothere.toml"]) == 2
+    assert "--scenario = 'nothere.toml': cannot read it" in capsys.readouterr().err
+    assert main(["campaign", "--replay", "out"]) == 2
     for bad in ("0", "-480", "nan", "inf"):
         assert main(["pil", "--mhz", bad]) == 2
         assert f"--mhz = {float(bad)!r}: must be a finite number > 0" in capsys.readouterr().err

@@ -137,13 +137,29 @@ def cmd_campaign(args) -> int:
     from pendubot.sim import campaign_command as C
     from pendubot.sim.campaign import campaign_exe
     from pendubot.sim.scenario import load_scenario
+    from pendubot.sim.campaign_report import markdown_table, table_lines
+    if args.replay and args.run is None:
+        raise ConfigError("--replay needs --run I (the run's index)")
+    if not args.replay and not args.scenario:
+        raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
+    # every scenario and number checked before anything is built or run
+    scenarios = [load_scenario(f) for f in (args.scenario or [])]
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
+    if args.chunk is not None and not 1 <= args.chunk <= 100_000:
+        raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
+    if args.runs is not None and not 1 <= args.runs <= 10_000_000:
+        raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
+    if args.worst < 0:
+        raise ConfigError(f"--worst = {args.worst!r}: must be >= 0")
+    if len(scenarios) > 1 and args.inject:
+        raise ConfigError("--inject works with one --scenario")
+    injects = [C.parse_inject(args.inject, args.runs or sc.campaign.runs) for sc in scenarios]
     cfg, d = _design(args)
     generated = Path(args.generated)
     lib, have = _generated_lib(d, generated)
     exe = campaign_exe(lib)
     if args.replay:
-        if args.run is None:
-            raise ConfigError("--replay needs --run I (the run's index)")
         r = C.replay(Path(args.replay), args.run, d, exe, have,
                      Path(args.out) if args.out else None)
         g = r["gap"]
@@ -157,26 +173,13 @@ def cmd_campaign(args) -> int:
         print(f"wrote  {Path(args.out or Path(args.replay) / 'replay')}/run_{r['index']}_c.png, "
               f"run_{r['index']}_python.png, run_{r['index']}_c.csv, run_{r['index']}.json")
         return 0 if g["ok"] else 1
-    from pendubot.sim.campaign_report import markdown_table, table_lines
-    if not args.scenario:
-        raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
-    scenarios = [load_scenario(f) for f in args.scenario]   # all checked before any runs
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
-    if args.chunk is not None and not 1 <= args.chunk <= 100_000:
-        raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
-    if args.runs is not None and not 1 <= args.runs <= 10_000_000:
-        raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
-    if len(scenarios) > 1 and (args.inject or args.replay):
-        raise ConfigError("--inject works with one --scenario")
     summaries, worst_rate = [], 1.0
-    for sc in scenarios:
+    for sc, inject in zip(scenarios, injects):
         runs = args.runs if args.runs is not None else sc.campaign.runs
         base = Path(args.out or "out/campaign")
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         s = C.run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
-                           C.parse_inject(args.inject, runs), args.csv, not args.no_progress,
-                           args.worst, generated)
+                           inject, args.csv, not args.no_progress, args.worst, generated)
         for line in table_lines(s):
             print(line)
         t = s["timing"]
