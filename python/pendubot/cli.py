@@ -160,18 +160,11 @@ def cmd_campaign(args) -> int:
     lib, have = _generated_lib(d, generated)
     exe = campaign_exe(lib)
     if args.replay:
-        r = C.replay(Path(args.replay), args.run, d, exe, have,
-                     Path(args.out) if args.out else None)
+        dest = Path(args.out) if args.out else Path(args.replay) / "replay"
+        r = C.replay(Path(args.replay), args.run, d, exe, have, dest)
+        for line in C.replay_lines(r, dest):
+            print(line)
         g = r["gap"]
-        print(f"run {r['index']}: C {r['c']['class']}, Python {r['python']['class']}; "
-              f"switch at {r['c']['switch_time']:.2f} s (C), {r['python']['switch_time']:.2f} s (Python)")
-        print(f"first {g['seconds']:.2f} s: max gap state {g['state_gap']:.1e}, measurement "
-              f"{g['measurement_gap']:.1e}, torque {g['torque_gap']:.1e} "
-              f"({'within' if g['ok'] else 'ABOVE'} 1e-9)"
-              + (f"; the two part by more than 1e-9 at {g['parted_at_s']:.2f} s" if g["parted_at_s"] else ""))
-        print(f"spec   {r['spec']}")
-        print(f"wrote  {Path(args.out or Path(args.replay) / 'replay')}/run_{r['index']}_c.png, "
-              f"run_{r['index']}_python.png, run_{r['index']}_c.csv, run_{r['index']}.json")
         return 0 if g["ok"] else 1
     summaries, worst_rate = [], 1.0
     for sc, inject in zip(scenarios, injects):
@@ -180,12 +173,8 @@ def cmd_campaign(args) -> int:
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         s = C.run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
                            inject, args.csv, not args.no_progress, args.worst, generated)
-        for line in table_lines(s):
+        for line in table_lines(s) + C.written_lines(s, out, args.csv):
             print(line)
-        t = s["timing"]
-        print(f"  wall {t['wall_s']:.1f} s on {t['workers']} workers: {t['runs_per_s']:.1f} runs/s")
-        print(f"wrote {out}/runs.parquet{', runs.csv' if args.csv else ''}, summary.json, "
-              "timing.json, " + ", ".join(s["figures"]))
         summaries.append(s)
         worst_rate = min(worst_rate, s["success_rate"])
         if s["interrupted"]:

@@ -114,6 +114,29 @@ def replay(out: Path, index: int, design, exe: Path, design_hash: str, dest: Pat
     return res
 
 
+def written_lines(s: dict, out: Path, csv: bool) -> list[str]:
+    t = s["timing"]
+    return [f"  wall {t['wall_s']:.1f} s on {t['workers']} workers: {t['runs_per_s']:.1f} runs/s",
+            f"wrote {out}/runs.parquet{', runs.csv' if csv else ''}, summary.json, timing.json, "
+            + ", ".join(s["figures"])]
+
+
+def replay_lines(r: dict, dest: Path) -> list[str]:
+    g, i = r["gap"], r["index"]
+
+    def t(v):
+        return "never" if v is None or not math.isfinite(v) else f"{v:.2f} s"
+    return [f"run {i}: C {r['c']['class']}, Python {r['python']['class']}; first switch "
+            f"{t(r['c']['switch_time'])} (C), {t(r['python']['switch_time'])} (Python)",
+            f"first {g['seconds']:.2f} s: max gap state {g['state_gap']:.1e}, measurement "
+            f"{g['measurement_gap']:.1e}, torque {g['torque_gap']:.1e} "
+            f"({'within' if g['ok'] else 'ABOVE'} 1e-9)"
+            + (f"; the two part by more than 1e-9 at {g['parted_at_s']:.2f} s" if g["parted_at_s"] else
+               "; they agree to the end"),
+            f"spec   {r['spec']}",
+            f"wrote  {dest}/run_{i}_c.png, run_{i}_python.png, run_{i}_c.csv, run_{i}.json"]
+
+
 def _finite(obj):
     """JSON has no NaN: unknown figures are null."""
     if isinstance(obj, float) and not math.isfinite(obj):

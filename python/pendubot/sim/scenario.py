@@ -56,33 +56,27 @@ class Range:
         return self.lo == self.hi
 
 
-@dataclass(frozen=True)
-class Vector4:
-    """Four numbers, in state order (q1, dq1, q2, dq2)."""
-    v: tuple
+def _fixed_numbers(n: int, what: str, name: str):
+    """A TOML list of exactly n finite numbers, as its own type (so errors say what it holds);
+    `name` is the module attribute it is bound to (pickle finds it there: Dask sends scenarios)."""
 
-    @classmethod
-    def from_toml(cls, value, key: str) -> "Vector4":
-        if (not isinstance(value, list) or len(value) != 4
-                or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                       or not math.isfinite(v) for v in value)):
-            raise ConfigError(f"{key} = {value!r}: must be four finite numbers "
-                              "(q1, dq1, q2, dq2)")
-        return cls(tuple(float(v) for v in value))
+    @dataclass(frozen=True)
+    class Numbers:
+        v: tuple
+
+        @classmethod
+        def from_toml(cls, value, key: str):
+            if (not isinstance(value, list) or len(value) != n
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                           or not math.isfinite(v) for v in value)):
+                raise ConfigError(f"{key} = {value!r}: must be {n} finite numbers ({what})")
+            return cls(tuple(float(v) for v in value))
+    Numbers.__name__ = Numbers.__qualname__ = name
+    return Numbers
 
 
-@dataclass(frozen=True)
-class Pair:
-    """Two numbers: arm, then pendulum."""
-    v: tuple
-
-    @classmethod
-    def from_toml(cls, value, key: str) -> "Pair":
-        if (not isinstance(value, list) or len(value) != 2
-                or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                       or not math.isfinite(v) for v in value)):
-            raise ConfigError(f"{key} = {value!r}: must be two finite numbers (arm, pendulum)")
-        return cls(tuple(float(v) for v in value))
+Vector4 = _fixed_numbers(4, "q1, dq1, q2, dq2", "Vector4")
+Pair = _fixed_numbers(2, "arm, pendulum", "Pair")
 
 
 @dataclass(frozen=True)
