@@ -82,20 +82,46 @@ class DaqpQp:
 
     def new_model(self, lo, hi):
         """A daqp.Model of this QP with bounds lo, hi, cold, with these settings."""
+        model, _flag = self._setup(lo, hi)
+        return model
+
+    def _setup(self, lo, hi):
         model = self._daqp.Model()
         # DAQP takes the upper bounds first
-        model.setup(self.H, np.zeros(self.d.N), self.A, np.array(hi, float), np.array(lo, float),
-                    np.zeros(self.d.n_rows, dtype=np.intc))
+        flag, _ = model.setup(self.H, np.zeros(self.d.N), self.A, np.array(hi, float),
+                              np.array(lo, float), np.zeros(self.d.n_rows, dtype=np.intc))
         model.settings = self.settings
-        return model
+        return model, flag
+
+    @staticmethod
+    def _apart(lo, hi):
+        """The bounds with every row whose two bounds coincide (an absurd state, ~1e16
+        times the bounds' width, rounds lo and hi to one number) moved one ulp apart.
+        DAQP's setup and update take such a row for an equality, and refuse an
+        inconsistent set of them (exit -6) before any iteration; the C never marks
+        equalities (it has no setup) and its dual active-set iterations run on them
+        as inequalities. One ulp keeps the numbers and gives the same iterations."""
+        same = hi - lo <= 0.0
+        if not np.any(same):
+            return lo, hi
+        lo, hi = lo.copy(), hi.copy()
+        lo[same] = np.nextafter(lo[same], -np.inf)
+        hi[same] = np.nextafter(hi[same], np.inf)
+        return lo, hi
 
     def solve(self, lo, hi) -> QpOutcome:
         lo = np.ascontiguousarray(lo, float)
         hi = np.ascontiguousarray(hi, float)
+        lo, hi = self._apart(lo, hi)
         if self.model is None:
-            self.model = self.new_model(lo, hi)
+            self.model, flag = self._setup(lo, hi)
         else:
-            self.model.update(bupper=hi.copy(), blower=lo.copy())
+            flag = self.model.update(bupper=hi.copy(), blower=lo.copy())
+        if flag < 0:
+            # DAQP refused the bounds before iterating (the C has no such step): the
+            # model is not usable; the next solve sets up a fresh one
+            self.model = None
+            return QpOutcome(Status.QP_FAILED, np.full(self.d.N, np.nan), 0)
         x, _fval, flag, info = self.model.solve()
         f = np.asarray(x, float).copy()
         if not np.all(np.isfinite(f)):
