@@ -230,6 +230,97 @@ def _require(cond: bool, key: str, value, why: str) -> None:
         raise ConfigError(f"{key} = {value!r}: {why}")
 
 
+# Every number's checked range, with the reason. (low, high): low < v <= high when
+# low is 0 and the value must be positive (">" in the text), else low <= v <= high.
+_LENGTH = (1e-3, 100.0, "a length from 1 mm to 100 m (m)")
+_MASS = (1e-4, 1e4, "a mass from 0.1 g to 10 t (kg)")
+_INERTIA = (1e-9, 1e3, "an inertia about the centroid from 1e-9 to 1e3 kg m^2")
+_FRICTION = (0.0, 1e3, "viscous friction from 0 to 1e3 N m s")
+_WEIGHT = (1e-6, 1e6, "a weight from 1e-6 to 1e6: beyond, the Riccati equation's "
+           "conditioning (ratio of the weights) exceeds double precision's reach")
+_ANGLE = (1e-6, math.pi, "an angle from 1e-6 rad to pi")
+_RATE = (1e-6, 1e3, "a rate from 1e-6 to 1e3 rad/s")
+_GAIN = (0.0, 1e4, "a gain from 0 to 1e4")
+# a C int holds 2**31 - 1; the caps below keep every count well inside it and a step bounded
+_INT_MAX = 2**31 - 1
+# the QP's memory: the stacked matrix A (2N + 1 + n_W rows, N columns) in doubles, twice in
+# the generated data (A and DAQP's normalized M) and once more in the Python design
+N_MAX = 500
+T_MIN, T_MAX = 1e-5, 1.0
+# the sample time against the fastest rate of the plant's linearization (an upper bound of
+# it from the mass matrix, gravity and friction): at most TIME_RATIO_MAX rad of the fastest
+# mode per sample (ZOH and prediction stay meaningful), at least TIME_RATIO_MIN (below, e^AT
+# is I to within rounding and the Riccati equation is singular)
+TIME_RATIO_MIN, TIME_RATIO_MAX = 1e-3, 5.0
+MAX_ITER_MAX = 100_000
+
+_RANGES = {
+    "plant.m1": _MASS, "plant.m2": _MASS, "plant.l1": _LENGTH, "plant.l2": _LENGTH,
+    "plant.lc1": _LENGTH, "plant.lc2": _LENGTH, "plant.I1": _INERTIA, "plant.I2": _INERTIA,
+    "plant.b1": _FRICTION, "plant.b2": _FRICTION,
+    "plant.g": (0.1, 100.0, "gravity from 0.1 to 100 m/s^2"),
+    "mpc.T": (T_MIN, T_MAX, "a sample time from 10 us to 1 s (and see the plant's rates)"),
+    "mpc.N": (1, N_MAX, f"a horizon of 1 to {N_MAX} samples: the QP's dense matrices take "
+              "8 (2N + 1 + n_W) N bytes each (4 MB at 500), the generated data holds two, and a "
+              "step's work grows as N^2"),
+    "mpc.r": _WEIGHT,
+    "mpc.u_min": (-1e3, -1e-6, "a torque bound from -1e3 to -1e-6 N m: below 1e-6 the solver's "
+                  "tolerances are of the bound's size"),
+    "mpc.u_max": (1e-6, 1e3, "a torque bound from 1e-6 to 1e3 N m: below 1e-6 the solver's "
+                  "tolerances are of the bound's size"),
+    "mpc.du_min": (-1e3, -1e-6, "a rate bound from -1e3 to -1e-6 N m per sample"),
+    "mpc.du_max": (1e-6, 1e3, "a rate bound from 1e-6 to 1e3 N m per sample"),
+    "mpc.integral.weight": (1e-9, 1e6, "an integrator weight from 1e-9 to 1e6 (see the weights)"),
+    "mpc.integral.limit": (1e-6, 1e6, "an anti-windup clamp from 1e-6 to 1e6 rad samples"),
+    "mpc.terminal_set.polygon_sides_max": (4, 1024, "4 to 1024 sides: each side is a QP row"),
+    "swingup.k_s": (1e-6, 1e4, "a gain from 1e-6 to 1e4"), "swingup.u_sat": (1e-6, 1e3, "a torque from 1e-6 to 1e3 N m"),
+    "swingup.arm_limit": _ANGLE, "swingup.arm_gain": _GAIN, "swingup.arm_kp": _GAIN,
+    "swingup.arm_kd": _GAIN,
+    "swingup.energy_target": (0.0, 1e3, "an energy from 0 to 1e3 J"),
+    "switching.enter_q1": _ANGLE, "switching.exit_q1": _ANGLE,
+    "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,
+    "switching.enter_dpendulum": _RATE, "switching.exit_dpendulum": _RATE,
+    "switching.enter_cost": (0.0, 1e12, "a cost from 0 to 1e12"),
+    "solver.primal_tol": (1e-15, 1e-3, "a tolerance from 1e-15 to 1e-3"),
+    "solver.eps_abs": (1e-15, 1.0, "a tolerance from 1e-15 to 1"),
+    "solver.eps_rel": (1e-15, 1.0, "a tolerance from 1e-15 to 1"),
+    "solver.max_iter": (1, MAX_ITER_MAX, f"an iteration cap from 1 to {MAX_ITER_MAX}: it is a C "
+                        "int, and it bounds a step (400 DAQP iterations take about 2.3 ms)"),
+    "solver.rho": (1e-6, 1e6, "a step size from 1e-6 to 1e6"),
+    "solver.sigma": (1e-12, 1e3, "a regularization from 1e-12 to 1e3"),
+    "solver.scaling": (0, 100, "0 to 100 scaling passes (a C int)"),
+    "solver.check_termination": (1, 100_000, "1 to 100000 iterations (a C int)"),
+    "simulation.duration": (1e-3, 3600.0, "1 ms to one hour of simulated time"),
+    "simulation.substeps": (1, 10_000, "1 to 10000 RK4 steps per sample"),
+    "simulation.touch_q2": (-math.pi, math.pi, "an angle offset from -pi to pi rad"),
+    "simulation.touch_dq2": (-100.0, 100.0, "a rate from -100 to 100 rad/s"),
+}
+
+
+def _check_ranges(cfg: Config) -> None:
+    for key, (lo, hi, why) in _RANGES.items():
+        obj = cfg
+        for part in key.split("."):
+            obj = getattr(obj, part)
+        _require(lo <= obj <= hi, key, obj, f"out of range: {why}")
+
+
+def plant_rate_bound(p: Plant) -> float:
+    """An upper bound (rad/s) of the spectral radius of the plant's linearization at any
+    configuration: with M the mass matrix (smallest eigenvalue over cos q2 in [-1, 1]),
+    |lambda|^2 <= |lambda| |M^-1 B| + |M^-1 G| for A = [[0, I], [M^-1 G, -M^-1 B]]."""
+    th1 = p.m1 * p.lc1 ** 2 + p.m2 * p.l1 ** 2 + p.I1
+    th2 = p.m2 * p.lc2 ** 2 + p.I2
+    th3 = p.m2 * p.l1 * p.lc2
+    lam_min = min(float(np.linalg.eigvalsh(np.array([[th1 + th2 + 2 * th3 * c, th2 + th3 * c],
+                                                     [th2 + th3 * c, th2]])).min())
+                  for c in (-1.0, 0.0, 1.0))
+    lam_min = max(lam_min, 1e-300)
+    y = max(p.b1, p.b2) / lam_min
+    x = 2 * p.g * (p.m1 * p.lc1 + p.m2 * p.l1 + p.m2 * p.lc2) / lam_min
+    return (y + math.sqrt(y * y + 4 * x)) / 2
+
+
 def _validate(cfg: Config) -> None:
     p = cfg.plant
     for name in ("m1", "l1", "lc1", "I1", "m2", "l2", "lc2", "I2", "g"):
@@ -252,6 +343,8 @@ def _validate(cfg: Config) -> None:
              "mpc.Q", [list(r) for r in Q], "must be symmetric")
     _require(np.linalg.eigvalsh(Qa).min() >= -1e-12 * max(1.0, np.abs(Qa).max()),
              "mpc.Q", [list(r) for r in Q], "must be positive semi-definite")
+    _require(float(np.abs(Qa).max()) <= _WEIGHT[1], "mpc.Q", [list(r) for r in Q],
+             f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
     _require(m.r > 0, "mpc.r", m.r, "must be > 0")
     _require(m.u_min < m.u_max, "mpc.u_min", m.u_min, f"must be below mpc.u_max = {m.u_max!r}")
     _require(m.du_min < m.du_max, "mpc.du_min", m.du_min,
@@ -311,3 +404,12 @@ def _validate(cfg: Config) -> None:
     sim = cfg.simulation
     _require(sim.duration > 0, "simulation.duration", sim.duration, "must be > 0")
     _require(sim.substeps >= 1, "simulation.substeps", sim.substeps, "must be >= 1")
+
+    # every number in its range, then the sample time against the plant's rates
+    _check_ranges(cfg)
+    p, m = cfg.plant, cfg.mpc
+    rate = plant_rate_bound(p)
+    _require(TIME_RATIO_MIN <= m.T * rate <= TIME_RATIO_MAX, "mpc.T", m.T,
+             f"against the plant's fastest rate (at most {rate:.4g} rad/s from plant.m*, l*, I*, "
+             f"b*, g) a sample covers {m.T * rate:.3g} rad: must be {TIME_RATIO_MIN:g} to "
+             f"{TIME_RATIO_MAX:g} (T from {TIME_RATIO_MIN / rate:.3g} to {TIME_RATIO_MAX / rate:.3g} s)")

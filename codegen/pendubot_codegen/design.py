@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import lqr
-from .config import Config
+from .config import Config, ConfigError
 from .linearize import linearize, zoh
 from .model import X_MID, build_model, thetas
 from .prediction import predictions
@@ -90,28 +90,95 @@ class Design:
         return self.lo - off, self.hi - off
 
 
+class DesignError(ConfigError):
+    """A design stage failed numerically on a configuration that passed the loader's
+    checks: one line naming the stage and the keys that drive it (exit 2)."""
+
+
+_PLANT = "plant.* (masses, lengths, inertias, friction, g)"
+_STAGE_KEYS = {
+    "model": _PLANT,
+    "discretization (ZOH)": "mpc.T, " + _PLANT,
+    "LQ (Riccati equation)": "mpc.Q, mpc.r, mpc.T, " + _PLANT,
+    "MPC LQ with integrator (Riccati equation)":
+        "mpc.Q, mpc.r, mpc.integral.weight, mpc.integral.enabled, mpc.T, " + _PLANT,
+    "predictions": "mpc.N, mpc.junction_rate_row (with the LQ's mpc.Q, mpc.r)",
+    "terminal set": "mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.terminal_set.method, "
+                    "mpc.terminal_set.polygon_sides_max (with the LQ's mpc.Q, mpc.r, mpc.T)",
+    "QP": "mpc.N, mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.Q, mpc.r",
+}
+# the Riccati solution is checked against eq. (15) to this relative residual
+DARE_RESIDUAL_MAX = 1e-6
+
+
+def _fail(stage: str, why: str):
+    why = " ".join(str(why).split()) or "no reason given"
+    return DesignError(f"design stage '{stage}' failed: {why} (driven by {_STAGE_KEYS[stage]})")
+
+
+def _run(stage: str, fn, *args, **kw):
+    """fn(*args) with every numerical failure turned into the stage's one-line error."""
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            out = fn(*args, **kw)
+    except DesignError:
+        raise
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError, MemoryError) as exc:
+        raise _fail(stage, f"{type(exc).__name__}: {exc}") from None
+    return out
+
+
+def _finite(stage: str, **arrays) -> None:
+    for name, a in arrays.items():
+        if not np.all(np.isfinite(np.asarray(a, dtype=float))):
+            raise _fail(stage, f"{name} is not finite")
+
+
+def _lq(stage: str, A, B, Q, r):
+    K, P, eig = _run(stage, lqr.dlqr, A, B, Q, r)
+    _finite(stage, K=K, P=P)
+    res = _run(stage, lqr.dare_residual, A, B, Q, r, P)
+    if not (np.isfinite(res) and res <= DARE_RESIDUAL_MAX):
+        raise _fail(stage, f"the Riccati solution misses eq. (15) by {res:.3g} (relative; "
+                    f"at most {DARE_RESIDUAL_MAX:g}): the weights are too far apart for this plant")
+    rad = float(np.abs(eig).max())
+    if not rad < 1.0:
+        raise _fail(stage, f"the closed loop is not Schur stable (spectral radius {rad:.6g})")
+    return K, P
+
+
 def make_design(cfg: Config) -> Design:
-    """Linearize, discretize, design LQ (+ integrator), predictions and terminal set."""
+    """Linearize, discretize, design LQ (+ integrator), predictions and terminal set.
+
+    A stage that fails numerically raises DesignError (a ConfigError) naming the
+    stage and the configuration keys that drive it."""
     m = cfg.mpc
-    model = build_model(cfg.plant)
+    model = _run("model", build_model, cfg.plant)
     x_ref = X_MID.copy()
-    A, B = linearize(model, x_ref, 0.0)
-    Ad, Bd = zoh(A, B, m.T)
+    A, B = _run("model", linearize, model, x_ref, 0.0)
+    _finite("model", A=A, B=B)
+    Ad, Bd = _run("discretization (ZOH)", zoh, A, B, m.T)
+    _finite("discretization (ZOH)", Ad=Ad, Bd=Bd)
     Q = m.Q_array
-    K_lq, P_lq, _ = lqr.dlqr(Ad, Bd, Q, m.r)
+    K_lq, P_lq = _lq("LQ (Riccati equation)", Ad, Bd, Q, m.r)
     if m.integral.enabled:
         C_int = np.array([[1.0, 0.0, 0.0, 0.0]])
         A_mpc, B_mpc = lqr.augment_integrator(Ad, Bd, C_int)
         Q_mpc = np.zeros((5, 5))
         Q_mpc[:4, :4] = Q
         Q_mpc[4, 4] = m.integral.weight
+        K, P = _lq("MPC LQ with integrator (Riccati equation)", A_mpc, B_mpc, Q_mpc, m.r)
     else:
         A_mpc, B_mpc, Q_mpc = Ad, Bd, Q
-    K, P, _ = lqr.dlqr(A_mpc, B_mpc, Q_mpc, m.r)
+        K, P = K_lq, P_lq
     Phi = A_mpc + B_mpc @ K
-    pr = predictions(Phi, B_mpc, K, P, m.r, m.N, junction=m.junction_rate_row)
-    ts = size_terminal_set(Phi, K, P, m.u_min, m.u_max, m.du_min, m.du_max,
-                           method=m.terminal_set.method, max_sides=m.terminal_set.polygon_sides_max)
+    pr = _run("predictions", predictions, Phi, B_mpc, K, P, m.r, m.N, junction=m.junction_rate_row)
+    _finite("predictions", M=pr.M, Nu=pr.Nu, Mdu=pr.Mdu, Ndu=pr.Ndu, G=pr.G, H=pr.H, s=pr.s)
+    ts = _run("terminal set", size_terminal_set, Phi, K, P, m.u_min, m.u_max, m.du_min, m.du_max,
+              method=m.terminal_set.method, max_sides=m.terminal_set.polygon_sides_max)
+    _finite("terminal set", W=ts.W, alpha_hi=ts.alpha_hi)
+    if not np.all(ts.alpha_hi > 0):
+        raise _fail("terminal set", f"a face's distance came out {ts.alpha_hi.min():.3g} (must be > 0)")
     nr = pr.Mdu.shape[0]
     Aqp = np.vstack([pr.Nu, pr.Ndu, ts.W @ pr.H])
     Lx = np.vstack([pr.M, pr.Mdu, ts.W @ pr.G])
@@ -120,6 +187,11 @@ def make_design(cfg: Config) -> Design:
     Lu[m.N] = -1.0
     lo = np.concatenate([np.full(m.N, m.u_min), np.full(nr, m.du_min), ts.alpha_lo])
     hi = np.concatenate([np.full(m.N, m.u_max), np.full(nr, m.du_max), ts.alpha_hi])
+    _finite("QP", Aqp=Aqp, Lx=Lx)
+    # DAQP normalizes every row (export.daqp_ldp): none may vanish
+    norms = np.linalg.norm(Aqp, axis=1)
+    if not (pr.s > 0 and np.all(norms > 1e-300 * max(1.0, float(norms.max())))):
+        raise _fail("QP", "a row of the QP's constraint matrix vanishes, or S = s I has s <= 0")
     return Design(
         config=cfg, thetas=np.array(thetas(cfg.plant)), x_ref=x_ref, u_ref=0.0,
         A=A, B=B, Ad=Ad, Bd=Bd, K_lq=K_lq, P_lq=P_lq,

@@ -150,8 +150,11 @@ def size_terminal_set(Phi, K, P, u_min, u_max, du_min, du_max, method: str = "el
     # stage 1: max rho s.t. A_ub (rho sigma) <= b
     res1 = linprog(c=[-1.0], A_ub=(A_ub @ sigma).reshape(-1, 1), b_ub=b_ub,
                    bounds=[(0, None)], method="highs")
-    if res1.status != 0 or res1.x[0] <= 0:
+    if res1.status != 0:
         raise TerminalSetError(f"terminal set LP (stage 1) failed: {res1.message}")
+    if not res1.x[0] > 0:
+        raise TerminalSetError(f"terminal set LP (stage 1): the largest common scale is "
+                               f"{res1.x[0]:.3g}, not > 0 (the bounds leave no room)")
     rho = float(res1.x[0])
     # stage 2: alpha_g >= rho sigma_g (kept a hair inside so stage 2 stays feasible)
     lo = rho * sigma * (1 - 1e-9)
