@@ -10,9 +10,11 @@ import dataclasses
 import hashlib
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 
+from .config import ConfigError
 from .design import Design, design_arrays
 
 SCHEMA_VERSION = 1
@@ -76,12 +78,99 @@ def design_json(d: Design) -> str:
     return json.dumps(body, sort_keys=True, indent=1, allow_nan=False) + "\n"
 
 
+class GeneratedFolderError(ConfigError):
+    """A generated folder is damaged or was changed after `pendubot generate` (exit 2)."""
+
+
+MANIFEST = "MANIFEST.sha256"
+
+
 def read_design_json(path) -> dict:
-    """Load design.json and check its hash (a hand-edited file is refused)."""
-    with open(path, encoding="utf-8") as fh:
-        body = json.load(fh)
+    """Load design.json and check its hash, recomputed over its content (a hand-edited
+    file is refused, its hash field kept or not); a damaged file is one line."""
+    try:
+        text = open(path, encoding="utf-8").read()
+    except OSError as exc:
+        raise GeneratedFolderError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise GeneratedFolderError(f"{path}: damaged (not UTF-8 text); regenerate it "
+                                   "(pendubot generate)") from None
+    try:
+        body = json.loads(text)
+    except ValueError as exc:
+        raise GeneratedFolderError(f"{path}: damaged, not valid JSON ({exc}); regenerate it "
+                                   "(pendubot generate)") from None
+    if not isinstance(body, dict):
+        raise GeneratedFolderError(f"{path}: damaged (not a JSON object); regenerate it")
     h = body.pop("hash", None)
-    if h != content_hash(body):
-        raise ValueError(f"{path}: content hash does not match; regenerate it")
+    try:
+        ok = h == content_hash(body)
+    except ValueError:
+        ok = False
+    if not ok:
+        raise GeneratedFolderError(f"{path}: tampered with: content hash does not match (its "
+                                   f"content does not give its hash {str(h)[:12]}...); "
+                                   "regenerate it (pendubot generate)")
     body["hash"] = h
     return body
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _folder_files(folder: Path) -> list[str]:
+    """Every file under folder (posix relative paths, sorted), the manifest and hidden
+    files (a leading dot) left out."""
+    out = []
+    for p in folder.rglob("*"):
+        rel = p.relative_to(folder)
+        if p.is_file() and rel.as_posix() != MANIFEST and not any(
+                part.startswith(".") for part in rel.parts):
+            out.append(rel.as_posix())
+    return sorted(out)
+
+
+def manifest_text(folder) -> str:
+    """sha256sum's format ("<hex>  <path>"), one line per file, sorted, no timestamps:
+    `sha256sum -c MANIFEST.sha256` in the folder checks it too."""
+    folder = Path(folder)
+    return "".join(f"{_digest(folder / f)}  {f}\n" for f in _folder_files(folder))
+
+
+def write_manifest(folder) -> Path:
+    folder = Path(folder)
+    path = folder / MANIFEST
+    path.write_text(manifest_text(folder), encoding="utf-8")
+    return path
+
+
+def check_generated(folder) -> dict:
+    """The checks of a generated folder before it is built or used: the manifest's digest
+    of every file, and design.json's hash over its content. Returns design.json's body;
+    raises GeneratedFolderError naming the file that is missing, extra, changed or damaged."""
+    folder = Path(folder)
+    man = folder / MANIFEST
+    if not man.is_file():
+        raise GeneratedFolderError(f"{man}: missing, so the folder cannot be checked; "
+                                   f"regenerate it (pendubot generate --out {folder})")
+    want = {}
+    for n, line in enumerate(man.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        digest, sep, name = line.partition("  ")
+        if not sep or len(digest) != 64 or not name:
+            raise GeneratedFolderError(f"{man}: damaged at line {n}; regenerate the folder")
+        want[name] = digest
+    have = _folder_files(folder)
+    for name in sorted(want):
+        if not (folder / name).is_file():
+            raise GeneratedFolderError(f"{folder / name}: missing (listed in {MANIFEST}); "
+                                       "regenerate the folder")
+        if _digest(folder / name) != want[name]:
+            raise GeneratedFolderError(f"{folder / name}: tampered with: changed since "
+                                       f"`pendubot generate` (its SHA-256 is not the one in "
+                                       f"{MANIFEST}); regenerate the folder")
+    extra = [f for f in have if f not in want]
+    if extra:
+        raise GeneratedFolderError(f"{folder / extra[0]}: not written by `pendubot generate` "
+                                   f"(not in {MANIFEST}); remove it or regenerate the folder")
+    return read_design_json(folder / "design.json")

@@ -4,6 +4,7 @@
     pdb_model.c/.h                 CasADi CodeGenerator: dynamics, Jacobians, RK4 step, energies
     pdb_model_work.h               work-array sizes of those functions (no malloc anywhere)
     pdb_data.c/.h                  jinja2: const controller data and #defines
+    MANIFEST.sha256                the SHA-256 of every other file (contract.write_manifest)
     osqp/                          OSQP's generated embedded solver (vector updates only)
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
@@ -219,5 +220,7 @@ def generate(design: Design, out: Path) -> dict:
     ctx = data_context(design, funcs, design_hash, tool_versions(backend))
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
+    # last: the digests of whatever files the folder now holds (checked by build and use)
+    contract.write_manifest(out)
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
     return {"hash": design_hash, "files": files}

@@ -72,17 +72,16 @@ def _summary_lines(m: dict) -> list[str]:
 def _generated_lib(d, generated: Path, sanitize: bool = False):
     """(shared library, design hash) of `generated`, built if needed; refused when
     the folder was generated from another design than d."""
-    import json
-
-    from pendubot_codegen.contract import content_hash, design_dict
+    from pendubot_codegen.contract import check_generated, content_hash, design_dict
 
     from pendubot.cside.build import build
     gen_json = generated / "design.json"
     if not gen_json.is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
                           "(run `pendubot generate --out DIR` first)")
+    # the manifest's digests and design.json's hash over its content (tampering, damage)
+    have = check_generated(generated)["hash"]
     want = content_hash(design_dict(d))
-    have = json.loads(gen_json.read_text())["hash"]
     if want != have:
         made_from = "another configuration"
         header = generated / "pdb_data.h"

@@ -34,10 +34,13 @@ def default_build_name(generated: Path, src: Path) -> str:
 def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False) -> Path:
     """Configure and build; return the path of the shared library (libpdb.so; the
     static libpdb.a, pdb_selftest, pdb_replay and pendubot_target beside it)."""
+    from pendubot_codegen.contract import check_generated
     generated = Path(generated).resolve()
     if not (generated / "pdb_data.h").is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no pdb_data.h there "
                           "(run `pendubot generate --out DIR` first)")
+    # every file as generated (MANIFEST.sha256), design.json whole and its hash its content's
+    check_generated(generated)
     src = source_dir()
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pendubot_codegen.config import ConfigError
+
 from pendubot.reference.controller import StepResult
 from pendubot.reference.mpc import Fallback, Status
 
@@ -24,8 +26,9 @@ class _Info(ct.Structure):
                 ("shortcut", ct.c_int), ("fallback", ct.c_int)]
 
 
-class StaleLibraryError(RuntimeError):
-    """The library was built from another design than the design.json given."""
+class StaleLibraryError(ConfigError, RuntimeError):
+    """The library was built from another design than the design.json given (bad input:
+    the CLI exits 2; still a RuntimeError for callers that caught it as one)."""
 
 
 _LOADED: dict[str, ct.CDLL] = {}
@@ -86,7 +89,19 @@ class CStepResult(StepResult):
 class CController:
     """The generated C controller with the Python controller's interface."""
 
-    def __init__(self, lib_path, design_hash: str):
+    def __init__(self, lib_path, design_hash: str | None = None, generated=None):
+        """design_hash: the one the library must carry; with `generated` (the folder it was
+        built from), that folder is checked first (its manifest and design.json) and its
+        design.json's hash is the one required."""
+        if generated is not None:
+            from pendubot_codegen.contract import check_generated
+            h = check_generated(generated)["hash"]
+            if design_hash is not None and design_hash != h:
+                raise StaleLibraryError(f"{generated}: holds design {h[:12]}..., not the "
+                                        f"{design_hash[:12]}... asked for")
+            design_hash = h
+        if design_hash is None:
+            raise ValueError("CController needs design_hash or generated")
         self.lib = load_library(lib_path)
         got = self.lib.pdb_design_hash().decode()
         if got != design_hash:

@@ -290,6 +290,8 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
 
 def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 480.0) -> dict:
     """Build, run under QEMU, compare with the Python reference; the figures."""
+    from pendubot_codegen.contract import check_generated
+    check_generated(generated)   # the folder as generated, before it is cross-compiled
     from pendubot.reference.controller import Controller
     from pendubot.reference.supervisor import BALANCING
     K = len(traj.u)
