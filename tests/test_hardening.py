@@ -128,3 +128,101 @@ def test_library_design_mismatch_exits_2(tmp_path, capsys, monkeypatch):
     assert main(["simulate", "--controller", "c", "--out", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "was built for design" in err[0]
+
+
+# --- finding 3: plant and CLI options --------------------------------------------------
+
+@pytest.mark.parametrize("plant_args,what", [
+    (["--cmd-timeout-ms", "nan"], "--cmd-timeout-ms = nan"),
+    (["--cmd-timeout-ms", "inf"], "--cmd-timeout-ms = inf"),
+    (["--seed", "-1"], "--seed = -1"),
+    (["--x0", "nan,0,0,0"], "--x0 = [nan"),
+    (["--x0", "1,2"], "--x0"),
+    (["--seq-window", "0"], "--seq-window = 0"),
+])
+def test_bad_plant_options_are_one_line_exit_2(tmp_path, capsys, plant_args, what):
+    argv = ["target", "run", "--driver", "udp", "--out", str(tmp_path)]
+    argv += [f"--plant-arg={a}" for a in plant_args]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and what in err[0], err
+
+
+@pytest.mark.parametrize("argv,what", [
+    (["simulate", "--touch-q2", "nan"], "--touch-q2 = nan"),
+    (["simulate", "--touch-dq2", "inf"], "--touch-dq2 = inf"),
+    (["simulate", "--duration", "1e300"], "--duration = 1e+300"),
+    (["verify", "--seed", "-1"], "--seed = -1"),
+    (["bench", "--seed", "-1"], "--seed = -1"),
+    (["target", "run", "--duration", "inf"], "--duration = inf"),
+])
+def test_bad_cli_numbers_are_one_line_exit_2(tmp_path, capsys, argv, what):
+    assert main(argv + ["--out" if argv[0] != "verify" else "--json", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and what in err[0], err
+    assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+# --- finding 2: the UDP plant serves its target only -----------------------------------
+
+@pytest.fixture
+def plant(tmp_path):
+    """A udp plant process on a free port: (port, stats path, process)."""
+    import subprocess
+    import sys
+    import time
+    from pendubot.target.run import free_udp_port
+    port = free_udp_port()
+    stats = tmp_path / "stats.json"
+    proc = subprocess.Popen([sys.executable, "-m", "pendubot.target.udp_plant", "--port", str(port),
+                             "--stats", str(stats), "--idle-exit", "1.0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.8)
+    yield port, stats, proc
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate()
+
+
+def _sock():
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.5)
+    return s
+
+
+def _ask(sock, port, data):
+    import socket
+    sock.sendto(data, ("127.0.0.1", port))
+    try:
+        return sock.recvfrom(256)[0]
+    except socket.timeout:
+        return None
+
+
+def test_udp_plant_binds_to_its_target_and_bounds_what_it_accepts(plant):
+    import time
+    from pendubot.target import packets
+    port, stats_path, proc = plant
+    target, stray = _sock(), _sock()
+    y0 = packets.decode_sensor(_ask(target, port, packets.encode_actuator(packets.HELLO_SEQ, 0.0)))
+    assert y0 is not None and y0[0] == 0
+    # a stray sender's command is neither applied nor answered
+    assert _ask(stray, port, packets.encode_actuator(0, 5.0)) is None
+    # a far jump and the hello's sequence number used as a command are refused at once
+    t0 = time.monotonic()
+    assert _ask(target, port, packets.encode_actuator(200_000, 0.0)) is None
+    assert _ask(target, port, packets.encode_actuator(0xFFFFFFFE, 0.0)) is None
+    assert time.monotonic() - t0 < 3.0
+    # the target's own command, out of bounds, is clipped and answered
+    r = packets.decode_sensor(_ask(target, port, packets.encode_actuator(0, 5.0)))
+    assert r is not None and r[0] == 1
+    # a small gap is still made up
+    r = packets.decode_sensor(_ask(target, port, packets.encode_actuator(5, 0.0)))
+    assert r is not None and r[0] == 6
+    proc.wait(timeout=10)
+    st = json.loads(stats_path.read_text())
+    assert st["foreign"] == 1 and st["jumps"] == 2 and st["clipped"] == 1
+    assert st["commands"] == 2 and st["made_up"] == 4 and st["samples"] == 6
+    assert st["last_command"] == 0.0

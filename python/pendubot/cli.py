@@ -69,6 +69,16 @@ def _summary_lines(m: dict) -> list[str]:
     ]
 
 
+def _check_number(option: str, v: float, lo: float, hi: float, unit: str) -> None:
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ConfigError(f"{option} = {v!r}: must be finite, from {lo:g} to {hi:g} {unit}")
+
+
+def _check_seed(v: int) -> None:
+    if not 0 <= v < 2**32:
+        raise ConfigError(f"--seed = {v!r}: must be 0 to 2**32 - 1")
+
+
 def _generated_lib(d, generated: Path, sanitize: bool = False):
     """(shared library, design hash) of `generated`, built if needed; refused when
     the folder was generated from another design than d."""
@@ -111,6 +121,11 @@ def cmd_simulate(args) -> int:
     duration = args.duration if args.duration is not None else cfg.simulation.duration
     if not duration > 0:
         raise ConfigError(f"--duration = {duration!r}: must be > 0")
+    _check_number("--duration", duration, 1e-3, 3600.0, "s of simulated time")
+    for name, lim, unit in (("touch_q2", math.pi, "rad"), ("touch_dq2", 100.0, "rad/s")):
+        v = getattr(args, name)
+        if v is not None:
+            _check_number("--" + name.replace("_", "-"), v, -lim, lim, unit)
     if args.controller == "c":
         ctrl = _c_controller(d, Path(args.generated))
     else:
@@ -204,6 +219,7 @@ def cmd_verify(args) -> int:
     cfg, d = _design(args)
     if args.states < 1:
         raise ConfigError(f"--states = {args.states!r}: must be >= 1")
+    _check_seed(args.seed)
     generated = Path(args.generated)
     lib, h = _generated_lib(d, generated)
     traj = V.reference_run(d)
@@ -251,6 +267,7 @@ def cmd_bench(args) -> int:
             raise ConfigError(f"--{name.replace('_', '-')} = {getattr(args, name)!r}: must be >= 1")
     if args.large_set < 0:
         raise ConfigError(f"--large-set = {args.large_set!r}: must be >= 0")
+    _check_seed(args.seed)
     lib, h = _generated_lib(d, Path(args.generated))
     traj = reference_run(d)
     out = Path(args.out)
@@ -278,6 +295,12 @@ def cmd_target_run(args) -> int:
     cfg, d = _design(args)
     if not args.duration > 0:
         raise ConfigError(f"--duration = {args.duration!r}: must be > 0")
+    _check_number("--duration", args.duration, 1e-3, 3600.0, "s of real time")
+    if args.plant_arg:
+        from pendubot.target.udp_plant import parse_args as plant_options
+        if args.driver != "udp":
+            raise ConfigError("--plant-arg: only with --driver udp (the sim driver has no plant process)")
+        plant_options(["--port", "1", *args.plant_arg], raise_errors=True)   # one line, exit 2
     lib, h = _generated_lib(d, Path(args.generated))
     res, traj = run_target(cfg, lib.parent, Path(args.out), args.driver, args.duration,
                            target_args=args.target_arg or (), plant_args=args.plant_arg or ())
@@ -315,6 +338,7 @@ def cmd_pil(args) -> int:
         raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
     if not (math.isfinite(args.mhz) and args.mhz > 0):
         raise ConfigError(f"--mhz = {args.mhz!r}: must be a finite number > 0")
+    _check_seed(args.seed)
     generated = Path(args.generated)
     _generated_lib(d, generated)          # the hash check, and the host build to compare with
     r = pil.run_pil(d, generated, Path(args.build_dir), reference_run(d), random_cases(d, args.cases, args.seed),
