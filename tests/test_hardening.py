@@ -226,3 +226,76 @@ def test_udp_plant_binds_to_its_target_and_bounds_what_it_accepts(plant):
     assert st["foreign"] == 1 and st["jumps"] == 2 and st["clipped"] == 1
     assert st["commands"] == 2 and st["made_up"] == 4 and st["samples"] == 6
     assert st["last_command"] == 0.0
+
+
+# --- finding 7: the smaller things -----------------------------------------------------
+
+def _swing_traj():
+    from types import SimpleNamespace
+    import numpy as np
+    n = 300
+    t = np.arange(n + 1) * 0.01
+    q2 = np.append(np.linspace(0, 3 * np.pi, n), 3 * np.pi)   # ends at pi + 2 pi: upright, unwrapped
+    x = np.column_stack([np.full(n + 1, -np.pi / 2), np.zeros(n + 1), q2, np.zeros(n + 1)])
+    mode = np.array([0] * 150 + [1] * 150)
+    return SimpleNamespace(t=t, x=x, u=np.zeros(n), mode=mode)
+
+
+def test_fig6_wraps_q2_and_has_a_legend():
+    import numpy as np
+    from pendubot.sim.plots import fig6_figure, wrap_q2
+    assert wrap_q2(np.pi) == pytest.approx(np.pi) and wrap_q2(-np.pi) == pytest.approx(np.pi)
+    assert wrap_q2(3 * np.pi) == pytest.approx(np.pi) and wrap_q2(0.0) == 0.0
+    fig = fig6_figure(_swing_traj())
+    ax0, ax2 = fig.axes[0], fig.axes[2]
+    texts = [t.get_text() for t in ax0.get_legend().get_texts()]
+    assert any("swing-up" in t for t in texts) and any("q_2^*" in t for t in texts)
+    y = ax2.lines[0].get_ydata()
+    assert y[-1] == pytest.approx(np.pi) and y.min() >= -np.pi / 2 and y.max() < 3 * np.pi / 2
+    assert "wrapped" in ax2.get_ylabel()
+
+
+def test_fig5_has_a_scale_and_says_darker_is_later():
+    from pendubot.sim.plots import fig5_figure
+    from pendubot_codegen.config import load_config
+    fig = fig5_figure(_swing_traj(), load_config().plant)
+    assert "darker = later" in fig._suptitle.get_text()
+    assert any(t.get_text() == "0.1 m" for t in fig.axes[0].texts)
+
+
+def test_build_outside_the_repository_names_the_right_remedy(tmp_path, monkeypatch):
+    import pendubot.cside.build as B
+    monkeypatch.setattr(B, "__file__", str(tmp_path / "site" / "pendubot" / "cside" / "build.py"))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(B.BuildError) as e:
+        B.source_dir()
+    msg = str(e.value)
+    assert "pip install -e" in msg and "from the repository's top folder" in msg
+    assert "`pendubot build`" not in msg
+
+
+def test_pip_install_keeps_out_of_cmakes_build_folder(tmp_path):
+    """setuptools builds in .setuptools-build/ (setup.cfg), not in CMake's build/."""
+    import subprocess
+    import sys
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=REPO, capture_output=True, text=True).stdout.split()
+    if not files:
+        pytest.skip("not a git checkout")
+    src = tmp_path / "src"
+    for f in files:
+        if f.startswith("generated/"):
+            continue
+        (src / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / f, src / f)
+    p = subprocess.run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "-q", "-w",
+                        str(tmp_path / "wheel")], cwd=src, capture_output=True, text=True, timeout=300)
+    if p.returncode != 0 and "setuptools" in p.stderr and "No matching distribution" in p.stderr:
+        pytest.skip("no package index for setuptools here")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert not (src / "build").exists()
+    assert (src / ".setuptools-build").is_dir()
+
+
+def test_readme_gives_run_times_as_ranges():
+    text = (REPO / "README.md").read_text()
+    assert "about four minutes" not in text and "about three minutes" not in text

@@ -13,8 +13,10 @@ def source_dir() -> Path:
     for cand in (Path(__file__).resolve().parents[3], Path.cwd()):
         if (cand / "CMakeLists.txt").is_file() and (cand / "runtime_c").is_dir():
             return cand
-    raise BuildError(f"no CMakeLists.txt with runtime_c/ in {Path.cwd()}: run "
-                     "`pendubot build` from the repository's top folder")
+    raise BuildError(f"the C sources (CMakeLists.txt, runtime_c/) are neither beside the installed "
+                     f"package (a non-editable install) nor in {Path.cwd()}: run this command "
+                     "from the repository's top folder (its libraries are built in build/ there), "
+                     "or install with `pip install -e .` to find them from anywhere")
 
 
 class BuildError(RuntimeError):

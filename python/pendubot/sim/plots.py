@@ -17,30 +17,59 @@ def _shade_swingup(ax, t, mode):
         ax.axvspan(t[a], t[min(b, len(t) - 1)], color="0.85", lw=0)
 
 
-def fig6(traj, path, title: str = "") -> None:
-    """Four states and the torque against time; swing-up phase shaded grey."""
+Q2_WRAP_LO = -np.pi / 2   # q2 is drawn wrapped into [-pi/2, 3 pi/2): hanging 0, upright pi
+
+
+def wrap_q2(q2):
+    """q2 in [-pi/2, 3 pi/2): every run that balances ends at q2* = pi (not at -pi in one
+    run and +pi in another), and hanging (0) is drawn without a jump."""
+    return (np.asarray(q2, float) - Q2_WRAP_LO) % (2 * np.pi) + Q2_WRAP_LO
+
+
+def fig6_figure(traj, title: str = ""):
+    """Four states and the torque against time; swing-up phase shaded grey; q2 wrapped."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
     t = traj.t[: len(traj.u)]
-    labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", "$q_2$ [rad]", r"$\dot q_2$ [rad/s]", "u [N m]"]
+    labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", "$q_2$ [rad], wrapped to $[-\pi/2, 3\pi/2)$",
+              r"$\dot q_2$ [rad/s]", "u [N m]"]
     series = [traj.x[: len(t), i] for i in range(4)] + [traj.u]
+    series[2] = wrap_q2(series[2])
     fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
     for ax, y, lab in zip(axes, series, labels):
         _shade_swingup(ax, t, traj.mode)
         ax.plot(t, y, lw=1.0, color="k")
-        ax.set_ylabel(lab)
+        ax.set_ylabel(lab, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].axhline(-np.pi / 2, color="tab:blue", lw=0.6, ls="--")
-    for ref in (np.pi, -np.pi):   # q2* = pi and its wrapped twin
-        axes[2].axhline(ref, color="tab:blue", lw=0.6, ls="--")
+    axes[2].axhline(np.pi, color="tab:blue", lw=0.6, ls="--")
+    axes[0].legend(handles=[Patch(color="0.85", label="swing-up (grey band)"),
+                            Line2D([], [], color="tab:blue", lw=0.6, ls="--",
+                                   label=r"target: $q_1^* = -\pi/2$, $q_2^* = \pi$"),
+                            Line2D([], [], color="k", lw=1.0, label="measured")],
+                   loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     if title:
         axes[0].set_title(title)
     fig.tight_layout()
+    return fig
+
+
+def fig6(traj, path, title: str = "") -> None:
+    fig = fig6_figure(traj, title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def fig5(traj, plant, path, panels: int = 8) -> None:
-    """Stroboscopic snapshots of both links over the swing-up, darker as time goes on."""
+    fig = fig5_figure(traj, plant, panels)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig5_figure(traj, plant, panels: int = 8):
+    """Stroboscopic snapshots of both links over the swing-up, darker as time goes on;
+    a scale bar of 0.1 m in every panel."""
     sw_end = int(np.argmax(np.asarray(traj.mode) != SWINGUP)) if (np.asarray(traj.mode) != SWINGUP).any() \
         else len(traj.u)
     k_end = max(sw_end + 50, panels * 5)
@@ -66,6 +95,11 @@ def fig5(traj, plant, path, panels: int = 8) -> None:
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_title(f"{traj.t[bounds[p]]:.2f}-{traj.t[bounds[p + 1]]:.2f} s", fontsize=9)
+        bar = 0.1                     # m
+        x0, y0 = -0.95 * reach, -0.92 * reach
+        ax.plot([x0, x0 + bar], [y0, y0], color="tab:red", lw=2)
+        ax.text(x0 + bar / 2, y0 + 0.04 * reach, "0.1 m", color="tab:red", fontsize=7, ha="center")
+    fig.suptitle("pendubot links every 3 samples; in each panel lighter = earlier, darker = later",
+                 fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
