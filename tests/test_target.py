@@ -138,3 +138,38 @@ def test_packets_round_trip_and_reject_damage():
     a = packets.encode_actuator(3, 0.5)
     assert len(a) == 28 and packets.decode_actuator(a) == (3, 0, 0.5)
     assert packets.decode_actuator(packets.encode_actuator(3, float("nan"))) is None
+
+
+def test_a_burst_from_the_plants_address_is_drained_in_its_step(build_dir, cfg, tmp_path):
+    """Issue 13, finding 8 (freshness): 200 old measurements before each new one, from
+    the plant's own address, fill the queue; each step drains them all, so the real
+    measurement is fresh and balance is kept."""
+    res, traj = run_target(cfg, build_dir, tmp_path, "udp", 4.0, plant_args=["--flood", "200"])
+    assert res["returncode"] == 0 and res["plant"]["flooded"] > 50_000, res["plant"]
+    assert res["metrics"]["balanced"], (res["metrics"], res["target_stdout"])
+    assert res["timing"]["stale_steps"] <= 0.05 * res["timing"]["steps"], res["timing"]
+
+
+def test_implausible_measurements_are_dropped_and_flagged(build_dir, cfg, tmp_path):
+    """Issue 13, finding 8 (plausibility): a CRC-valid measurement carrying 1.7e308 (1.8e308 is inf, refused as non-finite) is
+    dropped (io flag 16, counted), the real one of the same sample is taken."""
+    res, traj = run_target(cfg, build_dir, tmp_path, "udp", 4.0,
+                           plant_args=["--implausible", "0.1", "--seed", "5"])
+    assert res["returncode"] == 0 and res["plant"]["implausible"] > 10, res["plant"]
+    n = int(res["target_stdout"].split("rejected implausible ")[1].split(",")[0])
+    assert n == res["plant"]["implausible"], res["target_stdout"]
+    assert res["timing"]["implausible_steps"] == n
+    assert np.abs(traj.x).max() <= 1e3 and res["metrics"]["balanced"], res["metrics"]
+    # off with a limit of 0: then the absurd value is taken (status 0 from the controller)
+    res, traj = run_target(cfg, build_dir, tmp_path / "off", "udp", 2.0,
+                           target_args=["--max-angle", "0", "--max-rate", "0"],
+                           plant_args=["--implausible", "0.1", "--seed", "5"])
+    assert "rejected implausible 0" in res["target_stdout"]
+    assert np.abs(traj.x).max() > 1e300
+
+
+@pytest.mark.parametrize("opt,val", [("--max-angle", "-1"), ("--max-rate", "nan")])
+def test_bad_plausibility_limits_are_named(build_dir, opt, val):
+    p = subprocess.run([str(build_dir / "pendubot_target"), "--driver", "udp", opt, val],
+                       capture_output=True, text=True, timeout=10)
+    assert p.returncode == 2 and opt in p.stderr

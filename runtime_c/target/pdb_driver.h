@@ -13,6 +13,7 @@
 #define PDB_IO_TIMEOUT 2u    /* none for longer than the timeout: torque goes to zero */
 #define PDB_IO_REJECTED 4u   /* packets were dropped this step (bad, duplicate, late) */
 #define PDB_IO_PLANT_FLAG 8u /* the plant reported a flag (e.g. it zeroed a stale command) */
+#define PDB_IO_IMPLAUSIBLE 16u /* a measurement beyond the plausibility limits was dropped */
 
 typedef struct {
     const char *name;
@@ -28,7 +29,7 @@ typedef struct {
 
 /* counters a driver keeps for the summary */
 typedef struct {
-    uint32_t received, rejected_bad, rejected_old, stale_steps, timeout_steps;
+    uint32_t received, rejected_bad, rejected_old, stale_steps, timeout_steps, rejected_implausible;
 } pdb_io_stats_t;
 
 #endif /* PDB_DRIVER_H */

@@ -6,8 +6,17 @@
  * drains the socket without blocking and keeps the newest valid measurement with
  * seq <= k and newer than the last one; malformed packets (length, magic, version,
  * checksum, non-finite values), duplicates and late or reordered ones are dropped
- * and counted; at most MAX_PACKETS_PER_STEP datagrams are taken per step, and the
- * socket is connected to the plant, so other senders are not heard. With no fresh measurement the last one is held (PDB_IO_STALE); after
+ * and counted, and so are measurements beyond the plausibility limits (max_angle,
+ * max_rate: PDB_IO_IMPLAUSIBLE; a CRC-valid 1.7e308 is not a measurement). The
+ * socket is connected to the plant, so other senders are not heard.
+ * Freshness: each step takes every pending datagram, up to MAX_PACKETS_PER_STEP,
+ * which is more than the socket's default queue holds (about 200 of these small
+ * datagrams with Linux's 208 KiB rmem_default): a burst of junk from the plant's
+ * address is drained in the step it arrives, so the real measurement behind it is
+ * still fresh. A sustained flood beyond that bound leaves the rest for the next
+ * step (the bound keeps the step's time: about 1 us per datagram), the
+ * measurement goes stale, and the timeout below brings the torque to zero.
+ * With no fresh measurement the last one is held (PDB_IO_STALE); after
  * more than timeout_steps samples without one, PDB_IO_TIMEOUT tells the target to
  * bring the torque to zero. write() sends the torque for sample k.
  */
@@ -17,6 +26,7 @@
 
 #include <arpa/inet.h>
 #include <errno.h>
+#include <math.h>
 #include <netinet/in.h>
 #include <stdio.h>
 #include <string.h>
@@ -27,8 +37,9 @@
 #include "pdb_packet.h"
 
 #define HELLO_SEQ 0xFFFFFFFFu
-/* at most this many datagrams are taken per step: a flood cannot hold the step */
-#define MAX_PACKETS_PER_STEP 32
+/* at most this many datagrams are taken per step: a flood cannot hold the step, and a
+ * burst as large as the socket's default queue is drained within one step */
+#define MAX_PACKETS_PER_STEP 1024
 
 static struct sockaddr_in plant_addr(const pdb_udp_t *s)
 {
@@ -52,6 +63,19 @@ static void send_actuator(pdb_udp_t *s, uint32_t seq, double u, uint32_t flags)
     (void)sendto(s->fd, buf, sizeof buf, 0, (const struct sockaddr *)&to, sizeof to);   /* connected: same peer */
 }
 
+/* within the configured limits (a limit of 0 is off) */
+static int plausible(const pdb_udp_t *s, const double y[4])
+{
+    int i;
+    for (i = 0; i < 4; ++i) {
+        double lim = (i % 2 == 0) ? s->max_angle : s->max_rate;
+        if (lim > 0.0 && !(fabs(y[i]) <= lim)) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* take every pending datagram; keep the newest valid measurement with seq <= k_max */
 static uint32_t drain(pdb_udp_t *s, uint32_t k_max, int *fresh)
 {
@@ -67,6 +91,11 @@ static uint32_t drain(pdb_udp_t *s, uint32_t k_max, int *fresh)
         if (pdb_pkt_decode_sensor(buf, (size_t)n, &p) != PDB_PKT_OK) {
             ++s->stats.rejected_bad;
             flags |= PDB_IO_REJECTED;
+            continue;
+        }
+        if (!plausible(s, p.y)) {
+            ++s->stats.rejected_implausible;
+            flags |= PDB_IO_REJECTED | PDB_IO_IMPLAUSIBLE;
             continue;
         }
         if (p.seq > k_max || (s->have && p.seq <= s->last_seq)) {

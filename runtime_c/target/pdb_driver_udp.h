@@ -13,6 +13,8 @@ typedef struct {
     int local_port;           /* 0: any */
     int timeout_steps;        /* no fresh measurement for more than this: zero torque */
     int connect_ms;           /* how long open() waits for the plant's first measurement */
+    double max_angle;         /* plausibility: |q1|, |q2| above this (rad) is dropped; 0: off */
+    double max_rate;          /* plausibility: |dq1|, |dq2| above this (rad/s) is dropped; 0: off */
     /* internal */
     int fd;
     int have;                 /* a measurement has been received */

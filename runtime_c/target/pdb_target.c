@@ -9,6 +9,9 @@
  *                        [--counts-per-rev N] [--seed S]
  *                   udp: [--plant-host IP] [--plant-port P] [--local-port P]
  *                        [--timeout-ms MS] [--connect-ms MS]
+ *                        [--max-angle RAD] [--max-rate RAD_S]   plausibility limits of a
+ *                        measurement (default 1000 rad, 1000 rad/s; 0: off); one beyond
+ *                        them is dropped and flagged (io flag 16), as a bad packet is
  *
  * Real time: memory is locked and SCHED_FIFO requested; when the process is not
  * allowed them it says so in one warning line and runs best effort.
@@ -186,6 +189,8 @@ int main(int argc, char **argv)
     udp.plant_host = "127.0.0.1";
     udp.plant_port = 47110;
     udp.connect_ms = 2000;
+    udp.max_angle = 1000.0;   /* a multi-turn encoder may count many turns; 1e3 rad is 159 */
+    udp.max_rate = 1000.0;    /* no pendubot link turns at 160 rev/s */
     udp.fd = -1;
     for (i = 1; i < argc; ++i) {
         const char *o = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -248,6 +253,11 @@ int main(int argc, char **argv)
             if (!parse_double(v, &timeout_ms) || timeout_ms < 0 || timeout_ms > 60000) {
                 return bad(o, v, "must be within 0..60000 ms");
             }
+        } else if (strcmp(o, "--max-angle") == 0 || strcmp(o, "--max-rate") == 0) {
+            if (!parse_double(v, &d) || d < 0) {
+                return bad(o, v, "must be a finite limit >= 0 (0: no plausibility check)");
+            }
+            *(o[6] == 'a' ? &udp.max_angle : &udp.max_rate) = d;
         } else if (strcmp(o, "--connect-ms") == 0) {
             if (!parse_long(v, &l) || l < 1) {
                 return bad(o, v, "must be >= 1 ms");
@@ -346,9 +356,10 @@ int main(int argc, char **argv)
            k, steps, stop_requested ? " (stopped by signal)" : "", overruns, skipped,
            worst_exec / 1e3, worst_jitter / 1e3);
     if (strcmp(drv.name, "udp") == 0) {
-        printf(", udp received %u, rejected bad %u, rejected old %u, stale %u, timeout %u",
+        printf(", udp received %u, rejected bad %u, rejected old %u, rejected implausible %u, "
+               "stale %u, timeout %u",
                udp.stats.received, udp.stats.rejected_bad, udp.stats.rejected_old,
-               udp.stats.stale_steps, udp.stats.timeout_steps);
+               udp.stats.rejected_implausible, udp.stats.stale_steps, udp.stats.timeout_steps);
     }
     printf("\n");
     return exit_status;

@@ -17,7 +17,7 @@ from pendubot_codegen.config import Config, ConfigError
 
 from pendubot.sim.simulate import Trajectory, metrics
 
-IO_STALE, IO_TIMEOUT, IO_REJECTED, IO_PLANT_FLAG = 1, 2, 4, 8
+IO_STALE, IO_TIMEOUT, IO_REJECTED, IO_PLANT_FLAG, IO_IMPLAUSIBLE = 1, 2, 4, 8, 16
 
 
 def read_telemetry(path: Path, T: float) -> Trajectory:
@@ -46,7 +46,8 @@ def timing_summary(traj: Trajectory) -> dict:
                 jitter_us=dict(median=float(np.median(j)), p99=float(np.percentile(j, 99)), max=float(j.max())),
                 stale_steps=int(np.count_nonzero(io & IO_STALE)),
                 timeout_steps=int(np.count_nonzero(io & IO_TIMEOUT)),
-                rejected_steps=int(np.count_nonzero(io & IO_REJECTED)))
+                rejected_steps=int(np.count_nonzero(io & IO_REJECTED)),
+                implausible_steps=int(np.count_nonzero(io & IO_IMPLAUSIBLE)))
 
 
 def free_udp_port() -> int:

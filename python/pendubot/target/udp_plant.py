@@ -4,7 +4,7 @@
     python -m pendubot.target.udp_plant --port P [--config F] [--x0 q1,dq1,q2,dq2]
         [--drop p] [--duplicate p] [--corrupt p] [--reorder p] [--drop-commands p]
         [--silent-after S] [--cmd-timeout-ms MS] [--idle-exit S] [--seed N] [--stats FILE]
-        [--target HOST:PORT] [--seq-window N]
+        [--target HOST:PORT] [--seq-window N] [--flood N] [--implausible p]
 
 It answers the target's hello with the measurement of sample 0. Each new command
 (seq k) is held for one period of plant time: the model steps from sample k to
@@ -13,7 +13,10 @@ the way) are made up with the held command, and a command held for longer than
 --cmd-timeout-ms is replaced by zero torque (flagged in the sensor packets): a
 stale command is never applied for ever. Fault injection on the way back: drop,
 duplicate, corrupt (one flipped byte) or reorder (sent after the next one) each
-measurement with the given probabilities, or stop answering at plant time S.
+measurement with the given probabilities, or stop answering at plant time S;
+--flood N sends N copies of the previous measurement (valid, old) before each new
+one, and --implausible p sends, with probability p, a CRC-valid copy carrying
+1.7e308 ahead of the real measurement (the target's plausibility check drops it).
 
 It serves one target only: the address given by --target, else the sender of the
 first valid hello; packets from any other address are counted and dropped. A
@@ -51,11 +54,12 @@ def serve(args) -> dict:
     sock.settimeout(0.05)
     stats = dict(commands=0, hello=0, bad=0, old=0, made_up=0, zeroed=0, sent=0, dropped=0,
                  duplicated=0, corrupted=0, reordered=0, silent=0, commands_dropped=0,
-                 foreign=0, jumps=0, clipped=0)
+                 foreign=0, jumps=0, clipped=0, flooded=0, implausible=0)
     timeout_steps = int(args.cmd_timeout_ms * 1e-3 / T)
     window = args.seq_window if args.seq_window is not None else max(10, int(round(1.0 / T)))
     u_min, u_max = cfg.mpc.u_min, cfg.mpc.u_max
     k_next, u_held, held_for, pending, flags = 0, 0.0, 0, None, 0
+    last_data = None
     # the one target served: given, or the first valid hello's sender
     peer = _resolve(args.target) if args.target else None
     last_heard = time.monotonic()
@@ -65,7 +69,16 @@ def serve(args) -> dict:
         if args.silent_after is not None and seq * T >= args.silent_after:
             stats["silent"] += 1
             return
+        nonlocal last_data
         data = packets.encode_sensor(seq, y, f)
+        if args.flood and last_data is not None:
+            for _ in range(args.flood):
+                sock.sendto(last_data, peer)
+            stats["flooded"] += args.flood
+        last_data = data
+        if args.implausible and rng.random() < args.implausible:
+            sock.sendto(packets.encode_sensor(seq, [1.7e308] * 4, f), peer)
+            stats["implausible"] += 1
         r = rng.random(4)
         if r[0] < args.drop:
             stats["dropped"] += 1
@@ -193,15 +206,19 @@ def parse_args(argv=None, raise_errors: bool = False):
                    help="serve only this HOST:PORT (default: the first hello's sender)")
     p.add_argument("--seq-window", type=int, default=None,
                    help="refuse a command this many samples or more ahead (default: 1 s of samples)")
-    for name in ("drop", "duplicate", "corrupt", "reorder", "drop-commands"):
+    for name in ("drop", "duplicate", "corrupt", "reorder", "drop-commands", "implausible"):
         p.add_argument("--" + name, type=float, default=0.0, help="probability per packet")
+    p.add_argument("--flood", type=int, default=0,
+                   help="old measurements sent before each new one (0 to 10000)")
     p.add_argument("--silent-after", type=float, default=None, help="stop answering at this plant time, s")
     p.add_argument("--cmd-timeout-ms", type=float, default=50.0)
     p.add_argument("--idle-exit", type=float, default=3.0, help="exit after this long without a command, s")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stats", default=None, help="write the counters here (JSON)")
     args = p.parse_args(argv)
-    for name in ("drop", "duplicate", "corrupt", "reorder", "drop_commands"):
+    if not 0 <= args.flood <= 10_000:
+        p.error(f"--flood = {args.flood!r}: must be 0 to 10000")
+    for name in ("drop", "duplicate", "corrupt", "reorder", "drop_commands", "implausible"):
         v = getattr(args, name)
         if not 0.0 <= v <= 1.0:
             p.error(f"--{name.replace('_', '-')} = {v!r}: must be a probability in [0, 1]")
