@@ -188,3 +188,63 @@ def test_cli_design_exits_2_with_one_line(tmp_path, key, value):
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and key in lines[0], p.stderr
+
+
+IN_RANGE_CASES = 150
+
+
+def in_range_mutations(n: int, seed: int):
+    """n seeded edits of one or two keys to log-uniform values inside their checked
+    ranges: the design stages themselves are exercised (and must fail in one line)."""
+    import random
+    from pendubot_codegen import config as C
+    rng = random.Random(seed)
+    keys = [k for k in C._RANGES if not k.startswith("simulation")]
+    for i in range(n):
+        edits = {}
+        for _ in range(rng.choice((1, 2))):
+            k = rng.choice(keys)
+            lo, hi, _ = C._RANGES[k]
+            if isinstance(lo, int) and isinstance(hi, int):
+                v = int(round(math.exp(rng.uniform(math.log(max(lo, 1)), math.log(hi)))))
+            elif hi < 0:
+                v = -math.exp(rng.uniform(math.log(-hi), math.log(-lo)))
+            else:
+                v = math.exp(rng.uniform(math.log(max(lo, 1e-9)), math.log(hi)))
+                if lo < 0 and rng.random() < 0.5:
+                    v = -v
+            edits[k] = v
+        yield i, edits
+
+
+def test_config_fuzz_inside_the_ranges(capsys):
+    counts = collections.Counter()
+    bugs = []
+    for i, edits in in_range_mutations(IN_RANGE_CASES, FUZZ_SEED):
+        kind, msg = outcome(with_values(paper(), edits))
+        counts[kind] += 1
+        if kind == "refused":
+            counts["refused: " + _fault_class(msg)] += 1
+        elif kind == "BUG":
+            bugs.append((i, edits, msg))
+    with capsys.disabled():
+        print(f"\nconfig fuzz inside the ranges, {IN_RANGE_CASES} cases (seed {FUZZ_SEED}):")
+        for k, v in sorted(counts.items()):
+            print(f"  {k:<40} {v}")
+    assert not bugs, bugs[:5]
+    assert counts["ok"] > IN_RANGE_CASES // 2
+
+
+def test_a_failing_design_stage_is_one_line_naming_it_and_its_keys(monkeypatch):
+    kind, msg = outcome(with_values(paper(), {"mpc.r": 1e3, "mpc.terminal_set.polygon_sides_max": 4}))
+    assert kind == "refused" and "design stage 'terminal set' failed" in msg
+    assert "mpc.terminal_set.polygon_sides_max" in msg and "\n" not in msg
+    import numpy as np
+    from pendubot_codegen import lqr
+
+    def broken(*a, **k):
+        raise np.linalg.LinAlgError("failed to find a stabilizing solution")
+    monkeypatch.setattr(lqr, "solve_discrete_are", broken)
+    kind, msg = outcome(paper())
+    assert kind == "refused" and "design stage 'LQ (Riccati equation)' failed: LinAlgError" in msg
+    assert "mpc.Q, mpc.r, mpc.T" in msg
