@@ -65,5 +65,6 @@ def test_huge_finite_states_match_the_c(design, c_lib, cap):
             assert np.isfinite(rp.u) and design.config.mpc.u_min <= rp.u <= design.config.mpc.u_max
             assert (rp.status, rp.mode, rp.fallback) == (rc.status, rc.mode, rc.fallback), (x, up)
             assert rp.u == pytest.approx(rc.u, abs=1e-9), (x, up)
+            assert rp.iterations == rc.iterations, (x, up)
     finally:
         c.set_max_iter(design.config.solver.max_iter)

@@ -11,8 +11,9 @@
     pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
 
 Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
-tool failed: said in full), 2 bad input (configuration, arguments, or a generated
-folder that does not match the configuration; one line on stderr names it).
+tool failed: said in full), 2 bad input (configuration, arguments, a design stage
+that fails on the configuration, or a generated folder that is damaged, changed since
+`pendubot generate` or made from another configuration; one line on stderr names it).
 """
 from __future__ import annotations
 
