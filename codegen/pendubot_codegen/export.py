@@ -7,6 +7,7 @@
     pdb_plant.c/.h                 CasADi: the simulated rig's plant, parameters as an input
                                    (campaigns; not part of the controller library)
     pdb_truth.h                    jinja2: its parameter order and work-array sizes
+    MANIFEST.sha256                the SHA-256 of every other file (contract.write_manifest)
     osqp/                          OSQP's generated embedded solver (vector updates only)
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
@@ -242,5 +243,7 @@ def generate(design: Design, out: Path) -> dict:
     ctx = data_context(design, funcs, design_hash, tool_versions(backend), plant_funcs)
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
+    # last: the digests of whatever files the folder now holds (checked by build and use)
+    contract.write_manifest(out)
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
     return {"hash": design_hash, "files": files}
