@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09
+ * Design hash:   be3b53a9ebb5e8d8dc5993d9e6f514e54b2f33b15c7c58675421db67a7c19f21
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09"
+#define PDB_DESIGN_HASH "be3b53a9ebb5e8d8dc5993d9e6f514e54b2f33b15c7c58675421db67a7c19f21"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -54,6 +54,8 @@
 #define PDB_QP_BACKEND_OSQP 0
 #define PDB_QP_WARM_SHIFT 0
 #define PDB_QP_MAX_ITER 400
+#define PDB_EST_KIND 2
+#define PDB_EST_DELAY 0
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2
@@ -76,6 +78,10 @@
 #define PDB_ENERGY_PENDULUM_SZ_RES 1
 #define PDB_ENERGY_PENDULUM_SZ_IW 0
 #define PDB_ENERGY_PENDULUM_SZ_W 4
+#define PDB_EST_PREDICT_SZ_ARG 2
+#define PDB_EST_PREDICT_SZ_RES 2
+#define PDB_EST_PREDICT_SZ_IW 0
+#define PDB_EST_PREDICT_SZ_W 317
 
 extern const double PDB_K[PDB_N_STATE];
 extern const double PDB_P4[16];
@@ -84,6 +90,12 @@ extern const double PDB_LU[PDB_N_ROWS];
 extern const double PDB_LO[PDB_N_ROWS];
 extern const double PDB_HI[PDB_N_ROWS];
 extern const double PDB_AQP[PDB_N_ROWS * PDB_N];
+extern const double PDB_EST_Q[16];
+extern const double PDB_EST_R[2];
+extern const double PDB_EST_P0[4];
+extern const double PDB_KF_L[8];
+extern const double PDB_KF_AD[16];
+extern const double PDB_KF_BD[4];
 extern const double PDB_DAQP_M[PDB_N_ROWS * PDB_N];
 extern const double PDB_DAQP_SCALING[PDB_N_ROWS];
 extern const double PDB_DAQP_RINVD[PDB_N];

@@ -107,6 +107,24 @@ int pdb_energy_pendulum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define pdb_energy_pendulum_SZ_RES 1
 #define pdb_energy_pendulum_SZ_IW 0
 #define pdb_energy_pendulum_SZ_W 0
+int pdb_est_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int pdb_est_predict_checkout(void);
+void pdb_est_predict_release(int mem);
+void pdb_est_predict_incref(void);
+void pdb_est_predict_decref(void);
+casadi_int pdb_est_predict_n_in(void);
+casadi_int pdb_est_predict_n_out(void);
+casadi_real pdb_est_predict_default_in(casadi_int i);
+const char* pdb_est_predict_name_in(casadi_int i);
+const char* pdb_est_predict_name_out(casadi_int i);
+const casadi_int* pdb_est_predict_sparsity_in(casadi_int i);
+const casadi_int* pdb_est_predict_sparsity_out(casadi_int i);
+int pdb_est_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int pdb_est_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define pdb_est_predict_SZ_ARG 2
+#define pdb_est_predict_SZ_RES 2
+#define pdb_est_predict_SZ_IW 0
+#define pdb_est_predict_SZ_W 0
 void pdb_model_casadi_version(int* major, int* minor, int* patch);
 int pdb_model_casadi_int_size(void);
 int pdb_model_casadi_real_size(void);

@@ -139,6 +139,7 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     }
     memset(ws, 0, sizeof *ws);
     ws->mode = PDB_MODE_SWINGUP;
+    pdb_est_reset(&ws->est);
     pdb_qp_reset();
     return PDB_OK;
 }
@@ -281,6 +282,26 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     ws->u_prev = out;
     *u = out;
     return status;
+}
+
+pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_info_t *info)
+{
+    double x[4];
+    double u_prev;
+    pdb_status_t st;
+    if (ws == NULL || q == NULL || u == NULL || info == NULL) {
+        return PDB_ERR_ARG;
+    }
+    u_prev = ws->u_prev;
+    pdb_est_measure(&ws->est, q, u_prev, x);
+    st = pdb_step(ws, x, u, info);
+    pdb_est_after_step(&ws->est, *u, info->mode, u_prev);
+    return st;
+}
+
+const double *pdb_estimate(const pdb_ws_t *ws)
+{
+    return ws == NULL ? NULL : ws->est.x_hat;
 }
 
 const char *pdb_status_str(int status)

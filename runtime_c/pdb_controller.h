@@ -11,6 +11,7 @@
 #include <stddef.h>
 
 #include "pdb_data.h"
+#include "pdb_estimator.h"
 
 /* Step status. The torque is always finite and within the torque bounds (and, in
  * balancing, the rate bounds); a non-zero status says which fallback produced it. */
@@ -52,12 +53,20 @@ typedef struct {
     double u[PDB_N_ROWS];
     double f_qp[PDB_N];           /* the QP's solution of this step */
     int qp_warm;                  /* the QP was solved at the previous step */
+    pdb_est_t est;                /* the angle step's estimator (pdb_estimator.h) */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);
 pdb_status_t pdb_reset(pdb_ws_t *ws);
 /* y = measured (q1, dq1, q2, dq2); *u receives the torque to apply. */
 pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info);
+/* q = the two measured angles (q1, q2) in rad (multi-turn or wrapped): the
+ * configured estimator (PDB_EST_KIND) makes the state, then pdb_step runs on it.
+ * Non-finite angles: PDB_ERR_NONFINITE and its ramp, as pdb_step; the filter
+ * predicts on. Use one of the two steps per workspace, not both. */
+pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_info_t *info);
+/* The state the last pdb_step_angles handed to pdb_step (4 values; NaN before the first). */
+const double *pdb_estimate(const pdb_ws_t *ws);
 /* Bumpless transfer: start from a known mode, last applied torque u_prev and
  * integrator eps (e.g. when taking over from another controller). PDB_ERR_ARG,
  * and nothing changed, if ws is NULL, mode unknown, u_prev outside the torque

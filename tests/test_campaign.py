@@ -37,7 +37,10 @@ HARD = {"campaign": {"runs": 20, "seed": 11, "duration": 4.0},
                   "friction": {"viscous2": [0, 2e-3], "coulomb1": [0, 0.03], "coulomb2": [0, 1e-3]},
                   "actuator": {"offset": [-0.02, 0.02], "deadband": 0.002, "delay": 1}},
         "measurement": {"kind": "encoder", "counts": [8000, 4096], "noise": [1e-4, 0, 2e-4, 0],
-                        "delay": 1, "rate_filter": 0.005}}
+                        "delay": 1, "rate_filter": 0.005, "rates": "chain"}}
+# the same rig handing the angles to the controller's angle step (its estimator)
+HARD_ANGLES = {**HARD, "measurement": {**{k: v for k, v in HARD["measurement"].items()
+                                          if k not in ("rate_filter", "rates")}}}
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +72,8 @@ def test_the_library_loads():
     ({"measurement": {"counts": [8000.5, 8000]}}, "measurement.counts"),
     ({"measurement": {"noise": [0, 0, 0]}}, "measurement.noise"),
     ({"measurement": {"rate_filter": 0.02}}, "measurement.rate_filter"),
+    ({"measurement": {"kind": "encoder", "rate_filter": 0.02}}, "measurement.rate_filter"),
+    ({"measurement": {"kind": "encoder", "rates": "board"}}, "measurement.rates"),
     ({"initial": {"kind": "drop"}}, "initial.kind"),
     ({"initial": {"kick_time": 20.0}}, "initial.kick_time"),
     ({"success": {"tol": 0.0}}, "success.tol"),
@@ -160,11 +165,12 @@ def test_coulomb_friction_against_finite_energy_balance(cfg):
     assert de == pytest.approx(-0.05 * math.tanh(2.0 / 0.01) * 2.0, rel=1e-6)
 
 
-def test_c_rig_matches_the_python_reference(exe, cfg, design):
+@pytest.mark.parametrize("raw", [HARD, HARD_ANGLES], ids=["chain rates", "angle step"])
+def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
     """Same rig in pdb_campaign and in Python (CasADi truth, Python controller, the
     chain written again): the same trajectory to 1e-9 over the first 2 s, and each
     sample's plant step is the CasADi RK4 of the state and applied torque."""
-    sc = scenario_from_dict(HARD)
+    sc = scenario_from_dict(raw)
     _, rk4 = truth_functions(cfg.simulation.substeps)
     T = cfg.mpc.T
     for i in range(4):
@@ -187,7 +193,7 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design):
 def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
     """pdb_rig.c computes its figures online; rig_metrics from the trajectory."""
     from pendubot.sim.rig import rig_metrics
-    for raw in (HARD, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
+    for raw in (HARD, HARD_ANGLES, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
                 {"initial": {"kind": "balance", "kick_time": 1.0, "kick_dq2": [2.5, 2.8]},
                  "campaign": {"duration": 6.0}}):
         sc = scenario_from_dict(raw)

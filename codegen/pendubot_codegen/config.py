@@ -130,6 +130,46 @@ class Simulation:
     touch_q2: float = 0.0
 
 
+def fixed_numbers(n: int, what: str, name: str, module: str = __name__):
+    """A TOML list of exactly n finite numbers as its own type (errors say what it holds).
+    `name` and `module` say where the type is bound: pickle (and so Dask) finds it there."""
+
+    @dataclass(frozen=True)
+    class Numbers:
+        v: tuple
+
+        @classmethod
+        def from_toml(cls, value, key: str):
+            if (not isinstance(value, list) or len(value) != n
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                           or not math.isfinite(v) for v in value)):
+                raise ConfigError(f"{key} = {value!r}: must be {n} finite numbers ({what})")
+            return cls(tuple(float(v) for v in value))
+    Numbers.__name__ = Numbers.__qualname__ = name
+    Numbers.__module__ = module
+    return Numbers
+
+
+StateNumbers = fixed_numbers(4, "q1, dq1, q2, dq2", "StateNumbers")
+AngleNumbers = fixed_numbers(2, "q1, q2", "AngleNumbers")
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """What the angle step (pdb_step_angles) makes of the two measured angles.
+
+    kind "difference": rates by backward difference of the angles; "kf": that in
+    swing-up, a steady-state Kalman filter on the linearized model (eqs. 7-8) in
+    balancing; "ekf": an extended Kalman filter on the CasADi model in both modes.
+    delay: samples between the angles' instant and the step that receives them
+    (0 or 1); the filters predict through it. The full-state step is unchanged."""
+    kind: str = "ekf"
+    delay: int = 0
+    substeps: int = 2                                 # RK4 steps of the EKF's model per sample
+    process_noise: StateNumbers = StateNumbers((1e-6, 3e-3, 1e-6, 3e-3))  # std per sample
+    angle_noise: AngleNumbers = AngleNumbers((2.3e-4, 2.3e-4))  # std of the measured q1, q2, rad
+
+
 @dataclass(frozen=True)
 class Config:
     plant: Plant
@@ -138,6 +178,7 @@ class Config:
     switching: Switching = field(default_factory=Switching)
     solver: Solver = field(default_factory=Solver)
     simulation: Simulation = field(default_factory=Simulation)
+    estimator: Estimator = field(default_factory=Estimator)
     source: str = field(default="<dict>", compare=False)
 
 
@@ -303,6 +344,7 @@ _RANGES = {
     "simulation.substeps": (1, 10_000, "1 to 10000 RK4 steps per sample"),
     "simulation.touch_q2": (-math.pi, math.pi, "an angle offset from -pi to pi rad"),
     "simulation.touch_dq2": (-100.0, 100.0, "a rate from -100 to 100 rad/s"),
+    "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
 }
 
 
@@ -413,6 +455,15 @@ def _validate(cfg: Config) -> None:
     sim = cfg.simulation
     _require(sim.duration > 0, "simulation.duration", sim.duration, "must be > 0")
     _require(sim.substeps >= 1, "simulation.substeps", sim.substeps, "must be >= 1")
+
+    e = cfg.estimator
+    _require(e.kind in ("difference", "kf", "ekf"), "estimator.kind", e.kind,
+             'must be "difference", "kf" or "ekf"')
+    _require(e.delay in (0, 1), "estimator.delay", e.delay, "must be 0 or 1 sample")
+    for key, val, lo in (("estimator.process_noise", e.process_noise.v, 0.0),
+                         ("estimator.angle_noise", e.angle_noise.v, 1e-12)):
+        _require(all(lo <= v <= 1e3 for v in val), key, list(val),
+                 f"each std must be in [{lo:g}, 1e3]")
 
     # every number in its range, then the sample time against the plant's rates
     _check_ranges(cfg)

@@ -31,8 +31,9 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, pendulum_energy_expr, rk4_expr,
-                    total_energy_expr, truth_functions)
+from .estimator import kalman_gain, noise_covariances
+from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
+                    pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
 
 PREFIX = "pdb_"
 TEMPLATES = Path(__file__).with_name("templates")
@@ -61,7 +62,8 @@ def model_functions(design: Design) -> list[ca.Function]:
     e_tot = ca.Function(PREFIX + "energy_total", [x], [total_energy_expr(p, x)], ["x"], ["E"])
     e_pend = ca.Function(PREFIX + "energy_pendulum", [x],
                          [pendulum_energy_expr(p, x, cfg.swingup.energy)], ["x"], ["E"])
-    return [f, jac, rk4, e_tot, e_pend]
+    est = estimator_step_function(p, cfg.mpc.T, cfg.estimator.substeps, PREFIX)
+    return [f, jac, rk4, e_tot, e_pend, est]
 
 
 def _casadi_c(name: str, funcs: list[ca.Function], out: Path) -> None:
@@ -166,7 +168,9 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("QP_BACKEND_DAQP", int(so.backend == "daqp")),
                  ("QP_BACKEND_OSQP", int(so.backend == "osqp")),
                  ("QP_WARM_SHIFT", int(so.warm_start == "shift")),
-                 ("QP_MAX_ITER", so.max_iter)],
+                 ("QP_MAX_ITER", so.max_iter),
+                 ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2}[cfg.estimator.kind]),
+                 ("EST_DELAY", cfg.estimator.delay)],
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -175,11 +179,22 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("LO", "n_rows", c_array(design.lo)),
             ("HI", "n_rows", c_array(design.hi)),
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
-        ] + (daqp_arrays(design) if so.backend == "daqp" else []),
+        ] + estimator_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else []),
         "work": work,
         "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
         "substeps": cfg.simulation.substeps,
     }
+
+
+def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:
+    """The angle step's filter data: noise variances, the EKF's initial covariance, and
+    the stationary Kalman filter of the linearized model (pendubot_codegen.estimator)."""
+    Q, R = noise_covariances(design.config)
+    L, _ = kalman_gain(design.Ad, Q, R)
+    return [("EST_Q", "16", c_array(Q)), ("EST_R", "2", c_array(np.diag(R))),
+            ("EST_P0", "4", c_array([R[0, 0], 1.0, R[1, 1], 1.0])),
+            ("KF_L", "8", c_array(L)), ("KF_AD", "16", c_array(design.Ad)),
+            ("KF_BD", "4", c_array(np.asarray(design.Bd).reshape(4)))]
 
 
 def daqp_ldp(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

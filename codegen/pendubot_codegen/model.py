@@ -167,3 +167,16 @@ def build_model(p: Plant, substeps: int = 20, energy_variant: str = "physical") 
     e_pend = ca.Function("energy_pendulum", [x], [pendulum_energy_expr(p, x, energy_variant)],
                          ["x"], ["E"])
     return Model(p, f, jac, rk4, substeps, e_tot, e_pend, energy_variant)
+
+
+def estimator_step_function(p: Plant, T: float, substeps: int, prefix: str = "") -> ca.Function:
+    """The EKF's model step: (x, u) -> (x after T, its Jacobian d x_next / d x, row-major).
+
+    `substeps` RK4 steps of eqs. (4)-(5) with u held, and the Jacobian of that map by
+    AD: the discrete-time F of the filter's covariance prediction."""
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u")
+    xdot = dynamics_expr(p, x, u)
+    f = ca.Function("f", [x, u], [xdot])
+    xn = rk4_expr(f, x, u, T, substeps)
+    return ca.Function(prefix + "est_predict", [x, u], [xn, ca.densify(ca.jacobian(xn, x).T)],
+                       ["x", "u"], ["xnext", "F_rowmajor"])

@@ -34,7 +34,7 @@ static const key_t_ KEYS[] = {
     K_(index, T_LONG, 1), K_(duration, T_DOUBLE, 1), K_(p, T_DOUBLE, PDB_TRUTH_NP),
     K_(offset, T_DOUBLE, 1), K_(deadband, T_DOUBLE, 1), K_(act_delay, T_INT, 1),
     K_(meas_kind, T_INT, 1), K_(counts, T_DOUBLE, 2), K_(zero, T_DOUBLE, 2),
-    K_(noise, T_DOUBLE, 4), K_(meas_delay, T_INT, 1), K_(rate_tau, T_DOUBLE, 1),
+    K_(noise, T_DOUBLE, 4), K_(meas_delay, T_INT, 1), K_(rate_tau, T_DOUBLE, 1), K_(angle_step, T_INT, 1),
     K_(noise_seed, T_U64, 1), K_(x0, T_DOUBLE, 4), K_(start_mode, T_INT, 1),
     K_(kick_k, T_LONG, 1), K_(kick, T_DOUBLE, 4), K_(tol, T_DOUBLE, 1), K_(hold, T_DOUBLE, 1),
     K_(window, T_DOUBLE, 1), K_(inject, T_INT, 1),

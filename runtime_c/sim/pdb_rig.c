@@ -83,6 +83,7 @@ const char *pdb_rig_check(const pdb_rig_spec_t *s)
         return "delays must be within [0, PDB_RIG_MAX_DELAY] samples";
     if (s->meas_kind != PDB_MEAS_STATE && s->meas_kind != PDB_MEAS_ENCODER)
         return "meas_kind must be 0 (state) or 1 (encoder)";
+    if (s->angle_step != 0 && s->angle_step != 1) return "angle_step must be 0 or 1";
     for (i = 0; i < 2; ++i) {
         if (s->meas_kind == PDB_MEAS_ENCODER && !(isfinite(s->counts[i]) && s->counts[i] >= 1))
             return "encoder counts must be >= 1";
@@ -223,7 +224,13 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         measure(s, &chain, &rng, k, x, chain.buf[k % (PDB_RIG_MAX_DELAY + 1)]);
         memcpy(y, chain.buf[(k >= s->meas_delay ? k - s->meas_delay : 0) % (PDB_RIG_MAX_DELAY + 1)],
                sizeof y);
-        pdb_step(&ws, y, &u, &info);
+        if (s->angle_step) {
+            const double q[2] = { y[0], y[2] };
+            pdb_step_angles(&ws, q, &u, &info);
+            memcpy(y, pdb_estimate(&ws), sizeof y);
+        } else {
+            pdb_step(&ws, y, &u, &info);
+        }
         u_hist[k % (PDB_RIG_MAX_DELAY + 1)] = u;
         u_app = actuate(s, k >= s->act_delay ? u_hist[(k - s->act_delay) % (PDB_RIG_MAX_DELAY + 1)]
                                              : 0.0);

@@ -41,6 +41,8 @@ typedef struct {
     double noise[4];            /* std of the noise on q1, dq1, q2, dq2 (encoder: angles only) */
     int meas_delay;             /* samples between the measurement and the controller */
     double rate_tau;            /* s: first-order low-pass on the differenced rates (0: none) */
+    int angle_step;             /* 1: the angles go to pdb_step_angles (the controller's own
+                                   estimator); 0: the chain's full state to pdb_step */
     uint64_t noise_seed;
     double x0[4];               /* initial true state */
     int start_mode;             /* pdb_mode_t the controller starts in (balancing: set_history) */
@@ -74,7 +76,8 @@ typedef struct {
 } pdb_rig_result_t;
 
 /* One sample as the trace sees it: the true state x_k, what the controller got,
- * what it commanded and what reached the plant over [t_k, t_k+1). */
+ * what it commanded and what reached the plant over [t_k, t_k+1). With the angle
+ * step, y is the estimate the controller acted on (pdb_estimate). */
 typedef void (*pdb_rig_trace_fn)(void *ctx, long k, const double x[4], const double y[4],
                                  double u_cmd, double u_applied, const pdb_info_t *info);
 

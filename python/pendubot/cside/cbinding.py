@@ -47,6 +47,10 @@ def load_library(path) -> ct.CDLL:
     lib.pdb_reset.argtypes = [ct.c_void_p]
     lib.pdb_reset.restype = ct.c_int
     lib.pdb_step.argtypes = [ct.c_void_p, _D, _D, ct.POINTER(_Info)]
+    lib.pdb_step_angles.argtypes = [ct.c_void_p, _D, _D, ct.POINTER(_Info)]
+    lib.pdb_step_angles.restype = ct.c_int
+    lib.pdb_estimate.argtypes = [ct.c_void_p]
+    lib.pdb_estimate.restype = _D
     lib.pdb_step.restype = ct.c_int
     lib.pdb_set_history.argtypes = [ct.c_void_p, ct.c_int, ct.c_double, ct.c_double]
     lib.pdb_set_history.restype = ct.c_int
@@ -111,6 +115,7 @@ class CController:
         self.ws = ct.create_string_buffer(int(self.lib.pdb_ws_size()))
         self.n_f = int(self.lib.pdb_n_perturbations())
         self._y = np.zeros(4)
+        self._q = np.zeros(2)
         self._u = ct.c_double(0.0)
         self._info = _Info()
         st = self.lib.pdb_init(self.ws)
@@ -138,7 +143,20 @@ class CController:
 
     def step(self, x) -> CStepResult:
         self._y[:] = _vec(x, 4, "measured state x")
-        st = self.lib.pdb_step(self.ws, _ptr(self._y), ct.byref(self._u), ct.byref(self._info))
+        return self._result(self.lib.pdb_step(self.ws, _ptr(self._y), ct.byref(self._u),
+                                              ct.byref(self._info)))
+
+    def step_angles(self, q) -> CStepResult:
+        """The step from the two measured angles (pdb_step_angles)."""
+        self._q[:] = _vec(q, 2, "measured angles q")
+        return self._result(self.lib.pdb_step_angles(self.ws, _ptr(self._q), ct.byref(self._u),
+                                                     ct.byref(self._info)))
+
+    def estimate(self) -> np.ndarray:
+        """The state the last angle step handed to the controller (a copy)."""
+        return np.ctypeslib.as_array(self.lib.pdb_estimate(self.ws), shape=(4,)).copy()
+
+    def _result(self, st: int) -> CStepResult:
         if st == 6:
             raise ValueError("pdb_step: NULL argument")
         i = self._info

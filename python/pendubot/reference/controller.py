@@ -16,6 +16,7 @@ from pendubot_codegen.design import Design
 from pendubot.reference import supervisor
 from pendubot.reference.angles import deviation
 from pendubot.reference.mpc import BalancingMpc, Fallback, Status, rate_limited
+from pendubot.reference.estimator import AngleEstimator
 from pendubot.reference.swingup import swingup_torque
 
 
@@ -33,6 +34,7 @@ class Controller:
     def __init__(self, design: Design, backend: str | None = None, **solver_overrides):
         self.d = design
         self.mpc = BalancingMpc(design, backend, **solver_overrides)
+        self.estimator = AngleEstimator(design)
         self.reset()
 
     def reset(self) -> None:
@@ -40,6 +42,7 @@ class Controller:
         self.u_prev = 0.0
         self.eps = 0.0
         self.mpc.reset()
+        self.estimator.reset()
 
     def set_history(self, mode: int, u_prev: float, eps: float = 0.0) -> None:
         """Bumpless transfer: continue from a known mode, last torque and integrator."""
@@ -94,3 +97,17 @@ class Controller:
             res.u = rate_limited(0.0, self.u_prev, d)
         self.u_prev = res.u
         return res
+
+    def step_angles(self, q) -> StepResult:
+        """The step from the two measured angles (rad): the estimator's state, then step()."""
+        q = np.asarray(q, float)
+        if q.shape != (2,):
+            raise ValueError(f"measured angles q have shape {q.shape}, expected (2,)")
+        u_prev = self.u_prev
+        res = self.step(self.estimator.measure(q, self.mode, u_prev))
+        self.estimator.after_step(res.u, res.mode, u_prev)
+        return res
+
+    def estimate(self) -> np.ndarray:
+        """The state the last angle step handed to step() (a copy)."""
+        return self.estimator.x_hat.copy()

@@ -53,7 +53,11 @@ def run_campaign(sc: Scenario, cfg: Config, exe, runs: int | None = None,
                  workers: int | None = None, scheduler: str | None = None,
                  chunk: int | None = None, inject: dict | None = None,
                  progress: bool = True) -> CampaignRun:
+    import warnings
+
     from dask.distributed import Client, LocalCluster, as_completed
+    # a dashboard of another program on Dask's default port is no concern of a campaign
+    warnings.filterwarnings("ignore", message="Port .* is already in use")
 
     runs = runs or sc.campaign.runs
     t0 = time.monotonic()

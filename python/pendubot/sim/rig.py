@@ -52,6 +52,7 @@ class RunSpec:
     noise: tuple
     meas_delay: int
     rate_tau: float
+    angle_step: int          # 1: angles to the controller's angle step (its estimator)
     noise_seed: int
     x0: tuple
     start_mode: int
@@ -130,7 +131,8 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
         index=index, duration=sc.campaign.duration, p=p, offset=offset,
         deadband=t.actuator.deadband, act_delay=t.actuator.delay,
         meas_kind=1 if m.kind == "encoder" else 0, counts=m.counts.v, zero=zero,
-        noise=m.noise.v, meas_delay=m.delay, rate_tau=m.rate_filter, noise_seed=noise_seed,
+        noise=m.noise.v, meas_delay=m.delay, rate_tau=m.rate_filter,
+        angle_step=int(m.kind == "encoder" and m.rates == "controller"), noise_seed=noise_seed,
         x0=tuple(float(v) for v in x0), start_mode=start, kick_k=kick_k,
         kick=(0.0, kdq1, 0.0, kdq2), tol=sc.success.tol, hold=sc.success.hold,
         window=sc.success.window, inject=INJECT[inject])
@@ -243,7 +245,11 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
                 ym[2 * i], ym[2 * i + 1] = q, rate[i]
         meas.append(ym)
         y = meas[k - spec.meas_delay if k >= spec.meas_delay else 0]
-        r = controller.step(np.array(y))
+        if spec.angle_step:
+            r = controller.step_angles(np.array([y[0], y[2]]))
+            y = list(controller.estimate())
+        else:
+            r = controller.step(np.array(y))
         cmds.append(r.u)
         u = cmds[k - spec.act_delay] if k >= spec.act_delay else 0.0
         if spec.deadband > 0:

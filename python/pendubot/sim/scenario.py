@@ -18,7 +18,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pendubot_codegen.config import ConfigError, build_section
+from pendubot_codegen.config import ConfigError, build_section, fixed_numbers
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -56,27 +56,8 @@ class Range:
         return self.lo == self.hi
 
 
-def _fixed_numbers(n: int, what: str, name: str):
-    """A TOML list of exactly n finite numbers, as its own type (so errors say what it holds);
-    `name` is the module attribute it is bound to (pickle finds it there: Dask sends scenarios)."""
-
-    @dataclass(frozen=True)
-    class Numbers:
-        v: tuple
-
-        @classmethod
-        def from_toml(cls, value, key: str):
-            if (not isinstance(value, list) or len(value) != n
-                    or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                           or not math.isfinite(v) for v in value)):
-                raise ConfigError(f"{key} = {value!r}: must be {n} finite numbers ({what})")
-            return cls(tuple(float(v) for v in value))
-    Numbers.__name__ = Numbers.__qualname__ = name
-    return Numbers
-
-
-Vector4 = _fixed_numbers(4, "q1, dq1, q2, dq2", "Vector4")
-Pair = _fixed_numbers(2, "arm, pendulum", "Pair")
+Vector4 = fixed_numbers(4, "q1, dq1, q2, dq2", "Vector4", __name__)
+Pair = fixed_numbers(2, "arm, pendulum", "Pair", __name__)
 
 
 @dataclass(frozen=True)
@@ -153,6 +134,9 @@ class Measurement:
     noise: Vector4 = Vector4((0.0, 0.0, 0.0, 0.0))   # std per state (encoder: angles only)
     delay: int = 0                       # samples
     rate_filter: float = 0.0             # s: low-pass time constant on the differenced rates
+    rates: str = "controller"            # encoder: "controller": the angles go to the controller's
+                                         # angle step (its [estimator]); "chain": the rig differences
+                                         # them (rate_filter) and hands over the full state
 
 
 @dataclass(frozen=True)
@@ -279,8 +263,11 @@ def _validate(sc: Scenario) -> None:
     _require(0 <= m.delay <= 16, "measurement.delay", m.delay, "must be in [0, 16] samples")
     _require(0 <= m.rate_filter <= 10, "measurement.rate_filter", m.rate_filter,
              "must be in [0, 10] s (0: no filter)")
-    _require(m.kind == "encoder" or m.rate_filter == 0, "measurement.rate_filter",
-             m.rate_filter, 'filters differenced rates: only with measurement.kind = "encoder"')
+    _require(m.rates in ("controller", "chain"), "measurement.rates", m.rates,
+             'must be "controller" (the angle step) or "chain" (the rig differences)')
+    _require((m.kind == "encoder" and m.rates == "chain") or m.rate_filter == 0,
+             "measurement.rate_filter", m.rate_filter,
+             'filters the rig\'s differenced rates: only with kind = "encoder", rates = "chain"')
     from .rig import DRAWN_COLUMNS
     for v in sc.report.map.v:
         _require(v in DRAWN_COLUMNS, "report.map", list(sc.report.map.v),

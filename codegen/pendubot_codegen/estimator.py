@@ -1,0 +1,30 @@
+"""The angle step's filter data: the steady-state Kalman gain of the linearized model.
+
+The rig measures y = (q1, q2) (Section 4: y = C x, C = [[1,0,0,0],[0,0,1,0]]). The
+filter of kind "kf" runs, in balancing, on the deviation model of eq. (8),
+    e_{k+1} = Ad e_k + Bd u_k + w,   y_k - y* = C e_k + v,
+with w ~ N(0, diag(process_noise^2)), v ~ N(0, diag(angle_noise^2)). Its gain is
+the stationary one: P the prior covariance from the filter DARE
+    P = Ad P Ad' - Ad P C' (C P C' + R)^-1 C P Ad' + Q,
+and L = P C' (C P C' + R)^-1 (measurement update e+ = e- + L (y - y* - C e-)).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+C_ANGLES = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+def noise_covariances(cfg) -> tuple[np.ndarray, np.ndarray]:
+    e = cfg.estimator
+    return (np.diag(np.square(e.process_noise.v)), np.diag(np.square(e.angle_noise.v)))
+
+
+def kalman_gain(Ad: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(L 4x2, prior covariance P 4x4) of the stationary filter for (Ad, C_ANGLES)."""
+    P = scipy.linalg.solve_discrete_are(Ad.T, C_ANGLES.T, Q, R)
+    P = 0.5 * (P + P.T)
+    S = C_ANGLES @ P @ C_ANGLES.T + R
+    L = np.linalg.solve(S, C_ANGLES @ P).T
+    return L, P

@@ -1,0 +1,154 @@
+"""The angle step's state estimate from the two measured angles (the rig's y = (q1, q2)).
+
+Reference of runtime_c/pdb_estimator.c, operation for operation. Three kinds
+(config [estimator]):
+  difference  rates by backward difference of the angles (over the samples since the
+              last finite pair), angles as measured
+  kf          that in swing-up; in balancing a stationary Kalman filter on the
+              linearized model (eq. 8; gain from pendubot_codegen.estimator), started
+              from the difference estimate at the hand-over
+  ekf         an extended Kalman filter on the CasADi model in both modes: the model
+              step and its Jacobian are model.estimator_step_function (generated as
+              pdb_est_predict), the update on the two angles
+Angles may be multi-turn or wrapped: innovations are wrapped, and the estimate is
+kept on the measurement's branch. With delay = 1 the angles of step k are those of
+instant k-1: the filter updates there and predicts one sample with u(k-1). A
+non-finite angle pair is not used: the filters predict on, and the controller gets
+a non-finite state (so it answers as the full-state step does: PDB_ERR_NONFINITE).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pendubot_codegen.estimator import kalman_gain, noise_covariances
+from pendubot_codegen.model import estimator_step_function
+
+from pendubot.reference.supervisor import BALANCING
+
+KINDS = {"difference": 0, "kf": 1, "ekf": 2}
+
+
+def _wrap(a: float) -> float:
+    """a in [-pi, pi) as it is (a small difference keeps every bit), else wrapped there."""
+    if -math.pi <= a < math.pi:
+        return a
+    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    if w < 0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+class AngleEstimator:
+    def __init__(self, design):
+        cfg = design.config
+        e = cfg.estimator
+        self.kind, self.delay, self.T = e.kind, e.delay, cfg.mpc.T
+        self.x_ref = np.array(design.x_ref[:4], float)
+        Q, R = noise_covariances(cfg)
+        self.Q, self.R = Q, np.diag(R).copy()
+        self.P0 = np.diag([R[0, 0], 1.0, R[1, 1], 1.0])
+        self.L, _ = kalman_gain(design.Ad, Q, R)
+        self.Ad, self.Bd = np.array(design.Ad), np.array(design.Bd).reshape(4)
+        self._predict_fn = (estimator_step_function(cfg.plant, cfg.mpc.T, e.substeps)
+                            if self.kind == "ekf" else None)
+        self.reset()
+
+    def reset(self) -> None:
+        self.seen = False          # a finite pair has been measured
+        self.q_prev = [0.0, 0.0]
+        self.gap = 0               # non-finite samples since the last finite pair
+        self.rate = [0.0, 0.0]
+        self.filtering = False     # the filter holds an estimate (ekf: from the first pair; kf: in balancing)
+        self.x = np.zeros(4)
+        self.P = self.P0.copy()
+        self.x_hat = np.full(4, math.nan)
+
+    # --- the two filters' steps --------------------------------------------------
+    def _update(self, q) -> None:
+        x, P = self.x, self.P
+        nu = (_wrap(q[0] - x[0]), _wrap(q[1] - x[2]))
+        if self.kind == "kf":
+            K = self.L
+        else:
+            s00, s01 = P[0, 0] + self.R[0], P[0, 2]
+            s10, s11 = P[2, 0], P[2, 2] + self.R[1]
+            det = s00 * s11 - s01 * s10
+            inv = ((s11 / det, -s01 / det), (-s10 / det, s00 / det))
+            K = np.empty((4, 2))
+            for i in range(4):
+                for j in range(2):
+                    K[i, j] = P[i, 0] * inv[0][j] + P[i, 2] * inv[1][j]
+            HP = np.array([P[0].copy(), P[2].copy()])
+            Pn = np.empty((4, 4))
+            for i in range(4):
+                for j in range(4):
+                    Pn[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j])
+            self.P = 0.5 * (Pn + Pn.T)
+        for i in range(4):
+            x[i] += K[i, 0] * nu[0] + K[i, 1] * nu[1]
+        x[0] = q[0] + _wrap(x[0] - q[0])   # the measurement's branch (multi-turn encoders)
+        x[2] = q[1] + _wrap(x[2] - q[1])
+
+    def _predict(self, u: float) -> None:
+        if self.kind == "kf":
+            e = self.x - self.x_ref
+            e[0], e[2] = _wrap(e[0]), _wrap(e[2])
+            en = self.Ad @ e + self.Bd * u
+            self.x = self.x + (en - e)
+            return
+        xn, F = self._predict_fn(self.x, u)
+        F = np.asarray(F).reshape(4, 4).T     # the generated function gives it row-major
+        self.x = np.asarray(xn).reshape(4)
+        self.P = F @ self.P @ F.T + self.Q
+        self.P = 0.5 * (self.P + self.P.T)
+
+    # --- the angle step's two halves ---------------------------------------------------
+    def measure(self, q, mode: int, u_prev: float) -> np.ndarray:
+        """The state the controller gets at this step (before it runs)."""
+        q = (float(q[0]), float(q[1]))
+        finite = math.isfinite(q[0]) and math.isfinite(q[1])
+        if finite:
+            if self.seen:
+                for i in range(2):
+                    self.rate[i] = _wrap(q[i] - self.q_prev[i]) / ((self.gap + 1) * self.T)
+            self.seen, self.q_prev, self.gap = True, list(q), 0
+        elif self.seen and self.gap < 1_000_000:
+            self.gap += 1
+        xd = np.array([q[0], self.rate[0], q[1], self.rate[1]])
+        if self.kind == "ekf":
+            if finite:
+                if self.filtering:
+                    self._update(q)
+                else:
+                    self.x, self.P, self.filtering = xd.copy(), self.P0.copy(), True
+            if self.filtering and self.delay == 1:
+                self._predict(u_prev)
+            est = self.x.copy()
+        elif self.kind == "kf" and self.filtering:
+            if finite:
+                self._update(q)
+            if self.delay == 1:
+                self._predict(u_prev)
+            est = self.x.copy()
+        else:
+            est = xd
+        self.x_hat = est if finite else np.full(4, math.nan)
+        self._xd = xd
+        return self.x_hat.copy()
+
+    def after_step(self, u: float, mode: int, u_prev: float) -> None:
+        """After the controller chose torque u in `mode`: predict to the next instant."""
+        if self.kind == "ekf":
+            if self.filtering and self.delay == 0:
+                self._predict(u)
+        elif self.kind == "kf":
+            if mode != BALANCING:
+                self.filtering = False
+            elif not self.filtering:
+                if math.isfinite(self._xd[0]) and math.isfinite(self._xd[2]):
+                    self.x, self.filtering = self._xd.copy(), True
+                    self._predict(u_prev if self.delay == 1 else u)
+            elif self.delay == 0:
+                self._predict(u)

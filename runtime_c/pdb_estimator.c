@@ -1,0 +1,176 @@
+/* pdb_estimator.c: the angle step's estimate (pdb_estimator.h); the Python reference
+ * is python/pendubot/reference/estimator.py, operation for operation. */
+#include "pdb_estimator.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "pdb_data.h"
+#include "pdb_model.h"
+
+#define EST_PI 3.14159265358979323846
+
+/* a in [-pi, pi) as it is (no rounding of a small difference), else wrapped there */
+static double wrap_angle(double a)
+{
+    double w;
+    if (a >= -EST_PI && a < EST_PI) return a;
+    w = fmod(a + EST_PI, 2.0 * EST_PI);
+    if (w < 0) w += 2.0 * EST_PI;
+    return w - EST_PI;
+}
+
+void pdb_est_reset(pdb_est_t *e)
+{
+    int i;
+    memset(e, 0, sizeof *e);
+    for (i = 0; i < 4; ++i) {
+        e->P[5 * i] = PDB_EST_P0[i];
+        e->x_hat[i] = NAN;
+    }
+}
+
+static void set_p0(pdb_est_t *e)
+{
+    int i;
+    memset(e->P, 0, sizeof e->P);
+    for (i = 0; i < 4; ++i) e->P[5 * i] = PDB_EST_P0[i];
+}
+
+static void update(pdb_est_t *e, const double q[2])
+{
+    double *x = e->x, *P = e->P, K[8], nu[2];
+    int i, j;
+    nu[0] = wrap_angle(q[0] - x[0]);
+    nu[1] = wrap_angle(q[1] - x[2]);
+    if (PDB_EST_KIND == 1) {
+        memcpy(K, PDB_KF_L, sizeof K);
+    } else {
+        const double s00 = P[0] + PDB_EST_R[0], s01 = P[2];
+        const double s10 = P[8], s11 = P[10] + PDB_EST_R[1];
+        const double det = s00 * s11 - s01 * s10;
+        const double inv[2][2] = { { s11 / det, -s01 / det }, { -s10 / det, s00 / det } };
+        double HP[2][4], Pn[16];
+        for (i = 0; i < 4; ++i)
+            for (j = 0; j < 2; ++j) K[2 * i + j] = P[4 * i] * inv[0][j] + P[4 * i + 2] * inv[1][j];
+        for (j = 0; j < 4; ++j) {
+            HP[0][j] = P[j];
+            HP[1][j] = P[8 + j];
+        }
+        for (i = 0; i < 4; ++i)
+            for (j = 0; j < 4; ++j)
+                Pn[4 * i + j] = P[4 * i + j] - (K[2 * i] * HP[0][j] + K[2 * i + 1] * HP[1][j]);
+        for (i = 0; i < 4; ++i)
+            for (j = 0; j < 4; ++j) P[4 * i + j] = 0.5 * (Pn[4 * i + j] + Pn[4 * j + i]);
+    }
+    for (i = 0; i < 4; ++i) x[i] += K[2 * i] * nu[0] + K[2 * i + 1] * nu[1];
+    x[0] = q[0] + wrap_angle(x[0] - q[0]);   /* the measurement's branch */
+    x[2] = q[1] + wrap_angle(x[2] - q[1]);
+}
+
+static void predict(pdb_est_t *e, double u)
+{
+    int i, j, l;
+    if (PDB_EST_KIND == 1) {
+        double d[4], dn[4];
+        d[0] = wrap_angle(e->x[0] - PDB_Q1_REF);
+        d[1] = e->x[1];
+        d[2] = wrap_angle(e->x[2] - PDB_Q2_REF);
+        d[3] = e->x[3];
+        for (i = 0; i < 4; ++i) {
+            dn[i] = PDB_KF_BD[i] * u;
+            for (j = 0; j < 4; ++j) dn[i] += PDB_KF_AD[4 * i + j] * d[j];
+        }
+        for (i = 0; i < 4; ++i) e->x[i] += dn[i] - d[i];
+    } else {
+        const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
+        casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
+        int iw[PDB_EST_PREDICT_SZ_IW + 1];
+        casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
+        double xn[4], F[16], FP[16];
+        arg[0] = e->x;
+        arg[1] = &u;
+        res[0] = xn;
+        res[1] = F;
+        pdb_est_predict(arg, res, iw, w, 0);
+        for (i = 0; i < 4; ++i)
+            for (j = 0; j < 4; ++j) {
+                FP[4 * i + j] = 0.0;
+                for (l = 0; l < 4; ++l) FP[4 * i + j] += F[4 * i + l] * e->P[4 * l + j];
+            }
+        for (i = 0; i < 4; ++i)
+            for (j = 0; j < 4; ++j) {
+                double s = PDB_EST_Q[4 * i + j];
+                for (l = 0; l < 4; ++l) s += FP[4 * i + l] * F[4 * j + l];
+                e->P[4 * i + j] = s;
+            }
+        for (i = 0; i < 4; ++i)
+            for (j = i + 1; j < 4; ++j) {
+                const double s = 0.5 * (e->P[4 * i + j] + e->P[4 * j + i]);
+                e->P[4 * i + j] = e->P[4 * j + i] = s;
+            }
+        memcpy(e->x, xn, sizeof xn);
+    }
+}
+
+void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4])
+{
+    const int finite = isfinite(q[0]) && isfinite(q[1]);
+    int i;
+    if (finite) {
+        if (e->seen)
+            for (i = 0; i < 2; ++i)
+                e->rate[i] = wrap_angle(q[i] - e->q_prev[i]) / ((double)(e->gap + 1) * PDB_T);
+        e->seen = 1;
+        e->q_prev[0] = q[0];
+        e->q_prev[1] = q[1];
+        e->gap = 0;
+    } else if (e->seen && e->gap < 1000000) {
+        ++e->gap;
+    }
+    e->xd[0] = q[0];
+    e->xd[1] = e->rate[0];
+    e->xd[2] = q[1];
+    e->xd[3] = e->rate[1];
+    if (PDB_EST_KIND == 2) {
+        if (finite) {
+            if (e->filtering) {
+                update(e, q);
+            } else {
+                memcpy(e->x, e->xd, sizeof e->x);
+                set_p0(e);
+                e->filtering = 1;
+            }
+        }
+        if (e->filtering && PDB_EST_DELAY == 1) predict(e, u_prev);
+        memcpy(x_hat, e->x, sizeof e->x);
+    } else if (PDB_EST_KIND == 1 && e->filtering) {
+        if (finite) update(e, q);
+        if (PDB_EST_DELAY == 1) predict(e, u_prev);
+        memcpy(x_hat, e->x, sizeof e->x);
+    } else {
+        memcpy(x_hat, e->xd, sizeof e->xd);
+    }
+    if (!finite)
+        for (i = 0; i < 4; ++i) x_hat[i] = NAN;
+    memcpy(e->x_hat, x_hat, sizeof e->x_hat);
+}
+
+void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev)
+{
+    if (PDB_EST_KIND == 2) {
+        if (e->filtering && PDB_EST_DELAY == 0) predict(e, u);
+    } else if (PDB_EST_KIND == 1) {
+        if (mode != 1) {
+            e->filtering = 0;
+        } else if (!e->filtering) {
+            if (isfinite(e->xd[0]) && isfinite(e->xd[2])) {
+                memcpy(e->x, e->xd, sizeof e->x);
+                e->filtering = 1;
+                predict(e, PDB_EST_DELAY == 1 ? u_prev : u);
+            }
+        } else if (PDB_EST_DELAY == 0) {
+            predict(e, u);
+        }
+    }
+}

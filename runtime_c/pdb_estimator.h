@@ -1,0 +1,36 @@
+/*
+ * pdb_estimator.h: the angle step's state estimate from the two measured angles.
+ *
+ * PDB_EST_KIND (generated from [estimator] kind): 0 "difference" (rates by backward
+ * difference over the samples since the last finite pair), 1 "kf" (that in swing-up;
+ * a stationary Kalman filter on the linearized model, PDB_KF_*, in balancing), 2 "ekf"
+ * (an extended Kalman filter on the generated model step pdb_est_predict, both
+ * modes). With PDB_EST_DELAY = 1 the angles of step k are of instant k-1: the
+ * filter updates there and predicts through the delay with u(k-1). Innovations are
+ * wrapped and the estimate follows the measurement's branch, so multi-turn and
+ * wrapped encoders both work. No malloc, fixed work; all state in pdb_est_t.
+ */
+#ifndef PDB_ESTIMATOR_H
+#define PDB_ESTIMATOR_H
+
+typedef struct {
+    int seen;            /* a finite angle pair has been measured since the reset */
+    int gap;             /* non-finite samples since the last finite pair */
+    int filtering;       /* the filter holds an estimate */
+    double q_prev[2];
+    double rate[2];
+    double xd[4];        /* the difference estimate of this step */
+    double x[4];         /* the filter's estimate */
+    double P[16];        /* its covariance (ekf), row-major */
+    double x_hat[4];     /* what the controller got at the last angle step */
+} pdb_est_t;
+
+void pdb_est_reset(pdb_est_t *e);
+/* Before the controller runs: x_hat receives the state it gets (non-finite when the
+ * angles are). u_prev: the torque applied over the last sample. */
+void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4]);
+/* After it ran with torque u in mode: predict to the next instant (and, for the kf,
+ * start or stop the filter with the mode). */
+void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
+
+#endif /* PDB_ESTIMATOR_H */
