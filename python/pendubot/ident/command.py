@@ -1,0 +1,121 @@
+"""The two commands behind `pendubot excite` and `pendubot identify` (I/O at the edges).
+
+Both return (exit code, printed lines); the CLI prints them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from pendubot_codegen.config import Config, ConfigError
+
+from . import data as D
+from . import excitation as X
+from . import report as R
+from .estimator import Options, estimate, holdout_simulation
+from .mapping import IDENT_PARAMS, table1_from_identified
+
+
+def parse_numbers(text: str | None, n: int, name: str):
+    """'a,b' -> (a, b): n finite numbers, or a ConfigError naming the option."""
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{name} = {text!r}: must be {n} comma-separated numbers") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ConfigError(f"{name} = {text!r}: must be {n} comma-separated finite numbers")
+    return vals
+
+
+def truth_for_excite(cfg: Config, truth_scale, coulomb, scenario, run, counts, noise, seed):
+    """(truth parameter vector, sensor, description) from --truth-scale or --scenario/--run."""
+    if scenario is not None:
+        from pendubot.sim.rig import draw_run
+        from pendubot.sim.scenario import load_scenario
+        if truth_scale is not None:
+            raise ConfigError("--truth-scale and --scenario exclude each other")
+        sc = load_scenario(scenario)
+        spec = draw_run(sc, cfg, 0 if run is None else run)
+        m = sc.measurement
+        sensor = X.Sensor(counts=tuple(m.counts.v) if m.kind == "encoder" else (0.0, 0.0),
+                          noise=(m.noise.v[0], m.noise.v[2]), random_zero=m.random_zero,
+                          seed=spec.noise_seed % 2**32)
+        if counts is not None:
+            sensor = dataclasses.replace(sensor, counts=counts)
+        if noise is not None:
+            sensor = dataclasses.replace(sensor, noise=noise)
+        ignored = [n for n, v in (("actuator offset", spec.offset), ("deadband", spec.deadband),
+                                  ("actuator delay", spec.act_delay), ("measurement delay", spec.meas_delay)) if v]
+        desc = f"scenario {sc.name} run {spec.index}" + (
+            f" (not simulated here: {', '.join(ignored)})" if ignored else "")
+        return list(spec.p), sensor, desc
+    if run is not None:
+        raise ConfigError("--run needs --scenario")
+    f = 1.0 if truth_scale is None else truth_scale
+    if not (math.isfinite(f) and f > 0):
+        raise ConfigError(f"--truth-scale = {truth_scale!r}: must be > 0")
+    plant = cfg.plant.scaled(f)
+    c = coulomb or (0.0, 0.0)
+    if any(v < 0 for v in c):
+        raise ConfigError(f"--truth-coulomb = {coulomb!r}: must be >= 0")
+    sensor = X.Sensor(counts=counts or (8000.0, 8000.0), noise=noise or (0.0, 0.0), seed=seed)
+    desc = f"the configuration's plant scaled by {f:g}" + (f", Coulomb {c[0]:g}, {c[1]:g} N m" if any(c) else "")
+    return list(X.truth_vector(plant, c)), sensor, desc
+
+
+def run_excite(cfg: Config, spec: X.ExcitationSpec, p_truth, sensor: X.Sensor, desc: str, out: Path):
+    for v in sensor.counts:
+        if v < 0:
+            raise ConfigError(f"--counts = {sensor.counts!r}: must be >= 0 (0: exact angles)")
+    for v in sensor.noise:
+        if not v >= 0:
+            raise ConfigError(f"--noise = {sensor.noise!r}: must be >= 0")
+    rec = X.simulate_experiment(cfg, spec, p_truth, sensor, cfg.simulation.substeps)
+    out.mkdir(parents=True, exist_ok=True)
+    X.write_csv(rec, out / "experiment.csv")
+    X.write_meta(rec, spec, sensor, p_truth, cfg, out / "experiment.json", desc)
+    import numpy as np
+    du = np.abs(np.diff(np.concatenate([[0.0], rec.u])))
+    lines = [f"experiment  {spec.kind}, {len(rec.u)} samples at T = {cfg.mpc.T:g} s "
+             f"({len(rec.u) * cfg.mpc.T:.2f} s), seed {spec.seed}, on the simulated rig",
+             f"truth       {desc}",
+             f"sensor      counts/rev {', '.join(f'{c:g}' for c in sensor.counts)}; noise std "
+             f"{', '.join(f'{v:g}' for v in sensor.noise)} rad",
+             f"torque      max |u| {np.abs(rec.u).max():.3f} N m (bounds [{cfg.mpc.u_min:g}, {cfg.mpc.u_max:g}]), "
+             f"max |du| {du.max():.3f} N m/sample (bounds [{cfg.mpc.du_min:g}, {cfg.mpc.du_max:g}])",
+             f"angles      q1 in [{rec.q[:, 0].min():+.3f}, {rec.q[:, 0].max():+.3f}], "
+             f"q2 in [{rec.q[:, 1].min():+.3f}, {rec.q[:, 1].max():+.3f}] rad",
+             f"box         {rec.stopped or 'never left'}",
+             f"wrote       {out / 'experiment.csv'}, {out / 'experiment.json'}"]
+    return (1 if rec.stopped else 0), lines
+
+
+def run_identify(cfg: Config, data_paths, opts: Options, out: Path, masses=None, truth=None):
+    exps = D.load(data_paths, cfg, opts.counts)
+    res = estimate(exps, cfg, opts)
+    hold_id = holdout_simulation(res, exps, cfg)
+    hold_cfg = holdout_simulation(res, exps, cfg, params=res.initial)
+    rms_id, rms_cfg = R.holdout_rms(hold_id), R.holdout_rms(hold_cfg)
+    names = [e.name for e in exps]
+    plant = table1_from_identified(res.estimate, cfg.plant, *(masses or (None, None)))
+    lines = R.table_lines(res, names, rms_id, rms_cfg, truth)
+    if cfg.swingup.energy == "paper":
+        lines.append("WARNING     swingup.energy = \"paper\" uses m2, l2, I2 directly, which the data "
+                     "does not determine (only theta2, theta5): use \"physical\"")
+    if plant.l2 != cfg.plant.l2:
+        lines.append(f"note        l2 raised to lc2 = {plant.l2:.4g} (l2 is not in the dynamics)")
+    lines.append("Table 1     " + ", ".join(f"{k} {getattr(plant, k):.5g}" for k in R.PLANT_KEYS[:-1])
+                 + "  (m1, m2, l2 kept)")
+    out.mkdir(parents=True, exist_ok=True)
+    toml = R.updated_toml(cfg, plant, res, names)
+    (out / "identified.toml").write_text(toml, encoding="utf-8")
+    R.write_json(R.result_dict(res, names, rms_id, rms_cfg, plant, truth), out / "estimates.json")
+    wrote = [str(out / "identified.toml"), str(out / "estimates.json")]
+    if R.plot_holdout(hold_id, hold_cfg, names, out / "holdout.png"):
+        wrote.append(str(out / "holdout.png"))
+    lines.append("wrote       " + ", ".join(wrote))
+    lines.append(f"next        pendubot design --config {out / 'identified.toml'}")
+    return (0 if res.solver["success"] else 1), lines, res
