@@ -73,7 +73,7 @@ def read_csv(path) -> Experiment:
         k = int(bad[0])
         raise ConfigError(f"{p}: line {k + 3}: t = {data[k + 1, 0]!r} after {data[k, 0]!r}: "
                           f"the sampling is not uniform at T = {T:g} s")
-    return Experiment(p.name, data[:, 0].copy(), data[:, 1:3].copy(), data[:, 3].copy(), T)
+    return Experiment(str(path), data[:, 0].copy(), data[:, 1:3].copy(), data[:, 3].copy(), T)
 
 
 def validate(exp: Experiment, cfg: Config, counts=(8000.0, 8000.0)) -> None:
@@ -88,7 +88,7 @@ def validate(exp: Experiment, cfg: Config, counts=(8000.0, 8000.0)) -> None:
     out = np.flatnonzero((exp.u < m.u_min - tol) | (exp.u > m.u_max + tol))
     if len(out):
         k = int(out[0])
-        raise ConfigError(f"{exp.name}: line {k + 2}: u = {exp.u[k]!r} outside the torque bounds "
+        raise ConfigError(f"{exp.name}: line {k + 2}: u = {float(exp.u[k])!r} outside the torque bounds "
                           f"[{m.u_min:g}, {m.u_max:g}] of {Path(cfg.source).name} "
                           f"({len(out)} samples outside)")
     for i, name in enumerate(("q1", "q2")):

@@ -140,7 +140,7 @@ def plot_holdout(hold_id, hold_cfg, names_exps, path) -> bool:
             ax.plot(t, qc[:, r], color="tab:blue", lw=0.8, alpha=0.6, label="configuration's model")
             ax.set_ylabel(lab)
             ax.grid(alpha=0.3)
-        axes[0, c].set_title(f"{names_exps[i]}: held-out part, simulated from its first sample")
+        axes[0, c].set_title(f"{Path(names_exps[i]).name}: held-out part, simulated from its first sample")
         axes[1, c].set_xlabel("t [s]")
     axes[0, 0].legend(loc="upper right", fontsize=8)
     fig.tight_layout()
@@ -180,7 +180,7 @@ def updated_toml(cfg: Config, plant: Plant, res: Result, data_names) -> str:
     if section == "plant":
         out += _missing(plant, seen)
     e = res.estimate
-    head = [f"# Plant identified by `pendubot identify` from {', '.join(data_names)}",
+    head = [f"# Plant identified by `pendubot identify` from {', '.join(Path(n).name for n in data_names)}",
             "# (theta1..theta5 " + " ".join(f"{e[f'theta{i}']:.6g}" for i in range(1, 6))
             + f"; b1 {e['b1']:.6g}, b2 {e['b2']:.6g} N m s;",
             f"#  Coulomb c1 {e['c1']:.6g}, c2 {e['c2']:.6g} N m: not configuration keys, the design "
