@@ -10,8 +10,6 @@
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
     pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
-    pendubot excite    [--config F] [--kind multisine|prbs] [--duration S] --out DIR  an experiment (simulated rig)
-    pendubot identify  --data CSV... [--config F] [--free NAMES] --out DIR  the plant from measured angles, torques
 
 Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
 tool failed: said in full), 2 bad input (configuration, arguments, or a generated
@@ -523,6 +521,67 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sanitize", action="store_true", help="ASan + UBSan build")
     sp.set_defaults(func=cmd_build)
 
+    sp = sub.add_parser("excite", help="an excitation experiment on a simulated rig: the CSV a rig gives "
+                        "(the version on pendubot_target comes later)",
+                        description="Simulate an excitation experiment (multisine or PRBS torque within the "
+                        "configuration's torque and rate bounds, a gentle PD on the arm that is part of the "
+                        "recorded torque, a stop on leaving the box) on a simulated rig, and write the CSV "
+                        "(t, q1, q2, u) a rig would give. The rig version, as C data for pendubot_target, "
+                        "comes later (issue 12). Exit 1 when the box stopped the experiment.")
+    add_config(sp)
+    sp.add_argument("--kind", choices=("multisine", "prbs"), default="multisine")
+    sp.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    sp.add_argument("--amplitude", type=float, default=0.35,
+                    help="signal peak as a fraction of the torque bound (default 0.35)")
+    sp.add_argument("--kp", type=float, default=0.25, help="the arm's PD, N m/rad (default 0.25)")
+    sp.add_argument("--kd", type=float, default=0.02, help="the arm's PD, N m s/rad (default 0.02)")
+    sp.add_argument("--box-q1", type=float, default=1.2, help="stop when |q1 + pi/2| exceeds this, rad")
+    sp.add_argument("--box-dq1", type=float, default=15.0, help="stop when |dq1| exceeds this, rad/s")
+    sp.add_argument("--box-dq2", type=float, default=40.0, help="stop when |dq2| exceeds this, rad/s")
+    sp.add_argument("--seed", type=int, default=0, help="the signal's and the sensor's seed")
+    sp.add_argument("--truth-scale", type=float, default=None,
+                    help="the rig: the configuration's plant with masses, lengths, inertias times this")
+    sp.add_argument("--truth-coulomb", default=None, metavar="C1,C2",
+                    help="with --truth-scale: Coulomb friction of the joints, N m")
+    sp.add_argument("--scenario", default=None,
+                    help="the rig: a campaign scenario TOML (configs/campaigns/); with --run I its run I")
+    sp.add_argument("--run", type=int, default=None, help="with --scenario: the run index (default 0)")
+    sp.add_argument("--counts", default=None, metavar="C1,C2",
+                    help="encoder counts/rev (default 8000,8000 or the scenario's; 0: exact angles)")
+    sp.add_argument("--noise", default=None, metavar="S1,S2", help="angle noise std, rad (default 0)")
+    sp.add_argument("--out", required=True)
+    sp.set_defaults(func=cmd_excite)
+
+    sp = sub.add_parser("identify", help="the plant's parameters from measured angles and torques; "
+                        "writes a configuration for design",
+                        description="Gray-box identification: multiple-shooting least squares (IPOPT) on "
+                        "eqs. (4)-(5) with viscous and Coulomb friction, from CSVs of t, q1, q2, u. "
+                        "Estimates theta1..theta5, b1, b2, c1, c2 (what the motion determines), with "
+                        "standard errors and correlations; writes identified.toml (for pendubot design), "
+                        "estimates.json and holdout.png into --out.")
+    add_config(sp)
+    sp.add_argument("--data", nargs="+", required=True, help="CSV file(s) with columns t, q1, q2, u")
+    sp.add_argument("--free", default=None, metavar="NAMES",
+                    help="comma-separated subset of theta1..theta5,b1,b2,c1,c2 (default: all)")
+    sp.add_argument("--holdout", type=float, default=0.25,
+                    help="share of each experiment's end kept out of the fit (default 0.25)")
+    sp.add_argument("--interval", type=int, default=20, help="samples per shooting interval (default 20)")
+    sp.add_argument("--substeps", type=int, default=8, help="RK4 steps per sample (default 8)")
+    sp.add_argument("--weight-by-resolution", action="store_true",
+                    help="weight each angle by its encoder's resolution (--counts)")
+    sp.add_argument("--counts", default=None, metavar="C1,C2",
+                    help="the encoders' counts/rev (default 8000,8000)")
+    sp.add_argument("--coulomb-width", type=float, default=0.01,
+                    help="rad/s of the Coulomb term's smooth sign tanh(dq / width) (default 0.01)")
+    sp.add_argument("--coulomb-guess", default=None, metavar="C1,C2",
+                    help="initial guess of the Coulomb frictions, N m (default 0,0)")
+    sp.add_argument("--masses", default=None, metavar="M1,M2",
+                    help="weighed masses for the way back to Table 1 (default: the configuration's)")
+    sp.add_argument("--truth", default=None, metavar="JSON",
+                    help="experiment.json of pendubot excite: print the true values beside")
+    sp.add_argument("--out", required=True)
+    sp.set_defaults(func=cmd_identify)
+
     sp = sub.add_parser("simulate", help="closed-loop simulation with the Python reference controller")
     add_config(sp)
     sp.add_argument("--duration", type=float, default=None, help="seconds (default: the config's)")
@@ -606,66 +665,6 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--run", type=int, default=None, help="with --replay: the run's index")
     sp.set_defaults(func=cmd_campaign)
 
-    sp = sub.add_parser("excite", help="an excitation experiment on a simulated rig: the CSV a rig gives "
-                        "(the version on pendubot_target comes later)",
-                        description="Simulate an excitation experiment (multisine or PRBS torque within the "
-                        "configuration's torque and rate bounds, a gentle PD on the arm that is part of the "
-                        "recorded torque, a stop on leaving the box) on a simulated rig, and write the CSV "
-                        "(t, q1, q2, u) a rig would give. The rig version, as C data for pendubot_target, "
-                        "comes later (issue 12). Exit 1 when the box stopped the experiment.")
-    add_config(sp)
-    sp.add_argument("--kind", choices=("multisine", "prbs"), default="multisine")
-    sp.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
-    sp.add_argument("--amplitude", type=float, default=0.35,
-                    help="signal peak as a fraction of the torque bound (default 0.35)")
-    sp.add_argument("--kp", type=float, default=0.25, help="the arm's PD, N m/rad (default 0.25)")
-    sp.add_argument("--kd", type=float, default=0.02, help="the arm's PD, N m s/rad (default 0.02)")
-    sp.add_argument("--box-q1", type=float, default=1.2, help="stop when |q1 + pi/2| exceeds this, rad")
-    sp.add_argument("--box-dq1", type=float, default=15.0, help="stop when |dq1| exceeds this, rad/s")
-    sp.add_argument("--box-dq2", type=float, default=40.0, help="stop when |dq2| exceeds this, rad/s")
-    sp.add_argument("--seed", type=int, default=0, help="the signal's and the sensor's seed")
-    sp.add_argument("--truth-scale", type=float, default=None,
-                    help="the rig: the configuration's plant with masses, lengths, inertias times this")
-    sp.add_argument("--truth-coulomb", default=None, metavar="C1,C2",
-                    help="with --truth-scale: Coulomb friction of the joints, N m")
-    sp.add_argument("--scenario", default=None,
-                    help="the rig: a campaign scenario TOML (configs/campaigns/); with --run I its run I")
-    sp.add_argument("--run", type=int, default=None, help="with --scenario: the run index (default 0)")
-    sp.add_argument("--counts", default=None, metavar="C1,C2",
-                    help="encoder counts/rev (default 8000,8000 or the scenario's; 0: exact angles)")
-    sp.add_argument("--noise", default=None, metavar="S1,S2", help="angle noise std, rad (default 0)")
-    sp.add_argument("--out", required=True)
-    sp.set_defaults(func=cmd_excite)
-
-    sp = sub.add_parser("identify", help="the plant's parameters from measured angles and torques; "
-                        "writes a configuration for design",
-                        description="Gray-box identification: multiple-shooting least squares (IPOPT) on "
-                        "eqs. (4)-(5) with viscous and Coulomb friction, from CSVs of t, q1, q2, u. "
-                        "Estimates theta1..theta5, b1, b2, c1, c2 (what the motion determines), with "
-                        "standard errors and correlations; writes identified.toml (for pendubot design), "
-                        "estimates.json and holdout.png into --out.")
-    add_config(sp)
-    sp.add_argument("--data", nargs="+", required=True, help="CSV file(s) with columns t, q1, q2, u")
-    sp.add_argument("--free", default=None, metavar="NAMES",
-                    help="comma-separated subset of theta1..theta5,b1,b2,c1,c2 (default: all)")
-    sp.add_argument("--holdout", type=float, default=0.25,
-                    help="share of each experiment's end kept out of the fit (default 0.25)")
-    sp.add_argument("--interval", type=int, default=20, help="samples per shooting interval (default 20)")
-    sp.add_argument("--substeps", type=int, default=8, help="RK4 steps per sample (default 8)")
-    sp.add_argument("--weight-by-resolution", action="store_true",
-                    help="weight each angle by its encoder's resolution (--counts)")
-    sp.add_argument("--counts", default=None, metavar="C1,C2",
-                    help="the encoders' counts/rev (default 8000,8000)")
-    sp.add_argument("--coulomb-width", type=float, default=0.01,
-                    help="rad/s of the Coulomb term's smooth sign tanh(dq / width) (default 0.01)")
-    sp.add_argument("--coulomb-guess", default=None, metavar="C1,C2",
-                    help="initial guess of the Coulomb frictions, N m (default 0,0)")
-    sp.add_argument("--masses", default=None, metavar="M1,M2",
-                    help="weighed masses for the way back to Table 1 (default: the configuration's)")
-    sp.add_argument("--truth", default=None, metavar="JSON",
-                    help="experiment.json of pendubot excite: print the true values beside")
-    sp.add_argument("--out", required=True)
-    sp.set_defaults(func=cmd_identify)
     return p
 
 
