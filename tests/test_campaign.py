@@ -30,13 +30,13 @@ REPO = Path(__file__).resolve().parents[1]
 LIB = REPO / "configs" / "campaigns"
 
 # a rig with everything at once: spreads, friction, offset, deadband, both delays,
-# encoders with noise and a rate filter, a kick
+# encoders with zero errors, noise and a rate filter
 HARD = {"campaign": {"runs": 20, "seed": 11, "duration": 4.0},
-        "initial": {"kick_time": 1.5, "kick_dq2": [-1.0, 1.0]},
         "truth": {"spread": 0.1, "spreads": {"b1": 0.1},
                   "friction": {"viscous2": [0, 2e-3], "coulomb1": [0, 0.03], "coulomb2": [0, 1e-3]},
                   "actuator": {"offset": [-0.02, 0.02], "deadband": 0.002, "delay": 1}},
         "measurement": {"kind": "encoder", "counts": [8000, 4096], "noise": [1e-4, 0, 2e-4, 0],
+                        "angle_offset1": [-2e-3, 2e-3], "angle_offset2": [-1e-3, 1e-3],
                         "delay": 1, "rate_filter": 0.005, "rates": "chain"}}
 # the same rig handing the angles to the controller's angle step (its estimator)
 HARD_ANGLES = {**HARD, "measurement": {**{k: v for k, v in HARD["measurement"].items()
@@ -76,6 +76,9 @@ def test_the_library_loads():
     ({"measurement": {"kind": "encoder", "rates": "board"}}, "measurement.rates"),
     ({"initial": {"kind": "drop"}}, "initial.kind"),
     ({"initial": {"kick_time": 20.0}}, "initial.kick_time"),
+    ({"initial": {"kick_time": 2.0}}, "initial.kick_time"),
+    ({"measurement": {"angle_offset1": [0, 1.0]}}, "measurement.angle_offset1"),
+    ({"report": {"map": ["m2", "m2"]}}, "report.map"),
     ({"success": {"tol": 0.0}}, "success.tol"),
     ({"report": {"map": ["m2", "colour"]}}, "report.map"),
     ({"plant": {}}, "plant"),
@@ -118,7 +121,7 @@ def test_draws_stay_in_their_ranges(cfg):
         assert 0.9 * p.b2 <= v["b2"] <= 1.1 * p.b2 + 2e-3
         assert 0 <= v["coulomb1"] <= 0.03 and -0.02 <= s.offset <= 0.02
         assert 0.1 <= abs(s.x0[3]) <= 1.0 and abs(s.x0[2]) <= 0.15
-        assert 0 <= s.zero[0] < 1 and -1 <= s.kick[3] <= 1 and s.kick_k == 150
+        assert 0 <= s.zero[0] < 1 and s.kick_k == -1 and abs(s.angle_offset[0]) <= 2e-3
 
 
 def test_xoshiro256_matches_the_reference_algorithm():
@@ -181,8 +184,6 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
         assert gap["ok"] and gap["mode_equal"], gap
         assert gap["measurement_gap"] <= TRAJECTORY_GAP
         for k in range(0, 300, 7):
-            if k + 1 == spec.kick_k:
-                continue
             want = np.asarray(rk4(ctr.x[k], ctr.u_applied[k], np.array(spec.p), T)).ravel()
             assert np.max(np.abs(ctr.x[k + 1] - want)) <= 1e-12 * max(1, np.abs(want).max())
         if gap["parted_at_s"] is None:    # the whole run agrees: so must its figures
@@ -367,11 +368,19 @@ def test_wilson_interval_closed_form():
     assert (lo, hi) == pytest.approx((0.4038, 0.5962), abs=1e-4)
 
 
+def _campaign_processes() -> set:
+    """pdb_campaign processes of this checkout's build (not another checkout's)."""
+    exe = str(REPO / "build" / "generated" / "pdb_campaign")
+    p = subprocess.run(["pgrep", "-f", "^" + exe], capture_output=True, text=True)
+    return set(p.stdout.split())
+
+
 def test_ctrl_c_stops_cleanly_and_keeps_what_finished(tmp_path):
     out = tmp_path / "int"
+    before = _campaign_processes()
     p = subprocess.Popen([str(Path(sys.executable).parent / "pendubot"), "campaign", "--scenario",
                           str(LIB / "nominal.toml"), "--runs", "20000", "--workers", "2", "--chunk", "20",
-                          "--no-progress", "--worst", "0", "--out", str(out)],
+                          "--no-progress", "--worst", "0", "--out", str(out), "--inject", "45:hang"],
                          start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, cwd=REPO)
     try:
@@ -391,3 +400,59 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_finished(tmp_path):
     rows = R.read_table(out / "runs.parquet")
     assert s["interrupted"] and not s["complete"] and 0 < s["runs"] == len(rows) < 20000
     assert len({r["index"] for r in rows}) == len(rows)
+    time.sleep(2)   # the hung run's pdb_campaign died with its worker, none is left behind
+    assert _campaign_processes() - before == set()
+
+
+def test_a_catch_inside_the_hold_window_is_caught_late_not_fell(exe, cfg):
+    """Nominal touch, 1.5 s run, hold 1 s: the catch comes at about 1.3 s."""
+    sc = scenario_from_dict({"campaign": {"duration": 1.5, "seed": 1},
+                             "success": {"hold": 1.0, "window": 0.2}})
+    rows = run_chunk(exe, [draw_run(sc, cfg, i) for i in range(6)], 30)
+    late = [r for r in rows if r["catches"] >= 1 and r["falls"] == 0]
+    assert late and all(r["class"] == "caught_late" for r in late)
+
+
+def test_coulomb_hunting_of_the_arm_is_a_limit_cycle(exe, cfg):
+    """Balancing with 0.05 N m of Coulomb friction on the arm and the full state, nudged
+    by a kick: the arm hunts (about 0.03 rad peak to peak, a period near 1 s)."""
+    sc = scenario_from_dict({"campaign": {"duration": 8.0, "seed": 2},
+                             "success": {"hold": 3.0},
+                             "initial": {"kind": "balance", "kick_time": 0.5, "kick_dq1": [0.5, 1.0]},
+                             "truth": {"friction": {"coulomb1": 0.05}}})
+    rows = run_chunk(exe, [draw_run(sc, cfg, i) for i in range(3)], 30)
+    for r in rows:
+        assert r["class"] == "limit_cycle", r
+        assert r["flips_q1"] >= 3 and r["p2p_err_q1"] > 0.01
+
+
+def test_a_window_shorter_than_a_sample_is_refused(cfg):
+    sc = scenario_from_dict({"success": {"window": 0.004}})
+    with pytest.raises(ConfigError, match="success.window"):
+        draw_run(sc, cfg, 0)
+
+
+def test_campaign_bad_outputs_and_scheduler_are_one_line(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--runs", "2",
+                 "--out", str(f), "--no-progress"]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--runs", "2",
+                 "--table", str(f / "x.md"), "--no-progress"]) == 2
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--runs", "2",
+                 "--scheduler", f"tcp://127.0.0.1:{_free_port()}", "--no-progress",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "no Dask scheduler answers" in capsys.readouterr().err
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--require", "2"]) == 2
+    assert main(["campaign", "--scenario", str(LIB / "nominal.toml"), "--run", "3"]) == 2
+
+
+def test_a_value_the_c_refuses_is_bad_input_before_any_run(tmp_path, capsys, exe, cfg):
+    from pendubot.sim.campaign import CampaignToolError, check_specs
+    spec = dataclasses.replace(draw_run(scenario_from_dict({}), cfg, 0), tol=-1.0)
+    with pytest.raises(CampaignToolError, match="tol"):
+        check_specs(exe, [spec])
+    # a subnormal noise is a number all the same
+    ok = dataclasses.replace(spec, tol=0.01, noise=(1e-310, 0.0, 0.0, 0.0))
+    check_specs(exe, [ok])

@@ -155,6 +155,14 @@ def cmd_campaign(args) -> int:
     from pendubot.sim.campaign_report import markdown_table, table_lines
     if args.replay and args.run is None:
         raise ConfigError("--replay needs --run I (the run's index)")
+    if args.run is not None and not args.replay:
+        raise ConfigError(f"--run = {args.run!r}: only with --replay DIR")
+    if args.replay and args.scenario:
+        raise ConfigError("--replay takes the scenario from its folder: drop --scenario")
+    if not 0.0 <= args.require <= 1.0:
+        raise ConfigError(f"--require = {args.require!r}: must be a rate in [0, 1]")
+    if args.table and not Path(args.table).resolve().parent.is_dir():
+        raise ConfigError(f"--table = {args.table!r}: its folder does not exist")
     if not args.replay and not args.scenario:
         raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
     # every scenario and number checked before anything is built or run
@@ -692,6 +700,9 @@ def main(argv=None) -> int:
     except RuntimeError as exc:   # BuildError, StaleLibraryError: said in full, exit 1
         print(f"pendubot: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("pendubot: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

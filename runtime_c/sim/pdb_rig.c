@@ -64,6 +64,7 @@ static int finite4(const double v[4])
     return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]) && isfinite(v[3]);
 }
 
+/* seconds -> samples; only for values pdb_rig_check has bounded (no overflowing cast) */
 static long samples_of(double seconds) { return (long)floor(seconds / PDB_T + 0.5); }
 
 const char *pdb_rig_check(const pdb_rig_spec_t *s)
@@ -96,9 +97,15 @@ const char *pdb_rig_check(const pdb_rig_spec_t *s)
     if (s->start_mode != PDB_MODE_SWINGUP && s->start_mode != PDB_MODE_BALANCING)
         return "start_mode must be 0 (swing-up) or 1 (balancing)";
     if (!(isfinite(s->tol) && s->tol > 0)) return "tol must be finite, > 0";
-    if (!(isfinite(s->hold) && s->hold >= 0 && isfinite(s->window) && s->window > 0))
-        return "hold must be >= 0 and window > 0";
-    if (samples_of(s->window) > PDB_RIG_MAX_WINDOW) return "window holds too many samples";
+    if (!(isfinite(s->hold) && s->hold >= 0 && s->hold <= s->duration
+          && isfinite(s->window) && s->window > 0 && s->window <= s->duration))
+        return "hold must be in [0, duration] and window in (0, duration]";
+    if (samples_of(s->window) < 1) return "window must hold at least one sample";
+    if (samples_of(s->window) > PDB_RIG_MAX_WINDOW || samples_of(s->hold) > PDB_RIG_MAX_WINDOW)
+        return "window and hold must each hold at most PDB_RIG_MAX_WINDOW samples";
+    for (i = 0; i < 2; ++i)
+        if (!(isfinite(s->angle_offset[i]) && fabs(s->angle_offset[i]) <= 100.0))
+            return "angle_offset must be finite, |.| <= 100 rad";
     if (s->inject < PDB_INJECT_NONE || s->inject > PDB_INJECT_NONFINITE) return "inject unknown";
     return NULL;
 }
@@ -120,11 +127,13 @@ static void measure(const pdb_rig_spec_t *s, chain_t *c, pdb_rng_t *rng, long k,
     for (i = 0; i < 4; ++i) n[i] = pdb_rng_normal(rng);   /* always four: one stream layout */
     if (s->meas_kind == PDB_MEAS_STATE) {
         for (i = 0; i < 4; ++i) y[i] = x[i] + s->noise[i] * n[i];
+        y[0] += s->angle_offset[0];
+        y[2] += s->angle_offset[1];
         return;
     }
     for (i = 0; i < 2; ++i) {
         const double res = 2.0 * PI / s->counts[i];
-        const double a = x[2 * i] + s->noise[2 * i] * n[2 * i];
+        const double a = x[2 * i] + s->angle_offset[i] + s->noise[2 * i] * n[2 * i];
         const double q = res * (floor(a / res + s->zero[i]) - s->zero[i]);
         const double d = (k == 0) ? 0.0 : (q - c->q_prev[i]) / PDB_T;
         c->rate[i] = (k == 0) ? 0.0 : c->filt * c->rate[i] + (1.0 - c->filt) * d;
@@ -141,36 +150,46 @@ static double actuate(const pdb_rig_spec_t *s, double u)
     return a + s->offset;
 }
 
-/* the steady window's stored errors (the crossings need the window mean) */
+/* the last L = max(W, H) samples' angle errors: the steady window is the last W of
+ * them, the oscillation window all L */
 static double win_err[2][PDB_RIG_MAX_WINDOW];
 
-static void window_stats(long n, pdb_rig_result_t *r)
+static void window_stats(long L, long W, double tol, pdb_rig_result_t *r)
 {
     int j;
     long k;
     for (j = 0; j < 2; ++j) {
-        double sum = 0, sq = 0, lo = INFINITY, hi = -INFINITY, mx = 0, mean, prev = 0;
-        int cross = 0;
-        for (k = 0; k < n; ++k) {
+        double sq = 0, lo = INFINITY, hi = -INFINITY, mx = 0, sum = 0, olo = INFINITY,
+               ohi = -INFINITY, mean, band;
+        int flips = 0, side = 0;
+        for (k = 0; k < L; ++k) {
             const double e = win_err[j][k];
             sum += e;
-            sq += e * e;
-            if (e < lo) lo = e;
-            if (e > hi) hi = e;
-            if (fabs(e) > mx) mx = fabs(e);
-        }
-        mean = n > 0 ? sum / (double)n : 0.0;
-        for (k = 0; k < n; ++k) {
-            const double d = win_err[j][k] - mean;
-            if (d != 0.0) {
-                if (prev != 0.0 && (d > 0) != (prev > 0)) ++cross;
-                prev = d;
+            if (e < olo) olo = e;
+            if (e > ohi) ohi = e;
+            if (k >= L - W) {
+                sq += e * e;
+                if (e < lo) lo = e;
+                if (e > hi) hi = e;
+                if (fabs(e) > mx) mx = fabs(e);
             }
         }
-        r->max_err[j] = mx;
-        r->rms_err[j] = n > 0 ? sqrt(sq / (double)n) : NAN;
-        r->p2p_err[j] = n > 0 ? hi - lo : NAN;
-        r->crossings[j] = cross;
+        mean = L > 0 ? sum / (double)L : 0.0;
+        band = fmax(tol / 4.0, (ohi - olo) / 4.0);
+        for (k = 0; k < L; ++k) {   /* a Schmitt trigger about the mean */
+            const double d = win_err[j][k] - mean;
+            if (d > band && side <= 0) {
+                if (side < 0) ++flips;
+                side = 1;
+            } else if (d < -band && side >= 0) {
+                if (side > 0) ++flips;
+                side = -1;
+            }
+        }
+        r->max_err[j] = W > 0 ? mx : NAN;
+        r->rms_err[j] = W > 0 ? sqrt(sq / (double)W) : NAN;
+        r->p2p_err[j] = W > 0 ? hi - lo : NAN;
+        r->flips[j] = flips;
     }
 }
 
@@ -188,7 +207,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
     double w[PDB_TRUTH_RK4_SZ_W + 1];
     pdb_rng_t rng;
     pdb_info_t info;
-    long K, W, H, k, last_bad = -1, last_entry = -1, last_fall = -1, n_du = 0;
+    long K, W, H, L, k, last_bad = -1, last_entry = -1, last_fall = -1, n_du = 0;
     int prev_mode, nonfinite = 0, i;
 
     if (r == NULL || pdb_rig_check(s) != NULL) return -1;
@@ -200,6 +219,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
     if (W > K) W = K;
     H = samples_of(s->hold);
     if (H > K) H = K;
+    L = W > H ? W : H;
     chain.filt = s->rate_tau > 0 ? exp(-PDB_T / s->rate_tau) : 0.0;
     pdb_rng_seed(&rng, s->noise_seed);
     pdb_init(&ws);   /* also resets the QP solver: runs do not see each other */
@@ -215,7 +235,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         double u = 0.0, e0, e2;
         if (k == s->kick_k)
             for (i = 0; i < 4; ++i) x[i] += s->kick[i];
-        if (s->inject != PDB_INJECT_NONE && k == 10) {
+        if (s->inject != PDB_INJECT_NONE && k == (K > 10 ? 10 : K - 1)) {
             volatile long spin = 0;
             if (s->inject == PDB_INJECT_CRASH) raise(SIGSEGV);
             if (s->inject == PDB_INJECT_HANG) for (;;) ++spin;
@@ -253,9 +273,9 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         e0 = wrap(x[0] - PDB_Q1_REF);
         e2 = wrap(x[2] - PDB_Q2_REF);
         if (info.mode != PDB_MODE_BALANCING || fabs(e0) > s->tol || fabs(e2) > s->tol) last_bad = k;
-        if (k >= K - W) {
-            win_err[0][k - (K - W)] = e0;
-            win_err[1][k - (K - W)] = e2;
+        if (k >= K - L) {
+            win_err[0][k - (K - L)] = e0;
+            win_err[1][k - (K - L)] = e2;
             if (k > K - W && info.mode == PDB_MODE_BALANCING && prev_mode == PDB_MODE_BALANCING) {
                 const double du = u - u_hist[(k - 1) % (PDB_RIG_MAX_DELAY + 1)];
                 du_sq += du * du;
@@ -272,8 +292,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         memcpy(x, xn, sizeof x);
     }
 
-    window_stats(nonfinite ? 0 : W, r);
-    if (nonfinite) r->max_err[0] = r->max_err[1] = NAN;
+    window_stats(nonfinite ? 0 : L, nonfinite ? 0 : W, s->tol, r);
     r->chatter = n_du > 0 ? sqrt(du_sq / (double)n_du) : NAN;
     r->settling_time = NAN;
     r->kick_recovery = NAN;
@@ -281,18 +300,20 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         r->run_class = PDB_RUN_NONFINITE;
     } else if (r->catches == 0 && s->start_mode != PDB_MODE_BALANCING) {
         r->run_class = PDB_RUN_NEVER_SWITCHED;
-    } else if (prev_mode != PDB_MODE_BALANCING || last_entry > K - H || last_fall >= K - H) {
+    } else if (prev_mode != PDB_MODE_BALANCING) {
         r->run_class = PDB_RUN_FELL;
+    } else if (last_entry > K - H) {   /* balancing at the end, but caught within the hold */
+        r->run_class = PDB_RUN_CAUGHT_LATE;
     } else if (r->max_err[0] <= s->tol && r->max_err[1] <= s->tol) {
         r->run_class = PDB_RUN_SUCCESS;
         r->settling_time = (double)(last_bad + 1) * PDB_T;
-    } else if (r->crossings[0] >= 4 || r->crossings[1] >= 4) {
+    } else if (r->flips[0] >= 3 || r->flips[1] >= 3) {   /* 1.5 periods or more */
         r->run_class = PDB_RUN_LIMIT_CYCLE;
     } else {
         r->run_class = PDB_RUN_NOT_SETTLED;
     }
     if (!nonfinite && s->kick_k >= 0 && s->kick_k < K && prev_mode == PDB_MODE_BALANCING
-        && r->run_class != PDB_RUN_FELL)
+        && r->run_class != PDB_RUN_FELL && r->run_class != PDB_RUN_CAUGHT_LATE)
         r->kick_recovery = (last_fall >= s->kick_k) ? (double)(last_entry - s->kick_k) * PDB_T : 0.0;
     return 0;
 }

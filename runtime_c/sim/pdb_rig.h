@@ -38,6 +38,7 @@ typedef struct {
     int meas_kind;              /* pdb_meas_kind_t */
     double counts[2];           /* encoder counts per revolution, arm and pendulum */
     double zero[2];             /* encoder zero phase, in counts, [0, 1) */
+    double angle_offset[2];     /* rad: the sensors' zero error (added to the true angles) */
     double noise[4];            /* std of the noise on q1, dq1, q2, dq2 (encoder: angles only) */
     int meas_delay;             /* samples between the measurement and the controller */
     double rate_tau;            /* s: first-order low-pass on the differenced rates (0: none) */
@@ -56,7 +57,8 @@ typedef struct {
 
 /* Failure classes (the campaign adds crashed and hung, which it sees from outside). */
 typedef enum { PDB_RUN_SUCCESS = 0, PDB_RUN_NEVER_SWITCHED = 1, PDB_RUN_FELL = 2,
-               PDB_RUN_LIMIT_CYCLE = 3, PDB_RUN_NOT_SETTLED = 4, PDB_RUN_NONFINITE = 5 } pdb_run_class_t;
+               PDB_RUN_LIMIT_CYCLE = 3, PDB_RUN_NOT_SETTLED = 4, PDB_RUN_NONFINITE = 5,
+               PDB_RUN_CAUGHT_LATE = 6 } pdb_run_class_t;
 
 typedef struct {
     int run_class;              /* pdb_run_class_t */
@@ -68,7 +70,9 @@ typedef struct {
     double max_err[2];          /* max |angle error| (q1, q2) over the steady window */
     double rms_err[2];          /* RMS angle error over the steady window */
     double p2p_err[2];          /* peak-to-peak angle error over the steady window */
-    int crossings[2];           /* crossings of the window mean: an oscillation has many */
+    int flips[2];               /* swings across the mean over the oscillation window
+                                   (the last max(hold, window) s), with a hysteresis band
+                                   of max(tol / 4, peak-to-peak / 4): 2 per period */
     double chatter;             /* RMS of du over balancing steps of the steady window */
     double max_abs_u;
     int qp_iter_max;

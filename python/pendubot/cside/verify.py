@@ -313,16 +313,16 @@ def check_closed_loop(lib: Path, design: Design, design_hash: str, traj_py=None)
 
 #: A rig with every imperfection at once, for verify: spreads, viscous and Coulomb
 #: friction, offset, deadband, both delays, noisy encoders whose angles go to the
-#: controller's angle step (its configured estimator), a kick.
+#: controller's angle step (its configured estimator), sensor zero errors.
 VERIFY_RIG = {"campaign": {"seed": 2024, "duration": 4.0},
               "success": {"hold": 1.0},
-              "initial": {"kick_time": 1.5, "kick_dq2": [-1.0, 1.0]},
               "truth": {"spread": 0.1, "spreads": {"b1": 0.1},
                         "friction": {"viscous2": [0, 2e-3], "coulomb1": [0, 0.03],
                                      "coulomb2": [0, 1e-3]},
                         "actuator": {"offset": [-0.02, 0.02], "deadband": 0.002, "delay": 1}},
               "measurement": {"kind": "encoder", "counts": [8000, 4096],
-                              "noise": [1e-4, 0, 2e-4, 0], "delay": 1}}
+                              "noise": [1e-4, 0, 2e-4, 0], "delay": 1,
+                              "angle_offset1": [-2e-3, 2e-3], "angle_offset2": [-1e-3, 1e-3]}}
 PLANT_STEP_GAP = 1e-12    # pdb_truth_rk4 in C vs the CasADi function, relative
 
 

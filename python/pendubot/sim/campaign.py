@@ -33,7 +33,8 @@ STATUS_NAMES = ("ok", "nonfinite", "qp_maxiter", "qp_infeasible", "qp_nonfinite"
 #: Result columns from pdb_campaign (besides index, class and the drawn columns).
 METRIC_COLUMNS = ("switch_time", "settling_time", "kick_recovery", "catches", "falls",
                   "max_err_q1", "max_err_q2", "rms_err_q1", "rms_err_q2", "p2p_err_q1",
-                  "p2p_err_q2", "chatter", "max_abs_u", "qp_iter_max") + tuple(
+                  "p2p_err_q2", "flips_q1", "flips_q2", "chatter", "max_abs_u",
+                  "qp_iter_max") + tuple(
                       f"steps_{s}" for s in STATUS_NAMES[:6])
 
 
@@ -52,6 +53,7 @@ def parse_result(line: str) -> dict:
     for k in ("max_err", "rms_err", "p2p_err"):
         a, b = (float(v) for v in kv[k].split(","))
         row[f"{k}_q1"], row[f"{k}_q2"] = a, b
+    row["flips_q1"], row["flips_q2"] = (int(v) for v in kv["flips"].split(","))
     counts = [int(v) for v in kv["status_counts"].split(",")]
     for name, n in zip(STATUS_NAMES[:6], counts):
         row[f"steps_{name}"] = n
@@ -64,7 +66,8 @@ def failed_row(index: int, cls: str, message: str) -> dict:
     """A run that did not report (crashed, hung): its figures are unknown (NaN)."""
     row = {"index": index, "class": cls, "success": False, "message": message}
     for k in METRIC_COLUMNS:
-        row[k] = math.nan if not k.startswith("steps_") and k not in ("catches", "falls", "qp_iter_max") else -1
+        counted = k.startswith(("steps_", "flips_")) or k in ("catches", "falls", "qp_iter_max")
+        row[k] = -1 if counted else math.nan
     return row
 
 
@@ -77,6 +80,17 @@ def _describe_exit(rc: int) -> str:
     return f"exit status {rc}"
 
 
+def _child_setup() -> None:
+    """In pdb_campaign before exec: Ctrl-C is its own again (the worker ignores it), and
+    it dies with the worker that started it (Linux), so a hung run never outlives it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def run_chunk(exe, specs: list[RunSpec], per_run_timeout: float) -> list[dict]:
     """Run `specs` through pdb_campaign; one row per spec, in the order given."""
     rows: list[dict] = []
@@ -86,7 +100,7 @@ def run_chunk(exe, specs: list[RunSpec], per_run_timeout: float) -> list[dict]:
             fin.write("".join(s.line() + "\n" for s in pending).encode())
             fin.seek(0)
             proc = subprocess.Popen([str(exe)], stdin=fin, stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE)
+                                    stderr=subprocess.PIPE, preexec_fn=_child_setup)
             done, stopped = _read_results(proc, pending, per_run_timeout, rows)
         pending = pending[done + (1 if stopped else 0):]
     return rows
@@ -131,6 +145,9 @@ def _read_results(proc, pending, per_run_timeout, rows):
         rows.append(failed_row(pending[done].index, "crashed", why))
         return done, True
     finally:
+        if proc.poll() is None:     # an error on this side: the run must not go on alone
+            proc.kill()
+            proc.wait()
         sel.close()
         proc.stdout.close()
         proc.stderr.close()
@@ -145,6 +162,16 @@ def chunk_task(exe: str, sc: Scenario, cfg: Config, indices: list[int],
     for spec, row in zip(specs, rows):
         row.update(drawn_row(spec, sc))
     return rows
+
+
+def check_specs(exe, specs: list[RunSpec]) -> None:
+    """pdb_campaign --check on these runs: a value the C refuses is bad input (exit 2),
+    said before any run starts, not a campaign of crashed runs."""
+    p = subprocess.run([str(exe), "--check"], input="".join(s.line() + "\n" for s in specs),
+                       capture_output=True, text=True, timeout=60)
+    if p.returncode != 0:
+        err = p.stderr.strip().splitlines()
+        raise CampaignToolError(err[-1] if err else f"pdb_campaign --check: exit {p.returncode}")
 
 
 def campaign_exe(lib_path) -> Path:

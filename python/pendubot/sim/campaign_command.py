@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
 from . import campaign_report as R
+from .campaign import CampaignToolError, check_specs
 from .campaign_dask import run_campaign
 from .replay import compare, fig_run, reference_run, trace_run
 from .rig import draw_run
@@ -38,10 +41,26 @@ def parse_inject(items, runs: int) -> dict:
 def check_exe(exe: Path, design_hash: str) -> None:
     if not exe.is_file():
         raise ConfigError(f"{exe}: no pdb_campaign there (run `pendubot build`)")
-    got = subprocess.run([str(exe), "--hash"], capture_output=True, text=True, timeout=30).stdout.strip()
+    try:
+        got = subprocess.run([str(exe), "--hash"], capture_output=True, text=True,
+                             timeout=30).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise ConfigError(f"{exe}: does not answer --hash ({exc}): rebuild (pendubot build)") from None
     if got != design_hash:
         raise ConfigError(f"{exe} was built for design {got[:12]}..., not {design_hash[:12]}...: "
                           "rebuild (pendubot build)")
+
+
+def check_out_dir(out: Path) -> None:
+    """--out must be (or become) a writable folder: said before any run starts."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out = {str(out)!r}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out = {str(out)!r}: cannot make the folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"--out = {str(out)!r}: not writable")
 
 
 def run_scenario(sc: Scenario, design, exe: Path, design_hash: str, out: Path, runs=None,
@@ -49,16 +68,39 @@ def run_scenario(sc: Scenario, design, exe: Path, design_hash: str, out: Path, r
                  progress=True, worst=3, generated: Path | None = None) -> dict:
     cfg = design.config
     check_exe(exe, design_hash)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_dir(out)
     runs = runs or sc.campaign.runs
+    try:   # the first runs through the C's own check: a value it refuses is bad input
+        check_specs(exe, [draw_run(sc, cfg, i) for i in range(min(runs, 20))])
+    except CampaignToolError as exc:
+        raise ConfigError(f"scenario {sc.source}: the C rig refuses it: {exc}") from None
     res = run_campaign(sc, cfg, exe, runs, workers, scheduler, chunk, inject, progress)
+    # Ctrl-C waits while the results are written (it is taken right after)
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return _write_outputs(sc, design, exe, design_hash, out, runs, res, csv, worst, generated)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def _write_outputs(sc, design, exe, design_hash, out, runs, res, csv, worst, generated) -> dict:
+    cfg = design.config
+    for stale in ("runs.csv", "replay", "worst_runs"):   # of an earlier campaign in this folder
+        path = out / stale
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
     enc = sc.measurement.counts.v if sc.measurement.kind == "encoder" else None
     summary = R.summarize(res.rows, sc, runs, res.interrupted, enc)
     R.write_table(res.rows, out, csv)
     R.write_json(_finite(summary), out / "summary.json")
     R.write_json({"config": str(Path(cfg.source).resolve()), "design_hash": design_hash,
                   "generated": str(generated.resolve()) if generated else None,
-                  "scenario": sc.source, "runs": runs}, out / "campaign.json")
+                  "scenario": sc.source, "runs": runs,
+                  # a run is bit-identical where these are the same (numpy's Generator
+                  # streams and libm's functions may change between versions)
+                  "versions": _versions()}, out / "campaign.json")
     if Path(sc.source).is_file():
         shutil.copyfile(sc.source, out / "scenario.toml")
     R.write_json({"wall_s": res.wall_s, "workers": res.workers, "where": res.where,
@@ -71,8 +113,6 @@ def run_scenario(sc: Scenario, design, exe: Path, design_hash: str, out: Path, r
         R.histograms(res.rows, out / "switch_settling.png", title)
         figures = ["success_map.png", "switch_settling.png"]
         wdir = out / "worst_runs"
-        if wdir.is_dir():
-            shutil.rmtree(wdir)
         for i in R.worst_runs(res.rows, worst):
             wdir.mkdir(exist_ok=True)
             spec = draw_run(sc, cfg, i)
@@ -112,6 +152,14 @@ def replay(out: Path, index: int, design, exe: Path, design_hash: str, dest: Pat
            "gap": gap, "spec": spec.line()}
     R.write_json(_finite(res), dest / f"run_{index}.json")
     return res
+
+
+def _versions() -> dict:
+    import platform
+
+    import numpy as np
+    return {"numpy": np.__version__, "python": platform.python_version(),
+            "libc": " ".join(platform.libc_ver()), "machine": platform.machine()}
 
 
 def written_lines(s: dict, out: Path, csv: bool) -> list[str]:

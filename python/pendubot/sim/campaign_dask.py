@@ -21,7 +21,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from pendubot_codegen.config import Config
+from pendubot_codegen.config import Config, ConfigError
 
 from .campaign import chunk_task, failed_row
 from .rig import draw_run, drawn_row
@@ -63,7 +63,17 @@ def run_campaign(sc: Scenario, cfg: Config, exe, runs: int | None = None,
     t0 = time.monotonic()
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="20s")
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, ValueError, TimeoutError) as exc:
+            raise ConfigError(f"--scheduler = {scheduler!r}: no Dask scheduler answers there "
+                              f"({type(exc).__name__}: {exc})") from None
+        try:
+            client.wait_for_workers(1, timeout=60)
+        except (TimeoutError, OSError):
+            client.close()
+            raise ConfigError(f"--scheduler = {scheduler!r}: the scheduler has no worker "
+                              "(none joined within 60 s)") from None
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         where = scheduler
     else:
@@ -73,7 +83,7 @@ def run_campaign(sc: Scenario, cfg: Config, exe, runs: int | None = None,
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
         finally:
             signal.signal(signal.SIGINT, previous)
         client = Client(cluster)

@@ -55,7 +55,7 @@ def summarize(rows: list[dict], sc: Scenario, requested: int, interrupted: bool,
         "interrupted": interrupted, "successes": len(ok),
         "success_rate": len(ok) / n if n else 0.0, "success_rate_95": [lo, hi],
         "classes": counts,
-        "switch_time_s": _stats(r["switch_time"] for r in ok),
+        "switch_time_s": _stats(r["switch_time"] for r in rows),   # every run that switched
         "settling_time_s": _stats(r["settling_time"] for r in ok),
         "steady_rms_q1_rad": _stats(r["rms_err_q1"] for r in ok),
         "steady_rms_q2_rad": _stats(r["rms_err_q2"] for r in ok),
@@ -88,7 +88,7 @@ def table_lines(s: dict) -> list[str]:
         if v:
             out.append(f"  {key:<18} median {v['median'] * scale:{fmt}} {unit}, "
                        f"95 % {v['p95'] * scale:{fmt}}, max {v['max'] * scale:{fmt}}")
-    st("switch_time_s", "s", fmt=".2f")
+    st("switch_time_s", "s", fmt=".2f")   # over the runs that switched; the rest: successes
     st("settling_time_s", "s", fmt=".2f")
     st("steady_rms_q1_rad", "rad")
     st("steady_rms_q2_rad", "rad")
@@ -207,10 +207,11 @@ def markdown_table(summaries: list[dict]) -> list[str]:
     def med(s, key, fmt):
         v = s.get(key)
         return format(v["median"], fmt) if v else "-"
-    out = ["| scenario | runs | success (95 % interval) | never switched | fell | limit cycle "
-           "| not settled | other | switch s (median) | settling s (median) | steady RMS q2 rad "
-           "(median) | chatter N m (median) | runs/s |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| scenario | runs | success (95 % interval) | never switched | fell | caught late "
+           "| limit cycle | not settled | other | first switch s (median, runs that switched) "
+           "| settling s (median, successes) | steady RMS q2 rad (median, successes) "
+           "| chatter N m (median, successes) | runs/s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         c = s["classes"]
         lo, hi = s["success_rate_95"]
@@ -219,8 +220,8 @@ def markdown_table(summaries: list[dict]) -> list[str]:
         out.append(
             f"| `{s['scenario']}` | {s['runs']} | **{100 * s['success_rate']:.1f} %** "
             f"({100 * lo:.1f}-{100 * hi:.1f}) | {c['never_switched']} | {c['fell']} "
-            f"| {c['limit_cycle']} | {c['not_settled']} | {other} "
+            f"| {c['caught_late']} | {c['limit_cycle']} | {c['not_settled']} | {other} "
             f"| {med(s, 'switch_time_s', '.2f')} | {med(s, 'settling_time_s', '.2f')} "
             f"| {med(s, 'steady_rms_q2_rad', '.1e')} | {med(s, 'chatter_Nm', '.1e')} "
-            f"| {rate:.0f} |" if rate else "| - |")
+            f"| {f'{rate:.0f}' if rate else '-'} |")
     return out

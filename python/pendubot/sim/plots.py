@@ -31,7 +31,7 @@ def fig6_figure(traj, title: str = ""):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
     t = traj.t[: len(traj.u)]
-    labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", "$q_2$ [rad], wrapped to $[-\pi/2, 3\pi/2)$",
+    labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", r"$q_2$ [rad], wrapped to $[-\pi/2, 3\pi/2)$",
               r"$\dot q_2$ [rad/s]", "u [N m]"]
     series = [traj.x[: len(t), i] for i in range(4)] + [traj.u]
     series[2] = wrap_q2(series[2])

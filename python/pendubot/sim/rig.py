@@ -30,11 +30,12 @@ INJECT = {"none": 0, "crash": 1, "hang": 2, "nonfinite": 3}
 
 #: Failure classes, in the C's numbering, then the two the campaign sees from outside.
 CLASSES = ("success", "never_switched", "fell", "limit_cycle", "not_settled", "nonfinite",
-           "crashed", "hung")
+           "caught_late", "crashed", "hung")
 
 #: What is drawn per run (the runs table's parameter columns, true values).
 DRAWN_COLUMNS = SPREAD_PARAMS + ("coulomb1", "coulomb2", "offset", "touch_q2", "touch_dq2",
-                                 "kick_dq1", "kick_dq2", "zero1", "zero2")
+                                 "kick_dq1", "kick_dq2", "zero1", "zero2", "angle_offset1",
+                                 "angle_offset2")
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,7 @@ class RunSpec:
     meas_kind: int           # 0 state, 1 encoder
     counts: tuple
     zero: tuple
+    angle_offset: tuple      # rad, the sensors' zero error
     noise: tuple
     meas_delay: int
     rate_tau: float
@@ -79,7 +81,8 @@ class RunSpec:
         p = dict(zip(TRUTH_PARAMS, self.p))
         out = {k: p[k] for k in SPREAD_PARAMS}
         out.update(coulomb1=p["coulomb1"], coulomb2=p["coulomb2"], offset=self.offset,
-                   zero1=self.zero[0], zero2=self.zero[1])
+                   zero1=self.zero[0], zero2=self.zero[1], angle_offset1=self.angle_offset[0],
+                   angle_offset2=self.angle_offset[1])
         return out
 
 
@@ -88,16 +91,23 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
     if not 0 <= index < 2**62:
         raise ConfigError(f"run index = {index!r}: must be in [0, 2**62)")
     T = cfg.mpc.T
-    if round(sc.success.window / T) > MAX_WINDOW:
-        raise ConfigError(f"success.window = {sc.success.window!r}: more than {MAX_WINDOW} "
-                          f"samples of T = {T!r}")
+    K = math.floor(sc.campaign.duration / T + 0.5)
+    for key, v in (("campaign.duration", sc.campaign.duration), ("success.window", sc.success.window)):
+        if math.floor(v / T + 0.5) < 1:
+            raise ConfigError(f"{key} = {v!r}: shorter than one sample (T = {T!r})")
+    for key, v in (("success.window", sc.success.window), ("success.hold", sc.success.hold)):
+        if math.floor(v / T + 0.5) > MAX_WINDOW:
+            raise ConfigError(f"{key} = {v!r}: more than {MAX_WINDOW} samples of T = {T!r}")
+    if sc.initial.kick_time >= 0 and round(sc.initial.kick_time / T) >= K:
+        raise ConfigError(f"initial.kick_time = {sc.initial.kick_time!r}: falls on or after the "
+                          f"last sample of campaign.duration = {sc.campaign.duration!r}")
     rng = np.random.default_rng(np.random.SeedSequence([sc.campaign.seed, index]))
     t = sc.truth
     plant = cfg.plant
     true = {}
     for name in SPREAD_PARAMS:   # one draw per parameter, always: the stream layout is fixed
         s = getattr(t.spreads, name)
-        s = t.spread if s == -1.0 else s
+        s = t.spread if math.isnan(s) else s
         if t.distribution == "uniform":
             factor = rng.uniform(1.0 - s, 1.0 + s)
         else:
@@ -117,6 +127,8 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
     m = sc.measurement
     zero = (float(rng.random()), float(rng.random())) if m.random_zero else (0.0, 0.0)
     noise_seed = int(rng.integers(0, 2**63))
+    angle_offset = (float(rng.uniform(m.angle_offset1.lo, m.angle_offset1.hi)),
+                    float(rng.uniform(m.angle_offset2.lo, m.angle_offset2.hi)))
     if ini.kind == "touch":
         x0 = np.array(EQUILIBRIA["down-down"], float)
         x0[2] += tq2
@@ -131,6 +143,7 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
         index=index, duration=sc.campaign.duration, p=p, offset=offset,
         deadband=t.actuator.deadband, act_delay=t.actuator.delay,
         meas_kind=1 if m.kind == "encoder" else 0, counts=m.counts.v, zero=zero,
+        angle_offset=angle_offset,
         noise=m.noise.v, meas_delay=m.delay, rate_tau=m.rate_filter,
         angle_step=int(m.kind == "encoder" and m.rates == "controller"), noise_seed=noise_seed,
         x0=tuple(float(v) for v in x0), start_mode=start, kick_k=kick_k,
@@ -228,16 +241,18 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
     for k in range(K):
         if k == spec.kick_k:
             x = x + np.array(spec.kick)
-        if spec.inject == INJECT["nonfinite"] and k == 10:
+        if spec.inject == INJECT["nonfinite"] and k == (10 if K > 10 else K - 1):
             x[1] = math.nan
         n = [rng.normal() for _ in range(4)]
         if spec.meas_kind == 0:
             ym = [float(x[i]) + spec.noise[i] * n[i] for i in range(4)]
+            ym[0] += spec.angle_offset[0]
+            ym[2] += spec.angle_offset[1]
         else:
             ym = [0.0] * 4
             for i in range(2):
                 res = 2.0 * math.pi / spec.counts[i]
-                a = float(x[2 * i]) + spec.noise[2 * i] * n[2 * i]
+                a = float(x[2 * i]) + spec.angle_offset[i] + spec.noise[2 * i] * n[2 * i]
                 q = res * (math.floor(a / res + spec.zero[i]) - spec.zero[i]) if math.isfinite(a) else a
                 d = 0.0 if k == 0 else (q - q_prev[i]) / T
                 rate[i] = 0.0 if k == 0 else filt * rate[i] + (1.0 - filt) * d
@@ -288,21 +303,30 @@ def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_M
                           else (float(entries[0] * T) if len(entries) else math.nan))
     nan2 = [math.nan, math.nan]
     out.update(settling_time=math.nan, kick_recovery=math.nan, chatter=math.nan,
-               max_err=nan2, rms_err=nan2, p2p_err=nan2, crossings=[0, 0])
+               max_err=nan2, rms_err=nan2, p2p_err=nan2, flips=[0, 0])
     if tr.nonfinite:
         out["class"] = "nonfinite"
         return out
     e = np.array([[_wrap(x[0] - q_ref[0]), _wrap(x[2] - q_ref[1])] for x in tr.x])
-    win = e[K - W:]
+    L = max(W, H)
+    win, osc = e[K - W:], e[K - L:]
     out["max_err"] = np.abs(win).max(axis=0).tolist()
     out["rms_err"] = np.sqrt((win**2).mean(axis=0)).tolist()
     out["p2p_err"] = (win.max(axis=0) - win.min(axis=0)).tolist()
-    cross = []
-    for j in range(2):
-        d = win[:, j] - win[:, j].mean()
-        s = np.sign(d[d != 0])
-        cross.append(int(np.count_nonzero(s[1:] != s[:-1])))
-    out["crossings"] = cross
+    flips = []
+    for j in range(2):   # a Schmitt trigger about the mean of the oscillation window
+        d = osc[:, j] - osc[:, j].mean()
+        band = max(spec.tol / 4.0, (osc[:, j].max() - osc[:, j].min()) / 4.0)
+        side, n = 0, 0
+        for v in d:
+            if v > band and side <= 0:
+                n += side < 0
+                side = 1
+            elif v < -band and side >= 0:
+                n += side > 0
+                side = -1
+        flips.append(int(n))
+    out["flips"] = flips
     kk = np.arange(K)
     both = (kk > K - W) & bal & prev
     du = np.diff(np.concatenate([[0.0], tr.u]))
@@ -312,16 +336,18 @@ def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_M
     bad = ~bal | (np.abs(e) > spec.tol).any(axis=1)
     if len(entries) == 0 and spec.start_mode != BALANCING:
         cls = "never_switched"
-    elif not bal[-1] or last_entry > K - H or last_fall >= K - H:
+    elif not bal[-1]:
         cls = "fell"
+    elif last_entry > K - H:
+        cls = "caught_late"
     elif max(out["max_err"]) <= spec.tol:
         cls = "success"
         out["settling_time"] = float((np.flatnonzero(bad)[-1] + 1 if bad.any() else 0) * T)
-    elif max(cross) >= 4:
+    elif max(flips) >= 3:
         cls = "limit_cycle"
     else:
         cls = "not_settled"
     out["class"] = cls
-    if 0 <= spec.kick_k < K and bal[-1] and cls != "fell":
+    if 0 <= spec.kick_k < K and bal[-1] and cls not in ("fell", "caught_late"):
         out["kick_recovery"] = float((last_entry - spec.kick_k) * T) if last_fall >= spec.kick_k else 0.0
     return out

@@ -87,17 +87,18 @@ class Initial:
 
 @dataclass(frozen=True)
 class Spreads:
-    """Per-parameter relative spreads; a parameter not named takes truth.spread
-    (friction b1, b2 take 0 unless named: their extra is truth.friction's)."""
-    m1: float = -1.0
-    l1: float = -1.0
-    lc1: float = -1.0
-    I1: float = -1.0
+    """Per-parameter relative spreads; a parameter not named (NaN: a file cannot say
+    it) takes truth.spread; friction b1, b2 take 0 unless named (their extra is
+    truth.friction's)."""
+    m1: float = math.nan
+    l1: float = math.nan
+    lc1: float = math.nan
+    I1: float = math.nan
     b1: float = 0.0
-    m2: float = -1.0
-    l2: float = -1.0
-    lc2: float = -1.0
-    I2: float = -1.0
+    m2: float = math.nan
+    l2: float = math.nan
+    lc2: float = math.nan
+    I2: float = math.nan
     b2: float = 0.0
 
 
@@ -133,6 +134,8 @@ class Measurement:
     random_zero: bool = True             # each run's encoders start at a random fraction of a count
     noise: Vector4 = Vector4((0.0, 0.0, 0.0, 0.0))   # std per state (encoder: angles only)
     delay: int = 0                       # samples
+    angle_offset1: Range = Range(0.0, 0.0)   # rad: the arm sensor's zero error (drawn per run)
+    angle_offset2: Range = Range(0.0, 0.0)   # rad: the pendulum sensor's zero error
     rate_filter: float = 0.0             # s: low-pass time constant on the differenced rates
     rates: str = "controller"            # encoder: "controller": the angles go to the controller's
                                          # angle step (its [estimator]); "chain": the rig differences
@@ -230,6 +233,8 @@ def _validate(sc: Scenario) -> None:
               "is a |rate| range: must lie within [0, 50] rad/s")
     _require(i.kick_time < c.duration, "initial.kick_time", i.kick_time,
              f"must be before the end (campaign.duration = {c.duration!r}); < 0 for no kick")
+    _require(i.kick_time < 0 or i.kind == "balance", "initial.kick_time", i.kick_time,
+             'a kick disturbs balancing: only with initial.kind = "balance"')
     for k in ("kick_dq1", "kick_dq2"):
         _range_in(getattr(i, k), f"initial.{k}", -100.0, 100.0, "must lie within [-100, 100] rad/s")
     t = sc.truth
@@ -241,7 +246,7 @@ def _validate(sc: Scenario) -> None:
     _require(0 <= t.spread <= top, "truth.spread", t.spread, why)
     for name in SPREAD_PARAMS:
         v = getattr(t.spreads, name)
-        if v != -1.0 or name in ("b1", "b2"):
+        if not math.isnan(v):
             _require(0 <= v <= top, f"truth.spreads.{name}", v, why)
     f = t.friction
     for k in ("viscous1", "viscous2", "coulomb1", "coulomb2"):
@@ -261,6 +266,8 @@ def _validate(sc: Scenario) -> None:
     for v in m.noise.v:
         _require(0 <= v <= 10, "measurement.noise", list(m.noise.v), "each std must be in [0, 10]")
     _require(0 <= m.delay <= 16, "measurement.delay", m.delay, "must be in [0, 16] samples")
+    for k in ("angle_offset1", "angle_offset2"):
+        _range_in(getattr(m, k), f"measurement.{k}", -0.5, 0.5, "must lie within [-0.5, 0.5] rad")
     _require(0 <= m.rate_filter <= 10, "measurement.rate_filter", m.rate_filter,
              "must be in [0, 10] s (0: no filter)")
     _require(m.rates in ("controller", "chain"), "measurement.rates", m.rates,
@@ -269,6 +276,8 @@ def _validate(sc: Scenario) -> None:
              "measurement.rate_filter", m.rate_filter,
              'filters the rig\'s differenced rates: only with kind = "encoder", rates = "chain"')
     from .rig import DRAWN_COLUMNS
+    _require(sc.report.map.v[0] != sc.report.map.v[1], "report.map", list(sc.report.map.v),
+             "must name two different columns")
     for v in sc.report.map.v:
         _require(v in DRAWN_COLUMNS, "report.map", list(sc.report.map.v),
                  f"{v!r} is not a drawn column (known: {', '.join(DRAWN_COLUMNS)})")
