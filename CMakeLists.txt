@@ -27,8 +27,9 @@ if(NOT PDB_BAREMETAL)
 endif()
 set(PDB_STRICT -Wall -Wextra -Werror -pedantic)
 if(PDB_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
-  add_link_options(-fsanitize=address,undefined)
+  # float-cast-overflow is not in GCC's 'undefined' group: a double too large for a long is UB too
+  add_compile_options(-fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined,float-cast-overflow)
 endif()
 
 set(G "${PDB_GENERATED_DIR}")

@@ -7,6 +7,7 @@
  *
  * Input, one item per line ('#' starts a comment):
  *   q1 dq1 q2 dq2                  one controller step on this measured state
+ *   angles Q1 Q2                   one angle step (pdb_step_angles: the estimator, then the step)
  *   history MODE U_PREV EPS        pdb_set_history (bumpless start of a case)
  *   reset                          pdb_reset
  * The whole input is run W times untimed and unprinted (default 0: warm caches
@@ -36,7 +37,7 @@
 #define MAX_ITEMS 400000   /* 100,000 cases of three lines each, and room */
 #define MAX_BENCH 200000
 
-enum { ITEM_STEP = 0, ITEM_HISTORY = 1, ITEM_RESET = 2 };
+enum { ITEM_STEP = 0, ITEM_HISTORY = 1, ITEM_RESET = 2, ITEM_ANGLES = 3 };
 
 typedef struct {
     int kind;
@@ -89,6 +90,12 @@ static int read_items(FILE *in, int *n_items)
                 fprintf(stderr, "pdb_replay: line %d: expected 'history MODE U_PREV EPS'\n", lineno);
                 return 2;
             }
+        } else if (strncmp(p, "angles", 6) == 0) {
+            it.kind = ITEM_ANGLES;
+            if (sscanf(p + 6, "%lf %lf", &it.v[0], &it.v[1]) != 2) {
+                fprintf(stderr, "pdb_replay: line %d: expected 'angles Q1 Q2'\n", lineno);
+                return 2;
+            }
         } else if (sscanf(p, "%lf %lf %lf %lf", &it.v[0], &it.v[1], &it.v[2], &it.v[3]) == 4) {
             it.kind = ITEM_STEP;
         } else {
@@ -123,7 +130,11 @@ static int replay(int n_items, int repeat, int quiet)
                 pdb_info_t info;
                 double u = 0.0;
                 long t0 = now_ns(), t1;
-                (void)pdb_step(&ws, it->v, &u, &info);
+                if (it->kind == ITEM_ANGLES) {
+                    (void)pdb_step_angles(&ws, it->v, &u, &info);
+                } else {
+                    (void)pdb_step(&ws, it->v, &u, &info);
+                }
                 t1 = now_ns();
                 if (quiet) {
                     continue;

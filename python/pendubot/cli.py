@@ -228,6 +228,13 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
             extra += f"; report: {rp['first_report'][:60]}"
         rows.append((f"replay ({rp['run']})", f"max |u_C - u_Py|, {rp['steps']} steps; {extra}",
                      f"{rp['max_torque_gap']:.1e}", f"{rp['threshold']:.0e}", rp["passed"]))
+    for ra in r.get("angles", []):
+        extra = "modes identical" if ra["mode_mismatches"] == 0 else f"{ra['mode_mismatches']} modes differ"
+        if ra["tool_reports"]:
+            extra += f"; report: {ra['first_report'][:60]}"
+        rows.append((f"angle step ({ra['run']})", f"max |u_C - u_Py|, estimator {r['estimator']}, "
+                     f"{ra['steps']} steps on {ra['counts']}-count angles; {extra}",
+                     f"{ra['max_torque_gap']:.1e}", f"{ra['threshold']:.0e}", ra["passed"]))
     q = r["random"]
     rows.append(("random states", f"max |u_C - u_Py|, {q['states']} states",
                  f"{q['max_torque_gap']:.1e}", f"{q['torque_threshold']:.0e}",
@@ -294,6 +301,15 @@ def cmd_verify(args) -> int:
     else:
         r["replay"].append(V.check_replay(lib.parent / "pdb_replay", traj, wrapper=vg,
                                           name="valgrind memcheck"))
+    angle_run = V.reference_angle_run(d)
+    r["angles"] = [V.check_replay_angles(lib.parent / "pdb_replay", angle_run, name="plain")]
+    if not args.no_sanitizers:
+        r["angles"].append(V.check_replay_angles(san_lib.parent / "pdb_replay", angle_run,
+                                                 name="ASan/UBSan"))
+        if vg is not None:
+            r["angles"].append(V.check_replay_angles(lib.parent / "pdb_replay", angle_run,
+                                                     wrapper=vg, name="valgrind memcheck"))
+    r["estimator"] = d.config.estimator.kind
     r["random"] = V.check_random(lib, d, h, n=args.states, seed=args.seed)
     r["transients"] = V.check_transients(lib, d, h, seed=args.seed)
     r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
@@ -333,6 +349,9 @@ def cmd_bench(args) -> int:
     # beside this folder's build, not shared with another folder's bench
     b = B.run_bench(d, lib, h, traj, work_dir=lib.parent.parent / f"{lib.parent.name}-bench",
                     min_steps=args.min_steps, random_n=args.states, big_n=args.large_set, seed=args.seed)
+    from pendubot.cside.verify import reference_angle_run
+    b["angle_step"] = B.c_angle_step_figures(lib.parent / "pdb_replay", reference_angle_run(d),
+                                             cfg.estimator.kind, args.min_steps)
     b["design_hash"] = h
     for line in B.table_lines(b):
         print(line)

@@ -66,6 +66,23 @@ def c_step_figures(replay_exe: Path, traj, min_steps: int = 10_000) -> dict:
     )
 
 
+def c_angle_step_figures(replay_exe: Path, angle_run, estimator: str,
+                         min_steps: int = 10_000) -> dict:
+    """The angle step (estimator, then controller) on the quantized angles of the
+    closed loop (verify.reference_angle_run), timed inside C as the state step is."""
+    qs, us, _ = angle_run
+    K = len(us)
+    repeat = max(1, math.ceil(min_steps / K))
+    rows, _ = replay_run(replay_exe, [f"angles {float(a)!r} {float(b)!r}" for a, b in qs],
+                         extra_args=("--repeat", str(repeat), *TIMING_ARGS))
+    bal = rows[:, 1] == supervisor.BALANCING
+    best = rows[:, 6].reshape(repeat, K).min(axis=0)
+    return dict(estimator=estimator, repeat=repeat,
+                balancing=stats_us(rows[bal, 6]), swingup=stats_us(rows[~bal, 6]),
+                balancing_best_of_repeats=stats_us(best[bal[:K]]),
+                torque_gap_vs_python=float(np.abs(rows[:K, 0] - us).max()))
+
+
 def case_lines(xs, ups, eps) -> list[str]:
     """pdb_replay input: each case from a cold start in balancing with its history."""
     lines = []
@@ -389,6 +406,11 @@ def table_lines(b: dict) -> list[str]:
         for band, v in be["random_states_by_band"].items():
             lines.append(row(f"  {band} band, best of the repeats", v["best_of_repeats"],
                              f"  max iterations {v['iterations_max']}"))
+    a = b.get("angle_step")
+    if a:
+        lines += [row(f"C angle step [{a['estimator']}], balancing", a["balancing"]),
+                  row("  each step's best of the repeats", a["balancing_best_of_repeats"]),
+                  row(f"C angle step [{a['estimator']}], swing-up", a["swingup"])]
     for name, be in b["backends"].items():
         lines += [row(f"Python reference step [{name}], balancing", be["python_step_us"]["balancing"]),
                   row(f"Python reference step [{name}], swing-up", be["python_step_us"]["swingup"])]

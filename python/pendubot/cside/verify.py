@@ -137,6 +137,47 @@ def check_replay(exe: Path, traj, wrapper=(), name="plain") -> dict:
                 passed=gap <= TORQUE_GAP and modes_differ == 0 and not reports)
 
 
+ESTIMATOR_GAP = 1e-9      # |u_C - u_Py| of the angle step (estimator, then controller)
+ENCODER_COUNTS = 8000     # the angle replay's quantization (the paper rig's pendulum encoder)
+
+
+def reference_angle_run(design: Design):
+    """The Python closed loop of the configured scenario on angles only: the plant's
+    angles quantized to ENCODER_COUNTS per revolution, through the reference angle
+    step (its estimator). Returns (angles K x 2, torques, modes)."""
+    from pendubot_codegen.model import build_model
+    cfg = design.config
+    m = build_model(cfg.plant, substeps=cfg.simulation.substeps)
+    res = 2 * np.pi / ENCODER_COUNTS
+    ctrl = Controller(design)
+    ctrl.reset()
+    x = initial_state(cfg)
+    K = int(round(cfg.simulation.duration / cfg.mpc.T))
+    qs, us, modes = np.zeros((K, 2)), np.zeros(K), np.zeros(K, int)
+    for k in range(K):
+        qs[k] = res * np.floor(np.array([x[0], x[2]]) / res)
+        r = ctrl.step_angles(qs[k])
+        us[k], modes[k] = r.u, r.mode
+        x = m.step(x, r.u, cfg.mpc.T)
+    return qs, us, modes
+
+
+def check_replay_angles(exe: Path, run, wrapper=(), name="plain") -> dict:
+    """The angle run's angles to pdb_replay's angle step; torques and modes compared."""
+    qs, us, modes = run
+    lines = [f"angles {float(a)!r} {float(b)!r}" for a, b in qs]
+    rows, err = replay_run(exe, lines, wrapper=wrapper)
+    if rows.shape[0] != len(us):
+        raise RuntimeError(f"{exe.name} returned {rows.shape[0]} steps for {len(us)} angle pairs")
+    gap = float(np.abs(rows[:, 0] - us).max())
+    modes_differ = int(np.count_nonzero(rows[:, 1] != modes))
+    reports = [ln for ln in err.splitlines() if ln.strip()]
+    return dict(run=name, steps=len(us), max_torque_gap=gap, mode_mismatches=modes_differ,
+                tool_reports=len(reports), first_report=reports[0] if reports else "",
+                threshold=ESTIMATOR_GAP, counts=ENCODER_COUNTS,
+                passed=gap <= ESTIMATOR_GAP and modes_differ == 0 and not reports)
+
+
 def valgrind_wrapper() -> tuple[str, ...] | None:
     exe = shutil.which("valgrind")
     if exe is None:
