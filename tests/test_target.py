@@ -173,3 +173,34 @@ def test_bad_plausibility_limits_are_named(build_dir, opt, val):
     p = subprocess.run([str(build_dir / "pendubot_target"), "--driver", "udp", opt, val],
                        capture_output=True, text=True, timeout=10)
     assert p.returncode == 2 and opt in p.stderr
+
+
+def test_sensor_packet_version_2_holds_the_angles_only():
+    import struct
+    import zlib
+    data = packets.encode_sensor_v2(9, [1.25, -3.5], 0)
+    assert len(data) == packets.SENSOR_V2_LEN == 36
+    # the layout, built by hand: magic, version 2, length, seq, flags, q1, q2, crc
+    body = struct.pack("<IHHII2d", 0x53424450, 2, 36, 9, 0, 1.25, -3.5)
+    assert data == body + struct.pack("<I", zlib.crc32(body))
+    seq, flags, y = packets.decode_sensor(data)
+    assert (seq, flags, y[0], y[2]) == (9, 0, 1.25, -3.5) and np.isnan(y[1]) and np.isnan(y[3])
+    for i in range(len(data)):
+        assert packets.decode_sensor(data[:i] + bytes([data[i] ^ 0x01]) + data[i + 1:]) is None
+    # a version 1 packet cut to version 2's length is not one
+    assert packets.decode_sensor(packets.encode_sensor(1, [0, 0, 0, 0])[:36]) is None
+
+
+def test_sim_driver_with_angles_only_runs_the_estimator(build_dir, cfg, tmp_path):
+    res, traj = run_target(cfg, build_dir, tmp_path, "sim", 6.0,
+                           target_args=["--angles-only", "1", "--counts-per-rev", "8000"])
+    assert res["returncode"] == 0 and res["metrics"]["balanced"], res["metrics"]
+    assert res["metrics"]["switch_time_s"] < 3.0
+    assert np.all(np.isfinite(traj.x[:-1]))   # the log holds the estimate, rates included
+
+
+def test_udp_link_with_angles_only_version_2(build_dir, cfg, tmp_path):
+    res, _ = run_target(cfg, build_dir, tmp_path, "udp", 5.0,
+                        plant_args=["--angles-only", "--counts-per-rev", "8000"])
+    assert res["returncode"] == 0 and res["metrics"]["balanced"], res
+    assert res["plant"]["bad"] == 0 and res["plant"]["commands"] >= 495

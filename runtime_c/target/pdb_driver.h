@@ -14,13 +14,16 @@
 #define PDB_IO_REJECTED 4u   /* packets were dropped this step (bad, duplicate, late) */
 #define PDB_IO_PLANT_FLAG 8u /* the plant reported a flag (e.g. it zeroed a stale command) */
 #define PDB_IO_IMPLAUSIBLE 16u /* a measurement beyond the plausibility limits was dropped */
+#define PDB_IO_ANGLES 32u    /* y holds angles only (y[0] = q1, y[2] = q2): the target runs the
+                                angle step (pdb_step_angles, the configured estimator) */
 
 typedef struct {
     const char *name;
     void *state;
     /* 0 on success; otherwise the driver could not start (message on stderr) */
     int (*open)(void *state);
-    /* y: the measurement of sample k; returns the PDB_IO_* flags of this step */
+    /* y: the measurement of sample k (the full state, or the angles with PDB_IO_ANGLES);
+     * returns the PDB_IO_* flags of this step */
     uint32_t (*read)(void *state, uint32_t k, double y[4]);
     /* the torque to hold from sample k on, and the controller's status */
     void (*write)(void *state, uint32_t k, double u, int status);

@@ -60,6 +60,10 @@ static uint32_t sim_read(void *state, uint32_t k, double y[4])
     }
     y[0] = quantize(y[0], s->counts_per_rev);
     y[2] = quantize(y[2], s->counts_per_rev);
+    if (s->angles_only) {
+        y[1] = y[3] = NAN;
+        return PDB_IO_ANGLES;
+    }
     return 0u;
 }
 

@@ -12,6 +12,7 @@ typedef struct {
     double noise_angle;     /* standard deviation of the angle noise, rad */
     double noise_rate;      /* standard deviation of the rate noise, rad/s */
     long counts_per_rev;    /* encoder quantization of the angles (0: none) */
+    int angles_only;          /* read() hands the angles only (PDB_IO_ANGLES), as a rig's encoders */
     uint64_t rng;           /* xorshift64* state (seed) */
 } pdb_sim_t;
 

@@ -64,10 +64,10 @@ static void send_actuator(pdb_udp_t *s, uint32_t seq, double u, uint32_t flags)
 }
 
 /* within the configured limits (a limit of 0 is off) */
-static int plausible(const pdb_udp_t *s, const double y[4])
+static int plausible(const pdb_udp_t *s, const double y[4], int angles_only)
 {
     int i;
-    for (i = 0; i < 4; ++i) {
+    for (i = 0; i < 4; i += angles_only ? 2 : 1) {
         double lim = (i % 2 == 0) ? s->max_angle : s->max_rate;
         if (lim > 0.0 && !(fabs(y[i]) <= lim)) {
             return 0;
@@ -93,7 +93,7 @@ static uint32_t drain(pdb_udp_t *s, uint32_t k_max, int *fresh)
             flags |= PDB_IO_REJECTED;
             continue;
         }
-        if (!plausible(s, p.y)) {
+        if (!plausible(s, p.y, p.angles_only)) {
             ++s->stats.rejected_implausible;
             flags |= PDB_IO_REJECTED | PDB_IO_IMPLAUSIBLE;
             continue;
@@ -108,6 +108,7 @@ static uint32_t drain(pdb_udp_t *s, uint32_t k_max, int *fresh)
         s->last_seq = p.seq;
         s->plant_flags = p.flags;
         memcpy(s->y, p.y, sizeof s->y);
+        s->angles_only = p.angles_only;
         *fresh = (p.seq == k_max);
     }
     return flags;
@@ -180,7 +181,7 @@ static uint32_t udp_read(void *state, uint32_t k, double y[4])
         flags |= PDB_IO_PLANT_FLAG;
     }
     memcpy(y, s->y, sizeof s->y);
-    return flags;
+    return flags | (s->angles_only ? PDB_IO_ANGLES : 0u);
 }
 
 static void udp_write(void *state, uint32_t k, double u, int status)

@@ -21,6 +21,7 @@ typedef struct {
     uint32_t last_seq;
     uint32_t plant_flags;
     double y[4];
+    int angles_only;          /* the last measurement was a version 2 packet (angles) */
     int age;                  /* steps since the last fresh measurement */
     pdb_io_stats_t stats;
 } pdb_udp_t;

@@ -6,7 +6,7 @@
  *   pendubot_target [--duration S] [--driver sim|udp] [--log FILE] [--priority P]
  *                   [--overrun-limit N] [--x0 q1,dq1,q2,dq2]
  *                   sim: [--disturbance NM] [--noise-angle RAD] [--noise-rate RAD_S]
- *                        [--counts-per-rev N] [--seed S]
+ *                        [--counts-per-rev N] [--seed S] [--angles-only 0|1]
  *                   udp: [--plant-host IP] [--plant-port P] [--local-port P]
  *                        [--timeout-ms MS] [--connect-ms MS]
  *                        [--max-angle RAD] [--max-rate RAD_S]   plausibility limits of a
@@ -237,6 +237,11 @@ int main(int argc, char **argv)
             if (!parse_long(v, &sim.counts_per_rev) || sim.counts_per_rev < 0) {
                 return bad(o, v, "must be >= 0 (0: no quantization)");
             }
+        } else if (strcmp(o, "--angles-only") == 0) {
+            if (strcmp(v, "0") != 0 && strcmp(v, "1") != 0) {
+                return bad(o, v, "must be 0 or 1");
+            }
+            sim.angles_only = v[0] == '1';
         } else if (strcmp(o, "--seed") == 0) {
             if (!parse_long(v, &l) || l < 0) {
                 return bad(o, v, "must be >= 0");
@@ -303,6 +308,10 @@ int main(int argc, char **argv)
         if (io & PDB_IO_TIMEOUT) {
             double none[4] = {NAN, NAN, NAN, NAN};   /* no measurement: the ramp to zero */
             (void)pdb_step(&ws, none, &u, &info);
+        } else if (io & PDB_IO_ANGLES) {   /* angles only: the configured estimator */
+            const double q[2] = {r->y[0], r->y[2]};
+            (void)pdb_step_angles(&ws, q, &u, &info);
+            memcpy(r->y, pdb_estimate(&ws), sizeof r->y);   /* the log: the state acted on */
         } else {
             (void)pdb_step(&ws, r->y, &u, &info);
         }
@@ -344,7 +353,10 @@ int main(int argc, char **argv)
          * a fraction of a period), then the actuator to zero */
         struct timespec half = ns_ts(period / 2);
         (void)nanosleep(&half, NULL);
-        (void)drv.read(drv.state, (uint32_t)k, final_y);
+        if (drv.read(drv.state, (uint32_t)k, final_y) & PDB_IO_ANGLES) {
+            final_y[1] = k > 0 ? telemetry[k - 1].y[1] : 0.0;   /* rates: the last estimate's */
+            final_y[3] = k > 0 ? telemetry[k - 1].y[3] : 0.0;
+        }
     }
     drv.write(drv.state, (uint32_t)k, 0.0, PDB_OK);
     drv.close(drv.state);

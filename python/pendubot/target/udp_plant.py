@@ -70,7 +70,14 @@ def serve(args) -> dict:
             stats["silent"] += 1
             return
         nonlocal last_data
-        data = packets.encode_sensor(seq, y, f)
+        if args.angles_only:
+            q = [y[0], y[2]]
+            if args.counts_per_rev:   # the encoders' counts, as a rig's board reads them
+                res = 2 * math.pi / args.counts_per_rev
+                q = [res * math.floor(a / res) for a in q]
+            data = packets.encode_sensor_v2(seq, q, f)
+        else:
+            data = packets.encode_sensor(seq, y, f)
         if args.flood and last_data is not None:
             for _ in range(args.flood):
                 sock.sendto(last_data, peer)
@@ -214,6 +221,10 @@ def parse_args(argv=None, raise_errors: bool = False):
     p.add_argument("--cmd-timeout-ms", type=float, default=50.0)
     p.add_argument("--idle-exit", type=float, default=3.0, help="exit after this long without a command, s")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--angles-only", action="store_true",
+                   help="send version 2 sensor packets: the two angles only (the target estimates the rates)")
+    p.add_argument("--counts-per-rev", type=int, default=0,
+                   help="with --angles-only: quantize the angles to this many counts (0: none)")
     p.add_argument("--stats", default=None, help="write the counters here (JSON)")
     args = p.parse_args(argv)
     if not 0 <= args.flood <= 10_000:
@@ -226,6 +237,8 @@ def parse_args(argv=None, raise_errors: bool = False):
         p.error(f"--x0 = {args.x0!r}: must be q1,dq1,q2,dq2")
     if args.x0 is not None and not all(math.isfinite(v) and abs(v) <= X0_MAX for v in args.x0):
         p.error(f"--x0 = {args.x0!r}: every value must be finite, |v| <= {X0_MAX:g}")
+    if not 0 <= args.counts_per_rev <= 2**31:
+        p.error(f"--counts-per-rev = {args.counts_per_rev!r}: must be 0 to 2**31")
     if not 1 <= args.port <= 65535:
         p.error(f"--port = {args.port!r}: must be 1 to 65535")
     if not (math.isfinite(args.cmd_timeout_ms) and 0 < args.cmd_timeout_ms <= CMD_TIMEOUT_MS_MAX):
