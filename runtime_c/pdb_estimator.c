@@ -86,7 +86,9 @@ static void predict(pdb_est_t *e, double u)
         const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
         casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
         int iw[PDB_EST_PREDICT_SZ_IW + 1];
-        casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
+        /* static, as the QP solver's workspace: one controller per program, and 2.5 KB
+         * less on the stack of a small target */
+        static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
         double xn[4], F[16], FP[16];
         arg[0] = e->x;
         arg[1] = &u;

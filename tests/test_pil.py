@@ -24,6 +24,10 @@ def test_pil_matches_the_host_c_bit_for_bit(tmp_path, capsys):
     assert r["passed"] and r["closed_loop"]["mode_mismatches"] == 0
     assert r["closed_loop"]["max_torque_gap"] <= 1e-6 and r["cases"]["max_torque_gap"] <= 1e-6
     assert r["host"]["max_abs_difference_to_pil"] == 0.0
+    # the angle step (the configured estimator) on the board, against the Python reference
+    a = r["angle_step"]
+    assert a["max_torque_gap"] <= 1e-6 and a["mode_mismatches"] == 0 and a["steps"] > 500
+    assert a["instructions_balancing_median"] > ins_floor(r) and "angle step  " in text
     assert r["cases"]["qp_iterations_max"] > 10          # the cases exercise the QP
     assert r["sizes"]["text"] > 100_000 and r["sizes"]["bss"] > 0
     assert 0 < r["stack_measured_bytes"] < 32 * 1024
@@ -76,3 +80,8 @@ def test_pil_with_the_osqp_backend(tmp_path, cfg, capsys):
     assert rc == 0, capsys.readouterr().out
     r = json.loads(out.read_text())
     assert r["host"]["max_abs_difference_to_pil"] == 0.0 and r["closed_loop"]["mode_mismatches"] == 0
+
+
+def ins_floor(r) -> float:
+    """The angle step does the full-state step's work and the estimator's on top."""
+    return r["instructions"]["swingup"]["median"]

@@ -423,7 +423,8 @@ def cmd_pil(args) -> int:
     cl, cs, h, sz, st = r["closed_loop"], r["cases"], r["host"], r["sizes"], r["stack_static"]
     ok = (cl["max_torque_gap"] <= TORQUE_GAP and cs["max_torque_gap"] <= TORQUE_GAP
           and cl["max_torque_gap"] <= h["closed_loop_max_torque_gap"]
-          and cs["max_torque_gap"] <= h["cases_max_torque_gap"] and cl["mode_mismatches"] == 0)
+          and cs["max_torque_gap"] <= h["cases_max_torque_gap"] and cl["mode_mismatches"] == 0
+          and r["angle_step"]["max_torque_gap"] <= TORQUE_GAP and r["angle_step"]["mode_mismatches"] == 0)
     r["passed"] = ok
     print(f"board       {r['board']}")
     print(f"closed loop {cl['steps']} steps: max |u_PIL - u_Py| {cl['max_torque_gap']:.1e} "
@@ -432,8 +433,14 @@ def cmd_pil(args) -> int:
           f"{cs['max_torque_gap']:.1e} (host C {h['cases_max_torque_gap']:.1e}); "
           f"QP iterations max {cs['qp_iterations_max']}, infeasible {cs['infeasible']}")
     print(f"PIL vs host C: max |difference| {h['max_abs_difference_to_pil']:.1e}")
+    an = r["angle_step"]
+    print(f"angle step  {an['steps']} steps on 8000-count angles, estimator {an['estimator']}: max "
+          f"|u_PIL - u_Py| {an['max_torque_gap']:.1e}, modes identical: {an['mode_mismatches'] == 0}; "
+          f"instructions, balancing median {an['instructions_balancing_median'] or 0:.0f}, "
+          f"max {an['instructions_max']:.0f}; static stack of pdb_step_angles "
+          f"{an['stack_static']['without_recursion']} B without recursion")
     print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B")
-    print(f"stack       measured high-water {r['stack_measured_bytes']} B below main (pdb_step and "
+    print(f"stack       measured high-water {r['stack_measured_bytes']} B below main (pdb_step, pdb_step_angles and "
           f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
           f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
     ins = r["instructions"]

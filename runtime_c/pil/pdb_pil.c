@@ -4,8 +4,11 @@
  *      pdb_replay does on the host;
  *   2. seeded balancing cases (PDB_PIL_CASES: u(k-1), integrator, state), each from
  *      a cold start, where the QP has many active rows;
+ *   3. the measured angles of an angle-step run (PDB_PIL_ANGLES) through
+ *      pdb_step_angles, the configured estimator on the board (lines "a ...");
  * all written by `pendubot pil` into pdb_pil_states.h. 32 KB of stack below
- * main's frame are painted first and the high-water mark measured over every step.
+ * main's frame are painted first and the high-water mark measured over every step
+ * of parts 1 and 3 (the sweep reruns part 2 after the measurement).
  * Each step is also counted in ticks of the board's timer 0; under QEMU's -icount
  * the ticks follow the instructions executed, and a loop of a known instruction
  * count calibrates them (line "calib TICKS INSTRUCTIONS"). Then it prints over
@@ -119,6 +122,38 @@ static void sweep_caps(pdb_ws_t *ws)
     (void)pdb_set_max_iter(PDB_QP_MAX_ITER);
 }
 
+/* the angle-step run (PDB_PIL_ANGLES) through pdb_step_angles, from a reset: the
+ * estimator on the board; printed as "a u mode status iterations ticks" */
+static double au_out[PDB_PIL_N_ANGLES > 0 ? PDB_PIL_N_ANGLES : 1];
+static int ainfo_out[PDB_PIL_N_ANGLES > 0 ? PDB_PIL_N_ANGLES : 1][3];
+static uint32_t aticks_out[PDB_PIL_N_ANGLES > 0 ? PDB_PIL_N_ANGLES : 1];
+
+static void run_angles(pdb_ws_t *ws)
+{
+    pdb_info_t info;
+    int k;
+    (void)pdb_reset(ws);
+    for (k = 0; k < PDB_PIL_N_ANGLES; ++k) {
+        double u = 0.0;
+        ticks_start();
+        (void)pdb_step_angles(ws, PDB_PIL_ANGLES[k], &u, &info);
+        aticks_out[k] = ticks_stop();
+        au_out[k] = u;
+        ainfo_out[k][0] = info.mode;
+        ainfo_out[k][1] = info.status;
+        ainfo_out[k][2] = info.iterations;
+    }
+}
+
+static void print_angles(void)
+{
+    int k;
+    for (k = 0; k < PDB_PIL_N_ANGLES; ++k) {
+        printf("a %.17g %d %d %d %lu\n", au_out[k], ainfo_out[k][0], ainfo_out[k][1],
+               ainfo_out[k][2], (unsigned long)aticks_out[k]);
+    }
+}
+
 int main(void)
 {
     static pdb_ws_t ws;
@@ -143,6 +178,7 @@ int main(void)
     }
     calib = calibrate();
     run(&ws);
+    run_angles(&ws);   /* inside the painted stack's measurement too */
     for (p = bottom; p < here && *p == PAINT; ++p) {
     }
     used = sp - (uintptr_t)p;   /* PAINT_WORDS * 4 or more means: at least that */
@@ -155,6 +191,7 @@ int main(void)
     }
     printf("calib %lu %lu\n", (unsigned long)calib, (unsigned long)(2u * CALIB_LOOPS));
     sweep_caps(&ws);
+    print_angles();
     printf("stack %lu\n", (unsigned long)used);
     printf("done %d %d\n", PDB_PIL_STEPS, PDB_PIL_N_CASES);
     return 0;

@@ -33,9 +33,13 @@ def _rows(a) -> str:
 CAP_SWEEP = (5, 10, 15, 20, 25, 30, 35, 40, 50, 60, 80, 100, 150, 200, 300)
 
 
-def write_states_header(xs: np.ndarray, cases, path: Path, caps=()) -> None:
+def write_states_header(xs: np.ndarray, cases, path: Path, caps=(), angles=None) -> None:
     """The recorded measurements, the balancing cases (u(k-1), eps, state) as const C
-    arrays (round-trip doubles), and the iteration caps to sweep."""
+    arrays (round-trip doubles), the iteration caps to sweep, and the measured angles
+    of an angle-step run (replayed through pdb_step_angles)."""
+    angles = np.zeros((0, 2)) if angles is None else np.asarray(angles, float)
+    n_angles = len(angles)
+    angle_rows = angles if n_angles else np.zeros((1, 2))
     c = np.column_stack([cases[1], cases[2], cases[0]]) if len(cases[0]) else np.zeros((0, 6))
     n_cases = len(c)
     if n_cases == 0:   # C99 has no empty array: one unused row
@@ -49,15 +53,18 @@ def write_states_header(xs: np.ndarray, cases, path: Path, caps=()) -> None:
                     f"#define PDB_PIL_N_CAPS {len(caps)}\n"
                     # C99 has no empty array: one unused entry when there is nothing to sweep
                     f"static const int PDB_PIL_CAPS[{max(1, len(caps))}] = {{{', '.join(map(str, caps or [0]))}}};\n"
+                    f"#define PDB_PIL_N_ANGLES {n_angles}\n"
+                    f"static const double PDB_PIL_ANGLES[{len(angle_rows)}][2] = {{\n{_rows(angle_rows)}\n}};\n"
                     "#endif\n")
 
 
-def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases, caps=()) -> Path:
+def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases, caps=(),
+                   angles=None) -> Path:
     check_tools()
     src = source_dir()
     build_dir = Path(build_dir).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
-    write_states_header(states, cases, build_dir / "pdb_pil_states.h", caps)
+    write_states_header(states, cases, build_dir / "pdb_pil_states.h", caps, angles)
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
            f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
@@ -90,6 +97,7 @@ class PilOutput(NamedTuple):
     cases: np.ndarray      # the cases' rows, the same columns
     stack: int             # measured high-water bytes
     caps: list             # (cap, worst instructions, cases that reached the cap)
+    angles: np.ndarray     # the angle-step replay's rows, the same columns
 
 
 def parse_output(lines: list[str], steps: int, n_cases: int) -> PilOutput:
@@ -110,7 +118,9 @@ def parse_output(lines: list[str], steps: int, n_cases: int) -> PilOutput:
     a[:, 4] *= INSTRUCTIONS_PER_TICK
     caps = [(int(c), int(t) * INSTRUCTIONS_PER_TICK, int(n))
             for c, t, n in (ln.split()[1:] for ln in lines if ln.startswith("cap "))]
-    return PilOutput(a[:steps], a[steps:], stack[0], caps)
+    ang = np.array([ln.split()[1:] for ln in lines if ln.startswith("a ")], float).reshape(-1, 5)
+    ang[:, 4] *= INSTRUCTIONS_PER_TICK
+    return PilOutput(a[:steps], a[steps:], stack[0], caps, ang)
 
 
 def image_sizes(elf: Path) -> dict:
@@ -294,10 +304,15 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 
     check_generated(generated)   # the folder as generated, before it is cross-compiled
     from pendubot.reference.controller import Controller
     from pendubot.reference.supervisor import BALANCING
+    from pendubot.cside.verify import reference_angle_run
     K = len(traj.u)
     cap = design.config.solver.max_iter
-    elf = build_firmware(generated, build_dir, traj.x[:K], cases, [c for c in CAP_SWEEP if c < cap])
+    qs, u_angles, modes_angles = reference_angle_run(design)
+    elf = build_firmware(generated, build_dir, traj.x[:K], cases, [c for c in CAP_SWEEP if c < cap],
+                         qs)
     out = parse_output(run_qemu(elf), K, len(cases[0]))
+    if len(out.angles) != len(qs):
+        raise RuntimeError(f"the firmware printed {len(out.angles)} of {len(qs)} angle steps")
     loop, case_rows = out.loop, out.cases
     host = host_rows(generated, traj, cases)
     ref = Controller(design)
@@ -318,5 +333,13 @@ def run_pil(design, generated: Path, build_dir: Path, traj, cases, mhz: float = 
                   cases_max_torque_gap=float(np.abs(host[K:, 0] - u_ref).max(initial=0.0)),
                   max_abs_difference_to_pil=float(np.abs(host[:, 0] - np.concatenate(
                       [loop[:, 0], case_rows[:, 0]])).max())),
+        angle_step=dict(steps=len(qs), estimator=design.config.estimator.kind,
+                        max_torque_gap=float(np.abs(out.angles[:, 0] - u_angles).max()),
+                        mode_mismatches=int(np.count_nonzero(out.angles[:, 1] != modes_angles)),
+                        instructions_balancing_median=float(np.median(
+                            out.angles[out.angles[:, 1] == BALANCING, 4])) if np.any(
+                                out.angles[:, 1] == BALANCING) else None,
+                        instructions_max=float(out.angles[:, 4].max()),
+                        stack_static=worst_stack(build_dir, root="pdb_step_angles")),
         sizes=image_sizes(elf), stack_measured_bytes=out.stack, stack_static=worst_stack(build_dir),
         instructions=instruction_figures(out, cap, design.config.mpc.T, mhz))
