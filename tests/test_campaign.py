@@ -19,9 +19,8 @@ from pendubot.cli import main
 from pendubot.cside.build import build
 from pendubot.sim import campaign_report as R
 from pendubot.sim.campaign import chunk_task, run_chunk
-from pendubot.sim.campaign_dask import run_campaign
 from pendubot.sim.replay import TRAJECTORY_GAP, compare, reference_run, trace_run
-from pendubot.sim.rig import RunSpec, Xoshiro256, draw_run
+from pendubot.sim.rig import Xoshiro256, draw_run
 from pendubot.sim.scenario import load_scenario, scenario_from_dict
 from pendubot_codegen.config import ConfigError
 from pendubot_codegen.model import TRUTH_PARAMS, truth_functions

@@ -58,7 +58,7 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["campaign", "--scenario", "configs/campaigns/nominal.toml", "--runs", "0"]) == 2
     assert "--runs = 0: must be in [1, 10000000]" in capsys.readouterr().err
     assert main(["campaign", "--scenario", "nothere.toml"]) == 2
-    assert "--scenario = 'nothere.toml': cannot read it" in capsys.readouterr().err
+    assert "nothere.toml: cannot read the scenario" in capsys.readouterr().err
     assert main(["campaign", "--replay", "out"]) == 2
     for bad in ("0", "-480", "nan", "inf"):
         assert main(["pil", "--mhz", bad]) == 2

@@ -29,7 +29,7 @@ PAPER = REPO / "configs" / "paper.toml"
 FUZZ_CASES = 400
 FUZZ_SEED = 13
 CASE_SECONDS = 10
-KEY = re.compile(r"\b(plant|mpc|swingup|switching|solver|simulation)\.[A-Za-z_][\w.]*")
+KEY = re.compile(r"\b(plant|mpc|swingup|switching|solver|simulation|estimator)\.[A-Za-z_][\w.]*")
 
 # (dotted key, value): the review's edits (Q as the whole matrix)
 REVIEW = [

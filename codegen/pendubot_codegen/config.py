@@ -189,18 +189,22 @@ def default_config_path() -> Path:
     return Path(str(resources.files("pendubot_codegen") / "configs" / "paper.toml"))
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read a TOML file (the paper's configuration when `path` is None) into a `Config`."""
-    p = Path(path) if path is not None else default_config_path()
+def read_toml(p: Path, what: str) -> dict:
+    """The tables of a TOML file; a file that cannot be read or parsed is one line naming it."""
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ConfigError(f"{p}: cannot read configuration ({exc.strerror})") from None
+        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror})") from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return config_from_dict(raw, source=str(p))
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Read a TOML file (the paper's configuration when `path` is None) into a `Config`."""
+    p = Path(path) if path is not None else default_config_path()
+    return config_from_dict(read_toml(p, "configuration"), source=str(p))
 
 
 def config_from_dict(raw: dict, source: str = "<dict>") -> Config:

@@ -3,7 +3,6 @@ figure, and the configuration TOML with the identified plant."""
 from __future__ import annotations
 
 import json
-import math
 import re
 import sys
 from pathlib import Path
@@ -11,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from pendubot_codegen.config import Config, ConfigError, Plant, config_from_dict
+
+from pendubot.sim.simulate import json_safe
 
 from .estimator import Result
 from .mapping import IDENT_PARAMS, UNITS
@@ -106,18 +107,8 @@ def result_dict(res: Result, names_exps, hold_id, hold_cfg, plant: Plant, truth=
     }
 
 
-def _clean(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
-
-
 def write_json(d: dict, path) -> None:
-    Path(path).write_text(json.dumps(_clean(d), indent=2) + "\n", encoding="utf-8")
+    Path(path).write_text(json.dumps(json_safe(d), indent=2) + "\n", encoding="utf-8")
 
 
 def plot_holdout(hold_id, hold_cfg, names_exps, path) -> bool:

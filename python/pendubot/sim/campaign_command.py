@@ -21,6 +21,7 @@ from .campaign import CampaignToolError, check_specs
 from .campaign_dask import run_campaign
 from .replay import compare, fig_run, reference_run, trace_run
 from .rig import draw_run
+from .simulate import json_safe
 from .scenario import Scenario, load_scenario
 
 INJECT_KINDS = ("crash", "hang", "nonfinite")
@@ -94,7 +95,7 @@ def _write_outputs(sc, design, exe, design_hash, out, runs, res, csv, worst, gen
     enc = sc.measurement.counts.v if sc.measurement.kind == "encoder" else None
     summary = R.summarize(res.rows, sc, runs, res.interrupted, enc)
     R.write_table(res.rows, out, csv)
-    R.write_json(_finite(summary), out / "summary.json")
+    R.write_json(json_safe(summary), out / "summary.json")
     R.write_json({"config": str(Path(cfg.source).resolve()), "design_hash": design_hash,
                   "generated": str(generated.resolve()) if generated else None,
                   "scenario": sc.source, "runs": runs,
@@ -150,7 +151,7 @@ def replay(out: Path, index: int, design, exe: Path, design_hash: str, dest: Pat
     fig_run(pytr, dest / f"run_{index}_python.png", f"{sc.name} run {index} (Python): {pym['class']}")
     res = {"index": index, "c": row, "python": {k: pym[k] for k in ("class", "switch_time", "catches", "falls")},
            "gap": gap, "spec": spec.line()}
-    R.write_json(_finite(res), dest / f"run_{index}.json")
+    R.write_json(json_safe(res), dest / f"run_{index}.json")
     return res
 
 
@@ -183,14 +184,3 @@ def replay_lines(r: dict, dest: Path) -> list[str]:
                "; they agree to the end"),
             f"spec   {r['spec']}",
             f"wrote  {dest}/run_{i}_c.png, run_{i}_python.png, run_{i}_c.csv, run_{i}.json"]
-
-
-def _finite(obj):
-    """JSON has no NaN: unknown figures are null."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj

@@ -12,7 +12,6 @@ the same for any number of workers or any scheduler.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 from .campaign import METRIC_COLUMNS
 from .rig import CLASSES, DRAWN_COLUMNS
 from .scenario import SPREAD_PARAMS, Scenario
+from .simulate import write_json  # noqa: F401  (the outputs' one JSON writer, R.write_json)
 
 COLUMNS = ("index", "class", "success") + DRAWN_COLUMNS + METRIC_COLUMNS + ("message",)
 
@@ -121,9 +121,7 @@ def read_table(path: Path) -> list[dict]:
     return pq.read_table(path).to_pylist()
 
 
-def write_json(obj, path: Path) -> None:
-    path.write_text(json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n",
-                    encoding="utf-8")
+
 
 
 # --- figures -------------------------------------------------------------------

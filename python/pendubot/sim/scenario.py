@@ -14,16 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pendubot_codegen.config import ConfigError, build_section, fixed_numbers
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from pendubot_codegen.config import ConfigError, build_section, fixed_numbers, read_toml
 
 #: The physical parameters a scenario may spread (relative to the design's values).
 SPREAD_PARAMS = ("m1", "l1", "lc1", "I1", "b1", "m2", "l2", "lc2", "I2", "b2")
@@ -177,15 +171,7 @@ class Scenario:
 
 def load_scenario(path) -> Scenario:
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"--scenario = {str(p)!r}: cannot read it ({exc.strerror})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return scenario_from_dict(raw, name=p.stem, source=str(p))
+    return scenario_from_dict(read_toml(p, "the scenario"), name=p.stem, source=str(p))
 
 
 def scenario_from_dict(raw: dict, name: str = "scenario", source: str = "<dict>") -> Scenario:

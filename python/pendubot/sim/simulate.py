@@ -6,6 +6,7 @@ u, mode, iterations): the Python reference, or the generated C through ctypes.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,7 +107,18 @@ def write_csv(traj: Trajectory, path) -> None:
     np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
 
 
+def json_safe(obj):
+    """JSON has no NaN or infinity: an unknown figure is written as null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def write_json(obj, path) -> None:
     with open(path, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=True)
+        json.dump(obj, fh, indent=2, sort_keys=True, allow_nan=False)
         fh.write("\n")
