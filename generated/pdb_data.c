@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09
+ * Design hash:   9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165
  */
 #include "pdb_data.h"
 

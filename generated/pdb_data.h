@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09
+ * Design hash:   9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "dfcba22a66f4713816fa97f5dd5b02025a4eca8a3005f7daae0b0dcb52cbfc09"
+#define PDB_DESIGN_HASH "9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -35,6 +35,11 @@
 #define PDB_SW_ARM_GAIN (2.0)
 #define PDB_SW_ARM_KP (0.3)
 #define PDB_SW_ARM_KD (0.05)
+#define PDB_SW_SURPLUS_STEP (0.0)
+#define PDB_SW_SURPLUS_MIN (0.0)
+#define PDB_SW_SURPLUS_MAX (0.0)
+#define PDB_CATCH_COST (0.0)
+#define PDB_CATCH_TORQUE (1.0)
 #define PDB_ENTER_Q1 (0.6)
 #define PDB_ENTER_PEND (0.25)
 #define PDB_ENTER_DPEND (6.0)
@@ -50,6 +55,10 @@
 #define PDB_DAQP_PRIMAL_TOL (1e-10)
 #define PDB_SW_ENERGY_PAPER 0
 #define PDB_SW_GEOMETRY_RELATIVE 1
+#define PDB_SW_LAW_REGULATED 0
+#define PDB_SW_CENTRING_YIELD 0
+#define PDB_CATCH_STEPS 0
+#define PDB_CATCH_SUBSTEPS 2
 #define PDB_QP_BACKEND_DAQP 1
 #define PDB_QP_BACKEND_OSQP 0
 #define PDB_QP_WARM_SHIFT 0

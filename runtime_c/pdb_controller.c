@@ -32,6 +32,17 @@ static double sgn(double v)
     return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
 }
 
+static int all_finite(const double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static double rate_limited(double u, double u_prev)
 {
     u = clamp(u, PDB_U_MIN, PDB_U_MAX);
@@ -51,14 +62,48 @@ static double pendulum_energy(const double y[4])
     return e;
 }
 
-static double swingup_torque(const double y[4])
+#if PDB_SW_LAW_REGULATED
+/* The regulated law's surplus adaptation (swingup.py, SurplusState.update). */
+static double surplus_update(pdb_ws_t *ws, const double y[4])
+{
+    double w = y[1] + y[3];
+    double d = wrap(y[0] + y[2] - PDB_PI / 2.0);
+    if (ws->sw_valid) {
+        if (ws->sw_w_prev * w < 0.0 && fabs(d) >= PDB_ENTER_PEND && fabs(d) < PDB_PI / 2.0) {
+            double s = ws->sw_surplus + PDB_SW_SURPLUS_STEP;
+            ws->sw_surplus = s < PDB_SW_SURPLUS_MAX ? s : PDB_SW_SURPLUS_MAX;
+        } else if (ws->sw_d_prev * d < 0.0 && fabs(d) < PDB_PI / 2.0 && fabs(w) >= PDB_ENTER_DPEND) {
+            double s = ws->sw_surplus - PDB_SW_SURPLUS_STEP;
+            ws->sw_surplus = s > PDB_SW_SURPLUS_MIN ? s : PDB_SW_SURPLUS_MIN;
+        }
+    }
+    ws->sw_w_prev = w;
+    ws->sw_d_prev = d;
+    ws->sw_valid = 1;
+    return ws->sw_surplus;
+}
+#endif
+
+static double swingup_torque(const double y[4], double surplus)
 {
     double e = pendulum_energy(y);
     double w = y[1] + y[3];
     double c = PDB_SW_GEOMETRY_RELATIVE ? -cos(y[2]) : cos(y[0] + y[2] - PDB_PI / 2.0);
     double phi = wrap(y[0] - PDB_Q1_REF);
+#if PDB_SW_LAW_REGULATED
+    double centring = -PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1];
+    double pump = PDB_SW_KS * ((PDB_SW_E_TARGET + surplus) - e) * sgn(w * c);
+    double u;
+#if PDB_SW_CENTRING_YIELD
+    double share = fabs(pump) / PDB_SW_USAT;
+    centring *= 1.0 - (share < 1.0 ? share : 1.0);
+#endif
+    u = clamp(pump + centring, -PDB_SW_USAT, PDB_SW_USAT);
+#else
     double u = clamp(PDB_SW_KS * (PDB_SW_E_TARGET - e) * sgn(w * c) - PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1],
                      -PDB_SW_USAT, PDB_SW_USAT);
+    (void)surplus;
+#endif
     double excess = fabs(phi) - PDB_SW_ARM_LIMIT;
     if (excess > 0.0 && u * phi >= 0.0) {
         double m = PDB_SW_ARM_GAIN * excess;
@@ -83,6 +128,81 @@ static double lq_cost(const double y[4])
     }
     return c;
 }
+
+#if PDB_CATCH_STEPS > 0
+static void model_f(const double z[4], double u, double dz[4])
+{
+    const casadi_real *arg[PDB_F_SZ_ARG + 1];
+    casadi_real *res[PDB_F_SZ_RES + 1];
+    casadi_int iw[PDB_F_SZ_IW + 1];
+    casadi_real w[PDB_F_SZ_W + 1];
+    arg[0] = z;
+    arg[1] = &u;
+    res[0] = dz;
+    (void)pdb_f(arg, res, iw, w, 0);
+}
+
+static int in_exit_box(const double y[4])
+{
+    return fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_EXIT_Q1
+           && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_EXIT_PEND
+           && fabs(y[1] + y[3]) < PDB_EXIT_DPEND;
+}
+
+/* The predictive catch check (python/pendubot/reference/catch.py): PDB_CATCH_STEPS
+ * samples of the nominal model (RK4, PDB_CATCH_SUBSTEPS per sample) under the
+ * LQ law, clipped to PDB_CATCH_TORQUE of the torque bounds and rate-limited,
+ * must stay in the exit box (and end below PDB_CATCH_COST). A fixed number of model evaluations: bounded time. */
+static int catch_ok(const double y[4], double u_prev)
+{
+    double z[4], k1[4], k2[4], k3[4], k4[4], t[4], e[PDB_N_STATE];
+    const double dt = PDB_T / (double)PDB_CATCH_SUBSTEPS;
+    double eps = 0.0;
+    int k, j, i;
+    (void)eps;
+    memcpy(z, y, sizeof z);
+    for (k = 0; k < PDB_CATCH_STEPS; ++k) {
+        double u;
+        e[0] = wrap(z[0] - PDB_Q1_REF);
+        e[1] = z[1];
+        e[2] = wrap(z[2] - PDB_Q2_REF);
+        e[3] = z[3];
+        u = 0.0;
+        for (i = 0; i < 4; ++i) {
+            u += PDB_K[i] * e[i];
+        }
+#if PDB_INTEGRAL
+        u += PDB_K[4] * eps;
+        eps = clamp(eps + e[0], -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
+#endif
+        u = clamp(clamp(u, PDB_CATCH_TORQUE * PDB_U_MIN, PDB_CATCH_TORQUE * PDB_U_MAX),
+                  u_prev + PDB_DU_MIN, u_prev + PDB_DU_MAX);
+        u_prev = u;
+        for (j = 0; j < PDB_CATCH_SUBSTEPS; ++j) {
+            model_f(z, u, k1);
+            for (i = 0; i < 4; ++i) {
+                t[i] = z[i] + 0.5 * dt * k1[i];
+            }
+            model_f(t, u, k2);
+            for (i = 0; i < 4; ++i) {
+                t[i] = z[i] + 0.5 * dt * k2[i];
+            }
+            model_f(t, u, k3);
+            for (i = 0; i < 4; ++i) {
+                t[i] = z[i] + dt * k3[i];
+            }
+            model_f(t, u, k4);
+            for (i = 0; i < 4; ++i) {
+                z[i] = z[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+        }
+        if (!all_finite(z, 4) || !in_exit_box(z)) {
+            return 0;
+        }
+    }
+    return PDB_CATCH_COST <= 0.0 || lq_cost(z) < PDB_CATCH_COST;
+}
+#endif
 
 static int next_mode(int mode, const double y[4])
 {
@@ -121,16 +241,6 @@ static int rows_feasible(pdb_ws_t *ws, const double *f, double tol)
     return 1;
 }
 
-static int all_finite(const double *v, int n)
-{
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
-            return 0;
-        }
-    }
-    return 1;
-}
 
 pdb_status_t pdb_reset(pdb_ws_t *ws)
 {
@@ -249,8 +359,14 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         return PDB_ERR_NONFINITE;
     }
     mode = next_mode(ws->mode, y);
+#if PDB_CATCH_STEPS > 0
+    if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING && !catch_ok(y, ws->u_prev)) {
+        mode = PDB_MODE_SWINGUP;
+    }
+#endif
     if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING) {
         ws->eps = 0.0;
+        ws->sw_valid = 0;   /* the surplus's last rate is stale after balancing */
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         ws->qp_warm = 0;
         pdb_qp_reset();
@@ -258,7 +374,11 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     ws->mode = mode;
     if (mode == PDB_MODE_SWINGUP) {
         /* a saturated sign law: the rate bound is the MPC's; the torque bounds hold always */
-        out = clamp(swingup_torque(y), PDB_U_MIN, PDB_U_MAX);
+#if PDB_SW_LAW_REGULATED
+        out = clamp(swingup_torque(y, surplus_update(ws, y)), PDB_U_MIN, PDB_U_MAX);
+#else
+        out = clamp(swingup_torque(y, 0.0), PDB_U_MIN, PDB_U_MAX);
+#endif
     } else {
         ws->x[0] = wrap(y[0] - PDB_Q1_REF);
         ws->x[1] = y[1];

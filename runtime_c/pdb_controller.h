@@ -52,6 +52,10 @@ typedef struct {
     double u[PDB_N_ROWS];
     double f_qp[PDB_N];           /* the QP's solution of this step */
     int qp_warm;                  /* the QP was solved at the previous step */
+    double sw_surplus;            /* regulated swing-up: the learnt energy surplus (J) */
+    double sw_w_prev;             /* its last swing-up step's pendulum rate dq1 + dq2 */
+    double sw_d_prev;             /* and signed deflection from upright */
+    int sw_valid;                 /* those two are from the previous step */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);

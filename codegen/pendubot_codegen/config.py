@@ -91,6 +91,14 @@ class SwingUp:
     arm_kp: float = 0.0
     arm_kd: float = 0.0
     energy_target: float = 0.0
+    # "paper": eqs. (9)-(11) as above; "regulated": the same energy feedback with an
+    # adaptive surplus (see python/pendubot/reference/swingup.py) and a centring
+    # that yields to the pumping
+    law: str = "paper"
+    surplus_step: float = 0.0     # J added to / taken from the surplus at each event
+    surplus_min: float = 0.0      # the surplus over energy_target stays in [min, max] (J)
+    surplus_max: float = 0.0
+    centring_yield: bool = False  # centring scaled by (1 - |pump| / u_sat)
 
 
 @dataclass(frozen=True)
@@ -102,6 +110,14 @@ class Switching:
     exit_q1: float = 1.2
     exit_pendulum: float = 0.6
     exit_dpendulum: float = 12.0
+    # predictive catch check: before a hand-over, catch_steps samples of the nominal
+    # model (RK4, catch_substeps per sample) under the saturated LQ law must stay in
+    # the exit box and end with x'Px below catch_cost (0 steps: no check), with only
+    # catch_torque of the torque bounds (the rest is a reserve for model error)
+    catch_steps: int = 0
+    catch_substeps: int = 2
+    catch_cost: float = 0.0
+    catch_torque: float = 1.0     # the prediction's torque bounds: this fraction of mpc's
 
 
 @dataclass(frozen=True)
@@ -291,6 +307,16 @@ def _validate(cfg: Config) -> None:
     _require(s.arm_kd >= 0, "swingup.arm_kd", s.arm_kd, "must be >= 0")
     _require(s.energy_target >= 0, "swingup.energy_target", s.energy_target,
              "must be >= 0 (below the upright's energy the pendulum cannot reach it)")
+    _require(s.law in ("paper", "regulated"), "swingup.law", s.law,
+             'must be "paper" or "regulated"')
+    _require(s.surplus_step >= 0, "swingup.surplus_step", s.surplus_step, "must be >= 0")
+    _require(s.surplus_min <= 0, "swingup.surplus_min", s.surplus_min,
+             "must be <= 0 (the surplus starts at 0)")
+    _require(s.energy_target + s.surplus_min >= 0, "swingup.surplus_min", s.surplus_min,
+             f"must be >= -swingup.energy_target = {-s.energy_target!r} "
+             "(below the upright's energy the pendulum cannot reach it)")
+    _require(s.surplus_max >= 0, "swingup.surplus_max", s.surplus_max,
+             "must be >= 0 (the surplus starts at 0)")
 
     w = cfg.switching
     for name in ("enter_q1", "enter_pendulum", "enter_dpendulum"):
@@ -302,6 +328,14 @@ def _validate(cfg: Config) -> None:
                  f"must be >= switching.{name} = {v!r} (hysteresis)")
     _require(w.enter_cost >= 0, "switching.enter_cost", w.enter_cost,
              "must be >= 0 (0: no LQ-cost test)")
+    _require(0 <= w.catch_steps <= 200, "switching.catch_steps", w.catch_steps,
+             "must be in [0, 200] (0: no predictive check; it bounds the step's time)")
+    _require(1 <= w.catch_substeps <= 20, "switching.catch_substeps", w.catch_substeps,
+             "must be in [1, 20]")
+    _require(0 < w.catch_torque <= 1, "switching.catch_torque", w.catch_torque,
+             "must be in (0, 1] (a fraction of the torque bounds)")
+    _require(w.catch_cost >= 0, "switching.catch_cost", w.catch_cost,
+             "must be >= 0 (0: only the exit box is checked)")
 
     so = cfg.solver
     for name in ("eps_abs", "eps_rel", "rho", "sigma"):

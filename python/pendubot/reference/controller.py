@@ -2,7 +2,9 @@
 
 It keeps, between steps, the mode, the last applied torque u(k-1) (also through
 the swing-up, so the rate bound holds at the hand-over) and the integrator of
-q1 - q1* (wrapped; reset to 0 at each hand-over, clamped at +-mpc.integral.limit).
+q1 - q1* (wrapped; reset to 0 at each hand-over, clamped at +-mpc.integral.limit),
+and the regulated swing-up's SurplusState. A hand-over also needs the predictive
+catch check (catch.py) when switching.catch_steps > 0.
 """
 from __future__ import annotations
 
@@ -14,9 +16,10 @@ import numpy as np
 from pendubot_codegen.design import Design
 
 from pendubot.reference import supervisor
+from pendubot.reference.catch import catch_ok
 from pendubot.reference.angles import deviation
 from pendubot.reference.mpc import BalancingMpc, Fallback, Status, rate_limited
-from pendubot.reference.swingup import swingup_torque
+from pendubot.reference.swingup import SurplusState, swingup_torque
 
 
 @dataclass
@@ -33,12 +36,14 @@ class Controller:
     def __init__(self, design: Design, backend: str | None = None, **solver_overrides):
         self.d = design
         self.mpc = BalancingMpc(design, backend, **solver_overrides)
+        self.surplus = SurplusState()
         self.reset()
 
     def reset(self) -> None:
         self.mode = supervisor.SWINGUP
         self.u_prev = 0.0
         self.eps = 0.0
+        self.surplus.reset()
         self.mpc.reset()
 
     def set_history(self, mode: int, u_prev: float, eps: float = 0.0) -> None:
@@ -73,15 +78,23 @@ class Controller:
                               Fallback.HOLD_RAMP)
         cost = supervisor.lq_cost(x, d.P[:4, :4], d.x_ref)
         new_mode = supervisor.next_mode(self.mode, x, d.config.switching, d.x_ref[0], cost)
+        if (new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING
+                and not catch_ok(x, self.u_prev, d)):
+            new_mode = supervisor.SWINGUP
         if new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING:
             self.eps = 0.0
+            self.surplus.valid = False   # its last rate is stale after balancing
             self.mpc.reset()
         self.mode = new_mode
         if self.mode == supervisor.SWINGUP:
             # the swing-up law is a saturated sign law: the rate bound is the MPC's, but
             # the torque bounds hold in every mode
             m = d.config.mpc
-            u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, d.config.swingup, d.x_ref[0])))
+            sc = d.config.swingup
+            surplus = (self.surplus.update(x, sc, d.config.switching)
+                       if sc.law == "regulated" else 0.0)
+            u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
+                                                         surplus)))
             res = StepResult(u, self.mode, Status.OK, 0, False, Fallback.NONE)
         else:
             r = self.mpc.solve(self.mpc_state(x), self.u_prev)

@@ -9,12 +9,27 @@ Why E0 - E and not the paper's E - E0: for link 2 on the moving elbow, dE/dt = -
 (row 2 of eq. 3), and ddq1 grows with u; the paper's sign drains energy instead.
 "relative" geometry uses c = -cos q2 = cos(theta_2a - phi), exact for that rate;
 "paper" uses c = cos(theta_2a), equal only for a small arm deflection phi.
+
+swingup.law = "regulated" keeps that energy feedback and adds (SurplusState):
+  * an adaptive surplus s in [surplus_min, surplus_max], E_ref = energy_target + s.
+    The energy E is the *model's*: on a rig with other parameters or more friction
+    the pendulum stalls short of upright with E = E_ref (the model's energy at the
+    top, 1/2 theta2 w^2, does not depend on the parameters, but its value along the
+    swing does, and the friction drains what the law thinks is there). So s is
+    learnt from what the pendulum does: at each turning point of its absolute rate
+    w in the upper half but short of the enter box, s += surplus_step; at each pass
+    through upright (the signed deflection changes sign) with |w| above the enter
+    box's rate, s -= surplus_step (the energy is too high to catch: it would spin
+    over the top). s is kept through balancing, so a re-catch after a fall starts
+    from what was learnt; pdb_reset / Controller.reset zero it.
+  * centring_yield: the arm centring -kp phi - kd dq1 is scaled by
+    1 - min(1, |pump| / u_sat): it acts only with the torque the pumping leaves.
 """
 from __future__ import annotations
 
 import math
 
-from pendubot_codegen.config import Plant, SwingUp
+from pendubot_codegen.config import Plant, SwingUp, Switching
 from pendubot_codegen.model import thetas
 
 from pendubot.reference.angles import wrap_scalar
@@ -41,8 +56,36 @@ def _sat(v: float, n: float) -> float:
     return max(-n, min(n, v))
 
 
-def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float) -> float:
-    """Torque of the swing-up law at measured state x = (q1, dq1, q2, dq2)."""
+class SurplusState:
+    """The regulated law's memory: surplus (J), and the last step's pendulum rate
+    and signed deflection from upright (valid after the first swing-up step)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.surplus = 0.0
+        self.w_prev = 0.0
+        self.d_prev = 0.0
+        self.valid = False
+
+    def update(self, x, s: SwingUp, sw: Switching) -> float:
+        """One swing-up step's adaptation (before the torque); returns the surplus."""
+        w = x[1] + x[3]
+        d = wrap_scalar(x[0] + x[2] - math.pi / 2)   # signed pendulum deflection
+        if self.valid:
+            if self.w_prev * w < 0 and sw.enter_pendulum <= abs(d) < math.pi / 2:
+                self.surplus = min(s.surplus_max, self.surplus + s.surplus_step)
+            elif (self.d_prev * d < 0 and abs(d) < math.pi / 2
+                  and abs(w) >= sw.enter_dpendulum):
+                self.surplus = max(s.surplus_min, self.surplus - s.surplus_step)
+        self.w_prev, self.d_prev, self.valid = w, d, True
+        return self.surplus
+
+
+def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float, surplus: float = 0.0) -> float:
+    """Torque of the swing-up law at measured state x = (q1, dq1, q2, dq2);
+    surplus: the regulated law's learnt surplus (ignored by the paper's law)."""
     E = pendulum_energy(x, p, s.energy)
     w = x[1] + x[3]
     if s.geometry == "relative":
@@ -50,8 +93,15 @@ def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float) -> float:
     else:
         c = math.cos(x[0] + x[2] - math.pi / 2)
     phi = wrap_scalar(x[0] - q1_ref)
-    u = _sat(s.k_s * (E0 + s.energy_target - E) * _sign(w * c)
-             - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
+    if s.law == "paper":   # exactly today's expression (its rounding too)
+        u = _sat(s.k_s * (E0 + s.energy_target - E) * _sign(w * c)
+                 - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
+    else:
+        centring = -s.arm_kp * phi - s.arm_kd * x[1]
+        pump = s.k_s * (E0 + s.energy_target + surplus - E) * _sign(w * c)
+        if s.centring_yield:
+            centring *= 1.0 - min(1.0, abs(pump) / s.u_sat)
+        u = _sat(pump + centring, s.u_sat)
     # arm-swing limit: beyond it the law may only bring the arm back
     excess = abs(phi) - s.arm_limit
     if excess > 0 and u * phi >= 0:

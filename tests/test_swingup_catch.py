@@ -1,0 +1,251 @@
+"""The regulated swing-up and the predictive catch check (issue 11, items 1-2),
+against independent truths: the energy rate of the CasADi model, a CasADi RK4
+simulation, the supervisor's hysteresis, and the C library (C vs Python)."""
+import dataclasses
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from pendubot.cside.build import build
+from pendubot.cside.cbinding import CController
+from pendubot.reference import catch, supervisor
+from pendubot.reference.controller import Controller
+from pendubot.reference.swingup import SurplusState, pendulum_energy, swingup_torque
+from pendubot.sim.simulate import initial_state, simulate
+from pendubot_codegen.config import ConfigError, config_from_dict, load_config
+from pendubot_codegen.design import make_design
+from pendubot_codegen.export import generate
+from pendubot_codegen.model import X_MID, dynamics_expr
+
+from conftest import replace_section
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _casadi_f(p):
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u")
+    xd = dynamics_expr(p, x, u)
+    return ca.Function("f", [x, u], [xd, ca.jacobian(xd, u)])
+
+
+def _energy_grad(x, p, variant):
+    """dE/dx of the pendulum's energy by central differences."""
+    g = np.zeros(4)
+    for i in range(4):
+        h = np.zeros(4)
+        h[i] = 1e-6
+        g[i] = (pendulum_energy(x + h, p, variant) - pendulum_energy(x - h, p, variant)) / 2e-6
+    return g
+
+
+def test_pump_sign_is_the_energy_rate_sign(cfg, rng):
+    """d/du of dE/dt = grad E . F(x) has the sign of w c (c = -cos q2): the law's
+    torque sign(w c) (E_ref - E) pumps energy in when E < E_ref and out above."""
+    p = cfg.plant
+    f = _casadi_f(p)
+    checked = 0
+    for _ in range(400):
+        x = np.array([X_MID[0] + rng.uniform(-1.2, 1.2), rng.uniform(-8, 8),
+                      rng.uniform(-np.pi, np.pi), rng.uniform(-12, 12)])
+        w, c = x[1] + x[3], -math.cos(x[2])
+        if abs(w * c) < 0.2:
+            continue
+        dedu = float(_energy_grad(x, p, "physical") @ np.asarray(f(x, 0.0)[1]).ravel())
+        assert math.copysign(1.0, dedu) == math.copysign(1.0, w * c), (x, dedu)
+        # and the regulated law (no centring, inside the arm limit) moves E toward E_ref
+        s = dataclasses.replace(cfg.swingup, law="regulated", arm_kp=0.0, arm_kd=0.0,
+                                arm_limit=10.0, centring_yield=False)
+        E = pendulum_energy(x, p, "physical")
+        for surplus in (-0.05, 0.0, 0.3):
+            u = swingup_torque(x, p, s, X_MID[0], surplus)
+            e_ref = s.energy_target + surplus
+            assert u * dedu * (e_ref - E) >= 0.0
+        checked += 1
+    assert checked > 200
+
+
+def test_regulated_without_surplus_and_yield_is_the_paper_law(cfg, rng):
+    """With a zero surplus and no yield, the regulated law's torque equals the paper's
+    to rounding (the paper's expression is kept as it was for exact reproduction)."""
+    paper = dataclasses.replace(cfg.swingup, law="paper")
+    reg = dataclasses.replace(cfg.swingup, law="regulated", centring_yield=False)
+    for _ in range(200):
+        x = np.array([X_MID[0] + rng.uniform(-1.5, 1.5), rng.uniform(-8, 8),
+                      rng.uniform(-np.pi, np.pi), rng.uniform(-12, 12)])
+        a = swingup_torque(x, cfg.plant, paper, X_MID[0])
+        b = swingup_torque(x, cfg.plant, reg, X_MID[0], 0.0)
+        assert abs(a - b) <= 1e-14
+
+
+def test_centring_yields_to_a_saturated_pump(cfg):
+    s = dataclasses.replace(cfg.swingup, law="regulated", centring_yield=True,
+                            arm_kp=0.3, arm_kd=0.05, k_s=10.0)
+    # hanging, far below the target energy, arm out: the pump saturates, no centring
+    x = np.array([X_MID[0] + 0.5, 0.0, 0.1, 2.0])
+    u = swingup_torque(x, cfg.plant, s, X_MID[0], 0.0)
+    assert abs(u) == s.u_sat
+    # at the target energy the pump is 0: only the centring acts
+    s0 = dataclasses.replace(s, energy_target=pendulum_energy(x, cfg.plant, "physical"))
+    u0 = swingup_torque(x, cfg.plant, s0, X_MID[0], 0.0)
+    assert u0 == pytest.approx(-s.arm_kp * 0.5 - s.arm_kd * 0.0, abs=1e-12)
+
+
+def _state(defl, w, phi=0.0):
+    """A state with arm deflection phi, pendulum deflection defl from upright and
+    pendulum absolute rate w (arm at rest)."""
+    q1 = X_MID[0] + phi
+    return np.array([q1, 0.0, math.pi / 2 + defl - q1, w])
+
+
+def test_surplus_grows_at_a_short_turning_point_and_shrinks_at_a_fast_pass(cfg):
+    s = dataclasses.replace(cfg.swingup, law="regulated", surplus_step=0.01,
+                            surplus_min=-0.03, surplus_max=0.025)
+    sw = cfg.switching
+    st = SurplusState()
+    assert st.update(_state(0.8, 1.0), s, sw) == 0.0          # first step: no history
+    assert st.update(_state(0.8, -0.5), s, sw) == 0.01        # turned short of upright
+    assert st.update(_state(0.79, -0.6), s, sw) == 0.01       # no event
+    st.update(_state(0.7, 0.5), s, sw)
+    assert st.surplus == 0.02
+    st.update(_state(0.7, -0.5), s, sw)
+    assert st.surplus == 0.025                                 # clamped at surplus_max
+    # a turning point in the lower half or inside the enter box is no event
+    st.update(_state(2.0, 0.5), s, sw)
+    st.update(_state(0.1, -0.5), s, sw)
+    st.update(_state(0.1, 0.5), s, sw)
+    assert st.surplus == 0.025
+    # passing upright faster than the enter box admits: the surplus shrinks
+    st.update(_state(0.05, sw.enter_dpendulum + 1), s, sw)
+    st.update(_state(-0.05, sw.enter_dpendulum + 1), s, sw)
+    assert st.surplus == pytest.approx(0.015)
+    # a slow pass is no event
+    st.update(_state(0.05, -1.0), s, sw)
+    st.update(_state(-0.05, -1.0), s, sw)
+    assert st.surplus == pytest.approx(0.015)
+    for k in range(10):
+        st.update(_state(0.05 * (-1) ** k, sw.enter_dpendulum + 1), s, sw)
+    assert st.surplus == -0.03                                 # clamped at surplus_min
+    st.reset()
+    assert st.surplus == 0.0 and not st.valid
+
+
+def test_model_twin_and_prediction_match_casadi(cfg, design, rng):
+    """catch.model_f against CasADi's dynamics; catch.predict against an RK4 with
+    CasADi's f and the LQ law written here again."""
+    f = _casadi_f(cfg.plant)
+    for _ in range(50):
+        x = X_MID + rng.normal(0, 0.5, 4)
+        u = rng.uniform(-1, 1)
+        np.testing.assert_allclose(catch.model_f(list(x), u, cfg.plant),
+                                   np.asarray(f(x, u)[0]).ravel(), rtol=1e-12, atol=1e-12)
+    d = make_design(replace_section(cfg, "switching", catch_steps=25, catch_substeps=3,
+                                    catch_torque=0.8))
+    K = np.asarray(d.K).ravel()
+    m = d.config.mpc
+    for _ in range(5):
+        x0 = X_MID + np.array([0.3, 1.0, -0.2, -1.5]) * rng.uniform(-1, 1, 4)
+        xs, us = catch.predict(x0, 0.1, d)
+        z, eps, up = x0.copy(), 0.0, 0.1
+        dt = m.T / 3
+        for k in range(25):
+            e = z - X_MID
+            e[0] = (e[0] + np.pi) % (2 * np.pi) - np.pi
+            e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
+            u = K[:4] @ e + (K[4] * eps if d.integral else 0.0)
+            eps += e[0]
+            u = np.clip(np.clip(u, 0.8 * m.u_min, 0.8 * m.u_max), up + m.du_min, up + m.du_max)
+            up = u
+            assert us[k] == pytest.approx(u, abs=1e-12)
+            for _ in range(3):
+                k1 = np.asarray(f(z, u)[0]).ravel()
+                k2 = np.asarray(f(z + dt / 2 * k1, u)[0]).ravel()
+                k3 = np.asarray(f(z + dt / 2 * k2, u)[0]).ravel()
+                k4 = np.asarray(f(z + dt * k3, u)[0]).ravel()
+                z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            np.testing.assert_allclose(xs[k + 1], z, rtol=1e-10, atol=1e-10)
+
+
+def test_catch_check_refuses_a_pass_the_box_admits(cfg):
+    """A pass inside the enter box that runs out of the exit box in the prediction."""
+    d = make_design(replace_section(cfg, "switching", catch_steps=30))
+    sw = d.config.switching
+    ok = _state(0.02, 0.1)
+    assert catch.catch_ok(ok, 0.0, d)
+    bad = _state(0.24, 5.9, phi=0.55)     # in the box, leaning out fast, arm far out
+    assert supervisor.in_enter_region(bad, sw, X_MID[0])
+    assert not catch.catch_ok(bad, 0.0, d)
+    off = make_design(replace_section(cfg, "switching", catch_steps=0))
+    assert catch.catch_ok(bad, 0.0, off)
+
+
+def test_hysteresis_with_the_check(cfg):
+    """Swing-up to balancing only inside the enter box and with the check passed;
+    balancing stays until the exit box is left."""
+    d = make_design(replace_section(cfg, "switching", catch_steps=30))
+    sw = d.config.switching
+    c = Controller(d)
+    between = _state((sw.enter_pendulum + sw.exit_pendulum) / 2, 0.0)
+    assert c.step(between).mode == supervisor.SWINGUP      # in exit box, not in enter box
+    c.reset()
+    assert c.step(_state(0.02, 0.1)).mode == supervisor.BALANCING
+    assert c.step(between).mode == supervisor.BALANCING    # kept: hysteresis
+    assert c.step(_state(sw.exit_pendulum + 0.05, 0.0)).mode == supervisor.SWINGUP
+    c.reset()
+    assert c.step(_state(0.24, 5.9, phi=0.55)).mode == supervisor.SWINGUP   # refused
+
+
+@pytest.mark.parametrize("key,value,msg", [
+    ("swingup.law", "energy", "swingup.law = 'energy'"),
+    ("swingup.surplus_step", -0.1, "swingup.surplus_step = -0.1: must be >= 0"),
+    ("swingup.surplus_max", -0.1, "swingup.surplus_max = -0.1: must be >= 0"),
+    ("swingup.surplus_min", 0.1, "swingup.surplus_min = 0.1: must be <= 0"),
+    ("swingup.surplus_min", -1.0, "swingup.surplus_min = -1.0: must be >= -swingup.energy_target"),
+    ("swingup.centring_yield", 1, "swingup.centring_yield = 1: must be true or false"),
+    ("switching.catch_steps", 500, "switching.catch_steps = 500: must be in [0, 200]"),
+    ("switching.catch_substeps", 0, "switching.catch_substeps = 0: must be in [1, 20]"),
+    ("switching.catch_torque", 0.0, "switching.catch_torque = 0.0: must be in (0, 1]"),
+    ("switching.catch_cost", -1.0, "switching.catch_cost = -1.0: must be >= 0"),
+])
+def test_new_keys_are_checked(key, value, msg):
+    import tomllib
+    raw = tomllib.loads((REPO / "configs" / "paper.toml").read_text())
+    sec, name = key.split(".")
+    raw[sec][name] = value
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(raw)
+    assert str(e.value).startswith(msg)
+    assert "\n" not in str(e.value)
+
+
+def test_paper_original_is_the_paper_law(cfg):
+    orig = load_config(REPO / "configs" / "paper_original.toml")
+    assert orig.swingup.law == "paper" and orig.switching.catch_steps == 0
+    assert orig.plant == cfg.plant and orig.mpc == cfg.mpc and orig.solver == cfg.solver
+
+
+def test_c_matches_python_on_the_regulated_law_with_the_check(cfg, tmp_path_factory):
+    """The C step against the Python reference, closed loop from several touches on
+    the nominal model and on a heavier pendulum (where the surplus moves)."""
+    c2 = replace_section(cfg, "swingup", law="regulated", surplus_step=0.01,
+                         surplus_min=-0.04, surplus_max=0.15, centring_yield=True)
+    c2 = replace_section(c2, "switching", catch_steps=30, catch_substeps=2, catch_torque=0.9,
+                         catch_cost=50.0)
+    d = make_design(c2)
+    gen = tmp_path_factory.mktemp("reg") / "generated"
+    generate(d, gen)
+    lib = build(gen, tmp_path_factory.mktemp("build-reg"))
+    h = json.loads((gen / "design.json").read_text())["hash"]
+    heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
+    for plant, q2 in ((None, 0.0), (None, 0.3), (heavy, 0.0), (heavy, -0.2)):
+        x0 = initial_state(c2, touch_q2=q2)
+        tc = simulate(c2, CController(lib, h), x0, 3.0, plant=plant)
+        tp = simulate(c2, Controller(d), x0, 3.0, plant=plant)
+        # the swing-up is chaotic: equal to 1e-9 up to the first catch, then the same modes
+        n = len(tc.u)
+        k = int(np.argmax(tp.mode == supervisor.BALANCING)) if np.any(tp.mode) else n
+        gap = np.max(np.abs(np.asarray(tc.x)[:k + 1] - np.asarray(tp.x)[:k + 1]))
+        assert gap <= 1e-9, (plant, q2, gap)
+        assert np.array_equal(np.asarray(tc.mode)[:k + 1], np.asarray(tp.mode)[:k + 1])
