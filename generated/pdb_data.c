@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165
+ * Design hash:   299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f
  */
 #include "pdb_data.h"
 

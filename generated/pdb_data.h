@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165
+ * Design hash:   299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "9a046417761be18d53b45ecea2cd4c38109bf55018af53cb886ec621a5e4d165"
+#define PDB_DESIGN_HASH "299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -35,9 +35,9 @@
 #define PDB_SW_ARM_GAIN (2.0)
 #define PDB_SW_ARM_KP (0.3)
 #define PDB_SW_ARM_KD (0.05)
-#define PDB_SW_SURPLUS_STEP (0.0)
-#define PDB_SW_SURPLUS_MIN (0.0)
-#define PDB_SW_SURPLUS_MAX (0.0)
+#define PDB_SW_SURPLUS_STEP (0.01)
+#define PDB_SW_SURPLUS_MIN (-0.05)
+#define PDB_SW_SURPLUS_MAX (0.15)
 #define PDB_CATCH_COST (0.0)
 #define PDB_CATCH_TORQUE (1.0)
 #define PDB_ENTER_Q1 (0.6)
@@ -55,9 +55,9 @@
 #define PDB_DAQP_PRIMAL_TOL (1e-10)
 #define PDB_SW_ENERGY_PAPER 0
 #define PDB_SW_GEOMETRY_RELATIVE 1
-#define PDB_SW_LAW_REGULATED 0
+#define PDB_SW_LAW_REGULATED 1
 #define PDB_SW_CENTRING_YIELD 0
-#define PDB_CATCH_STEPS 0
+#define PDB_CATCH_STEPS 30
 #define PDB_CATCH_SUBSTEPS 2
 #define PDB_QP_BACKEND_DAQP 1
 #define PDB_QP_BACKEND_OSQP 0
