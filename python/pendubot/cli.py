@@ -232,6 +232,11 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
     rows.append(("balancing transients", f"max |u_C - u_Py|, {tr['runs']} runs, {tr['qp_steps']} "
                  "consecutive warm-started QP steps", f"{tr['max_torque_gap']:.1e}",
                  f"{tr['threshold']:.0e}", tr["passed"]))
+    k = r["catch"]
+    rows.append(("catch decision", f"{k['states']} states in the enter box: {k['caught']} caught, "
+                 f"{k['refused']} refused (predictive check: {k['catch_steps']} steps); "
+                 f"{k['mode_mismatches']} modes differ; max |u_C - u_Py|",
+                 f"{k['max_torque_gap']:.1e}", f"{k['threshold']:.0e}", k["passed"]))
     c = r["closed_loop"]
 
     def t(v):
@@ -283,6 +288,7 @@ def cmd_verify(args) -> int:
                                           name="valgrind memcheck"))
     r["random"] = V.check_random(lib, d, h, n=args.states, seed=args.seed)
     r["transients"] = V.check_transients(lib, d, h, seed=args.seed)
+    r["catch"] = V.check_catch(lib, d, h, seed=args.seed)
     r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
     san_exe = None if args.no_sanitizers else _generated_lib(d, generated, sanitize=True)[0].with_name("pdb_campaign")
     r["rig"] = V.check_rig(lib.with_name("pdb_campaign"), d, san_exe=san_exe)

@@ -284,6 +284,36 @@ def check_transients(lib: Path, design: Design, design_hash: str, n: int = 10, s
                 max_torque_gap=gap, threshold=TORQUE_GAP, passed=gap <= TORQUE_GAP and qp_steps > 0)
 
 
+def check_catch(lib: Path, design: Design, design_hash: str, n: int = 400, seed: int = 0) -> dict:
+    """The hand-over decision (enter box, LQ-cost test, predictive catch check) in C
+    and in Python: n states drawn inside the enter box, each stepped once from the
+    swing-up with a random last torque; modes must be identical and torques equal."""
+    cfg = design.config
+    sw, m = cfg.switching, cfg.mpc
+    rng = np.random.default_rng(seed)
+    c, py = CController(lib, design_hash), Controller(design)
+    gap, mismatches, caught = 0.0, 0, 0
+    for _ in range(n):
+        phi = rng.uniform(-1, 1) * sw.enter_q1
+        defl = rng.uniform(-1, 1) * sw.enter_pendulum
+        w = rng.uniform(-1, 1) * sw.enter_dpendulum
+        dq1 = rng.uniform(-4, 4)
+        q1 = design.x_ref[0] + phi
+        x = np.array([q1, dq1, np.pi / 2 + defl - q1, w - dq1])
+        up = float(rng.uniform(m.u_min, m.u_max))
+        for ctl in (c, py):
+            ctl.reset()
+            ctl.set_history(supervisor.SWINGUP, up, 0.0)
+        rc, rp = c.step(x), py.step(x)
+        mismatches += int(rc.mode != rp.mode)
+        caught += int(rp.mode == supervisor.BALANCING)
+        gap = max(gap, abs(rc.u - rp.u))
+    both = caught > 0 and (caught < n or sw.catch_steps == 0)
+    return dict(states=n, caught=caught, refused=n - caught, mode_mismatches=mismatches,
+                max_torque_gap=gap, threshold=TORQUE_GAP, catch_steps=sw.catch_steps,
+                passed=mismatches == 0 and gap <= TORQUE_GAP and both)
+
+
 # --- closed loop -----------------------------------------------------------------
 
 def check_closed_loop(lib: Path, design: Design, design_hash: str, traj_py=None) -> dict:
