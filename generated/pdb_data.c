@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f
+ * Design hash:   87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4
  */
 #include "pdb_data.h"
 

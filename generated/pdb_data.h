@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f
+ * Design hash:   87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "299b62f211865b6f6441958d1d1c58fe0e54339fff21bbb9f91abba54304594f"
+#define PDB_DESIGN_HASH "87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -38,8 +38,11 @@
 #define PDB_SW_SURPLUS_STEP (0.01)
 #define PDB_SW_SURPLUS_MIN (-0.05)
 #define PDB_SW_SURPLUS_MAX (0.15)
+#define PDB_SW_SURPLUS_GAIN (0.0)
+#define PDB_SW_SURPLUS_WINDOW (1.5707963267948966)
 #define PDB_CATCH_COST (0.0)
 #define PDB_CATCH_TORQUE (1.0)
+#define PDB_CATCH_BOX (1.0)
 #define PDB_ENTER_Q1 (0.6)
 #define PDB_ENTER_PEND (0.25)
 #define PDB_ENTER_DPEND (6.0)

@@ -69,8 +69,14 @@ static double surplus_update(pdb_ws_t *ws, const double y[4])
     double w = y[1] + y[3];
     double d = wrap(y[0] + y[2] - PDB_PI / 2.0);
     if (ws->sw_valid) {
-        if (ws->sw_w_prev * w < 0.0 && fabs(d) >= PDB_ENTER_PEND && fabs(d) < PDB_PI / 2.0) {
-            double s = ws->sw_surplus + PDB_SW_SURPLUS_STEP;
+        if (ws->sw_w_prev * w < 0.0 && fabs(d) >= PDB_ENTER_PEND && fabs(d) < PDB_SW_SURPLUS_WINDOW) {
+            double inc = PDB_SW_SURPLUS_STEP;
+            double s;
+            if (PDB_SW_SURPLUS_GAIN > 0.0) {
+                double missing = (PDB_SW_E_TARGET + ws->sw_surplus) - pendulum_energy(y);
+                inc += PDB_SW_SURPLUS_GAIN * (missing > 0.0 ? missing : 0.0);
+            }
+            s = ws->sw_surplus + inc;
             ws->sw_surplus = s < PDB_SW_SURPLUS_MAX ? s : PDB_SW_SURPLUS_MAX;
         } else if (ws->sw_d_prev * d < 0.0 && fabs(d) < PDB_PI / 2.0 && fabs(w) >= PDB_ENTER_DPEND) {
             double s = ws->sw_surplus - PDB_SW_SURPLUS_STEP;
@@ -142,17 +148,17 @@ static void model_f(const double z[4], double u, double dz[4])
     (void)pdb_f(arg, res, iw, w, 0);
 }
 
-static int in_exit_box(const double y[4])
+static int in_catch_box(const double y[4])
 {
-    return fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_EXIT_Q1
-           && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_EXIT_PEND
-           && fabs(y[1] + y[3]) < PDB_EXIT_DPEND;
+    return fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_CATCH_BOX * PDB_EXIT_Q1
+           && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_CATCH_BOX * PDB_EXIT_PEND
+           && fabs(y[1] + y[3]) < PDB_CATCH_BOX * PDB_EXIT_DPEND;
 }
 
 /* The predictive catch check (python/pendubot/reference/catch.py): PDB_CATCH_STEPS
  * samples of the nominal model (RK4, PDB_CATCH_SUBSTEPS per sample) under the
  * LQ law, clipped to PDB_CATCH_TORQUE of the torque bounds and rate-limited,
- * must stay in the exit box (and end below PDB_CATCH_COST). A fixed number of model evaluations: bounded time. */
+ * must stay in PDB_CATCH_BOX of the exit box (and end below PDB_CATCH_COST). A fixed number of model evaluations: bounded time. */
 static int catch_ok(const double y[4], double u_prev)
 {
     double z[4], k1[4], k2[4], k3[4], k4[4], t[4], e[PDB_N_STATE];
@@ -196,7 +202,7 @@ static int catch_ok(const double y[4], double u_prev)
                 z[i] = z[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
         }
-        if (!all_finite(z, 4) || !in_exit_box(z)) {
+        if (!all_finite(z, 4) || !in_catch_box(z)) {
             return 0;
         }
     }

@@ -102,31 +102,32 @@ def _state(defl, w, phi=0.0):
 
 def test_surplus_grows_at_a_short_turning_point_and_shrinks_at_a_fast_pass(cfg):
     s = dataclasses.replace(cfg.swingup, law="regulated", surplus_step=0.01,
-                            surplus_min=-0.03, surplus_max=0.025)
+                            surplus_min=-0.03, surplus_max=0.025, surplus_gain=0.0,
+                            surplus_window=math.pi / 2)
     sw = cfg.switching
     st = SurplusState()
-    assert st.update(_state(0.8, 1.0), s, sw) == 0.0          # first step: no history
-    assert st.update(_state(0.8, -0.5), s, sw) == 0.01        # turned short of upright
-    assert st.update(_state(0.79, -0.6), s, sw) == 0.01       # no event
-    st.update(_state(0.7, 0.5), s, sw)
+    assert st.update(_state(0.8, 1.0), s, sw, cfg.plant) == 0.0          # first step: no history
+    assert st.update(_state(0.8, -0.5), s, sw, cfg.plant) == 0.01        # turned short of upright
+    assert st.update(_state(0.79, -0.6), s, sw, cfg.plant) == 0.01       # no event
+    st.update(_state(0.7, 0.5), s, sw, cfg.plant)
     assert st.surplus == 0.02
-    st.update(_state(0.7, -0.5), s, sw)
+    st.update(_state(0.7, -0.5), s, sw, cfg.plant)
     assert st.surplus == 0.025                                 # clamped at surplus_max
     # a turning point in the lower half or inside the enter box is no event
-    st.update(_state(2.0, 0.5), s, sw)
-    st.update(_state(0.1, -0.5), s, sw)
-    st.update(_state(0.1, 0.5), s, sw)
+    st.update(_state(2.0, 0.5), s, sw, cfg.plant)
+    st.update(_state(0.1, -0.5), s, sw, cfg.plant)
+    st.update(_state(0.1, 0.5), s, sw, cfg.plant)
     assert st.surplus == 0.025
     # passing upright faster than the enter box admits: the surplus shrinks
-    st.update(_state(0.05, sw.enter_dpendulum + 1), s, sw)
-    st.update(_state(-0.05, sw.enter_dpendulum + 1), s, sw)
+    st.update(_state(0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant)
+    st.update(_state(-0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant)
     assert st.surplus == pytest.approx(0.015)
     # a slow pass is no event
-    st.update(_state(0.05, -1.0), s, sw)
-    st.update(_state(-0.05, -1.0), s, sw)
+    st.update(_state(0.05, -1.0), s, sw, cfg.plant)
+    st.update(_state(-0.05, -1.0), s, sw, cfg.plant)
     assert st.surplus == pytest.approx(0.015)
     for k in range(10):
-        st.update(_state(0.05 * (-1) ** k, sw.enter_dpendulum + 1), s, sw)
+        st.update(_state(0.05 * (-1) ** k, sw.enter_dpendulum + 1), s, sw, cfg.plant)
     assert st.surplus == -0.03                                 # clamped at surplus_min
     st.reset()
     assert st.surplus == 0.0 and not st.valid
@@ -207,6 +208,9 @@ def test_hysteresis_with_the_check(cfg):
     ("switching.catch_steps", 500, "switching.catch_steps = 500: must be in [0, 200]"),
     ("switching.catch_substeps", 0, "switching.catch_substeps = 0: must be in [1, 20]"),
     ("switching.catch_torque", 0.0, "switching.catch_torque = 0.0: must be in (0, 1]"),
+    ("switching.catch_box", 1.5, "switching.catch_box = 1.5: must be in (0, 1]"),
+    ("swingup.surplus_gain", -1.0, "swingup.surplus_gain = -1.0: must be >= 0"),
+    ("swingup.surplus_window", 4.0, "swingup.surplus_window = 4.0: must be in (0, pi]"),
     ("switching.catch_cost", -1.0, "switching.catch_cost = -1.0: must be >= 0"),
 ])
 def test_new_keys_are_checked(key, value, msg):
@@ -249,3 +253,39 @@ def test_c_matches_python_on_the_regulated_law_with_the_check(cfg, tmp_path_fact
         gap = np.max(np.abs(np.asarray(tc.x)[:k + 1] - np.asarray(tp.x)[:k + 1]))
         assert gap <= 1e-9, (plant, q2, gap)
         assert np.array_equal(np.asarray(tc.mode)[:k + 1], np.asarray(tp.mode)[:k + 1])
+
+
+def test_surplus_gain_adds_the_missing_energy(cfg):
+    """At a turning point w = 0 the model's energy is the potential theta5 g (cos - 1):
+    surplus_gain 1 adds exactly what was missing to reach E_ref, within the window."""
+    s = dataclasses.replace(cfg.swingup, law="regulated", surplus_step=0.0, surplus_gain=1.0,
+                            surplus_min=-0.05, surplus_max=1.0, surplus_window=1.0)
+    sw = cfg.switching
+    p = cfg.plant
+    th5 = p.m2 * p.lc2
+    st = SurplusState()
+    st.update(_state(0.6, 0.01), s, sw, p)
+    got = st.update(_state(0.6, -1e-9), s, sw, p)
+    assert got == pytest.approx(s.energy_target + th5 * p.g * (1 - math.cos(0.6)), rel=1e-6)
+    st.reset()
+    st.update(_state(1.2, 0.01), s, sw, p)                    # outside the window: no event
+    assert st.update(_state(1.2, -1e-9), s, sw, p) == 0.0
+
+
+def test_catch_box_is_the_predicted_excursion(cfg, rng):
+    """catch_ok with a shrunk box is exactly: the predicted excursion (largest ratio of
+    |arm|, |pendulum|, |rate| to the exit box over the prediction) below catch_box."""
+    sw = cfg.switching
+    seen = set()
+    for b in (1.0, 0.6, 0.4):
+        d = make_design(replace_section(cfg, "switching", catch_steps=20, catch_box=b))
+        r0 = np.random.default_rng(7)
+        for _ in range(60):
+            x = _state(r0.uniform(-1, 1) * sw.enter_pendulum, r0.uniform(-1, 1) * sw.enter_dpendulum,
+                       phi=r0.uniform(-1, 1) * sw.enter_q1)
+            xs, _ = catch.predict(x, 0.0, d)
+            ratio = max(max(a / sw.exit_q1, p / sw.exit_pendulum, w / sw.exit_dpendulum)
+                        for a, p, w in (supervisor.region(z, X_MID[0]) for z in xs[1:]))
+            assert catch.catch_ok(x, 0.0, d) == (ratio < b)
+            seen.add((b, ratio < b))
+    assert {(0.4, True), (0.4, False), (1.0, True), (1.0, False)} <= seen

@@ -98,6 +98,8 @@ class SwingUp:
     surplus_step: float = 0.0     # J added to / taken from the surplus at each event
     surplus_min: float = 0.0      # the surplus over energy_target stays in [min, max] (J)
     surplus_max: float = 0.0
+    surplus_gain: float = 0.0     # and + surplus_gain x the energy missing at that turning point
+    surplus_window: float = 1.5707963267948966  # turning points counted: |deflection| below this
     centring_yield: bool = False  # centring scaled by (1 - |pump| / u_sat)
 
 
@@ -118,6 +120,7 @@ class Switching:
     catch_substeps: int = 2
     catch_cost: float = 0.0
     catch_torque: float = 1.0     # the prediction's torque bounds: this fraction of mpc's
+    catch_box: float = 1.0        # the prediction must stay in this fraction of the exit box
 
 
 @dataclass(frozen=True)
@@ -315,6 +318,9 @@ def _validate(cfg: Config) -> None:
     _require(s.energy_target + s.surplus_min >= 0, "swingup.surplus_min", s.surplus_min,
              f"must be >= -swingup.energy_target = {-s.energy_target!r} "
              "(below the upright's energy the pendulum cannot reach it)")
+    _require(s.surplus_gain >= 0, "swingup.surplus_gain", s.surplus_gain, "must be >= 0")
+    _require(0 < s.surplus_window <= math.pi, "swingup.surplus_window", s.surplus_window,
+             "must be in (0, pi] (rad from upright)")
     _require(s.surplus_max >= 0, "swingup.surplus_max", s.surplus_max,
              "must be >= 0 (the surplus starts at 0)")
 
@@ -334,6 +340,8 @@ def _validate(cfg: Config) -> None:
              "must be in [1, 20]")
     _require(0 < w.catch_torque <= 1, "switching.catch_torque", w.catch_torque,
              "must be in (0, 1] (a fraction of the torque bounds)")
+    _require(0 < w.catch_box <= 1, "switching.catch_box", w.catch_box,
+             "must be in (0, 1] (a fraction of the exit box)")
     _require(w.catch_cost >= 0, "switching.catch_cost", w.catch_cost,
              "must be >= 0 (0: only the exit box is checked)")
 

@@ -9,7 +9,7 @@ unconstrained law u = K (x - x*, eps), clipped to catch_torque times the torque
 bounds (the rest is a reserve for the model's error) and rate-limited
 from the last torque (the MPC's own fallback, and the MPC's answer wherever f = 0 is
 feasible), the integrator started at 0 as at a hand-over. The catch is allowed when
-every predicted state stays inside the exit box and, if catch_cost > 0, the last
+every predicted state stays inside the exit box, shrunk by catch_box, and, if catch_cost > 0, the last
 one's LQ cost x'Px is below catch_cost. A fixed number of model steps: the C step
 (runtime_c/pdb_controller.c, catch_ok) stays bounded in time; it calls the generated
 pdb_f, this file a numpy twin of it (tested against CasADi).
@@ -99,7 +99,9 @@ def catch_ok(x, u_prev: float, design: Design) -> bool:
     for z in xs[1:]:
         if not all(math.isfinite(v) for v in z):
             return False
-        if not supervisor.in_exit_region(z, sw, design.x_ref[0]):
+        a, pd, w = supervisor.region(z, design.x_ref[0])
+        b = sw.catch_box
+        if not (a < b * sw.exit_q1 and pd < b * sw.exit_pendulum and w < b * sw.exit_dpendulum):
             return False
     if sw.catch_cost > 0:
         return supervisor.lq_cost(xs[-1], design.P[:4, :4], design.x_ref) < sw.catch_cost

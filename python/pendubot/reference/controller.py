@@ -91,7 +91,7 @@ class Controller:
             # the torque bounds hold in every mode
             m = d.config.mpc
             sc = d.config.swingup
-            surplus = (self.surplus.update(x, sc, d.config.switching)
+            surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
                        if sc.law == "regulated" else 0.0)
             u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
                                                          surplus)))

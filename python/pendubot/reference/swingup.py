@@ -69,13 +69,17 @@ class SurplusState:
         self.d_prev = 0.0
         self.valid = False
 
-    def update(self, x, s: SwingUp, sw: Switching) -> float:
+    def update(self, x, s: SwingUp, sw: Switching, p: Plant) -> float:
         """One swing-up step's adaptation (before the torque); returns the surplus."""
         w = x[1] + x[3]
         d = wrap_scalar(x[0] + x[2] - math.pi / 2)   # signed pendulum deflection
         if self.valid:
-            if self.w_prev * w < 0 and sw.enter_pendulum <= abs(d) < math.pi / 2:
-                self.surplus = min(s.surplus_max, self.surplus + s.surplus_step)
+            if self.w_prev * w < 0 and sw.enter_pendulum <= abs(d) < s.surplus_window:
+                inc = s.surplus_step
+                if s.surplus_gain > 0:
+                    missing = (s.energy_target + self.surplus) - pendulum_energy(x, p, s.energy)
+                    inc += s.surplus_gain * max(0.0, missing)
+                self.surplus = min(s.surplus_max, self.surplus + inc)
             elif (self.d_prev * d < 0 and abs(d) < math.pi / 2
                   and abs(w) >= sw.enter_dpendulum):
                 self.surplus = max(s.surplus_min, self.surplus - s.surplus_step)
