@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4
+ * Design hash:   e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8
  */
 #include "pdb_data.h"
 

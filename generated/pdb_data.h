@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4
+ * Design hash:   e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "87b7c629d9ee15471b53ca0336abf6ee6430d1b79465a1aab92b5386fbbaa5a4"
+#define PDB_DESIGN_HASH "e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -35,6 +35,10 @@
 #define PDB_SW_ARM_GAIN (2.0)
 #define PDB_SW_ARM_KP (0.3)
 #define PDB_SW_ARM_KD (0.05)
+#define PDB_SW_KPUMP (0.0)
+#define PDB_SW_APPROACH (0.0)
+#define PDB_SW_APPROACH_KP (0.0)
+#define PDB_SW_APPROACH_KD (0.0)
 #define PDB_SW_SURPLUS_STEP (0.01)
 #define PDB_SW_SURPLUS_MIN (-0.05)
 #define PDB_SW_SURPLUS_MAX (0.15)

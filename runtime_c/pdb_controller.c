@@ -98,13 +98,17 @@ static double swingup_torque(const double y[4], double surplus)
     double phi = wrap(y[0] - PDB_Q1_REF);
 #if PDB_SW_LAW_REGULATED
     double centring = -PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1];
-    double pump = PDB_SW_KS * ((PDB_SW_E_TARGET + surplus) - e) * sgn(w * c);
+    double err = (PDB_SW_E_TARGET + surplus) - e;
+    double pump = ((PDB_SW_KPUMP > 0.0 && err > 0.0) ? PDB_SW_KPUMP : PDB_SW_KS) * err * sgn(w * c);
     double u;
 #if PDB_SW_CENTRING_YIELD
     double share = fabs(pump) / PDB_SW_USAT;
     centring *= 1.0 - (share < 1.0 ? share : 1.0);
 #endif
     u = clamp(pump + centring, -PDB_SW_USAT, PDB_SW_USAT);
+    if (PDB_SW_APPROACH > 0.0 && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_SW_APPROACH) {
+        u = clamp(-PDB_SW_APPROACH_KP * phi - PDB_SW_APPROACH_KD * y[1], -PDB_SW_USAT, PDB_SW_USAT);
+    }
 #else
     double u = clamp(PDB_SW_KS * (PDB_SW_E_TARGET - e) * sgn(w * c) - PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1],
                      -PDB_SW_USAT, PDB_SW_USAT);

@@ -208,6 +208,10 @@ def test_hysteresis_with_the_check(cfg):
     ("switching.catch_steps", 500, "switching.catch_steps = 500: must be in [0, 200]"),
     ("switching.catch_substeps", 0, "switching.catch_substeps = 0: must be in [1, 20]"),
     ("switching.catch_torque", 0.0, "switching.catch_torque = 0.0: must be in (0, 1]"),
+    ("swingup.k_pump", -1.0, "swingup.k_pump = -1.0: must be >= 0"),
+    ("swingup.approach", 3.5, "swingup.approach = 3.5: must be in [0, pi)"),
+    ("swingup.approach_kp", -1.0, "swingup.approach_kp = -1.0: must be >= 0"),
+    ("swingup.approach_kd", -1.0, "swingup.approach_kd = -1.0: must be >= 0"),
     ("switching.catch_box", 1.5, "switching.catch_box = 1.5: must be in (0, 1]"),
     ("swingup.surplus_gain", -1.0, "swingup.surplus_gain = -1.0: must be >= 0"),
     ("swingup.surplus_window", 4.0, "swingup.surplus_window = 4.0: must be in (0, pi]"),
@@ -289,3 +293,29 @@ def test_catch_box_is_the_predicted_excursion(cfg, rng):
             assert catch.catch_ok(x, 0.0, d) == (ratio < b)
             seen.add((b, ratio < b))
     assert {(0.4, True), (0.4, False), (1.0, True), (1.0, False)} <= seen
+
+
+def test_k_pump_below_and_approach_pd(cfg):
+    """k_pump is the gain below E_ref and k_s above; inside `approach` of upright the
+    torque is the arm PD alone."""
+    base = dataclasses.replace(cfg.swingup, law="regulated", arm_kp=0.0, arm_kd=0.0,
+                               centring_yield=False, arm_limit=10.0, u_sat=100.0,
+                               k_s=10.0, k_pump=25.0, approach=0.0)
+    p = cfg.plant
+    x = _state(2.0, 3.0)                                   # low, moving: E < E_ref
+    E = pendulum_energy(x, p, "physical")
+    w, c = x[1] + x[3], -math.cos(x[2])
+    u = swingup_torque(x, p, base, X_MID[0], 0.0)
+    assert u == pytest.approx(25.0 * (base.energy_target - E) * math.copysign(1, w * c), rel=1e-12)
+    hi = dataclasses.replace(base, energy_target=0.0)
+    xf = _state(0.1, 8.0)                                  # fast near the top: E > E_ref
+    Ef = pendulum_energy(xf, p, "physical")
+    assert Ef > 0
+    wf, cf = xf[1] + xf[3], -math.cos(xf[2])
+    assert swingup_torque(xf, p, hi, X_MID[0], 0.0) == pytest.approx(
+        10.0 * (0.0 - Ef) * math.copysign(1, wf * cf), rel=1e-12)
+    ap = dataclasses.replace(base, approach=0.5, approach_kp=1.5, approach_kd=0.2)
+    xa = _state(0.3, 2.0, phi=0.4)
+    xa[1] = -1.0
+    assert swingup_torque(xa, p, ap, X_MID[0], 0.0) == pytest.approx(-1.5 * 0.4 + 0.2 * 1.0, abs=1e-12)
+    assert swingup_torque(x, p, ap, X_MID[0], 0.0) == u     # outside the window: unchanged

@@ -95,12 +95,16 @@ class SwingUp:
     # adaptive surplus (see python/pendubot/reference/swingup.py) and a centring
     # that yields to the pumping
     law: str = "paper"
+    k_pump: float = 0.0           # "regulated": the gain while E < E_ref (0: k_s), k_s above
     surplus_step: float = 0.0     # J added to / taken from the surplus at each event
     surplus_min: float = 0.0      # the surplus over energy_target stays in [min, max] (J)
     surplus_max: float = 0.0
     surplus_gain: float = 0.0     # and + surplus_gain x the energy missing at that turning point
     surplus_window: float = 1.5707963267948966  # turning points counted: |deflection| below this
     centring_yield: bool = False  # centring scaled by (1 - |pump| / u_sat)
+    approach: float = 0.0         # "regulated": within this of upright (rad), no pump: an arm
+    approach_kp: float = 0.0      # PD -approach_kp phi - approach_kd dq1 readies the catch
+    approach_kd: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -312,6 +316,11 @@ def _validate(cfg: Config) -> None:
              "must be >= 0 (below the upright's energy the pendulum cannot reach it)")
     _require(s.law in ("paper", "regulated"), "swingup.law", s.law,
              'must be "paper" or "regulated"')
+    _require(s.k_pump >= 0, "swingup.k_pump", s.k_pump, "must be >= 0 (0: k_s)")
+    _require(0 <= s.approach < math.pi, "swingup.approach", s.approach,
+             "must be in [0, pi) (rad from upright; 0: off)")
+    _require(s.approach_kp >= 0, "swingup.approach_kp", s.approach_kp, "must be >= 0")
+    _require(s.approach_kd >= 0, "swingup.approach_kd", s.approach_kd, "must be >= 0")
     _require(s.surplus_step >= 0, "swingup.surplus_step", s.surplus_step, "must be >= 0")
     _require(s.surplus_min <= 0, "swingup.surplus_min", s.surplus_min,
              "must be <= 0 (the surplus starts at 0)")

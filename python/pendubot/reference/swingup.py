@@ -22,6 +22,11 @@ swingup.law = "regulated" keeps that energy feedback and adds (SurplusState):
     box's rate, s -= surplus_step (the energy is too high to catch: it would spin
     over the top). s is kept through balancing, so a re-catch after a fall starts
     from what was learnt; pdb_reset / Controller.reset zero it.
+  * k_pump: the gain while E < E_ref (pumping in), k_s above it (braking): under
+    friction the sign law settles where pumping and losses balance, short of
+    E_ref by about the losses / k, and a saturated pump reaches E_ref sooner.
+  * approach: within this deflection of upright the pump stops and an arm PD
+    (approach_kp, approach_kd) brings the arm toward the centre for the catch.
   * centring_yield: the arm centring -kp phi - kd dq1 is scaled by
     1 - min(1, |pump| / u_sat): it acts only with the torque the pumping leaves.
 """
@@ -102,10 +107,14 @@ def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float, surplus: float = 0.0)
                  - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
     else:
         centring = -s.arm_kp * phi - s.arm_kd * x[1]
-        pump = s.k_s * (E0 + s.energy_target + surplus - E) * _sign(w * c)
+        err = E0 + s.energy_target + surplus - E
+        k = s.k_pump if (s.k_pump > 0 and err > 0) else s.k_s
+        pump = k * err * _sign(w * c)
         if s.centring_yield:
             centring *= 1.0 - min(1.0, abs(pump) / s.u_sat)
         u = _sat(pump + centring, s.u_sat)
+        if s.approach > 0 and abs(wrap_scalar(x[0] + x[2] - math.pi / 2)) < s.approach:
+            u = _sat(-s.approach_kp * phi - s.approach_kd * x[1], s.u_sat)
     # arm-swing limit: beyond it the law may only bring the arm back
     excess = abs(phi) - s.arm_limit
     if excess > 0 and u * phi >= 0:
