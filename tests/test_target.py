@@ -29,7 +29,9 @@ def build_dir(tmp_path_factory):
 def test_sim_driver_is_the_closed_loop(build_dir, cfg, tmp_path):
     """Noise-free, the target's telemetry is the Python plant + C controller run."""
     res, traj = run_target(cfg, build_dir, tmp_path, "sim", 4.0)
-    assert res["returncode"] == 0 and res["metrics"]["switch_time_s"] == pytest.approx(1.30)
+    # 1.28 s with the regulated swing-up (its surplus learns once); 1.30 s with the
+    # paper's law (configs/paper_original.toml)
+    assert res["returncode"] == 0 and res["metrics"]["switch_time_s"] == pytest.approx(1.28)
     h = json.loads((GEN / "design.json").read_text())["hash"]
     ref = simulate(cfg, CController(build_dir / "libpdb.so", h), initial_state(cfg), 4.0)
     assert np.abs(traj.x - ref.x).max() <= 1e-9 and np.abs(traj.u - ref.u).max() <= 1e-9
