@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8
+ * Design hash:   0607cd7da15497a9b920da95e0d79059b8c9e11ce9da9b99c5e8920b003df5c2
  */
 #include "pdb_data.h"
 

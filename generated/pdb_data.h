@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8
+ * Design hash:   0607cd7da15497a9b920da95e0d79059b8c9e11ce9da9b99c5e8920b003df5c2
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "e580bab1cc87f8b498fa08c59ff3bbd3780a27f6f67fde05d32dbff3f685e5b8"
+#define PDB_DESIGN_HASH "0607cd7da15497a9b920da95e0d79059b8c9e11ce9da9b99c5e8920b003df5c2"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -65,7 +65,7 @@
 #define PDB_SW_LAW_REGULATED 1
 #define PDB_SW_CENTRING_YIELD 0
 #define PDB_CATCH_STEPS 30
-#define PDB_CATCH_SUBSTEPS 2
+#define PDB_CATCH_SUBSTEPS 1
 #define PDB_QP_BACKEND_DAQP 1
 #define PDB_QP_BACKEND_OSQP 0
 #define PDB_QP_WARM_SHIFT 0
