@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   be3b53a9ebb5e8d8dc5993d9e6f514e54b2f33b15c7c58675421db67a7c19f21
+ * Design hash:   e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b
  */
 #include "pdb_data.h"
 

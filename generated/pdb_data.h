@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   be3b53a9ebb5e8d8dc5993d9e6f514e54b2f33b15c7c58675421db67a7c19f21
+ * Design hash:   e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "be3b53a9ebb5e8d8dc5993d9e6f514e54b2f33b15c7c58675421db67a7c19f21"
+#define PDB_DESIGN_HASH "e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -35,6 +35,18 @@
 #define PDB_SW_ARM_GAIN (2.0)
 #define PDB_SW_ARM_KP (0.3)
 #define PDB_SW_ARM_KD (0.05)
+#define PDB_SW_KPUMP (0.0)
+#define PDB_SW_APPROACH (0.0)
+#define PDB_SW_APPROACH_KP (0.0)
+#define PDB_SW_APPROACH_KD (0.0)
+#define PDB_SW_SURPLUS_STEP (0.01)
+#define PDB_SW_SURPLUS_MIN (-0.05)
+#define PDB_SW_SURPLUS_MAX (0.15)
+#define PDB_SW_SURPLUS_GAIN (0.0)
+#define PDB_SW_SURPLUS_WINDOW (1.5707963267948966)
+#define PDB_CATCH_COST (0.0)
+#define PDB_CATCH_TORQUE (1.0)
+#define PDB_CATCH_BOX (1.0)
 #define PDB_ENTER_Q1 (0.6)
 #define PDB_ENTER_PEND (0.25)
 #define PDB_ENTER_DPEND (6.0)
@@ -50,6 +62,10 @@
 #define PDB_DAQP_PRIMAL_TOL (1e-10)
 #define PDB_SW_ENERGY_PAPER 0
 #define PDB_SW_GEOMETRY_RELATIVE 1
+#define PDB_SW_LAW_REGULATED 1
+#define PDB_SW_CENTRING_YIELD 0
+#define PDB_CATCH_STEPS 30
+#define PDB_CATCH_SUBSTEPS 1
 #define PDB_QP_BACKEND_DAQP 1
 #define PDB_QP_BACKEND_OSQP 0
 #define PDB_QP_WARM_SHIFT 0

@@ -91,6 +91,20 @@ class SwingUp:
     arm_kp: float = 0.0
     arm_kd: float = 0.0
     energy_target: float = 0.0
+    # "paper": eqs. (9)-(11) as above; "regulated": the same energy feedback with an
+    # adaptive surplus (see python/pendubot/reference/swingup.py) and a centring
+    # that yields to the pumping
+    law: str = "paper"
+    k_pump: float = 0.0           # "regulated": the gain while E < E_ref (0: k_s), k_s above
+    surplus_step: float = 0.0     # J added to / taken from the surplus at each event
+    surplus_min: float = 0.0      # the surplus over energy_target stays in [min, max] (J)
+    surplus_max: float = 0.0
+    surplus_gain: float = 0.0     # and + surplus_gain x the energy missing at that turning point
+    surplus_window: float = 1.5707963267948966  # turning points counted: |deflection| below this
+    centring_yield: bool = False  # centring scaled by (1 - |pump| / u_sat)
+    approach: float = 0.0         # "regulated": within this of upright (rad), no pump: an arm
+    approach_kp: float = 0.0      # PD -approach_kp phi - approach_kd dq1 readies the catch
+    approach_kd: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -102,6 +116,15 @@ class Switching:
     exit_q1: float = 1.2
     exit_pendulum: float = 0.6
     exit_dpendulum: float = 12.0
+    # predictive catch check: before a hand-over, catch_steps samples of the nominal
+    # model (RK4, catch_substeps per sample) under the saturated LQ law must stay in
+    # the exit box and end with x'Px below catch_cost (0 steps: no check), with only
+    # catch_torque of the torque bounds (the rest is a reserve for model error)
+    catch_steps: int = 0
+    catch_substeps: int = 2
+    catch_cost: float = 0.0
+    catch_torque: float = 1.0     # the prediction's torque bounds: this fraction of mpc's
+    catch_box: float = 1.0        # the prediction must stay in this fraction of the exit box
 
 
 @dataclass(frozen=True)
@@ -430,6 +453,24 @@ def _validate(cfg: Config) -> None:
     _require(s.arm_kd >= 0, "swingup.arm_kd", s.arm_kd, "must be >= 0")
     _require(s.energy_target >= 0, "swingup.energy_target", s.energy_target,
              "must be >= 0 (below the upright's energy the pendulum cannot reach it)")
+    _require(s.law in ("paper", "regulated"), "swingup.law", s.law,
+             'must be "paper" or "regulated"')
+    _require(s.k_pump >= 0, "swingup.k_pump", s.k_pump, "must be >= 0 (0: k_s)")
+    _require(0 <= s.approach < math.pi, "swingup.approach", s.approach,
+             "must be in [0, pi) (rad from upright; 0: off)")
+    _require(s.approach_kp >= 0, "swingup.approach_kp", s.approach_kp, "must be >= 0")
+    _require(s.approach_kd >= 0, "swingup.approach_kd", s.approach_kd, "must be >= 0")
+    _require(s.surplus_step >= 0, "swingup.surplus_step", s.surplus_step, "must be >= 0")
+    _require(s.surplus_min <= 0, "swingup.surplus_min", s.surplus_min,
+             "must be <= 0 (the surplus starts at 0)")
+    _require(s.energy_target + s.surplus_min >= 0, "swingup.surplus_min", s.surplus_min,
+             f"must be >= -swingup.energy_target = {-s.energy_target!r} "
+             "(below the upright's energy the pendulum cannot reach it)")
+    _require(s.surplus_gain >= 0, "swingup.surplus_gain", s.surplus_gain, "must be >= 0")
+    _require(0 < s.surplus_window <= math.pi, "swingup.surplus_window", s.surplus_window,
+             "must be in (0, pi] (rad from upright)")
+    _require(s.surplus_max >= 0, "swingup.surplus_max", s.surplus_max,
+             "must be >= 0 (the surplus starts at 0)")
 
     w = cfg.switching
     for name in ("enter_q1", "enter_pendulum", "enter_dpendulum"):
@@ -441,6 +482,16 @@ def _validate(cfg: Config) -> None:
                  f"must be >= switching.{name} = {v!r} (hysteresis)")
     _require(w.enter_cost >= 0, "switching.enter_cost", w.enter_cost,
              "must be >= 0 (0: no LQ-cost test)")
+    _require(0 <= w.catch_steps <= 200, "switching.catch_steps", w.catch_steps,
+             "must be in [0, 200] (0: no predictive check; it bounds the step's time)")
+    _require(1 <= w.catch_substeps <= 20, "switching.catch_substeps", w.catch_substeps,
+             "must be in [1, 20]")
+    _require(0 < w.catch_torque <= 1, "switching.catch_torque", w.catch_torque,
+             "must be in (0, 1] (a fraction of the torque bounds)")
+    _require(0 < w.catch_box <= 1, "switching.catch_box", w.catch_box,
+             "must be in (0, 1] (a fraction of the exit box)")
+    _require(w.catch_cost >= 0, "switching.catch_cost", w.catch_cost,
+             "must be >= 0 (0: only the exit box is checked)")
 
     so = cfg.solver
     for name in ("eps_abs", "eps_rel", "rho", "sigma"):
