@@ -1,5 +1,6 @@
 """The angle step's estimators side by side, on campaigns: the default configuration
-with [estimator] kind = difference, kf and ekf (nothing else changed), each generated,
+with [estimator] kind = difference, kf and ekf, and ekf told of a one-sample
+delay (nothing else changed), each generated,
 built and run on the encoder scenarios.
 
     python benchmarks/estimator_campaign.py [--runs 1000] [--scenario configs/campaigns/encoder.toml ...]
@@ -19,13 +20,19 @@ from pendubot.cli import main
 from pendubot_codegen.config import default_config_path
 
 
-def variant_config(kind: str, out: Path) -> Path:
+#: (name, [estimator] kind, delay): the variants compared
+VARIANTS = (("difference", "difference", 0), ("kf", "kf", 0), ("ekf", "ekf", 0),
+            ("ekf, delay 1", "ekf", 1))
+
+
+def variant_config(name: str, kind: str, delay: int, out: Path) -> Path:
     text = default_config_path().read_text()
     text, n = re.subn(r'(?m)^kind = "\w+"', f'kind = "{kind}"', text, count=1)
-    if n != 1:
-        raise SystemExit("no [estimator] kind line in the default configuration")
+    text, m = re.subn(r'(?m)^delay = \d+(\s+# samples between the angles)', rf"delay = {delay}\1", text, count=1)
+    if n != 1 or m != 1:
+        raise SystemExit("no [estimator] kind / delay line in the default configuration")
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"paper_{kind}.toml"
+    path = out / "paper.toml"
     path.write_text(text)
     return path
 
@@ -37,9 +44,9 @@ def main_() -> int:
                     default=["configs/campaigns/encoder.toml", "configs/campaigns/rig.toml"])
     a = ap.parse_args()
     rows = []
-    for kind in ("difference", "kf", "ekf"):
-        base = Path("out/estimators") / kind
-        cfg = variant_config(kind, base)
+    for kind, est_kind, delay in VARIANTS:
+        base = Path("out/estimators") / kind.replace(", ", "-").replace(" ", "")
+        cfg = variant_config(kind, est_kind, delay, base)
         if main(["generate", "--config", str(cfg), "--out", str(base / "generated")]) != 0:
             return 1
         for sc in a.scenario:

@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b
+ * Design hash:   9763895d74bd6575cbd88321182faf49067b25b99eac76f8b9ce18504891dba0
  */
 #include "pdb_data.h"
 
@@ -5598,9 +5598,9 @@ const double PDB_AQP[PDB_N_ROWS * PDB_N] = {
 
 const double PDB_EST_Q[16] = {
     1e-12, 0.0, 0.0, 0.0,
-    0.0, 9e-06, 0.0, 0.0,
+    0.0, 0.0009, 0.0, 0.0,
     0.0, 0.0, 1e-12, 0.0,
-    0.0, 0.0, 0.0, 9e-06
+    0.0, 0.0, 0.0, 0.0009
 };
 
 const double PDB_EST_R[2] = {
@@ -5612,8 +5612,8 @@ const double PDB_EST_P0[4] = {
 };
 
 const double PDB_KF_L[8] = {
-    0.3361022881928716, 0.00022434910390125106, 6.690868577912329, 0.19591838462299302,
-    0.00022434910390125106, 0.4097059577583763, -0.17614716743598446, 10.578365406788489
+    0.7946178052283388, -0.0014458611489670797, 50.4468681004146, 0.0591801971623036,
+    -0.0014458611489670797, 0.8159702468435266, -0.8179294388399195, 56.35935849174766
 };
 
 const double PDB_KF_AD[16] = {

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b
+ * Design hash:   9763895d74bd6575cbd88321182faf49067b25b99eac76f8b9ce18504891dba0
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "e8f81704afe72a551a3a559623d41298db79450ae356d641223cb12c6e2a870b"
+#define PDB_DESIGN_HASH "9763895d74bd6575cbd88321182faf49067b25b99eac76f8b9ce18504891dba0"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206

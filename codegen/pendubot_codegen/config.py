@@ -189,7 +189,7 @@ class Estimator:
     kind: str = "ekf"
     delay: int = 0
     substeps: int = 2                                 # RK4 steps of the EKF's model per sample
-    process_noise: StateNumbers = StateNumbers((1e-6, 3e-3, 1e-6, 3e-3))  # std per sample
+    process_noise: StateNumbers = StateNumbers((1e-6, 3e-2, 1e-6, 3e-2))  # std per sample
     angle_noise: AngleNumbers = AngleNumbers((2.3e-4, 2.3e-4))  # std of the measured q1, q2, rad
 
 

@@ -87,7 +87,8 @@ def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref=(-math.pi / 2, math
     ]
     for ax, (true, meas, lab) in zip(axes, panels):
         _shade_swingup(ax, t, tr.mode)
-        ax.plot(t, meas, lw=0.6, color="tab:orange", label="measured (what the controller got)")
+        ax.plot(t, meas, lw=0.6, color="tab:orange",
+                label="what the controller acted on (measured, or its estimator's)")
         ax.plot(t, true, lw=1.0, color="k", label="true state")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
