@@ -10,6 +10,8 @@
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
     pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
+    pendubot excite    [--config F] [--kind K] --out DIR          an excitation experiment (simulated rig)
+    pendubot identify  --data CSV... [--config F] --out DIR       the plant's parameters from its data
 
 Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
 tool failed: said in full), 2 bad input (configuration, arguments, a design stage
