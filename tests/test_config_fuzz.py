@@ -145,10 +145,11 @@ def test_review_pair_is_refused_naming_a_key():
         assert kind == "refused" and any(k in msg for k in edits), msg
 
 
-def test_config_fuzz(capsys):
+def run_fuzz(cases, title: str, capsys) -> collections.Counter:
+    """Every case's outcome counted (and printed under -s); a bug fails the test."""
     counts = collections.Counter()
     bugs = []
-    for i, edits in mutations(FUZZ_CASES, FUZZ_SEED):
+    for i, edits in cases:
         kind, msg = outcome(with_values(paper(), edits))
         counts[kind] += 1
         if kind == "refused":
@@ -156,10 +157,16 @@ def test_config_fuzz(capsys):
         elif kind == "BUG":
             bugs.append((i, edits, msg))
     with capsys.disabled():
-        print(f"\nconfig fuzz, {FUZZ_CASES} mutations (seed {FUZZ_SEED}):")
+        print(f"\n{title}:")
         for k, v in sorted(counts.items()):
             print(f"  {k:<40} {v}")
     assert not bugs, bugs[:5]
+    return counts
+
+
+def test_config_fuzz(capsys):
+    counts = run_fuzz(mutations(FUZZ_CASES, FUZZ_SEED),
+                      f"config fuzz, {FUZZ_CASES} mutations (seed {FUZZ_SEED})", capsys)
     assert counts["ok"] + counts["refused"] == FUZZ_CASES
 
 
@@ -218,20 +225,9 @@ def in_range_mutations(n: int, seed: int):
 
 
 def test_config_fuzz_inside_the_ranges(capsys):
-    counts = collections.Counter()
-    bugs = []
-    for i, edits in in_range_mutations(IN_RANGE_CASES, FUZZ_SEED):
-        kind, msg = outcome(with_values(paper(), edits))
-        counts[kind] += 1
-        if kind == "refused":
-            counts["refused: " + _fault_class(msg)] += 1
-        elif kind == "BUG":
-            bugs.append((i, edits, msg))
-    with capsys.disabled():
-        print(f"\nconfig fuzz inside the ranges, {IN_RANGE_CASES} cases (seed {FUZZ_SEED}):")
-        for k, v in sorted(counts.items()):
-            print(f"  {k:<40} {v}")
-    assert not bugs, bugs[:5]
+    counts = run_fuzz(in_range_mutations(IN_RANGE_CASES, FUZZ_SEED),
+                      f"config fuzz inside the ranges, {IN_RANGE_CASES} cases (seed {FUZZ_SEED})",
+                      capsys)
     assert counts["ok"] > IN_RANGE_CASES // 2
 
 
