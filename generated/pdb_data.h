@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   9763895d74bd6575cbd88321182faf49067b25b99eac76f8b9ce18504891dba0
+ * Design hash:   4c6d7ac929b6026067db0e435dd2504b42c060c531099a4bf0e84c53a19300fe
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "9763895d74bd6575cbd88321182faf49067b25b99eac76f8b9ce18504891dba0"
+#define PDB_DESIGN_HASH "4c6d7ac929b6026067db0e435dd2504b42c060c531099a4bf0e84c53a19300fe"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -24,7 +24,7 @@
 #define PDB_U_MAX (1.0)
 #define PDB_DU_MIN (-0.5)
 #define PDB_DU_MAX (0.5)
-#define PDB_S (1.434741768295515)
+#define PDB_S (16.485943975567714)
 #define PDB_Q1_REF (-1.5707963267948966)
 #define PDB_Q2_REF (3.141592653589793)
 #define PDB_INTEGRAL_LIMIT (100.0)
@@ -54,6 +54,13 @@
 #define PDB_EXIT_Q1 (1.2)
 #define PDB_EXIT_PEND (0.6)
 #define PDB_EXIT_DPEND (12.0)
+#define PDB_PLAN_START_ANGLE (0.3)
+#define PDB_PLAN_START_RATE (2.0)
+#define PDB_PLAN_ABORT (0.8)
+#define PDB_COMP_GAIN (0.18126924692201818)
+#define PDB_COMP_LIMIT (0.2)
+#define PDB_COMP_COULOMB1 (0.0)
+#define PDB_COMP_COULOMB_WIDTH (0.05)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
@@ -72,6 +79,10 @@
 #define PDB_QP_MAX_ITER 400
 #define PDB_EST_KIND 2
 #define PDB_EST_DELAY 0
+#define PDB_EST_N 5
+#define PDB_PLAN_LEN 150
+#define PDB_COMP_OBSERVER 1
+#define PDB_COMP_FEEDFORWARD 0
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2
@@ -95,9 +106,9 @@
 #define PDB_ENERGY_PENDULUM_SZ_IW 0
 #define PDB_ENERGY_PENDULUM_SZ_W 4
 #define PDB_EST_PREDICT_SZ_ARG 2
-#define PDB_EST_PREDICT_SZ_RES 2
+#define PDB_EST_PREDICT_SZ_RES 3
 #define PDB_EST_PREDICT_SZ_IW 0
-#define PDB_EST_PREDICT_SZ_W 317
+#define PDB_EST_PREDICT_SZ_W 360
 
 extern const double PDB_K[PDB_N_STATE];
 extern const double PDB_P4[16];
@@ -106,12 +117,16 @@ extern const double PDB_LU[PDB_N_ROWS];
 extern const double PDB_LO[PDB_N_ROWS];
 extern const double PDB_HI[PDB_N_ROWS];
 extern const double PDB_AQP[PDB_N_ROWS * PDB_N];
-extern const double PDB_EST_Q[16];
+extern const double PDB_COMP_BD[4];
+extern const double PDB_EST_Q[PDB_EST_N * PDB_EST_N];
 extern const double PDB_EST_R[2];
-extern const double PDB_EST_P0[4];
+extern const double PDB_EST_P0[PDB_EST_N];
 extern const double PDB_KF_L[8];
 extern const double PDB_KF_AD[16];
 extern const double PDB_KF_BD[4];
+extern const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4];
+extern const double PDB_PLAN_U[PDB_PLAN_LEN];
+extern const double PDB_PLAN_K[PDB_PLAN_LEN * 4];
 extern const double PDB_DAQP_M[PDB_N_ROWS * PDB_N];
 extern const double PDB_DAQP_SCALING[PDB_N_ROWS];
 extern const double PDB_DAQP_RINVD[PDB_N];

@@ -122,7 +122,7 @@ const casadi_int* pdb_est_predict_sparsity_out(casadi_int i);
 int pdb_est_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int pdb_est_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define pdb_est_predict_SZ_ARG 2
-#define pdb_est_predict_SZ_RES 2
+#define pdb_est_predict_SZ_RES 3
 #define pdb_est_predict_SZ_IW 0
 #define pdb_est_predict_SZ_W 0
 void pdb_model_casadi_version(int* major, int* minor, int* patch);

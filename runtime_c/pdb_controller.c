@@ -1,6 +1,7 @@
 /*
  * pdb_controller.c: swing-up law (eqs. 9-11), supervisor (Section 4.3) and
- * Algorithm 1, the same as python/pendubot/{swingup,supervisor,mpc,controller}.py.
+ * Algorithm 1, and the planned swing-up's tracking, the same as
+ * python/pendubot/reference/{swingup,plan,supervisor,catch,mpc,controller}.py.
  */
 #include "pdb_controller.h"
 
@@ -121,6 +122,86 @@ static double swingup_torque(const double y[4], double surplus)
     }
     return u;
 }
+
+#if PDB_PLAN_LEN > 0
+/* The planned swing-up's tracking (python/pendubot/reference/plan.py, PlanTracker):
+ * the torque of plan sample ws->plan_k and 1, or 0 when off the plan (ws->plan_k = -1). */
+static int plan_torque(pdb_ws_t *ws, const double y[4], double *u)
+{
+    double e[4];
+    double v;
+    int i;
+    int k;
+    if (ws->plan_k < 0 && fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_PLAN_START_ANGLE
+        && fabs(wrap(y[2])) < PDB_PLAN_START_ANGLE && fabs(y[1]) < PDB_PLAN_START_RATE
+        && fabs(y[3]) < PDB_PLAN_START_RATE) {
+        ws->plan_k = 0;
+    }
+    if (ws->plan_k < 0) {
+        return 0;
+    }
+    if (ws->plan_k >= PDB_PLAN_LEN) {
+        ws->plan_k = -1;
+        return 0;
+    }
+    k = ws->plan_k;
+    e[0] = wrap(y[0] - PDB_PLAN_X[4 * k]);
+    e[1] = y[1] - PDB_PLAN_X[4 * k + 1];
+    e[2] = wrap(y[2] - PDB_PLAN_X[4 * k + 2]);
+    e[3] = y[3] - PDB_PLAN_X[4 * k + 3];
+    if (fabs(e[0]) > PDB_PLAN_ABORT || fabs(e[2]) > PDB_PLAN_ABORT) {
+        ws->plan_k = -1;
+        return 0;
+    }
+    v = PDB_PLAN_U[k];
+    for (i = 0; i < 4; ++i) {
+        v += PDB_PLAN_K[4 * k + i] * e[i];
+    }
+    ws->plan_k = k + 1;
+    *u = rate_limited(v, ws->u_prev);
+    return 1;
+}
+#endif
+
+#if PDB_COMP_OBSERVER || PDB_COMP_FEEDFORWARD
+#define PDB_COMPENSATE 1
+/* Friction and offset compensation (python/pendubot/reference/compensation.py): the
+ * configured Coulomb feedforward minus the disturbance observer's estimate, at the
+ * deviation ws->x of this balancing step; u_prev the torque applied at the last. */
+static double comp_torque(pdb_ws_t *ws, double u_prev)
+{
+    double ff = 0.0;
+#if PDB_COMP_OBSERVER
+    int i, j;
+#endif
+#if PDB_COMP_FEEDFORWARD
+    ff = PDB_COMP_COULOMB1 * tanh(ws->x[1] / PDB_COMP_COULOMB_WIDTH);
+#endif
+#if PDB_COMP_OBSERVER
+    if (ws->comp_valid) {
+        double d = 0.0;
+        for (i = 0; i < 4; ++i) {
+            double pred = PDB_KF_BD[i] * u_prev;
+            for (j = 0; j < 4; ++j) {
+                pred += PDB_KF_AD[4 * i + j] * ws->comp_e_prev[j];
+            }
+            d += PDB_COMP_BD[i] * (ws->x[i] - pred);
+        }
+        d = clamp(d, -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+        ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (d - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+    }
+    for (i = 0; i < 4; ++i) {
+        ws->comp_e_prev[i] = ws->x[i];
+    }
+    ws->comp_valid = 1;
+#else
+    (void)u_prev;
+#endif
+    return ff - ws->comp_d;
+}
+#else
+#define PDB_COMPENSATE 0
+#endif
 
 static double lq_cost(const double y[4])
 {
@@ -259,6 +340,7 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     }
     memset(ws, 0, sizeof *ws);
     ws->mode = PDB_MODE_SWINGUP;
+    ws->plan_k = -1;
     pdb_est_reset(&ws->est);
     pdb_qp_reset();
     return PDB_OK;
@@ -278,6 +360,9 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
     ws->mode = mode;
     ws->u_prev = u_prev;
     ws->eps = clamp(eps, -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
+    ws->plan_k = -1;
+    ws->comp_d = 0.0;
+    ws->comp_valid = 0;
     return PDB_OK;
 }
 
@@ -299,15 +384,16 @@ pdb_status_t pdb_set_max_iter(int max_iter)
     return pdb_qp_set_max_iter(max_iter) == 0 ? PDB_OK : PDB_ERR_ARG;
 }
 
-/* Algorithm 1 at the deviation state ws->x; returns the status, sets *u and info. */
-static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
+/* Algorithm 1 at the deviation state ws->x and last torque u_prev (in the MPC's own
+ * torque, without the compensation); returns the status, sets *u and info. */
+static pdb_status_t mpc_solve(pdb_ws_t *ws, double u_prev, double *u, pdb_info_t *info)
 {
     double kx = dot(PDB_K, ws->x, PDB_N_STATE);
     int i, feasible0 = 1;
     pdb_qp_status_t st;
     pdb_status_t status;
     for (i = 0; i < PDB_N_ROWS; ++i) {
-        double off = dot(&PDB_LX[i * PDB_N_STATE], ws->x, PDB_N_STATE) + PDB_LU[i] * ws->u_prev;
+        double off = dot(&PDB_LX[i * PDB_N_STATE], ws->x, PDB_N_STATE) + PDB_LU[i] * u_prev;
         ws->l[i] = PDB_LO[i] - off;
         ws->u[i] = PDB_HI[i] - off;
         if (ws->l[i] > 0.0 || ws->u[i] < 0.0) {
@@ -329,7 +415,7 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
         memcpy(ws->f_prev, ws->f_qp, sizeof ws->f_prev);
         ws->qp_warm = 1;
         /* the QP meets its bounds to the solver tolerance; the torque meets them exactly */
-        *u = rate_limited(kx + ws->f_prev[0], ws->u_prev);
+        *u = rate_limited(kx + ws->f_prev[0], u_prev);
         return PDB_OK;
     }
     status = st == PDB_QP_MAXITER ? PDB_ERR_QP_MAXITER
@@ -340,11 +426,11 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double *u, pdb_info_t *info)
     ws->f_prev[PDB_N - 1] = 0.0;
     if (rows_feasible(ws, ws->f_prev, PDB_FEAS_TOL)) {
         info->fallback = PDB_FALLBACK_SHIFTED_TAIL;
-        *u = rate_limited(kx + ws->f_prev[0], ws->u_prev);
+        *u = rate_limited(kx + ws->f_prev[0], u_prev);
     } else {
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         info->fallback = PDB_FALLBACK_SATURATED_LQ;
-        *u = rate_limited(kx, ws->u_prev);
+        *u = rate_limited(kx, u_prev);
     }
     pdb_qp_reset();
     ws->qp_warm = 0;
@@ -366,6 +452,7 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         info->status = PDB_ERR_NONFINITE;
         info->fallback = PDB_FALLBACK_HOLD_RAMP;
         ws->u_prev = out;
+        ws->comp_valid = 0;   /* the observer's next residual has no last state */
         *u = out;
         return PDB_ERR_NONFINITE;
     }
@@ -378,18 +465,28 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING) {
         ws->eps = 0.0;
         ws->sw_valid = 0;   /* the surplus's last rate is stale after balancing */
+        ws->plan_k = -1;
+        ws->comp_d = 0.0;
+        ws->comp_valid = 0;
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         ws->qp_warm = 0;
         pdb_qp_reset();
     }
     ws->mode = mode;
     if (mode == PDB_MODE_SWINGUP) {
+#if PDB_PLAN_LEN > 0
+        if (plan_torque(ws, y, &out)) {
+            ws->sw_valid = 0;   /* the energy law's last rate is stale after the plan */
+        } else
+#endif
+        {
         /* a saturated sign law: the rate bound is the MPC's; the torque bounds hold always */
 #if PDB_SW_LAW_REGULATED
-        out = clamp(swingup_torque(y, surplus_update(ws, y)), PDB_U_MIN, PDB_U_MAX);
+            out = clamp(swingup_torque(y, surplus_update(ws, y)), PDB_U_MIN, PDB_U_MAX);
 #else
-        out = clamp(swingup_torque(y, 0.0), PDB_U_MIN, PDB_U_MAX);
+            out = clamp(swingup_torque(y, 0.0), PDB_U_MIN, PDB_U_MAX);
 #endif
+        }
     } else {
         ws->x[0] = wrap(y[0] - PDB_Q1_REF);
         ws->x[1] = y[1];
@@ -398,7 +495,16 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
 #if PDB_INTEGRAL
         ws->x[4] = ws->eps;
 #endif
-        status = mpc_solve(ws, &out, info);
+#if PDB_COMPENSATE
+        {
+            /* the MPC plans in its own torque: the sum's rate bound holds from u_prev */
+            double comp = comp_torque(ws, ws->u_prev);
+            status = mpc_solve(ws, ws->u_prev - comp, &out, info);
+            out = rate_limited(out + comp, ws->u_prev);
+        }
+#else
+        status = mpc_solve(ws, ws->u_prev, &out, info);
+#endif
 #if PDB_INTEGRAL
         /* the wrapped deviation, as the state is: a multi-turn encoder must not wind it up */
         ws->eps = clamp(ws->eps + ws->x[0], -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);

@@ -58,6 +58,10 @@ typedef struct {
     double sw_w_prev;             /* its last swing-up step's pendulum rate dq1 + dq2 */
     double sw_d_prev;             /* and signed deflection from upright */
     int sw_valid;                 /* those two are from the previous step */
+    int plan_k;                   /* planned swing-up: this step's plan sample (-1: off the plan) */
+    double comp_d;                /* compensation: the disturbance observer's torque estimate */
+    double comp_e_prev[4];        /* and the last balancing step's deviation */
+    int comp_valid;               /* comp_e_prev is from the previous step */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);

@@ -9,6 +9,7 @@
 #include "pdb_model.h"
 
 #define EST_PI 3.14159265358979323846
+#define EN PDB_EST_N   /* the EKF's state: 4, or 5 with the disturbance */
 
 /* a in [-pi, pi) as it is (no rounding of a small difference), else wrapped there */
 static double wrap_angle(double a)
@@ -24,44 +25,46 @@ void pdb_est_reset(pdb_est_t *e)
 {
     int i;
     memset(e, 0, sizeof *e);
-    for (i = 0; i < 4; ++i) {
-        e->P[5 * i] = PDB_EST_P0[i];
-        e->x_hat[i] = NAN;
-    }
+    for (i = 0; i < EN; ++i) e->P[(EN + 1) * i] = PDB_EST_P0[i];
+    for (i = 0; i < 4; ++i) e->x_hat[i] = NAN;
 }
 
 static void set_p0(pdb_est_t *e)
 {
     int i;
     memset(e->P, 0, sizeof e->P);
-    for (i = 0; i < 4; ++i) e->P[5 * i] = PDB_EST_P0[i];
+    for (i = 0; i < EN; ++i) e->P[(EN + 1) * i] = PDB_EST_P0[i];
+    e->d = 0.0;
 }
 
 static void update(pdb_est_t *e, const double q[2])
 {
-    double *x = e->x, *P = e->P, K[8], nu[2];
+    double *x = e->x, *P = e->P, K[2 * EN], nu[2];
     int i, j;
     nu[0] = wrap_angle(q[0] - x[0]);
     nu[1] = wrap_angle(q[1] - x[2]);
     if (PDB_EST_KIND == 1) {
-        memcpy(K, PDB_KF_L, sizeof K);
+        memcpy(K, PDB_KF_L, 8 * sizeof K[0]);
     } else {
         const double s00 = P[0] + PDB_EST_R[0], s01 = P[2];
-        const double s10 = P[8], s11 = P[10] + PDB_EST_R[1];
+        const double s10 = P[2 * EN], s11 = P[2 * EN + 2] + PDB_EST_R[1];
         const double det = s00 * s11 - s01 * s10;
         const double inv[2][2] = { { s11 / det, -s01 / det }, { -s10 / det, s00 / det } };
-        double HP[2][4], Pn[16];
-        for (i = 0; i < 4; ++i)
-            for (j = 0; j < 2; ++j) K[2 * i + j] = P[4 * i] * inv[0][j] + P[4 * i + 2] * inv[1][j];
-        for (j = 0; j < 4; ++j) {
+        double HP[2][EN], Pn[EN * EN];
+        for (i = 0; i < EN; ++i)
+            for (j = 0; j < 2; ++j) K[2 * i + j] = P[EN * i] * inv[0][j] + P[EN * i + 2] * inv[1][j];
+        for (j = 0; j < EN; ++j) {
             HP[0][j] = P[j];
-            HP[1][j] = P[8 + j];
+            HP[1][j] = P[2 * EN + j];
         }
-        for (i = 0; i < 4; ++i)
-            for (j = 0; j < 4; ++j)
-                Pn[4 * i + j] = P[4 * i + j] - (K[2 * i] * HP[0][j] + K[2 * i + 1] * HP[1][j]);
-        for (i = 0; i < 4; ++i)
-            for (j = 0; j < 4; ++j) P[4 * i + j] = 0.5 * (Pn[4 * i + j] + Pn[4 * j + i]);
+        for (i = 0; i < EN; ++i)
+            for (j = 0; j < EN; ++j)
+                Pn[EN * i + j] = P[EN * i + j] - (K[2 * i] * HP[0][j] + K[2 * i + 1] * HP[1][j]);
+        for (i = 0; i < EN; ++i)
+            for (j = 0; j < EN; ++j) P[EN * i + j] = 0.5 * (Pn[EN * i + j] + Pn[EN * j + i]);
+#if PDB_EST_N == 5
+        e->d += K[8] * nu[0] + K[9] * nu[1];
+#endif
     }
     for (i = 0; i < 4; ++i) x[i] += K[2 * i] * nu[0] + K[2 * i + 1] * nu[1];
     x[0] = q[0] + wrap_angle(x[0] - q[0]);   /* the measurement's branch */
@@ -89,27 +92,39 @@ static void predict(pdb_est_t *e, double u)
         /* static, as the QP solver's workspace: one controller per program, and 2.5 KB
          * less on the stack of a small target */
         static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
-        double xn[4], F[16], FP[16];
+        double xn[4], F[16], G[4], Fa[EN * EN], FP[EN * EN];
+        double ud = u;
+#if PDB_EST_N == 5
+        ud = u + e->d;
+#endif
         arg[0] = e->x;
-        arg[1] = &u;
+        arg[1] = &ud;
         res[0] = xn;
         res[1] = F;
+        res[2] = G;
         pdb_est_predict(arg, res, iw, w, 0);
+        memset(Fa, 0, sizeof Fa);
         for (i = 0; i < 4; ++i)
-            for (j = 0; j < 4; ++j) {
-                FP[4 * i + j] = 0.0;
-                for (l = 0; l < 4; ++l) FP[4 * i + j] += F[4 * i + l] * e->P[4 * l + j];
+            for (j = 0; j < 4; ++j) Fa[EN * i + j] = F[4 * i + j];
+#if PDB_EST_N == 5
+        for (i = 0; i < 4; ++i) Fa[EN * i + 4] = G[i];
+        Fa[EN * EN - 1] = 1.0;
+#endif
+        for (i = 0; i < EN; ++i)
+            for (j = 0; j < EN; ++j) {
+                FP[EN * i + j] = 0.0;
+                for (l = 0; l < EN; ++l) FP[EN * i + j] += Fa[EN * i + l] * e->P[EN * l + j];
             }
-        for (i = 0; i < 4; ++i)
-            for (j = 0; j < 4; ++j) {
-                double s = PDB_EST_Q[4 * i + j];
-                for (l = 0; l < 4; ++l) s += FP[4 * i + l] * F[4 * j + l];
-                e->P[4 * i + j] = s;
+        for (i = 0; i < EN; ++i)
+            for (j = 0; j < EN; ++j) {
+                double s = PDB_EST_Q[EN * i + j];
+                for (l = 0; l < EN; ++l) s += FP[EN * i + l] * Fa[EN * j + l];
+                e->P[EN * i + j] = s;
             }
-        for (i = 0; i < 4; ++i)
-            for (j = i + 1; j < 4; ++j) {
-                const double s = 0.5 * (e->P[4 * i + j] + e->P[4 * j + i]);
-                e->P[4 * i + j] = e->P[4 * j + i] = s;
+        for (i = 0; i < EN; ++i)
+            for (j = i + 1; j < EN; ++j) {
+                const double s = 0.5 * (e->P[EN * i + j] + e->P[EN * j + i]);
+                e->P[EN * i + j] = e->P[EN * j + i] = s;
             }
         memcpy(e->x, xn, sizeof xn);
     }

@@ -5,7 +5,8 @@
  * difference over the samples since the last finite pair), 1 "kf" (that in swing-up;
  * a stationary Kalman filter on the linearized model, PDB_KF_*, in balancing), 2 "ekf"
  * (an extended Kalman filter on the generated model step pdb_est_predict, both
- * modes). With PDB_EST_DELAY = 1 the angles of step k are of instant k-1: the
+ * modes; with PDB_EST_N = 5 its state has a torque disturbance d, the model stepping
+ * with u + d). With PDB_EST_DELAY = 1 the angles of step k are of instant k-1: the
  * filter updates there and predicts through the delay with u(k-1). Innovations are
  * wrapped and the estimate follows the measurement's branch, so multi-turn and
  * wrapped encoders both work. No malloc, fixed work; all state in pdb_est_t.
@@ -21,7 +22,8 @@ typedef struct {
     double rate[2];
     double xd[4];        /* the difference estimate of this step */
     double x[4];         /* the filter's estimate */
-    double P[16];        /* its covariance (ekf), row-major */
+    double d;            /* ekf with PDB_EST_N = 5: the torque disturbance estimate (N m) */
+    double P[25];        /* the covariance (ekf) of (x, d), PDB_EST_N x PDB_EST_N row-major */
     double x_hat[4];     /* what the controller got at the last angle step */
 } pdb_est_t;
 

@@ -121,7 +121,7 @@ def test_random_states_match_python_and_exact(variant):
 def test_consecutive_warm_started_qps_match_python(variant):
     """Balancing transients: hundreds of consecutive QPs, each warm-started from the
     last (kept or shifted working set, OSQP iterates), C against Python."""
-    r = V.check_transients(variant.lib, variant.design, variant.hash, n=8, seed=1)
+    r = V.check_transients(variant.lib, variant.design, variant.hash, n=20, seed=1)
     assert r["qp_steps"] >= 100 and r["max_torque_gap"] <= 1e-6, r
 
 

@@ -122,7 +122,10 @@ def test_bench_prints_the_table_and_json(tmp_path, capfd):
     for mode in ("balancing", "swingup"):
         s = b["c_step_us"][mode]
         assert 0 < s["median"] <= s["p99"] <= s["max"]
-    assert b["steps"] >= 2000 and b["qp_iterations"]["max"] >= b["qp_iterations"]["median"] > 0
+    # the closed loop's balancing may need no QP at all (the planned swing-up hands over
+    # near x*, where f = 0 is feasible): the solver's work is in the random states and
+    # the large set above
+    assert b["steps"] >= 2000 and b["qp_iterations"]["max"] >= b["qp_iterations"]["median"] >= 0
     assert 0 <= b["shortcut_fraction"] <= 1 and b["python_step_us"]["median"] > 0
     # the per-instance workspace is the C struct; ctypes agrees with the symbol table's view
     assert b["workspace_bytes"] > b["memory_bytes"]["per_instance"] > 8 * 206 * 3

@@ -43,15 +43,18 @@ def test_mpc_catches_perturbed_states(cfg, design, rng):
 
 
 def test_integral_action_removes_input_offset(cfg):
+    """The integrator alone (the disturbance observer off, which removes an offset too:
+    test_plan_compensation.py)."""
     x0 = X_MID + np.array([0.05, 0.0, -0.03, 0.0])
     errors = {}
+    cfg = replace_section(cfg, "compensation", observer_tau=0.0)
     for enabled in (True, False):
         c = replace_section(cfg, "mpc.integral", enabled=enabled)
         traj = simulate(c, Controller(make_design(c)), x0, 10.0, input_offset=0.05)
         m = metrics(traj, c)
         assert m["balanced"]
         errors[enabled] = abs(m["final_error"][0])
-    assert errors[False] > 5e-3      # the offset the plain LQ law leaves (about 0.014 rad)
+    assert errors[False] > 5e-3      # the offset the plain LQ law leaves
     assert errors[True] < 1e-4
 
 

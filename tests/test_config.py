@@ -19,10 +19,14 @@ def raw():
 
 
 def test_default_is_the_paper(cfg):
+    """The paper's plant, sample time, horizon and bounds; the weights are the robust
+    ones of issue 11 (the paper's Q and r: configs/paper_original.toml, tested in
+    test_swingup_catch.py)."""
     assert cfg.plant.m1 == 0.265 and cfg.plant.lc2 == 0.133 and cfg.plant.g == 9.81
-    assert cfg.mpc.T == 0.01 and cfg.mpc.N == 100 and cfg.mpc.r == 1.0
-    assert [cfg.mpc.Q[i][i] for i in range(4)] == [10.0, 0.0, 8.0, 0.0]
+    assert cfg.mpc.T == 0.01 and cfg.mpc.N == 100 and cfg.mpc.r == 10.0
+    assert [cfg.mpc.Q[i][i] for i in range(4)] == [1.0, 1.0, 1.0, 0.1]
     assert (cfg.mpc.u_min, cfg.mpc.u_max, cfg.mpc.du_min, cfg.mpc.du_max) == (-1, 1, -0.5, 0.5)
+    assert cfg.swingup.plan.enabled and cfg.compensation.observer_tau > 0
 
 
 CASES = [

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from conftest import replace_section
+
 from pendubot.cside.build import build
 from pendubot.cside.cbinding import CController
 from pendubot.reference.controller import Controller
@@ -45,18 +47,23 @@ def test_ekf_step_jacobian_against_finite_differences(cfg):
     for _ in range(10):
         x = rng.uniform([-3, -5, -3, -10], [3, 5, 3, 10])
         u = rng.uniform(-1, 1)
-        _, F = fn(x, u)
+        _, F, G = fn(x, u)
         F = np.asarray(F).T
         h = 1e-6
         fd = np.column_stack([(np.asarray(fn(x + h * e, u)[0]) - np.asarray(fn(x - h * e, u)[0])).ravel()
                               / (2 * h) for e in np.eye(4)])
         assert np.max(np.abs(F - fd)) <= 1e-6 * max(1, np.abs(fd).max())
+        # and d x_next / d u, the disturbance state's column
+        gd = (np.asarray(fn(x, u + h)[0]) - np.asarray(fn(x, u - h)[0])).ravel() / (2 * h)
+        assert np.max(np.abs(np.asarray(G).ravel() - gd)) <= 1e-6 * max(1, np.abs(gd).max())
 
 
 def test_ekf_gain_converges_to_the_stationary_kf_gain_at_the_equilibrium(cfg, design):
     """Near x* the EKF is the linear filter: its covariance recursion on the generated
     step's Jacobian reaches the DARE's stationary gain (RK4 with 2 substeps equals
     exp(A T) to about 1e-8 here)."""
+    cfg = replace_section(cfg, "estimator", disturbance_noise=0.0)   # the 4-state filter
+    design = make_design(cfg)
     est = AngleEstimator(design)
     est.kind = "ekf"
     est._predict_fn = estimator_step_function(cfg.plant, cfg.mpc.T, 2)

@@ -40,7 +40,10 @@ def test_exact_solutions_are_kkt_points_with_every_row_kind_active(design, rng):
 
 @pytest.mark.parametrize("backend, tol", [("daqp", 1e-9), ("osqp", 1e-4)])
 def test_qp_answers_match_the_exact_solve(design, rng, backend, tol):
-    mpc = BalancingMpc(design, backend)
+    # OSQP's ADMM takes up to about 850 iterations on these states with the default
+    # weights (r = 10): past the configured cap of 400, which bounds the step and makes
+    # the fallback act (tested below); here the answers themselves are compared
+    mpc = BalancingMpc(design, backend, **({"max_iter": 4000} if backend == "osqp" else {}))
     solved = 0
     for x, u_prev, lo, hi, f_exact in sample_qps(design, rng, 60):
         r = mpc.solve(x, u_prev)

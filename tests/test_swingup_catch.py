@@ -229,9 +229,19 @@ def test_new_keys_are_checked(key, value, msg):
 
 
 def test_paper_original_is_the_paper_law(cfg):
+    """configs/paper_original.toml: the paper's plant, weights (Section 5: Q = diag(10, 0,
+    8, 0), r = 1) and law, none of issue 11's additions; energy_regulated.toml: the
+    paper's weights with the regulated law and the catch check, no plan, no observer."""
     orig = load_config(REPO / "configs" / "paper_original.toml")
     assert orig.swingup.law == "paper" and orig.switching.catch_steps == 0
-    assert orig.plant == cfg.plant and orig.mpc == cfg.mpc and orig.solver == cfg.solver
+    assert orig.plant == cfg.plant and orig.solver == cfg.solver
+    assert np.array_equal(orig.mpc.Q_array, np.diag([10.0, 0.0, 8.0, 0.0])) and orig.mpc.r == 1.0
+    assert not orig.swingup.plan.enabled and orig.compensation.observer_tau == 0
+    assert orig.estimator.disturbance_noise == 0
+    reg = load_config(REPO / "configs" / "energy_regulated.toml")
+    assert reg.swingup.law == "regulated" and reg.switching.catch_steps > 0
+    assert reg.mpc == orig.mpc and reg.plant == cfg.plant
+    assert not reg.swingup.plan.enabled and reg.compensation.observer_tau == 0
 
 
 def test_c_matches_python_on_the_regulated_law_with_the_check(cfg, tmp_path_factory):

@@ -29,11 +29,12 @@ def build_dir(tmp_path_factory):
 def test_sim_driver_is_the_closed_loop(build_dir, cfg, tmp_path):
     """Noise-free, the target's telemetry is the Python plant + C controller run."""
     res, traj = run_target(cfg, build_dir, tmp_path, "sim", 4.0)
-    # 1.28 s with the regulated swing-up (its surplus learns once); 1.30 s with the
-    # paper's law (configs/paper_original.toml)
-    assert res["returncode"] == 0 and res["metrics"]["switch_time_s"] == pytest.approx(1.28)
     h = json.loads((GEN / "design.json").read_text())["hash"]
     ref = simulate(cfg, CController(build_dir / "libpdb.so", h), initial_state(cfg), 4.0)
+    # the switch the target reports is the reference run's first balancing sample
+    k = int(np.argmax(np.asarray(ref.mode) == 1))
+    assert ref.mode[k] == 1 and k * cfg.mpc.T < 3.0
+    assert res["returncode"] == 0 and res["metrics"]["switch_time_s"] == pytest.approx(k * cfg.mpc.T)
     assert np.abs(traj.x - ref.x).max() <= 1e-9 and np.abs(traj.u - ref.u).max() <= 1e-9
     t = res["timing"]
     assert t["steps"] == 400 and t["exec_us"]["max"] > 0 and t["stale_steps"] == 0

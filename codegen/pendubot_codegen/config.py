@@ -26,6 +26,30 @@ class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or not physical."""
 
 
+def fixed_numbers(n: int, what: str, name: str, module: str = __name__):
+    """A TOML list of exactly n finite numbers as its own type (errors say what it holds).
+    `name` and `module` say where the type is bound: pickle (and so Dask) finds it there."""
+
+    @dataclass(frozen=True)
+    class Numbers:
+        v: tuple
+
+        @classmethod
+        def from_toml(cls, value, key: str):
+            if (not isinstance(value, list) or len(value) != n
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                           or not math.isfinite(v) for v in value)):
+                raise ConfigError(f"{key} = {value!r}: must be {n} finite numbers ({what})")
+            return cls(tuple(float(v) for v in value))
+    Numbers.__name__ = Numbers.__qualname__ = name
+    Numbers.__module__ = module
+    return Numbers
+
+
+StateNumbers = fixed_numbers(4, "q1, dq1, q2, dq2", "StateNumbers")
+AngleNumbers = fixed_numbers(2, "q1, q2", "AngleNumbers")
+
+
 @dataclass(frozen=True)
 class Plant:
     """Table 1 of the paper and gravity."""
@@ -81,6 +105,30 @@ class Mpc:
 
 
 @dataclass(frozen=True)
+class Plan:
+    """The planned swing-up (swingup.plan.enabled): a torque sequence from hanging at
+    rest to the mid equilibrium, optimized offline on the model (IPOPT, with
+    pendulum_friction for the pendulum's viscous friction), tracked by a time-varying
+    LQ (weights q, r; the balancing P at the end). It starts in the start box
+    (|q1 - q1*|, |q2| < start_angle; |dq1|, |dq2| < start_rate) and leaves, for the
+    energy law, when the state is more than abort rad (q1 or q2) off the plan or the
+    plan has ended without a catch."""
+    enabled: bool = False
+    duration: float = 1.5           # s: the plan's length, or the shortest tried
+    duration_max: float = 3.0       # s: when none exists within duration, 0.5 s longer up to this
+    torque: float = 0.7             # the plan's torque: this fraction of the bounds
+    rate: float = 0.5               # and of the rate bounds
+    arm_range: float = 1.0          # rad: |q1 - q1*| along the plan
+    pendulum_friction: float = 0.0  # N m s: the plan's b2 (the middle of what a rig may have)
+    q: StateNumbers = StateNumbers((10.0, 0.1, 10.0, 0.1))  # diagonal tracking weights
+    r: float = 1.0
+    start_angle: float = 0.3
+    start_rate: float = 2.0
+    abort: float = 0.8
+    substeps: int = 4               # RK4 steps per sample of the plan's model
+
+
+@dataclass(frozen=True)
 class SwingUp:
     k_s: float = 1.4
     u_sat: float = 1.0
@@ -105,6 +153,7 @@ class SwingUp:
     approach: float = 0.0         # "regulated": within this of upright (rad), no pump: an arm
     approach_kp: float = 0.0      # PD -approach_kp phi - approach_kd dq1 readies the catch
     approach_kd: float = 0.0
+    plan: Plan = field(default_factory=Plan)
 
 
 @dataclass(frozen=True)
@@ -153,28 +202,6 @@ class Simulation:
     touch_q2: float = 0.0
 
 
-def fixed_numbers(n: int, what: str, name: str, module: str = __name__):
-    """A TOML list of exactly n finite numbers as its own type (errors say what it holds).
-    `name` and `module` say where the type is bound: pickle (and so Dask) finds it there."""
-
-    @dataclass(frozen=True)
-    class Numbers:
-        v: tuple
-
-        @classmethod
-        def from_toml(cls, value, key: str):
-            if (not isinstance(value, list) or len(value) != n
-                    or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                           or not math.isfinite(v) for v in value)):
-                raise ConfigError(f"{key} = {value!r}: must be {n} finite numbers ({what})")
-            return cls(tuple(float(v) for v in value))
-    Numbers.__name__ = Numbers.__qualname__ = name
-    Numbers.__module__ = module
-    return Numbers
-
-
-StateNumbers = fixed_numbers(4, "q1, dq1, q2, dq2", "StateNumbers")
-AngleNumbers = fixed_numbers(2, "q1, q2", "AngleNumbers")
 
 
 @dataclass(frozen=True)
@@ -191,6 +218,29 @@ class Estimator:
     substeps: int = 2                                 # RK4 steps of the EKF's model per sample
     process_noise: StateNumbers = StateNumbers((1e-6, 3e-2, 1e-6, 3e-2))  # std per sample
     angle_noise: AngleNumbers = AngleNumbers((2.3e-4, 2.3e-4))  # std of the measured q1, q2, rad
+    # ekf: > 0 adds a torque disturbance state d (the model steps with u + d; a random
+    # walk of this std per sample, N m), so friction, an offset and the model's error
+    # do not bias the estimate; 0: no such state
+    disturbance_noise: float = 0.0
+    disturbance_initial: float = 0.05                 # N m: d's initial std
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """Friction and offset compensation while balancing, added to the MPC's torque.
+
+    observer_tau > 0: a disturbance observer. Each balancing step, the torque that
+    explains what the linearized model (eqs. 7-8) did not predict of the state since
+    the last step, d = Bd'(x_k - Ad x_k-1 - Bd u_k-1) / Bd'Bd (deviations), is low-passed
+    with time constant observer_tau and subtracted: the arm's Coulomb friction, an
+    actuator offset and the model's error at the equilibrium act where the motor
+    does, so the observer can cancel them. Each instant value and the estimate are
+    clipped to +-observer_limit. coulomb1 > 0: a configured smooth feedforward
+    coulomb1 tanh(dq1 / coulomb_width). Both start from 0 at each hand-over."""
+    observer_tau: float = 0.0     # s (0: no observer)
+    observer_limit: float = 0.2   # N m
+    coulomb1: float = 0.0         # N m (0: no feedforward)
+    coulomb_width: float = 0.05   # rad/s
 
 
 @dataclass(frozen=True)
@@ -202,6 +252,7 @@ class Config:
     solver: Solver = field(default_factory=Solver)
     simulation: Simulation = field(default_factory=Simulation)
     estimator: Estimator = field(default_factory=Estimator)
+    compensation: Compensation = field(default_factory=Compensation)
     source: str = field(default="<dict>", compare=False)
 
 
@@ -330,6 +381,7 @@ T_MIN, T_MAX = 1e-5, 1.0
 # is I to within rounding and the Riccati equation is singular)
 TIME_RATIO_MIN, TIME_RATIO_MAX = 1e-3, 5.0
 MAX_ITER_MAX = 100_000
+PLAN_SECONDS_MAX = 10.0
 
 _RANGES = {
     "plant.m1": _MASS, "plant.m2": _MASS, "plant.l1": _LENGTH, "plant.l2": _LENGTH,
@@ -354,6 +406,13 @@ _RANGES = {
     "swingup.arm_limit": _ANGLE, "swingup.arm_gain": _GAIN, "swingup.arm_kp": _GAIN,
     "swingup.arm_kd": _GAIN,
     "swingup.energy_target": (0.0, 1e3, "an energy from 0 to 1e3 J"),
+    "swingup.plan.duration": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 10 s: its data is "
+                              "72 bytes a sample and IPOPT's work grows with it"),
+    "swingup.plan.duration_max": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 10 s"),
+    "swingup.plan.arm_range": _ANGLE, "swingup.plan.start_angle": _ANGLE,
+    "swingup.plan.abort": _ANGLE, "swingup.plan.start_rate": _RATE,
+    "swingup.plan.pendulum_friction": _FRICTION, "swingup.plan.r": _WEIGHT,
+    "swingup.plan.substeps": (1, 50, "1 to 50 RK4 steps per sample"),
     "switching.enter_q1": _ANGLE, "switching.exit_q1": _ANGLE,
     "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,
     "switching.enter_dpendulum": _RATE, "switching.exit_dpendulum": _RATE,
@@ -371,6 +430,12 @@ _RANGES = {
     "simulation.substeps": (1, 10_000, "1 to 10000 RK4 steps per sample"),
     "simulation.touch_q2": (-math.pi, math.pi, "an angle offset from -pi to pi rad"),
     "simulation.touch_dq2": (-100.0, 100.0, "a rate from -100 to 100 rad/s"),
+    "compensation.observer_tau": (0.0, 1e3, "a time constant from 0 (off) to 1e3 s"),
+    "compensation.observer_limit": (0.0, 1e3, "a torque from 0 to 1e3 N m"),
+    "compensation.coulomb1": (0.0, 1e3, "a friction torque from 0 (off) to 1e3 N m"),
+    "compensation.coulomb_width": (1e-6, 1e3, "a rate from 1e-6 to 1e3 rad/s"),
+    "estimator.disturbance_noise": (0.0, 1e3, "a torque std from 0 (off) to 1e3 N m"),
+    "estimator.disturbance_initial": (1e-9, 1e3, "a torque std from 1e-9 to 1e3 N m"),
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
 }
 
@@ -466,6 +531,24 @@ def _validate(cfg: Config) -> None:
     _require(s.energy_target + s.surplus_min >= 0, "swingup.surplus_min", s.surplus_min,
              f"must be >= -swingup.energy_target = {-s.energy_target!r} "
              "(below the upright's energy the pendulum cannot reach it)")
+    pl = s.plan
+    for name in ("duration", "torque", "rate", "arm_range", "r", "start_angle", "start_rate", "abort"):
+        _require(getattr(pl, name) > 0, f"swingup.plan.{name}", getattr(pl, name), "must be > 0")
+    _require(pl.torque <= 1, "swingup.plan.torque", pl.torque,
+             "must be in (0, 1]: a fraction of the torque bounds (the rest is the feedback's)")
+    _require(pl.rate <= 1, "swingup.plan.rate", pl.rate,
+             "must be in (0, 1]: a fraction of the rate bounds")
+    _require(pl.pendulum_friction >= 0, "swingup.plan.pendulum_friction", pl.pendulum_friction,
+             "must be >= 0 (viscous friction, N m s)")
+    _require(all(0 <= v <= _WEIGHT[1] for v in pl.q.v), "swingup.plan.q", list(pl.q.v),
+             f"every weight must be from 0 to {_WEIGHT[1]:g}")
+    _require(pl.substeps >= 1, "swingup.plan.substeps", pl.substeps, "must be >= 1")
+    _require(pl.duration_max >= pl.duration, "swingup.plan.duration_max", pl.duration_max,
+             f"must be >= swingup.plan.duration = {pl.duration!r}")
+    if pl.enabled:
+        n = pl.duration / m.T
+        _require(abs(n - round(n)) < 1e-9 * max(1.0, n), "swingup.plan.duration", pl.duration,
+                 f"must be a whole number of samples of mpc.T = {m.T!r}")
     _require(s.surplus_gain >= 0, "swingup.surplus_gain", s.surplus_gain, "must be >= 0")
     _require(0 < s.surplus_window <= math.pi, "swingup.surplus_window", s.surplus_window,
              "must be in (0, pi] (rad from upright)")
@@ -515,12 +598,28 @@ def _validate(cfg: Config) -> None:
     _require(e.kind in ("difference", "kf", "ekf"), "estimator.kind", e.kind,
              'must be "difference", "kf" or "ekf"')
     _require(e.delay in (0, 1), "estimator.delay", e.delay, "must be 0 or 1 sample")
+    _require(e.disturbance_noise >= 0, "estimator.disturbance_noise", e.disturbance_noise,
+             "must be >= 0 (0: no disturbance state)")
+    _require(e.disturbance_noise == 0 or e.kind == "ekf", "estimator.disturbance_noise",
+             e.disturbance_noise, f'a disturbance state needs kind = "ekf" (kind is {e.kind!r})')
+    _require(e.disturbance_initial > 0, "estimator.disturbance_initial", e.disturbance_initial,
+             "must be > 0")
     for key, val, lo in (("estimator.process_noise", e.process_noise.v, 0.0),
                          ("estimator.angle_noise", e.angle_noise.v, 1e-12)):
         _require(all(lo <= v <= 1e3 for v in val), key, list(val),
                  f"each std must be in [{lo:g}, 1e3]")
 
     # every number in its range, then the sample time against the plant's rates
+    c = cfg.compensation
+    _require(c.observer_tau == 0 or c.observer_tau >= m.T, "compensation.observer_tau",
+             c.observer_tau, f"must be 0 (off) or at least mpc.T = {m.T!r}")
+    bound = min(-m.u_min, m.u_max)
+    _require(c.observer_limit < bound, "compensation.observer_limit", c.observer_limit,
+             f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "
+             "(the MPC needs the rest)")
+    _require(c.coulomb1 < bound, "compensation.coulomb1", c.coulomb1,
+             f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "
+             "(the MPC needs the rest)")
     _check_ranges(cfg)
     p, m = cfg.plant, cfg.mpc
     rate = plant_rate_bound(p)

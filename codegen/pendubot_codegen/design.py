@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -11,6 +11,7 @@ from .config import Config, ConfigError
 from .linearize import linearize, zoh
 from .model import X_MID, build_model, thetas
 from .prediction import predictions
+from .swingup_plan import PlanError, make_plan
 from .terminal_set import size_terminal_set
 
 
@@ -65,6 +66,14 @@ class Design:
     Lu: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    # the planned swing-up (swingup_plan.py), empty when swingup.plan.enabled is false
+    plan_x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # (L + 1) x 4
+    plan_u: np.ndarray = field(default_factory=lambda: np.zeros(0))        # L
+    plan_K: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # L x 4
+
+    @property
+    def plan_length(self) -> int:
+        return int(self.plan_u.shape[0])
 
     @property
     def n(self) -> int:
@@ -106,6 +115,8 @@ _STAGE_KEYS = {
     "terminal set": "mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.terminal_set.method, "
                     "mpc.terminal_set.polygon_sides_max (with the LQ's mpc.Q, mpc.r, mpc.T)",
     "QP": "mpc.N, mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.Q, mpc.r",
+    "swing-up plan": "swingup.plan.* (duration, torque, rate, arm_range, pendulum_friction), "
+                     "mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.T, " + _PLANT,
 }
 # the Riccati solution is checked against eq. (15) to this relative residual
 DARE_RESIDUAL_MAX = 1e-6
@@ -123,7 +134,8 @@ def _run(stage: str, fn, *args, **kw):
             out = fn(*args, **kw)
     except DesignError:
         raise
-    except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError, MemoryError) as exc:
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError, MemoryError,
+            PlanError) as exc:
         raise _fail(stage, f"{type(exc).__name__}: {exc}") from None
     return out
 
@@ -192,8 +204,13 @@ def make_design(cfg: Config) -> Design:
     norms = np.linalg.norm(Aqp, axis=1)
     if not (pr.s > 0 and np.all(norms > 1e-300 * max(1.0, float(norms.max())))):
         raise _fail("QP", "a row of the QP's constraint matrix vanishes, or S = s I has s <= 0")
+    plan = {}
+    if cfg.swingup.plan.enabled:
+        pl = _run("swing-up plan", make_plan, cfg, P[:4, :4])
+        _finite("swing-up plan", x=pl.x, u=pl.u, K=pl.K)
+        plan = {"plan_x": pl.x, "plan_u": pl.u, "plan_K": pl.K}
     return Design(
-        config=cfg, thetas=np.array(thetas(cfg.plant)), x_ref=x_ref, u_ref=0.0,
+        **plan, config=cfg, thetas=np.array(thetas(cfg.plant)), x_ref=x_ref, u_ref=0.0,
         A=A, B=B, Ad=Ad, Bd=Bd, K_lq=K_lq, P_lq=P_lq,
         integral=m.integral.enabled, A_mpc=A_mpc, B_mpc=B_mpc, Q_mpc=Q_mpc, K=K, P=P, Phi=Phi,
         M=pr.M, Nu=pr.Nu, Mdu=pr.Mdu, Ndu=pr.Ndu, G=pr.G, H=pr.H, s=pr.s,

@@ -28,3 +28,16 @@ def kalman_gain(Ad: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarra
     S = C_ANGLES @ P @ C_ANGLES.T + R
     L = np.linalg.solve(S, C_ANGLES @ P).T
     return L, P
+
+
+def ekf_covariances(cfg) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, P0) of the EKF's state: (q1, dq1, q2, dq2) and, with disturbance_noise > 0, the
+    torque disturbance d (a random walk: variance disturbance_noise^2 per sample, initial
+    disturbance_initial^2). P0 of the state: the angles' noise, 1 for the rates."""
+    e = cfg.estimator
+    Q, R = noise_covariances(cfg)
+    p0 = [R[0, 0], 1.0, R[1, 1], 1.0]
+    if e.disturbance_noise > 0:
+        Q = np.block([[Q, np.zeros((4, 1))], [np.zeros((1, 4)), np.array([[e.disturbance_noise ** 2]])]])
+        p0.append(e.disturbance_initial ** 2)
+    return Q, np.diag(p0)

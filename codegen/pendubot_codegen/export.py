@@ -31,7 +31,8 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .estimator import kalman_gain, noise_covariances
+from .compensation import observer_direction, observer_gain
+from .estimator import ekf_covariances, kalman_gain, noise_covariances
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
 
@@ -162,6 +163,11 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("ENTER_DPEND", w.enter_dpendulum), ("ENTER_COST", w.enter_cost),
             ("EXIT_Q1", w.exit_q1), ("EXIT_PEND", w.exit_pendulum),
             ("EXIT_DPEND", w.exit_dpendulum),
+            ("PLAN_START_ANGLE", s.plan.start_angle), ("PLAN_START_RATE", s.plan.start_rate),
+            ("PLAN_ABORT", s.plan.abort),
+            ("COMP_GAIN", observer_gain(cfg)), ("COMP_LIMIT", cfg.compensation.observer_limit),
+            ("COMP_COULOMB1", cfg.compensation.coulomb1),
+            ("COMP_COULOMB_WIDTH", cfg.compensation.coulomb_width),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
             # the simulated scenario's start (down-down and the gentle touch), for the target
             ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
@@ -178,7 +184,11 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("QP_WARM_SHIFT", int(so.warm_start == "shift")),
                  ("QP_MAX_ITER", so.max_iter),
                  ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2}[cfg.estimator.kind]),
-                 ("EST_DELAY", cfg.estimator.delay)],
+                 ("EST_DELAY", cfg.estimator.delay),
+                 ("EST_N", 5 if cfg.estimator.disturbance_noise > 0 else 4),
+                 ("PLAN_LEN", design.plan_length),
+                 ("COMP_OBSERVER", int(cfg.compensation.observer_tau > 0)),
+                 ("COMP_FEEDFORWARD", int(cfg.compensation.coulomb1 > 0))],
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -187,20 +197,34 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("LO", "n_rows", c_array(design.lo)),
             ("HI", "n_rows", c_array(design.hi)),
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
-        ] + estimator_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else []),
+            ("COMP_BD", "4", c_array(observer_direction(design))),
+        ] + estimator_arrays(design) + plan_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else []),
         "work": work,
         "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
         "substeps": cfg.simulation.substeps,
     }
 
 
+def plan_arrays(design: Design) -> list[tuple[str, str, str]]:
+    """The planned swing-up (swingup_plan.py), row-major; none without a plan (C99 has
+    no empty arrays: the C reads them only under PDB_PLAN_LEN > 0)."""
+    if design.plan_length == 0:
+        return []
+    return [("PLAN_X", "( PDB_PLAN_LEN + 1 ) * 4", c_array(design.plan_x)),
+            ("PLAN_U", "PDB_PLAN_LEN", c_array(design.plan_u)),
+            ("PLAN_K", "PDB_PLAN_LEN * 4", c_array(design.plan_K))]
+
+
 def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:
-    """The angle step's filter data: noise variances, the EKF's initial covariance, and
-    the stationary Kalman filter of the linearized model (pendubot_codegen.estimator)."""
+    """The angle step's filter data: noise variances and initial covariance of the EKF
+    (its state extended by the torque disturbance when estimator.disturbance_noise > 0:
+    PDB_EST_N = 5), and the stationary Kalman filter of the linearized model
+    (pendubot_codegen.estimator)."""
     Q, R = noise_covariances(design.config)
     L, _ = kalman_gain(design.Ad, Q, R)
-    return [("EST_Q", "16", c_array(Q)), ("EST_R", "2", c_array(np.diag(R))),
-            ("EST_P0", "4", c_array([R[0, 0], 1.0, R[1, 1], 1.0])),
+    Qa, P0 = ekf_covariances(design.config)
+    return [("EST_Q", "PDB_EST_N * PDB_EST_N", c_array(Qa)), ("EST_R", "2", c_array(np.diag(R))),
+            ("EST_P0", "PDB_EST_N", c_array(np.diag(P0))),
             ("KF_L", "8", c_array(L)), ("KF_AD", "16", c_array(design.Ad)),
             ("KF_BD", "4", c_array(np.asarray(design.Bd).reshape(4)))]
 

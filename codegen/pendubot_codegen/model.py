@@ -170,13 +170,16 @@ def build_model(p: Plant, substeps: int = 20, energy_variant: str = "physical") 
 
 
 def estimator_step_function(p: Plant, T: float, substeps: int, prefix: str = "") -> ca.Function:
-    """The EKF's model step: (x, u) -> (x after T, its Jacobian d x_next / d x, row-major).
+    """The EKF's model step: (x, u) -> (x after T, its Jacobian d x_next / d x, row-major,
+    and d x_next / d u).
 
-    `substeps` RK4 steps of eqs. (4)-(5) with u held, and the Jacobian of that map by
-    AD: the discrete-time F of the filter's covariance prediction."""
+    `substeps` RK4 steps of eqs. (4)-(5) with u held, and the Jacobians of that map by
+    AD: the discrete-time F of the filter's covariance prediction, and G, the column of
+    a torque disturbance state (estimator.disturbance_noise > 0)."""
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u")
     xdot = dynamics_expr(p, x, u)
     f = ca.Function("f", [x, u], [xdot])
     xn = rk4_expr(f, x, u, T, substeps)
-    return ca.Function(prefix + "est_predict", [x, u], [xn, ca.densify(ca.jacobian(xn, x).T)],
-                       ["x", "u"], ["xnext", "F_rowmajor"])
+    return ca.Function(prefix + "est_predict", [x, u],
+                       [xn, ca.densify(ca.jacobian(xn, x).T), ca.densify(ca.jacobian(xn, u))],
+                       ["x", "u"], ["xnext", "F_rowmajor", "G"])

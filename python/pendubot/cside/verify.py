@@ -293,7 +293,7 @@ def check_random(lib: Path, design: Design, design_hash: str, n: int = 1000, see
 
 # --- balancing transients ----------------------------------------------------------
 
-def check_transients(lib: Path, design: Design, design_hash: str, n: int = 10, seed: int = 0,
+def check_transients(lib: Path, design: Design, design_hash: str, n: int = 20, seed: int = 0,
                      duration: float = 2.0) -> dict:
     """Consecutive QPs, where the warm start matters: the C controller balances from
     n seeded perturbed states on the Python plant; its measured states are then fed to
@@ -313,7 +313,9 @@ def check_transients(lib: Path, design: Design, design_hash: str, n: int = 10, s
 
     gap, qp_steps, runs_to_end = 0.0, 0, 0
     for _ in range(n):
-        x0 = design.x_ref + rng.normal(0.0, [0.1, 0.8, 0.08, 1.2])
+        # far enough out that the constraints bind for runs of consecutive steps (with
+        # the default weights the LQ law is inside the bounds from smaller states)
+        x0 = design.x_ref + rng.normal(0.0, [0.2, 1.5, 0.12, 2.5])
         tr = simulate(cfg, FromBalancing(), x0, duration)
         py.reset()
         py.set_history(supervisor.BALANCING, 0.0, 0.0)

@@ -3,7 +3,8 @@
 It keeps, between steps, the mode, the last applied torque u(k-1) (also through
 the swing-up, so the rate bound holds at the hand-over) and the integrator of
 q1 - q1* (wrapped; reset to 0 at each hand-over, clamped at +-mpc.integral.limit),
-and the regulated swing-up's SurplusState. A hand-over also needs the predictive
+the regulated swing-up's SurplusState and the planned swing-up's PlanTracker
+(plan.py: on the plan, its torque; off it, the energy law). A hand-over also needs the predictive
 catch check (catch.py) when switching.catch_steps > 0.
 """
 from __future__ import annotations
@@ -19,7 +20,9 @@ from pendubot.reference import supervisor
 from pendubot.reference.catch import catch_ok
 from pendubot.reference.angles import deviation
 from pendubot.reference.mpc import BalancingMpc, Fallback, Status, rate_limited
+from pendubot.reference import compensation
 from pendubot.reference.estimator import AngleEstimator
+from pendubot.reference.plan import PlanTracker
 from pendubot.reference.swingup import SurplusState, swingup_torque
 
 
@@ -39,6 +42,9 @@ class Controller:
         self.mpc = BalancingMpc(design, backend, **solver_overrides)
         self.estimator = AngleEstimator(design)
         self.surplus = SurplusState()
+        self.plan = PlanTracker()
+        self.comp = compensation.Compensator(design)
+        self.compensate = compensation.enabled(design)
         self.reset()
 
     def reset(self) -> None:
@@ -46,6 +52,8 @@ class Controller:
         self.u_prev = 0.0
         self.eps = 0.0
         self.surplus.reset()
+        self.plan.reset()
+        self.comp.reset()
         self.mpc.reset()
         self.estimator.reset()
 
@@ -62,6 +70,8 @@ class Controller:
             raise ValueError(f"eps = {eps!r}: must be finite")
         lim = m.integral.limit
         self.mode, self.u_prev, self.eps = mode, float(u_prev), min(lim, max(-lim, float(eps)))
+        self.plan.reset()
+        self.comp.reset()
 
     def mpc_state(self, x) -> np.ndarray:
         """The balancing controller's state: wrapped deviation, then the integrator."""
@@ -77,6 +87,7 @@ class Controller:
             # the state is unknown: no law applies; bring the torque to 0 at the rate bound
             u = rate_limited(0.0, self.u_prev, d)
             self.u_prev = u
+            self.comp.invalidate()
             return StepResult(u, self.mode, Status.NONFINITE_MEASUREMENT, 0, False,
                               Fallback.HOLD_RAMP)
         cost = supervisor.lq_cost(x, d.P[:4, :4], d.x_ref)
@@ -87,6 +98,8 @@ class Controller:
         if new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING:
             self.eps = 0.0
             self.surplus.valid = False   # its last rate is stale after balancing
+            self.plan.reset()
+            self.comp.reset()
             self.mpc.reset()
         self.mode = new_mode
         if self.mode == supervisor.SWINGUP:
@@ -94,14 +107,26 @@ class Controller:
             # the torque bounds hold in every mode
             m = d.config.mpc
             sc = d.config.swingup
-            surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
-                       if sc.law == "regulated" else 0.0)
-            u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
-                                                         surplus)))
+            u = self.plan.torque(x, self.u_prev, d)
+            if u is not None:
+                self.surplus.valid = False   # the energy law's last rate is stale after the plan
+            else:
+                surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
+                           if sc.law == "regulated" else 0.0)
+                u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
+                                                             surplus)))
             res = StepResult(u, self.mode, Status.OK, 0, False, Fallback.NONE)
         else:
-            r = self.mpc.solve(self.mpc_state(x), self.u_prev)
-            res = StepResult(r.u, self.mode, r.status, r.iterations, r.shortcut, r.fallback)
+            e = self.mpc_state(x)
+            if self.compensate:
+                # the MPC plans in its own torque: the sum's rate bound holds from u_prev
+                comp = self.comp.update(e, self.u_prev)
+                r = self.mpc.solve(e, self.u_prev - comp)
+                u = rate_limited(r.u + comp, self.u_prev, d)
+            else:
+                r = self.mpc.solve(e, self.u_prev)
+                u = r.u
+            res = StepResult(u, self.mode, r.status, r.iterations, r.shortcut, r.fallback)
             if d.integral:
                 lim = d.config.mpc.integral.limit
                 # the wrapped deviation, as the state is: a multi-turn encoder must not wind it up

@@ -9,7 +9,11 @@ Reference of runtime_c/pdb_estimator.c, operation for operation. Three kinds
               from the difference estimate at the hand-over
   ekf         an extended Kalman filter on the CasADi model in both modes: the model
               step and its Jacobian are model.estimator_step_function (generated as
-              pdb_est_predict), the update on the two angles
+              pdb_est_predict), the update on the two angles; with
+              disturbance_noise > 0 its state has a fifth entry, a torque
+              disturbance d (the model steps with u + d, d a random walk), so that
+              friction, an actuator offset and the model's error are estimated
+              instead of biasing the rates
 Angles may be multi-turn or wrapped: innovations are wrapped, and the estimate is
 kept on the measurement's branch. With delay = 1 the angles of step k are those of
 instant k-1: the filter updates there and predicts one sample with u(k-1). A
@@ -22,7 +26,7 @@ import math
 
 import numpy as np
 
-from pendubot_codegen.estimator import kalman_gain, noise_covariances
+from pendubot_codegen.estimator import ekf_covariances, kalman_gain, noise_covariances
 from pendubot_codegen.model import estimator_step_function
 
 from pendubot.reference.supervisor import BALANCING
@@ -47,8 +51,9 @@ class AngleEstimator:
         self.kind, self.delay, self.T = e.kind, e.delay, cfg.mpc.T
         self.x_ref = np.array(design.x_ref[:4], float)
         Q, R = noise_covariances(cfg)
-        self.Q, self.R = Q, np.diag(R).copy()
-        self.P0 = np.diag([R[0, 0], 1.0, R[1, 1], 1.0])
+        self.R = np.diag(R).copy()
+        self.Q, self.P0 = ekf_covariances(cfg)     # n x n: n = 5 with the disturbance state
+        self.n = self.P0.shape[0] if self.kind == "ekf" else 4
         self.L, _ = kalman_gain(design.Ad, Q, R)
         self.Ad, self.Bd = np.array(design.Ad), np.array(design.Bd).reshape(4)
         self._predict_fn = (estimator_step_function(cfg.plant, cfg.mpc.T, e.substeps)
@@ -62,6 +67,7 @@ class AngleEstimator:
         self.rate = [0.0, 0.0]
         self.filtering = False     # the filter holds an estimate (ekf: from the first pair; kf: in balancing)
         self.x = np.zeros(4)
+        self.d = 0.0               # the torque disturbance estimate (n = 5)
         self.P = self.P0.copy()
         self.x_hat = np.full(4, math.nan)
 
@@ -76,16 +82,19 @@ class AngleEstimator:
             s10, s11 = P[2, 0], P[2, 2] + self.R[1]
             det = s00 * s11 - s01 * s10
             inv = ((s11 / det, -s01 / det), (-s10 / det, s00 / det))
-            K = np.empty((4, 2))
-            for i in range(4):
+            n = self.n
+            K = np.empty((n, 2))
+            for i in range(n):
                 for j in range(2):
                     K[i, j] = P[i, 0] * inv[0][j] + P[i, 2] * inv[1][j]
             HP = np.array([P[0].copy(), P[2].copy()])
-            Pn = np.empty((4, 4))
-            for i in range(4):
-                for j in range(4):
+            Pn = np.empty((n, n))
+            for i in range(n):
+                for j in range(n):
                     Pn[i, j] = P[i, j] - (K[i, 0] * HP[0, j] + K[i, 1] * HP[1, j])
             self.P = 0.5 * (Pn + Pn.T)
+            if n == 5:
+                self.d += K[4, 0] * nu[0] + K[4, 1] * nu[1]
         for i in range(4):
             x[i] += K[i, 0] * nu[0] + K[i, 1] * nu[1]
         x[0] = q[0] + _wrap(x[0] - q[0])   # the measurement's branch (multi-turn encoders)
@@ -98,8 +107,15 @@ class AngleEstimator:
             en = self.Ad @ e + self.Bd * u
             self.x = self.x + (en - e)
             return
-        xn, F = self._predict_fn(self.x, u)
-        F = np.asarray(F).reshape(4, 4).T     # the generated function gives it row-major
+        if self.n == 5:
+            xn, F, G = self._predict_fn(self.x, u + self.d)
+            Fa = np.eye(5)
+            Fa[:4, :4] = np.asarray(F).reshape(4, 4).T   # the generated function gives it row-major
+            Fa[:4, 4] = np.asarray(G).reshape(4)
+            F = Fa
+        else:
+            xn, F, _ = self._predict_fn(self.x, u)
+            F = np.asarray(F).reshape(4, 4).T     # the generated function gives it row-major
         self.x = np.asarray(xn).reshape(4)
         self.P = F @ self.P @ F.T + self.Q
         self.P = 0.5 * (self.P + self.P.T)
@@ -123,6 +139,7 @@ class AngleEstimator:
                     self._update(q)
                 else:
                     self.x, self.P, self.filtering = xd.copy(), self.P0.copy(), True
+                    self.d = 0.0
             if self.filtering and self.delay == 1:
                 self._predict(u_prev)
             est = self.x.copy()

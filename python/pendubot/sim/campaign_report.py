@@ -36,6 +36,9 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, mid - half), min(1.0, mid + half))
 
 
+COUNT_8000 = 2 * math.pi / 8000   # rad: one count of the paper rig's encoders
+
+
 def _stats(values) -> dict | None:
     v = np.array([x for x in values if isinstance(x, (int, float)) and math.isfinite(x)], float)
     if v.size == 0:
@@ -59,7 +62,13 @@ def summarize(rows: list[dict], sc: Scenario, requested: int, interrupted: bool,
         "settling_time_s": _stats(r["settling_time"] for r in ok),
         "steady_rms_q1_rad": _stats(r["rms_err_q1"] for r in ok),
         "steady_rms_q2_rad": _stats(r["rms_err_q2"] for r in ok),
+        "steady_p2p_q1_rad": _stats(r["p2p_err_q1"] for r in ok),
         "steady_p2p_q2_rad": _stats(r["p2p_err_q2"] for r in ok),
+        # successes whose steady window swings by more than +-2 counts (8000/rev) in
+        # either angle: the issue's "limit cycle above 2 counts", which the class
+        # limit_cycle (beyond the success tolerance) does not count
+        "cycling_over_2_counts": sum(max(r["p2p_err_q1"], r["p2p_err_q2"]) / 2 > 2 * COUNT_8000
+                                     for r in ok),
         "chatter_Nm": _stats(r["chatter"] for r in ok),
         "kick_recovery_s": _stats(r["kick_recovery"] for r in rows),
         "max_abs_u_Nm": max((r["max_abs_u"] for r in rows if math.isfinite(r["max_abs_u"])), default=None),
@@ -205,11 +214,16 @@ def markdown_table(summaries: list[dict]) -> list[str]:
     def med(s, key, fmt):
         v = s.get(key)
         return format(v["median"], fmt) if v else "-"
+
+    def p95c(s, key):
+        v = s.get(key)
+        return format(v["p95"] / COUNT_8000, ".1f") if v else "-"
     out = ["| scenario | runs | success (95 % interval) | never switched | fell | caught late "
            "| limit cycle | not settled | other | first switch s (median, runs that switched) "
            "| settling s (median, successes) | steady RMS q2 rad (median, successes) "
-           "| chatter N m (median, successes) | runs/s |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| chatter N m (median, successes) | steady peak-to-peak q1 / q2, counts (95th "
+           "percentile, successes) | successes cycling over +-2 counts | runs/s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         c = s["classes"]
         lo, hi = s["success_rate_95"]
@@ -221,5 +235,7 @@ def markdown_table(summaries: list[dict]) -> list[str]:
             f"| {c['caught_late']} | {c['limit_cycle']} | {c['not_settled']} | {other} "
             f"| {med(s, 'switch_time_s', '.2f')} | {med(s, 'settling_time_s', '.2f')} "
             f"| {med(s, 'steady_rms_q2_rad', '.1e')} | {med(s, 'chatter_Nm', '.1e')} "
+            f"| {p95c(s, 'steady_p2p_q1_rad')} / {p95c(s, 'steady_p2p_q2_rad')} "
+            f"| {s.get('cycling_over_2_counts', '-')} "
             f"| {f'{rate:.0f}' if rate else '-'} |")
     return out

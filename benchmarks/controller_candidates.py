@@ -1,0 +1,98 @@
+"""The controller candidates of issue 11 side by side, on the campaign library.
+
+    python benchmarks/controller_candidates.py [--runs 1000] [--scenario configs/campaigns/*.toml ...]
+
+Candidates (each generated, built and run on every scenario, >= 1000 runs):
+  paper        configs/paper_original.toml: the paper's weights and energy law (eqs. 9-11)
+  regulated    configs/energy_regulated.toml: the paper's weights, the regulated energy
+               law with its learnt surplus and the predictive catch check
+  plan         the default's robust weights and planned swing-up, without the
+               disturbance observer and the EKF's disturbance state
+  default      configs/paper.toml: plan + disturbance observer + EKF disturbance state
+Prints one markdown table (success rate per scenario and candidate, the rows of
+docs/controller.md); each candidate's folders go under out/candidates/<name>/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+from pendubot.cli import main
+from pendubot_codegen.config import default_config_path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = ("nominal", "mismatch10", "mismatch20", "encoder", "friction", "delay", "delay2",
+             "kicks", "rig")
+
+
+def _edit(text: str, section: str, key: str, value: str) -> str:
+    """text with `key = ...` of [section] set to value (the line must exist)."""
+    out, cur, done = [], None, False
+    for line in text.splitlines():
+        m = re.match(r"^\[(.+)\]\s*$", line)
+        if m:
+            cur = m.group(1)
+        elif cur == section and re.match(rf"^{key}\s*=", line) and not done:
+            line, done = f"{key} = {value}", True
+        out.append(line)
+    if not done:
+        raise SystemExit(f"no {key} in [{section}] of the default configuration")
+    return "\n".join(out) + "\n"
+
+
+def plan_only(out: Path) -> Path:
+    text = default_config_path().read_text()
+    text = _edit(text, "compensation", "observer_tau", "0.0")
+    text = _edit(text, "estimator", "disturbance_noise", "0.0")
+    text = _edit(text, "estimator", "process_noise", "[1e-6, 3e-2, 1e-6, 3e-2]")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plan.toml").write_text(text)
+    return out / "plan.toml"
+
+
+def candidates(base: Path) -> list[tuple[str, Path]]:
+    return [("paper", REPO / "configs" / "paper_original.toml"),
+            ("regulated", REPO / "configs" / "energy_regulated.toml"),
+            ("plan", plan_only(base / "plan")),
+            ("default", default_config_path())]
+
+
+def main_() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--scenario", nargs="+",
+                    default=[f"configs/campaigns/{s}.toml" for s in SCENARIOS])
+    ap.add_argument("--out", default="out/candidates")
+    a = ap.parse_args()
+    base = Path(a.out)
+    rates: dict[str, dict[str, dict]] = {}
+    for name, cfg in candidates(base):
+        gen = base / name / "generated"
+        if main(["generate", "--config", str(cfg), "--out", str(gen)]) != 0:
+            return 1
+        for sc in a.scenario:
+            sname = Path(sc).stem
+            rc = main(["campaign", "--config", str(cfg), "--generated", str(gen), "--scenario", sc,
+                       "--runs", str(a.runs), "--out", str(base / name / sname), "--no-progress",
+                       "--worst", "1"])
+            if rc not in (0, 1):
+                return rc
+            rates.setdefault(sname, {})[name] = json.loads(
+                (base / name / sname / "summary.json").read_text())
+    names = [n for n, _ in candidates(base)]
+    print(f"\n| scenario ({a.runs} runs each) | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for sname, by in rates.items():
+        cells = []
+        for n in names:
+            s = by[n]
+            lo, hi = s["success_rate_95"]
+            cells.append(f"{100 * s['success_rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})")
+        print(f"| `{sname}` | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main_())

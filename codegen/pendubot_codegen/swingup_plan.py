@@ -1,0 +1,201 @@
+"""The planned swing-up: an optimized torque sequence and its time-varying LQ.
+
+Why a plan: the energy laws (eqs. 9-11, swingup.law) are sign laws whose pumping
+depends on the model's energy; on a rig with other parameters or more friction
+they stall or overshoot and the catch becomes a matter of luck (the campaigns of
+issue 11). A plan optimized offline on the model and tracked by feedback puts
+the pendulum at the mid equilibrium at a known time, at rest, where the catch is
+easy, and the tracking feedback absorbs what the model got wrong.
+
+The plan (one nonlinear program, IPOPT through CasADi's Opti):
+    min  sum u_k^2 + 10 sum (u_k - u_k-1)^2 + 0.01 sum dq1_k^2
+    s.t. x_k+1 = F(x_k, u_k)   (RK4 of eqs. 4-5, `substeps` per sample, b2 =
+                                 pendulum_friction), x_0 = down-down, x_M = mid,
+         |u_k| <= torque * bound, |u_k - u_k-1| <= rate * rate bound (u_-1 = u_M = 0),
+         |q1_k - q1*| <= arm_range.
+Its samples are rounded to 12 significant digits (so the generated data does not
+depend on the last bits of IPOPT's arithmetic), then the tracking gains come from
+the Riccati recursion of the linearized plan (A_k, B_k the Jacobians of F):
+    P_M = P (the balancing LQ's, its x block), K_k = -(r + B_k' P_k+1 B_k)^-1 B_k' P_k+1 A_k,
+    P_k = Q + A_k' P_k+1 (A_k + B_k K_k),
+and the tracking law is u = u_k + K_k (x - x_k), angles wrapped.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .config import Config
+from .model import EQUILIBRIA, dynamics_expr, rk4_expr
+
+DIGITS = 12        # significant digits kept of the plan's states and torques
+IPOPT_ITER_MAX = 150    # the paper's plant converges in 25-35; an impossible plan fails fast
+DURATION_STEP = 0.5     # s: the next duration tried when no plan exists within the last
+DU_WEIGHT, ARM_RATE_WEIGHT = 10.0, 0.01
+
+
+class PlanError(RuntimeError):
+    """IPOPT found no plan from any of its starting guesses."""
+
+
+@dataclass(frozen=True)
+class SwingUpPlan:
+    x: np.ndarray      # (M + 1) x 4: planned states, x[0] down-down, x[M] mid
+    u: np.ndarray      # M: planned torques, u[k] held over [t_k, t_k+1)
+    K: np.ndarray      # M x 4: tracking gains, u = u[k] + K[k] (x - x[k])
+    P0: np.ndarray     # 4 x 4: the recursion's cost-to-go at the start (reported)
+    defect: float      # max |x_k+1 - F(x_k, u_k)| of the rounded plan
+    cost: float        # the objective at IPOPT's solution
+
+    @property
+    def length(self) -> int:
+        return int(self.u.shape[0])
+
+
+def _round(a: np.ndarray) -> np.ndarray:
+    """Each entry to DIGITS significant digits (zeros stay zeros)."""
+    out = np.array(a, float)
+    nz = out != 0
+    mag = np.floor(np.log10(np.abs(out[nz])))
+    scale = 10.0 ** (DIGITS - 1 - mag)
+    out[nz] = np.round(out[nz] * scale) / scale
+    return out
+
+
+def plan_model(cfg: Config) -> ca.Function:
+    """F(x, u): one sample of the plan's model (RK4, b2 = plan.pendulum_friction)."""
+    pl = cfg.swingup.plan
+    p = dataclasses.replace(cfg.plant, b2=pl.pendulum_friction)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u")
+    f = ca.Function("f", [x, u], [dynamics_expr(p, x, u)])
+    return ca.Function("F", [x, u], [rk4_expr(f, x, u, cfg.mpc.T, pl.substeps)])
+
+
+def _guesses(M: int, T: float, x0: np.ndarray):
+    """The starting guess for IPOPT: the pendulum's angle rising as s^2, the arm swinging
+    two times a second (the pumping a swing-up needs). One guess per duration: a failed
+    solve costs 2-5 s here, and a longer duration is the likelier remedy."""
+    s = np.linspace(0.0, 1.0, M + 1)
+    cycles = 2.0 * M * T
+    for amp in (0.3,):
+        q1 = x0[0] + amp * np.sin(2 * np.pi * cycles * s)
+        yield q1, np.pi * s ** 2
+
+
+def _solve(cfg: Config, F: ca.Function, M: int):
+    m, pl = cfg.mpc, cfg.swingup.plan
+    x0 = np.array(EQUILIBRIA["down-down"])
+    xf = np.array(EQUILIBRIA["mid"])
+    u_lo, u_hi = pl.torque * m.u_min, pl.torque * m.u_max
+    du_lo, du_hi = pl.rate * m.du_min, pl.rate * m.du_max
+    last = "no guess tried"
+    for q1_guess, q2_guess in _guesses(M, m.T, x0):
+        opti = ca.Opti()
+        X, U = opti.variable(4, M + 1), opti.variable(1, M)
+        opti.subject_to(X[:, 0] == x0)
+        opti.subject_to(X[:, M] == xf)
+        for k in range(M):
+            opti.subject_to(X[:, k + 1] == F(X[:, k], U[k]))
+        opti.subject_to(opti.bounded(u_lo, U, u_hi))
+        dU = ca.horzcat(U[0], U[1:] - U[:-1], -U[M - 1]) if M > 1 else ca.horzcat(U[0], -U[0])
+        opti.subject_to(opti.bounded(du_lo, dU, du_hi))
+        opti.subject_to(opti.bounded(x0[0] - pl.arm_range, X[0, :], x0[0] + pl.arm_range))
+        J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
+        opti.minimize(J)
+        opti.set_initial(X[0, :], q1_guess)
+        opti.set_initial(X[2, :], q2_guess)
+        opti.solver("ipopt", {"print_time": False},
+                    {"print_level": 0, "sb": "yes", "max_iter": IPOPT_ITER_MAX, "tol": 1e-10})
+        try:
+            sol = opti.solve()
+        except RuntimeError as exc:
+            last = str(exc).splitlines()[-1] if str(exc) else "IPOPT failed"
+            continue
+        return (np.array(sol.value(X), float).reshape(4, M + 1).T,
+                np.array(sol.value(U), float).reshape(M), float(sol.value(J)))
+    raise PlanError(f"IPOPT found no swing-up plan of {M * m.T:g} s from "
+                    f"{len(list(_guesses(M, m.T, x0)))} guesses (last: {last})")
+
+
+def tracking_gains(F: ca.Function, x: np.ndarray, u: np.ndarray, Qd, r: float,
+                   P_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The time-varying LQ along (x, u): gains K (M x 4) and P_0 (recursion above)."""
+    xs, us = ca.SX.sym("x", 4), ca.SX.sym("u")
+    Fx = F(xs, us)
+    jac = ca.Function("plan_jacobian", [xs, us], [ca.jacobian(Fx, xs), ca.jacobian(Fx, us)])
+    Q = np.diag(np.asarray(Qd, float))
+    P = np.array(P_end, float)
+    M = u.shape[0]
+    K = np.zeros((M, 4))
+    for k in range(M - 1, -1, -1):
+        A, B = (np.array(v, float) for v in jac(x[k], u[k]))
+        B = B.reshape(4, 1)
+        Kk = -np.linalg.solve(r + B.T @ P @ B, B.T @ P @ A)
+        K[k] = Kk.ravel()
+        P = Q + A.T @ P @ (A + B @ Kk)
+        P = 0.5 * (P + P.T)
+    return K, P
+
+
+_CACHE: dict = {}
+_CACHE_MAX = 32
+
+
+def make_plan(cfg: Config, P_end: np.ndarray) -> SwingUpPlan:
+    """The plan of cfg.swingup.plan, tracked towards the balancing cost P_end (4 x 4).
+
+    A pure function of the plant, the sample time, the bounds, [swingup.plan] and P_end:
+    the result is kept for those (a design of another controller setting, e.g. in
+    the configuration fuzz and the campaigns' variants, does not run IPOPT again)."""
+    m = cfg.mpc
+    P_end = np.ascontiguousarray(P_end, float)
+    key = (cfg.plant, m.T, m.u_min, m.u_max, m.du_min, m.du_max, cfg.swingup.plan, P_end.tobytes())
+    hit = _CACHE.get(key)
+    if hit is None:
+        hit = _make_plan(cfg, P_end)
+        for a in (hit.x, hit.u, hit.K, hit.P0):
+            a.flags.writeable = False     # shared between designs
+        if len(_CACHE) >= _CACHE_MAX:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = hit
+    return hit
+
+
+def durations(cfg: Config) -> list[int]:
+    """The plan lengths tried, in samples: duration, then DURATION_STEP longer each time,
+    up to duration_max (a heavier or weaker rig needs more swings)."""
+    pl, T = cfg.swingup.plan, cfg.mpc.T
+    first = int(round(pl.duration / T))
+    step = max(1, int(round(DURATION_STEP / T)))
+    last = max(first, int(math.floor(pl.duration_max / T + 1e-9)))
+    return list(range(first, last + 1, step))
+
+
+def _make_plan(cfg: Config, P_end: np.ndarray) -> SwingUpPlan:
+    pl = cfg.swingup.plan
+    F = plan_model(cfg)
+    fails = []
+    for M in durations(cfg):
+        try:
+            x, u, cost = _solve(cfg, F, M)
+            break
+        except PlanError as exc:
+            fails.append(str(exc))
+    else:
+        raise PlanError(f"no swing-up plan within {pl.duration_max:g} s ({fails[-1]}): allow "
+                        "more torque (swingup.plan.torque), more time (swingup.plan.duration_max) "
+                        "or turn the plan off (swingup.plan.enabled = false)")
+    M = u.shape[0]
+    x, u = _round(x), _round(u)
+    defect = max(float(np.max(np.abs(np.array(F(x[k], u[k]), float).ravel() - x[k + 1])))
+                 for k in range(M))
+    K, P0 = tracking_gains(F, x, u, pl.q.v, pl.r, P_end)
+    return SwingUpPlan(x=x, u=u, K=K, P0=P0, defect=defect, cost=cost)
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
