@@ -92,7 +92,8 @@ def test_excitation_respects_the_bounds_and_records_the_pd(cfg, truth):
     for kind in X.KINDS:
         spec = X.ExcitationSpec(kind=kind, duration=8.0, amplitude=0.6, seed=2)
         rec = X.simulate_experiment(cfg, spec, p, X.Sensor(seed=2))
-        assert not rec.stopped and len(rec.u) == 800
+        # the 800 samples of the signal, then the torque back to 0 at the rate bound
+        assert not rec.stopped and 800 < len(rec.u) <= 800 + 3 and rec.u[-1] == 0.0
         du = np.diff(np.concatenate([[0.0], rec.u]))
         assert m.u_min <= rec.u.min() and rec.u.max() <= m.u_max
         assert m.du_min - 1e-12 <= du.min() and du.max() <= m.du_max + 1e-12
@@ -101,7 +102,8 @@ def test_excitation_respects_the_bounds_and_records_the_pd(cfg, truth):
         dq1 = np.concatenate([[0.0], np.diff(rec.q[:, 0]) / rec.T])
         want, prev = [], 0.0
         for k in range(len(rec.u)):
-            prev = X.limit(s[k] - spec.kp * (rec.q[k, 0] - spec.q1_ref) - spec.kd * dq1[k], prev, cfg)
+            v = s[k] - spec.kp * (rec.q[k, 0] - spec.q1_ref) - spec.kd * dq1[k] if k < 800 else 0.0
+            prev = X.limit(v, prev, cfg)
             want.append(prev)
         np.testing.assert_allclose(rec.u, want, rtol=0, atol=1e-15)
     # leaving the box stops the experiment; the torque returns to 0 at the rate bound
@@ -117,7 +119,7 @@ def test_excite_and_identify_commands(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "max |u|" in text and "never left" in text
     head = (out / "experiment.csv").read_text().splitlines()
-    assert head[0] == "t,q1,q2,u" and len(head) == 401
+    assert head[0] == "t,q1,q2,u" and 401 < len(head) <= 404     # 400 samples and the ramp to 0
     meta = json.loads((out / "experiment.json").read_text())
     assert meta["identifiable"]["theta4"] == pytest.approx(thetas(load_config().plant.scaled(1.1))[3])
     assert main(["excite", "--scenario", "configs/campaigns/rig.toml", "--run", "2", "--duration", "2",

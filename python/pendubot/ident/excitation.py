@@ -9,13 +9,17 @@ s the excitation signal (a multisine or a PRBS), q1m the *measured* arm angle an
 its backward difference: the gentle PD keeps the arm near hanging and is part of the
 recorded torque (the CSV's u is what reached the plant). sat clips to the
 configuration's torque bounds [u_min, u_max]; rate_limit keeps u_k - u_k-1 inside
-[du_min, du_max]. When a measured angle or rate leaves the box, the signal and the PD
-stop and the torque returns to 0 at the rate bound; the record ends there.
+[du_min, du_max]. When a measured angle or rate leaves the box, or an angle is not
+finite (no measurement), the signal and the PD stop and the torque returns to 0 at
+the rate bound; the record ends there. At the end of the signal the torque returns to
+0 at the rate bound too (never a step at the end).
 
-The simulated rig is the campaign's truth plant (model.truth_functions: eqs. (4)-(5)
-with joint friction b_i dq_i + c_i tanh(dq_i / width)) with optional encoder
-quantization (counts/rev, random zero phase) and Gaussian angle noise, seeded. The
-version that runs on pendubot_target as C data comes later (issue 12, item 1).
+`Player` is that law, sample by sample, from the measured angles only: the same law
+runs on pendubot_target as C (runtime_c/target/pdb_excite.c, its data written by
+excite_c.py), and the tests hold the two to the same torques. The simulated rig here
+is the campaign's truth plant (model.truth_functions: eqs. (4)-(5) with joint
+friction b_i dq_i + c_i tanh(dq_i / width)) with optional encoder quantization
+(counts/rev, random zero phase) and Gaussian angle noise, seeded.
 """
 from __future__ import annotations
 
@@ -134,6 +138,70 @@ def limit(u: float, u_prev: float, cfg: Config) -> float:
     return u_prev + min(max(u - u_prev, m.du_min), m.du_max)
 
 
+# --- the law, sample by sample (pdb_excite.c does the same) -------------------------
+
+#: The experiment's status at a sample (pendubot_target logs it in its status column):
+#: playing the signal, ramping to 0 after its end, or ramping to 0 after a stop.
+PLAYING, ENDED, STOP_Q1, STOP_DQ1, STOP_DQ2, STOP_NO_MEASUREMENT = 0, 1, 2, 3, 4, 5
+STATUS_NAMES = ("playing", "ended", "q1 - q1_ref left the box", "dq1 left the box",
+                "dq2 left the box", "no finite measurement")
+#: Samples the torque may take back to 0 after the end or a stop (then it is over).
+RAMP_MAX = 200
+
+
+class Player:
+    """The experiment's torque from the measured angles, one sample per call.
+
+    step(qm) takes the two measured angles of sample k (rad) and returns the torque
+    to hold over [t_k, t_k+1), or None when the experiment is over (nothing more is
+    applied: the torque is back at 0, or RAMP_MAX samples after the end or a stop).
+    Rates are backward differences of the measured angles (0 at the first sample).
+    """
+
+    def __init__(self, cfg: Config, spec: ExcitationSpec, s=None):
+        self.cfg, self.spec = cfg, spec
+        self.T = cfg.mpc.T
+        self.s = signal(spec, cfg) if s is None else np.asarray(s, float)
+        self.K = len(self.s)
+        self.k = 0
+        self.u_prev = 0.0
+        self.q_prev = None
+        self.status = PLAYING
+        self.k_end = None          # the sample the signal ended or the experiment stopped
+        self.stopped = ""          # why it stopped ("" when it did not)
+
+    def step(self, qm) -> float | None:
+        spec, k = self.spec, self.k
+        qm = np.asarray(qm, float)
+        if self.status == PLAYING:
+            if not (math.isfinite(qm[0]) and math.isfinite(qm[1])):
+                self._stop(STOP_NO_MEASUREMENT, "measured angles", float("nan"), 0.0)
+            else:
+                dq = np.zeros(2) if self.q_prev is None else (qm - self.q_prev) / self.T
+                for code, name, v, lim in ((STOP_Q1, "q1 - q1_ref", qm[0] - spec.q1_ref, spec.box_q1),
+                                           (STOP_DQ1, "dq1", dq[0], spec.box_dq1),
+                                           (STOP_DQ2, "dq2", dq[1], spec.box_dq2)):
+                    if abs(v) > lim:
+                        self._stop(code, name, v, lim)
+                        break
+            if self.status == PLAYING and k >= self.K:
+                self.status, self.k_end = ENDED, k
+        if self.status != PLAYING:
+            if self.u_prev == 0.0 or k >= self.k_end + RAMP_MAX:
+                return None
+            u = limit(0.0, self.u_prev, self.cfg)
+        else:
+            u = limit(self.s[k] - spec.kp * (qm[0] - spec.q1_ref) - spec.kd * dq[0], self.u_prev, self.cfg)
+        self.u_prev, self.q_prev, self.k = u, qm, k + 1
+        return u
+
+    def _stop(self, code: int, name: str, v: float, lim: float) -> None:
+        self.status, self.k_end = code, self.k
+        t = self.k * self.T
+        self.stopped = (f"stopped at t = {t:.2f} s: no finite measured angle" if code == STOP_NO_MEASUREMENT
+                        else f"stopped at t = {t:.2f} s: measured {name} = {v:+.3f} left the box +-{lim:g}")
+
+
 # --- the simulated experiment ------------------------------------------------------
 
 def truth_vector(plant: Plant, coulomb=(0.0, 0.0), width: float = 0.01) -> np.ndarray:
@@ -176,45 +244,29 @@ def simulate_experiment(cfg: Config, spec: ExcitationSpec, p_truth, sensor: Sens
     if p.shape != (len(TRUTH_PARAMS),) or not np.all(np.isfinite(p)):
         raise ConfigError(f"truth parameters: need {len(TRUTH_PARAMS)} finite numbers ({', '.join(TRUTH_PARAMS)})")
     _, rk4 = truth_functions(substeps)
-    s = signal(spec, cfg)
-    K = len(s)
+    player = Player(cfg, spec)
+    K = player.K
     rng = np.random.default_rng(np.random.SeedSequence([sensor.seed, 12]))
     zero = rng.random(2) if sensor.random_zero else np.zeros(2)
-    noise = rng.standard_normal((K + 200, 2)) * np.asarray(sensor.noise, float)
+    noise = rng.standard_normal((K + RAMP_MAX + 1, 2)) * np.asarray(sensor.noise, float)
     x = np.array(EQUILIBRIA["down-down"], float)
     ts, qs, us, xs = [], [], [], []
-    u_prev, q_prev, stopped, k_stop = 0.0, None, "", None
     k = 0
     while True:
         qm = measure(x, sensor, zero, noise[k])
-        dq = np.zeros(2) if q_prev is None else (qm - q_prev) / T
-        q_prev = qm
-        if k_stop is None and not stopped:
-            for name, v, lim in (("q1 - q1_ref", qm[0] - spec.q1_ref, spec.box_q1),
-                                 ("dq1", dq[0], spec.box_dq1), ("dq2", dq[1], spec.box_dq2)):
-                if abs(v) > lim:
-                    stopped = f"stopped at t = {k * T:.2f} s: measured {name} = {v:+.3f} left the box +-{lim:g}"
-                    k_stop = k
-                    break
-        if stopped:
-            u = limit(0.0, u_prev, cfg)
-            if u_prev == 0.0 or k >= K + 199:
-                break
-        elif k < K:
-            u = limit(s[k] - spec.kp * (qm[0] - spec.q1_ref) - spec.kd * dq[0], u_prev, cfg)
-        else:
+        u = player.step(qm)
+        if u is None:
             break
         ts.append(k * T)
         qs.append(qm)
         us.append(u)
         xs.append(x.copy())
         x = np.asarray(rk4(x, u, p, T)).reshape(4)
-        u_prev = u
         k += 1
         if not np.all(np.isfinite(x)):
             raise ConfigError("the simulated experiment went non-finite: the truth plant is not physical")
     return Record(np.array(ts), np.array(qs).reshape(-1, 2), np.array(us), np.array(xs).reshape(-1, 4),
-                  stopped, T)
+                  player.stopped, T)
 
 
 def write_csv(rec: Record, path) -> None:
