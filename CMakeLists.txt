@@ -4,8 +4,10 @@
 #   pdb_selftest     a small C test program
 #   pdb_replay       host tool: recorded measurements in, torques and step times out
 #   pendubot_target  the real-time target: fixed-step loop, sim or udp driver, telemetry
+#                    (and, with -DPDB_EXCITE_DIR=DIR, an excitation experiment's player)
 #   pdb_campaign     closed loops on simulated rigs (truth plant, measurement chain, metrics)
 # Options: -DPDB_GENERATED_DIR=/path/to/generated  -DPDB_SANITIZE=ON (ASan + UBSan)
+#          -DPDB_EXCITE_DIR=/path/to/experiment (pendubot excite --emit-c)
 cmake_minimum_required(VERSION 3.16)
 project(pendubot_mpc C)
 
@@ -108,18 +110,33 @@ target_include_directories(pdb_replay PRIVATE "${G}" runtime_c)
 target_compile_options(pdb_replay PRIVATE ${PDB_STRICT})
 target_link_libraries(pdb_replay PRIVATE pdb_controller)
 
-# The real-time target (Linux/POSIX): periodic loop, drivers, telemetry
-add_executable(pendubot_target runtime_c/target/pdb_target.c runtime_c/target/pdb_driver_sim.c
-  runtime_c/target/pdb_driver_udp.c runtime_c/target/pdb_packet.c)
+# the simulated rigs' truth plant (pdb_plant.c): campaigns, and the target's sim driver
+add_library(pdb_plant OBJECT "${G}/pdb_plant.c")
+target_include_directories(pdb_plant PUBLIC "${G}")
+target_compile_options(pdb_plant PRIVATE ${PDB_STRICT} -Wno-unused-parameter)
+
+# The real-time target (Linux/POSIX): periodic loop, drivers, telemetry. With
+# -DPDB_EXCITE_DIR=DIR (DIR/pdb_excite_data.c from `pendubot excite --emit-c DIR`)
+# it also plays that excitation experiment (--excite 1).
+set(PDB_EXCITE_DIR "" CACHE PATH "folder holding pdb_excite_data.c (pendubot excite --emit-c)")
+set(PDB_TARGET_SRC runtime_c/target/pdb_target.c runtime_c/target/pdb_driver_sim.c
+  runtime_c/target/pdb_driver_udp.c runtime_c/target/pdb_packet.c $<TARGET_OBJECTS:pdb_plant>)
+if(PDB_EXCITE_DIR)
+  if(NOT EXISTS "${PDB_EXCITE_DIR}/pdb_excite_data.c")
+    message(FATAL_ERROR "PDB_EXCITE_DIR=${PDB_EXCITE_DIR} holds no pdb_excite_data.c: run `pendubot excite --emit-c DIR` first")
+  endif()
+  list(APPEND PDB_TARGET_SRC runtime_c/target/pdb_excite.c "${PDB_EXCITE_DIR}/pdb_excite_data.c")
+endif()
+add_executable(pendubot_target ${PDB_TARGET_SRC})
 target_include_directories(pendubot_target PRIVATE "${G}" runtime_c runtime_c/target)
 target_compile_options(pendubot_target PRIVATE ${PDB_STRICT})
+if(PDB_EXCITE_DIR)
+  target_compile_definitions(pendubot_target PRIVATE PDB_EXCITE)
+endif()
 target_link_libraries(pendubot_target PRIVATE pdb_controller)
 
 # campaigns: the controller on simulated rigs (the truth plant pdb_plant.c, the
 # measurement chain and the run metrics), one run per input line
-add_library(pdb_plant OBJECT "${G}/pdb_plant.c")
-target_include_directories(pdb_plant PUBLIC "${G}")
-target_compile_options(pdb_plant PRIVATE ${PDB_STRICT} -Wno-unused-parameter)
 add_executable(pdb_campaign runtime_c/sim/pdb_campaign.c runtime_c/sim/pdb_rig.c $<TARGET_OBJECTS:pdb_plant>)
 target_include_directories(pdb_campaign PRIVATE "${G}" runtime_c runtime_c/sim)
 target_compile_options(pdb_campaign PRIVATE ${PDB_STRICT})
