@@ -2,6 +2,9 @@
  * pdb_driver_sim.c: the nonlinear plant in-process, stepped by the generated RK4
  * model (pdb_rk4: its substeps are baked in at generation) over one period per
  * write, with optional torque disturbance, sensor noise and encoder quantization.
+ * With truth = 1 the plant is the campaign's truth plant instead (pdb_truth_rk4 of
+ * pdb_plant.c: eqs. (4)-(5) with viscous and Coulomb friction, its parameters p),
+ * so the target can run on a known rig that is not the design's.
  */
 #include "pdb_driver_sim.h"
 
@@ -10,6 +13,7 @@
 
 #include "pdb_data.h"
 #include "pdb_model.h"
+#include "pdb_plant.h"
 
 #define TWO_PI 6.28318530717958647692
 
@@ -67,6 +71,22 @@ static uint32_t sim_read(void *state, uint32_t k, double y[4])
     return 0u;
 }
 
+/* one period of the truth plant with parameters s->p, u held */
+static void truth_step(pdb_sim_t *s, double u, double xn[4])
+{
+    const casadi_real *arg[PDB_TRUTH_RK4_SZ_ARG + 1];
+    casadi_real *res[PDB_TRUTH_RK4_SZ_RES + 1];
+    casadi_int iw[PDB_TRUTH_RK4_SZ_IW + 1];
+    casadi_real w[PDB_TRUTH_RK4_SZ_W + 1];
+    double h = PDB_T;
+    arg[0] = s->x;
+    arg[1] = &u;
+    arg[2] = s->p;
+    arg[3] = &h;
+    res[0] = xn;
+    (void)pdb_truth_rk4(arg, res, iw, w, 0);
+}
+
 static void sim_write(void *state, uint32_t k, double u, int status)
 {
     pdb_sim_t *s = state;
@@ -82,7 +102,11 @@ static void sim_write(void *state, uint32_t k, double u, int status)
     arg[1] = &ut;
     arg[2] = &h;
     res[0] = xn;
-    (void)pdb_rk4(arg, res, iw, w, 0);
+    if (s->truth) {
+        truth_step(s, ut, xn);
+    } else {
+        (void)pdb_rk4(arg, res, iw, w, 0);
+    }
     for (i = 0; i < 4; ++i) {
         s->x[i] = xn[i];
     }

@@ -5,6 +5,7 @@
 #include <stdint.h>
 
 #include "pdb_driver.h"
+#include "pdb_truth.h"
 
 typedef struct {
     double x[4];            /* the true plant state */
@@ -14,6 +15,8 @@ typedef struct {
     long counts_per_rev;    /* encoder quantization of the angles (0: none) */
     int angles_only;          /* read() hands the angles only (PDB_IO_ANGLES), as a rig's encoders */
     uint64_t rng;           /* xorshift64* state (seed) */
+    int truth;              /* 1: the plant is the campaign's truth plant pdb_truth_rk4 with p */
+    double p[PDB_TRUTH_NP]; /* its parameters (pdb_truth.h order) */
 } pdb_sim_t;
 
 pdb_driver_t pdb_driver_sim(pdb_sim_t *sim);

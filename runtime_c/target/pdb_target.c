@@ -4,9 +4,12 @@
  * controller step, write the actuator, record telemetry.
  *
  *   pendubot_target [--duration S] [--driver sim|udp] [--log FILE] [--priority P]
- *                   [--overrun-limit N] [--x0 q1,dq1,q2,dq2]
+ *                   [--overrun-limit N] [--x0 q1,dq1,q2,dq2] [--excite 0|1]
  *                   sim: [--disturbance NM] [--noise-angle RAD] [--noise-rate RAD_S]
  *                        [--counts-per-rev N] [--seed S] [--angles-only 0|1]
+ *                        [--truth-params P1,...,P14]  the plant: the campaign's truth plant
+ *                        (pdb_truth_rk4, its parameters in pdb_truth.h order) instead of
+ *                        the design's model
  *                   udp: [--plant-host IP] [--plant-port P] [--local-port P]
  *                        [--timeout-ms MS] [--connect-ms MS]
  *                        [--max-angle RAD] [--max-rate RAD_S]   plausibility limits of a
@@ -25,7 +28,16 @@
  * SIGINT/SIGTERM: the loop ends at the next step, the actuator is set to zero and
  * the log is written. Telemetry is kept in a static buffer (no allocation in the
  * loop) and written after the loop: one CSV row per step.
- * Exit status: 0 done, 1 driver failed to start, 2 bad arguments, 3 overrun limit.
+ * Excitation (--excite 1, only in a target built with an experiment: CMake
+ * -DPDB_EXCITE_DIR=DIR, DIR/pdb_excite_data.c from `pendubot excite --emit-c DIR`):
+ * instead of the controller, each step plays the experiment from the measured
+ * angles (pdb_excite.h), with any driver, and logs it as the controller's steps
+ * are logged (mode 0, status: pdb_exc_status_t). Its length is its data's (no
+ * --duration); the sim plant starts hanging at rest unless --x0 is given. It ends
+ * when the torque is back at 0 after the signal (exit 0) or after a stop: a measured
+ * angle or rate left the box, or no finite measurement (exit 4).
+ * Exit status: 0 done, 1 driver failed to start, 2 bad arguments, 3 overrun limit,
+ * 4 the excitation stopped (the box, or no measurement).
  */
 #define _GNU_SOURCE
 
@@ -44,6 +56,9 @@
 #include "pdb_driver.h"
 #include "pdb_driver_sim.h"
 #include "pdb_driver_udp.h"
+#ifdef PDB_EXCITE
+#include "pdb_excite.h"
+#endif
 
 #define MAX_STEPS 360000L   /* one hour at 100 Hz */
 #define NS_PER_S 1000000000LL
@@ -102,23 +117,66 @@ static int parse_long(const char *s, long *v)
     return errno == 0 && end != s && *end == '\0';
 }
 
-/* "q1,dq1,q2,dq2": four finite numbers and nothing else */
-static int parse_x0(const char *s, double x[4])
+/* "a,b,...": n finite numbers and nothing else */
+static int parse_list(const char *s, double *x, int n)
 {
-    char buf[256], *tok, *save = NULL;
+    char buf[1024], *tok, *save = NULL;
     int i = 0;
     if (strlen(s) >= sizeof buf) {
         return 0;
     }
     strcpy(buf, s);
     for (tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
-        if (i >= 4 || !parse_double(tok, &x[i])) {
+        if (i >= n || !parse_double(tok, &x[i])) {
             return 0;
         }
         ++i;
     }
-    return i == 4;
+    return i == n;
 }
+
+/* the controller's step on what the driver read (y: in, and out: the state acted on) */
+static void control_step(pdb_ws_t *ws, uint32_t io, double y[4], double *u, pdb_info_t *info)
+{
+    if (io & PDB_IO_TIMEOUT) {
+        double none[4] = {NAN, NAN, NAN, NAN};   /* no measurement: the ramp to zero */
+        (void)pdb_step(ws, none, u, info);
+    } else if (io & PDB_IO_ANGLES) {   /* angles only: the configured estimator */
+        const double q[2] = {y[0], y[2]};
+        (void)pdb_step_angles(ws, q, u, info);
+        memcpy(y, pdb_estimate(ws), 4 * sizeof y[0]);   /* the log: the state acted on */
+    } else {
+        (void)pdb_step(ws, y, u, info);
+    }
+}
+
+#ifdef PDB_EXCITE
+static pdb_exc_t exc;
+
+/* the experiment's step on the measured angles; 0 when it is over */
+static int excite_step(uint32_t io, const double y[4], double *u, pdb_info_t *info)
+{
+    double q[2];
+    q[0] = (io & PDB_IO_TIMEOUT) ? NAN : y[0];
+    q[1] = (io & PDB_IO_TIMEOUT) ? NAN : y[2];
+    if (!pdb_exc_step(&exc, q, u)) {
+        return 0;
+    }
+    info->mode = 0;
+    info->status = exc.status;
+    info->iterations = 0;
+    return 1;
+}
+#else
+static int excite_step(uint32_t io, const double y[4], double *u, pdb_info_t *info)
+{
+    (void)io;
+    (void)y;
+    (void)info;
+    *u = 0.0;
+    return 0;   /* never called: --excite 1 is refused without an experiment */
+}
+#endif
 
 static int32_t sat32(int64_t v)
 {
@@ -146,7 +204,8 @@ static void realtime_setup(int priority)
     }
 }
 
-static int write_log(const char *path, long n, const pdb_driver_t *drv, const double final_y[4])
+static int write_log(const char *path, long n, const pdb_driver_t *drv, const double final_y[4],
+                     const char *what)
 {
     FILE *f = fopen(path, "w");
     long k;
@@ -154,8 +213,8 @@ static int write_log(const char *path, long n, const pdb_driver_t *drv, const do
         perror("pendubot_target: log");
         return -1;
     }
-    fprintf(f, "# pendubot_target log: design %s, backend %s, driver %s, T %.17g s\n",
-            pdb_design_hash(), pdb_qp_backend(), drv->name, PDB_T);
+    fprintf(f, "# pendubot_target log: design %s, backend %s, driver %s, T %.17g s%s\n",
+            pdb_design_hash(), pdb_qp_backend(), drv->name, PDB_T, what);
     /* t: the step's release time (wall clock, from the first release); sample k of the
      * plant is at k T (the plants advance one period per command) */
     fprintf(f, "k,t,q1,dq1,q2,dq2,u,mode,status,qp_iterations,exec_us,jitter_us,overrun,io_flags\n");
@@ -179,7 +238,8 @@ int main(int argc, char **argv)
     const char *driver = "sim", *log_path = "telemetry.csv";
     long priority = 80, overrun_limit = 10, steps, k, overruns = 0, in_a_row = 0, skipped = 0;
     int64_t period = (int64_t)llround(PDB_T * 1e9), release, first_release, worst_exec = 0, worst_jitter = 0;
-    int i, exit_status = 0;
+    int i, exit_status = 0, excite = 0, duration_given = 0, x0_given = 0;
+    char what[160] = "";
     struct sigaction sa;
 
     sim.x[0] = PDB_X0_Q1;
@@ -205,6 +265,32 @@ int main(int argc, char **argv)
             if (!parse_double(v, &duration) || duration <= 0 || duration * (1.0 / PDB_T) > MAX_STEPS) {
                 return bad(o, v, "must be > 0 s and at most one hour");
             }
+            duration_given = 1;
+        } else if (strcmp(o, "--excite") == 0) {
+            if (strcmp(v, "0") != 0 && strcmp(v, "1") != 0) {
+                return bad(o, v, "must be 0 or 1");
+            }
+            excite = v[0] == '1';
+#ifndef PDB_EXCITE
+            if (excite) {
+                return bad(o, v, "this target was built without an experiment "
+                           "(pendubot target run --excite DIR builds one: CMake -DPDB_EXCITE_DIR=DIR)");
+            }
+#endif
+        } else if (strcmp(o, "--truth-params") == 0) {
+            if (!parse_list(v, sim.p, PDB_TRUTH_NP)) {
+                return bad(o, v, "must be the truth plant's parameters: 14 finite numbers "
+                           "(m1,l1,lc1,I1,b1,m2,l2,lc2,I2,b2,g,coulomb1,coulomb2,coulomb_width)");
+            }
+            for (l = 0; l < PDB_TRUTH_NP; ++l) {
+                const int friction = l == PDB_TRUTH_P_B1 || l == PDB_TRUTH_P_B2
+                                     || l == PDB_TRUTH_P_COULOMB1 || l == PDB_TRUTH_P_COULOMB2;
+                if (friction ? sim.p[l] < 0.0 : !(sim.p[l] > 0.0)) {
+                    return bad(o, v, "masses, lengths, inertias, g and the width must be > 0, "
+                               "frictions >= 0");
+                }
+            }
+            sim.truth = 1;
         } else if (strcmp(o, "--driver") == 0) {
             if (strcmp(v, "sim") != 0 && strcmp(v, "udp") != 0) {
                 return bad(o, v, "must be sim or udp");
@@ -221,9 +307,10 @@ int main(int argc, char **argv)
                 return bad(o, v, "must be >= 1");
             }
         } else if (strcmp(o, "--x0") == 0) {
-            if (!parse_x0(v, sim.x)) {
+            if (!parse_list(v, sim.x, 4)) {
                 return bad(o, v, "must be q1,dq1,q2,dq2 (four finite numbers)");
             }
+            x0_given = 1;
         } else if (strcmp(o, "--disturbance") == 0) {
             if (!parse_double(v, &sim.disturbance)) {
                 return bad(o, v, "must be a finite torque, N m");
@@ -274,6 +361,29 @@ int main(int argc, char **argv)
     }
     udp.timeout_steps = (int)lround(timeout_ms * 1e-3 / PDB_T);   /* in range: checked above */
     steps = lround(duration / PDB_T);
+#ifdef PDB_EXCITE
+    if (excite) {
+        char why[200];
+        if (duration_given) {
+            return bad("--duration", "given", "an experiment's length is its data's: drop --duration");
+        }
+        if (pdb_exc_check(&pdb_exc_data, PDB_T, MAX_STEPS, why, sizeof why) != NULL) {
+            fprintf(stderr, "pendubot_target: %s\n", why);
+            return 2;
+        }
+        pdb_exc_init(&exc, &pdb_exc_data);
+        steps = pdb_exc_data.K + PDB_EXC_RAMP_MAX + 1;
+        if (!x0_given) {   /* hanging at rest */
+            sim.x[0] = -1.57079632679489661923;
+            sim.x[1] = sim.x[2] = sim.x[3] = 0.0;
+        }
+        snprintf(what, sizeof what, ", excitation %s (%s, %ld samples)", pdb_exc_data.id,
+                 pdb_exc_data.kind, pdb_exc_data.K);
+    }
+#else
+    (void)duration_given;
+    (void)x0_given;
+#endif
     drv = strcmp(driver, "udp") == 0 ? pdb_driver_udp(&udp) : pdb_driver_sim(&sim);
 
     memset(&sa, 0, sizeof sa);
@@ -305,15 +415,10 @@ int main(int argc, char **argv)
         }
         wake = now_ns();
         io = drv.read(drv.state, (uint32_t)k, r->y);
-        if (io & PDB_IO_TIMEOUT) {
-            double none[4] = {NAN, NAN, NAN, NAN};   /* no measurement: the ramp to zero */
-            (void)pdb_step(&ws, none, &u, &info);
-        } else if (io & PDB_IO_ANGLES) {   /* angles only: the configured estimator */
-            const double q[2] = {r->y[0], r->y[2]};
-            (void)pdb_step_angles(&ws, q, &u, &info);
-            memcpy(r->y, pdb_estimate(&ws), sizeof r->y);   /* the log: the state acted on */
-        } else {
-            (void)pdb_step(&ws, r->y, &u, &info);
+        if (!excite) {
+            control_step(&ws, io, r->y, &u, &info);
+        } else if (!excite_step(io, r->y, &u, &info)) {
+            break;   /* the experiment is over, the torque back at 0: this sample is not logged */
         }
         drv.write(drv.state, (uint32_t)k, u, info.status);
         done = now_ns();
@@ -360,7 +465,7 @@ int main(int argc, char **argv)
     }
     drv.write(drv.state, (uint32_t)k, 0.0, PDB_OK);
     drv.close(drv.state);
-    if (write_log(log_path, k, &drv, final_y) != 0) {
+    if (write_log(log_path, k, &drv, final_y, what) != 0) {
         return 1;
     }
     printf("steps %ld of %ld%s, overruns %ld (skipped releases %ld), worst exec %.1f us, "
@@ -373,6 +478,18 @@ int main(int argc, char **argv)
                udp.stats.received, udp.stats.rejected_bad, udp.stats.rejected_old,
                udp.stats.rejected_implausible, udp.stats.stale_steps, udp.stats.timeout_steps);
     }
+#ifdef PDB_EXCITE
+    if (excite) {
+        printf(", excitation %.12s: %ld of %ld signal samples played, %s", pdb_exc_data.id,
+               exc.k_end < 0 ? exc.k : exc.k_end, pdb_exc_data.K, pdb_exc_status_name(exc.status));
+        if (exc.status >= PDB_EXC_STOP_Q1 && exc.status <= PDB_EXC_STOP_DQ2) {
+            printf(" (measured %+.4g)", exc.stop_value);
+        }
+        if (exc.status >= PDB_EXC_STOP_Q1 && exit_status == 0) {
+            exit_status = 4;
+        }
+    }
+#endif
     printf("\n");
     return exit_status;
 }
