@@ -9,8 +9,10 @@
     pendubot verify    [--config F] [--generated DIR] [--json F]  C vs Python gap table
     pendubot bench     [--config F] [--generated DIR] [--json F]  C step time, iterations, memory
     pendubot target run [--driver sim|udp] [--duration S] [--out DIR]  the real-time target
+    pendubot target run --excite DIR [--driver sim|udp] [--scenario F --run I] --out DIR  an experiment on it
     pendubot pil       [--config F] [--generated DIR] [--json F]  the controller on a Cortex-M7 (QEMU)
     pendubot excite    [--config F] [--kind K] --out DIR          an excitation experiment (simulated rig)
+    pendubot excite    [--config F] [--kind K] --emit-c DIR       the same experiment as C data for the target
     pendubot identify  --data CSV... [--config F] --out DIR       the plant's parameters from its data
 
 Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
@@ -86,9 +88,15 @@ def _check_seed(v: int) -> None:
 def _generated_lib(d, generated: Path, sanitize: bool = False):
     """(shared library, design hash) of `generated`, built if needed; refused when
     the folder was generated from another design than d."""
-    from pendubot_codegen.contract import check_generated, content_hash, design_dict
-
     from pendubot.cside.build import build
+    have = _generated_hash(d, generated)
+    return build(generated, sanitize=sanitize), have
+
+
+def _generated_hash(d, generated: Path) -> str:
+    """The design hash of `generated`; refused (ConfigError) when the folder is damaged
+    or was generated from another design than d."""
+    from pendubot_codegen.contract import check_generated, content_hash, design_dict
     gen_json = generated / "design.json"
     if not gen_json.is_file():
         raise ConfigError(f"--generated = {str(generated)!r}: no design.json there "
@@ -107,7 +115,7 @@ def _generated_lib(d, generated: Path, sanitize: bool = False):
             f"--generated = {str(generated)!r}: holds design {have[:12]}... made from {made_from}, "
             f"but the configuration {Path(d.config.source).name} gives {want[:12]}...: pass the "
             f"--config it was made from, or regenerate it (pendubot generate --config ... --out {generated})")
-    return build(generated, sanitize=sanitize), have
+    return have
 
 
 def _c_controller(d, generated: Path):
@@ -377,6 +385,13 @@ def cmd_target_run(args) -> int:
     from pendubot.sim import plots
     from pendubot.sim.simulate import write_csv, write_json
     from pendubot.target.run import plot_timing, run_target
+    if args.excite is not None:
+        return _target_excite(args)
+    for name in ("scenario", "run", "truth_scale", "truth_coulomb", "sanitize"):
+        if getattr(args, name) not in (None, False):
+            raise ConfigError(f"--{name.replace('_', '-')}: only with --excite DIR (the experiment's plant)")
+    if args.duration is None:
+        args.duration = 10.0
     cfg, d = _design(args)
     if not args.duration > 0:
         raise ConfigError(f"--duration = {args.duration!r}: must be > 0")
@@ -412,6 +427,38 @@ def cmd_target_run(args) -> int:
     print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, fig6_states.png, "
           "fig5_snapshots.png, timing.png")
     return 0 if m["balanced"] else 1
+
+
+def _target_excite(args) -> int:
+    """`pendubot target run --excite DIR`: the experiment of DIR on the target."""
+    from pendubot.ident import command as I
+    from pendubot.ident.excite_c import load
+    from pendubot.target import excite as E
+    if args.duration is not None:
+        raise ConfigError(f"--duration = {args.duration!r}: an experiment's length is its data's "
+                          "(pendubot excite --duration): drop it")
+    cfg, d = _design(args)
+    data = load(Path(args.excite), cfg)
+    if args.driver != "sim" and (args.scenario or args.truth_scale is not None or args.truth_coulomb):
+        raise ConfigError("--scenario, --truth-scale, --truth-coulomb: the sim driver's plant; "
+                          "with --driver udp the plant is the udp plant's")
+    if args.plant_arg:
+        from pendubot.target.udp_plant import parse_args as plant_options
+        if args.driver != "udp":
+            raise ConfigError("--plant-arg: only with --driver udp (the sim driver has no plant process)")
+        plant_options(["--port", "1", *args.plant_arg], raise_errors=True)   # one line, exit 2
+    plant_args, truth, offset, desc = E.sim_plant(
+        cfg, args.scenario, args.run, args.truth_scale,
+        I.parse_numbers(args.truth_coulomb, 2, "--truth-coulomb"))
+    if args.driver != "sim":
+        plant_args, truth, offset = [], None, 0.0
+    _generated_hash(d, Path(args.generated))
+    build_dir = E.build_excite_target(Path(args.generated), data, sanitize=args.sanitize)
+    rc, lines, _ = E.play(cfg, build_dir, data, Path(args.out), args.driver,
+                          [*plant_args, *(args.target_arg or ())], args.plant_arg or (), truth, offset, desc)
+    for line in lines:
+        print(line)
+    return rc
 
 
 def cmd_pil(args) -> int:
@@ -513,6 +560,19 @@ def cmd_excite(args) -> int:
                           kp=args.kp, kd=args.kd, box_q1=args.box_q1, box_dq1=args.box_dq1,
                           box_dq2=args.box_dq2, seed=args.seed)
     spec.check()
+    if args.out is None and args.emit_c is None:
+        raise ConfigError("--out DIR (the simulated experiment) or --emit-c DIR (the experiment as C "
+                          "data for pendubot_target) is needed")
+    if args.out is None:
+        for name in ("truth_scale", "truth_coulomb", "scenario", "run", "counts", "noise"):
+            if getattr(args, name) is not None:
+                raise ConfigError(f"--{name.replace('_', '-')}: the simulated rig's, only with --out "
+                                  "(the target's plant: pendubot target run --excite DIR --scenario ...)")
+    if args.emit_c is not None:
+        for line in I.run_emit(cfg, spec, Path(args.emit_c)):
+            print(line)
+        if args.out is None:
+            return 0
     p, sensor, desc = I.truth_for_excite(
         cfg, args.truth_scale, I.parse_numbers(args.truth_coulomb, 2, "--truth-coulomb"),
         args.scenario, args.run, I.parse_numbers(args.counts, 2, "--counts"),
@@ -576,13 +636,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sanitize", action="store_true", help="ASan + UBSan build")
     sp.set_defaults(func=cmd_build)
 
-    sp = sub.add_parser("excite", help="an excitation experiment on a simulated rig: the CSV a rig gives "
-                        "(the version on pendubot_target comes later)",
-                        description="Simulate an excitation experiment (multisine or PRBS torque within the "
+    sp = sub.add_parser("excite", help="an excitation experiment: simulated (--out), or as C data for "
+                        "pendubot_target (--emit-c)",
+                        description="An excitation experiment (multisine or PRBS torque within the "
                         "configuration's torque and rate bounds, a gentle PD on the arm that is part of the "
-                        "recorded torque, a stop on leaving the box) on a simulated rig, and write the CSV "
-                        "(t, q1, q2, u) a rig would give. The rig version, as C data for pendubot_target, "
-                        "comes later (issue 12). Exit 1 when the box stopped the experiment.")
+                        "recorded torque, a stop on leaving the box). --out DIR: simulate it on a simulated "
+                        "rig and write the CSV (t, q1, q2, u) a rig would give. --emit-c DIR: write it as C "
+                        "data for pendubot_target (pendubot target run --excite DIR plays it with any "
+                        "driver). Exit 1 when the box stopped the simulated experiment.")
     add_config(sp)
     sp.add_argument("--kind", choices=("multisine", "prbs"), default="multisine")
     sp.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
@@ -604,7 +665,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--counts", default=None, metavar="C1,C2",
                     help="encoder counts/rev (default 8000,8000 or the scenario's; 0: exact angles)")
     sp.add_argument("--noise", default=None, metavar="S1,S2", help="angle noise std, rad (default 0)")
-    sp.add_argument("--out", required=True)
+    sp.add_argument("--out", default=None, help="the simulated experiment's folder (experiment.csv)")
+    sp.add_argument("--emit-c", default=None, metavar="DIR",
+                    help="write the experiment as C data for pendubot_target into DIR "
+                    "(then: pendubot target run --excite DIR)")
     sp.set_defaults(func=cmd_excite)
 
     sp = sub.add_parser("identify", help="the plant's parameters from measured angles and torques; "
@@ -676,12 +740,24 @@ def build_parser() -> argparse.ArgumentParser:
     add_config(tp)
     tp.add_argument("--generated", default="generated")
     tp.add_argument("--driver", choices=("sim", "udp"), default="sim")
-    tp.add_argument("--duration", type=float, default=10.0, help="seconds of real time")
+    tp.add_argument("--duration", type=float, default=None,
+                    help="seconds of real time (default 10; with --excite: the experiment's)")
     tp.add_argument("--out", default="out/target")
     tp.add_argument("--target-arg", action="append", metavar="ARG",
                     help="passed to pendubot_target (repeat: --target-arg=--noise-angle --target-arg=1e-3)")
     tp.add_argument("--plant-arg", action="append", metavar="ARG",
                     help="passed to the udp plant (e.g. --plant-arg=--drop --plant-arg=0.05)")
+    tp.add_argument("--excite", default=None, metavar="DIR",
+                    help="play the excitation experiment of DIR (pendubot excite --emit-c DIR) instead of "
+                    "the controller: writes experiment.csv for pendubot identify; exit 1 when the box stopped it")
+    tp.add_argument("--scenario", default=None,
+                    help="with --excite and the sim driver: the plant is this campaign scenario's run --run I")
+    tp.add_argument("--run", type=int, default=None, help="with --scenario: the run index (default 0)")
+    tp.add_argument("--truth-scale", type=float, default=None,
+                    help="with --excite and the sim driver: the plant with masses, lengths, inertias times this")
+    tp.add_argument("--truth-coulomb", default=None, metavar="C1,C2",
+                    help="with --truth-scale: Coulomb friction of the joints, N m")
+    tp.add_argument("--sanitize", action="store_true", help="with --excite: the ASan + UBSan build")
     tp.set_defaults(func=cmd_target_run)
 
     sp = sub.add_parser("pil", help="processor in the loop: the controller on a Cortex-M7 under QEMU")

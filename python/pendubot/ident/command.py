@@ -93,6 +93,20 @@ def run_excite(cfg: Config, spec: X.ExcitationSpec, p_truth, sensor: X.Sensor, d
     return (1 if rec.stopped else 0), lines
 
 
+def run_emit(cfg: Config, spec: X.ExcitationSpec, folder: Path) -> list[str]:
+    """`pendubot excite --emit-c DIR`: the experiment as C data for pendubot_target."""
+    from .excite_c import C_FILE, JSON_FILE, emit
+    meta = emit(cfg, spec, folder)
+    m = cfg.mpc
+    return [f"experiment  {spec.kind}, {meta['K']} samples at T = {m.T:g} s ({meta['K'] * m.T:.2f} s), "
+            f"seed {spec.seed}, as C data for pendubot_target (id {meta['id'][:12]})",
+            f"safety      torque [{m.u_min:g}, {m.u_max:g}] N m, rate [{m.du_min:g}, {m.du_max:g}] N m/sample, "
+            f"PD kp {spec.kp:g}, kd {spec.kd:g} about q1 = {spec.q1_ref:.4f}; box |q1 - q1_ref| "
+            f"{spec.box_q1:g} rad, |dq1| {spec.box_dq1:g}, |dq2| {spec.box_dq2:g} rad/s",
+            f"wrote       {folder / C_FILE}, {folder / JSON_FILE}",
+            f"next        pendubot target run --excite {folder} [--driver sim|udp] --out DIR"]
+
+
 def run_identify(cfg: Config, data_paths, opts: Options, out: Path, masses=None, truth=None):
     exps = D.load(data_paths, cfg, opts.counts)
     res = estimate(exps, cfg, opts)

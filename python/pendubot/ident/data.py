@@ -2,8 +2,9 @@
 
 t in s (uniform sampling), q1 and q2 the measured angles in rad in the model's
 convention (q1 from the horizontal, q2 relative to the arm), u the torque applied
-over [t_k, t_k+1) in N m. Every problem is a ConfigError of one line that names the
-file, and where it helps the row and the column (the CLI: exit 2).
+over [t_k, t_k+1) in N m. Lines starting with '#' are comments (pendubot_target's
+telemetry.csv has two: it is read directly). Every problem is a ConfigError of one
+line that names the file, and where it helps the row and the column (the CLI: exit 2).
 """
 from __future__ import annotations
 
@@ -29,6 +30,10 @@ class Experiment:
     q: np.ndarray      # K x 2
     u: np.ndarray      # K
     T: float
+    lines: tuple = ()  # the file's line number of each sample (default: k + 2)
+
+    def line(self, k: int) -> int:
+        return self.lines[k] if self.lines else k + 2
 
 
 def read_csv(path) -> Experiment:
@@ -39,9 +44,11 @@ def read_csv(path) -> Experiment:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read data ({exc.strerror})") from None
     with fh:
-        rows = list(csv.reader(fh))
-    if not rows:
+        numbered = [(i + 1, row) for i, row in enumerate(csv.reader(fh))
+                    if not (row and row[0].lstrip().startswith("#"))]
+    if not numbered:
         raise ConfigError(f"{p}: empty file (need columns {', '.join(COLUMNS)})")
+    lines, rows = [n for n, _ in numbered], [r for _, r in numbered]
     header = [h.strip() for h in rows[0]]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
@@ -50,7 +57,7 @@ def read_csv(path) -> Experiment:
     idx = [header.index(c) for c in COLUMNS]
     data = np.empty((len(rows) - 1, 4))
     for r, row in enumerate(rows[1:]):
-        line = r + 2
+        line = lines[r + 1]
         if len(row) < len(header):
             raise ConfigError(f"{p}: line {line}: {len(row)} fields, the header has {len(header)}")
         for j, (c, i) in enumerate(zip(COLUMNS, idx)):
@@ -71,9 +78,10 @@ def read_csv(path) -> Experiment:
     bad = np.flatnonzero(np.abs(dt - T) > 1e-6 * max(T, 1.0) + 1e-3 * T)
     if len(bad):
         k = int(bad[0])
-        raise ConfigError(f"{p}: line {k + 3}: t = {data[k + 1, 0]!r} after {data[k, 0]!r}: "
+        raise ConfigError(f"{p}: line {lines[k + 2]}: t = {data[k + 1, 0]!r} after {data[k, 0]!r}: "
                           f"the sampling is not uniform at T = {T:g} s")
-    return Experiment(str(path), data[:, 0].copy(), data[:, 1:3].copy(), data[:, 3].copy(), T)
+    return Experiment(str(path), data[:, 0].copy(), data[:, 1:3].copy(), data[:, 3].copy(), T,
+                      tuple(lines[1:]))
 
 
 def validate(exp: Experiment, cfg: Config, counts=(8000.0, 8000.0)) -> None:
@@ -88,7 +96,7 @@ def validate(exp: Experiment, cfg: Config, counts=(8000.0, 8000.0)) -> None:
     out = np.flatnonzero((exp.u < m.u_min - tol) | (exp.u > m.u_max + tol))
     if len(out):
         k = int(out[0])
-        raise ConfigError(f"{exp.name}: line {k + 2}: u = {float(exp.u[k])!r} outside the torque bounds "
+        raise ConfigError(f"{exp.name}: line {exp.line(k)}: u = {float(exp.u[k])!r} outside the torque bounds "
                           f"[{m.u_min:g}, {m.u_max:g}] of {Path(cfg.source).name} "
                           f"({len(out)} samples outside)")
     for i, name in enumerate(("q1", "q2")):

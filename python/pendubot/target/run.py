@@ -59,12 +59,24 @@ def free_udp_port() -> int:
 def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", duration: float = 10.0,
                target_args=(), plant_args=(), timeout_s: float | None = None) -> dict:
     """Run pendubot_target from build_dir; return its summary, metrics and paths."""
+    p, res = launch(cfg, build_dir, out, driver, ["--duration", repr(float(duration)), *target_args],
+                    plant_args, timeout_s if timeout_s else duration * 3 + 30)
+    traj = read_telemetry(res["telemetry"], cfg.mpc.T)
+    res.update(metrics=metrics(traj, cfg), timing=timing_summary(traj))
+    return res, traj
+
+
+def launch(cfg: Config, build_dir: Path, out: Path, driver: str, target_args, plant_args,
+           timeout_s: float, accept=(0, 3)) -> tuple:
+    """Start pendubot_target from build_dir (and, for udp, the Python plant) with these
+    arguments, wait, and return (the process result, a dict of its outputs' paths and
+    words). Exit 2 (a bad option, named) is a ConfigError; an exit code not in accept,
+    a RuntimeError."""
     exe = Path(build_dir) / "pendubot_target"
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "telemetry.csv"
-    cmd = [str(exe), "--duration", repr(float(duration)), "--driver", driver, "--log", str(log),
-           *map(str, target_args)]
+    cmd = [str(exe), "--driver", driver, "--log", str(log), *map(str, target_args)]
     plant = None
     stats_path = out / "plant_stats.json"
     if driver == "udp":
@@ -77,8 +89,7 @@ def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", dur
         time.sleep(0.5)    # let it bind (the target retries its hello for connect-ms anyway)
         cmd += ["--plant-port", str(port)]
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True,
-                           timeout=timeout_s if timeout_s else duration * 3 + 30)
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     finally:
         plant_out = None
         if plant is not None:
@@ -91,15 +102,14 @@ def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", dur
         raise ConfigError(p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "bad target option")
     if plant is not None and plant_out is not None and plant.returncode == 2:
         raise ConfigError("udp plant: " + plant_out[1].strip().splitlines()[-1])
-    if p.returncode not in (0, 3) or not log.is_file():
+    if p.returncode not in accept or not log.is_file():
         raise RuntimeError(f"pendubot_target exited with {p.returncode}:\n{p.stderr[-2000:]}"
                            + (f"\nplant: {plant_out[1][-2000:]}" if plant_out else ""))
-    traj = read_telemetry(log, cfg.mpc.T)
     res = dict(returncode=p.returncode, target_stdout=p.stdout.strip(), target_stderr=p.stderr.strip(),
-               metrics=metrics(traj, cfg), timing=timing_summary(traj), telemetry=str(log))
+               telemetry=str(log))
     if driver == "udp" and stats_path.is_file():
         res["plant"] = json.loads(stats_path.read_text())
-    return res, traj
+    return p, res
 
 
 def plot_timing(traj: Trajectory, path: Path, title: str) -> None:
