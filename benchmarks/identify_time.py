@@ -58,7 +58,8 @@ def main() -> None:
     print(f"{'parameter':<10}{'estimate':>12}{'truth':>12}{'error':>9}{'std err':>10}{'|err|/se':>9}")
     for n in IDENT_PARAMS:
         e, t, se = res.estimate[n], want[n], res.se[n]
-        print(f"{n:<10}{e:>12.6g}{t:>12.6g}{100 * (e / t - 1):>8.2f}%{se:>10.2g}{abs(e - t) / se:>9.2f}")
+        rel = f"{100 * (e / t - 1):>8.2f}%" if t else f"{e - t:>+9.1e}"   # the offset is 0 here: absolute
+        print(f"{n:<10}{e:>12.6g}{t:>12.6g}{rel}{se:>10.2g}{abs(e - t) / se:>9.2f}")
 
 
 if __name__ == "__main__":

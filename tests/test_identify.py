@@ -48,8 +48,8 @@ def test_noiseless_within_one_percent_and_the_toml_designs(cfg, truth, tmp_path)
     csv = _write(rec, tmp_path / "exp.csv")
     rc, lines, res = run_identify(cfg, [csv], Options(), tmp_path / "out")
     assert rc == 0, lines
-    for n in IDENT_PARAMS:
-        assert res.estimate[n] == pytest.approx(want[n], rel=0.01), n
+    for n in IDENT_PARAMS:   # the offset (0 here): within 1 % of its scale, 0.01 N m
+        assert res.estimate[n] == pytest.approx(want[n], rel=0.01, abs=1e-4 if n == "offset" else 0), n
     # the written configuration loads, keeps m1, m2, l2 and reproduces the thetas
     c2 = load_config(tmp_path / "out" / "identified.toml")
     assert (c2.plant.m1, c2.plant.m2, c2.plant.l2) == (cfg.plant.m1, cfg.plant.m2, cfg.plant.l2)
@@ -70,9 +70,9 @@ def test_quantized_noisy_within_five_percent_and_three_standard_errors(cfg, trut
     exp = Experiment("noisy", rec.t, rec.q, rec.u, rec.T)
     res = estimate([exp], cfg, Options(weight_by_resolution=True))
     assert res.solver["success"]
-    for n in IDENT_PARAMS:
+    for n in IDENT_PARAMS:   # the offset (0 here): within 5 % of its scale, 0.01 N m
         err = res.estimate[n] - want[n]
-        assert abs(err) <= 0.05 * want[n], (n, res.estimate[n], want[n])
+        assert abs(err) <= 0.05 * (0.01 if n == "offset" else want[n]), (n, res.estimate[n], want[n])
         assert abs(err) <= 3 * res.se[n], (n, err, res.se[n])
     assert 1.0 < res.sigma < 1.6      # quantization (1) and noise (0.9 of it) together
     assert not res.warnings, res.warnings
@@ -124,7 +124,7 @@ def test_excite_and_identify_commands(tmp_path, capsys):
     assert meta["identifiable"]["theta4"] == pytest.approx(thetas(load_config().plant.scaled(1.1))[3])
     assert main(["excite", "--scenario", "configs/campaigns/rig.toml", "--run", "2", "--duration", "2",
                  "--out", str(tmp_path / "ex2")]) == 0
-    assert "scenario rig run 2 (not simulated here: actuator offset, measurement delay)" in capsys.readouterr().out
+    assert "scenario rig run 2, actuator offset +0.02 N m (not simulated here: measurement delay)" in capsys.readouterr().out
     assert main(["identify", "--data", str(out / "experiment.csv"), "--free", "theta9",
                  "--out", str(tmp_path / "id")]) == 2
     assert "--free: unknown parameter theta9" in capsys.readouterr().err

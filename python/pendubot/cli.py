@@ -564,7 +564,7 @@ def cmd_excite(args) -> int:
         raise ConfigError("--out DIR (the simulated experiment) or --emit-c DIR (the experiment as C "
                           "data for pendubot_target) is needed")
     if args.out is None:
-        for name in ("truth_scale", "truth_coulomb", "scenario", "run", "counts", "noise"):
+        for name in ("truth_scale", "truth_coulomb", "truth_offset", "scenario", "run", "counts", "noise"):
             if getattr(args, name) is not None:
                 raise ConfigError(f"--{name.replace('_', '-')}: the simulated rig's, only with --out "
                                   "(the target's plant: pendubot target run --excite DIR --scenario ...)")
@@ -573,11 +573,11 @@ def cmd_excite(args) -> int:
             print(line)
         if args.out is None:
             return 0
-    p, sensor, desc = I.truth_for_excite(
+    p, sensor, desc, offset = I.truth_for_excite(
         cfg, args.truth_scale, I.parse_numbers(args.truth_coulomb, 2, "--truth-coulomb"),
         args.scenario, args.run, I.parse_numbers(args.counts, 2, "--counts"),
-        I.parse_numbers(args.noise, 2, "--noise"), args.seed)
-    rc, lines = I.run_excite(cfg, spec, p, sensor, desc, Path(args.out))
+        I.parse_numbers(args.noise, 2, "--noise"), args.seed, args.truth_offset)
+    rc, lines = I.run_excite(cfg, spec, p, sensor, desc, Path(args.out), offset)
     for line in lines:
         print(line)
     return rc
@@ -659,6 +659,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the rig: the configuration's plant with masses, lengths, inertias times this")
     sp.add_argument("--truth-coulomb", default=None, metavar="C1,C2",
                     help="with --truth-scale: Coulomb friction of the joints, N m")
+    sp.add_argument("--truth-offset", type=float, default=None, metavar="NM",
+                    help="the rig's actuator offset: the plant gets u + NM (default 0)")
     sp.add_argument("--scenario", default=None,
                     help="the rig: a campaign scenario TOML (configs/campaigns/); with --run I its run I")
     sp.add_argument("--run", type=int, default=None, help="with --scenario: the run index (default 0)")

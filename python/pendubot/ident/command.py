@@ -30,13 +30,14 @@ def parse_numbers(text: str | None, n: int, name: str):
     return vals
 
 
-def truth_for_excite(cfg: Config, truth_scale, coulomb, scenario, run, counts, noise, seed):
-    """(truth parameter vector, sensor, description) from --truth-scale or --scenario/--run."""
+def truth_for_excite(cfg: Config, truth_scale, coulomb, scenario, run, counts, noise, seed, offset=None):
+    """(truth parameter vector, sensor, description, actuator offset) from --truth-scale
+    [--truth-coulomb, --truth-offset] or --scenario/--run."""
     if scenario is not None:
         from pendubot.sim.rig import draw_run
         from pendubot.sim.scenario import load_scenario
-        if truth_scale is not None:
-            raise ConfigError("--truth-scale and --scenario exclude each other")
+        if truth_scale is not None or offset is not None:
+            raise ConfigError("--truth-scale, --truth-offset and --scenario exclude each other")
         sc = load_scenario(scenario)
         spec = draw_run(sc, cfg, 0 if run is None else run)
         m = sc.measurement
@@ -47,11 +48,11 @@ def truth_for_excite(cfg: Config, truth_scale, coulomb, scenario, run, counts, n
             sensor = dataclasses.replace(sensor, counts=counts)
         if noise is not None:
             sensor = dataclasses.replace(sensor, noise=noise)
-        ignored = [n for n, v in (("actuator offset", spec.offset), ("deadband", spec.deadband),
-                                  ("actuator delay", spec.act_delay), ("measurement delay", spec.meas_delay)) if v]
-        desc = f"scenario {sc.name} run {spec.index}" + (
+        ignored = [n for n, v in (("deadband", spec.deadband), ("actuator delay", spec.act_delay),
+                                  ("measurement delay", spec.meas_delay)) if v]
+        desc = f"scenario {sc.name} run {spec.index}" + (f", actuator offset {spec.offset:+.4g} N m" if spec.offset else "") + (
             f" (not simulated here: {', '.join(ignored)})" if ignored else "")
-        return list(spec.p), sensor, desc
+        return list(spec.p), sensor, desc, spec.offset
     if run is not None:
         raise ConfigError("--run needs --scenario")
     f = 1.0 if truth_scale is None else truth_scale
@@ -61,22 +62,27 @@ def truth_for_excite(cfg: Config, truth_scale, coulomb, scenario, run, counts, n
     c = coulomb or (0.0, 0.0)
     if any(v < 0 for v in c):
         raise ConfigError(f"--truth-coulomb = {coulomb!r}: must be >= 0")
+    o = 0.0 if offset is None else offset
+    if not (math.isfinite(o) and abs(o) <= max(cfg.mpc.u_max, -cfg.mpc.u_min)):
+        raise ConfigError(f"--truth-offset = {offset!r}: must be finite, within the torque bound")
     sensor = X.Sensor(counts=counts or (8000.0, 8000.0), noise=noise or (0.0, 0.0), seed=seed)
-    desc = f"the configuration's plant scaled by {f:g}" + (f", Coulomb {c[0]:g}, {c[1]:g} N m" if any(c) else "")
-    return list(X.truth_vector(plant, c)), sensor, desc
+    desc = (f"the configuration's plant scaled by {f:g}" + (f", Coulomb {c[0]:g}, {c[1]:g} N m" if any(c) else "")
+            + (f", actuator offset {o:+g} N m" if o else ""))
+    return list(X.truth_vector(plant, c)), sensor, desc, o
 
 
-def run_excite(cfg: Config, spec: X.ExcitationSpec, p_truth, sensor: X.Sensor, desc: str, out: Path):
+def run_excite(cfg: Config, spec: X.ExcitationSpec, p_truth, sensor: X.Sensor, desc: str, out: Path,
+               offset: float = 0.0):
     for v in sensor.counts:
         if v < 0:
             raise ConfigError(f"--counts = {sensor.counts!r}: must be >= 0 (0: exact angles)")
     for v in sensor.noise:
         if not v >= 0:
             raise ConfigError(f"--noise = {sensor.noise!r}: must be >= 0")
-    rec = X.simulate_experiment(cfg, spec, p_truth, sensor, cfg.simulation.substeps)
+    rec = X.simulate_experiment(cfg, spec, p_truth, sensor, cfg.simulation.substeps, offset)
     out.mkdir(parents=True, exist_ok=True)
     X.write_csv(rec, out / "experiment.csv")
-    X.write_meta(rec, spec, sensor, p_truth, cfg, out / "experiment.json", desc)
+    X.write_meta(rec, spec, sensor, p_truth, cfg, out / "experiment.json", desc, offset)
     import numpy as np
     du = np.abs(np.diff(np.concatenate([[0.0], rec.u])))
     lines = [f"experiment  {spec.kind}, {len(rec.u)} samples at T = {cfg.mpc.T:g} s "

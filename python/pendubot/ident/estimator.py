@@ -2,9 +2,10 @@
 
 The model is model.dynamics_expr (eqs. 4-5, transcribed once for the toolchain) with
 the joint friction phi_i = b_i dq_i + c_i tanh(dq_i / width) of the campaign's truth
-plant, parametrized by the identifiable set theta1..theta5, b1, b2, c1, c2 (mapping.py).
-The measured torque is held over each sample (zero-order hold); the state is
-integrated by `substeps` RK4 steps per sample.
+plant, parametrized by the identifiable set theta1..theta5, b1, b2, c1, c2 and a
+constant actuator offset (the applied torque is u + offset; mapping.py). The measured
+torque is held over each sample (zero-order hold); the state is integrated by
+`substeps` RK4 steps per sample.
 
 Decision variables: the free parameters (scaled: value / scale), each experiment's two
 sensor zero offsets o (measured angle = true angle + o) and the states at its shooting
@@ -42,12 +43,14 @@ from .mapping import IDENT_PARAMS, identifiable, pseudo_plant
 
 #: Floors of the parameter scales (a parameter's scale is max(|initial guess|, floor)).
 SCALE_FLOOR = {"theta1": 1e-6, "theta2": 1e-6, "theta3": 1e-6, "theta4": 1e-6, "theta5": 1e-6,
-               "b1": 1e-2, "b2": 1e-3, "c1": 1e-2, "c2": 1e-3}
+               "b1": 1e-2, "b2": 1e-3, "c1": 1e-2, "c2": 1e-3, "offset": 1e-2}
+#: Estimated unless --free says otherwise.
+DEFAULT_FREE = IDENT_PARAMS
 
 
 @dataclass(frozen=True)
 class Options:
-    free: tuple = IDENT_PARAMS
+    free: tuple = DEFAULT_FREE
     interval: int = 20              # samples per shooting interval
     substeps: int = 8               # RK4 steps per sample (the Coulomb tanh is stiff: 2 bias b1, c1)
     holdout: float = 0.25           # the last share of each experiment, kept out of the fit
@@ -101,12 +104,13 @@ class Result:
 # --- the model (pure, symbolic) -------------------------------------------------------
 
 def step_function(substeps: int, width: float, g: float) -> ca.Function:
-    """(x, u, p9, T) -> x after T with u held: eqs. (4)-(5) with viscous and Coulomb
-    friction, p9 = IDENT_PARAMS values."""
-    x, u, p, T = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("p", 9), ca.SX.sym("T")
+    """(x, u, p, T) -> x after T with u held: eqs. (4)-(5) with viscous and Coulomb
+    friction and the torque u + offset, p = IDENT_PARAMS values."""
+    n = len(IDENT_PARAMS)
+    x, u, p, T = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("p", n), ca.SX.sym("T")
     plant = pseudo_plant([p[i] for i in range(5)], g, p[5], p[6])
     fr = (p[5] * x[1] + p[7] * ca.tanh(x[1] / width), p[6] * x[3] + p[8] * ca.tanh(x[3] / width))
-    f = ca.Function("f_ident", [x, u, p], [dynamics_expr(plant, x, u, fr)])
+    f = ca.Function("f_ident", [x, u, p], [dynamics_expr(plant, x, u + p[9], fr)])
     xn = rk4_expr(lambda xx, uu: f(xx, uu, p), x, u, T, substeps)
     return ca.Function("step_ident", [x, u, p, T], [xn], ["x", "u", "p", "T"], ["xnext"])
 
@@ -167,7 +171,7 @@ def estimate(exps: list[Experiment], cfg: Config, opts: Options = Options()) -> 
 
     M = opts.interval
     xs, uu = ca.MX.sym("x0", 4), ca.MX.sym("u", 1, M)
-    pp = ca.MX.sym("p", 9)
+    pp = ca.MX.sym("p", len(IDENT_PARAMS))
     X = step.mapaccum("acc", M)(xs, uu, pp, T)                     # 4 x M: samples 1..M
     Yint = ca.horzcat(xs[[0, 2]], X[[0, 2], :M - 1])               # 2 x M: samples 0..M-1
     F_int = ca.Function("interval", [xs, uu, pp], [X[:, M - 1], Yint])
@@ -175,7 +179,8 @@ def estimate(exps: list[Experiment], cfg: Config, opts: Options = Options()) -> 
     w_blocks, w0, lbw, ubw = [ps], [], [], []
     for n in free:
         w0.append(init[n] / scale[n])
-        lbw.append(1e-3 * init[n] / scale[n] if n.startswith("theta") else 0.0)
+        lbw.append(1e-3 * init[n] / scale[n] if n.startswith("theta")
+                   else -math.inf if n == "offset" else 0.0)
         ubw.append(math.inf)
     res_list, gaps = [], []
     layout = []     # per experiment: (offset slice start, node start, J, fit_end)
@@ -267,8 +272,8 @@ def estimate(exps: list[Experiment], cfg: Config, opts: Options = Options()) -> 
     info_eig = np.zeros(0)
     if np.all(np.isfinite(cov[:nf, :nf])):
         warnings += excitation_warnings(free, est, scale, cov[:nf, :nf], at_bound)
-        info_eig = np.linalg.eigvalsh(cov[:nf, :nf] / np.outer([_rel(est[n], scale[n]) for n in free],
-                                                               [_rel(est[n], scale[n]) for n in free]))
+        rel = [_rel(n, est[n], scale[n]) for n in free]
+        info_eig = np.linalg.eigvalsh(cov[:nf, :nf] / np.outer(rel, rel))
     for n in at_bound:
         warnings.append(f"{n} is at its bound 0: its standard error assumes it is free")
     nodes, rms = [], []
@@ -290,9 +295,10 @@ def estimate(exps: list[Experiment], cfg: Config, opts: Options = Options()) -> 
                   at_bound, solver_info, nodes, [l[3] for l in layout], opts, info_eig)
 
 
-def _rel(v: float, scale: float) -> float:
-    """The magnitude a parameter's uncertainty is judged against."""
-    return max(abs(v), 1e-3 * scale)
+def _rel(name: str, v: float, scale: float) -> float:
+    """The magnitude a parameter's uncertainty is judged against: its value, or for the
+    offset (often near 0) at least its scale (1e-2 N m)."""
+    return max(abs(v), scale if name == "offset" else 1e-3 * scale)
 
 
 def excitation_warnings(free, est, scale, cov, at_bound, rel_limit: float = 0.2) -> list[str]:
@@ -300,7 +306,7 @@ def excitation_warnings(free, est, scale, cov, at_bound, rel_limit: float = 0.2)
     exceeds rel_limit, and a combination (the eigenvector of the relative covariance
     with the largest eigenvalue) the data leaves that uncertain."""
     out = []
-    rel = np.array([_rel(est[n], scale[n]) for n in free])
+    rel = np.array([_rel(n, est[n], scale[n]) for n in free])
     C = cov / np.outer(rel, rel)
     for i, n in enumerate(free):
         if n in at_bound:
@@ -330,7 +336,7 @@ def holdout_simulation(res: Result, exps: list[Experiment], cfg: Config, params:
     the offsets; None where there is no held-out part."""
     step = step_function(res.options.substeps, res.options.coulomb_width, cfg.plant.g)
     p = params or res.estimate
-    p9 = np.array([p[n] for n in IDENT_PARAMS])
+    p9 = np.array([p.get(n, 0.0) for n in IDENT_PARAMS])
     out = []
     for e, (idx, Xn), fit_end, o in zip(exps, res.nodes, res.fit_samples, res.offsets):
         K = len(e.u)

@@ -235,9 +235,10 @@ def measure(x, sensor: Sensor, zero, noise) -> np.ndarray:
 
 
 def simulate_experiment(cfg: Config, spec: ExcitationSpec, p_truth, sensor: Sensor = Sensor(),
-                        substeps: int = 20) -> Record:
-    """The experiment `spec` on the truth plant with parameters p_truth (TRUTH_PARAMS):
-    what a rig would record. Deterministic in spec.seed and sensor.seed."""
+                        substeps: int = 20, offset: float = 0.0) -> Record:
+    """The experiment `spec` on the truth plant with parameters p_truth (TRUTH_PARAMS) and
+    an actuator offset (the plant gets u + offset; the record holds u): what a rig would
+    record. Deterministic in spec.seed and sensor.seed."""
     spec.check()
     T = cfg.mpc.T
     p = np.asarray(p_truth, float)
@@ -261,7 +262,7 @@ def simulate_experiment(cfg: Config, spec: ExcitationSpec, p_truth, sensor: Sens
         qs.append(qm)
         us.append(u)
         xs.append(x.copy())
-        x = np.asarray(rk4(x, u, p, T)).reshape(4)
+        x = np.asarray(rk4(x, u + offset, p, T)).reshape(4)
         k += 1
         if not np.all(np.isfinite(x)):
             raise ConfigError("the simulated experiment went non-finite: the truth plant is not physical")
@@ -278,21 +279,21 @@ def write_csv(rec: Record, path) -> None:
             w.writerow([repr(float(t)), repr(float(q[0])), repr(float(q[1])), repr(float(u))])
 
 
-def truth_summary(p_truth) -> dict:
+def truth_summary(p_truth, offset: float = 0.0) -> dict:
     """The truth plant's parameters and its identifiable combinations (for tests, docs)."""
     par = dict(zip(TRUTH_PARAMS, (float(v) for v in p_truth)))
     plant = Plant(**{k: par[k] for k in TRUTH_PARAMS[:11]})
     th = thetas(plant)
     ident = {f"theta{i + 1}": float(v) for i, v in enumerate(th)}
-    ident.update(b1=par["b1"], b2=par["b2"], c1=par["coulomb1"], c2=par["coulomb2"])
-    return {"truth_params": par, "identifiable": ident}
+    ident.update(b1=par["b1"], b2=par["b2"], c1=par["coulomb1"], c2=par["coulomb2"], offset=float(offset))
+    return {"truth_params": par, "identifiable": ident, "actuator_offset": float(offset)}
 
 
 def write_meta(rec: Record, spec: ExcitationSpec, sensor: Sensor, p_truth, cfg: Config, path,
-               truth_source: str) -> None:
+               truth_source: str, offset: float = 0.0) -> None:
     meta = {"config": cfg.source, "T": cfg.mpc.T, "samples": len(rec.u), "stopped": rec.stopped,
             "spec": dataclasses.asdict(spec), "sensor": dataclasses.asdict(sensor),
-            "truth_source": truth_source, **truth_summary(p_truth),
+            "truth_source": truth_source, **truth_summary(p_truth, offset),
             "max_abs_u": float(np.abs(rec.u).max()) if len(rec.u) else 0.0,
             "max_abs_du": float(np.abs(np.diff(np.concatenate([[0.0], rec.u]))).max()) if len(rec.u) else 0.0,
             "q1_range": [float(rec.q[:, 0].min()), float(rec.q[:, 0].max())],

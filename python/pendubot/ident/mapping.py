@@ -4,9 +4,11 @@ Eqs. (4)-(5) depend on Table 1 only through theta1..theta5 (under eq. 3), g and 
 friction. With the joint friction phi_i = b_i dq_i + c_i tanh(dq_i / width) of the
 campaign's truth plant, the motion from measured torques determines
 
-    theta1..theta5, b1, b2, c1, c2          (IDENT_PARAMS; g is taken as known)
+    theta1..theta5, b1, b2, c1, c2          (g is taken as known)
 
-and nothing else: the eight geometric parameters of Table 1 enter through five
+and nothing else; with a constant actuator offset (applied torque = u + offset, N m:
+an amplifier's or a sensor's zero error) that is one more, `offset` (IDENT_PARAMS
+holds all ten). The geometry: the eight geometric parameters of Table 1 enter through five
 combinations, so three of them must come from elsewhere. l2 does not enter at all.
 theta3 = m2 l1 lc2 = l1 theta5, so l1 = theta3 / theta5 *is* determined (l1 cannot be
 kept: it would contradict the data). Kept from the configuration (or given, e.g.
@@ -28,15 +30,17 @@ import numpy as np
 from pendubot_codegen.config import ConfigError, Plant
 from pendubot_codegen.model import thetas
 
-IDENT_PARAMS = ("theta1", "theta2", "theta3", "theta4", "theta5", "b1", "b2", "c1", "c2")
+IDENT_PARAMS = ("theta1", "theta2", "theta3", "theta4", "theta5", "b1", "b2", "c1", "c2", "offset")
 UNITS = {"theta1": "kg m^2", "theta2": "kg m^2", "theta3": "kg m^2", "theta4": "kg m",
-         "theta5": "kg m", "b1": "N m s", "b2": "N m s", "c1": "N m", "c2": "N m"}
+         "theta5": "kg m", "b1": "N m s", "b2": "N m s", "c1": "N m", "c2": "N m", "offset": "N m"}
 
 
-def identifiable(plant: Plant, coulomb=(0.0, 0.0)) -> dict:
-    """The identifiable values of a Table-1 plant and its Coulomb frictions."""
+def identifiable(plant: Plant, coulomb=(0.0, 0.0), offset: float = 0.0) -> dict:
+    """The identifiable values of a Table-1 plant, its Coulomb frictions and an actuator
+    offset."""
     out = {f"theta{i + 1}": float(v) for i, v in enumerate(thetas(plant))}
-    out.update(b1=float(plant.b1), b2=float(plant.b2), c1=float(coulomb[0]), c2=float(coulomb[1]))
+    out.update(b1=float(plant.b1), b2=float(plant.b2), c1=float(coulomb[0]), c2=float(coulomb[1]),
+               offset=float(offset))
     return out
 
 

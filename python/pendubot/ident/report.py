@@ -47,7 +47,9 @@ def table_lines(res: Result, names_exps, hold_id, hold_cfg, truth: dict | None =
              + ("each angle's encoder" if res.options.weight_by_resolution else "8000 counts/rev")
              + " (the covariance is scaled by it)")
     L.append("estimated   theta1..theta5 (eq. 3), viscous b1, b2 and Coulomb c1, c2 (N m, smooth sign "
-             f"tanh(dq / {res.options.coulomb_width:g})): the combinations the motion determines")
+             f"tanh(dq / {res.options.coulomb_width:g})), the actuator offset (applied torque u + offset): "
+             "what the motion determines" + ("" if len(res.names) == len(IDENT_PARAMS) else
+                                             f"; free: {', '.join(res.names)}"))
     hdr = f"{'parameter':<9} {'initial':>11} {'estimate':>12} {'std error':>10} {'rel':>8}  {'unit':<7} largest |correlation|"
     if truth:
         hdr += "   truth (error)"
@@ -67,8 +69,9 @@ def table_lines(res: Result, names_exps, hold_id, hold_cfg, truth: dict | None =
         else:
             row = f"{n:<9} {res.initial[n]:>11.5g} {e:>12.6g} {'(fixed)':>10} {'':>8}  {UNITS[n]:<7} -"
         if truth:
-            t = truth[n]
-            row += f"   {t:.6g} ({100 * (e / t - 1):+.2f} %)" if t != 0 else f"   {t:.6g}"
+            t = truth.get(n)
+            row += ("   -" if t is None else f"   {t:.6g} ({100 * (e / t - 1):+.2f} %)" if t != 0
+                    else f"   {t:.6g} (error {e - t:+.2g})")
         L.append(row)
     L.append("correlation " + " ".join(f"{n:>7}" for n in free))
     for i, n in enumerate(free):
@@ -176,6 +179,9 @@ def updated_toml(cfg: Config, plant: Plant, res: Result, data_names) -> str:
             + f"; b1 {e['b1']:.6g}, b2 {e['b2']:.6g} N m s;",
             f"#  Coulomb c1 {e['c1']:.6g}, c2 {e['c2']:.6g} N m: not configuration keys, the design "
             "has no Coulomb term).",
+            f"# actuator_offset = {e['offset']!r}  # N m, the applied torque is u + offset"
+            + (f" (+- {res.se['offset']:.2g}, estimated)" if "offset" in res.se else " (fixed, not estimated)")
+            + ": not a configuration key (the design ignores it); a rig can subtract it from its command.",
             "# Table 1 from the thetas: m1, m2, l2, g kept; l1 = theta3/theta5, lc2 = theta5/m2,",
             "# I2 = theta2 - m2 lc2^2, lc1 = (theta4 - m2 l1)/m1, I1 = theta1 - m1 lc1^2 - m2 l1^2.", ""]
     new = "\n".join(head + out) + "\n"

@@ -157,9 +157,7 @@ def play(cfg: Config, build_dir: Path, data: ExcitationData, out: Path, driver: 
             "q1_range": [float(q[:, 0].min()), float(q[:, 0].max())] if n else None,
             "q2_range": [float(q[:, 1].min()), float(q[:, 1].max())] if n else None}
     if truth is not None:
-        meta.update(X.truth_summary(truth))
-        meta["identifiable"]["offset"] = float(offset)
-        meta["actuator_offset"] = float(offset)
+        meta.update(X.truth_summary(truth, offset))
     (out / "experiment.json").write_text(json.dumps(json_safe(meta), indent=2) + "\n", encoding="utf-8")
     ok_law = law["max_abs_gap"] <= 1e-12 and law["status_mismatches"] == 0
     m = cfg.mpc
