@@ -677,13 +677,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "writes a configuration for design",
                         description="Gray-box identification: multiple-shooting least squares (IPOPT) on "
                         "eqs. (4)-(5) with viscous and Coulomb friction, from CSVs of t, q1, q2, u. "
-                        "Estimates theta1..theta5, b1, b2, c1, c2 (what the motion determines), with "
+                        "Estimates theta1..theta5, b1, b2, c1, c2 and the actuator offset (what the motion determines), with "
                         "standard errors and correlations; writes identified.toml (for pendubot design), "
                         "estimates.json and holdout.png into --out.")
     add_config(sp)
     sp.add_argument("--data", nargs="+", required=True, help="CSV file(s) with columns t, q1, q2, u")
     sp.add_argument("--free", default=None, metavar="NAMES",
-                    help="comma-separated subset of theta1..theta5,b1,b2,c1,c2 (default: all)")
+                    help="comma-separated subset of theta1..theta5,b1,b2,c1,c2,offset (default: all)")
     sp.add_argument("--holdout", type=float, default=0.25,
                     help="share of each experiment's end kept out of the fit (default 0.25)")
     sp.add_argument("--interval", type=int, default=20, help="samples per shooting interval (default 20)")
