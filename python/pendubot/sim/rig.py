@@ -112,7 +112,8 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
             factor = rng.uniform(1.0 - s, 1.0 + s)
         else:
             factor = 1.0 + s * float(np.clip(rng.standard_normal(), -3.0, 3.0))
-        true[name] = getattr(plant, name) * float(factor)
+        centre = getattr(t.base, name)    # [truth.base], else the design's value
+        true[name] = (getattr(plant, name) if math.isnan(centre) else centre) * float(factor)
     f = t.friction
     true["b1"] += float(rng.uniform(f.viscous1.lo, f.viscous1.hi))
     true["b2"] += float(rng.uniform(f.viscous2.lo, f.viscous2.hi))

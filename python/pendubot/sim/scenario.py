@@ -97,6 +97,23 @@ class Spreads:
 
 
 @dataclass(frozen=True)
+class Base:
+    """The values the truth is centred on (the spreads act about them), in the
+    configuration's units; a parameter not named (NaN: a file cannot say it) is the
+    design's. Lets a campaign's rigs be another plant than the one designed for."""
+    m1: float = math.nan
+    l1: float = math.nan
+    lc1: float = math.nan
+    I1: float = math.nan
+    b1: float = math.nan
+    m2: float = math.nan
+    l2: float = math.nan
+    lc2: float = math.nan
+    I2: float = math.nan
+    b2: float = math.nan
+
+
+@dataclass(frozen=True)
 class Friction:
     viscous1: Range = Range(0.0, 0.0)    # N m s added to the arm's b1
     viscous2: Range = Range(0.0, 0.0)    # N m s added to the pendulum's b2
@@ -117,6 +134,7 @@ class Truth:
     spread: float = 0.0                  # relative, every physical parameter (Spreads overrides)
     distribution: str = "uniform"        # "uniform": factor in [1-s, 1+s]; "normal": 1 + s N(0,1), clipped at 3 s
     spreads: Spreads = field(default_factory=Spreads)
+    base: Base = field(default_factory=Base)
     friction: Friction = field(default_factory=Friction)
     actuator: Actuator = field(default_factory=Actuator)
 
@@ -234,6 +252,16 @@ def _validate(sc: Scenario) -> None:
         v = getattr(t.spreads, name)
         if not math.isnan(v):
             _require(0 <= v <= top, f"truth.spreads.{name}", v, why)
+    for name in SPREAD_PARAMS:
+        v = getattr(t.base, name)
+        if not math.isnan(v):
+            low, what = (0.0, ">= 0") if name in ("b1", "b2") else (1e-12, "> 0")
+            _require(math.isfinite(v) and low <= v <= 1e3, f"truth.base.{name}", v,
+                     f"must be finite, {what} and at most 1000")
+    b = {n: getattr(t.base, n) for n in SPREAD_PARAMS}
+    for c, l in (("lc1", "l1"), ("lc2", "l2")):
+        if not (math.isnan(b[c]) or math.isnan(b[l])):
+            _require(b[c] <= b[l], f"truth.base.{c}", b[c], f"must not exceed truth.base.{l} = {b[l]!r}")
     f = t.friction
     for k in ("viscous1", "viscous2", "coulomb1", "coulomb2"):
         _range_in(getattr(f, k), f"truth.friction.{k}", 0.0, 10.0,
