@@ -18,6 +18,7 @@ from pendubot.ident.data import read_csv
 from pendubot.ident.excite_c import C_FILE, emit, load
 from pendubot.target.excite import build_excite_target, law_check
 from pendubot.target.run import read_telemetry
+from pendubot_codegen.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 GEN = ROOT / "generated"
@@ -192,14 +193,9 @@ def test_bad_input_is_named_with_exit_2(cfg, experiment, exc_build, tmp_path, ca
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and what in err, (argv, err)
     # an experiment made from another configuration than the design's
-    emit(load_config_from(other), experiment.spec, tmp_path / "e80")
+    emit(load_config(other), experiment.spec, tmp_path / "e80")
     assert main(["target", "run", "--excite", str(tmp_path / "e80"), "--out", str(tmp_path / "o")]) == 2
     assert "made with u_max = 0.8, but paper.toml has 1.0" in capsys.readouterr().err
-
-
-def load_config_from(path):
-    from pendubot_codegen.config import load_config
-    return load_config(path)
 
 
 def test_the_c_check_refuses_data_it_cannot_play(cfg, experiment, tmp_path):

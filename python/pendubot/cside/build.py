@@ -36,6 +36,13 @@ def default_build_name(generated: Path, src: Path) -> str:
 def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False) -> Path:
     """Configure and build; return the path of the shared library (libpdb.so; the
     static libpdb.a, pdb_selftest, pdb_replay and pendubot_target beside it)."""
+    return build_folder(generated, build_dir, sanitize) / "libpdb.so"
+
+
+def build_folder(generated: Path, build_dir: Path | None = None, sanitize: bool = False,
+                 defines=(), suffix: str = "", target: str | None = None) -> Path:
+    """Check `generated`, configure it with CMake (and -D`defines`) into build_dir
+    (default build/<name><suffix>[-san]), build everything or one `target`; the folder."""
     from pendubot_codegen.contract import check_generated
     generated = Path(generated).resolve()
     if not (generated / "pdb_data.h").is_file():
@@ -47,18 +54,19 @@ def build(generated: Path, build_dir: Path | None = None, sanitize: bool = False
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
     if build_dir is None:
-        build_dir = src / "build" / (default_build_name(generated, src) + ("-san" if sanitize else ""))
+        build_dir = src / "build" / (default_build_name(generated, src) + suffix + ("-san" if sanitize else ""))
     build_dir = Path(build_dir).resolve()
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DPDB_GENERATED_DIR={generated}", "-DCMAKE_BUILD_TYPE=Release",
-           f"-DPDB_SANITIZE={'ON' if sanitize else 'OFF'}"]
-    configure_and_build(cfg, build_dir)
-    return build_dir / "libpdb.so"
+           f"-DPDB_SANITIZE={'ON' if sanitize else 'OFF'}", *(f"-D{d}" for d in defines)]
+    configure_and_build(cfg, build_dir, target)
+    return build_dir
 
 
-def configure_and_build(configure: list[str], build_dir: Path) -> None:
-    """Run a CMake configure command, then the build; a failure says what CMake said."""
-    for cmd in (configure, ["cmake", "--build", str(build_dir), "-j2"]):
+def configure_and_build(configure: list[str], build_dir: Path, target: str | None = None) -> None:
+    """Run a CMake configure command, then the build (of everything, or of `target`); a
+    failure says what CMake said."""
+    for cmd in (configure, ["cmake", "--build", str(build_dir), "-j2", *(["--target", target] if target else [])]):
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode != 0:
             raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ import numpy as np
 from pendubot_codegen.config import Config, ConfigError
 from pendubot_codegen.model import EQUILIBRIA
 
-from pendubot.cside.build import BuildError, default_build_name, source_dir
+from pendubot.cside.build import build_folder
 from pendubot.ident import excitation as X
 from pendubot.ident.excite_c import ExcitationData
 from pendubot.sim.simulate import json_safe
@@ -38,32 +37,12 @@ EXIT_STOPPED = 4
 
 def build_excite_target(generated: Path, data: ExcitationData, sanitize: bool = False,
                         build_dir: Path | None = None) -> Path:
-    """Configure and build pendubot_target for `generated` with the experiment of `data`
-    compiled in; the build folder (build/<generated>-excite-<id>[-san] by default)."""
-    import shutil
-
-    from pendubot_codegen.contract import check_generated
-    generated = Path(generated).resolve()
-    if not (generated / "pdb_data.h").is_file():
-        raise ConfigError(f"--generated = {str(generated)!r}: no pdb_data.h there "
-                          "(run `pendubot generate --out DIR` first)")
-    check_generated(generated)
-    src = source_dir()
-    if shutil.which("cmake") is None:
-        raise BuildError("cmake not found: install it (apt-get install cmake)")
-    if build_dir is None:
-        folder = hashlib.sha256(str(Path(data.folder).resolve()).encode()).hexdigest()[:8]
-        build_dir = src / "build" / (f"{default_build_name(generated, src)}-excite-{data.id[:8]}-{folder}"
-                                     + ("-san" if sanitize else ""))
-    build_dir = Path(build_dir).resolve()
-    for cmd in (["cmake", "-S", str(src), "-B", str(build_dir), f"-DPDB_GENERATED_DIR={generated}",
-                 f"-DPDB_EXCITE_DIR={Path(data.folder).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
-                 f"-DPDB_SANITIZE={'ON' if sanitize else 'OFF'}"],
-                ["cmake", "--build", str(build_dir), "--target", "pendubot_target", "-j2"]):
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
-    return build_dir
+    """Build pendubot_target for `generated` with the experiment of `data` compiled in;
+    the build folder (build/<generated>-excite-<id>-<folder>[-san] by default)."""
+    folder = Path(data.folder).resolve()
+    tag = hashlib.sha256(str(folder).encode()).hexdigest()[:8]
+    return build_folder(generated, build_dir, sanitize, defines=[f"PDB_EXCITE_DIR={folder}"],
+                        suffix=f"-excite-{data.id[:8]}-{tag}", target="pendubot_target")
 
 
 def sim_plant(cfg: Config, scenario=None, run=None, truth_scale=None, coulomb=None):
