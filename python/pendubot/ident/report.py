@@ -59,7 +59,7 @@ def table_lines(res: Result, names_exps, hold_id, hold_cfg, truth: dict | None =
         e = res.estimate[n]
         if n in res.se:
             se = res.se[n]
-            rel = f"{100 * se / abs(e):.2f} %" if e != 0 else "-"
+            rel = "-" if e == 0 else f"{100 * se / abs(e):.2f} %" if se < 10 * abs(e) else "> 1000 %"
             i = free.index(n)
             c = np.abs(np.array(res.corr[i], float))
             c[i] = -1
