@@ -48,7 +48,7 @@ def main() -> None:
         exact = sensor.counts == (0.0, 0.0)
         print(f"| {label} | {100 * rel[worst]:.3g} % ({worst}) | "
               + ("- (no noise)" if exact else f"{z[zworst]:.2f} ({zworst})")
-              + f" | {o:+.2g} +- {ose:.1g} N m ({offset:g}) |")
+              + f" | {o:+.3g} +- {ose:.1g} N m ({offset:g}) |")
 
 
 if __name__ == "__main__":
