@@ -1,7 +1,8 @@
 """The angle step's estimators side by side, on campaigns: the default configuration
-with [estimator] kind = difference, kf and ekf, and ekf told of a one-sample
-delay (nothing else changed), each generated,
-built and run on the encoder scenarios.
+with [estimator] kind = difference, kf and ekf (without and with its torque-disturbance
+state, the default), and the default told of a one-sample delay (nothing else
+changed; difference and kf have no disturbance state), each generated, built and run
+on the encoder scenarios.
 
     python benchmarks/estimator_campaign.py [--runs 1000] [--scenario configs/campaigns/encoder.toml ...]
 
@@ -20,17 +21,22 @@ from pendubot.cli import main
 from pendubot_codegen.config import default_config_path
 
 
-#: (name, [estimator] kind, delay): the variants compared
-VARIANTS = (("difference", "difference", 0), ("kf", "kf", 0), ("ekf", "ekf", 0),
-            ("ekf, delay 1", "ekf", 1))
+#: (name, [estimator] kind, delay, disturbance state): the variants compared
+VARIANTS = (("difference", "difference", 0, False), ("kf", "kf", 0, False),
+            ("ekf, no disturbance state", "ekf", 0, False), ("ekf (default)", "ekf", 0, True),
+            ("ekf, delay 1", "ekf", 1, True))
 
 
-def variant_config(name: str, kind: str, delay: int, out: Path) -> Path:
+def variant_config(name: str, kind: str, delay: int, disturbance: bool, out: Path) -> Path:
     text = default_config_path().read_text()
     text, n = re.subn(r'(?m)^kind = "\w+"', f'kind = "{kind}"', text, count=1)
     text, m = re.subn(r'(?m)^delay = \d+(\s+# samples between the angles)', rf"delay = {delay}\1", text, count=1)
-    if n != 1 or m != 1:
-        raise SystemExit("no [estimator] kind / delay line in the default configuration")
+    if not disturbance:
+        text, k = re.subn(r'(?m)^disturbance_noise = \S+', "disturbance_noise = 0.0", text, count=1)
+    else:
+        k = 1
+    if n != 1 or m != 1 or k != 1:
+        raise SystemExit("no [estimator] kind / delay / disturbance_noise line in the default configuration")
     out.mkdir(parents=True, exist_ok=True)
     path = out / "paper.toml"
     path.write_text(text)
@@ -44,9 +50,9 @@ def main_() -> int:
                     default=["configs/campaigns/encoder.toml", "configs/campaigns/rig.toml"])
     a = ap.parse_args()
     rows = []
-    for kind, est_kind, delay in VARIANTS:
-        base = Path("out/estimators") / kind.replace(", ", "-").replace(" ", "")
-        cfg = variant_config(kind, est_kind, delay, base)
+    for kind, est_kind, delay, dist in VARIANTS:
+        base = Path("out/estimators") / re.sub(r"[^\w-]+", "-", kind).strip("-")
+        cfg = variant_config(kind, est_kind, delay, dist, base)
         if main(["generate", "--config", str(cfg), "--out", str(base / "generated")]) != 0:
             return 1
         for sc in a.scenario:

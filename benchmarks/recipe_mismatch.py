@@ -1,7 +1,7 @@
 """The loop closed on a mismatched rig (issue 12), in one command:
 
     python benchmarks/recipe_mismatch.py [--runs 1000] [--workers 1] [--draw I] [--duration 60]
-                                         [--out out/recipe] [--figure docs/recipe_mismatch.png]
+                                         [--config F] [--out out/recipe] [--figure docs/recipe_mismatch.png]
     python benchmarks/recipe_mismatch.py --screen 20 [--screen-runs 200]    how the draw was chosen
 
 The true plant is run --draw of configs/campaigns/mismatch20.toml (every one of the ten
@@ -82,8 +82,7 @@ def true_design(cfg, plant: dict, draw: int, out: Path) -> tuple[Path, Path]:
 def screen(a) -> int:
     """The nominal design's rate, and a design's on the true parameters, on the plants
     of the first --screen draws."""
-    from pendubot_codegen.config import load_config
-    cfg = load_config()
+    cfg, gen_nom = nominal(a)
     base = Path(a.out) / "screen"
     base.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -91,7 +90,7 @@ def screen(a) -> int:
         d = base / f"draw{i}"
         d.mkdir(exist_ok=True)
         plant, truth = write_truth(cfg, i, d)
-        s = campaign(Path(cfg.source), ROOT / "generated", truth, a.screen_runs, a.workers, d / "campaign")
+        s = campaign(Path(cfg.source), gen_nom, truth, a.screen_runs, a.workers, d / "campaign")
         c, g = true_design(cfg, plant, i, d)
         st = campaign(c, g, truth, a.screen_runs, a.workers, d / "campaign-true")
         rows.append((i, s, st))
@@ -103,12 +102,27 @@ def screen(a) -> int:
     return 0
 
 
+def nominal(a):
+    """(configuration, its generated folder): the default's, or --config's generated
+    into the output folder."""
+    from pendubot_codegen.config import load_config
+    cfg = load_config(a.config)
+    if a.config is None:
+        return cfg, ROOT / "generated"
+    gen = Path(a.out) / "generated-nominal"
+    pendubot("generate", "--config", a.config, "--out", gen)
+    return cfg, gen
+
+
 def main_() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=1000, help="runs per campaign (default 1000)")
     ap.add_argument("--workers", type=int, default=1, help="campaign workers (default 1: a shared machine)")
     ap.add_argument("--draw", type=int, default=DRAW, help=f"the draw of mismatch20.toml (default {DRAW})")
     ap.add_argument("--duration", type=float, default=60.0, help="the experiment, s (default 60)")
+    ap.add_argument("--config", default=None,
+                    help="the nominal configuration (default: configs/paper.toml); e.g. "
+                         "configs/energy_regulated.toml, the controller before issue 11")
     ap.add_argument("--out", default="out/recipe")
     ap.add_argument("--figure", default=None, help="also write the figure here (e.g. docs/recipe_mismatch.png)")
     ap.add_argument("--screen", type=int, default=0, help="only screen the first N draws (how --draw was chosen)")
@@ -121,10 +135,11 @@ def main_() -> int:
     from pendubot.ident.data import load as load_data
     from pendubot.ident.estimator import Options, holdout_simulation
     from pendubot.ident.mapping import IDENT_PARAMS, UNITS, identifiable
-    from pendubot_codegen.config import load_config
-    cfg = load_config()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    cfg, gen_nom = nominal(a)
+    cfg_args = ["--config", a.config] if a.config else []
+    gen_args = ["--generated", gen_nom] if a.config else []
     plant, truth = write_truth(cfg, a.draw, out)
     print(f"true plant  run {a.draw} of {MISMATCH.relative_to(ROOT)}: "
           + ", ".join(f"{k} x{plant[k] / getattr(cfg.plant, k):.3f}" for k in plant))
@@ -132,8 +147,8 @@ def main_() -> int:
 
     # 1-2: the experiment, on pendubot_target with the sim driver on the true plant
     exc, exp = out / "excite", out / "experiment"
-    pendubot("excite", "--emit-c", exc, "--duration", a.duration)
-    rc = pendubot("target", "run", "--excite", exc, "--scenario", truth, "--run", 0,
+    pendubot("excite", *cfg_args, "--emit-c", exc, "--duration", a.duration)
+    rc = pendubot("target", "run", *cfg_args, *gen_args, "--excite", exc, "--scenario", truth, "--run", 0,
                   "--target-arg=--counts-per-rev", "--target-arg=8000", "--out", exp)
     if rc != 0:
         raise SystemExit("the experiment did not complete (the box, or the law check)")
@@ -155,7 +170,7 @@ def main_() -> int:
     cfg_true, gen_true = true_design(cfg, plant, a.draw, out)
 
     # 5: the campaigns
-    nominal_cfg, gen_nom = Path(cfg.source), ROOT / "generated"
+    nominal_cfg = Path(cfg.source)
     rows = [("nominal scenario: the nominal design on its own plant", nominal_cfg, gen_nom, NOMINAL, "nominal"),
             ("the nominal design on the mismatched rig", nominal_cfg, gen_nom, truth, "mismatched-nominal"),
             ("the identified design on the mismatched rig", cfg_id, gen_id, truth, "mismatched-identified"),

@@ -89,7 +89,7 @@ def main() -> int:
                                                      (0, 0.1, 0.3, 1), (1, 3, 10, 30)):
             bad, rad, _ = evaluate((q1, dq1, q2, dq2), r, w_int, nominal, plants)
             stable_delay = sum(1 for x in rad if x < 1)
-            grid.append(((bad[0] + bad[1], -stable_delay), (f"grid", (q1, dq1, q2, dq2), r)))
+            grid.append(((bad[0] + bad[1], -stable_delay), ("grid", (q1, dq1, q2, dq2), r)))
         grid.sort(key=lambda t: t[0])
         rows += [g[1] for g in grid[:15]]
     print(f"{len(plants)} plants of {a.scenario}; integrator weight {w_int:g}")

@@ -32,3 +32,17 @@ def replace_section(cfg, section, **changes):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def built_library(c, tmp_path_factory, name: str):
+    """(design, libpdb.so, design hash) of configuration c, generated and built in tmp
+    folders: for the tests that run a non-default configuration's C beside Python."""
+    import json
+
+    from pendubot.cside.build import build
+    from pendubot_codegen.export import generate
+    d = make_design(c)
+    gen = tmp_path_factory.mktemp(name) / "generated"
+    generate(d, gen)
+    lib = build(gen, tmp_path_factory.mktemp("build-" + name))
+    return d, lib, json.loads((gen / "design.json").read_text())["hash"]

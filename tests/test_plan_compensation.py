@@ -3,13 +3,11 @@ against independent truths: a finer numpy RK4 of eqs. (4)-(5), the Riccati recur
 on finite-difference Jacobians, the closed form of a first-order lag, the truth plant
 with Coulomb friction, and the C library (C vs Python)."""
 import dataclasses
-import json
 import math
 
 import numpy as np
 import pytest
 
-from pendubot.cside.build import build
 from pendubot.cside.cbinding import CController
 from pendubot.reference import catch, compensation, supervisor
 from pendubot.reference.controller import Controller
@@ -17,12 +15,11 @@ from pendubot.reference.plan import PlanTracker, in_start_box
 from pendubot.sim.rig import draw_run, rig_metrics, simulate_rig
 from pendubot.sim.scenario import scenario_from_dict
 from pendubot.sim.simulate import initial_state, simulate
-from pendubot_codegen.config import ConfigError, load_config
+from pendubot_codegen.config import ConfigError
 from pendubot_codegen.design import DesignError, make_design
-from pendubot_codegen.export import generate
 from pendubot_codegen.model import EQUILIBRIA, X_MID, truth_functions
 
-from conftest import replace_section
+from conftest import built_library, replace_section
 
 COUNT = 2 * math.pi / 8000     # one encoder count at 8000 counts/rev, rad
 
@@ -113,21 +110,6 @@ def test_plan_switches_within_a_second_and_a_half_nominal(cfg, design):
     assert tr.mode[k] == supervisor.BALANCING and k * cfg.mpc.T <= cfg.swingup.plan.duration + 0.2
     assert np.all(np.asarray(tr.mode)[k:] == supervisor.BALANCING)
     assert abs(math.remainder(tr.x[-1][0] + tr.x[-1][2] - math.pi / 2, 2 * math.pi)) < 1e-3
-
-
-@pytest.mark.parametrize("key,value,msg", [
-    ("torque", 1.2, "swingup.plan.torque = 1.2"),
-    ("rate", 0.0, "swingup.plan.rate = 0.0"),
-    ("duration", 1.505, "swingup.plan.duration = 1.505: must be a whole number of samples"),
-    ("pendulum_friction", -1e-3, "swingup.plan.pendulum_friction = -0.001"),
-    ("substeps", 0, "swingup.plan.substeps = 0"),
-])
-def test_plan_keys_are_checked(cfg, key, value, msg):
-    from pendubot_codegen.config import _validate
-    bad = replace_section(cfg, "swingup.plan", **{key: value})
-    with pytest.raises(ConfigError) as e:
-        _validate(bad)
-    assert msg in str(e.value)
 
 
 def test_an_impossible_plan_is_a_design_error_naming_the_stage(cfg):
@@ -242,18 +224,31 @@ def test_observer_shrinks_the_coulomb_hunting(cfg, design, coulomb1, bound_count
     assert e_on < max(err2[:, 0].max(), err2[:, 2].max()) / 3
 
 
-@pytest.mark.parametrize("key,value,msg", [
-    ("observer_tau", 0.001, "compensation.observer_tau = 0.001: must be 0 (off) or at least mpc.T"),
-    ("observer_limit", 1.5, "compensation.observer_limit = 1.5"),
-    ("coulomb1", -0.1, "compensation.coulomb1 = -0.1"),
-    ("coulomb_width", 0.0, "compensation.coulomb_width = 0.0"),
+@pytest.mark.parametrize("section,key,value,msg", [
+    ("swingup.plan", "torque", 1.2, "swingup.plan.torque = 1.2"),
+    ("swingup.plan", "rate", 0.0, "swingup.plan.rate = 0.0"),
+    ("swingup.plan", "duration", 1.505, "swingup.plan.duration = 1.505: must be a whole number of samples"),
+    ("swingup.plan", "duration_max", 1.0, "swingup.plan.duration_max = 1.0: must be >= swingup.plan.duration"),
+    ("swingup.plan", "pendulum_friction", -1e-3, "swingup.plan.pendulum_friction = -0.001"),
+    ("swingup.plan", "substeps", 0, "swingup.plan.substeps = 0"),
+    ("compensation", "observer_tau", 0.001, "compensation.observer_tau = 0.001: must be 0 (off) or at least mpc.T"),
+    ("compensation", "observer_limit", 1.5, "compensation.observer_limit = 1.5"),
+    ("compensation", "coulomb1", -0.1, "compensation.coulomb1 = -0.1"),
+    ("compensation", "coulomb_width", 0.0, "compensation.coulomb_width = 0.0"),
+    ("estimator", "disturbance_noise", -1.0, "estimator.disturbance_noise = -1.0"),
 ])
-def test_compensation_keys_are_checked(cfg, key, value, msg):
+def test_new_keys_are_checked(cfg, section, key, value, msg):
     from pendubot_codegen.config import _validate
-    bad = replace_section(cfg, "compensation", **{key: value})
+    bad = replace_section(cfg, section, **{key: value})
     with pytest.raises(ConfigError) as e:
         _validate(bad)
-    assert msg in str(e.value)
+    assert msg in str(e.value) and "\n" not in str(e.value)
+
+
+def test_disturbance_state_needs_the_ekf(cfg):
+    from pendubot_codegen.config import _validate
+    with pytest.raises(ConfigError, match='estimator.disturbance_noise = 0.003: a disturbance state needs kind = "ekf"'):
+        _validate(replace_section(cfg, "estimator", kind="kf"))
 
 
 # --- C against Python ----------------------------------------------------------------
@@ -263,11 +258,7 @@ def test_c_matches_python_on_plan_observer_and_feedforward(cfg, tmp_path_factory
     nominal model and on a heavier, more damped pendulum, with the observer and the
     Coulomb feedforward both on (the default has the feedforward off)."""
     c2 = replace_section(cfg, "compensation", coulomb1=0.02, coulomb_width=0.05)
-    d = make_design(c2)
-    gen = tmp_path_factory.mktemp("plan") / "generated"
-    generate(d, gen)
-    lib = build(gen, tmp_path_factory.mktemp("build-plan"))
-    h = json.loads((gen / "design.json").read_text())["hash"]
+    d, lib, h = built_library(c2, tmp_path_factory, "plan")
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
     for plant, q2 in ((None, 0.0), (None, 0.1), (heavy, 0.0), (heavy, -0.1)):
         x0 = initial_state(c2, touch_q2=q2)

@@ -2,14 +2,12 @@
 against independent truths: the energy rate of the CasADi model, a CasADi RK4
 simulation, the supervisor's hysteresis, and the C library (C vs Python)."""
 import dataclasses
-import json
 import math
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from pendubot.cside.build import build
 from pendubot.cside.cbinding import CController
 from pendubot.reference import catch, supervisor
 from pendubot.reference.controller import Controller
@@ -17,10 +15,9 @@ from pendubot.reference.swingup import SurplusState, pendulum_energy, swingup_to
 from pendubot.sim.simulate import initial_state, simulate
 from pendubot_codegen.config import ConfigError, config_from_dict, load_config
 from pendubot_codegen.design import make_design
-from pendubot_codegen.export import generate
 from pendubot_codegen.model import X_MID, dynamics_expr
 
-from conftest import replace_section
+from conftest import built_library, replace_section
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -251,11 +248,7 @@ def test_c_matches_python_on_the_regulated_law_with_the_check(cfg, tmp_path_fact
                          surplus_min=-0.04, surplus_max=0.15, centring_yield=True)
     c2 = replace_section(c2, "switching", catch_steps=30, catch_substeps=2, catch_torque=0.9,
                          catch_cost=50.0)
-    d = make_design(c2)
-    gen = tmp_path_factory.mktemp("reg") / "generated"
-    generate(d, gen)
-    lib = build(gen, tmp_path_factory.mktemp("build-reg"))
-    h = json.loads((gen / "design.json").read_text())["hash"]
+    d, lib, h = built_library(c2, tmp_path_factory, "reg")
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
     for plant, q2 in ((None, 0.0), (None, 0.3), (heavy, 0.0), (heavy, -0.2)):
         x0 = initial_state(c2, touch_q2=q2)
