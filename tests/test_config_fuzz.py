@@ -44,7 +44,12 @@ REVIEW_PAIRS = [{"mpc.r": 1e6, "plant.I1": 1e9}]
 
 
 def paper() -> dict:
-    return tomllib.loads(PAPER.read_text())
+    """The paper's configuration, with one swing-up plan length tried instead of four: a
+    plant the fuzz has made impossible to swing up costs one IPOPT run, not four (the
+    longer plans are tested in test_plan_compensation.py)."""
+    raw = tomllib.loads(PAPER.read_text())
+    raw["swingup"]["plan"]["duration_max"] = raw["swingup"]["plan"]["duration"]
+    return raw
 
 
 def with_values(raw: dict, edits: dict) -> dict:

@@ -381,7 +381,7 @@ T_MIN, T_MAX = 1e-5, 1.0
 # is I to within rounding and the Riccati equation is singular)
 TIME_RATIO_MIN, TIME_RATIO_MAX = 1e-3, 5.0
 MAX_ITER_MAX = 100_000
-PLAN_SECONDS_MAX = 10.0
+PLAN_SECONDS_MAX = 5.0
 
 _RANGES = {
     "plant.m1": _MASS, "plant.m2": _MASS, "plant.l1": _LENGTH, "plant.l2": _LENGTH,
@@ -406,9 +406,10 @@ _RANGES = {
     "swingup.arm_limit": _ANGLE, "swingup.arm_gain": _GAIN, "swingup.arm_kp": _GAIN,
     "swingup.arm_kd": _GAIN,
     "swingup.energy_target": (0.0, 1e3, "an energy from 0 to 1e3 J"),
-    "swingup.plan.duration": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 10 s: its data is "
-                              "72 bytes a sample and IPOPT's work grows with it"),
-    "swingup.plan.duration_max": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 10 s"),
+    "swingup.plan.duration": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 5 s: its data is "
+                              "72 bytes a sample and IPOPT's work grows with it (a failed "
+                              "5 s plan takes about 10 s)"),
+    "swingup.plan.duration_max": (1e-3, PLAN_SECONDS_MAX, "a plan of 1 ms to 5 s"),
     "swingup.plan.arm_range": _ANGLE, "swingup.plan.start_angle": _ANGLE,
     "swingup.plan.abort": _ANGLE, "swingup.plan.start_rate": _RATE,
     "swingup.plan.pendulum_friction": _FRICTION, "swingup.plan.r": _WEIGHT,
