@@ -46,3 +46,16 @@ def built_library(c, tmp_path_factory, name: str):
     generate(d, gen)
     lib = build(gen, tmp_path_factory.mktemp("build-" + name))
     return d, lib, json.loads((gen / "design.json").read_text())["hash"]
+
+
+def c_and_python_touches(c, design, lib, design_hash, q2s, duration: float = 3.0):
+    """For each touch angle q2 (and the plant, None: the design's) of q2s: the closed loop
+    of the C controller and of the Python reference from that touch, as (plant, q2, C
+    trajectory, Python trajectory)."""
+    from pendubot.cside.cbinding import CController
+    from pendubot.reference.controller import Controller
+    from pendubot.sim.simulate import initial_state, simulate
+    for plant, q2 in q2s:
+        x0 = initial_state(c, touch_q2=q2)
+        yield (plant, q2, simulate(c, CController(lib, design_hash), x0, duration, plant=plant),
+               simulate(c, Controller(design), x0, duration, plant=plant))

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from pendubot.cside.cbinding import CController
 from pendubot.reference import catch, compensation, supervisor
 from pendubot.reference.controller import Controller
 from pendubot.reference.plan import PlanTracker, in_start_box
@@ -19,7 +18,7 @@ from pendubot_codegen.config import ConfigError
 from pendubot_codegen.design import DesignError, make_design
 from pendubot_codegen.model import EQUILIBRIA, X_MID, truth_functions
 
-from conftest import built_library, replace_section
+from conftest import built_library, c_and_python_touches, replace_section
 
 COUNT = 2 * math.pi / 8000     # one encoder count at 8000 counts/rev, rad
 
@@ -260,10 +259,8 @@ def test_c_matches_python_on_plan_observer_and_feedforward(cfg, tmp_path_factory
     c2 = replace_section(cfg, "compensation", coulomb1=0.02, coulomb_width=0.05)
     d, lib, h = built_library(c2, tmp_path_factory, "plan")
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
-    for plant, q2 in ((None, 0.0), (None, 0.1), (heavy, 0.0), (heavy, -0.1)):
-        x0 = initial_state(c2, touch_q2=q2)
-        tc = simulate(c2, CController(lib, h), x0, 3.0, plant=plant)
-        tp = simulate(c2, Controller(d), x0, 3.0, plant=plant)
+    cases = ((None, 0.0), (None, 0.1), (heavy, 0.0), (heavy, -0.1))
+    for plant, q2, tc, tp in c_and_python_touches(c2, d, lib, h, cases):
         gap = np.max(np.abs(np.asarray(tc.x) - np.asarray(tp.x)))
         assert gap <= 1e-9, (plant, q2, gap)
         assert np.array_equal(np.asarray(tc.mode), np.asarray(tp.mode))

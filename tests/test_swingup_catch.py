@@ -8,16 +8,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pendubot.cside.cbinding import CController
 from pendubot.reference import catch, supervisor
 from pendubot.reference.controller import Controller
 from pendubot.reference.swingup import SurplusState, pendulum_energy, swingup_torque
-from pendubot.sim.simulate import initial_state, simulate
 from pendubot_codegen.config import ConfigError, config_from_dict, load_config
 from pendubot_codegen.design import make_design
 from pendubot_codegen.model import X_MID, dynamics_expr
 
-from conftest import built_library, replace_section
+from conftest import built_library, c_and_python_touches, replace_section
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -250,10 +248,8 @@ def test_c_matches_python_on_the_regulated_law_with_the_check(cfg, tmp_path_fact
                          catch_cost=50.0)
     d, lib, h = built_library(c2, tmp_path_factory, "reg")
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
-    for plant, q2 in ((None, 0.0), (None, 0.3), (heavy, 0.0), (heavy, -0.2)):
-        x0 = initial_state(c2, touch_q2=q2)
-        tc = simulate(c2, CController(lib, h), x0, 3.0, plant=plant)
-        tp = simulate(c2, Controller(d), x0, 3.0, plant=plant)
+    cases = ((None, 0.0), (None, 0.3), (heavy, 0.0), (heavy, -0.2))
+    for plant, q2, tc, tp in c_and_python_touches(c2, d, lib, h, cases):
         # the swing-up is chaotic: equal to 1e-9 up to the first catch, then the same modes
         n = len(tc.u)
         k = int(np.argmax(tp.mode == supervisor.BALANCING)) if np.any(tp.mode) else n
