@@ -16,37 +16,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 from pathlib import Path
 
 from pendubot.cli import main
 from pendubot_codegen.config import default_config_path
+from pendubot_codegen.config_text import set_keys
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ("nominal", "mismatch10", "mismatch20", "encoder", "friction", "delay", "delay2",
              "kicks", "rig")
 
 
-def _edit(text: str, section: str, key: str, value: str) -> str:
-    """text with `key = ...` of [section] set to value (the line must exist)."""
-    out, cur, done = [], None, False
-    for line in text.splitlines():
-        m = re.match(r"^\[(.+)\]\s*$", line)
-        if m:
-            cur = m.group(1)
-        elif cur == section and re.match(rf"^{key}\s*=", line) and not done:
-            line, done = f"{key} = {value}", True
-        out.append(line)
-    if not done:
-        raise SystemExit(f"no {key} in [{section}] of the default configuration")
-    return "\n".join(out) + "\n"
-
-
 def plan_only(out: Path) -> Path:
-    text = default_config_path().read_text()
-    text = _edit(text, "compensation", "observer_tau", "0.0")
-    text = _edit(text, "estimator", "disturbance_noise", "0.0")
-    text = _edit(text, "estimator", "process_noise", "[1e-6, 3e-2, 1e-6, 3e-2]")
+    text = set_keys(default_config_path().read_text(), "compensation", {"observer_tau": 0.0})
+    text = set_keys(text, "estimator", {"disturbance_noise": 0.0,
+                                        "process_noise": [1e-6, 3e-2, 1e-6, 3e-2]})
     out.mkdir(parents=True, exist_ok=True)
     (out / "plan.toml").write_text(text)
     return out / "plan.toml"

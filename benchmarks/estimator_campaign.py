@@ -12,13 +12,13 @@ under out/estimators/<kind>/.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import re
 from pathlib import Path
 
 from pendubot.cli import main
 from pendubot_codegen.config import default_config_path
+from pendubot_codegen.config_text import set_keys
 
 
 #: (name, [estimator] kind, delay, disturbance state): the variants compared
@@ -28,15 +28,10 @@ VARIANTS = (("difference", "difference", 0, False), ("kf", "kf", 0, False),
 
 
 def variant_config(name: str, kind: str, delay: int, disturbance: bool, out: Path) -> Path:
-    text = default_config_path().read_text()
-    text, n = re.subn(r'(?m)^kind = "\w+"', f'kind = "{kind}"', text, count=1)
-    text, m = re.subn(r'(?m)^delay = \d+(\s+# samples between the angles)', rf"delay = {delay}\1", text, count=1)
+    values = {"kind": kind, "delay": delay}
     if not disturbance:
-        text, k = re.subn(r'(?m)^disturbance_noise = \S+', "disturbance_noise = 0.0", text, count=1)
-    else:
-        k = 1
-    if n != 1 or m != 1 or k != 1:
-        raise SystemExit("no [estimator] kind / delay / disturbance_noise line in the default configuration")
+        values["disturbance_noise"] = 0.0
+    text = set_keys(default_config_path().read_text(), "estimator", values)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "paper.toml"
     path.write_text(text)

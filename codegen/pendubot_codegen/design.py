@@ -11,7 +11,7 @@ from .config import Config, ConfigError
 from .linearize import linearize, zoh
 from .model import X_MID, build_model, thetas
 from .prediction import predictions
-from .swingup_plan import PlanError, make_plan
+from .swingup_plan import make_plan   # its PlanError is a RuntimeError
 from .terminal_set import size_terminal_set
 
 
@@ -134,8 +134,7 @@ def _run(stage: str, fn, *args, **kw):
             out = fn(*args, **kw)
     except DesignError:
         raise
-    except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError, MemoryError,
-            PlanError) as exc:
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError, RuntimeError, MemoryError) as exc:
         raise _fail(stage, f"{type(exc).__name__}: {exc}") from None
     return out
 

@@ -75,15 +75,13 @@ def plan_model(cfg: Config) -> ca.Function:
     return ca.Function("F", [x, u], [rk4_expr(f, x, u, cfg.mpc.T, pl.substeps)])
 
 
-def _guesses(M: int, T: float, x0: np.ndarray):
-    """The starting guess for IPOPT: the pendulum's angle rising as s^2, the arm swinging
-    two times a second (the pumping a swing-up needs). One guess per duration: a failed
-    solve costs 2-5 s here, and a longer duration is the likelier remedy."""
+def _guess(M: int, T: float, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """IPOPT's starting point (q1, q2 along the plan): the pendulum's angle rising as s^2,
+    the arm swinging 0.3 rad two times a second (the pumping a swing-up needs). One
+    guess per duration: a failed solve costs 2-5 s here, and a longer duration is the
+    likelier remedy."""
     s = np.linspace(0.0, 1.0, M + 1)
-    cycles = 2.0 * M * T
-    for amp in (0.3,):
-        q1 = x0[0] + amp * np.sin(2 * np.pi * cycles * s)
-        yield q1, np.pi * s ** 2
+    return x0[0] + 0.3 * np.sin(2 * np.pi * (2.0 * M * T) * s), np.pi * s ** 2
 
 
 def _solve(cfg: Config, F: ca.Function, M: int):
@@ -92,33 +90,30 @@ def _solve(cfg: Config, F: ca.Function, M: int):
     xf = np.array(EQUILIBRIA["mid"])
     u_lo, u_hi = pl.torque * m.u_min, pl.torque * m.u_max
     du_lo, du_hi = pl.rate * m.du_min, pl.rate * m.du_max
-    last = "no guess tried"
-    for q1_guess, q2_guess in _guesses(M, m.T, x0):
-        opti = ca.Opti()
-        X, U = opti.variable(4, M + 1), opti.variable(1, M)
-        opti.subject_to(X[:, 0] == x0)
-        opti.subject_to(X[:, M] == xf)
-        for k in range(M):
-            opti.subject_to(X[:, k + 1] == F(X[:, k], U[k]))
-        opti.subject_to(opti.bounded(u_lo, U, u_hi))
-        dU = ca.horzcat(U[0], U[1:] - U[:-1], -U[M - 1]) if M > 1 else ca.horzcat(U[0], -U[0])
-        opti.subject_to(opti.bounded(du_lo, dU, du_hi))
-        opti.subject_to(opti.bounded(x0[0] - pl.arm_range, X[0, :], x0[0] + pl.arm_range))
-        J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
-        opti.minimize(J)
-        opti.set_initial(X[0, :], q1_guess)
-        opti.set_initial(X[2, :], q2_guess)
-        opti.solver("ipopt", {"print_time": False},
-                    {"print_level": 0, "sb": "yes", "max_iter": IPOPT_ITER_MAX, "tol": 1e-10})
-        try:
-            sol = opti.solve()
-        except RuntimeError as exc:
-            last = str(exc).splitlines()[-1] if str(exc) else "IPOPT failed"
-            continue
-        return (np.array(sol.value(X), float).reshape(4, M + 1).T,
-                np.array(sol.value(U), float).reshape(M), float(sol.value(J)))
-    raise PlanError(f"IPOPT found no swing-up plan of {M * m.T:g} s from "
-                    f"{len(list(_guesses(M, m.T, x0)))} guesses (last: {last})")
+    q1_guess, q2_guess = _guess(M, m.T, x0)
+    opti = ca.Opti()
+    X, U = opti.variable(4, M + 1), opti.variable(1, M)
+    opti.subject_to(X[:, 0] == x0)
+    opti.subject_to(X[:, M] == xf)
+    for k in range(M):
+        opti.subject_to(X[:, k + 1] == F(X[:, k], U[k]))
+    opti.subject_to(opti.bounded(u_lo, U, u_hi))
+    dU = ca.horzcat(U[0], U[1:] - U[:-1], -U[M - 1]) if M > 1 else ca.horzcat(U[0], -U[0])
+    opti.subject_to(opti.bounded(du_lo, dU, du_hi))
+    opti.subject_to(opti.bounded(x0[0] - pl.arm_range, X[0, :], x0[0] + pl.arm_range))
+    J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
+    opti.minimize(J)
+    opti.set_initial(X[0, :], q1_guess)
+    opti.set_initial(X[2, :], q2_guess)
+    opti.solver("ipopt", {"print_time": False},
+                {"print_level": 0, "sb": "yes", "max_iter": IPOPT_ITER_MAX, "tol": 1e-10})
+    try:
+        sol = opti.solve()
+    except RuntimeError as exc:
+        why = str(exc).splitlines()[-1] if str(exc) else "IPOPT failed"
+        raise PlanError(f"IPOPT found no swing-up plan of {M * m.T:g} s ({why})") from None
+    return (np.array(sol.value(X), float).reshape(4, M + 1).T,
+            np.array(sol.value(U), float).reshape(M), float(sol.value(J)))
 
 
 def tracking_gains(F: ca.Function, x: np.ndarray, u: np.ndarray, Qd, r: float,
@@ -195,7 +190,3 @@ def _make_plan(cfg: Config, P_end: np.ndarray) -> SwingUpPlan:
                  for k in range(M))
     K, P0 = tracking_gains(F, x, u, pl.q.v, pl.r, P_end)
     return SwingUpPlan(x=x, u=u, K=K, P0=P0, defect=defect, cost=cost)
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -14,7 +14,7 @@ from . import data as D
 from . import excitation as X
 from . import report as R
 from .estimator import Options, estimate, holdout_simulation
-from .mapping import IDENT_PARAMS, table1_from_identified
+from .mapping import table1_from_identified
 
 
 def parse_numbers(text: str | None, n: int, name: str):

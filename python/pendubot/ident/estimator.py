@@ -25,7 +25,6 @@ s^2 = ||r||^2 / (n_residuals - (n_w - n_constraints)) the residual variance.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field

@@ -13,6 +13,7 @@ import re
 import sys
 
 from pendubot_codegen.config import ConfigError, config_from_dict
+from pendubot_codegen.config_text import set_keys
 
 from pendubot.sim.scenario import SPREAD_PARAMS, scenario_from_dict
 
@@ -42,25 +43,8 @@ def truth_scenario(text: str, plant: dict, note: str = "") -> str:
     return new
 
 
-_KEY = re.compile(r"^(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#\n]*?)(\s*)(#.*)?$")
-
-
 def plant_config(text: str, plant: dict, note: str = "the true plant") -> str:
     """The configuration `text` with the [plant] values of `plant` (comments kept)."""
-    out, section, seen = [], None, set()
-    for ln in text.splitlines():
-        s = ln.strip()
-        if s.startswith("["):
-            section = s.strip("[]").strip()
-        m = _KEY.match(ln)
-        if section == "plant" and m and m.group(2) in plant:
-            seen.add(m.group(2))
-            out.append(f"{m.group(1)}{m.group(2)}{m.group(3)}{float(plant[m.group(2)])!r}  # {note}")
-            continue
-        out.append(ln)
-    missing = set(plant) - seen
-    if missing:
-        raise ConfigError(f"the configuration's [plant] has no {', '.join(sorted(missing))} line")
-    new = "\n".join(out) + "\n"
+    new = set_keys(text, "plant", {k: float(v) for k, v in plant.items()}, note)
     config_from_dict(tomllib.loads(new), source="<recipe>")
     return new

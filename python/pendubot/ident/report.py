@@ -3,13 +3,13 @@ figure, and the configuration TOML with the identified plant."""
 from __future__ import annotations
 
 import json
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from pendubot_codegen.config import Config, ConfigError, Plant, config_from_dict
+from pendubot_codegen.config_text import KEY_LINE
 
 from pendubot.sim.simulate import json_safe
 
@@ -143,9 +143,6 @@ def plot_holdout(hold_id, hold_cfg, names_exps, path) -> bool:
     return True
 
 
-_LINE = re.compile(r"^(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#\n]*?)(\s*)(#.*)?$")
-
-
 def updated_toml(cfg: Config, plant: Plant, res: Result, data_names) -> str:
     """The configuration file `cfg` came from, with [plant] replaced by the identified
     plant (comments and every other section kept) and the Coulomb frictions as comments
@@ -159,7 +156,7 @@ def updated_toml(cfg: Config, plant: Plant, res: Result, data_names) -> str:
             if section == "plant":
                 out += _missing(plant, seen)
             section = s.strip("[]").strip()
-        m = _LINE.match(ln)
+        m = KEY_LINE.match(ln)
         if section == "plant" and m and m.group(2) in PLANT_KEYS:
             k = m.group(2)
             seen.add(k)
