@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   4c6d7ac929b6026067db0e435dd2504b42c060c531099a4bf0e84c53a19300fe
+ * Design hash:   eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6
  */
 #include "pdb_data.h"
 

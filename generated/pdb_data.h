@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   4c6d7ac929b6026067db0e435dd2504b42c060c531099a4bf0e84c53a19300fe
+ * Design hash:   eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "4c6d7ac929b6026067db0e435dd2504b42c060c531099a4bf0e84c53a19300fe"
+#define PDB_DESIGN_HASH "eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -57,10 +57,13 @@
 #define PDB_PLAN_START_ANGLE (0.3)
 #define PDB_PLAN_START_RATE (2.0)
 #define PDB_PLAN_ABORT (0.8)
-#define PDB_COMP_GAIN (0.18126924692201818)
+#define PDB_COMP_GAIN (0.09516258196404037)
 #define PDB_COMP_LIMIT (0.2)
 #define PDB_COMP_COULOMB1 (0.0)
-#define PDB_COMP_COULOMB_WIDTH (0.05)
+#define PDB_COMP_COULOMB_GAIN (0.1)
+#define PDB_COMP_COULOMB_MAX (0.1)
+#define PDB_COMP_COULOMB_WIDTH (0.02)
+#define PDB_COMP_COULOMB_INTENT (0.01)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
@@ -82,7 +85,8 @@
 #define PDB_EST_N 5
 #define PDB_PLAN_LEN 150
 #define PDB_COMP_OBSERVER 1
-#define PDB_COMP_FEEDFORWARD 0
+#define PDB_COMP_FEEDFORWARD 1
+#define PDB_COMP_ESTIMATE 1
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2

@@ -165,30 +165,39 @@ static int plan_torque(pdb_ws_t *ws, const double y[4], double *u)
 
 #if PDB_COMP_OBSERVER || PDB_COMP_FEEDFORWARD
 #define PDB_COMPENSATE 1
+static double dot(const double *a, const double *b, int n);
+
 /* Friction and offset compensation (python/pendubot/reference/compensation.py): the
- * configured Coulomb feedforward minus the disturbance observer's estimate, at the
- * deviation ws->x of this balancing step; u_prev the torque applied at the last. */
+ * Coulomb feedforward on the balancing law's direction minus the disturbance
+ * observer's estimate, at the MPC state ws->x of this balancing step; u_prev the
+ * torque applied at the last. */
 static double comp_torque(pdb_ws_t *ws, double u_prev)
 {
     double ff = 0.0;
 #if PDB_COMP_OBSERVER
     int i, j;
-#endif
-#if PDB_COMP_FEEDFORWARD
-    ff = PDB_COMP_COULOMB1 * tanh(ws->x[1] / PDB_COMP_COULOMB_WIDTH);
-#endif
-#if PDB_COMP_OBSERVER
     if (ws->comp_valid) {
-        double d = 0.0;
+        double r = 0.0;
         for (i = 0; i < 4; ++i) {
             double pred = PDB_KF_BD[i] * u_prev;
             for (j = 0; j < 4; ++j) {
                 pred += PDB_KF_AD[4 * i + j] * ws->comp_e_prev[j];
             }
-            d += PDB_COMP_BD[i] * (ws->x[i] - pred);
+            r += PDB_COMP_BD[i] * (ws->x[i] - pred);
         }
-        d = clamp(d, -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
-        ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (d - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+        r = clamp(r, -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+        ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (r - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+#if PDB_COMP_ESTIMATE
+        {
+            /* the joint fit r = a - c s on the smooth sign of the arm's mean rate */
+            double s = tanh(0.5 * (ws->x[1] + ws->comp_e_prev[1]) / PDB_COMP_COULOMB_WIDTH);
+            double err = r - (ws->comp_fit_offset - ws->comp_coulomb * s);
+            ws->comp_fit_offset = clamp(ws->comp_fit_offset + PDB_COMP_GAIN * err,
+                                        -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+            ws->comp_coulomb = clamp(ws->comp_coulomb - PDB_COMP_COULOMB_GAIN * s * err,
+                                     0.0, PDB_COMP_COULOMB_MAX);
+        }
+#endif
     }
     for (i = 0; i < 4; ++i) {
         ws->comp_e_prev[i] = ws->x[i];
@@ -196,6 +205,11 @@ static double comp_torque(pdb_ws_t *ws, double u_prev)
     ws->comp_valid = 1;
 #else
     (void)u_prev;
+#endif
+#if PDB_COMP_FEEDFORWARD
+    if (ws->comp_coulomb > 0.0) {
+        ff = ws->comp_coulomb * tanh(dot(PDB_K, ws->x, PDB_N_STATE) / PDB_COMP_COULOMB_INTENT);
+    }
 #endif
     return ff - ws->comp_d;
 }
@@ -341,6 +355,7 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     memset(ws, 0, sizeof *ws);
     ws->mode = PDB_MODE_SWINGUP;
     ws->plan_k = -1;
+    ws->comp_coulomb = PDB_COMP_COULOMB1;
     pdb_est_reset(&ws->est);
     pdb_qp_reset();
     return PDB_OK;
@@ -362,6 +377,7 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
     ws->eps = clamp(eps, -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
     ws->plan_k = -1;
     ws->comp_d = 0.0;
+    ws->comp_fit_offset = 0.0;
     ws->comp_valid = 0;
     return PDB_OK;
 }
@@ -467,6 +483,7 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         ws->sw_valid = 0;   /* the surplus's last rate is stale after balancing */
         ws->plan_k = -1;
         ws->comp_d = 0.0;
+        ws->comp_fit_offset = 0.0;
         ws->comp_valid = 0;
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         ws->qp_warm = 0;

@@ -62,6 +62,8 @@ typedef struct {
     double comp_d;                /* compensation: the disturbance observer's torque estimate */
     double comp_e_prev[4];        /* and the last balancing step's deviation */
     int comp_valid;               /* comp_e_prev is from the previous step */
+    double comp_coulomb;          /* the arm's Coulomb friction estimate (kept across hand-overs) */
+    double comp_fit_offset;       /* and its fit's own offset */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);

@@ -47,7 +47,7 @@ def test_integral_action_removes_input_offset(cfg):
     test_plan_compensation.py)."""
     x0 = X_MID + np.array([0.05, 0.0, -0.03, 0.0])
     errors = {}
-    cfg = replace_section(cfg, "compensation", observer_tau=0.0)
+    cfg = replace_section(cfg, "compensation", observer_tau=0.0, coulomb_gain=0.0)
     for enabled in (True, False):
         c = replace_section(cfg, "mpc.integral", enabled=enabled)
         traj = simulate(c, Controller(make_design(c)), x0, 10.0, input_offset=0.05)

@@ -147,8 +147,8 @@ def test_observer_is_a_first_order_lag_of_a_constant_offset(cfg, design):
     for k in range(1, 40):
         u = 0.1 * math.sin(k)                # any applied torque
         e = Ad @ e + Bd * (u + d0)
-        comp = c.update(e, u)
-        assert -comp == pytest.approx(d0 * (1 - (1 - g) ** k), rel=1e-9, abs=1e-12)
+        c.update(e, u)
+        assert c.d_hat == pytest.approx(d0 * (1 - (1 - g) ** k), rel=1e-9, abs=1e-12)
 
 
 def test_observer_is_clipped_reset_and_invalidated(cfg, design):
@@ -169,12 +169,71 @@ def test_observer_is_clipped_reset_and_invalidated(cfg, design):
     assert c.d_hat == 0.0 and not c.valid
 
 
-def test_feedforward_is_a_smooth_sign(cfg):
-    c2 = replace_section(cfg, "compensation", observer_tau=0.0, coulomb1=0.03, coulomb_width=0.1)
+def test_feedforward_is_a_smooth_sign_of_the_law(cfg):
+    """A fixed configured friction (no observer, no estimate): coulomb1 tanh(K e /
+    coulomb_intent), K the design's LQ gain, whatever the measured arm rate."""
+    c2 = replace_section(cfg, "compensation", observer_tau=0.0, coulomb_gain=0.0,
+                         coulomb1=0.03, coulomb_intent=0.02)
     d2 = make_design(c2)
+    K = np.asarray(d2.K, float).reshape(-1)
     c = compensation.Compensator(d2)
-    for dq1 in (-1.0, -0.05, 0.0, 0.02, 3.0):
-        assert c.update([0.0, dq1, 0.0, 0.0], 0.0) == pytest.approx(0.03 * math.tanh(dq1 / 0.1))
+    for e in ([0.0, 0.0, 0.0, 0.0, 0.0], [0.001, 0.3, -0.002, 0.0, 0.1],
+              [-0.01, -0.5, 0.0, 0.2, -3.0], [0.0, 2.0, 0.0, 0.0, 0.0]):
+        assert c.update(e, 0.0) == pytest.approx(0.03 * math.tanh(float(K @ e) / 0.02), abs=1e-15)
+
+
+def _friction_sequence(design, fc, d0, steps, rng):
+    """States of the linear model (eqs. 7-8) with an offset d0 and a friction
+    fc tanh(dq1_mid / width) on the sample's mean arm rate: each dq1_k solves its
+    implicit equation by bisection (the left side is increasing in dq1_k)."""
+    w = design.config.compensation.coulomb_width
+    Ad, Bd = np.asarray(design.Ad), np.asarray(design.Bd).reshape(4)
+    assert Bd[1] > 0
+    K = np.asarray(design.K, float).reshape(-1)[:4]
+    e = np.array([0.0, 0.1, 0.0, 0.0])
+    out = [(e.copy(), 0.0)]
+    for k in range(steps):
+        # the LQ law holds the unstable model; the rest excites both signs of the rate
+        u = float(K @ e) + 0.15 * math.sin(0.07 * k) + 0.05 * rng.normal()
+        free = Ad @ e + Bd * (u + d0)
+        lo, hi = free[1] - 1.0, free[1] + 1.0
+        for _ in range(200):
+            v = 0.5 * (lo + hi)
+            if v - free[1] + Bd[1] * fc * math.tanh(0.5 * (v + e[1]) / w) > 0:
+                hi = v
+            else:
+                lo = v
+        s = math.tanh(0.5 * (v + e[1]) / w)
+        e = free - Bd * fc * s
+        out.append((e.copy(), u))
+    return out
+
+
+def test_coulomb_fit_converges_to_the_generating_friction(cfg, design, rng):
+    """On the linear model with a friction of exactly the fit's form, the estimate
+    converges to its magnitude and the fit's offset to the model's offset."""
+    c = compensation.Compensator(design)
+    fc, d0 = 0.04, -0.015
+    seq = _friction_sequence(design, fc, d0, 1000, rng)
+    c.update(np.append(seq[0][0], 0.0), 0.0)
+    for e, u in seq[1:]:
+        c.update(np.append(e, 0.0), u)
+    assert c.coulomb == pytest.approx(fc, rel=1e-6)
+    assert c.fit_offset == pytest.approx(d0, rel=1e-6)
+
+
+def test_coulomb_estimate_is_kept_over_a_hand_over_and_clipped(cfg, design, rng):
+    c = Controller(design)
+    comp = c.comp
+    assert comp.coulomb == cfg.compensation.coulomb1
+    seq = _friction_sequence(design, 0.5, 0.0, 400, rng)   # beyond coulomb_max
+    for e, u in seq:
+        comp.update(np.append(e, 0.0), u)
+    assert comp.coulomb == cfg.compensation.coulomb_max
+    c.set_history(supervisor.BALANCING, 0.0)               # a hand-over: the offset goes
+    assert comp.coulomb == cfg.compensation.coulomb_max and comp.fit_offset == 0.0
+    c.reset()                                              # a reset: the rig's estimate goes
+    assert comp.coulomb == cfg.compensation.coulomb1
 
 
 def test_compensated_torque_keeps_both_bounds(cfg, design, rng):
@@ -206,21 +265,21 @@ def _friction_run(cfg, design, coulomb1, index=0):
     return tr, rig_metrics(tr, spec, cfg.mpc.T)
 
 
-@pytest.mark.parametrize("coulomb1,bound_counts", [(0.02, 6.0), (0.05, 14.0)])
-def test_observer_shrinks_the_coulomb_hunting(cfg, design, coulomb1, bound_counts):
-    """Coulomb friction on the arm (0.05 N m: the friction scenario's worst): with the
-    observer the last 2 s stay within bound_counts encoder counts of the equilibrium
-    (measured 5.4 and 13.4: the +-2 counts of issue 11 are not met at the worst, see
-    docs/controller.md), at most a third of the error without it."""
+@pytest.mark.parametrize("coulomb1", [0.02, 0.05])
+def test_coulomb_feedforward_stops_the_hunting(cfg, design, coulomb1):
+    """Coulomb friction on the arm (0.05 N m: the friction scenario's worst; the truth's
+    smooth sign is 0.01 rad/s wide, narrower than the fit's): with the default
+    compensation the last 2 s swing by at most +-2 encoder counts (issue 11), and with
+    the observer alone (no Coulomb estimate) by more."""
     tr, _ = _friction_run(cfg, design, coulomb1)
-    err = np.abs(np.asarray(tr.x)[-200:] - X_MID)
+    x = np.asarray(tr.x)[-200:]
     assert np.all(tr.mode == supervisor.BALANCING)
-    e_on = max(err[:, 0].max(), err[:, 2].max())
-    assert e_on <= bound_counts * COUNT, e_on / COUNT
-    off = replace_section(cfg, "compensation", observer_tau=0.0)
+    half = max(np.ptp(x[:, 0]), np.ptp(x[:, 2])) / 2
+    assert half <= 2 * COUNT, half / COUNT
+    off = replace_section(cfg, "compensation", coulomb_gain=0.0)
     tr2, _ = _friction_run(off, make_design(off), coulomb1)
-    err2 = np.abs(np.asarray(tr2.x)[-200:] - X_MID)
-    assert e_on < max(err2[:, 0].max(), err2[:, 2].max()) / 3
+    x2 = np.asarray(tr2.x)[-200:]
+    assert max(np.ptp(x2[:, 0]), np.ptp(x2[:, 2])) / 2 > 2 * COUNT
 
 
 @pytest.mark.parametrize("section,key,value,msg", [
@@ -234,6 +293,10 @@ def test_observer_shrinks_the_coulomb_hunting(cfg, design, coulomb1, bound_count
     ("compensation", "observer_limit", 1.5, "compensation.observer_limit = 1.5"),
     ("compensation", "coulomb1", -0.1, "compensation.coulomb1 = -0.1"),
     ("compensation", "coulomb_width", 0.0, "compensation.coulomb_width = 0.0"),
+    ("compensation", "coulomb_intent", 0.0, "compensation.coulomb_intent = 0.0"),
+    ("compensation", "coulomb_gain", 1.5, "compensation.coulomb_gain = 1.5"),
+    ("compensation", "coulomb_max", 1.0, "compensation.coulomb_max = 1.0: must be below the torque bounds"),
+    ("compensation", "coulomb1", 0.15, "compensation.coulomb1 = 0.15: must be at most compensation.coulomb_max = 0.1"),
     ("estimator", "disturbance_noise", -1.0, "estimator.disturbance_noise = -1.0"),
 ])
 def test_new_keys_are_checked(cfg, section, key, value, msg):
@@ -242,6 +305,12 @@ def test_new_keys_are_checked(cfg, section, key, value, msg):
     with pytest.raises(ConfigError) as e:
         _validate(bad)
     assert msg in str(e.value) and "\n" not in str(e.value)
+
+
+def test_coulomb_estimate_needs_the_observer(cfg):
+    from pendubot_codegen.config import _validate
+    with pytest.raises(ConfigError, match="compensation.coulomb_gain = 0.1: the estimate needs the observer's residual"):
+        _validate(replace_section(cfg, "compensation", observer_tau=0.0))
 
 
 def test_disturbance_state_needs_the_ekf(cfg):
@@ -255,7 +324,7 @@ def test_disturbance_state_needs_the_ekf(cfg):
 def test_c_matches_python_on_plan_observer_and_feedforward(cfg, tmp_path_factory):
     """The C step against the Python reference, closed loop from touches on the
     nominal model and on a heavier, more damped pendulum, with the observer and the
-    Coulomb feedforward both on (the default has the feedforward off)."""
+    Coulomb estimate starting from a configured friction."""
     c2 = replace_section(cfg, "compensation", coulomb1=0.02, coulomb_width=0.05)
     d, lib, h = built_library(c2, tmp_path_factory, "plan")
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)

@@ -231,16 +231,27 @@ class Compensation:
 
     observer_tau > 0: a disturbance observer. Each balancing step, the torque that
     explains what the linearized model (eqs. 7-8) did not predict of the state since
-    the last step, d = Bd'(x_k - Ad x_k-1 - Bd u_k-1) / Bd'Bd (deviations), is low-passed
-    with time constant observer_tau and subtracted: the arm's Coulomb friction, an
-    actuator offset and the model's error at the equilibrium act where the motor
-    does, so the observer can cancel them. Each instant value and the estimate are
-    clipped to +-observer_limit. coulomb1 > 0: a configured smooth feedforward
-    coulomb1 tanh(dq1 / coulomb_width). Both start from 0 at each hand-over."""
+    the last step, r = Bd'(x_k - Ad x_k-1 - Bd u_k-1) / Bd'Bd (deviations), is low-passed
+    with time constant observer_tau and subtracted: an actuator offset and the model's
+    error at the equilibrium act where the motor does, so the observer can cancel them.
+    Each instant value and the estimate are clipped to +-observer_limit; the estimate
+    starts from 0 at each hand-over.
+
+    The arm's Coulomb friction: a feedforward c tanh(u_lq / coulomb_intent) in the
+    direction the balancing law asks the arm to go (u_lq = K x, the unconstrained
+    law), which breaks the arm away before the state has moved, where a feedforward on
+    the measured rate waits for motion and lets the integrator hunt. c starts at
+    coulomb1 and, with coulomb_gain > 0, is estimated from the same residual as a
+    joint least-mean-squares fit r = a - c tanh(dq1 / coulomb_width) (a its own offset,
+    with the observer's gain), clipped to [0, coulomb_max]; the estimate is the rig's,
+    so it is kept across hand-overs and starts again from coulomb1 at a reset."""
     observer_tau: float = 0.0     # s (0: no observer)
     observer_limit: float = 0.2   # N m
-    coulomb1: float = 0.0         # N m (0: no feedforward)
-    coulomb_width: float = 0.05   # rad/s
+    coulomb1: float = 0.0         # N m: the configured friction (the estimate's start)
+    coulomb_gain: float = 0.0     # the estimate's step (0: c stays coulomb1)
+    coulomb_max: float = 0.1      # N m
+    coulomb_width: float = 0.02   # rad/s: the rate's smooth sign the fit regresses on
+    coulomb_intent: float = 0.01  # N m: the smooth sign of the law's torque
 
 
 @dataclass(frozen=True)
@@ -434,7 +445,10 @@ _RANGES = {
     "compensation.observer_tau": (0.0, 1e3, "a time constant from 0 (off) to 1e3 s"),
     "compensation.observer_limit": (0.0, 1e3, "a torque from 0 to 1e3 N m"),
     "compensation.coulomb1": (0.0, 1e3, "a friction torque from 0 (off) to 1e3 N m"),
+    "compensation.coulomb_gain": (0.0, 1.0, "a step from 0 (fixed) to 1"),
+    "compensation.coulomb_max": (0.0, 1e3, "a friction torque from 0 to 1e3 N m"),
     "compensation.coulomb_width": (1e-6, 1e3, "a rate from 1e-6 to 1e3 rad/s"),
+    "compensation.coulomb_intent": (1e-9, 1e3, "a torque from 1e-9 to 1e3 N m"),
     "estimator.disturbance_noise": (0.0, 1e3, "a torque std from 0 (off) to 1e3 N m"),
     "estimator.disturbance_initial": (1e-9, 1e3, "a torque std from 1e-9 to 1e3 N m"),
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
@@ -618,9 +632,15 @@ def _validate(cfg: Config) -> None:
     _require(c.observer_limit < bound, "compensation.observer_limit", c.observer_limit,
              f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "
              "(the MPC needs the rest)")
-    _require(c.coulomb1 < bound, "compensation.coulomb1", c.coulomb1,
-             f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "
-             "(the MPC needs the rest)")
+    for key in ("coulomb1", "coulomb_max"):
+        _require(getattr(c, key) < bound, f"compensation.{key}", getattr(c, key),
+                 f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "
+                 "(the MPC needs the rest)")
+    _require(c.coulomb1 <= c.coulomb_max, "compensation.coulomb1", c.coulomb1,
+             f"must be at most compensation.coulomb_max = {c.coulomb_max!r}")
+    _require(c.coulomb_gain == 0 or c.observer_tau > 0, "compensation.coulomb_gain",
+             c.coulomb_gain, "the estimate needs the observer's residual: set "
+             "compensation.observer_tau > 0, or coulomb_gain = 0 for a fixed coulomb1")
     _check_ranges(cfg)
     p, m = cfg.plant, cfg.mpc
     rate = plant_rate_bound(p)

@@ -1,18 +1,27 @@
 """Friction and offset compensation while balancing (config.Compensation), the numpy
 twin of comp_torque in runtime_c/pdb_controller.c.
 
-The disturbance observer (pendubot_codegen.compensation): at each balancing step
-after the first, the residual of the linearized model over the last sample gives a
-torque d = dir'(e_k - Ad e_k-1 - Bd u_k-1) (e the wrapped deviation, u the torque
-applied, compensation included), clipped to +-limit, low-passed into d_hat (clipped
-too). The compensation is ff - d_hat, ff = coulomb1 tanh(dq1 / coulomb_width) the
-configured feedforward. The controller adds it to the MPC's torque and hands the MPC
-u_prev - compensation, so the torque's rate bound holds for the sum.
+At each balancing step after the first, the residual of the linearized model over
+the last sample gives a torque r = dir'(e_k - Ad e_k-1 - Bd u_k-1) (e the wrapped
+deviation, u the torque applied, compensation included), clipped to +-limit.
 
-In the angle step the observer runs on the estimator's state. With the EKF's own
-disturbance state (estimator.disturbance_noise > 0) that state is unbiased, and this
-low-passed residual on it measured best on the rig (98.5 %, against 95.8 % taking the
-EKF's d itself, low-passed the same: docs/controller.md).
+- The disturbance observer low-passes r into d_hat (clipped too): the offset and the
+  model's error at the equilibrium.
+- The arm's Coulomb friction c: with coulomb_gain > 0, a joint least-mean-squares fit
+  of r = a - c s, s = tanh(dq1_mid / coulomb_width) the smooth sign of the arm's mean
+  rate over the sample, a stepping with the observer's gain and c with coulomb_gain,
+  c clipped to [0, coulomb_max]. a is the fit's own offset: d_hat stays the lumped
+  low-pass, which measured better than taking the friction out of it.
+
+The compensation is c tanh(u_lq / coulomb_intent) - d_hat, u_lq = K e the
+unconstrained balancing law: the feedforward pushes where the law asks the arm to go,
+so the arm breaks away before it has moved (a feedforward on the measured rate waits
+for motion while the pendulum falls, and the integrator hunts: docs/controller.md).
+The controller adds it to the MPC's torque and hands the MPC u_prev - compensation,
+so the torque's rate bound holds for the sum.
+
+In the angle step the observer runs on the estimator's state (with the EKF's own
+disturbance state, estimator.disturbance_noise > 0, that state is unbiased).
 """
 from __future__ import annotations
 
@@ -26,7 +35,7 @@ from pendubot_codegen.design import Design
 
 def enabled(design: Design) -> bool:
     c = design.config.compensation
-    return c.observer_tau > 0 or c.coulomb1 > 0
+    return c.observer_tau > 0 or c.coulomb1 > 0 or c.coulomb_gain > 0
 
 
 class Compensator:
@@ -36,11 +45,19 @@ class Compensator:
         self.dir = [float(v) for v in observer_direction(design)]
         self.Ad = np.asarray(design.Ad, float).tolist()
         self.Bd = [float(v) for v in np.asarray(design.Bd, float).reshape(4)]
+        self.K = [float(v) for v in np.asarray(design.K, float).reshape(-1)]
+        self.forget()
+
+    def forget(self) -> None:
+        """At a reset: the friction estimate starts again from the configured value."""
+        self.coulomb = self.cfg.coulomb1
         self.reset()
 
     def reset(self) -> None:
-        """At a hand-over (and a reset): no estimate, no last state."""
+        """At a hand-over (and a reset): no estimate of the offset, no last state. The
+        friction estimate is the rig's and is kept."""
         self.d_hat = 0.0
+        self.fit_offset = 0.0
         self.e_prev = [0.0] * 4
         self.valid = False
 
@@ -49,21 +66,32 @@ class Compensator:
         self.valid = False
 
     def update(self, e, u_prev: float) -> float:
-        """The compensation torque of this balancing step at deviation e (4 values)."""
+        """The compensation torque of this balancing step at the MPC's state e (the
+        deviation, then the integrator if any)."""
         c = self.cfg
-        e = [float(v) for v in e[:4]]
+        e = [float(v) for v in e]
         if self.g > 0:
             if self.valid:
                 lim = c.observer_limit
-                d = 0.0
+                r = 0.0
                 for i in range(4):
                     pred = self.Bd[i] * u_prev
                     for j in range(4):
                         pred += self.Ad[i][j] * self.e_prev[j]
-                    d += self.dir[i] * (e[i] - pred)
-                d = min(lim, max(-lim, d))
-                self.d_hat = min(lim, max(-lim, self.d_hat + self.g * (d - self.d_hat)))
-            self.e_prev = e
+                    r += self.dir[i] * (e[i] - pred)
+                r = min(lim, max(-lim, r))
+                self.d_hat = min(lim, max(-lim, self.d_hat + self.g * (r - self.d_hat)))
+                if c.coulomb_gain > 0:
+                    s = math.tanh(0.5 * (e[1] + self.e_prev[1]) / c.coulomb_width)
+                    err = r - (self.fit_offset - self.coulomb * s)
+                    self.fit_offset = min(lim, max(-lim, self.fit_offset + self.g * err))
+                    self.coulomb = min(c.coulomb_max, max(0.0, self.coulomb - c.coulomb_gain * s * err))
+            self.e_prev = e[:4]
             self.valid = True
-        ff = c.coulomb1 * math.tanh(e[1] / c.coulomb_width) if c.coulomb1 > 0 else 0.0
+        ff = 0.0
+        if self.coulomb > 0:
+            u_lq = 0.0
+            for i in range(len(self.K)):
+                u_lq += self.K[i] * e[i]
+            ff = self.coulomb * math.tanh(u_lq / c.coulomb_intent)
         return ff - self.d_hat

@@ -53,7 +53,7 @@ class Controller:
         self.eps = 0.0
         self.surplus.reset()
         self.plan.reset()
-        self.comp.reset()
+        self.comp.forget()
         self.mpc.reset()
         self.estimator.reset()
 
