@@ -7,8 +7,11 @@ Candidates (each generated, built and run on every scenario, >= 1000 runs):
   regulated    configs/energy_regulated.toml: the paper's weights, the regulated energy
                law with its learnt surplus and the predictive catch check
   plan         the default's robust weights and planned swing-up, without the
-               disturbance observer and the EKF's disturbance state
-  default      configs/paper.toml: plan + disturbance observer + EKF disturbance state
+               compensation and the EKF's disturbance state
+  observer     plan + the disturbance observer (0.05 s) + the EKF's disturbance state,
+               without the Coulomb estimate: the default before it
+  default      configs/paper.toml: observer (0.1 s) + the Coulomb estimate and its
+               feedforward on the balancing law's direction
 Prints one markdown table (success rate per scenario and candidate, the rows of
 docs/controller.md); each candidate's folders go under out/candidates/<name>/.
 """
@@ -27,19 +30,24 @@ SCENARIOS = ("nominal", "mismatch10", "mismatch20", "encoder", "friction", "dela
              "kicks", "rig")
 
 
-def plan_only(out: Path) -> Path:
-    text = set_keys(default_config_path().read_text(), "compensation", {"observer_tau": 0.0})
-    text = set_keys(text, "estimator", {"disturbance_noise": 0.0,
-                                        "process_noise": [1e-6, 3e-2, 1e-6, 3e-2]})
+def variant(out: Path, name: str, sections: dict[str, dict]) -> Path:
+    """The default configuration with some keys set, written to out/<name>.toml."""
+    text = default_config_path().read_text()
+    for section, keys in sections.items():
+        text = set_keys(text, section, keys)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "plan.toml").write_text(text)
-    return out / "plan.toml"
+    (out / f"{name}.toml").write_text(text)
+    return out / f"{name}.toml"
 
 
 def candidates(base: Path) -> list[tuple[str, Path]]:
     return [("paper", REPO / "configs" / "paper_original.toml"),
             ("regulated", REPO / "configs" / "energy_regulated.toml"),
-            ("plan", plan_only(base / "plan")),
+            ("plan", variant(base / "plan", "plan", {
+                "compensation": {"observer_tau": 0.0, "coulomb_gain": 0.0},
+                "estimator": {"disturbance_noise": 0.0, "process_noise": [1e-6, 3e-2, 1e-6, 3e-2]}})),
+            ("observer", variant(base / "observer", "observer", {
+                "compensation": {"observer_tau": 0.05, "coulomb_gain": 0.0}})),
             ("default", default_config_path())]
 
 

@@ -413,12 +413,14 @@ def test_a_catch_inside_the_hold_window_is_caught_late_not_fell(exe, cfg):
 
 
 def test_coulomb_hunting_of_the_arm_is_a_limit_cycle(exe, cfg):
-    """Balancing with 0.05 N m of Coulomb friction on the arm and the full state, nudged
-    by a kick: the arm hunts (about 0.03 rad peak to peak, a period near 1 s)."""
+    """Balancing with 0.25 N m of Coulomb friction on the arm (beyond the default's
+    Coulomb estimate, clipped at 0.1 N m) and the full state, nudged by a kick: the arm
+    hunts."""
     sc = scenario_from_dict({"campaign": {"duration": 8.0, "seed": 2},
                              "success": {"hold": 3.0},
                              "initial": {"kind": "balance", "kick_time": 0.5, "kick_dq1": [0.5, 1.0]},
-                             "truth": {"friction": {"coulomb1": 0.05}}})
+                             "truth": {"friction": {"coulomb1": 0.25}}})
+    assert cfg.compensation.coulomb_max < 0.25
     rows = run_chunk(exe, [draw_run(sc, cfg, i) for i in range(3)], 30)
     for r in rows:
         assert r["class"] == "limit_cycle", r
