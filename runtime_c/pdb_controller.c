@@ -178,6 +178,7 @@ static double comp_torque(pdb_ws_t *ws, double u_prev)
     int i, j;
     if (ws->comp_valid) {
         double r = 0.0;
+        int finite;
         for (i = 0; i < 4; ++i) {
             double pred = PDB_KF_BD[i] * u_prev;
             for (j = 0; j < 4; ++j) {
@@ -185,10 +186,15 @@ static double comp_torque(pdb_ws_t *ws, double u_prev)
             }
             r += PDB_COMP_BD[i] * (ws->x[i] - pred);
         }
+        /* states near overflow make r inf - inf: no update (the estimates outlive the
+         * hand-over, and clamp would keep a NaN) */
+        finite = isfinite(r);
         r = clamp(r, -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
-        ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (r - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+        if (finite) {
+            ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (r - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+        }
 #if PDB_COMP_ESTIMATE
-        {
+        if (finite) {
             /* the joint fit r = a - c s on the smooth sign of the arm's mean rate */
             double s = tanh(0.5 * (ws->x[1] + ws->comp_e_prev[1]) / PDB_COMP_COULOMB_WIDTH);
             double err = r - (ws->comp_fit_offset - ws->comp_coulomb * s);

@@ -67,6 +67,8 @@ typedef struct {
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);
+/* Everything back to its start, the arm's Coulomb estimate too (to the configured
+ * PDB_COMP_COULOMB1): a reset is for another rig or a fresh start. */
 pdb_status_t pdb_reset(pdb_ws_t *ws);
 /* y = measured (q1, dq1, q2, dq2); *u receives the torque to apply. */
 pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info);
@@ -81,7 +83,9 @@ const double *pdb_estimate(const pdb_ws_t *ws);
  * integrator eps (e.g. when taking over from another controller). PDB_ERR_ARG,
  * and nothing changed, if ws is NULL, mode unknown, u_prev outside the torque
  * bounds or either value not finite. With mode BALANCING the next step keeps eps;
- * with SWINGUP, entering balancing resets it as at every hand-over. */
+ * with SWINGUP, entering balancing resets it as at every hand-over. The observer's
+ * estimate starts again from 0 (as at a hand-over); the arm's Coulomb estimate,
+ * the rig's, is kept (as over a hand-over, a fall or a non-finite sample). */
 pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps);
 /* The perturbation sequence f behind the last balancing torque (PDB_N values):
  * the QP solution, zeros after the f = 0 shortcut, or the fallback's sequence. */

@@ -297,6 +297,8 @@ def test_coulomb_feedforward_stops_the_hunting(cfg, design, coulomb1):
     ("compensation", "coulomb_gain", 1.5, "compensation.coulomb_gain = 1.5"),
     ("compensation", "coulomb_max", 1.0, "compensation.coulomb_max = 1.0: must be below the torque bounds"),
     ("compensation", "coulomb1", 0.15, "compensation.coulomb1 = 0.15: must be at most compensation.coulomb_max = 0.1"),
+    ("compensation", "coulomb_max", -0.1, "compensation.coulomb_max = -0.1: out of range"),
+    ("compensation", "coulomb_max", 0.85, "compensation.coulomb_max = 0.85: with compensation.observer_limit = 0.2"),
     ("estimator", "disturbance_noise", -1.0, "estimator.disturbance_noise = -1.0"),
 ])
 def test_new_keys_are_checked(cfg, section, key, value, msg):
@@ -313,6 +315,12 @@ def test_coulomb_estimate_needs_the_observer(cfg):
         _validate(replace_section(cfg, "compensation", observer_tau=0.0))
 
 
+def test_an_estimate_clipped_to_zero_is_refused(cfg):
+    from pendubot_codegen.config import _validate
+    with pytest.raises(ConfigError, match="compensation.coulomb_gain = 0.1: an estimate clipped to compensation.coulomb_max = 0 stays 0"):
+        _validate(replace_section(cfg, "compensation", coulomb_max=0.0))
+
+
 def test_disturbance_state_needs_the_ekf(cfg):
     from pendubot_codegen.config import _validate
     with pytest.raises(ConfigError, match='estimator.disturbance_noise = 0.003: a disturbance state needs kind = "ekf"'):
@@ -321,12 +329,18 @@ def test_disturbance_state_needs_the_ekf(cfg):
 
 # --- C against Python ----------------------------------------------------------------
 
-def test_c_matches_python_on_plan_observer_and_feedforward(cfg, tmp_path_factory):
+@pytest.fixture(scope="module")
+def comp_variant(cfg, tmp_path_factory):
+    """The default with the Coulomb estimate starting from a configured friction."""
+    c2 = replace_section(cfg, "compensation", coulomb1=0.02, coulomb_width=0.05)
+    return (c2,) + built_library(c2, tmp_path_factory, "plan")
+
+
+def test_c_matches_python_on_plan_observer_and_feedforward(comp_variant):
     """The C step against the Python reference, closed loop from touches on the
     nominal model and on a heavier, more damped pendulum, with the observer and the
     Coulomb estimate starting from a configured friction."""
-    c2 = replace_section(cfg, "compensation", coulomb1=0.02, coulomb_width=0.05)
-    d, lib, h = built_library(c2, tmp_path_factory, "plan")
+    c2, d, lib, h = comp_variant
     heavy = dataclasses.replace(c2.plant, m2=c2.plant.m2 * 1.15, b2=3e-3)
     cases = ((None, 0.0), (None, 0.1), (heavy, 0.0), (heavy, -0.1))
     for plant, q2, tc, tp in c_and_python_touches(c2, d, lib, h, cases):
@@ -334,3 +348,41 @@ def test_c_matches_python_on_plan_observer_and_feedforward(cfg, tmp_path_factory
         assert gap <= 1e-9, (plant, q2, gap)
         assert np.array_equal(np.asarray(tc.mode), np.asarray(tp.mode))
         assert np.any(np.asarray(tp.mode) == supervisor.BALANCING)
+
+
+def test_c_keeps_and_forgets_the_coulomb_estimate_as_python(comp_variant, rng):
+    """One workspace through balancing on a rig with friction, a non-finite sample, a
+    fall to swing-up and a catch, a bumpless set_history and a reset: C equals Python
+    at every step, and the estimate outlives the fall (it is the rig's) but not the
+    reset."""
+    from pendubot.cside.cbinding import CController
+    c2, d, lib, h = comp_variant
+    P, C = Controller(d), CController(lib, h)
+    seq = [X_MID + e for e, _ in _friction_sequence(d, 0.06, 0.01, 700, rng)]
+    out = X_MID + np.array([1.0, 0.0, 1.0, 0.0])          # far out of the balancing box
+    script = ([("hist",)] + [("x", x) for x in seq[:300]] + [("x", np.full(4, np.nan))]
+              + [("x", x) for x in seq[300:350]] + [("x", out)] * 3
+              + [("x", x) for x in seq[350:450]] + [("hist",)] + [("x", x) for x in seq[450:550]]
+              + [("reset",), ("hist",)] + [("x", x) for x in seq[550:700]])
+    gap, modes, est = 0.0, [], []
+    for a in script:
+        if a[0] == "hist":
+            P.set_history(supervisor.BALANCING, 0.0)
+            C.set_history(supervisor.BALANCING, 0.0)
+        elif a[0] == "reset":
+            P.reset()
+            C.reset()
+            est.append(("reset", P.comp.coulomb))
+        else:
+            rp, rc = P.step(a[1]), C.step(a[1])
+            assert rp.mode == rc.mode and rp.status == rc.status
+            gap = max(gap, abs(rp.u - rc.u))
+            modes.append(rp.mode)
+            est.append((rp.mode, P.comp.coulomb))
+    assert gap <= 1e-9, gap
+    assert supervisor.SWINGUP in modes and modes[-1] == supervisor.BALANCING
+    # the estimate at the fall and after the catch is the same, and well above its start
+    fall = next(i for i, (m, _) in enumerate(est) if m == supervisor.SWINGUP)
+    catch = next(i for i in range(fall, len(est)) if est[i][0] == supervisor.BALANCING)
+    assert est[catch][1] == est[fall - 1][1] > 0.03
+    assert ("reset", c2.compensation.coulomb1) in est

@@ -444,7 +444,7 @@ _RANGES = {
     "simulation.touch_dq2": (-100.0, 100.0, "a rate from -100 to 100 rad/s"),
     "compensation.observer_tau": (0.0, 1e3, "a time constant from 0 (off) to 1e3 s"),
     "compensation.observer_limit": (0.0, 1e3, "a torque from 0 to 1e3 N m"),
-    "compensation.coulomb1": (0.0, 1e3, "a friction torque from 0 (off) to 1e3 N m"),
+    "compensation.coulomb1": (0.0, 1e3, "a friction torque from 0 to 1e3 N m"),
     "compensation.coulomb_gain": (0.0, 1.0, "a step from 0 (fixed) to 1"),
     "compensation.coulomb_max": (0.0, 1e3, "a friction torque from 0 to 1e3 N m"),
     "compensation.coulomb_width": (1e-6, 1e3, "a rate from 1e-6 to 1e3 rad/s"),
@@ -624,7 +624,9 @@ def _validate(cfg: Config) -> None:
         _require(all(lo <= v <= 1e3 for v in val), key, list(val),
                  f"each std must be in [{lo:g}, 1e3]")
 
-    # every number in its range, then the sample time against the plant's rates
+    # every number in its range, then the cross-checks, then the sample time against the
+    # plant's rates
+    _check_ranges(cfg)
     c = cfg.compensation
     _require(c.observer_tau == 0 or c.observer_tau >= m.T, "compensation.observer_tau",
              c.observer_tau, f"must be 0 (off) or at least mpc.T = {m.T!r}")
@@ -638,10 +640,16 @@ def _validate(cfg: Config) -> None:
                  "(the MPC needs the rest)")
     _require(c.coulomb1 <= c.coulomb_max, "compensation.coulomb1", c.coulomb1,
              f"must be at most compensation.coulomb_max = {c.coulomb_max!r}")
+    _require(c.observer_limit + c.coulomb_max < bound, "compensation.coulomb_max", c.coulomb_max,
+             f"with compensation.observer_limit = {c.observer_limit!r} the compensation could "
+             f"take min(-mpc.u_min, mpc.u_max) = {bound!r}: their sum must be below it "
+             "(the MPC needs the rest)")
     _require(c.coulomb_gain == 0 or c.observer_tau > 0, "compensation.coulomb_gain",
              c.coulomb_gain, "the estimate needs the observer's residual: set "
              "compensation.observer_tau > 0, or coulomb_gain = 0 for a fixed coulomb1")
-    _check_ranges(cfg)
+    _require(c.coulomb_gain == 0 or c.coulomb_max > 0, "compensation.coulomb_gain",
+             c.coulomb_gain, "an estimate clipped to compensation.coulomb_max = 0 stays 0: "
+             "set coulomb_max > 0, or coulomb_gain = 0")
     p, m = cfg.plant, cfg.mpc
     rate = plant_rate_bound(p)
     _require(TIME_RATIO_MIN <= m.T * rate <= TIME_RATIO_MAX, "mpc.T", m.T,

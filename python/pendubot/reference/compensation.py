@@ -14,7 +14,7 @@ deviation, u the torque applied, compensation included), clipped to +-limit.
   low-pass, which measured better than taking the friction out of it.
 
 The compensation is c tanh(u_lq / coulomb_intent) - d_hat, u_lq = K e the
-unconstrained balancing law: the feedforward pushes where the law asks the arm to go,
+unconstrained balancing law on the MPC's state e (the deviation, then the integrator): the feedforward pushes where the law asks the arm to go,
 so the arm breaks away before it has moved (a feedforward on the measured rate waits
 for motion while the pendulum falls, and the integrator hunts: docs/controller.md).
 The controller adds it to the MPC's torque and hands the MPC u_prev - compensation,
@@ -79,9 +79,11 @@ class Compensator:
                     for j in range(4):
                         pred += self.Ad[i][j] * self.e_prev[j]
                     r += self.dir[i] * (e[i] - pred)
+                finite = math.isfinite(r)   # states near overflow: no update, as in C
                 r = min(lim, max(-lim, r))
-                self.d_hat = min(lim, max(-lim, self.d_hat + self.g * (r - self.d_hat)))
-                if c.coulomb_gain > 0:
+                if finite:
+                    self.d_hat = min(lim, max(-lim, self.d_hat + self.g * (r - self.d_hat)))
+                if finite and c.coulomb_gain > 0:
                     s = math.tanh(0.5 * (e[1] + self.e_prev[1]) / c.coulomb_width)
                     err = r - (self.fit_offset - self.coulomb * s)
                     self.fit_offset = min(lim, max(-lim, self.fit_offset + self.g * err))
