@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6
+ * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
  */
 #include "pdb_data.h"
 

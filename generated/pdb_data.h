@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6
+ * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "eab5afc94a48e72fa9405e2569a1538a0ee78cfbc477931869a5c1926a6e10f6"
+#define PDB_DESIGN_HASH "57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -64,6 +64,7 @@
 #define PDB_COMP_COULOMB_MAX (0.1)
 #define PDB_COMP_COULOMB_WIDTH (0.02)
 #define PDB_COMP_COULOMB_INTENT (0.01)
+#define PDB_COMP_INTENT_GAIN (0.3934693402873666)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
@@ -87,6 +88,7 @@
 #define PDB_COMP_OBSERVER 1
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1
+#define PDB_COMP_INTENT_FILTER 1
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2

@@ -213,8 +213,18 @@ static double comp_torque(pdb_ws_t *ws, double u_prev)
     (void)u_prev;
 #endif
 #if PDB_COMP_FEEDFORWARD
-    if (ws->comp_coulomb > 0.0) {
-        ff = ws->comp_coulomb * tanh(dot(PDB_K, ws->x, PDB_N_STATE) / PDB_COMP_COULOMB_INTENT);
+    {
+        double u_lq = dot(PDB_K, ws->x, PDB_N_STATE);
+#if PDB_COMP_INTENT_FILTER
+        /* on an estimator's state the law's torque carries its noise: low-passed, the
+         * sign flips less (the first step after a hand-over starts from 0) */
+        ws->comp_intent = ws->comp_intent + PDB_COMP_INTENT_GAIN * (u_lq - ws->comp_intent);
+#else
+        ws->comp_intent = u_lq;
+#endif
+        if (ws->comp_coulomb > 0.0) {
+            ff = ws->comp_coulomb * tanh(ws->comp_intent / PDB_COMP_COULOMB_INTENT);
+        }
     }
 #endif
     return ff - ws->comp_d;
@@ -384,6 +394,7 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
     ws->plan_k = -1;
     ws->comp_d = 0.0;
     ws->comp_fit_offset = 0.0;
+    ws->comp_intent = 0.0;
     ws->comp_valid = 0;
     return PDB_OK;
 }
@@ -490,6 +501,7 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         ws->plan_k = -1;
         ws->comp_d = 0.0;
         ws->comp_fit_offset = 0.0;
+        ws->comp_intent = 0.0;
         ws->comp_valid = 0;
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         ws->qp_warm = 0;

@@ -64,6 +64,7 @@ typedef struct {
     int comp_valid;               /* comp_e_prev is from the previous step */
     double comp_coulomb;          /* the arm's Coulomb friction estimate (kept across hand-overs) */
     double comp_fit_offset;       /* and its fit's own offset */
+    double comp_intent;           /* the balancing law's torque the feedforward's sign acts on */
 } pdb_ws_t;
 
 pdb_status_t pdb_init(pdb_ws_t *ws);

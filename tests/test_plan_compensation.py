@@ -142,12 +142,12 @@ def test_observer_is_a_first_order_lag_of_a_constant_offset(cfg, design):
     d0 = 0.037
     e = np.array([0.01, 0.0, -0.02, 0.05])
     u = 0.0
-    comp = c.update(e, u)                    # first step: no residual yet
+    comp = c.update(np.append(e, 0.0), u)    # first step: no residual yet (the MPC state: e, eps)
     assert comp == 0.0
     for k in range(1, 40):
         u = 0.1 * math.sin(k)                # any applied torque
         e = Ad @ e + Bd * (u + d0)
-        c.update(e, u)
+        c.update(np.append(e, 0.0), u)
         assert c.d_hat == pytest.approx(d0 * (1 - (1 - g) ** k), rel=1e-9, abs=1e-12)
 
 
@@ -155,10 +155,10 @@ def test_observer_is_clipped_reset_and_invalidated(cfg, design):
     c = compensation.Compensator(design)
     lim = cfg.compensation.observer_limit
     Ad, Bd = np.asarray(design.Ad), np.asarray(design.Bd).reshape(4)
-    e = np.zeros(4)
+    e = np.zeros(5)                          # the MPC state: the deviation, eps
     c.update(e, 0.0)
     for _ in range(300):
-        e = Ad @ e + Bd * 50.0               # an absurd offset
+        e = np.append(Ad @ e[:4] + Bd * 50.0, 0.0)   # an absurd offset
         c.update(e, 0.0)
     assert c.d_hat == pytest.approx(lim)
     c.invalidate()
@@ -170,16 +170,35 @@ def test_observer_is_clipped_reset_and_invalidated(cfg, design):
 
 
 def test_feedforward_is_a_smooth_sign_of_the_law(cfg):
-    """A fixed configured friction (no observer, no estimate): coulomb1 tanh(K e /
-    coulomb_intent), K the design's LQ gain, whatever the measured arm rate."""
+    """A fixed configured friction (no observer, no estimate, no low-pass): coulomb1
+    tanh(K e / coulomb_intent), K the design's LQ gain, whatever the measured arm rate."""
     c2 = replace_section(cfg, "compensation", observer_tau=0.0, coulomb_gain=0.0,
-                         coulomb1=0.03, coulomb_intent=0.02)
+                         coulomb1=0.03, coulomb_intent=0.02, coulomb_intent_tau=0.0)
     d2 = make_design(c2)
     K = np.asarray(d2.K, float).reshape(-1)
     c = compensation.Compensator(d2)
     for e in ([0.0, 0.0, 0.0, 0.0, 0.0], [0.001, 0.3, -0.002, 0.0, 0.1],
               [-0.01, -0.5, 0.0, 0.2, -3.0], [0.0, 2.0, 0.0, 0.0, 0.0]):
         assert c.update(e, 0.0) == pytest.approx(0.03 * math.tanh(float(K @ e) / 0.02), abs=1e-15)
+
+
+def test_feedforward_acts_on_the_law_low_passed(cfg):
+    """With coulomb_intent_tau: at a constant state the law's torque u = K e reaches
+    the sign through a first-order lag, u (1 - (1 - g)^k) after k steps, g = 1 -
+    exp(-T / tau); a hand-over starts it again from 0."""
+    tau = 0.03
+    c2 = replace_section(cfg, "compensation", observer_tau=0.0, coulomb_gain=0.0,
+                         coulomb1=0.03, coulomb_intent=0.02, coulomb_intent_tau=tau)
+    d2 = make_design(c2)
+    g = 1.0 - math.exp(-cfg.mpc.T / tau)
+    e = [0.001, 0.02, -0.0005, 0.01, 0.2]
+    u = float(np.asarray(d2.K, float).reshape(-1) @ e)
+    c = compensation.Compensator(d2)
+    for k in range(1, 30):
+        assert c.update(e, 0.0) == pytest.approx(0.03 * math.tanh(u * (1 - (1 - g) ** k) / 0.02),
+                                                 rel=1e-12)
+    c.reset()
+    assert c.update(e, 0.0) == pytest.approx(0.03 * math.tanh(u * g / 0.02), rel=1e-12)
 
 
 def _friction_sequence(design, fc, d0, steps, rng):
@@ -294,6 +313,8 @@ def test_coulomb_feedforward_stops_the_hunting(cfg, design, coulomb1):
     ("compensation", "coulomb1", -0.1, "compensation.coulomb1 = -0.1"),
     ("compensation", "coulomb_width", 0.0, "compensation.coulomb_width = 0.0"),
     ("compensation", "coulomb_intent", 0.0, "compensation.coulomb_intent = 0.0"),
+    ("compensation", "coulomb_intent_tau", 0.005, "compensation.coulomb_intent_tau = 0.005: must be 0 (none) or at least mpc.T"),
+    ("compensation", "coulomb_intent_tau", -1.0, "compensation.coulomb_intent_tau = -1.0"),
     ("compensation", "coulomb_gain", 1.5, "compensation.coulomb_gain = 1.5"),
     ("compensation", "coulomb_max", 1.0, "compensation.coulomb_max = 1.0: must be below the torque bounds"),
     ("compensation", "coulomb1", 0.15, "compensation.coulomb1 = 0.15: must be at most compensation.coulomb_max = 0.1"),

@@ -26,3 +26,10 @@ def observer_direction(design) -> np.ndarray:
     """Bd / Bd'Bd: the row that maps a residual to its least-squares torque."""
     b = np.asarray(design.Bd, float).reshape(4)
     return b / float(b @ b)
+
+
+def intent_gain(cfg: Config) -> float:
+    """The gain of the low-pass on the law's torque before the Coulomb feedforward's
+    smooth sign (1: none, the torque itself)."""
+    tau = cfg.compensation.coulomb_intent_tau
+    return 1.0 if tau <= 0 else 1.0 - math.exp(-cfg.mpc.T / tau)

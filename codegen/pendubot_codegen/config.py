@@ -239,7 +239,8 @@ class Compensation:
 
     The arm's Coulomb friction: a feedforward c tanh(u_lq / coulomb_intent) in the
     direction the balancing law asks the arm to go (u_lq = K x, the unconstrained
-    law), which breaks the arm away before the state has moved, where a feedforward on
+    law, low-passed with coulomb_intent_tau against an estimator's noise), which breaks
+    the arm away before the state has moved, where a feedforward on
     the measured rate waits for motion and lets the integrator hunt. c starts at
     coulomb1 and, with coulomb_gain > 0, is estimated from the same residual as a
     joint least-mean-squares fit r = a - c tanh(dq1 / coulomb_width) (a its own offset,
@@ -252,6 +253,7 @@ class Compensation:
     coulomb_max: float = 0.1      # N m
     coulomb_width: float = 0.02   # rad/s: the rate's smooth sign the fit regresses on
     coulomb_intent: float = 0.01  # N m: the smooth sign of the law's torque
+    coulomb_intent_tau: float = 0.0   # s: the law's torque low-passed first (0: not)
 
 
 @dataclass(frozen=True)
@@ -449,6 +451,7 @@ _RANGES = {
     "compensation.coulomb_max": (0.0, 1e3, "a friction torque from 0 to 1e3 N m"),
     "compensation.coulomb_width": (1e-6, 1e3, "a rate from 1e-6 to 1e3 rad/s"),
     "compensation.coulomb_intent": (1e-9, 1e3, "a torque from 1e-9 to 1e3 N m"),
+    "compensation.coulomb_intent_tau": (0.0, 1e3, "a time constant from 0 (none) to 1e3 s"),
     "estimator.disturbance_noise": (0.0, 1e3, "a torque std from 0 (off) to 1e3 N m"),
     "estimator.disturbance_initial": (1e-9, 1e3, "a torque std from 1e-9 to 1e3 N m"),
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
@@ -630,6 +633,9 @@ def _validate(cfg: Config) -> None:
     c = cfg.compensation
     _require(c.observer_tau == 0 or c.observer_tau >= m.T, "compensation.observer_tau",
              c.observer_tau, f"must be 0 (off) or at least mpc.T = {m.T!r}")
+    _require(c.coulomb_intent_tau == 0 or c.coulomb_intent_tau >= m.T,
+             "compensation.coulomb_intent_tau", c.coulomb_intent_tau,
+             f"must be 0 (none) or at least mpc.T = {m.T!r}")
     bound = min(-m.u_min, m.u_max)
     _require(c.observer_limit < bound, "compensation.observer_limit", c.observer_limit,
              f"must be below the torque bounds, min(-mpc.u_min, mpc.u_max) = {bound!r} "

@@ -31,7 +31,7 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .compensation import observer_direction, observer_gain
+from .compensation import intent_gain, observer_direction, observer_gain
 from .estimator import ekf_covariances, kalman_gain, noise_covariances
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
@@ -171,6 +171,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("COMP_COULOMB_MAX", cfg.compensation.coulomb_max),
             ("COMP_COULOMB_WIDTH", cfg.compensation.coulomb_width),
             ("COMP_COULOMB_INTENT", cfg.compensation.coulomb_intent),
+            ("COMP_INTENT_GAIN", intent_gain(cfg)),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
             # the simulated scenario's start (down-down and the gentle touch), for the target
             ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
@@ -193,7 +194,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("COMP_OBSERVER", int(cfg.compensation.observer_tau > 0)),
                  ("COMP_FEEDFORWARD", int(cfg.compensation.coulomb1 > 0
                                           or cfg.compensation.coulomb_gain > 0)),
-                 ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0))],
+                 ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
+                 ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))],
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),

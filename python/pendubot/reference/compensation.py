@@ -14,7 +14,8 @@ deviation, u the torque applied, compensation included), clipped to +-limit.
   low-pass, which measured better than taking the friction out of it.
 
 The compensation is c tanh(u_lq / coulomb_intent) - d_hat, u_lq = K e the
-unconstrained balancing law on the MPC's state e (the deviation, then the integrator): the feedforward pushes where the law asks the arm to go,
+unconstrained balancing law on the MPC's state e (the deviation, then the integrator),
+low-passed with coulomb_intent_tau (reset at each hand-over) when that is > 0: the feedforward pushes where the law asks the arm to go,
 so the arm breaks away before it has moved (a feedforward on the measured rate waits
 for motion while the pendulum falls, and the integrator hunts: docs/controller.md).
 The controller adds it to the MPC's torque and hands the MPC u_prev - compensation,
@@ -29,7 +30,7 @@ import math
 
 import numpy as np
 
-from pendubot_codegen.compensation import observer_direction, observer_gain
+from pendubot_codegen.compensation import intent_gain, observer_direction, observer_gain
 from pendubot_codegen.design import Design
 
 
@@ -46,6 +47,9 @@ class Compensator:
         self.Ad = np.asarray(design.Ad, float).tolist()
         self.Bd = [float(v) for v in np.asarray(design.Bd, float).reshape(4)]
         self.K = [float(v) for v in np.asarray(design.K, float).reshape(-1)]
+        self.feedforward = self.cfg.coulomb1 > 0 or self.cfg.coulomb_gain > 0
+        self.gi = intent_gain(design.config)
+        self.filter_intent = self.cfg.coulomb_intent_tau > 0
         self.forget()
 
     def forget(self) -> None:
@@ -58,6 +62,7 @@ class Compensator:
         friction estimate is the rig's and is kept."""
         self.d_hat = 0.0
         self.fit_offset = 0.0
+        self.intent = 0.0
         self.e_prev = [0.0] * 4
         self.valid = False
 
@@ -70,6 +75,9 @@ class Compensator:
         deviation, then the integrator if any)."""
         c = self.cfg
         e = [float(v) for v in e]
+        if len(e) != len(self.K):
+            raise ValueError(f"e has {len(e)} entries, expected {len(self.K)}: the MPC state "
+                             "(the deviation, then the integrator if any)")
         if self.g > 0:
             if self.valid:
                 lim = c.observer_limit
@@ -91,9 +99,13 @@ class Compensator:
             self.e_prev = e[:4]
             self.valid = True
         ff = 0.0
-        if self.coulomb > 0:
+        if self.feedforward:
             u_lq = 0.0
             for i in range(len(self.K)):
                 u_lq += self.K[i] * e[i]
-            ff = self.coulomb * math.tanh(u_lq / c.coulomb_intent)
+            # the law's torque on an estimator's state carries its noise: low-passed, the
+            # sign flips less (the first step after a hand-over starts from 0)
+            self.intent = self.intent + self.gi * (u_lq - self.intent) if self.filter_intent else u_lq
+            if self.coulomb > 0:
+                ff = self.coulomb * math.tanh(self.intent / c.coulomb_intent)
         return ff - self.d_hat
