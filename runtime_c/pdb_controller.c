@@ -28,6 +28,16 @@ static double clamp(double v, double lo, double hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
+/* The compensation's start at a hand-over (and pdb_set_history): the observer's
+ * estimates and its last state go; the arm's Coulomb estimate, the rig's, stays. */
+static void comp_restart(pdb_ws_t *ws)
+{
+    ws->comp_d = 0.0;
+    ws->comp_fit_offset = 0.0;
+    ws->comp_intent = 0.0;
+    ws->comp_valid = 0;
+}
+
 static double sgn(double v)
 {
     return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
@@ -191,19 +201,19 @@ static double comp_torque(pdb_ws_t *ws, double u_prev)
         finite = isfinite(r);
         r = clamp(r, -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
         if (finite) {
-            ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (r - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
-        }
 #if PDB_COMP_ESTIMATE
-        if (finite) {
             /* the joint fit r = a - c s on the smooth sign of the arm's mean rate */
             double s = tanh(0.5 * (ws->x[1] + ws->comp_e_prev[1]) / PDB_COMP_COULOMB_WIDTH);
             double err = r - (ws->comp_fit_offset - ws->comp_coulomb * s);
+#endif
+            ws->comp_d = clamp(ws->comp_d + PDB_COMP_GAIN * (r - ws->comp_d), -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
+#if PDB_COMP_ESTIMATE
             ws->comp_fit_offset = clamp(ws->comp_fit_offset + PDB_COMP_GAIN * err,
                                         -PDB_COMP_LIMIT, PDB_COMP_LIMIT);
             ws->comp_coulomb = clamp(ws->comp_coulomb - PDB_COMP_COULOMB_GAIN * s * err,
                                      0.0, PDB_COMP_COULOMB_MAX);
-        }
 #endif
+        }
     }
     for (i = 0; i < 4; ++i) {
         ws->comp_e_prev[i] = ws->x[i];
@@ -392,10 +402,7 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
     ws->u_prev = u_prev;
     ws->eps = clamp(eps, -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
     ws->plan_k = -1;
-    ws->comp_d = 0.0;
-    ws->comp_fit_offset = 0.0;
-    ws->comp_intent = 0.0;
-    ws->comp_valid = 0;
+    comp_restart(ws);
     return PDB_OK;
 }
 
@@ -499,10 +506,7 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         ws->eps = 0.0;
         ws->sw_valid = 0;   /* the surplus's last rate is stale after balancing */
         ws->plan_k = -1;
-        ws->comp_d = 0.0;
-        ws->comp_fit_offset = 0.0;
-        ws->comp_intent = 0.0;
-        ws->comp_valid = 0;
+        comp_restart(ws);
         memset(ws->f_prev, 0, sizeof ws->f_prev);
         ws->qp_warm = 0;
         pdb_qp_reset();

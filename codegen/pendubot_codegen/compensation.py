@@ -33,3 +33,9 @@ def intent_gain(cfg: Config) -> float:
     smooth sign (1: none, the torque itself)."""
     tau = cfg.compensation.coulomb_intent_tau
     return 1.0 if tau <= 0 else 1.0 - math.exp(-cfg.mpc.T / tau)
+
+
+def coulomb_feedforward(cfg: Config) -> bool:
+    """Whether the Coulomb feedforward runs: a configured friction or its estimate."""
+    c = cfg.compensation
+    return c.coulomb1 > 0 or c.coulomb_gain > 0

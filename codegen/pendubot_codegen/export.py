@@ -31,7 +31,7 @@ import osqp
 from . import contract
 from .design import Design
 from .qp import osqp_settings, qp_matrices
-from .compensation import intent_gain, observer_direction, observer_gain
+from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
 from .estimator import ekf_covariances, kalman_gain, noise_covariances
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
@@ -192,8 +192,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("EST_N", 5 if cfg.estimator.disturbance_noise > 0 else 4),
                  ("PLAN_LEN", design.plan_length),
                  ("COMP_OBSERVER", int(cfg.compensation.observer_tau > 0)),
-                 ("COMP_FEEDFORWARD", int(cfg.compensation.coulomb1 > 0
-                                          or cfg.compensation.coulomb_gain > 0)),
+                 ("COMP_FEEDFORWARD", int(coulomb_feedforward(cfg))),
                  ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
                  ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))],
         "arrays": [

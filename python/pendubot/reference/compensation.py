@@ -15,8 +15,9 @@ deviation, u the torque applied, compensation included), clipped to +-limit.
 
 The compensation is c tanh(u_lq / coulomb_intent) - d_hat, u_lq = K e the
 unconstrained balancing law on the MPC's state e (the deviation, then the integrator),
-low-passed with coulomb_intent_tau (reset at each hand-over) when that is > 0: the feedforward pushes where the law asks the arm to go,
-so the arm breaks away before it has moved (a feedforward on the measured rate waits
+low-passed with coulomb_intent_tau (from 0 at each hand-over) when that is > 0: the
+feedforward pushes where the law asks the arm to go, so the arm breaks away before it
+has moved (a feedforward on the measured rate waits
 for motion while the pendulum falls, and the integrator hunts: docs/controller.md).
 The controller adds it to the MPC's torque and hands the MPC u_prev - compensation,
 so the torque's rate bound holds for the sum.
@@ -30,13 +31,13 @@ import math
 
 import numpy as np
 
-from pendubot_codegen.compensation import intent_gain, observer_direction, observer_gain
+from pendubot_codegen.compensation import (coulomb_feedforward, intent_gain, observer_direction,
+                                           observer_gain)
 from pendubot_codegen.design import Design
 
 
 def enabled(design: Design) -> bool:
-    c = design.config.compensation
-    return c.observer_tau > 0 or c.coulomb1 > 0 or c.coulomb_gain > 0
+    return design.config.compensation.observer_tau > 0 or coulomb_feedforward(design.config)
 
 
 class Compensator:
@@ -47,7 +48,7 @@ class Compensator:
         self.Ad = np.asarray(design.Ad, float).tolist()
         self.Bd = [float(v) for v in np.asarray(design.Bd, float).reshape(4)]
         self.K = [float(v) for v in np.asarray(design.K, float).reshape(-1)]
-        self.feedforward = self.cfg.coulomb1 > 0 or self.cfg.coulomb_gain > 0
+        self.feedforward = coulomb_feedforward(design.config)
         self.gi = intent_gain(design.config)
         self.filter_intent = self.cfg.coulomb_intent_tau > 0
         self.forget()
@@ -91,11 +92,12 @@ class Compensator:
                 r = min(lim, max(-lim, r))
                 if finite:
                     self.d_hat = min(lim, max(-lim, self.d_hat + self.g * (r - self.d_hat)))
-                if finite and c.coulomb_gain > 0:
-                    s = math.tanh(0.5 * (e[1] + self.e_prev[1]) / c.coulomb_width)
-                    err = r - (self.fit_offset - self.coulomb * s)
-                    self.fit_offset = min(lim, max(-lim, self.fit_offset + self.g * err))
-                    self.coulomb = min(c.coulomb_max, max(0.0, self.coulomb - c.coulomb_gain * s * err))
+                    if c.coulomb_gain > 0:
+                        s = math.tanh(0.5 * (e[1] + self.e_prev[1]) / c.coulomb_width)
+                        err = r - (self.fit_offset - self.coulomb * s)
+                        self.fit_offset = min(lim, max(-lim, self.fit_offset + self.g * err))
+                        self.coulomb = min(c.coulomb_max,
+                                           max(0.0, self.coulomb - c.coulomb_gain * s * err))
             self.e_prev = e[:4]
             self.valid = True
         ff = 0.0
