@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
+ * Design hash:   5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834
  */
 #include "pdb_data.h"
 

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
+ * Design hash:   5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e"
+#define PDB_DESIGN_HASH "5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -66,6 +66,13 @@
 #define PDB_COMP_COULOMB_INTENT (0.01)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
 #define PDB_FEAS_TOL (1e-06)
+#define PDB_REC_BRAKE_ENERGY (0.3)
+#define PDB_REC_BRAKE_KP (0.2)
+#define PDB_REC_BRAKE_KD (0.05)
+#define PDB_REC_REST_ANGLE (0.3)
+#define PDB_REC_REST_RATE (2.0)
+#define PDB_REST_Q1 (-1.5707963267948966)
+#define PDB_REST_Q2 (0.0)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
 #define PDB_X0_Q2 (0.0)
@@ -85,6 +92,8 @@
 #define PDB_EST_DELAY 0
 #define PDB_EST_N 5
 #define PDB_PLAN_LEN 150
+#define PDB_RECOVERY 1
+#define PDB_REC_ENERGY_STEPS 300
 #define PDB_COMP_OBSERVER 1
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1

@@ -335,19 +335,37 @@ static int catch_ok(const double y[4], double u_prev)
 }
 #endif
 
+/* Balancing from any mode inside the enter box; a fall (out of the exit box) goes
+ * to the swing-up; otherwise the mode stays. */
 static int next_mode(int mode, const double y[4])
 {
     double a = fabs(wrap(y[0] - PDB_Q1_REF));
     double p = fabs(wrap(y[0] + y[2] - PDB_PI / 2.0));
     double w = fabs(y[1] + y[3]);
-    if (mode == PDB_MODE_SWINGUP) {
+    if (mode != PDB_MODE_BALANCING) {
         int in = a < PDB_ENTER_Q1 && p < PDB_ENTER_PEND && w < PDB_ENTER_DPEND
                  && (PDB_ENTER_COST <= 0.0 || lq_cost(y) < PDB_ENTER_COST);
-        return in ? PDB_MODE_BALANCING : PDB_MODE_SWINGUP;
+        return in ? PDB_MODE_BALANCING : mode;
     }
     return (a < PDB_EXIT_Q1 && p < PDB_EXIT_PEND && w < PDB_EXIT_DPEND) ? PDB_MODE_BALANCING
                                                                         : PDB_MODE_SWINGUP;
 }
+
+#if PDB_RECOVERY
+/* The rest box about hanging, where the brake ends and the swing-up starts again. */
+static int at_rest(const double y[4])
+{
+    return fabs(wrap(y[0] - PDB_REST_Q1)) < PDB_REC_REST_ANGLE
+           && fabs(wrap(y[2] - PDB_REST_Q2)) < PDB_REC_REST_ANGLE
+           && fabs(y[1]) < PDB_REC_REST_RATE && fabs(y[3]) < PDB_REC_REST_RATE;
+}
+
+/* The brake: an arm PD toward hanging, within the torque and rate bounds. */
+static double brake_torque(const double y[4], double u_prev)
+{
+    return rate_limited(-PDB_REC_BRAKE_KP * wrap(y[0] - PDB_REST_Q1) - PDB_REC_BRAKE_KD * y[1], u_prev);
+}
+#endif
 
 static double dot(const double *a, const double *b, int n)
 {
@@ -394,7 +412,8 @@ pdb_status_t pdb_init(pdb_ws_t *ws)
 
 pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
 {
-    if (ws == NULL || (mode != PDB_MODE_SWINGUP && mode != PDB_MODE_BALANCING)
+    if (ws == NULL || (mode != PDB_MODE_SWINGUP && mode != PDB_MODE_BALANCING
+                       && (!PDB_RECOVERY || mode != PDB_MODE_BRAKE))
         || !isfinite(u_prev) || !isfinite(eps) || u_prev < PDB_U_MIN || u_prev > PDB_U_MAX) {
         return PDB_ERR_ARG;
     }
@@ -402,6 +421,7 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps)
     ws->u_prev = u_prev;
     ws->eps = clamp(eps, -PDB_INTEGRAL_LIMIT, PDB_INTEGRAL_LIMIT);
     ws->plan_k = -1;
+    ws->sw_steps = 0;
     comp_restart(ws);
     return PDB_OK;
 }
@@ -477,6 +497,46 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double u_prev, double *u, pdb_info_t
     return status;
 }
 
+/* The torque outside balancing: the plan, else the energy law (with PDB_RECOVERY:
+ * for PDB_REC_ENERGY_STEPS at most, and not while the pendulum spins), else the
+ * brake until the rest box. Moves ws->mode between SWINGUP and BRAKE. */
+static double recover_torque(pdb_ws_t *ws, const double y[4])
+{
+    double out;
+#if PDB_RECOVERY
+    if (ws->mode == PDB_MODE_BRAKE) {
+        if (!at_rest(y)) {
+            return brake_torque(y, ws->u_prev);
+        }
+        ws->mode = PDB_MODE_SWINGUP;   /* the known phase: the plan's start, or a fresh energy law */
+        ws->sw_steps = 0;
+    }
+#endif
+#if PDB_PLAN_LEN > 0
+    if (plan_torque(ws, y, &out)) {
+        ws->sw_valid = 0;   /* the energy law's last rate is stale after the plan */
+        ws->sw_steps = 0;
+        return out;
+    }
+#endif
+#if PDB_RECOVERY
+    if (ws->sw_steps >= PDB_REC_ENERGY_STEPS
+        || pendulum_energy(y) > PDB_SW_E_TARGET + ws->sw_surplus + PDB_REC_BRAKE_ENERGY) {
+        ws->mode = PDB_MODE_BRAKE;   /* not converging (no catch within its time), or spinning */
+        ws->sw_valid = 0;
+        return brake_torque(y, ws->u_prev);
+    }
+    ++ws->sw_steps;
+#endif
+    /* a saturated sign law: the rate bound is the MPC's; the torque bounds hold always */
+#if PDB_SW_LAW_REGULATED
+    out = clamp(swingup_torque(y, surplus_update(ws, y)), PDB_U_MIN, PDB_U_MAX);
+#else
+    out = clamp(swingup_torque(y, 0.0), PDB_U_MIN, PDB_U_MAX);
+#endif
+    return out;
+}
+
 pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info)
 {
     pdb_status_t status = PDB_OK;
@@ -499,7 +559,7 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
     mode = next_mode(ws->mode, y);
 #if PDB_CATCH_STEPS > 0
     if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING && !catch_ok(y, ws->u_prev)) {
-        mode = PDB_MODE_SWINGUP;
+        mode = ws->mode;
     }
 #endif
     if (mode == PDB_MODE_BALANCING && ws->mode != PDB_MODE_BALANCING) {
@@ -511,21 +571,13 @@ pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *in
         ws->qp_warm = 0;
         pdb_qp_reset();
     }
+    if (mode != ws->mode) {
+        ws->sw_steps = 0;   /* a fall or a catch: the energy law's time starts again */
+    }
     ws->mode = mode;
-    if (mode == PDB_MODE_SWINGUP) {
-#if PDB_PLAN_LEN > 0
-        if (plan_torque(ws, y, &out)) {
-            ws->sw_valid = 0;   /* the energy law's last rate is stale after the plan */
-        } else
-#endif
-        {
-        /* a saturated sign law: the rate bound is the MPC's; the torque bounds hold always */
-#if PDB_SW_LAW_REGULATED
-            out = clamp(swingup_torque(y, surplus_update(ws, y)), PDB_U_MIN, PDB_U_MAX);
-#else
-            out = clamp(swingup_torque(y, 0.0), PDB_U_MIN, PDB_U_MAX);
-#endif
-        }
+    if (mode != PDB_MODE_BALANCING) {
+        out = recover_torque(ws, y);
+        mode = ws->mode;
     } else {
         ws->x[0] = wrap(y[0] - PDB_Q1_REF);
         ws->x[1] = y[1];

@@ -25,7 +25,11 @@ typedef enum {
     PDB_ERR_ARG = 6             /* a NULL argument or an invalid value; nothing was done */
 } pdb_status_t;
 
-typedef enum { PDB_MODE_SWINGUP = 0, PDB_MODE_BALANCING = 1 } pdb_mode_t;
+/* The supervisor's modes. BRAKE exists with PDB_RECOVERY only: the energy law ran
+ * PDB_REC_ENERGY_STEPS without a catch, or the pendulum spins (its energy above the
+ * law's aim by PDB_REC_BRAKE_ENERGY); an arm PD toward hanging drains the energy
+ * until the rest box, where the swing-up starts again from its known phase. */
+typedef enum { PDB_MODE_SWINGUP = 0, PDB_MODE_BALANCING = 1, PDB_MODE_BRAKE = 2 } pdb_mode_t;
 
 /* Fallbacks, in the order they are tried after a failed QP. */
 typedef enum {
@@ -59,6 +63,7 @@ typedef struct {
     double sw_d_prev;             /* and signed deflection from upright */
     int sw_valid;                 /* those two are from the previous step */
     int plan_k;                   /* planned swing-up: this step's plan sample (-1: off the plan) */
+    long sw_steps;                /* recovery: energy-law steps since the law took over */
     double comp_d;                /* compensation: the disturbance observer's torque estimate */
     double comp_e_prev[4];        /* and the last balancing step's deviation */
     int comp_valid;               /* comp_e_prev is from the previous step */
@@ -82,7 +87,7 @@ pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_inf
 const double *pdb_estimate(const pdb_ws_t *ws);
 /* Bumpless transfer: start from a known mode, last applied torque u_prev and
  * integrator eps (e.g. when taking over from another controller). PDB_ERR_ARG,
- * and nothing changed, if ws is NULL, mode unknown, u_prev outside the torque
+ * and nothing changed, if ws is NULL, mode unknown (BRAKE only with PDB_RECOVERY), u_prev outside the torque
  * bounds or either value not finite. With mode BALANCING the next step keeps eps;
  * with SWINGUP, entering balancing resets it as at every hand-over. The observer's
  * estimate starts again from 0 (as at a hand-over); the arm's Coulomb estimate,

@@ -190,7 +190,7 @@ def test_exact_qp_agrees_with_quadprog(design):
 
 def test_set_history_refuses_bad_values(variant):
     c, py = CController(variant.lib, variant.hash), Controller(variant.design)
-    for bad in [(2, 0.0, 0.0), (1, 1.5, 0.0), (1, np.nan, 0.0), (1, 0.0, np.inf)]:
+    for bad in [(3, 0.0, 0.0), (-1, 0.0, 0.0), (1, 1.5, 0.0), (1, np.nan, 0.0), (1, 0.0, np.inf)]:
         with pytest.raises(ValueError, match="u_prev|mode|eps"):
             c.set_history(*bad)
         with pytest.raises(ValueError, match="u_prev|mode|eps"):

@@ -74,6 +74,8 @@ def test_the_library_loads():
     ({"measurement": {"kind": "encoder", "rate_filter": 0.02}}, "measurement.rate_filter"),
     ({"measurement": {"kind": "encoder", "rates": "board"}}, "measurement.rates"),
     ({"initial": {"kind": "drop"}}, "initial.kind"),
+    ({"initial": {"kind": "anywhere", "anywhere_dq2": 60.0}}, "initial.anywhere_dq2"),
+    ({"initial": {"kick_either_sign": 1}}, "initial.kick_either_sign"),
     ({"initial": {"kick_time": 20.0}}, "initial.kick_time"),
     ({"initial": {"kick_time": 2.0}}, "initial.kick_time"),
     ({"measurement": {"angle_offset1": [0, 1.0]}}, "measurement.angle_offset1"),
@@ -165,6 +167,51 @@ def test_coulomb_friction_against_finite_energy_balance(cfg):
     h = 1e-6
     de = (float(e(x + h * xdot)) - float(e(x - h * xdot))) / (2 * h)
     assert de == pytest.approx(-0.05 * math.tanh(2.0 / 0.01) * 2.0, rel=1e-6)
+
+
+def test_anywhere_and_either_sign_draws(cfg):
+    """The new draws come after every other: a scenario that uses them draws the same
+    rig, noise and touch as one that does not; the states fill their ranges."""
+    base = {"campaign": {"seed": 5}, "truth": HARD["truth"]}
+    touch = scenario_from_dict(base)
+    anywhere = scenario_from_dict({**base, "initial": {"kind": "anywhere", "anywhere_dq1": 6.0,
+                                                      "anywhere_dq2": 12.0}})
+    kicks = scenario_from_dict({**base, "initial": {
+        "kind": "balance", "kick_time": 1.0, "kick_either_sign": True,
+        "kick_dq1": [0.0, 2.0], "kick_dq2": [3.0, 6.0]}})
+    starts, k1, k2 = [], [], []
+    for i in range(300):
+        a, b, c = (draw_run(sc, cfg, i) for sc in (touch, anywhere, kicks))
+        assert a.p == b.p == c.p and a.noise_seed == b.noise_seed == c.noise_seed
+        assert a.offset == b.offset and a.zero == b.zero
+        assert b.start_mode == 0 and c.start_mode == 1
+        starts.append(b.x0)
+        k1.append(c.kick[1])
+        k2.append(c.kick[3])
+    x = np.array(starts)
+    assert np.all(np.abs(x[:, [0, 2]]) <= math.pi)
+    assert np.all(np.abs(x[:, 1]) <= 6.0) and np.all(np.abs(x[:, 3]) <= 12.0)
+    assert x[:, 0].min() < -3.0 and x[:, 0].max() > 3.0 and np.abs(x[:, 3]).max() > 11.0
+    k1, k2 = np.array(k1), np.array(k2)
+    assert np.all(np.abs(k1) <= 2.0) and np.all((3.0 <= np.abs(k2)) & (np.abs(k2) <= 6.0))
+    assert 100 < np.count_nonzero(k2 > 0) < 200 and 100 < np.count_nonzero(k1 > 0) < 200
+
+
+def test_c_rig_matches_the_python_reference_from_anywhere(exe, cfg, design):
+    """From spinning starts through the angle step: the brake, the plan and the catch
+    in pdb_campaign as in Python, to 1e-9 over the first 2 s."""
+    sc = scenario_from_dict({**HARD_ANGLES, "campaign": {"seed": 3, "duration": 4.0},
+                             "initial": {"kind": "anywhere"}})
+    T = cfg.mpc.T
+    braked = 0
+    for i in range(3):
+        spec = draw_run(sc, cfg, i)
+        _, ctr = trace_run(exe, spec)
+        _, pytr = reference_run(spec, design)
+        gap = compare(ctr, pytr, T)
+        assert gap["ok"] and gap["mode_equal"], gap
+        braked += int(np.any(ctr.mode == 2))
+    assert braked >= 1
 
 
 @pytest.mark.parametrize("raw", [HARD, HARD_ANGLES], ids=["chain rates", "angle step"])

@@ -177,6 +177,33 @@ class Switching:
 
 
 @dataclass(frozen=True)
+class Recovery:
+    """The way back to balancing from any state (the supervisor's brake mode).
+
+    The energy law of [swingup] may run for energy_time s without a catch (from a
+    fall, a plan that the rig did not follow, or a start anywhere); when that runs
+    out, or the pendulum's energy (eq. 10) exceeds the law's aim by brake_energy (it
+    spins), the brake takes over: u = -brake_kp (q1 - q1_rest) - brake_kd dq1 within
+    the torque and rate bounds, the arm brought toward hanging while the arm's
+    friction and the brake drain the energy, until the state is in the rest box
+    about hanging (|q1 - q1_rest|, |q2 - q2_rest| < rest_angle, |dq1|, |dq2| <
+    rest_rate). From there the swing-up starts from its known phase: the plan (which
+    starts in its start box, which holds the rest box), or the energy law with a
+    fresh energy_time. Off: the supervisor of Section 4.3 as before."""
+    enabled: bool = False
+    energy_time: float = 3.0      # s
+    brake_energy: float = 0.3     # J above the energy law's aim
+    brake_kp: float = 0.2         # N m / rad
+    brake_kd: float = 0.05        # N m s / rad
+    rest_angle: float = 0.3       # rad
+    rest_rate: float = 2.0        # rad/s
+
+    def energy_steps(self, T: float) -> int:
+        """Samples of T the energy law may run without a catch before the brake."""
+        return int(round(self.energy_time / T))
+
+
+@dataclass(frozen=True)
 class Solver:
     """The balancing QP's solver. backend "daqp": a dual active-set method, exact
     (primal_tol is its feasibility tolerance); "osqp": ADMM, with the eps_*, rho,
@@ -262,6 +289,7 @@ class Config:
     mpc: Mpc
     swingup: SwingUp = field(default_factory=SwingUp)
     switching: Switching = field(default_factory=Switching)
+    recovery: Recovery = field(default_factory=Recovery)
     solver: Solver = field(default_factory=Solver)
     simulation: Simulation = field(default_factory=Simulation)
     estimator: Estimator = field(default_factory=Estimator)
@@ -431,6 +459,10 @@ _RANGES = {
     "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,
     "switching.enter_dpendulum": _RATE, "switching.exit_dpendulum": _RATE,
     "switching.enter_cost": (0.0, 1e12, "a cost from 0 to 1e12"),
+    "recovery.energy_time": (0.0, 3600.0, "0 (brake at once) to 3600 s"),
+    "recovery.brake_energy": (0.0, 1e3, "an energy from 0 to 1e3 J"),
+    "recovery.brake_kp": _GAIN, "recovery.brake_kd": _GAIN,
+    "recovery.rest_angle": _ANGLE, "recovery.rest_rate": _RATE,
     "solver.primal_tol": (1e-15, 1e-3, "a tolerance from 1e-15 to 1e-3"),
     "solver.eps_abs": (1e-15, 1.0, "a tolerance from 1e-15 to 1"),
     "solver.eps_rel": (1e-15, 1.0, "a tolerance from 1e-15 to 1"),
@@ -593,6 +625,16 @@ def _validate(cfg: Config) -> None:
              "must be in (0, 1] (a fraction of the exit box)")
     _require(w.catch_cost >= 0, "switching.catch_cost", w.catch_cost,
              "must be >= 0 (0: only the exit box is checked)")
+
+    rc = cfg.recovery
+    if rc.enabled and pl.enabled:
+        # the brake hands over in the rest box: the plan must start there
+        _require(rc.rest_angle <= pl.start_angle, "recovery.rest_angle", rc.rest_angle,
+                 f"must be <= swingup.plan.start_angle = {pl.start_angle!r} (the plan starts "
+                 "where the brake ends)")
+        _require(rc.rest_rate <= pl.start_rate, "recovery.rest_rate", rc.rest_rate,
+                 f"must be <= swingup.plan.start_rate = {pl.start_rate!r} (the plan starts "
+                 "where the brake ends)")
 
     so = cfg.solver
     for name in ("eps_abs", "eps_rel", "rho", "sigma"):

@@ -5,7 +5,9 @@ the swing-up, so the rate bound holds at the hand-over) and the integrator of
 q1 - q1* (wrapped; reset to 0 at each hand-over, clamped at +-mpc.integral.limit),
 the regulated swing-up's SurplusState and the planned swing-up's PlanTracker
 (plan.py: on the plan, its torque; off it, the energy law). A hand-over also needs the predictive
-catch check (catch.py) when switching.catch_steps > 0.
+catch check (catch.py) when switching.catch_steps > 0. With [recovery], the energy law's
+steps since it took over: past recovery.energy_time, or with the pendulum spinning, the
+brake (supervisor.BRAKE) brings it to rest, and the swing-up starts again from there.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from pendubot.reference.mpc import BalancingMpc, Fallback, Status, rate_limited
 from pendubot.reference import compensation
 from pendubot.reference.estimator import AngleEstimator
 from pendubot.reference.plan import PlanTracker
-from pendubot.reference.swingup import SurplusState, swingup_torque
+from pendubot.reference.swingup import SurplusState, pendulum_energy, swingup_torque
 
 
 @dataclass
@@ -45,12 +47,14 @@ class Controller:
         self.plan = PlanTracker()
         self.comp = compensation.Compensator(design)
         self.compensate = compensation.enabled(design)
+        self.energy_steps = design.config.recovery.energy_steps(design.config.mpc.T)
         self.reset()
 
     def reset(self) -> None:
         self.mode = supervisor.SWINGUP
         self.u_prev = 0.0
         self.eps = 0.0
+        self.sw_steps = 0          # recovery: energy-law steps since the law took over
         self.surplus.reset()
         self.plan.reset()
         self.comp.forget()
@@ -60,9 +64,11 @@ class Controller:
     def set_history(self, mode: int, u_prev: float, eps: float = 0.0) -> None:
         """Bumpless transfer: continue from a known mode, last torque and integrator."""
         m = self.d.config.mpc
-        if mode not in (supervisor.SWINGUP, supervisor.BALANCING):
-            raise ValueError(f"mode = {mode!r}: must be {supervisor.SWINGUP} (swing-up) "
-                             f"or {supervisor.BALANCING} (balancing)")
+        modes = (supervisor.SWINGUP, supervisor.BALANCING) + (
+            (supervisor.BRAKE,) if self.d.config.recovery.enabled else ())
+        if mode not in modes:
+            raise ValueError(f"mode = {mode!r}: must be one of "
+                             + ", ".join(f"{k} ({supervisor.MODE_NAMES[k]})" for k in modes))
         if not (math.isfinite(u_prev) and m.u_min <= u_prev <= m.u_max):
             raise ValueError(f"u_prev = {u_prev!r}: must be finite and within "
                              f"[{m.u_min}, {m.u_max}]")
@@ -70,8 +76,39 @@ class Controller:
             raise ValueError(f"eps = {eps!r}: must be finite")
         lim = m.integral.limit
         self.mode, self.u_prev, self.eps = mode, float(u_prev), min(lim, max(-lim, float(eps)))
+        self.sw_steps = 0
         self.plan.reset()
         self.comp.reset()
+
+    def _recover_torque(self, x) -> float:
+        """The torque outside balancing (pdb_controller.c, recover_torque): the plan, else
+        the energy law (with [recovery]: for energy_time at most, and not while the
+        pendulum spins), else the brake until the rest box. Moves self.mode between
+        SWINGUP and BRAKE."""
+        d = self.d
+        m, sc, rc = d.config.mpc, d.config.swingup, d.config.recovery
+        if self.mode == supervisor.BRAKE:
+            if not supervisor.at_rest(x, rc):
+                return rate_limited(supervisor.brake_torque(x, rc), self.u_prev, d)
+            self.mode, self.sw_steps = supervisor.SWINGUP, 0   # the known phase
+        u = self.plan.torque(x, self.u_prev, d)
+        if u is not None:
+            self.surplus.valid = False   # the energy law's last rate is stale after the plan
+            self.sw_steps = 0
+            return u
+        if rc.enabled and (self.sw_steps >= self.energy_steps
+                           or pendulum_energy(x, d.config.plant, sc.energy)
+                           > sc.energy_target + self.surplus.surplus + rc.brake_energy):
+            self.mode = supervisor.BRAKE   # not converging (no catch within its time), or spinning
+            self.surplus.valid = False
+            return rate_limited(supervisor.brake_torque(x, rc), self.u_prev, d)
+        self.sw_steps += 1
+        # the swing-up law is a saturated sign law: the rate bound is the MPC's, but
+        # the torque bounds hold in every mode
+        surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
+                   if sc.law == "regulated" else 0.0)
+        return min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
+                                                         surplus)))
 
     def mpc_state(self, x) -> np.ndarray:
         """The balancing controller's state: wrapped deviation, then the integrator."""
@@ -94,27 +131,18 @@ class Controller:
         new_mode = supervisor.next_mode(self.mode, x, d.config.switching, d.x_ref[0], cost)
         if (new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING
                 and not catch_ok(x, self.u_prev, d)):
-            new_mode = supervisor.SWINGUP
+            new_mode = self.mode
         if new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING:
             self.eps = 0.0
             self.surplus.valid = False   # its last rate is stale after balancing
             self.plan.reset()
             self.comp.reset()
             self.mpc.reset()
+        if new_mode != self.mode:
+            self.sw_steps = 0            # a fall or a catch: the energy law's time starts again
         self.mode = new_mode
-        if self.mode == supervisor.SWINGUP:
-            # the swing-up law is a saturated sign law: the rate bound is the MPC's, but
-            # the torque bounds hold in every mode
-            m = d.config.mpc
-            sc = d.config.swingup
-            u = self.plan.torque(x, self.u_prev, d)
-            if u is not None:
-                self.surplus.valid = False   # the energy law's last rate is stale after the plan
-            else:
-                surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
-                           if sc.law == "regulated" else 0.0)
-                u = min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
-                                                             surplus)))
+        if self.mode != supervisor.BALANCING:
+            u = self._recover_torque(x)     # may move the mode to or from BRAKE
             res = StepResult(u, self.mode, Status.OK, 0, False, Fallback.NONE)
         else:
             e = self.mpc_state(x)

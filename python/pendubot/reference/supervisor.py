@@ -1,19 +1,27 @@
-"""The switching supervisor of Section 4.3, with hysteresis.
+"""The switching supervisor of Section 4.3, with hysteresis, and the recovery's brake.
 
 Balancing starts when the arm and the pendulum are both inside the "enter" box
-(deflections from the vertical, Fig. 4) and ends only when one of them leaves
-the larger "exit" box, so the mode does not chatter at the boundary.
+(deflections from the vertical, Fig. 4), from any mode, and ends only when one of
+them leaves the larger "exit" box (a fall: to the swing-up), so the mode does not
+chatter at the boundary. With [recovery] the swing-up's energy law may run for
+energy_time without a catch and not while the pendulum spins; then BRAKE (an arm
+PD toward hanging) until the rest box, where the swing-up starts again from its
+known phase (controller.py; the same as runtime_c/pdb_controller.c).
 """
 from __future__ import annotations
 
 import math
 
-from pendubot_codegen.config import Switching
+from pendubot_codegen.config import Recovery, Switching
+from pendubot_codegen.model import EQUILIBRIA
 
 from pendubot.reference.angles import wrap_scalar
 
-SWINGUP, BALANCING = 0, 1
-MODE_NAMES = {SWINGUP: "swing-up", BALANCING: "balancing"}
+SWINGUP, BALANCING, BRAKE = 0, 1, 2
+MODE_NAMES = {SWINGUP: "swing-up", BALANCING: "balancing", BRAKE: "brake"}
+
+#: Hanging at rest, the stable equilibrium the brake brings the pendulum to.
+REST = EQUILIBRIA["down-down"]
 
 
 def region(x, q1_ref: float) -> tuple[float, float, float]:
@@ -43,6 +51,18 @@ def in_exit_region(x, sw: Switching, q1_ref: float) -> bool:
 
 
 def next_mode(mode: int, x, sw: Switching, q1_ref: float, cost: float = 0.0) -> int:
-    if mode == SWINGUP:
-        return BALANCING if in_enter_region(x, sw, q1_ref, cost) else SWINGUP
+    if mode != BALANCING:
+        return BALANCING if in_enter_region(x, sw, q1_ref, cost) else mode
     return BALANCING if in_exit_region(x, sw, q1_ref) else SWINGUP
+
+
+def at_rest(x, rc: Recovery) -> bool:
+    """In the rest box about hanging: where the brake ends."""
+    return (abs(wrap_scalar(x[0] - REST[0])) < rc.rest_angle
+            and abs(wrap_scalar(x[2] - REST[2])) < rc.rest_angle
+            and abs(x[1]) < rc.rest_rate and abs(x[3]) < rc.rest_rate)
+
+
+def brake_torque(x, rc: Recovery) -> float:
+    """The brake's arm PD toward hanging (before the torque and rate bounds)."""
+    return -rc.brake_kp * wrap_scalar(x[0] - REST[0]) - rc.brake_kd * x[1]

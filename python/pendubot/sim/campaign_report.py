@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .campaign import METRIC_COLUMNS
-from .rig import CLASSES, DRAWN_COLUMNS
-from .scenario import SPREAD_PARAMS, Scenario
+from .rig import CLASSES
+from .scenario import DRAWN_COLUMNS, SPREAD_PARAMS, Scenario
 from .simulate import write_json  # noqa: F401  (the outputs' one JSON writer, R.write_json)
 
 COLUMNS = ("index", "class", "success") + DRAWN_COLUMNS + METRIC_COLUMNS + ("message",)

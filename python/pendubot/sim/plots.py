@@ -7,14 +7,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pendubot.reference.supervisor import SWINGUP  # noqa: E402
+from pendubot.reference.supervisor import BRAKE, SWINGUP  # noqa: E402
+
+#: The shading of the modes that are not balancing (balancing stays white).
+MODE_SHADES = ((SWINGUP, "0.85", "swing-up (grey band)"),
+               (BRAKE, "#f4c9a8", "brake (orange band)"))
 
 
 def _shade_swingup(ax, t, mode):
-    sw = np.asarray(mode) == SWINGUP
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], sw.astype(int), [0]])))
-    for a, b in zip(edges[::2], edges[1::2]):
-        ax.axvspan(t[a], t[min(b, len(t) - 1)], color="0.85", lw=0)
+    for m, color, _ in MODE_SHADES:
+        on = np.asarray(mode) == m
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2]):
+            ax.axvspan(t[a], t[min(b, len(t) - 1)], color=color, lw=0)
+
+
+def mode_patches(mode):
+    """Legend entries for the shaded modes that occur in `mode`."""
+    from matplotlib.patches import Patch
+    present = set(np.asarray(mode).tolist())
+    return [Patch(color=c, label=lab) for m, c, lab in MODE_SHADES if m in present or m == SWINGUP]
 
 
 Q2_WRAP_LO = -np.pi / 2   # q2 is drawn wrapped into [-pi/2, 3 pi/2): hanging 0, upright pi
@@ -29,7 +41,6 @@ def wrap_q2(q2):
 def fig6_figure(traj, title: str = ""):
     """Four states and the torque against time; swing-up phase shaded grey; q2 wrapped."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
     t = traj.t[: len(traj.u)]
     labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", r"$q_2$ [rad], wrapped to $[-\pi/2, 3\pi/2)$",
               r"$\dot q_2$ [rad/s]", "u [N m]"]
@@ -43,7 +54,7 @@ def fig6_figure(traj, title: str = ""):
         ax.grid(alpha=0.3)
     axes[0].axhline(-np.pi / 2, color="tab:blue", lw=0.6, ls="--")
     axes[2].axhline(np.pi, color="tab:blue", lw=0.6, ls="--")
-    axes[0].legend(handles=[Patch(color="0.85", label="swing-up (grey band)"),
+    axes[0].legend(handles=[*mode_patches(traj.mode),
                             Line2D([], [], color="tab:blue", lw=0.6, ls="--",
                                    label=r"target: $q_1^* = -\pi/2$, $q_2^* = \pi$"),
                             Line2D([], [], color="k", lw=1.0, label="measured")],

@@ -73,7 +73,7 @@ def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref=(-math.pi / 2, math
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plots import _shade_swingup
+    from .plots import _shade_swingup, mode_patches
 
     def wrap(a):
         return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
@@ -97,8 +97,9 @@ def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref=(-math.pi / 2, math
     axes[4].plot(t, tr.u, lw=1.0, color="k", label="commanded")
     axes[4].set_ylabel("u [N m]")
     axes[4].grid(alpha=0.3)
-    axes[4].set_xlabel("t [s]  (grey: swing-up mode; white: balancing)")
-    axes[0].legend(loc="upper right", fontsize=7)
+    axes[4].set_xlabel("t [s]  (grey: swing-up; orange: brake; white: balancing)")
+    handles, _ = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles=handles + mode_patches(tr.mode), loc="upper right", fontsize=7)
     axes[4].legend(loc="upper right", fontsize=7)
     axes[0].set_title(title, fontsize=10)
     fig.tight_layout()

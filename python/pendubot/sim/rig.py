@@ -32,11 +32,6 @@ INJECT = {"none": 0, "crash": 1, "hang": 2, "nonfinite": 3}
 CLASSES = ("success", "never_switched", "fell", "limit_cycle", "not_settled", "nonfinite",
            "caught_late", "crashed", "hung")
 
-#: What is drawn per run (the runs table's parameter columns, true values).
-DRAWN_COLUMNS = SPREAD_PARAMS + ("coulomb1", "coulomb2", "offset", "touch_q2", "touch_dq2",
-                                 "kick_dq1", "kick_dq2", "zero1", "zero2", "angle_offset1",
-                                 "angle_offset2")
-
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -130,11 +125,19 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
     noise_seed = int(rng.integers(0, 2**63))
     angle_offset = (float(rng.uniform(m.angle_offset1.lo, m.angle_offset1.hi)),
                     float(rng.uniform(m.angle_offset2.lo, m.angle_offset2.hi)))
+    # drawn after everything else, so that the scenarios before them draw the same runs
+    anywhere = (float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-1.0, 1.0)) * ini.anywhere_dq1,
+                float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-1.0, 1.0)) * ini.anywhere_dq2)
+    signs = [1.0 if rng.random() < 0.5 else -1.0 for _ in range(2)]
+    if ini.kick_either_sign:
+        kdq1, kdq2 = signs[0] * kdq1, signs[1] * kdq2
     if ini.kind == "touch":
         x0 = np.array(EQUILIBRIA["down-down"], float)
         x0[2] += tq2
         x0[3] += tdq2
         start = SWINGUP
+    elif ini.kind == "anywhere":
+        x0, start = np.array(anywhere, float), SWINGUP
     else:
         x0, start = np.array(X_MID, float), BALANCING
     p = tuple(float(true[k]) if k in true else float(getattr(plant, k)) for k in TRUTH_PARAMS[:11])
@@ -159,6 +162,7 @@ def drawn_row(spec: RunSpec, sc: Scenario) -> dict:
     row["touch_q2"] = x0[2] - EQUILIBRIA["down-down"][2] if sc.initial.kind == "touch" else 0.0
     row["touch_dq2"] = x0[3] if sc.initial.kind == "touch" else 0.0
     row["kick_dq1"], row["kick_dq2"] = spec.kick[1], spec.kick[3]
+    row.update(zip(("start_q1", "start_dq1", "start_q2", "start_dq2"), x0))
     return row
 
 

@@ -22,6 +22,15 @@ from pendubot_codegen.config import ConfigError, build_section, fixed_numbers, r
 #: The physical parameters a scenario may spread (relative to the design's values).
 SPREAD_PARAMS = ("m1", "l1", "lc1", "I1", "b1", "m2", "l2", "lc2", "I2", "b2")
 
+#: What is drawn per run (the runs table's parameter columns, true values); start_*
+#: is the run's initial true state.
+DRAWN_COLUMNS = SPREAD_PARAMS + ("coulomb1", "coulomb2", "offset", "touch_q2", "touch_dq2",
+                                 "kick_dq1", "kick_dq2", "zero1", "zero2", "angle_offset1",
+                                 "angle_offset2", "start_q1", "start_dq1", "start_q2", "start_dq2")
+
+#: Where runs start: from hanging with a touch, balancing (then a kick), or any state.
+INITIAL_KINDS = ("touch", "balance", "anywhere")
+
 
 @dataclass(frozen=True)
 class Range:
@@ -71,12 +80,17 @@ class Success:
 
 @dataclass(frozen=True)
 class Initial:
-    kind: str = "touch"                          # "touch": from hanging; "balance": from the mid equilibrium
+    kind: str = "touch"                          # INITIAL_KINDS: "touch": from hanging; "balance":
+                                                 # from the design's equilibrium; "anywhere": any state
     touch_q2: Range = Range(-0.15, 0.15)         # pendulum angle offset from hanging, rad
     touch_dq2: Range = Range(0.1, 1.0)           # |pendulum rate|, rad/s, either sign
     kick_time: float = -1.0                      # s; < 0: no kick
     kick_dq1: Range = Range(0.0, 0.0)            # rate impulses added at kick_time, rad/s
     kick_dq2: Range = Range(0.0, 0.0)
+    kick_either_sign: bool = False               # each kick's sign drawn (+ or - the drawn value)
+    # "anywhere": both angles uniform over a turn [-pi, pi), rates uniform in +-these
+    anywhere_dq1: float = 6.0                    # rad/s, arm
+    anywhere_dq2: float = 12.0                   # rad/s, pendulum (relative rate dq2)
 
 
 @dataclass(frozen=True)
@@ -231,7 +245,8 @@ def _validate(sc: Scenario) -> None:
     _require(0 < s.window <= min(c.duration, 200.0), "success.window", s.window,
              "must be in (0, min(campaign.duration, 200)] s")
     i = sc.initial
-    _require(i.kind in ("touch", "balance"), "initial.kind", i.kind, 'must be "touch" or "balance"')
+    _require(i.kind in INITIAL_KINDS, "initial.kind", i.kind,
+             "must be one of " + ", ".join(f'"{k}"' for k in INITIAL_KINDS))
     _range_in(i.touch_q2, "initial.touch_q2", -math.pi, math.pi, "must lie within [-pi, pi] rad")
     _range_in(i.touch_dq2, "initial.touch_dq2", 0.0, 50.0,
               "is a |rate| range: must lie within [0, 50] rad/s")
@@ -241,6 +256,9 @@ def _validate(sc: Scenario) -> None:
              'a kick disturbs balancing: only with initial.kind = "balance"')
     for k in ("kick_dq1", "kick_dq2"):
         _range_in(getattr(i, k), f"initial.{k}", -100.0, 100.0, "must lie within [-100, 100] rad/s")
+    for k in ("anywhere_dq1", "anywhere_dq2"):
+        v = getattr(i, k)
+        _require(0.0 <= v <= 50.0, f"initial.{k}", v, "is a |rate| bound: must be in [0, 50] rad/s")
     t = sc.truth
     _require(t.distribution in ("uniform", "normal"), "truth.distribution", t.distribution,
              'must be "uniform" or "normal"')
@@ -289,7 +307,6 @@ def _validate(sc: Scenario) -> None:
     _require((m.kind == "encoder" and m.rates == "chain") or m.rate_filter == 0,
              "measurement.rate_filter", m.rate_filter,
              'filters the rig\'s differenced rates: only with kind = "encoder", rates = "chain"')
-    from .rig import DRAWN_COLUMNS
     _require(sc.report.map.v[0] != sc.report.map.v[1], "report.map", list(sc.report.map.v),
              "must name two different columns")
     for v in sc.report.map.v:
