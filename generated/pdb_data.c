@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834
+ * Design hash:   5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6
  */
 #include "pdb_data.h"
 

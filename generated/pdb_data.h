@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834
+ * Design hash:   5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "5dd80103af54866b7d2f32c5a8e1b2d815bdca68677889c2334225639cf74834"
+#define PDB_DESIGN_HASH "5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -93,7 +93,7 @@
 #define PDB_EST_N 5
 #define PDB_PLAN_LEN 150
 #define PDB_RECOVERY 1
-#define PDB_REC_ENERGY_STEPS 300
+#define PDB_REC_ENERGY_STEPS 150
 #define PDB_COMP_OBSERVER 1
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1

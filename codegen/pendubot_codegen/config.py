@@ -191,7 +191,7 @@ class Recovery:
     starts in its start box, which holds the rest box), or the energy law with a
     fresh energy_time. Off: the supervisor of Section 4.3 as before."""
     enabled: bool = False
-    energy_time: float = 3.0      # s
+    energy_time: float = 1.5      # s
     brake_energy: float = 0.3     # J above the energy law's aim
     brake_kp: float = 0.2         # N m / rad
     brake_kd: float = 0.05        # N m s / rad

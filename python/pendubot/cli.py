@@ -368,6 +368,7 @@ def cmd_bench(args) -> int:
     from pendubot.cside.verify import reference_angle_run
     b["angle_step"] = B.c_angle_step_figures(lib.parent / "pdb_replay", reference_angle_run(d),
                                              cfg.estimator.kind, args.min_steps)
+    b["recovery"] = B.c_recovery_figures(lib.parent / "pdb_replay", d, args.min_steps)
     b["design_hash"] = h
     for line in B.table_lines(b):
         print(line)

@@ -66,6 +66,28 @@ def c_step_figures(replay_exe: Path, traj, min_steps: int = 10_000) -> dict:
     )
 
 
+#: A hard knock for timing the supervisor: the pendulum spinning at 12 rad/s near upright,
+#: so that one 8 s run of the default goes through the brake, the plan and the catch.
+RECOVERY_START = (-math.pi / 2 + 0.5, 2.0, math.pi + 0.3, 12.0)
+
+
+def c_recovery_figures(replay_exe: Path, design: Design, min_steps: int = 10_000) -> dict:
+    """The C step per supervisor mode (each step's best of the repeats) on a recovery
+    from RECOVERY_START: the brake, the swing-up (plan or energy law) and balancing."""
+    from pendubot.sim.simulate import simulate
+    traj = simulate(design.config, Controller(design), np.array(RECOVERY_START), 8.0)
+    K = len(traj.u)
+    repeat = max(1, math.ceil(min_steps / K))
+    rows, _ = replay_run(replay_exe, state_lines(traj.x[:K]),
+                         extra_args=("--repeat", str(repeat), *TIMING_ARGS))
+    best = rows[:, 6].reshape(repeat, K).min(axis=0)
+    mode = rows[:K, 1].astype(int)
+    return dict(steps=K, repeat=repeat, start=list(RECOVERY_START),
+                modes_equal_python=bool(np.array_equal(mode, traj.mode)),
+                best_of_repeats_us={name: stats_us(best[mode == m])
+                                    for m, name in supervisor.MODE_NAMES.items()})
+
+
 def c_angle_step_figures(replay_exe: Path, angle_run, estimator: str,
                          min_steps: int = 10_000) -> dict:
     """The angle step (estimator, then controller) on the quantized angles of the
@@ -411,6 +433,10 @@ def table_lines(b: dict) -> list[str]:
         lines += [row(f"C angle step [{a['estimator']}], balancing", a["balancing"]),
                   row("  each step's best of the repeats", a["balancing_best_of_repeats"]),
                   row(f"C angle step [{a['estimator']}], swing-up", a["swingup"])]
+    rv = b.get("recovery")
+    if rv:
+        for name, v in rv["best_of_repeats_us"].items():
+            lines.append(row(f"C step, recovery run: {name}", v, "  best of the repeats"))
     for name, be in b["backends"].items():
         lines += [row(f"Python reference step [{name}], balancing", be["python_step_us"]["balancing"]),
                   row(f"Python reference step [{name}], swing-up", be["python_step_us"]["swingup"])]
