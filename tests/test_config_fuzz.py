@@ -29,7 +29,7 @@ PAPER = REPO / "configs" / "paper.toml"
 FUZZ_CASES = 400
 FUZZ_SEED = 13
 CASE_SECONDS = 60     # a design may try four swing-up plans of 2-5 s each before it gives up
-KEY = re.compile(r"\b(plant|mpc|swingup|switching|solver|simulation|estimator|compensation)\.[A-Za-z_][\w.]*")
+KEY = re.compile(r"\b(task|plant|mpc|swingup|switching|solver|simulation|estimator|compensation)\.[A-Za-z_][\w.]*")
 
 # (dotted key, value): the review's edits (Q as the whole matrix)
 REVIEW = [

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .task import EQUILIBRIA, START
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -257,9 +259,18 @@ class Compensation:
 
 
 @dataclass(frozen=True)
+class Task:
+    """What the controller is for: the equilibrium (Fig. 2, pendubot_codegen.task) that
+    the swing-up goes to from hanging and the MPC balances. x_ref, u_ref = 0 and what
+    the runtime needs of it are computed from its state (task.py), not its name."""
+    equilibrium: str = "mid"
+
+
+@dataclass(frozen=True)
 class Config:
     plant: Plant
     mpc: Mpc
+    task: Task = field(default_factory=Task)
     swingup: SwingUp = field(default_factory=SwingUp)
     switching: Switching = field(default_factory=Switching)
     solver: Solver = field(default_factory=Solver)
@@ -483,6 +494,13 @@ def plant_rate_bound(p: Plant) -> float:
 
 
 def _validate(cfg: Config) -> None:
+    names = ", ".join(f'"{n}"' for n in EQUILIBRIA)
+    _require(cfg.task.equilibrium in EQUILIBRIA, "task.equilibrium", cfg.task.equilibrium,
+             f"must be one of {names} (Fig. 2; q1 from the horizontal, q2 relative to the arm)")
+    _require(not (cfg.swingup.plan.enabled
+                  and EQUILIBRIA[cfg.task.equilibrium] == EQUILIBRIA[START]), "task.equilibrium",
+             cfg.task.equilibrium, "is where the swing-up plan starts (hanging at rest): set "
+             "swingup.plan.enabled = false for plain regulation there")
     p = cfg.plant
     for name in ("m1", "l1", "lc1", "I1", "m2", "l2", "lc2", "I2", "g"):
         v = getattr(p, name)

@@ -41,10 +41,27 @@ def _plain(v):
     return v
 
 
+# Sections added to the Config after schema version 1, written only when they differ
+# from their defaults: a design of the defaults keeps its bytes and its hash (its task
+# is then the default one, task.DEFAULT; x_ref is written either way).
+_WRITTEN_WHEN_SET = ("task",)
+
+
 def config_dict(cfg) -> dict:
     d = dataclasses.asdict(cfg)
     d.pop("source", None)
+    defaults = {f.name: f.default_factory() for f in dataclasses.fields(cfg)
+                if f.name in _WRITTEN_WHEN_SET}
+    for name, default in defaults.items():
+        if getattr(cfg, name) == default:
+            d.pop(name)
     return _plain(d)
+
+
+def task_dict(d: Design) -> dict:
+    """The equilibrium by name and what the runtime needs of it (export's PDB_PEND_*)."""
+    return {"equilibrium": d.equilibrium, "pendulum_ref": d.pendulum_ref,
+            "pendulum_up": d.pendulum_up}
 
 
 def design_dict(d: Design) -> dict:
@@ -57,6 +74,8 @@ def design_dict(d: Design) -> dict:
                               "rows": list(m.rows), "sides": m.sides} for m in d.terminal_modes]
     out["sizes"] = {"n": d.n, "N": d.N, "n_rows": d.n_rows,
                     "rows": {k: [s.start, s.stop] for k, s in d.row_kinds.items()}}
+    if "task" in out["config"]:     # the task's derived numbers, beside x_ref (task.py)
+        out["task"] = task_dict(d)
     out["schema_version"] = SCHEMA_VERSION
     out["sign_convention"] = ("u = K x with x the deviation from x_ref (angles wrapped), "
                               "K = -(B'PB + r)^-1 B'PA; Phi = A_mpc + B_mpc K")

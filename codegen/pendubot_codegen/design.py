@@ -9,10 +9,11 @@ import numpy as np
 from . import lqr
 from .config import Config, ConfigError
 from .linearize import linearize, zoh
-from .model import X_MID, build_model, thetas
+from .model import build_model, thetas
 from .prediction import predictions
 from .swingup_plan import make_plan   # its PlanError is a RuntimeError
 from .terminal_set import size_terminal_set
+from . import task
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,21 @@ class Design:
     plan_K: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # L x 4
 
     @property
+    def equilibrium(self) -> str:
+        """The task's equilibrium (config [task]); x_ref is its state."""
+        return self.config.task.equilibrium
+
+    @property
+    def pendulum_ref(self) -> float:
+        """The pendulum's absolute angle q1* + q2* at x_ref (mid: pi/2, up-down: 3 pi/2)."""
+        return task.pendulum_angle(self.x_ref)
+
+    @property
+    def pendulum_up(self) -> bool:
+        """Whether the pendulum stands up at x_ref (mid, up-up) or hangs (up-down)."""
+        return task.pendulum_up(self.x_ref)
+
+    @property
     def plan_length(self) -> int:
         return int(self.plan_u.shape[0])
 
@@ -104,7 +120,7 @@ class DesignError(ConfigError):
     checks: one line naming the stage and the keys that drive it (exit 2)."""
 
 
-_PLANT = "plant.* (masses, lengths, inertias, friction, g)"
+_PLANT = "plant.* (masses, lengths, inertias, friction, g), task.equilibrium"
 _STAGE_KEYS = {
     "model": _PLANT,
     "discretization (ZOH)": "mpc.T, " + _PLANT,
@@ -116,10 +132,13 @@ _STAGE_KEYS = {
                     "mpc.terminal_set.polygon_sides_max (with the LQ's mpc.Q, mpc.r, mpc.T)",
     "QP": "mpc.N, mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.Q, mpc.r",
     "swing-up plan": "swingup.plan.* (duration, torque, rate, arm_range, pendulum_friction), "
+                     "task.equilibrium, "
                      "mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.T, " + _PLANT,
 }
 # the Riccati solution is checked against eq. (15) to this relative residual
 DARE_RESIDUAL_MAX = 1e-6
+# x_ref must be an equilibrium of the model at u_ref = 0: |f(x_ref, 0)| below this (rad/s^2)
+EQUILIBRIUM_RESIDUAL_MAX = 1e-9
 
 
 def _fail(stage: str, why: str):
@@ -159,13 +178,18 @@ def _lq(stage: str, A, B, Q, r):
 
 
 def make_design(cfg: Config) -> Design:
-    """Linearize, discretize, design LQ (+ integrator), predictions and terminal set.
+    """Linearize at the task's equilibrium x_ref (u_ref = 0), discretize, design LQ
+    (+ integrator), predictions, terminal set and the swing-up plan to x_ref.
 
     A stage that fails numerically raises DesignError (a ConfigError) naming the
     stage and the configuration keys that drive it."""
     m = cfg.mpc
     model = _run("model", build_model, cfg.plant)
-    x_ref = X_MID.copy()
+    x_ref = task.x_ref(cfg.task.equilibrium)
+    res = float(np.abs(np.array(_run("model", model.f, x_ref, 0.0), float)).max())
+    if not res <= EQUILIBRIUM_RESIDUAL_MAX:
+        raise _fail("model", f"x_ref = {x_ref.tolist()} is not an equilibrium at u = 0 "
+                    f"(|f(x_ref, 0)| = {res:.3g})")
     A, B = _run("model", linearize, model, x_ref, 0.0)
     _finite("model", A=A, B=B)
     Ad, Bd = _run("discretization (ZOH)", zoh, A, B, m.T)
@@ -205,7 +229,7 @@ def make_design(cfg: Config) -> Design:
         raise _fail("QP", "a row of the QP's constraint matrix vanishes, or S = s I has s <= 0")
     plan = {}
     if cfg.swingup.plan.enabled:
-        pl = _run("swing-up plan", make_plan, cfg, P[:4, :4])
+        pl = _run("swing-up plan", make_plan, cfg, P[:4, :4], x_ref)
         _finite("swing-up plan", x=pl.x, u=pl.u, K=pl.K)
         plan = {"plan_x": pl.x, "plan_u": pl.u, "plan_K": pl.K}
     return Design(

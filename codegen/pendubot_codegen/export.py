@@ -151,6 +151,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("T", m.T), ("U_MIN", m.u_min), ("U_MAX", m.u_max),
             ("DU_MIN", m.du_min), ("DU_MAX", m.du_max), ("S", design.s),
             ("Q1_REF", design.x_ref[0]), ("Q2_REF", design.x_ref[2]),
+        ] + task_scalars(design) + [
             ("INTEGRAL_LIMIT", m.integral.limit),
             ("SW_KS", s.k_s), ("SW_E_TARGET", s.energy_target), ("SW_USAT", s.u_sat), ("SW_ARM_LIMIT", s.arm_limit),
             ("SW_ARM_GAIN", s.arm_gain), ("SW_ARM_KP", s.arm_kp), ("SW_ARM_KD", s.arm_kd),
@@ -178,7 +179,9 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("X0_Q2", cfg.simulation.touch_q2), ("X0_DQ2", cfg.simulation.touch_dq2),
         ] + ([("DAQP_PRIMAL_TOL", so.primal_tol)] if so.backend == "daqp" else []),
         "backend": so.backend,
-        "ints": [("SW_ENERGY_PAPER", int(s.energy == "paper")),
+        "task": design.equilibrium,
+        "ints": [("PEND_UP", int(design.pendulum_up)),
+                 ("SW_ENERGY_PAPER", int(s.energy == "paper")),
                  ("SW_GEOMETRY_RELATIVE", int(s.geometry == "relative")),
                  ("SW_LAW_REGULATED", int(s.law == "regulated")),
                  ("SW_CENTRING_YIELD", int(s.centring_yield)),
@@ -209,6 +212,28 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
         "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
         "substeps": cfg.simulation.substeps,
     }
+
+
+def reference_energies(design: Design) -> tuple[float, float]:
+    """(the swing-up law's pendulum energy, the total energy) at x_ref: the pendulum's
+    (swingup.energy's variant, zero upright) is 0 where it stands up (mid, up-up) and
+    -2 theta5 g ("physical") where it hangs (up-down); the total (zero potential at
+    q1 = q1 + q2 = 0) is g (+-theta4 +- theta5) by where the arm and the pendulum point."""
+    cfg = design.config
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("e", [x], [pendulum_energy_expr(cfg.plant, x, cfg.swingup.energy),
+                               total_energy_expr(cfg.plant, x)])
+    e_pend, e_tot = f(design.x_ref)
+    return float(e_pend), float(e_tot)
+
+
+def task_scalars(design: Design) -> list[tuple[str, float]]:
+    """What the runtime needs of the task's equilibrium (task.py): the pendulum's
+    absolute reference angle q1* + q2* (from the horizontal; the supervisor's pendulum
+    deflection is about it) and the energies at x_ref (the swing-up's energy target
+    is about PEND_E_REF, which is 0 only where the pendulum stands up)."""
+    e_pend, e_tot = reference_energies(design)
+    return [("PEND_REF", design.pendulum_ref), ("PEND_E_REF", e_pend), ("E_TOTAL_REF", e_tot)]
 
 
 def plan_arrays(design: Design) -> list[tuple[str, str, str]]:

@@ -11,15 +11,9 @@ import casadi as ca
 import numpy as np
 
 from .config import Plant
+from .task import EQUILIBRIA  # noqa: F401  (the four of Fig. 2, kept importable here)
 
-#: The four equilibria of Fig. 2 (at u = 0).
-EQUILIBRIA = {
-    "down-down": (-np.pi / 2, 0.0, 0.0, 0.0),
-    "mid": (-np.pi / 2, 0.0, np.pi, 0.0),       # down-up: the one we balance
-    "up-down": (np.pi / 2, 0.0, np.pi, 0.0),
-    "up-up": (np.pi / 2, 0.0, 0.0, 0.0),
-}
-X_MID = np.array(EQUILIBRIA["mid"])
+X_MID = np.array(EQUILIBRIA["mid"])   # the default task's x* (tests and tools)
 
 
 def thetas(p: Plant) -> tuple[float, float, float, float, float]:

@@ -5,14 +5,20 @@ depends on the model's energy; on a rig with other parameters or more friction
 they stall or overshoot and the catch becomes a matter of luck (the campaigns of
 issue 11). A plan optimized offline on the model and tracked by feedback puts
 the pendulum at the mid equilibrium at a known time, at rest, where the catch is
-easy, and the tracking feedback absorbs what the model got wrong.
+easy, and the tracking feedback absorbs what the model got wrong. The target is
+the task's x_ref (config [task], task.py): mid, up-up or up-down.
 
 The plan (one nonlinear program, IPOPT through CasADi's Opti):
     min  sum u_k^2 + 10 sum (u_k - u_k-1)^2 + 0.01 sum dq1_k^2
     s.t. x_k+1 = F(x_k, u_k)   (RK4 of eqs. 4-5, `substeps` per sample, b2 =
-                                 pendulum_friction), x_0 = down-down, x_M = mid,
+                                 pendulum_friction), x_0 = down-down, x_M = x_f,
          |u_k| <= torque * bound, |u_k - u_k-1| <= rate * rate bound (u_-1 = u_M = 0),
-         |q1_k - q1*| <= arm_range.
+         |q1_k - c_k| <= arm_range, c_k = q1_0 + (q1_f - q1_0) k / M,
+with x_f = task.plan_target(x_0, x_ref): x_ref with its arm angle and the pendulum's
+absolute angle moved by whole turns nearest to the start's (the same state; for mid
+and up-up x_ref itself, for up-down q2 = -pi: the pendulum hangs throughout). The arm
+stays within arm_range of the line from its start to its target (for mid, of its
+start: the target arm angle is the start's).
 Its samples are rounded to 12 significant digits (so the generated data does not
 depend on the last bits of IPOPT's arithmetic), then the tracking gains come from
 the Riccati recursion of the linearized plan (A_k, B_k the Jacobians of F):
@@ -30,7 +36,8 @@ import casadi as ca
 import numpy as np
 
 from .config import Config
-from .model import EQUILIBRIA, dynamics_expr, rk4_expr
+from .model import dynamics_expr, rk4_expr
+from .task import START, plan_target, x_ref as equilibrium_state
 
 DIGITS = 12        # significant digits kept of the plan's states and torques
 IPOPT_ITER_MAX = 150    # the paper's plant converges in 25-35; an impossible plan fails fast
@@ -44,7 +51,7 @@ class PlanError(RuntimeError):
 
 @dataclass(frozen=True)
 class SwingUpPlan:
-    x: np.ndarray      # (M + 1) x 4: planned states, x[0] down-down, x[M] mid
+    x: np.ndarray      # (M + 1) x 4: planned states, x[0] down-down, x[M] x_ref (whole turns)
     u: np.ndarray      # M: planned torques, u[k] held over [t_k, t_k+1)
     K: np.ndarray      # M x 4: tracking gains, u = u[k] + K[k] (x - x[k])
     P0: np.ndarray     # 4 x 4: the recursion's cost-to-go at the start (reported)
@@ -75,22 +82,25 @@ def plan_model(cfg: Config) -> ca.Function:
     return ca.Function("F", [x, u], [rk4_expr(f, x, u, cfg.mpc.T, pl.substeps)])
 
 
-def _guess(M: int, T: float, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """IPOPT's starting point (q1, q2 along the plan): the pendulum's angle rising as s^2,
-    the arm swinging 0.3 rad two times a second (the pumping a swing-up needs). One
-    guess per duration: a failed solve costs 2-5 s here, and a longer duration is the
+def _guess(M: int, T: float, x0: np.ndarray, xf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """IPOPT's starting point (q1, q2 along the plan): each angle rising from x0's to
+    xf's as s^2 (mid: the pendulum only; up-up, up-down: the arm too), the arm swinging
+    0.3 rad two times a second about that (the pumping a swing-up needs). One guess
+    per duration: a failed solve costs 2-5 s here, and a longer duration is the
     likelier remedy."""
     s = np.linspace(0.0, 1.0, M + 1)
-    return x0[0] + 0.3 * np.sin(2 * np.pi * (2.0 * M * T) * s), np.pi * s ** 2
+    return (x0[0] + (xf[0] - x0[0]) * s ** 2 + 0.3 * np.sin(2 * np.pi * (2.0 * M * T) * s),
+            x0[2] + (xf[2] - x0[2]) * s ** 2)
 
 
-def _solve(cfg: Config, F: ca.Function, M: int):
+def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
     m, pl = cfg.mpc, cfg.swingup.plan
-    x0 = np.array(EQUILIBRIA["down-down"])
-    xf = np.array(EQUILIBRIA["mid"])
+    x0 = equilibrium_state(START)
+    xf = plan_target(x0, x_ref)
     u_lo, u_hi = pl.torque * m.u_min, pl.torque * m.u_max
     du_lo, du_hi = pl.rate * m.du_min, pl.rate * m.du_max
-    q1_guess, q2_guess = _guess(M, m.T, x0)
+    q1_guess, q2_guess = _guess(M, m.T, x0, xf)
+    arm_path = x0[0] + (xf[0] - x0[0]) * np.linspace(0.0, 1.0, M + 1)
     opti = ca.Opti()
     X, U = opti.variable(4, M + 1), opti.variable(1, M)
     opti.subject_to(X[:, 0] == x0)
@@ -100,7 +110,8 @@ def _solve(cfg: Config, F: ca.Function, M: int):
     opti.subject_to(opti.bounded(u_lo, U, u_hi))
     dU = ca.horzcat(U[0], U[1:] - U[:-1], -U[M - 1]) if M > 1 else ca.horzcat(U[0], -U[0])
     opti.subject_to(opti.bounded(du_lo, dU, du_hi))
-    opti.subject_to(opti.bounded(x0[0] - pl.arm_range, X[0, :], x0[0] + pl.arm_range))
+    path = ca.DM(arm_path).T
+    opti.subject_to(opti.bounded(path - pl.arm_range, X[0, :], path + pl.arm_range))
     J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
     opti.minimize(J)
     opti.set_initial(X[0, :], q1_guess)
@@ -140,18 +151,21 @@ _CACHE: dict = {}
 _CACHE_MAX = 32
 
 
-def make_plan(cfg: Config, P_end: np.ndarray) -> SwingUpPlan:
-    """The plan of cfg.swingup.plan, tracked towards the balancing cost P_end (4 x 4).
+def make_plan(cfg: Config, P_end: np.ndarray, x_ref=None) -> SwingUpPlan:
+    """The plan of cfg.swingup.plan from hanging to x_ref (default: the task's), tracked
+    towards the balancing cost P_end (4 x 4).
 
     A pure function of the plant, the sample time, the bounds, [swingup.plan] and P_end:
     the result is kept for those (a design of another controller setting, e.g. in
     the configuration fuzz and the campaigns' variants, does not run IPOPT again)."""
     m = cfg.mpc
     P_end = np.ascontiguousarray(P_end, float)
-    key = (cfg.plant, m.T, m.u_min, m.u_max, m.du_min, m.du_max, cfg.swingup.plan, P_end.tobytes())
+    x_ref = np.array(equilibrium_state(cfg.task.equilibrium) if x_ref is None else x_ref, float)
+    key = (cfg.plant, m.T, m.u_min, m.u_max, m.du_min, m.du_max, cfg.swingup.plan, P_end.tobytes(),
+           x_ref.tobytes())
     hit = _CACHE.get(key)
     if hit is None:
-        hit = _make_plan(cfg, P_end)
+        hit = _make_plan(cfg, P_end, x_ref)
         for a in (hit.x, hit.u, hit.K, hit.P0):
             a.flags.writeable = False     # shared between designs
         if len(_CACHE) >= _CACHE_MAX:
@@ -170,13 +184,13 @@ def durations(cfg: Config) -> list[int]:
     return list(range(first, last + 1, step))
 
 
-def _make_plan(cfg: Config, P_end: np.ndarray) -> SwingUpPlan:
+def _make_plan(cfg: Config, P_end: np.ndarray, x_ref: np.ndarray) -> SwingUpPlan:
     pl = cfg.swingup.plan
     F = plan_model(cfg)
     fails = []
     for M in durations(cfg):
         try:
-            x, u, cost = _solve(cfg, F, M)
+            x, u, cost = _solve(cfg, F, M, x_ref)
             break
         except PlanError as exc:
             fails.append(str(exc))

@@ -38,6 +38,18 @@ def _design(args):
     return cfg, make_design(cfg)
 
 
+def _angle_text(v: float) -> str:
+    """An angle as a multiple of pi when it is one (-pi/2, 0, pi), else its value."""
+    from fractions import Fraction
+    r = Fraction(float(v) / np.pi).limit_denominator(4)
+    if abs(float(r) * np.pi - v) > 1e-12:
+        return f"{v:.6g}"
+    if r == 0:
+        return "0"
+    num = {1: "pi", -1: "-pi"}.get(r.numerator, f"{r.numerator}pi")
+    return num if r.denominator == 1 else f"{num}/{r.denominator}"
+
+
 def cmd_design(args) -> int:
     from pendubot_codegen.contract import design_json
     cfg, d = _design(args)
@@ -48,7 +60,8 @@ def cmd_design(args) -> int:
     eig = np.linalg.eigvals(d.Phi)
     np.set_printoptions(precision=6, suppress=False, linewidth=120)
     print(f"config      {cfg.source}")
-    print(f"plant       x* = (-pi/2, 0, pi, 0), T = {cfg.mpc.T} s, N = {d.N}")
+    print(f"plant       x* = ({', '.join(_angle_text(v) for v in d.x_ref)}) {d.equilibrium}, "
+          f"T = {cfg.mpc.T} s, N = {d.N}")
     print(f"LQ gain     K_lq = {d.K_lq.ravel()}   (u = K x)")
     print(f"MPC gain    K    = {d.K.ravel()}" + ("   (last: integrator of q1)" if d.integral else ""))
     print("eig(Phi)    " + ", ".join(f"{e.real:.6f}{e.imag:+.6f}j" for e in eig)
