@@ -201,6 +201,7 @@ def test_the_runtimes_numbers_from_the_centres_heights(designs, name):
     assert got["PEND_E_REF"] == pytest.approx(-p.m2 * p.g * p.lc2 * hang, abs=1e-15)
     h = (p.m1 * p.lc1 + p.m2 * p.l1) * math.sin(d.x_ref[0]) + p.m2 * p.lc2 * math.sin(up)
     assert got["E_TOTAL_REF"] == pytest.approx(p.g * h, rel=1e-14)
+    assert (got["START_Q1"], got["START_Q2"]) == (-HALF_PI, 0.0)     # hanging, at every task
 
 
 def test_design_json_names_the_task_and_keeps_mids_bytes(designs):

@@ -33,6 +33,7 @@ from .design import Design
 from .qp import osqp_settings, qp_matrices
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
 from .estimator import ekf_covariances, kalman_gain, noise_covariances
+from .task import START, x_ref as equilibrium_state
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
 
@@ -230,10 +231,15 @@ def reference_energies(design: Design) -> tuple[float, float]:
 def task_scalars(design: Design) -> list[tuple[str, float]]:
     """What the runtime needs of the task's equilibrium (task.py): the pendulum's
     absolute reference angle q1* + q2* (from the horizontal; the supervisor's pendulum
-    deflection is about it) and the energies at x_ref (the swing-up's energy target
-    is about PEND_E_REF, which is 0 only where the pendulum stands up)."""
+    deflection is about it), the energies at x_ref (the swing-up's energy target
+    is about PEND_E_REF, which is 0 only where the pendulum stands up; E_TOTAL_REF
+    is the whole pendubot's, what a swing-up raising the arm too must reach), and the
+    hanging rest where a swing-up starts (the plan's start box is about it, not x_ref,
+    once the arm's equilibrium is up)."""
     e_pend, e_tot = reference_energies(design)
-    return [("PEND_REF", design.pendulum_ref), ("PEND_E_REF", e_pend), ("E_TOTAL_REF", e_tot)]
+    start = equilibrium_state(START)
+    return [("PEND_REF", design.pendulum_ref), ("PEND_E_REF", e_pend), ("E_TOTAL_REF", e_tot),
+            ("START_Q1", start[0]), ("START_Q2", start[2])]
 
 
 def plan_arrays(design: Design) -> list[tuple[str, str, str]]:
