@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .task import EQUILIBRIA, START
+from .task import DEFAULT as DEFAULT_EQUILIBRIUM, EQUILIBRIA, START
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -263,7 +263,7 @@ class Task:
     """What the controller is for: the equilibrium (Fig. 2, pendubot_codegen.task) that
     the swing-up goes to from hanging and the MPC balances. x_ref, u_ref = 0 and what
     the runtime needs of it are computed from its state (task.py), not its name."""
-    equilibrium: str = "mid"
+    equilibrium: str = DEFAULT_EQUILIBRIUM
 
 
 @dataclass(frozen=True)
