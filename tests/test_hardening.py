@@ -123,8 +123,8 @@ def test_library_design_mismatch_exits_2(tmp_path, capsys, monkeypatch):
     with pytest.raises(StaleLibraryError):
         CController(lib, "0" * 64)
     assert issubclass(StaleLibraryError, ConfigError) and issubclass(StaleLibraryError, RuntimeError)
-    import pendubot.cli as cli
-    monkeypatch.setattr(cli, "_generated_lib", lambda d, g, sanitize=False: (lib, "0" * 64))
+    import pendubot.command_common as common
+    monkeypatch.setattr(common, "generated_lib", lambda d, g, sanitize=False: (lib, "0" * 64))
     assert main(["simulate", "--controller", "c", "--out", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "was built for design" in err[0]

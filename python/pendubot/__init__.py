@@ -4,5 +4,8 @@
     sim/        closed-loop simulation, campaigns of imperfect rigs, figures
     cside/      the generated C from Python: build, ctypes binding, verify, bench
     target/     the real-time target, its UDP plant and packets, Cortex-M PIL
-    cli.py      the `pendubot` command, a thin shell over the stages
+    ident/      system identification from a rig's data
+    cli.py      the `pendubot` command, a thin shell over the stages: its parser and dispatch;
+                each command's glue is beside its stage (*_command.py, */command.py)
+    command_common.py  what the commands' glue shares (design, option checks, generated folder)
 """

@@ -10,4 +10,5 @@
     mapping     the identifiable set (theta1..theta5, b1, b2, c1, c2, offset) back to Table 1
     report      what identify prints, its JSON, its figure, the updated configuration TOML
     recipe      the mismatched-rig recipe's texts (benchmarks/recipe_mismatch.py)
+    command     `pendubot excite` and `pendubot identify`: their options checked, then run
 """

@@ -1,20 +1,23 @@
 """The two commands behind `pendubot excite` and `pendubot identify` (I/O at the edges).
 
-Both return (exit code, printed lines); the CLI prints them.
+cmd_excite and cmd_identify check the options; run_excite, run_emit and run_identify return
+(exit code, printed lines) and the commands print them.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
-from pendubot_codegen.config import Config, ConfigError
+from pendubot_codegen.config import Config, ConfigError, load_config
 
 from . import data as D
 from . import excitation as X
 from . import report as R
 from .estimator import Options, estimate, holdout_simulation
-from .mapping import table1_from_identified
+from .excitation import ExcitationSpec
+from .mapping import IDENT_PARAMS, table1_from_identified
 
 
 def parse_numbers(text: str | None, n: int, name: str):
@@ -139,3 +142,56 @@ def run_identify(cfg: Config, data_paths, opts: Options, out: Path, masses=None,
     lines.append("wrote       " + ", ".join(wrote))
     lines.append(f"next        pendubot design --config {out / 'identified.toml'}")
     return (0 if res.solver["success"] else 1), lines, res
+
+
+def cmd_excite(args) -> int:
+    cfg = load_config(args.config)
+    spec = ExcitationSpec(kind=args.kind, duration=args.duration, amplitude=args.amplitude,
+                          kp=args.kp, kd=args.kd, box_q1=args.box_q1, box_dq1=args.box_dq1,
+                          box_dq2=args.box_dq2, seed=args.seed)
+    spec.check()
+    if args.out is None and args.emit_c is None:
+        raise ConfigError("--out DIR (the simulated experiment) or --emit-c DIR (the experiment as C "
+                          "data for pendubot_target) is needed")
+    if args.out is None:
+        for name in ("truth_scale", "truth_coulomb", "truth_offset", "scenario", "run", "counts", "noise"):
+            if getattr(args, name) is not None:
+                raise ConfigError(f"--{name.replace('_', '-')}: the simulated rig's, only with --out "
+                                  "(the target's plant: pendubot target run --excite DIR --scenario ...)")
+    if args.emit_c is not None:
+        for line in run_emit(cfg, spec, Path(args.emit_c)):
+            print(line)
+        if args.out is None:
+            return 0
+    p, sensor, desc, offset = truth_for_excite(
+        cfg, args.truth_scale, parse_numbers(args.truth_coulomb, 2, "--truth-coulomb"),
+        args.scenario, args.run, parse_numbers(args.counts, 2, "--counts"),
+        parse_numbers(args.noise, 2, "--noise"), args.seed, args.truth_offset)
+    rc, lines = run_excite(cfg, spec, p, sensor, desc, Path(args.out), offset)
+    for line in lines:
+        print(line)
+    return rc
+
+
+def cmd_identify(args) -> int:
+    cfg = load_config(args.config)
+    free = tuple(n.strip() for n in args.free.split(",") if n.strip()) if args.free else IDENT_PARAMS
+    opts = Options(free=free, interval=args.interval, substeps=args.substeps, holdout=args.holdout,
+                   weight_by_resolution=args.weight_by_resolution,
+                   counts=parse_numbers(args.counts, 2, "--counts") or (8000.0, 8000.0),
+                   coulomb_width=args.coulomb_width,
+                   coulomb_guess=parse_numbers(args.coulomb_guess, 2, "--coulomb-guess") or (0.0, 0.0))
+    opts.check()
+    masses = parse_numbers(args.masses, 2, "--masses")
+    if masses is not None and not all(m > 0 for m in masses):
+        raise ConfigError(f"--masses = {args.masses!r}: must be > 0")
+    truth = None
+    if args.truth:
+        try:
+            truth = json.loads(Path(args.truth).read_text())["identifiable"]
+        except (OSError, ValueError, KeyError):
+            raise ConfigError(f"--truth = {args.truth!r}: not an experiment.json of pendubot excite") from None
+    rc, lines, _ = run_identify(cfg, args.data, opts, Path(args.out), masses, truth)
+    for line in lines:
+        print(line)
+    return rc

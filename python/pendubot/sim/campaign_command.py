@@ -1,6 +1,6 @@
 """`pendubot campaign`: a scenario's runs on Dask, then its outputs; and `--replay`.
 
-The two pipelines the CLI calls, I/O at this edge only:
+cmd_campaign checks the options, then calls one of the two pipelines, I/O at this edge only:
     run_scenario(...)   scenario + configuration + built pdb_campaign -> DIR (campaign_report)
     replay(...)         DIR + run index -> that run's C trace, its Python twin, the gap, figures
 """
@@ -12,12 +12,16 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
+from pendubot.command_common import generated_lib, load_design
+
 from . import campaign_report as R
-from .campaign import CampaignToolError, check_specs
+from .campaign import CampaignToolError, campaign_exe, check_specs
+from .campaign_report import markdown_table, table_lines
 from .campaign_dask import run_campaign
 from .replay import compare, fig_run, reference_run, trace_run
 from .rig import draw_run
@@ -184,3 +188,64 @@ def replay_lines(r: dict, dest: Path) -> list[str]:
                "; they agree to the end"),
             f"spec   {r['spec']}",
             f"wrote  {dest}/run_{i}_c.png, run_{i}_python.png, run_{i}_c.csv, run_{i}.json"]
+
+
+def cmd_campaign(args) -> int:
+    if args.replay and args.run is None:
+        raise ConfigError("--replay needs --run I (the run's index)")
+    if args.run is not None and not args.replay:
+        raise ConfigError(f"--run = {args.run!r}: only with --replay DIR")
+    if args.replay and args.scenario:
+        raise ConfigError("--replay takes the scenario from its folder: drop --scenario")
+    if not 0.0 <= args.require <= 1.0:
+        raise ConfigError(f"--require = {args.require!r}: must be a rate in [0, 1]")
+    if args.table and not Path(args.table).resolve().parent.is_dir():
+        raise ConfigError(f"--table = {args.table!r}: its folder does not exist")
+    if not args.replay and not args.scenario:
+        raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
+    # every scenario and number checked before anything is built or run
+    scenarios = [load_scenario(f) for f in (args.scenario or [])]
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
+    if args.chunk is not None and not 1 <= args.chunk <= 100_000:
+        raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
+    if args.runs is not None and not 1 <= args.runs <= 10_000_000:
+        raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
+    if args.worst < 0:
+        raise ConfigError(f"--worst = {args.worst!r}: must be >= 0")
+    if len(scenarios) > 1 and args.inject:
+        raise ConfigError("--inject works with one --scenario")
+    injects = [parse_inject(args.inject, args.runs or sc.campaign.runs) for sc in scenarios]
+    cfg, d = load_design(args)
+    generated = Path(args.generated)
+    lib, have = generated_lib(d, generated)
+    exe = campaign_exe(lib)
+    if args.replay:
+        dest = Path(args.out) if args.out else Path(args.replay) / "replay"
+        r = replay(Path(args.replay), args.run, d, exe, have, dest)
+        for line in replay_lines(r, dest):
+            print(line)
+        g = r["gap"]
+        return 0 if g["ok"] else 1
+    summaries, worst_rate = [], 1.0
+    for sc, inject in zip(scenarios, injects):
+        runs = args.runs if args.runs is not None else sc.campaign.runs
+        base = Path(args.out or "out/campaign")
+        out = base if (args.out and len(scenarios) == 1) else base / sc.name
+        s = run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
+                         inject, args.csv, not args.no_progress, args.worst, generated)
+        for line in table_lines(s) + written_lines(s, out, args.csv):
+            print(line)
+        summaries.append(s)
+        worst_rate = min(worst_rate, s["success_rate"])
+        if s["interrupted"]:
+            print("interrupted: the runs that finished are kept", file=sys.stderr)
+            return 130
+    if len(summaries) > 1 or args.table:
+        table = markdown_table(summaries)
+        print()
+        print("\n".join(table))
+        if args.table:
+            Path(args.table).write_text("\n".join(table) + "\n", encoding="utf-8")
+            print(f"wrote {args.table}")
+    return 0 if worst_rate >= args.require else 1

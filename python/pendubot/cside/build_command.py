@@ -1,0 +1,25 @@
+"""`pendubot generate` and `pendubot build`: a configuration's C code, then its CMake build.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from pendubot.command_common import load_design
+
+
+def cmd_generate(args) -> int:
+    from pendubot_codegen.export import generate
+    cfg, d = load_design(args)
+    res = generate(d, Path(args.out))
+    print(f"config      {cfg.source}")
+    print(f"design hash {res['hash']}")
+    print(f"wrote       {len(res['files'])} files into {args.out}")
+    return 0
+
+
+def cmd_build(args) -> int:
+    from pendubot.cside.build import build
+    lib = build(Path(args.generated), Path(args.build_dir) if args.build_dir else None,
+                sanitize=args.sanitize)
+    print(f"built       {lib}")
+    return 0

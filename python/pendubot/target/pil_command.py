@@ -1,0 +1,83 @@
+"""`pendubot pil`: the controller on a Cortex-M7 under QEMU beside the Python reference and the host C.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from pendubot_codegen.config import ConfigError
+
+from pendubot.command_common import check_seed, generated_lib, load_design
+
+
+def cmd_pil(args) -> int:
+    from pendubot.target import pil
+    from pendubot.sim.simulate import write_json
+    from pendubot.cside.verify import TORQUE_GAP, random_cases, reference_run
+    cfg, d = load_design(args)
+    if args.cases < 0:
+        raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
+    if not (math.isfinite(args.mhz) and args.mhz > 0):
+        raise ConfigError(f"--mhz = {args.mhz!r}: must be a finite number > 0")
+    check_seed(args.seed)
+    generated = Path(args.generated)
+    generated_lib(d, generated)          # the hash check, and the host build to compare with
+    r = pil.run_pil(d, generated, Path(args.build_dir), reference_run(d), random_cases(d, args.cases, args.seed),
+                    mhz=args.mhz)
+    cl, cs, h, sz, st = r["closed_loop"], r["cases"], r["host"], r["sizes"], r["stack_static"]
+    ok = (cl["max_torque_gap"] <= TORQUE_GAP and cs["max_torque_gap"] <= TORQUE_GAP
+          and cl["max_torque_gap"] <= h["closed_loop_max_torque_gap"]
+          and cs["max_torque_gap"] <= h["cases_max_torque_gap"] and cl["mode_mismatches"] == 0
+          and r["angle_step"]["max_torque_gap"] <= TORQUE_GAP and r["angle_step"]["mode_mismatches"] == 0)
+    r["passed"] = ok
+    print(f"board       {r['board']}")
+    print(f"closed loop {cl['steps']} steps: max |u_PIL - u_Py| {cl['max_torque_gap']:.1e} "
+          f"(host C {h['closed_loop_max_torque_gap']:.1e}), modes identical: {cl['mode_mismatches'] == 0}")
+    print(f"cases       {cs['n']} balancing cases from a cold start: max |u_PIL - u_Py| "
+          f"{cs['max_torque_gap']:.1e} (host C {h['cases_max_torque_gap']:.1e}); "
+          f"QP iterations max {cs['qp_iterations_max']}, infeasible {cs['infeasible']}")
+    print(f"PIL vs host C: max |difference| {h['max_abs_difference_to_pil']:.1e}")
+    an = r["angle_step"]
+    print(f"angle step  {an['steps']} steps on 8000-count angles, estimator {an['estimator']}: max "
+          f"|u_PIL - u_Py| {an['max_torque_gap']:.1e}, modes identical: {an['mode_mismatches'] == 0}; "
+          f"instructions, balancing median {an['instructions_balancing_median'] or 0:.0f}, "
+          f"max {an['instructions_max']:.0f}; static stack of pdb_step_angles "
+          f"{an['stack_static']['without_recursion']} B without recursion")
+    print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B")
+    print(f"stack       measured high-water {r['stack_measured_bytes']} B below main (pdb_step, pdb_step_angles and "
+          f"the harness's loop); static, pdb_step: {st['without_recursion']} B without recursion, "
+          f"+{st['bytes_per_recursion_level']} B per level of DAQP's pivoting recursion")
+    ins = r["instructions"]
+
+    def n(v):
+        return "-" if v is None else f"{v:.0f}"
+    print(f"instructions per step (QEMU -icount, to one timer tick = 40): swing-up median "
+          f"{n(ins['swingup']['median'])}, max {n(ins['swingup']['max'])}; balancing median "
+          f"{n(ins['balancing']['median'])}, max {n(ins['balancing']['max'])}; cases median "
+          f"{n(ins['cases']['median'])}, solved max {n(ins['cases_solved']['max'])} "
+          f"({ins['iterations_solved_max']} iterations), infeasible max "
+          f"{n(ins['cases_infeasible']['max'])} ({ins['iterations_infeasible_max']} iterations)")
+    if ins["per_iteration"] is not None:
+        how = "measured" if ins["at_cap_measured"] else "extrapolated"
+        big = ins["per_iteration_large_working_set"]
+        print(f"             per QP iteration: at most {ins['per_iteration']:.0f} averaged over a solve"
+              + (f", {big:.0f} on a large working set (the sweep's steepest slope)" if big else "")
+              + f"; at the cap of {ins['cap']} iterations {ins['at_cap']:.0f} ({how})")
+    if ins["sweep"]:
+        print("cap sweep    the cases again under a smaller cap, worst step (cases that reached it): "
+              + ", ".join(f"{c['cap']}: {c['worst']} ({c['capped']})" for c in ins["sweep"]))
+    fit = ins["cap_within_T_at_mhz"]
+    print(f"at {ins['mhz']:g} MHz, one instruction per cycle (an estimate: confirm on the part): worst step "
+          f"{ins['worst_ms_at_mhz']:.2f} ms"
+          + (f", a step at the cap {ins['cap_ms_at_mhz']:.2f} ms" if ins["at_cap"] is not None else "")
+          + f"; T = {d.config.mpc.T * 1e3:g} ms is {ins['budget_at_mhz']:.0f} instructions; "
+          + (f"the largest swept cap that fits it: {fit}" if fit is not None
+             else "none of the swept caps fits it" if ins["sweep"]
+             else "no smaller cap swept (no case went past one)")
+          + (f"; the conservative cap (every iteration at the largest cost): {ins['cap_conservative_at_mhz']}"
+             if ins["cap_conservative_at_mhz"] is not None else ""))
+    print("passed" if ok else "FAILED: the PIL torques differ more than the host C's")
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if ok else 1
