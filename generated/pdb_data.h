@@ -77,8 +77,6 @@
 #define PDB_REC_BRAKE_KD (0.05)
 #define PDB_REC_REST_ANGLE (0.3)
 #define PDB_REC_REST_RATE (2.0)
-#define PDB_REST_Q1 (-1.5707963267948966)
-#define PDB_REST_Q2 (0.0)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
 #define PDB_X0_Q2 (0.0)

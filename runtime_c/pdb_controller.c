@@ -78,7 +78,7 @@ static double pendulum_energy(const double y[4])
 static double surplus_update(pdb_ws_t *ws, const double y[4])
 {
     double w = y[1] + y[3];
-    double d = wrap(y[0] + y[2] - PDB_PI / 2.0);
+    double d = wrap(y[0] + y[2] - PDB_PEND_REF);
     if (ws->sw_valid) {
         if (ws->sw_w_prev * w < 0.0 && fabs(d) >= PDB_ENTER_PEND && fabs(d) < PDB_SW_SURPLUS_WINDOW) {
             double inc = PDB_SW_SURPLUS_STEP;
@@ -105,7 +105,7 @@ static double swingup_torque(const double y[4], double surplus)
 {
     double e = pendulum_energy(y);
     double w = y[1] + y[3];
-    double c = PDB_SW_GEOMETRY_RELATIVE ? -cos(y[2]) : cos(y[0] + y[2] - PDB_PI / 2.0);
+    double c = PDB_SW_GEOMETRY_RELATIVE ? -cos(y[2]) : cos(y[0] + y[2] - PDB_PEND_REF);
     double phi = wrap(y[0] - PDB_Q1_REF);
 #if PDB_SW_LAW_REGULATED
     double centring = -PDB_SW_ARM_KP * phi - PDB_SW_ARM_KD * y[1];
@@ -117,7 +117,7 @@ static double swingup_torque(const double y[4], double surplus)
     centring *= 1.0 - (share < 1.0 ? share : 1.0);
 #endif
     u = clamp(pump + centring, -PDB_SW_USAT, PDB_SW_USAT);
-    if (PDB_SW_APPROACH > 0.0 && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_SW_APPROACH) {
+    if (PDB_SW_APPROACH > 0.0 && fabs(wrap(y[0] + y[2] - PDB_PEND_REF)) < PDB_SW_APPROACH) {
         u = clamp(-PDB_SW_APPROACH_KP * phi - PDB_SW_APPROACH_KD * y[1], -PDB_SW_USAT, PDB_SW_USAT);
     }
 #else
@@ -142,8 +142,8 @@ static int plan_torque(pdb_ws_t *ws, const double y[4], double *u)
     double v;
     int i;
     int k;
-    if (ws->plan_k < 0 && fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_PLAN_START_ANGLE
-        && fabs(wrap(y[2])) < PDB_PLAN_START_ANGLE && fabs(y[1]) < PDB_PLAN_START_RATE
+    if (ws->plan_k < 0 && fabs(wrap(y[0] - PDB_START_Q1)) < PDB_PLAN_START_ANGLE
+        && fabs(wrap(y[2] - PDB_START_Q2)) < PDB_PLAN_START_ANGLE && fabs(y[1]) < PDB_PLAN_START_RATE
         && fabs(y[3]) < PDB_PLAN_START_RATE) {
         ws->plan_k = 0;
     }
@@ -276,7 +276,7 @@ static void model_f(const double z[4], double u, double dz[4])
 static int in_catch_box(const double y[4])
 {
     return fabs(wrap(y[0] - PDB_Q1_REF)) < PDB_CATCH_BOX * PDB_EXIT_Q1
-           && fabs(wrap(y[0] + y[2] - PDB_PI / 2.0)) < PDB_CATCH_BOX * PDB_EXIT_PEND
+           && fabs(wrap(y[0] + y[2] - PDB_PEND_REF)) < PDB_CATCH_BOX * PDB_EXIT_PEND
            && fabs(y[1] + y[3]) < PDB_CATCH_BOX * PDB_EXIT_DPEND;
 }
 
@@ -340,7 +340,7 @@ static int catch_ok(const double y[4], double u_prev)
 static int next_mode(int mode, const double y[4])
 {
     double a = fabs(wrap(y[0] - PDB_Q1_REF));
-    double p = fabs(wrap(y[0] + y[2] - PDB_PI / 2.0));
+    double p = fabs(wrap(y[0] + y[2] - PDB_PEND_REF));
     double w = fabs(y[1] + y[3]);
     if (mode != PDB_MODE_BALANCING) {
         int in = a < PDB_ENTER_Q1 && p < PDB_ENTER_PEND && w < PDB_ENTER_DPEND
@@ -355,15 +355,15 @@ static int next_mode(int mode, const double y[4])
 /* The rest box about hanging, where the brake ends and the swing-up starts again. */
 static int at_rest(const double y[4])
 {
-    return fabs(wrap(y[0] - PDB_REST_Q1)) < PDB_REC_REST_ANGLE
-           && fabs(wrap(y[2] - PDB_REST_Q2)) < PDB_REC_REST_ANGLE
+    return fabs(wrap(y[0] - PDB_START_Q1)) < PDB_REC_REST_ANGLE
+           && fabs(wrap(y[2] - PDB_START_Q2)) < PDB_REC_REST_ANGLE
            && fabs(y[1]) < PDB_REC_REST_RATE && fabs(y[3]) < PDB_REC_REST_RATE;
 }
 
 /* The brake: an arm PD toward hanging, within the torque and rate bounds. */
 static double brake_torque(const double y[4], double u_prev)
 {
-    return rate_limited(-PDB_REC_BRAKE_KP * wrap(y[0] - PDB_REST_Q1) - PDB_REC_BRAKE_KD * y[1], u_prev);
+    return rate_limited(-PDB_REC_BRAKE_KP * wrap(y[0] - PDB_START_Q1) - PDB_REC_BRAKE_KD * y[1], u_prev);
 }
 #endif
 

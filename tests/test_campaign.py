@@ -239,7 +239,7 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
 
 def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
     """pdb_rig.c computes its figures online; rig_metrics from the trajectory."""
-    from pendubot.sim.rig import rig_metrics
+    from pendubot.sim.rig import reference_angles, rig_metrics
     for raw in (HARD, HARD_ANGLES, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
                 {"initial": {"kind": "balance", "kick_time": 1.0, "kick_dq2": [2.5, 2.8]},
                  "campaign": {"duration": 6.0}}):
@@ -247,7 +247,7 @@ def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
         for i in range(3):
             spec = draw_run(sc, cfg, i)
             row, tr = trace_run(exe, spec)
-            m = rig_metrics(tr, spec, cfg.mpc.T)
+            m = rig_metrics(tr, spec, cfg.mpc.T, reference_angles(cfg))
             assert row["class"] == m["class"]
             for k in ("switch_time", "settling_time", "kick_recovery", "chatter", "max_abs_u"):
                 assert row[k] == pytest.approx(m[k], rel=1e-12, abs=1e-15, nan_ok=True), k

@@ -15,6 +15,7 @@ from pendubot.cside.build import build
 from pendubot.cside.cbinding import CController, StaleLibraryError
 from pendubot_codegen.config import ConfigError
 from pendubot_codegen.contract import MANIFEST, GeneratedFolderError, check_generated
+from pendubot_codegen.model import X_MID
 
 REPO = Path(__file__).resolve().parents[1]
 GEN = REPO / "generated"
@@ -246,7 +247,7 @@ def test_fig6_wraps_q2_and_has_a_legend():
     from pendubot.sim.plots import fig6_figure, wrap_q2
     assert wrap_q2(np.pi) == pytest.approx(np.pi) and wrap_q2(-np.pi) == pytest.approx(np.pi)
     assert wrap_q2(3 * np.pi) == pytest.approx(np.pi) and wrap_q2(0.0) == 0.0
-    fig = fig6_figure(_swing_traj())
+    fig = fig6_figure(_swing_traj(), X_MID)
     ax0, ax2 = fig.axes[0], fig.axes[2]
     texts = [t.get_text() for t in ax0.get_legend().get_texts()]
     assert any("swing-up" in t for t in texts) and any("q_2^*" in t for t in texts)

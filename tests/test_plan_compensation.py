@@ -11,7 +11,7 @@ import pytest
 from pendubot.reference import catch, compensation, supervisor
 from pendubot.reference.controller import Controller
 from pendubot.reference.plan import PlanTracker, in_start_box
-from pendubot.sim.rig import draw_run, rig_metrics, simulate_rig
+from pendubot.sim.rig import draw_run, reference_angles, rig_metrics, simulate_rig
 from pendubot.sim.scenario import scenario_from_dict
 from pendubot.sim.simulate import initial_state, simulate
 from pendubot_codegen.config import ConfigError
@@ -281,7 +281,7 @@ def _friction_run(cfg, design, coulomb1, index=0):
     spec = dataclasses.replace(spec, x0=tuple(X_MID + np.array([0.05, 0.0, -0.05, 0.2])))
     _, rk4 = truth_functions(cfg.simulation.substeps)
     tr = simulate_rig(spec, Controller(design), rk4, cfg.mpc.T)
-    return tr, rig_metrics(tr, spec, cfg.mpc.T)
+    return tr, rig_metrics(tr, spec, cfg.mpc.T, reference_angles(cfg))
 
 
 @pytest.mark.parametrize("coulomb1", [0.02, 0.05])

@@ -73,7 +73,7 @@ def test_brake_is_the_arm_pd_within_the_bounds(design, rng):
     for _ in range(200):
         x = np.array([rng.uniform(-8, 8), rng.uniform(-10, 10), rng.uniform(-8, 8),
                       rng.uniform(-20, 20)])
-        if supervisor.at_rest(x, rc) or supervisor.in_enter_region(x, cfg.switching, design.x_ref[0]):
+        if supervisor.at_rest(x, rc) or supervisor.in_enter_region(x, cfg.switching, design.x_ref):
             continue
         phi = (x[0] - HANG[0] + math.pi) % (2 * math.pi) - math.pi
         want = -rc.brake_kp * phi - rc.brake_kd * x[1]

@@ -55,7 +55,7 @@ def test_pump_sign_is_the_energy_rate_sign(cfg, rng):
                                 arm_limit=10.0, centring_yield=False)
         E = pendulum_energy(x, p, "physical")
         for surplus in (-0.05, 0.0, 0.3):
-            u = swingup_torque(x, p, s, X_MID[0], surplus)
+            u = swingup_torque(x, p, s, X_MID, surplus)
             e_ref = s.energy_target + surplus
             assert u * dedu * (e_ref - E) >= 0.0
         checked += 1
@@ -70,8 +70,8 @@ def test_regulated_without_surplus_and_yield_is_the_paper_law(cfg, rng):
     for _ in range(200):
         x = np.array([X_MID[0] + rng.uniform(-1.5, 1.5), rng.uniform(-8, 8),
                       rng.uniform(-np.pi, np.pi), rng.uniform(-12, 12)])
-        a = swingup_torque(x, cfg.plant, paper, X_MID[0])
-        b = swingup_torque(x, cfg.plant, reg, X_MID[0], 0.0)
+        a = swingup_torque(x, cfg.plant, paper, X_MID)
+        b = swingup_torque(x, cfg.plant, reg, X_MID, 0.0)
         assert abs(a - b) <= 1e-14
 
 
@@ -80,11 +80,11 @@ def test_centring_yields_to_a_saturated_pump(cfg):
                             arm_kp=0.3, arm_kd=0.05, k_s=10.0)
     # hanging, far below the target energy, arm out: the pump saturates, no centring
     x = np.array([X_MID[0] + 0.5, 0.0, 0.1, 2.0])
-    u = swingup_torque(x, cfg.plant, s, X_MID[0], 0.0)
+    u = swingup_torque(x, cfg.plant, s, X_MID, 0.0)
     assert abs(u) == s.u_sat
     # at the target energy the pump is 0: only the centring acts
     s0 = dataclasses.replace(s, energy_target=pendulum_energy(x, cfg.plant, "physical"))
-    u0 = swingup_torque(x, cfg.plant, s0, X_MID[0], 0.0)
+    u0 = swingup_torque(x, cfg.plant, s0, X_MID, 0.0)
     assert u0 == pytest.approx(-s.arm_kp * 0.5 - s.arm_kd * 0.0, abs=1e-12)
 
 
@@ -101,28 +101,28 @@ def test_surplus_grows_at_a_short_turning_point_and_shrinks_at_a_fast_pass(cfg):
                             surplus_window=math.pi / 2)
     sw = cfg.switching
     st = SurplusState()
-    assert st.update(_state(0.8, 1.0), s, sw, cfg.plant) == 0.0          # first step: no history
-    assert st.update(_state(0.8, -0.5), s, sw, cfg.plant) == 0.01        # turned short of upright
-    assert st.update(_state(0.79, -0.6), s, sw, cfg.plant) == 0.01       # no event
-    st.update(_state(0.7, 0.5), s, sw, cfg.plant)
+    assert st.update(_state(0.8, 1.0), s, sw, cfg.plant, X_MID) == 0.0          # first step: no history
+    assert st.update(_state(0.8, -0.5), s, sw, cfg.plant, X_MID) == 0.01        # turned short of upright
+    assert st.update(_state(0.79, -0.6), s, sw, cfg.plant, X_MID) == 0.01       # no event
+    st.update(_state(0.7, 0.5), s, sw, cfg.plant, X_MID)
     assert st.surplus == 0.02
-    st.update(_state(0.7, -0.5), s, sw, cfg.plant)
+    st.update(_state(0.7, -0.5), s, sw, cfg.plant, X_MID)
     assert st.surplus == 0.025                                 # clamped at surplus_max
     # a turning point in the lower half or inside the enter box is no event
-    st.update(_state(2.0, 0.5), s, sw, cfg.plant)
-    st.update(_state(0.1, -0.5), s, sw, cfg.plant)
-    st.update(_state(0.1, 0.5), s, sw, cfg.plant)
+    st.update(_state(2.0, 0.5), s, sw, cfg.plant, X_MID)
+    st.update(_state(0.1, -0.5), s, sw, cfg.plant, X_MID)
+    st.update(_state(0.1, 0.5), s, sw, cfg.plant, X_MID)
     assert st.surplus == 0.025
     # passing upright faster than the enter box admits: the surplus shrinks
-    st.update(_state(0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant)
-    st.update(_state(-0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant)
+    st.update(_state(0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant, X_MID)
+    st.update(_state(-0.05, sw.enter_dpendulum + 1), s, sw, cfg.plant, X_MID)
     assert st.surplus == pytest.approx(0.015)
     # a slow pass is no event
-    st.update(_state(0.05, -1.0), s, sw, cfg.plant)
-    st.update(_state(-0.05, -1.0), s, sw, cfg.plant)
+    st.update(_state(0.05, -1.0), s, sw, cfg.plant, X_MID)
+    st.update(_state(-0.05, -1.0), s, sw, cfg.plant, X_MID)
     assert st.surplus == pytest.approx(0.015)
     for k in range(10):
-        st.update(_state(0.05 * (-1) ** k, sw.enter_dpendulum + 1), s, sw, cfg.plant)
+        st.update(_state(0.05 * (-1) ** k, sw.enter_dpendulum + 1), s, sw, cfg.plant, X_MID)
     assert st.surplus == -0.03                                 # clamped at surplus_min
     st.reset()
     assert st.surplus == 0.0 and not st.valid
@@ -171,7 +171,7 @@ def test_catch_check_refuses_a_pass_the_box_admits(cfg):
     ok = _state(0.02, 0.1)
     assert catch.catch_ok(ok, 0.0, d)
     bad = _state(0.24, 5.9, phi=0.55)     # in the box, leaning out fast, arm far out
-    assert supervisor.in_enter_region(bad, sw, X_MID[0])
+    assert supervisor.in_enter_region(bad, sw, X_MID)
     assert not catch.catch_ok(bad, 0.0, d)
     off = make_design(replace_section(cfg, "switching", catch_steps=0))
     assert catch.catch_ok(bad, 0.0, off)
@@ -288,7 +288,7 @@ def test_catch_box_is_the_predicted_excursion(cfg, rng):
                        phi=r0.uniform(-1, 1) * sw.enter_q1)
             xs, _ = catch.predict(x, 0.0, d)
             ratio = max(max(a / sw.exit_q1, p / sw.exit_pendulum, w / sw.exit_dpendulum)
-                        for a, p, w in (supervisor.region(z, X_MID[0]) for z in xs[1:]))
+                        for a, p, w in (supervisor.region(z, X_MID) for z in xs[1:]))
             assert catch.catch_ok(x, 0.0, d) == (ratio < b)
             seen.add((b, ratio < b))
     assert {(0.4, True), (0.4, False), (1.0, True), (1.0, False)} <= seen
@@ -304,17 +304,17 @@ def test_k_pump_below_and_approach_pd(cfg):
     x = _state(2.0, 3.0)                                   # low, moving: E < E_ref
     E = pendulum_energy(x, p, "physical")
     w, c = x[1] + x[3], -math.cos(x[2])
-    u = swingup_torque(x, p, base, X_MID[0], 0.0)
+    u = swingup_torque(x, p, base, X_MID, 0.0)
     assert u == pytest.approx(25.0 * (base.energy_target - E) * math.copysign(1, w * c), rel=1e-12)
     hi = dataclasses.replace(base, energy_target=0.0)
     xf = _state(0.1, 8.0)                                  # fast near the top: E > E_ref
     Ef = pendulum_energy(xf, p, "physical")
     assert Ef > 0
     wf, cf = xf[1] + xf[3], -math.cos(xf[2])
-    assert swingup_torque(xf, p, hi, X_MID[0], 0.0) == pytest.approx(
+    assert swingup_torque(xf, p, hi, X_MID, 0.0) == pytest.approx(
         10.0 * (0.0 - Ef) * math.copysign(1, wf * cf), rel=1e-12)
     ap = dataclasses.replace(base, approach=0.5, approach_kp=1.5, approach_kd=0.2)
     xa = _state(0.3, 2.0, phi=0.4)
     xa[1] = -1.0
-    assert swingup_torque(xa, p, ap, X_MID[0], 0.0) == pytest.approx(-1.5 * 0.4 + 0.2 * 1.0, abs=1e-12)
-    assert swingup_torque(x, p, ap, X_MID[0], 0.0) == u     # outside the window: unchanged
+    assert swingup_torque(xa, p, ap, X_MID, 0.0) == pytest.approx(-1.5 * 0.4 + 0.2 * 1.0, abs=1e-12)
+    assert swingup_torque(x, p, ap, X_MID, 0.0) == u     # outside the window: unchanged

@@ -645,6 +645,16 @@ def _validate(cfg: Config) -> None:
              "must be >= 0 (0: only the exit box is checked)")
 
     rc = cfg.recovery
+    if EQUILIBRIA[cfg.task.equilibrium][0] != EQUILIBRIA[START][0]:
+        # the energy law pumps the pendulum with the arm held about its reference: it
+        # cannot raise the arm, so an equilibrium with the arm up is reached by the plan
+        # alone, with the brake bringing every miss back to its start
+        why = (f"with task.equilibrium = {cfg.task.equilibrium!r} (the arm up) the energy law of "
+               "[swingup] cannot swing up: the plan alone does, the brake taking every miss back "
+               "to its start")
+        _require(pl.enabled, "swingup.plan.enabled", pl.enabled, "must be true " + why)
+        _require(rc.enabled, "recovery.enabled", rc.enabled, "must be true " + why)
+        _require(rc.energy_time == 0, "recovery.energy_time", rc.energy_time, "must be 0 " + why)
     if rc.enabled and pl.enabled:
         # the brake hands over in the rest box: the plan must start there
         _require(rc.rest_angle <= pl.start_angle, "recovery.rest_angle", rc.rest_angle,

@@ -175,11 +175,10 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("COMP_COULOMB_INTENT", cfg.compensation.coulomb_intent),
             ("COMP_INTENT_GAIN", intent_gain(cfg)),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
-            # the recovery's brake and its rest box about hanging (the stable equilibrium)
+            # the recovery's brake and its rest box, about START_Q1, START_Q2 (hanging)
             ("REC_BRAKE_ENERGY", cfg.recovery.brake_energy), ("REC_BRAKE_KP", cfg.recovery.brake_kp),
             ("REC_BRAKE_KD", cfg.recovery.brake_kd), ("REC_REST_ANGLE", cfg.recovery.rest_angle),
             ("REC_REST_RATE", cfg.recovery.rest_rate),
-            ("REST_Q1", EQUILIBRIA["down-down"][0]), ("REST_Q2", EQUILIBRIA["down-down"][2]),
             # the simulated scenario's start (down-down and the gentle touch), for the target
             ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
             ("X0_Q2", cfg.simulation.touch_q2), ("X0_DQ2", cfg.simulation.touch_dq2),

@@ -194,7 +194,6 @@ def random_cases(design: Design, n: int = 1000, seed: int = 0):
     sw = design.config.switching
     m = design.config.mpc
     rng = np.random.default_rng(seed)
-    q1_ref = design.x_ref[0]
     scales = [np.array([0.03, 0.2, 0.03, 0.3]), np.array([0.1, 0.8, 0.08, 1.2]),
               np.array([0.4, 3.0, 0.3, 5.0])]
     xs, ups, eps = [], [], []
@@ -202,7 +201,7 @@ def random_cases(design: Design, n: int = 1000, seed: int = 0):
         band = len(xs) % 3
         e = rng.normal(0.0, scales[band])
         x = design.x_ref + e
-        if not supervisor.in_exit_region(x, sw, q1_ref):
+        if not supervisor.in_exit_region(x, sw, design.x_ref):
             continue
         xs.append(x)
         ups.append(rng.uniform(m.u_min, m.u_max))

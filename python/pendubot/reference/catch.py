@@ -99,7 +99,7 @@ def catch_ok(x, u_prev: float, design: Design) -> bool:
     for z in xs[1:]:
         if not all(math.isfinite(v) for v in z):
             return False
-        a, pd, w = supervisor.region(z, design.x_ref[0])
+        a, pd, w = supervisor.region(z, design.x_ref)
         b = sw.catch_box
         if not (a < b * sw.exit_q1 and pd < b * sw.exit_pendulum and w < b * sw.exit_dpendulum):
             return False

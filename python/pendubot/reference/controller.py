@@ -105,9 +105,9 @@ class Controller:
         self.sw_steps += 1
         # the swing-up law is a saturated sign law: the rate bound is the MPC's, but
         # the torque bounds hold in every mode
-        surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant)
+        surplus = (self.surplus.update(x, sc, d.config.switching, d.config.plant, d.x_ref)
                    if sc.law == "regulated" else 0.0)
-        return min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref[0],
+        return min(m.u_max, max(m.u_min, swingup_torque(x, d.config.plant, sc, d.x_ref,
                                                          surplus)))
 
     def mpc_state(self, x) -> np.ndarray:
@@ -128,7 +128,7 @@ class Controller:
             return StepResult(u, self.mode, Status.NONFINITE_MEASUREMENT, 0, False,
                               Fallback.HOLD_RAMP)
         cost = supervisor.lq_cost(x, d.P[:4, :4], d.x_ref)
-        new_mode = supervisor.next_mode(self.mode, x, d.config.switching, d.x_ref[0], cost)
+        new_mode = supervisor.next_mode(self.mode, x, d.config.switching, d.x_ref, cost)
         if (new_mode == supervisor.BALANCING and self.mode != supervisor.BALANCING
                 and not catch_ok(x, self.u_prev, d)):
             new_mode = self.mode

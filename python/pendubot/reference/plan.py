@@ -3,7 +3,7 @@ plan_torque in runtime_c/pdb_controller.c.
 
 The tracker's only memory is k, the plan's sample of this step (-1: off the plan).
 In swing-up mode, each step:
-  * off the plan and inside the start box (hanging near rest: |q1 - q1*| and |q2|
+  * off the plan and inside the start box (hanging near rest: |q1 + pi/2| and |q2|
     below start_angle, |dq1| and |dq2| below start_rate): k = 0;
   * on the plan, k past its end or the state more than `abort` rad (q1 or q2, wrapped)
     off x_k: off the plan (the energy law takes over: after a fall, a kick, or a
@@ -15,15 +15,18 @@ A hand-over to balancing (or a reset) puts the tracker off the plan.
 from __future__ import annotations
 
 from pendubot_codegen.design import Design
+from pendubot_codegen.task import EQUILIBRIA, START
 
 from pendubot.reference.angles import wrap_scalar
 from pendubot.reference.mpc import rate_limited
 
 
 def in_start_box(x, design: Design) -> bool:
+    """Hanging near rest, about the plan's start (task.START), whatever its end."""
     pl = design.config.swingup.plan
-    return (abs(wrap_scalar(x[0] - design.x_ref[0])) < pl.start_angle
-            and abs(wrap_scalar(x[2])) < pl.start_angle
+    x0 = EQUILIBRIA[START]
+    return (abs(wrap_scalar(x[0] - x0[0])) < pl.start_angle
+            and abs(wrap_scalar(x[2] - x0[2])) < pl.start_angle
             and abs(x[1]) < pl.start_rate and abs(x[3]) < pl.start_rate)
 
 

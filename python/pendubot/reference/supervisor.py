@@ -13,21 +13,22 @@ from __future__ import annotations
 import math
 
 from pendubot_codegen.config import Recovery, Switching
-from pendubot_codegen.model import EQUILIBRIA
+from pendubot_codegen.task import EQUILIBRIA, START
 
 from pendubot.reference.angles import wrap_scalar
 
 SWINGUP, BALANCING, BRAKE = 0, 1, 2
 MODE_NAMES = {SWINGUP: "swing-up", BALANCING: "balancing", BRAKE: "brake"}
 
-#: Hanging at rest, the stable equilibrium the brake brings the pendulum to.
-REST = EQUILIBRIA["down-down"]
+#: Hanging at rest, where the brake brings the pendulum and a swing-up starts.
+REST = EQUILIBRIA[START]
 
 
-def region(x, q1_ref: float) -> tuple[float, float, float]:
-    """|arm deflection|, |pendulum deflection from upright|, |pendulum absolute rate|."""
-    return (abs(wrap_scalar(x[0] - q1_ref)),
-            abs(wrap_scalar(x[0] + x[2] - math.pi / 2)),
+def region(x, x_ref) -> tuple[float, float, float]:
+    """|arm deflection|, |pendulum deflection from its absolute angle at x_ref (Fig. 4's
+    vertical)|, |pendulum absolute rate|."""
+    return (abs(wrap_scalar(x[0] - x_ref[0])),
+            abs(wrap_scalar(x[0] + x[2] - (x_ref[0] + x_ref[2]))),
             abs(x[1] + x[3]))
 
 
@@ -39,21 +40,21 @@ def lq_cost(x, P4, x_ref) -> float:
     return sum(e[i] * P4[i][j] * e[j] for i in range(4) for j in range(4))
 
 
-def in_enter_region(x, sw: Switching, q1_ref: float, cost: float = 0.0) -> bool:
-    a, p, w = region(x, q1_ref)
+def in_enter_region(x, sw: Switching, x_ref, cost: float = 0.0) -> bool:
+    a, p, w = region(x, x_ref)
     return (a < sw.enter_q1 and p < sw.enter_pendulum and w < sw.enter_dpendulum
             and (sw.enter_cost <= 0 or cost < sw.enter_cost))
 
 
-def in_exit_region(x, sw: Switching, q1_ref: float) -> bool:
-    a, p, w = region(x, q1_ref)
+def in_exit_region(x, sw: Switching, x_ref) -> bool:
+    a, p, w = region(x, x_ref)
     return a < sw.exit_q1 and p < sw.exit_pendulum and w < sw.exit_dpendulum
 
 
-def next_mode(mode: int, x, sw: Switching, q1_ref: float, cost: float = 0.0) -> int:
+def next_mode(mode: int, x, sw: Switching, x_ref, cost: float = 0.0) -> int:
     if mode != BALANCING:
-        return BALANCING if in_enter_region(x, sw, q1_ref, cost) else mode
-    return BALANCING if in_exit_region(x, sw, q1_ref) else SWINGUP
+        return BALANCING if in_enter_region(x, sw, x_ref, cost) else mode
+    return BALANCING if in_exit_region(x, sw, x_ref) else SWINGUP
 
 
 def at_rest(x, rc: Recovery) -> bool:

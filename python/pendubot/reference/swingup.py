@@ -74,10 +74,10 @@ class SurplusState:
         self.d_prev = 0.0
         self.valid = False
 
-    def update(self, x, s: SwingUp, sw: Switching, p: Plant) -> float:
+    def update(self, x, s: SwingUp, sw: Switching, p: Plant, x_ref) -> float:
         """One swing-up step's adaptation (before the torque); returns the surplus."""
         w = x[1] + x[3]
-        d = wrap_scalar(x[0] + x[2] - math.pi / 2)   # signed pendulum deflection
+        d = wrap_scalar(x[0] + x[2] - (x_ref[0] + x_ref[2]))   # signed pendulum deflection
         if self.valid:
             if self.w_prev * w < 0 and sw.enter_pendulum <= abs(d) < s.surplus_window:
                 inc = s.surplus_step
@@ -92,7 +92,7 @@ class SurplusState:
         return self.surplus
 
 
-def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float, surplus: float = 0.0) -> float:
+def swingup_torque(x, p: Plant, s: SwingUp, x_ref, surplus: float = 0.0) -> float:
     """Torque of the swing-up law at measured state x = (q1, dq1, q2, dq2);
     surplus: the regulated law's learnt surplus (ignored by the paper's law)."""
     E = pendulum_energy(x, p, s.energy)
@@ -100,8 +100,8 @@ def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float, surplus: float = 0.0)
     if s.geometry == "relative":
         c = -math.cos(x[2])
     else:
-        c = math.cos(x[0] + x[2] - math.pi / 2)
-    phi = wrap_scalar(x[0] - q1_ref)
+        c = math.cos(x[0] + x[2] - (x_ref[0] + x_ref[2]))
+    phi = wrap_scalar(x[0] - x_ref[0])
     if s.law == "paper":   # exactly today's expression (its rounding too)
         u = _sat(s.k_s * (E0 + s.energy_target - E) * _sign(w * c)
                  - s.arm_kp * phi - s.arm_kd * x[1], s.u_sat)
@@ -113,7 +113,7 @@ def swingup_torque(x, p: Plant, s: SwingUp, q1_ref: float, surplus: float = 0.0)
         if s.centring_yield:
             centring *= 1.0 - min(1.0, abs(pump) / s.u_sat)
         u = _sat(pump + centring, s.u_sat)
-        if s.approach > 0 and abs(wrap_scalar(x[0] + x[2] - math.pi / 2)) < s.approach:
+        if s.approach > 0 and abs(wrap_scalar(x[0] + x[2] - (x_ref[0] + x_ref[2]))) < s.approach:
             u = _sat(-s.approach_kp * phi - s.approach_kd * x[1], s.u_sat)
     # arm-swing limit: beyond it the law may only bring the arm back
     excess = abs(phi) - s.arm_limit

@@ -24,7 +24,7 @@ from .campaign import CampaignToolError, campaign_exe, check_specs
 from .campaign_report import markdown_table, table_lines
 from .campaign_dask import run_campaign
 from .replay import compare, fig_run, reference_run, trace_run
-from .rig import draw_run
+from .rig import draw_run, reference_angles
 from .simulate import json_safe
 from .scenario import Scenario, load_scenario
 
@@ -122,7 +122,8 @@ def _write_outputs(sc, design, exe, design_hash, out, runs, res, csv, worst, gen
             wdir.mkdir(exist_ok=True)
             spec = draw_run(sc, cfg, i)
             row, tr = trace_run(exe, spec)
-            fig_run(tr, wdir / f"run_{i}.png", f"{sc.name} run {i}: {row['class']}")
+            fig_run(tr, wdir / f"run_{i}.png", f"{sc.name} run {i}: {row['class']}",
+                    reference_angles(cfg))
             figures.append(f"worst_runs/run_{i}.png")
     summary["timing"] = {"wall_s": res.wall_s, "workers": res.workers,
                          "runs_per_s": len(res.rows) / res.wall_s if res.wall_s > 0 else None}
@@ -151,8 +152,10 @@ def replay(out: Path, index: int, design, exe: Path, design_hash: str, dest: Pat
     row, ctr = trace_run(exe, spec, dest / f"run_{index}_c.csv")
     pym, pytr = reference_run(spec, design)
     gap = compare(ctr, pytr, design.config.mpc.T)
-    fig_run(ctr, dest / f"run_{index}_c.png", f"{sc.name} run {index} (C): {row['class']}")
-    fig_run(pytr, dest / f"run_{index}_python.png", f"{sc.name} run {index} (Python): {pym['class']}")
+    q_ref = reference_angles(design.config)
+    fig_run(ctr, dest / f"run_{index}_c.png", f"{sc.name} run {index} (C): {row['class']}", q_ref)
+    fig_run(pytr, dest / f"run_{index}_python.png", f"{sc.name} run {index} (Python): {pym['class']}",
+            q_ref)
     res = {"index": index, "c": row, "python": {k: pym[k] for k in ("class", "switch_time", "catches", "falls")},
            "gap": gap, "spec": spec.line()}
     R.write_json(json_safe(res), dest / f"run_{index}.json")

@@ -38,8 +38,13 @@ def wrap_q2(q2):
     return (np.asarray(q2, float) - Q2_WRAP_LO) % (2 * np.pi) + Q2_WRAP_LO
 
 
-def fig6_figure(traj, title: str = ""):
-    """Four states and the torque against time; swing-up phase shaded grey; q2 wrapped."""
+def _angle_tex(v: float) -> str:
+    return {-np.pi / 2: r"-\pi/2", np.pi / 2: r"\pi/2", np.pi: r"\pi", 0.0: "0"}.get(float(v), f"{v:.3g}")
+
+
+def fig6_figure(traj, x_ref, title: str = ""):
+    """Four states and the torque against time; swing-up phase shaded grey, the brake
+    orange; q2 wrapped; the target x_ref dashed."""
     from matplotlib.lines import Line2D
     t = traj.t[: len(traj.u)]
     labels = ["$q_1$ [rad]", r"$\dot q_1$ [rad/s]", r"$q_2$ [rad], wrapped to $[-\pi/2, 3\pi/2)$",
@@ -52,11 +57,12 @@ def fig6_figure(traj, title: str = ""):
         ax.plot(t, y, lw=1.0, color="k")
         ax.set_ylabel(lab, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].axhline(-np.pi / 2, color="tab:blue", lw=0.6, ls="--")
-    axes[2].axhline(np.pi, color="tab:blue", lw=0.6, ls="--")
+    axes[0].axhline(x_ref[0], color="tab:blue", lw=0.6, ls="--")
+    axes[2].axhline(float(wrap_q2(x_ref[2])), color="tab:blue", lw=0.6, ls="--")
     axes[0].legend(handles=[*mode_patches(traj.mode),
                             Line2D([], [], color="tab:blue", lw=0.6, ls="--",
-                                   label=r"target: $q_1^* = -\pi/2$, $q_2^* = \pi$"),
+                                   label=f"target: $q_1^* = {_angle_tex(x_ref[0])}$, "
+                                         f"$q_2^* = {_angle_tex(x_ref[2])}$"),
                             Line2D([], [], color="k", lw=1.0, label="measured")],
                    loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
@@ -66,8 +72,8 @@ def fig6_figure(traj, title: str = ""):
     return fig
 
 
-def fig6(traj, path, title: str = "") -> None:
-    fig = fig6_figure(traj, title)
+def fig6(traj, path, x_ref, title: str = "") -> None:
+    fig = fig6_figure(traj, x_ref, title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .campaign import CampaignToolError, parse_result
-from .rig import RigTrajectory, RunSpec, rig_metrics, simulate_rig
+from .rig import RigTrajectory, RunSpec, reference_angles, rig_metrics, simulate_rig
 
 TRAJECTORY_GAP = 1e-9     # C vs Python, max |difference| of states, measurements and torques
 COMPARE_SECONDS = 2.0     # over the first seconds of a run
@@ -47,7 +47,7 @@ def reference_run(spec: RunSpec, design, controller=None) -> tuple[dict, RigTraj
     cfg = design.config
     _, rk4 = truth_functions(cfg.simulation.substeps)
     tr = simulate_rig(spec, controller or Controller(design), rk4, cfg.mpc.T)
-    return rig_metrics(tr, spec, cfg.mpc.T), tr
+    return rig_metrics(tr, spec, cfg.mpc.T, reference_angles(cfg)), tr
 
 
 def compare(c: RigTrajectory, py: RigTrajectory, T: float, seconds: float = COMPARE_SECONDS) -> dict:
@@ -66,7 +66,7 @@ def compare(c: RigTrajectory, py: RigTrajectory, T: float, seconds: float = COMP
             "ok": max(gx, gy, gu) <= TRAJECTORY_GAP}
 
 
-def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref=(-math.pi / 2, math.pi)) -> None:
+def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref: tuple[float, float]) -> None:
     """The run as Fig. 6 shows one: true angles (wrapped deviation), what the controller
     measured, rates, the torque commanded and applied; swing-up shaded."""
     import matplotlib

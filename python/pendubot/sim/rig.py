@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pendubot_codegen import task
 from pendubot_codegen.config import Config, ConfigError
-from pendubot_codegen.model import EQUILIBRIA, TRUTH_PARAMS, X_MID
+from pendubot_codegen.model import EQUILIBRIA, TRUTH_PARAMS
 
 from pendubot.reference.supervisor import BALANCING, SWINGUP
 from .scenario import SPREAD_PARAMS, Scenario
@@ -139,7 +140,7 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
     elif ini.kind == "anywhere":
         x0, start = np.array(anywhere, float), SWINGUP
     else:
-        x0, start = np.array(X_MID, float), BALANCING
+        x0, start = task.x_ref(cfg.task.equilibrium), BALANCING
     p = tuple(float(true[k]) if k in true else float(getattr(plant, k)) for k in TRUTH_PARAMS[:11])
     p += (c1, c2, float(f.width))
     kick_k = int(round(ini.kick_time / T)) if ini.kick_time >= 0 else -1
@@ -291,8 +292,15 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
                          nonfinite=nonfinite)
 
 
-def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_MID[2])) -> dict:
-    """The figures of one run, as pdb_rig.c reports them (its docstring says which)."""
+def reference_angles(cfg: Config) -> tuple[float, float]:
+    """(q1*, q2*) of the configuration's task: what a run's angle errors are about."""
+    x = task.x_ref(cfg.task.equilibrium)
+    return float(x[0]), float(x[2])
+
+
+def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref: tuple[float, float]) -> dict:
+    """The figures of one run, as pdb_rig.c reports them (its docstring says which);
+    q_ref: the equilibrium's angles (reference_angles)."""
     K = int(math.floor(spec.duration / T + 0.5))
     W = min(int(math.floor(spec.window / T + 0.5)), K)
     H = min(int(math.floor(spec.hold / T + 0.5)), K)

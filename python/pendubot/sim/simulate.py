@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pendubot_codegen.config import Config, Plant
-from pendubot_codegen.model import EQUILIBRIA, X_MID, build_model
+from pendubot_codegen import task
+from pendubot_codegen.model import EQUILIBRIA, build_model
 
 from pendubot.reference.angles import deviation
 from pendubot.reference.supervisor import BALANCING, in_exit_region
@@ -67,6 +68,7 @@ def simulate(cfg: Config, controller, x0, duration: float, plant: Plant | None =
 
 def metrics(traj: Trajectory, cfg: Config) -> dict:
     """The success figures of a run (see the README's metrics table)."""
+    x_ref = task.x_ref(cfg.task.equilibrium)
     mode = traj.mode
     bal = mode == BALANCING
     switches = int(np.count_nonzero(np.diff(mode))) if len(mode) > 1 else 0
@@ -78,9 +80,9 @@ def metrics(traj: Trajectory, cfg: Config) -> dict:
         last_on = int(idx[-1])
     balanced = bool(
         bal.any() and bal[-1]
-        and all(in_exit_region(traj.x[k], cfg.switching, X_MID[0])
+        and all(in_exit_region(traj.x[k], cfg.switching, x_ref)
                 for k in range(last_on, len(traj.x))))
-    err = deviation(traj.x[-1], X_MID)
+    err = deviation(traj.x[-1], x_ref)
     du = np.diff(np.concatenate([[0.0], traj.u]))
     du_bal = np.abs(du[bal]) if bal.any() else np.zeros(0)
     return {

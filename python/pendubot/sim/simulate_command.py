@@ -49,7 +49,8 @@ def cmd_simulate(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(traj, out / "trajectory.csv")
     write_json(m, out / "metrics.json")
-    plots.fig6(traj, out / "fig6_states.png", title=f"pendubot swing-up and MPC balancing ({Path(cfg.source).name})")
+    plots.fig6(traj, out / "fig6_states.png", d.x_ref,
+               title=f"pendubot swing-up and MPC balancing ({Path(cfg.source).name}, {d.equilibrium})")
     plots.fig5(traj, cfg.plant, out / "fig5_snapshots.png")
     for line in summary_lines(m):
         print(line)

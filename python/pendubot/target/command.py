@@ -42,7 +42,8 @@ def cmd_target_run(args) -> int:
         m["plant"] = res["plant"]
     write_csv(traj, out / "trajectory.csv")
     write_json(m, out / "metrics.json")
-    plots.fig6(traj, out / "fig6_states.png", title=f"pendubot on the real-time target ({args.driver})")
+    plots.fig6(traj, out / "fig6_states.png", d.x_ref,
+               title=f"pendubot on the real-time target ({args.driver}, {d.equilibrium})")
     plots.fig5(traj, cfg.plant, out / "fig5_snapshots.png")
     plot_timing(traj, out / "timing.png", f"pendubot_target --driver {args.driver}: every step")
     for line in summary_lines(m):
