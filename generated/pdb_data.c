@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
+ * Design hash:   25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15
  */
 #include "pdb_data.h"
 
@@ -5633,6 +5633,10 @@ const double PDB_KF_AD[16] = {
 
 const double PDB_KF_BD[4] = {
     0.006349191933155671, 1.247545614252318, 0.001366627926208056, 0.26928590630997884
+};
+
+const double PDB_EST_GATE_RATE[2] = {
+    50.0, 50.0
 };
 
 const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4] = {

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e
+ * Design hash:   25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "57a49765605f1ce5060a382a3c96774a27e68df6ebdb11d40fc9c916b503997e"
+#define PDB_DESIGN_HASH "25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -65,6 +65,8 @@
 #define PDB_COMP_COULOMB_WIDTH (0.02)
 #define PDB_COMP_COULOMB_INTENT (0.01)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
+#define PDB_EST_GATE_MARGIN (0.2)
+#define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_X0_Q1 (-1.5707963267948966)
 #define PDB_X0_DQ1 (0.0)
@@ -84,6 +86,8 @@
 #define PDB_EST_KIND 2
 #define PDB_EST_DELAY 0
 #define PDB_EST_N 5
+#define PDB_EST_GATE 1
+#define PDB_EST_GATE_MAX_MISSING 5
 #define PDB_PLAN_LEN 150
 #define PDB_COMP_OBSERVER 1
 #define PDB_COMP_FEEDFORWARD 1
@@ -130,6 +134,7 @@ extern const double PDB_EST_P0[PDB_EST_N];
 extern const double PDB_KF_L[8];
 extern const double PDB_KF_AD[16];
 extern const double PDB_KF_BD[4];
+extern const double PDB_EST_GATE_RATE[2];
 extern const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4];
 extern const double PDB_PLAN_U[PDB_PLAN_LEN];
 extern const double PDB_PLAN_K[PDB_PLAN_LEN * 4];

@@ -570,6 +570,7 @@ pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_inf
     u_prev = ws->u_prev;
     pdb_est_measure(&ws->est, q, u_prev, x);
     st = pdb_step(ws, x, u, info);
+    info->rejected = ws->est.missing;
     pdb_est_after_step(&ws->est, *u, info->mode, u_prev);
     return st;
 }
@@ -583,7 +584,7 @@ const char *pdb_status_str(int status)
 {
     switch (status) {
     case PDB_OK: return "ok";
-    case PDB_ERR_NONFINITE: return "non-finite measurement: torque ramped toward 0";
+    case PDB_ERR_NONFINITE: return "non-finite measurement (or too many angle samples missing): torque ramped toward 0";
     case PDB_ERR_QP_MAXITER: return "QP iteration cap reached: fallback applied";
     case PDB_ERR_QP_INFEASIBLE: return "QP infeasible: fallback applied";
     case PDB_ERR_QP_NONFINITE: return "QP returned a non-finite value: fallback applied";

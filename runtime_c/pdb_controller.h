@@ -41,6 +41,9 @@ typedef struct {
     int iterations;  /* QP iterations (0 for swing-up and for the f = 0 shortcut) */
     int shortcut;    /* 1 when f = 0 was feasible and returned without iterating */
     int fallback;    /* pdb_fallback_t */
+    int rejected;    /* pdb_step_angles: angle samples missing in a row (non-finite or
+                        refused by the plausibility gate), this one included; 0 when
+                        this step's angles were used, and always 0 from pdb_step */
 } pdb_info_t;
 
 typedef struct {
@@ -75,8 +78,12 @@ pdb_status_t pdb_reset(pdb_ws_t *ws);
 pdb_status_t pdb_step(pdb_ws_t *ws, const double y[4], double *u, pdb_info_t *info);
 /* q = the two measured angles (q1, q2) in rad (multi-turn or wrapped): the
  * configured estimator (PDB_EST_KIND) makes the state, then pdb_step runs on it.
- * Non-finite angles: PDB_ERR_NONFINITE and its ramp, as pdb_step; the filter
- * predicts on. Use one of the two steps per workspace, not both. */
+ * A pair the plausibility gate refuses (PDB_EST_GATE: non-finite, out of range, or
+ * a jump no motion explains; pdb_estimator.h) is a missing sample: the step runs on
+ * the estimator's prediction, up to PDB_EST_GATE_MAX_MISSING in a row
+ * (info->rejected counts them); beyond (or without the gate, at a non-finite pair):
+ * PDB_ERR_NONFINITE and its ramp, as pdb_step; the filter predicts on. Use one of
+ * the two steps per workspace, not both. */
 pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_info_t *info);
 /* The state the last pdb_step_angles handed to pdb_step (4 values; NaN before the first). */
 const double *pdb_estimate(const pdb_ws_t *ws);

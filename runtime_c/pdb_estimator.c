@@ -130,10 +130,47 @@ static void predict(pdb_est_t *e, double u)
     }
 }
 
+/* The plausibility gate (PDB_EST_GATE): 1 if the pair q is a reading some physical
+ * motion explains, 0 if it is a missing sample: non-finite, beyond +-PDB_EST_ANGLE_RANGE
+ * or, per angle, farther (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x the
+ * time since the last accepted pair + PDB_EST_GATE_MARGIN. The expectation: the
+ * filter's prediction when it holds an estimate, else the last accepted angle moved on
+ * at its differenced rate. After more than PDB_EST_GATE_MAX_MISSING missing samples in a
+ * row the track is lost: a finite reading in range is taken, and *restart set when it
+ * fails the jump test (the estimate starts again from it). */
+static int plausible(const pdb_est_t *e, const double q[2], int *restart)
+{
+    *restart = 0;
+    if (!(isfinite(q[0]) && isfinite(q[1]))) return 0;
+#if PDB_EST_GATE
+    if (!(fabs(q[0]) <= PDB_EST_ANGLE_RANGE && fabs(q[1]) <= PDB_EST_ANGLE_RANGE)) return 0;
+    if (e->seen) {
+        const double el = (double)(e->gap + 1) * PDB_T;
+        int i;
+        for (i = 0; i < 2; ++i) {
+            const double expect = e->filtering ? e->x[2 * i] : e->q_prev[i] + e->rate[i] * el;
+            if (!(fabs(wrap_angle(q[i] - expect)) <= PDB_EST_GATE_RATE[i] * el + PDB_EST_GATE_MARGIN)) {
+                if (e->missing <= PDB_EST_GATE_MAX_MISSING) return 0;
+                *restart = 1;
+                return 1;
+            }
+        }
+    }
+#else
+    (void)e;
+#endif
+    return 1;
+}
+
 void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4])
 {
-    const int finite = isfinite(q[0]) && isfinite(q[1]);
-    int i;
+    int restart, bridged, i;
+    const int finite = plausible(e, q, &restart);   /* the pair is used */
+    if (restart) {   /* as after a reset: angles as measured, rates 0, the filter from them */
+        e->seen = 0;
+        e->rate[0] = e->rate[1] = 0.0;
+        e->filtering = 0;
+    }
     if (finite) {
         if (e->seen)
             for (i = 0; i < 2; ++i)
@@ -142,13 +179,18 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
         e->q_prev[0] = q[0];
         e->q_prev[1] = q[1];
         e->gap = 0;
-    } else if (e->seen && e->gap < 1000000) {
-        ++e->gap;
+        e->missing = 0;
+    } else {
+        if (e->seen && e->gap < 1000000) ++e->gap;
+        if (e->missing < 1000000) ++e->missing;
     }
-    e->xd[0] = q[0];
-    e->xd[1] = e->rate[0];
-    e->xd[2] = q[1];
-    e->xd[3] = e->rate[1];
+    /* a missing sample the gate bridges: the estimate predicted through it */
+    bridged = !finite && PDB_EST_GATE && e->seen && e->missing <= PDB_EST_GATE_MAX_MISSING;
+    for (i = 0; i < 2; ++i) {
+        e->xd[2 * i] = finite ? q[i]
+                     : bridged ? e->q_prev[i] + e->rate[i] * ((double)e->gap * PDB_T) : NAN;
+        e->xd[2 * i + 1] = e->rate[i];
+    }
     if (PDB_EST_KIND == 2) {
         if (finite) {
             if (e->filtering) {
@@ -168,7 +210,7 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
     } else {
         memcpy(x_hat, e->xd, sizeof e->xd);
     }
-    if (!finite)
+    if (!finite && !bridged)
         for (i = 0; i < 4; ++i) x_hat[i] = NAN;
     memcpy(e->x_hat, x_hat, sizeof e->x_hat);
 }

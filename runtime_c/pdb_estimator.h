@@ -10,13 +10,24 @@
  * filter updates there and predicts through the delay with u(k-1). Innovations are
  * wrapped and the estimate follows the measurement's branch, so multi-turn and
  * wrapped encoders both work. No malloc, fixed work; all state in pdb_est_t.
+ *
+ * The plausibility gate (PDB_EST_GATE, [estimator] gate): a pair that no physical
+ * motion explains - an angle non-finite, beyond +-PDB_EST_ANGLE_RANGE, or farther
+ * (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x the time since the last
+ * accepted pair + PDB_EST_GATE_MARGIN - is a missing sample: the estimate is
+ * predicted through it (the expectation: the filter's prediction, or for differences
+ * the last accepted angle moved on at its rate). Up to PDB_EST_GATE_MAX_MISSING in a
+ * row the controller gets the prediction; beyond, a non-finite state (the safe path),
+ * and the next finite pair in range is taken, the estimate restarting from it if it
+ * is still a jump. Without the gate a non-finite pair is a non-finite state at once.
  */
 #ifndef PDB_ESTIMATOR_H
 #define PDB_ESTIMATOR_H
 
 typedef struct {
     int seen;            /* a finite angle pair has been measured since the reset */
-    int gap;             /* non-finite samples since the last finite pair */
+    int gap;             /* missing samples since the last accepted pair */
+    int missing;         /* missing samples in a row, this step's included (0: used) */
     int filtering;       /* the filter holds an estimate */
     double q_prev[2];
     double rate[2];
@@ -29,7 +40,8 @@ typedef struct {
 
 void pdb_est_reset(pdb_est_t *e);
 /* Before the controller runs: x_hat receives the state it gets (non-finite when the
- * angles are). u_prev: the torque applied over the last sample. */
+ * angles are missing and not bridged). u_prev: the torque applied over the last sample.
+ * e->missing then says how many samples in a row were missing (0: this one was used). */
 void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4]);
 /* After it ran with torque u in mode: predict to the next instant (and, for the kf,
  * start or stop the filter with the mode). */

@@ -80,12 +80,14 @@ def test_ekf_gain_converges_to_the_stationary_kf_gain_at_the_equilibrium(cfg, de
     assert np.max(np.abs(K - L)) <= 1e-4 * np.max(np.abs(L))
 
 
-def _closed_loop_angles(ctrl, cfg, x0, steps, delay=0, offset=(0.0, 0.0), nan_at=()):
+def _closed_loop_angles(ctrl, cfg, x0, steps, delay=0, offset=(0.0, 0.0), nan_at=(),
+                        rejected=False):
     """The controller on the plant from x0, fed quantized (and possibly delayed,
-    offset by whole turns) angles; returns true states, estimates, torques, statuses."""
+    offset by whole turns) angles; returns true states, estimates, torques, statuses
+    (and with `rejected`, the steps' counts of missing samples)."""
     m = build_model(cfg.plant)
     x = np.array(x0, float)
-    xs, est, us, st = [], [], [], []
+    xs, est, us, st, rej = [], [], [], [], []
     hist = []
     ctrl.reset()
     for k in range(steps):
@@ -99,8 +101,10 @@ def _closed_loop_angles(ctrl, cfg, x0, steps, delay=0, offset=(0.0, 0.0), nan_at
         est.append(ctrl.estimate())
         us.append(r.u)
         st.append(int(r.status))
+        rej.append(r.rejected)
         x = m.step(x, r.u, cfg.mpc.T)
-    return np.array(xs), np.array(est), np.array(us), np.array(st)
+    out = np.array(xs), np.array(est), np.array(us), np.array(st)
+    return out + (np.array(rej),) if rejected else out
 
 
 @pytest.mark.parametrize("kind", ["difference", "kf", "ekf"])
@@ -143,12 +147,24 @@ def test_the_ekf_predicts_through_a_known_delay(cfg):
     assert err[1] < 0.5 * err[0], err
 
 
-def test_a_nan_angle_is_the_documented_status_and_the_filter_goes_on(cfg, design):
+def test_a_nan_angle_is_the_documented_status_and_the_filter_goes_on(cfg):
+    """Without the plausibility gate: a non-finite pair is PDB_ERR_NONFINITE at once."""
+    c = with_estimator(cfg, gate=False)
     x0 = X_MID + np.array([0.02, 0.0, -0.03, 0.0])
-    xs, est, us, st = _closed_loop_angles(Controller(design), cfg, x0, 300, nan_at=(100, 101))
+    xs, est, us, st = _closed_loop_angles(Controller(make_design(c)), c, x0, 300, nan_at=(100, 101))
     assert list(st[100:102]) == [Status.NONFINITE_MEASUREMENT] * 2
     assert np.all(np.isnan(est[100:102]))
     assert np.all(st[102:] == 0) and np.all(np.isfinite(est[102:]))
+    assert abs(_wrap(xs[-1][2] - math.pi)) < 1e-2 and abs(_wrap(xs[-1][0] + math.pi / 2)) < 1e-2
+
+
+def test_the_gate_bridges_two_nan_angles_on_the_prediction(cfg, design):
+    """With the gate (the default): the two missing samples are predicted through, the
+    controller keeps its law (status ok) on a finite estimate."""
+    x0 = X_MID + np.array([0.02, 0.0, -0.03, 0.0])
+    xs, est, us, st = _closed_loop_angles(Controller(design), cfg, x0, 300, nan_at=(100, 101))
+    assert np.all(st == 0) and np.all(np.isfinite(est))
+    assert np.max(np.abs(est[100:102] - xs[100:102])) < 0.05
     assert abs(_wrap(xs[-1][2] - math.pi)) < 1e-2 and abs(_wrap(xs[-1][0] + math.pi / 2)) < 1e-2
 
 
@@ -168,8 +184,8 @@ def test_c_estimator_equals_the_python_reference(c_variant):
     step and the Python one, torque and estimate, step for step."""
     c, d, cc = c_variant
     x0 = np.array([-math.pi / 2, 0, 0.05, 0.5])
-    xs, est_c, u_c, st_c = _closed_loop_angles(cc, c, x0, 700, delay=c.estimator.delay,
-                                              nan_at=(400, 401))
+    xs, est_c, u_c, st_c, rej_c = _closed_loop_angles(cc, c, x0, 700, delay=c.estimator.delay,
+                                                     nan_at=(400, 401), rejected=True)
     # the Python reference fed the very same angles
     p = Controller(d)
     p.reset()
@@ -183,8 +199,9 @@ def test_c_estimator_equals_the_python_reference(c_variant):
             qk[1] = math.nan
         r = p.step_angles(qk)
         assert int(r.status) == st_c[k]
+        assert r.rejected == rej_c[k]
         gap = max(gap, abs(r.u - u_c[k]), float(np.nanmax(np.abs(p.estimate() - est_c[k]))
                                                  if np.isfinite(est_c[k]).all() else 0.0))
     assert gap <= 1e-9
-    assert 1 in [int(v) for v in st_c]          # the non-finite gap was seen
+    assert list(rej_c[399:403]) == [0, 1, 2, 0]   # the non-finite gap was seen, and bridged
     assert abs(_wrap(xs[-1][2] - math.pi)) < 0.05   # it swung up, caught and balanced

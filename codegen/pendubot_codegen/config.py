@@ -223,6 +223,17 @@ class Estimator:
     # do not bias the estimate; 0: no such state
     disturbance_noise: float = 0.0
     disturbance_initial: float = 0.05                 # N m: d's initial std
+    # The plausibility gate: an angle pair that no physical motion explains (an angle
+    # non-finite, beyond +-angle_range, or, per angle, farther from the estimator's
+    # expectation than gate_rate x elapsed + gate_margin) is a missing sample: the
+    # estimator predicts through it and the controller runs on the prediction; more
+    # than gate_max_missing in a row: the non-finite state's ramp (PDB_ERR_NONFINITE).
+    # false: no gate (a non-finite pair is PDB_ERR_NONFINITE at once, as before).
+    gate: bool = True
+    gate_rate: AngleNumbers = AngleNumbers((50.0, 50.0))   # rad/s, arm and pendulum
+    gate_margin: float = 0.2                          # rad
+    gate_max_missing: int = 5                         # samples bridged on the prediction
+    angle_range: float = 1e6                          # rad: |q| beyond it is no reading
 
 
 @dataclass(frozen=True)
@@ -455,6 +466,10 @@ _RANGES = {
     "estimator.disturbance_noise": (0.0, 1e3, "a torque std from 0 (off) to 1e3 N m"),
     "estimator.disturbance_initial": (1e-9, 1e3, "a torque std from 1e-9 to 1e3 N m"),
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
+    "estimator.gate_margin": (0.0, math.pi, "an angle from 0 to pi rad"),
+    "estimator.gate_max_missing": (0, 1_000_000, "0 to 1000000 samples (a C int)"),
+    "estimator.angle_range": (2 * math.pi, 1e12, "a range from 2 pi rad (a wrapped encoder "
+                              "reads [-pi, pi) or [0, 2 pi)) to 1e12 rad"),
 }
 
 
@@ -626,6 +641,9 @@ def _validate(cfg: Config) -> None:
                          ("estimator.angle_noise", e.angle_noise.v, 1e-12)):
         _require(all(lo <= v <= 1e3 for v in val), key, list(val),
                  f"each std must be in [{lo:g}, 1e3]")
+    _require(all(0 < v <= 1e4 for v in e.gate_rate.v), "estimator.gate_rate",
+             list(e.gate_rate.v), "each rate must be in (0, 1e4] rad/s (the largest the "
+             "gate lets an angle move per second)")
 
     # every number in its range, then the cross-checks, then the sample time against the
     # plant's rates

@@ -172,6 +172,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("COMP_COULOMB_WIDTH", cfg.compensation.coulomb_width),
             ("COMP_COULOMB_INTENT", cfg.compensation.coulomb_intent),
             ("COMP_INTENT_GAIN", intent_gain(cfg)),
+            ("EST_GATE_MARGIN", cfg.estimator.gate_margin),
+            ("EST_ANGLE_RANGE", cfg.estimator.angle_range),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
             # the simulated scenario's start (down-down and the gentle touch), for the target
             ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
@@ -190,6 +192,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2}[cfg.estimator.kind]),
                  ("EST_DELAY", cfg.estimator.delay),
                  ("EST_N", 5 if cfg.estimator.disturbance_noise > 0 else 4),
+                 ("EST_GATE", int(cfg.estimator.gate)),
+                 ("EST_GATE_MAX_MISSING", cfg.estimator.gate_max_missing),
                  ("PLAN_LEN", design.plan_length),
                  ("COMP_OBSERVER", int(cfg.compensation.observer_tau > 0)),
                  ("COMP_FEEDFORWARD", int(coulomb_feedforward(cfg))),
@@ -225,14 +229,15 @@ def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:
     """The angle step's filter data: noise variances and initial covariance of the EKF
     (its state extended by the torque disturbance when estimator.disturbance_noise > 0:
     PDB_EST_N = 5), and the stationary Kalman filter of the linearized model
-    (pendubot_codegen.estimator)."""
+    (pendubot_codegen.estimator); the plausibility gate's rates (rad/s, arm and pendulum)."""
     Q, R = noise_covariances(design.config)
     L, _ = kalman_gain(design.Ad, Q, R)
     Qa, P0 = ekf_covariances(design.config)
     return [("EST_Q", "PDB_EST_N * PDB_EST_N", c_array(Qa)), ("EST_R", "2", c_array(np.diag(R))),
             ("EST_P0", "PDB_EST_N", c_array(np.diag(P0))),
             ("KF_L", "8", c_array(L)), ("KF_AD", "16", c_array(design.Ad)),
-            ("KF_BD", "4", c_array(np.asarray(design.Bd).reshape(4)))]
+            ("KF_BD", "4", c_array(np.asarray(design.Bd).reshape(4))),
+            ("EST_GATE_RATE", "2", c_array(design.config.estimator.gate_rate.v))]
 
 
 def daqp_ldp(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ _D = ct.POINTER(ct.c_double)
 
 class _Info(ct.Structure):
     _fields_ = [("mode", ct.c_int), ("status", ct.c_int), ("iterations", ct.c_int),
-                ("shortcut", ct.c_int), ("fallback", ct.c_int)]
+                ("shortcut", ct.c_int), ("fallback", ct.c_int), ("rejected", ct.c_int)]
 
 
 class StaleLibraryError(ConfigError, RuntimeError):
@@ -161,7 +161,8 @@ class CController:
             raise ValueError("pdb_step: NULL argument")
         i = self._info
         return CStepResult(self._u.value, i.mode, Status(st), i.iterations, bool(i.shortcut),
-                           Fallback(i.fallback), self.lib.pdb_status_str(st).decode())
+                           Fallback(i.fallback), rejected=i.rejected,
+                           message=self.lib.pdb_status_str(st).decode())
 
 
 class CModel:

@@ -34,6 +34,7 @@ class StepResult:
     iterations: int
     shortcut: bool
     fallback: Fallback
+    rejected: int = 0     # step_angles: missing angle samples in a row (pdb_info_t.rejected)
 
 
 class Controller:
@@ -137,12 +138,15 @@ class Controller:
         return res
 
     def step_angles(self, q) -> StepResult:
-        """The step from the two measured angles (rad): the estimator's state, then step()."""
+        """The step from the two measured angles (rad): the estimator's state, then step().
+        A pair the plausibility gate refuses is predicted through (estimator.py);
+        res.rejected counts the missing samples in a row."""
         q = np.asarray(q, float)
         if q.shape != (2,):
             raise ValueError(f"measured angles q have shape {q.shape}, expected (2,)")
         u_prev = self.u_prev
         res = self.step(self.estimator.measure(q, self.mode, u_prev))
+        res.rejected = self.estimator.missing
         self.estimator.after_step(res.u, res.mode, u_prev)
         return res
 

@@ -16,9 +16,18 @@ Reference of runtime_c/pdb_estimator.c, operation for operation. Three kinds
               instead of biasing the rates
 Angles may be multi-turn or wrapped: innovations are wrapped, and the estimate is
 kept on the measurement's branch. With delay = 1 the angles of step k are those of
-instant k-1: the filter updates there and predicts one sample with u(k-1). A
-non-finite angle pair is not used: the filters predict on, and the controller gets
-a non-finite state (so it answers as the full-state step does: PDB_ERR_NONFINITE).
+instant k-1: the filter updates there and predicts one sample with u(k-1).
+
+The plausibility gate ([estimator] gate, `plausible`): a pair that no physical motion
+explains (an angle non-finite, beyond +-angle_range, or farther, wrapped, from the
+expectation than gate_rate[i] x the time since the last accepted pair + gate_margin)
+is a missing sample: not used, the filters predict on, and up to gate_max_missing in a
+row the controller gets the prediction (for differences: the last accepted angle moved
+on at its rate). Beyond, the controller gets a non-finite state (so it answers as the
+full-state step does: PDB_ERR_NONFINITE), and the next finite pair in range is taken,
+the estimate restarting from it if it is still a jump. The gate decides per pair: the
+filters' update is on both angles, and a bad read of one channel discredits the frame.
+Without the gate a non-finite pair is at once a non-finite state.
 """
 from __future__ import annotations
 
@@ -49,6 +58,8 @@ class AngleEstimator:
         cfg = design.config
         e = cfg.estimator
         self.kind, self.delay, self.T = e.kind, e.delay, cfg.mpc.T
+        self.gate, self.gate_rate, self.gate_margin = e.gate, e.gate_rate.v, e.gate_margin
+        self.gate_max_missing, self.angle_range = e.gate_max_missing, e.angle_range
         self.x_ref = np.array(design.x_ref[:4], float)
         Q, R = noise_covariances(cfg)
         self.R = np.diag(R).copy()
@@ -63,7 +74,8 @@ class AngleEstimator:
     def reset(self) -> None:
         self.seen = False          # a finite pair has been measured
         self.q_prev = [0.0, 0.0]
-        self.gap = 0               # non-finite samples since the last finite pair
+        self.gap = 0               # missing samples since the last accepted pair
+        self.missing = 0           # missing samples in a row, the last step's included
         self.rate = [0.0, 0.0]
         self.filtering = False     # the filter holds an estimate (ekf: from the first pair; kf: in balancing)
         self.x = np.zeros(4)
@@ -121,18 +133,49 @@ class AngleEstimator:
         self.P = 0.5 * (self.P + self.P.T)
 
     # --- the angle step's two halves ---------------------------------------------------
+    def plausible(self, q) -> tuple[bool, bool]:
+        """(used, restart): pdb_estimator.c's plausible (the module docstring)."""
+        if not (math.isfinite(q[0]) and math.isfinite(q[1])):
+            return False, False
+        if not self.gate:
+            return True, False
+        if not (abs(q[0]) <= self.angle_range and abs(q[1]) <= self.angle_range):
+            return False, False
+        if self.seen:
+            el = (self.gap + 1) * self.T
+            for i in range(2):
+                expect = self.x[2 * i] if self.filtering else self.q_prev[i] + self.rate[i] * el
+                if not abs(_wrap(q[i] - expect)) <= self.gate_rate[i] * el + self.gate_margin:
+                    if self.missing <= self.gate_max_missing:
+                        return False, False
+                    return True, True
+        return True, False
+
     def measure(self, q, mode: int, u_prev: float) -> np.ndarray:
         """The state the controller gets at this step (before it runs)."""
         q = (float(q[0]), float(q[1]))
-        finite = math.isfinite(q[0]) and math.isfinite(q[1])
+        finite, restart = self.plausible(q)     # finite: the pair is used
+        if restart:   # as after a reset: angles as measured, rates 0, the filter from them
+            self.seen, self.rate, self.filtering = False, [0.0, 0.0], False
         if finite:
             if self.seen:
                 for i in range(2):
                     self.rate[i] = _wrap(q[i] - self.q_prev[i]) / ((self.gap + 1) * self.T)
-            self.seen, self.q_prev, self.gap = True, list(q), 0
-        elif self.seen and self.gap < 1_000_000:
-            self.gap += 1
-        xd = np.array([q[0], self.rate[0], q[1], self.rate[1]])
+            self.seen, self.q_prev, self.gap, self.missing = True, list(q), 0, 0
+        else:
+            if self.seen and self.gap < 1_000_000:
+                self.gap += 1
+            if self.missing < 1_000_000:
+                self.missing += 1
+        # a missing sample the gate bridges: the estimate predicted through it
+        bridged = (not finite and self.gate and self.seen
+                   and self.missing <= self.gate_max_missing)
+        xd = np.empty(4)
+        for i in range(2):
+            xd[2 * i] = (q[i] if finite else
+                         self.q_prev[i] + self.rate[i] * (self.gap * self.T) if bridged
+                         else math.nan)
+            xd[2 * i + 1] = self.rate[i]
         if self.kind == "ekf":
             if finite:
                 if self.filtering:
@@ -151,7 +194,7 @@ class AngleEstimator:
             est = self.x.copy()
         else:
             est = xd
-        self.x_hat = est if finite else np.full(4, math.nan)
+        self.x_hat = est if finite or bridged else np.full(4, math.nan)
         self._xd = xd
         return self.x_hat.copy()
 
