@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15
+ * Design hash:   50618febc338d6754dc7c75fd20a9366a174dad92b393cd131a0c52273913dbe
  */
 #include "pdb_data.h"
 
@@ -5636,7 +5636,7 @@ const double PDB_KF_BD[4] = {
 };
 
 const double PDB_EST_GATE_RATE[2] = {
-    50.0, 50.0
+    30.0, 30.0
 };
 
 const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4] = {

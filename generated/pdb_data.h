@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15
+ * Design hash:   50618febc338d6754dc7c75fd20a9366a174dad92b393cd131a0c52273913dbe
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "25d89da054c450767f8f8182089542f9ceb98a5be24e67367d76abfac6ed2a15"
+#define PDB_DESIGN_HASH "50618febc338d6754dc7c75fd20a9366a174dad92b393cd131a0c52273913dbe"
 #define PDB_N_STATE 5
 #define PDB_N 100
 #define PDB_N_ROWS 206
@@ -65,7 +65,7 @@
 #define PDB_COMP_COULOMB_WIDTH (0.02)
 #define PDB_COMP_COULOMB_INTENT (0.01)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
-#define PDB_EST_GATE_MARGIN (0.2)
+#define PDB_EST_GATE_MARGIN (0.1)
 #define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_X0_Q1 (-1.5707963267948966)
@@ -87,7 +87,7 @@
 #define PDB_EST_DELAY 0
 #define PDB_EST_N 5
 #define PDB_EST_GATE 1
-#define PDB_EST_GATE_MAX_MISSING 5
+#define PDB_EST_GATE_MAX_MISSING 10
 #define PDB_PLAN_LEN 150
 #define PDB_COMP_OBSERVER 1
 #define PDB_COMP_FEEDFORWARD 1

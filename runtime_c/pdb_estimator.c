@@ -132,10 +132,10 @@ static void predict(pdb_est_t *e, double u)
 
 /* The plausibility gate (PDB_EST_GATE): 1 if the pair q is a reading some physical
  * motion explains, 0 if it is a missing sample: non-finite, beyond +-PDB_EST_ANGLE_RANGE
- * or, per angle, farther (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x the
- * time since the last accepted pair + PDB_EST_GATE_MARGIN. The expectation: the
- * filter's prediction when it holds an estimate, else the last accepted angle moved on
- * at its differenced rate. After more than PDB_EST_GATE_MAX_MISSING missing samples in a
+ * or, per angle, farther (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x T +
+ * PDB_EST_GATE_MARGIN (one sample of the largest rate: the expectation is carried to
+ * this instant). The expectation: the filter's prediction when it holds an estimate,
+ * else the last accepted angle moved on at its differenced rate. After more than PDB_EST_GATE_MAX_MISSING missing samples in a
  * row the track is lost: a finite reading in range is taken, and *restart set when it
  * fails the jump test (the estimate starts again from it). */
 static int plausible(const pdb_est_t *e, const double q[2], int *restart)
@@ -149,7 +149,7 @@ static int plausible(const pdb_est_t *e, const double q[2], int *restart)
         int i;
         for (i = 0; i < 2; ++i) {
             const double expect = e->filtering ? e->x[2 * i] : e->q_prev[i] + e->rate[i] * el;
-            if (!(fabs(wrap_angle(q[i] - expect)) <= PDB_EST_GATE_RATE[i] * el + PDB_EST_GATE_MARGIN)) {
+            if (!(fabs(wrap_angle(q[i] - expect)) <= PDB_EST_GATE_RATE[i] * PDB_T + PDB_EST_GATE_MARGIN)) {
                 if (e->missing <= PDB_EST_GATE_MAX_MISSING) return 0;
                 *restart = 1;
                 return 1;

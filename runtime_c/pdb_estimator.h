@@ -13,8 +13,8 @@
  *
  * The plausibility gate (PDB_EST_GATE, [estimator] gate): a pair that no physical
  * motion explains - an angle non-finite, beyond +-PDB_EST_ANGLE_RANGE, or farther
- * (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x the time since the last
- * accepted pair + PDB_EST_GATE_MARGIN - is a missing sample: the estimate is
+ * (wrapped) from the expectation than PDB_EST_GATE_RATE[i] x PDB_T + PDB_EST_GATE_MARGIN
+ * - is a missing sample: the estimate is
  * predicted through it (the expectation: the filter's prediction, or for differences
  * the last accepted angle moved on at its rate). Up to PDB_EST_GATE_MAX_MISSING in a
  * row the controller gets the prediction; beyond, a non-finite state (the safe path),

@@ -225,14 +225,14 @@ class Estimator:
     disturbance_initial: float = 0.05                 # N m: d's initial std
     # The plausibility gate: an angle pair that no physical motion explains (an angle
     # non-finite, beyond +-angle_range, or, per angle, farther from the estimator's
-    # expectation than gate_rate x elapsed + gate_margin) is a missing sample: the
+    # expectation than gate_rate x mpc.T + gate_margin) is a missing sample: the
     # estimator predicts through it and the controller runs on the prediction; more
     # than gate_max_missing in a row: the non-finite state's ramp (PDB_ERR_NONFINITE).
     # false: no gate (a non-finite pair is PDB_ERR_NONFINITE at once, as before).
     gate: bool = True
-    gate_rate: AngleNumbers = AngleNumbers((50.0, 50.0))   # rad/s, arm and pendulum
-    gate_margin: float = 0.2                          # rad
-    gate_max_missing: int = 5                         # samples bridged on the prediction
+    gate_rate: AngleNumbers = AngleNumbers((30.0, 30.0))   # rad/s, arm and pendulum
+    gate_margin: float = 0.1                          # rad
+    gate_max_missing: int = 10                        # samples bridged on the prediction
     angle_range: float = 1e6                          # rad: |q| beyond it is no reading
 
 

@@ -40,7 +40,10 @@ static const key_t_ KEYS[] = {
     K_(noise, T_DOUBLE, 4), K_(angle_offset, T_DOUBLE, 2), K_(meas_delay, T_INT, 1), K_(rate_tau, T_DOUBLE, 1), K_(angle_step, T_INT, 1),
     K_(noise_seed, T_U64, 1), K_(x0, T_DOUBLE, 4), K_(start_mode, T_INT, 1),
     K_(kick_k, T_LONG, 1), K_(kick, T_DOUBLE, 4), K_(tol, T_DOUBLE, 1), K_(hold, T_DOUBLE, 1),
-    K_(window, T_DOUBLE, 1), K_(inject, T_INT, 1),
+    K_(window, T_DOUBLE, 1), K_(inject, T_INT, 1), K_(glitch_seed, T_U64, 1),
+    K_(glitch_rate, T_DOUBLE, 1), K_(glitch_size, T_DOUBLE, 2), K_(nonfinite_rate, T_DOUBLE, 1),
+    K_(dropout_rate, T_DOUBLE, 1), K_(dropout_max, T_INT, 1), K_(freeze_rate, T_DOUBLE, 1),
+    K_(freeze_max, T_INT, 1),
 };
 #define N_KEYS ((int)(sizeof KEYS / sizeof KEYS[0]))
 #define N_KEYS_MAX 64
@@ -125,7 +128,8 @@ static int print_result(const pdb_rig_spec_t *s, const pdb_rig_result_t *r)
            r->catches, r->falls, r->max_err[0], r->max_err[1], r->rms_err[0], r->rms_err[1],
            r->p2p_err[0], r->p2p_err[1], r->flips[0], r->flips[1], r->chatter,
            r->max_abs_u, r->qp_iter_max);
-    for (i = 0; i < 7; ++i) printf("%ld%s", r->status_counts[i], i < 6 ? "," : "\n");
+    for (i = 0; i < 7; ++i) printf("%ld%s", r->status_counts[i], i < 6 ? "," : " ");
+    printf("glitches=%d glitch_falls=%d\n", r->glitches, r->glitch_falls);
     return (fflush(stdout) != 0 || ferror(stdout)) ? -1 : 0;
 }
 

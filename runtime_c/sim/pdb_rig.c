@@ -67,6 +67,11 @@ static int finite4(const double v[4])
 /* seconds -> samples; only for values pdb_rig_check has bounded (no overflowing cast) */
 static long samples_of(double seconds) { return (long)floor(seconds / PDB_T + 0.5); }
 
+static int glitches_on(const pdb_rig_spec_t *s)
+{
+    return s->glitch_rate > 0 || s->nonfinite_rate > 0 || s->dropout_rate > 0 || s->freeze_rate > 0;
+}
+
 const char *pdb_rig_check(const pdb_rig_spec_t *s)
 {
     int i;
@@ -107,6 +112,19 @@ const char *pdb_rig_check(const pdb_rig_spec_t *s)
         if (!(isfinite(s->angle_offset[i]) && fabs(s->angle_offset[i]) <= 100.0))
             return "angle_offset must be finite, |.| <= 100 rad";
     if (s->inject < PDB_INJECT_NONE || s->inject > PDB_INJECT_NONFINITE) return "inject unknown";
+    if (!(isfinite(s->glitch_rate) && s->glitch_rate >= 0 && isfinite(s->nonfinite_rate)
+          && s->nonfinite_rate >= 0 && isfinite(s->dropout_rate) && s->dropout_rate >= 0
+          && isfinite(s->freeze_rate) && s->freeze_rate >= 0))
+        return "glitch rates must be finite, >= 0";
+    if (!(isfinite(s->glitch_size[0]) && isfinite(s->glitch_size[1]) && s->glitch_size[0] >= 0
+          && s->glitch_size[0] <= s->glitch_size[1] && s->glitch_size[1] <= 100.0))
+        return "glitch_size must be a range within [0, 100] rad";
+    if (glitches_on(s)) {
+        if (s->meas_kind != PDB_MEAS_ENCODER || s->angle_step != 1)
+            return "glitches need encoder angles to the angle step (meas_kind 1, angle_step 1)";
+        if (s->dropout_max < 1 || s->dropout_max > 100000 || s->freeze_max < 1 || s->freeze_max > 100000)
+            return "dropout_max and freeze_max must be in [1, 100000] samples";
+    }
     return NULL;
 }
 
@@ -141,6 +159,62 @@ static void measure(const pdb_rig_spec_t *s, chain_t *c, pdb_rng_t *rng, long k,
         y[2 * i] = q;
         y[2 * i + 1] = c->rate[i];
     }
+}
+
+/* --- the glitches of the encoder angles (their own stream; rig.py, _Glitches) --- */
+
+typedef struct {
+    pdb_rng_t rng;
+    long drop_left, freeze_left;   /* samples of a dropout or a frozen span still to come */
+    double held[2];                /* the frozen span's angles */
+    double prev[2];                /* the last sample's angles as the chain measured them */
+} glitch_t;
+
+/* Sample k's angles y[0], y[2] as the glitches make them: 1 for a single-sample glitch
+ * (a jump or a non-finite angle), 2 for a dropout or a freeze starting, else 0. Seven
+ * uniforms per sample, always: one stream layout. */
+static int glitch(const pdb_rig_spec_t *s, glitch_t *g, long k, double y[4])
+{
+    const double clean[2] = { y[0], y[2] };
+    double r[7];
+    int i, what = 0;
+    for (i = 0; i < 7; ++i) r[i] = pdb_rng_uniform(&g->rng);
+    if (k == 0) {
+        g->prev[0] = clean[0];
+        g->prev[1] = clean[1];
+    }
+    if (g->drop_left > 0) {
+        --g->drop_left;
+        y[0] = y[2] = NAN;
+    } else if (g->freeze_left > 0) {
+        --g->freeze_left;
+        y[0] = g->held[0];
+        y[2] = g->held[1];
+    } else if (r[0] < s->dropout_rate * PDB_T) {
+        g->drop_left = (long)floor(r[4] * (double)s->dropout_max);
+        y[0] = y[2] = NAN;
+        what = 2;
+    } else if (r[1] < s->freeze_rate * PDB_T) {
+        g->freeze_left = (long)floor(r[4] * (double)s->freeze_max);
+        g->held[0] = g->prev[0];
+        g->held[1] = g->prev[1];
+        y[0] = g->held[0];
+        y[2] = g->held[1];
+        what = 2;
+    } else if (r[2] < s->glitch_rate * PDB_T) {
+        const double size = s->glitch_size[0] + (s->glitch_size[1] - s->glitch_size[0]) * r[5];
+        y[r[4] < 0.5 ? 0 : 2] += r[6] < 0.5 ? -size : size;
+        what = 1;
+    } else if (r[3] < s->nonfinite_rate * PDB_T) {
+        const int kind = (int)floor(r[5] * 3.0);
+        double v = kind == 0 ? NAN : (kind == 1 ? INFINITY : 1e300);
+        if (r[6] < 0.5) v = -v;
+        y[r[4] < 0.5 ? 0 : 2] = v;
+        what = 1;
+    }
+    g->prev[0] = clean[0];
+    g->prev[1] = clean[1];
+    return what;
 }
 
 static double actuate(const pdb_rig_spec_t *s, double u)
@@ -200,6 +274,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
     static pdb_ws_t ws;
     static chain_t chain;
     static double u_hist[PDB_RIG_MAX_DELAY + 1];
+    static glitch_t gl;
     double x[4], y[4], xn[4], u_app, du_sq = 0.0, h = PDB_T;
     const double *arg[PDB_TRUTH_RK4_SZ_ARG];
     double *res[PDB_TRUTH_RK4_SZ_RES];
@@ -208,7 +283,8 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
     pdb_rng_t rng;
     pdb_info_t info;
     long K, W, H, L, k, last_bad = -1, last_entry = -1, last_fall = -1, n_du = 0;
-    int prev_mode, nonfinite = 0, i;
+    long last_single = -1, glitch_window;
+    int prev_mode, nonfinite = 0, i, glitching;
 
     if (r == NULL || pdb_rig_check(s) != NULL) return -1;
     memset(r, 0, sizeof *r);
@@ -222,6 +298,10 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
     L = W > H ? W : H;
     chain.filt = s->rate_tau > 0 ? exp(-PDB_T / s->rate_tau) : 0.0;
     pdb_rng_seed(&rng, s->noise_seed);
+    memset(&gl, 0, sizeof gl);
+    glitching = glitches_on(s);
+    if (glitching) pdb_rng_seed(&gl.rng, s->glitch_seed);
+    glitch_window = samples_of(PDB_RIG_GLITCH_WINDOW);
     pdb_init(&ws);   /* also resets the QP solver: runs do not see each other */
     if (s->start_mode == PDB_MODE_BALANCING) pdb_set_history(&ws, PDB_MODE_BALANCING, 0.0, 0.0);
     prev_mode = s->start_mode;
@@ -242,6 +322,11 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
             x[1] = NAN;
         }
         measure(s, &chain, &rng, k, x, chain.buf[k % (PDB_RIG_MAX_DELAY + 1)]);
+        if (glitching) {
+            const int g = glitch(s, &gl, k, chain.buf[k % (PDB_RIG_MAX_DELAY + 1)]);
+            if (g != 0) ++r->glitches;
+            if (g == 1) last_single = k;
+        }
         memcpy(y, chain.buf[(k >= s->meas_delay ? k - s->meas_delay : 0) % (PDB_RIG_MAX_DELAY + 1)],
                sizeof y);
         if (s->angle_step) {
@@ -269,6 +354,7 @@ int pdb_rig_run(const pdb_rig_spec_t *s, pdb_rig_result_t *r, pdb_rig_trace_fn t
         if (info.mode != PDB_MODE_BALANCING && prev_mode == PDB_MODE_BALANCING) {
             ++r->falls;
             last_fall = k;
+            if (last_single >= 0 && k - last_single <= glitch_window) ++r->glitch_falls;
         }
         e0 = wrap(x[0] - PDB_Q1_REF);
         e2 = wrap(x[2] - PDB_Q2_REF);

@@ -53,7 +53,20 @@ typedef struct {
     double hold;                /* s the run must end balancing for */
     double window;              /* s: the steady window at the end (errors, RMS, chatter) */
     int inject;                 /* pdb_inject_t */
+    /* glitches of the encoder angles (meas_kind encoder with angle_step only), drawn from
+     * their own stream: with every rate 0 it is never drawn from */
+    uint64_t glitch_seed;
+    double glitch_rate;         /* single-sample jumps of one angle per second */
+    double glitch_size[2];      /* rad: a jump's size range [lo, hi], either sign */
+    double nonfinite_rate;      /* single non-finite samples of one angle per second
+                                   (NaN, +-inf or +-1e300, equally likely) */
+    double dropout_rate;        /* dropouts per second: both angles NaN */
+    int dropout_max;            /* samples: a dropout's length, uniform in 1..dropout_max */
+    double freeze_rate;         /* frozen spans per second: the last sample's angles repeated */
+    int freeze_max;             /* samples: a span's length, uniform in 1..freeze_max */
 } pdb_rig_spec_t;
+
+#define PDB_RIG_GLITCH_WINDOW 0.5   /* s: a fall this soon after a single-sample glitch counts */
 
 /* Failure classes (the campaign adds crashed and hung, which it sees from outside). */
 typedef enum { PDB_RUN_SUCCESS = 0, PDB_RUN_NEVER_SWITCHED = 1, PDB_RUN_FELL = 2,
@@ -77,6 +90,9 @@ typedef struct {
     double max_abs_u;
     int qp_iter_max;
     long status_counts[7];      /* steps per pdb_status_t */
+    int glitches;               /* glitches injected (jumps, non-finite samples, dropouts, freezes) */
+    int glitch_falls;           /* falls within PDB_RIG_GLITCH_WINDOW s after a single-sample
+                                   glitch (a jump or a non-finite sample) */
 } pdb_rig_result_t;
 
 /* One sample as the trace sees it: the true state x_k, what the controller got,

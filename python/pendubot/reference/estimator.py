@@ -20,8 +20,8 @@ instant k-1: the filter updates there and predicts one sample with u(k-1).
 
 The plausibility gate ([estimator] gate, `plausible`): a pair that no physical motion
 explains (an angle non-finite, beyond +-angle_range, or farther, wrapped, from the
-expectation than gate_rate[i] x the time since the last accepted pair + gate_margin)
-is a missing sample: not used, the filters predict on, and up to gate_max_missing in a
+expectation than gate_rate[i] x T + gate_margin: one sample of the largest rate, the
+expectation being carried to this instant) is a missing sample: not used, the filters predict on, and up to gate_max_missing in a
 row the controller gets the prediction (for differences: the last accepted angle moved
 on at its rate). Beyond, the controller gets a non-finite state (so it answers as the
 full-state step does: PDB_ERR_NONFINITE), and the next finite pair in range is taken,
@@ -145,7 +145,7 @@ class AngleEstimator:
             el = (self.gap + 1) * self.T
             for i in range(2):
                 expect = self.x[2 * i] if self.filtering else self.q_prev[i] + self.rate[i] * el
-                if not abs(_wrap(q[i] - expect)) <= self.gate_rate[i] * el + self.gate_margin:
+                if not abs(_wrap(q[i] - expect)) <= self.gate_rate[i] * self.T + self.gate_margin:
                     if self.missing <= self.gate_max_missing:
                         return False, False
                     return True, True

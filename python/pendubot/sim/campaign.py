@@ -35,7 +35,7 @@ METRIC_COLUMNS = ("switch_time", "settling_time", "kick_recovery", "catches", "f
                   "max_err_q1", "max_err_q2", "rms_err_q1", "rms_err_q2", "p2p_err_q1",
                   "p2p_err_q2", "flips_q1", "flips_q2", "chatter", "max_abs_u",
                   "qp_iter_max") + tuple(
-                      f"steps_{s}" for s in STATUS_NAMES[:6])
+                      f"steps_{s}" for s in STATUS_NAMES[:6]) + ("glitches", "glitch_falls")
 
 
 class CampaignToolError(RuntimeError):
@@ -48,7 +48,7 @@ def parse_result(line: str) -> dict:
     row = {"index": int(kv["index"]), "class": CLASSES[int(kv["class"])]}
     for k in ("switch_time", "settling_time", "kick_recovery", "chatter", "max_abs_u"):
         row[k] = float(kv[k])
-    for k in ("catches", "falls", "qp_iter_max"):
+    for k in ("catches", "falls", "qp_iter_max", "glitches", "glitch_falls"):
         row[k] = int(kv[k])
     for k in ("max_err", "rms_err", "p2p_err"):
         a, b = (float(v) for v in kv[k].split(","))
@@ -66,7 +66,8 @@ def failed_row(index: int, cls: str, message: str) -> dict:
     """A run that did not report (crashed, hung): its figures are unknown (NaN)."""
     row = {"index": index, "class": cls, "success": False, "message": message}
     for k in METRIC_COLUMNS:
-        counted = k.startswith(("steps_", "flips_")) or k in ("catches", "falls", "qp_iter_max")
+        counted = k.startswith(("steps_", "flips_")) or k in ("catches", "falls", "qp_iter_max",
+                                                              "glitches", "glitch_falls")
         row[k] = -1 if counted else math.nan
     return row
 

@@ -54,9 +54,14 @@ def compare(c: RigTrajectory, py: RigTrajectory, T: float, seconds: float = COMP
     """Max gaps over the first `seconds` (states, measurements, torques) and where the
     trajectories first part by more than TRAJECTORY_GAP."""
     n = min(len(c.u), len(py.u), int(round(seconds / T)))
-    gx = float(np.max(np.abs(c.x[:n] - py.x[:n]))) if n else 0.0
-    gy = float(np.max(np.abs(c.y[:n] - py.y[:n]))) if n else 0.0
-    gu = float(np.max(np.abs(c.u[:n] - py.u[:n]))) if n else 0.0
+
+    def gap(a, b):   # NaN where both are NaN is no gap (the angle step's safe path); one: inf
+        d = np.abs(a - b)
+        both = np.isnan(a) & np.isnan(b)
+        return float(np.max(np.where(both, 0.0, np.where(np.isnan(d), np.inf, d))))
+    gx = gap(c.x[:n], py.x[:n]) if n else 0.0
+    gy = gap(c.y[:n], py.y[:n]) if n else 0.0
+    gu = gap(c.u[:n], py.u[:n]) if n else 0.0
     m = min(len(c.u), len(py.u))
     dev = np.max(np.abs(c.x[:m] - py.x[:m]), axis=1)
     apart = np.flatnonzero(dev > TRAJECTORY_GAP)

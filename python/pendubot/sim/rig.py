@@ -64,6 +64,15 @@ class RunSpec:
     hold: float
     window: float
     inject: int = 0
+    # the glitches of the encoder angles (pdb_rig.h; their own stream)
+    glitch_seed: int = 0
+    glitch_rate: float = 0.0
+    glitch_size: tuple = (0.0, 0.0)
+    nonfinite_rate: float = 0.0
+    dropout_rate: float = 0.0
+    dropout_max: int = 1
+    freeze_rate: float = 0.0
+    freeze_max: int = 1
 
     def line(self) -> str:
         """The run as pdb_campaign reads it: key=value, floats by repr (they round-trip)."""
@@ -140,6 +149,7 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
     p = tuple(float(true[k]) if k in true else float(getattr(plant, k)) for k in TRUTH_PARAMS[:11])
     p += (c1, c2, float(f.width))
     kick_k = int(round(ini.kick_time / T)) if ini.kick_time >= 0 else -1
+    glitch_seed = int(rng.integers(0, 2**63))   # the last draw: the runs before it unchanged
     return RunSpec(
         index=index, duration=sc.campaign.duration, p=p, offset=offset,
         deadband=t.actuator.deadband, act_delay=t.actuator.delay,
@@ -149,7 +159,11 @@ def draw_run(sc: Scenario, cfg: Config, index: int, inject: str = "none") -> Run
         angle_step=int(m.kind == "encoder" and m.rates == "controller"), noise_seed=noise_seed,
         x0=tuple(float(v) for v in x0), start_mode=start, kick_k=kick_k,
         kick=(0.0, kdq1, 0.0, kdq2), tol=sc.success.tol, hold=sc.success.hold,
-        window=sc.success.window, inject=INJECT[inject])
+        window=sc.success.window, inject=INJECT[inject], glitch_seed=glitch_seed,
+        glitch_rate=m.glitch_rate, glitch_size=(m.glitch_size.lo, m.glitch_size.hi),
+        nonfinite_rate=m.nonfinite_rate, dropout_rate=m.dropout_rate,
+        dropout_max=max(1, int(math.floor(m.dropout_length / T + 0.5))),
+        freeze_rate=m.freeze_rate, freeze_max=max(1, int(math.floor(m.freeze_length / T + 0.5))))
 
 
 def drawn_row(spec: RunSpec, sc: Scenario) -> dict:
@@ -212,6 +226,62 @@ def _wrap(a: float) -> float:
     return w - math.pi
 
 
+GLITCH_WINDOW = 0.5     # PDB_RIG_GLITCH_WINDOW: s after a single-sample glitch a fall counts
+
+
+def glitches_on(spec: RunSpec) -> bool:
+    return (spec.glitch_rate > 0 or spec.nonfinite_rate > 0 or spec.dropout_rate > 0
+            or spec.freeze_rate > 0)
+
+
+class _Glitches:
+    """pdb_rig.c's glitch_t and glitch(): the encoder angles' glitches, sample by sample."""
+
+    def __init__(self, spec: RunSpec, T: float):
+        self.s, self.T = spec, T
+        self.rng = Xoshiro256(spec.glitch_seed)
+        self.drop_left = self.freeze_left = 0
+        self.held = [0.0, 0.0]
+        self.prev = [0.0, 0.0]
+
+    def apply(self, k: int, y: list) -> int:
+        """y's angles (y[0], y[2]) glitched in place: 1 single-sample, 2 a span starts, 0."""
+        s, T = self.s, self.T
+        clean = [y[0], y[2]]
+        r = [self.rng.uniform() for _ in range(7)]
+        if k == 0:
+            self.prev = list(clean)
+        what = 0
+        if self.drop_left > 0:
+            self.drop_left -= 1
+            y[0] = y[2] = math.nan
+        elif self.freeze_left > 0:
+            self.freeze_left -= 1
+            y[0], y[2] = self.held
+        elif r[0] < s.dropout_rate * T:
+            self.drop_left = int(math.floor(r[4] * float(s.dropout_max)))
+            y[0] = y[2] = math.nan
+            what = 2
+        elif r[1] < s.freeze_rate * T:
+            self.freeze_left = int(math.floor(r[4] * float(s.freeze_max)))
+            self.held = list(self.prev)
+            y[0], y[2] = self.held
+            what = 2
+        elif r[2] < s.glitch_rate * T:
+            size = s.glitch_size[0] + (s.glitch_size[1] - s.glitch_size[0]) * r[5]
+            y[0 if r[4] < 0.5 else 2] += -size if r[6] < 0.5 else size
+            what = 1
+        elif r[3] < s.nonfinite_rate * T:
+            kind = int(math.floor(r[5] * 3.0))
+            v = math.nan if kind == 0 else (math.inf if kind == 1 else 1e300)
+            if r[6] < 0.5:
+                v = -v
+            y[0 if r[4] < 0.5 else 2] = v
+            what = 1
+        self.prev = clean
+        return what
+
+
 @dataclass
 class RigTrajectory:
     t: np.ndarray         # K sample times
@@ -223,6 +293,8 @@ class RigTrajectory:
     status: np.ndarray
     iterations: np.ndarray
     nonfinite: bool
+    glitches: int = 0            # glitches injected
+    single_glitches: tuple = ()  # the samples of the single-sample ones (jumps, non-finite)
 
 
 def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajectory:
@@ -239,6 +311,8 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
     rows = {k: [] for k in ("x", "y", "u", "ua", "mode", "status", "it")}
     p = np.array(spec.p, float)
     nonfinite = False
+    gl = _Glitches(spec, T) if glitches_on(spec) else None
+    n_glitches, singles = 0, []
     for k in range(K):
         if k == spec.kick_k:
             x = x + np.array(spec.kick)
@@ -259,6 +333,11 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
                 rate[i] = 0.0 if k == 0 else filt * rate[i] + (1.0 - filt) * d
                 q_prev[i] = q
                 ym[2 * i], ym[2 * i + 1] = q, rate[i]
+        if gl is not None:
+            g = gl.apply(k, ym)
+            n_glitches += g != 0
+            if g == 1:
+                singles.append(k)
         meas.append(ym)
         y = meas[k - spec.meas_delay if k >= spec.meas_delay else 0]
         if spec.angle_step:
@@ -284,7 +363,7 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
                          y=np.array(rows["y"]).reshape(n, 4), u=np.array(rows["u"]),
                          u_applied=np.array(rows["ua"]), mode=np.array(rows["mode"], int),
                          status=np.array(rows["status"], int), iterations=np.array(rows["it"], int),
-                         nonfinite=nonfinite)
+                         nonfinite=nonfinite, glitches=n_glitches, single_glitches=tuple(singles))
 
 
 def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_MID[2])) -> dict:
@@ -300,6 +379,10 @@ def rig_metrics(tr: RigTrajectory, spec: RunSpec, T: float, q_ref=(X_MID[0], X_M
            "max_abs_u": float(np.abs(tr.u).max()) if len(tr.u) else 0.0,
            "qp_iter_max": int(tr.iterations.max()) if len(tr.u) else 0,
            "status_counts": [int(np.count_nonzero(tr.status == s)) for s in range(7)]}
+    win = math.floor(GLITCH_WINDOW / T + 0.5)
+    g = np.array(tr.single_glitches, int)
+    out["glitches"] = tr.glitches
+    out["glitch_falls"] = sum(bool(np.any((g <= e) & (e - g <= win))) for e in exits)
     out["switch_time"] = (0.0 if spec.start_mode == BALANCING
                           else (float(entries[0] * T) if len(entries) else math.nan))
     nan2 = [math.nan, math.nan]

@@ -152,6 +152,16 @@ class Measurement:
     rates: str = "controller"            # encoder: "controller": the angles go to the controller's
                                          # angle step (its [estimator]); "chain": the rig differences
                                          # them (rate_filter) and hands over the full state
+    # glitches of the encoder angles (kind = "encoder", rates = "controller"), drawn per
+    # sample from the run's own glitch stream; 0: none (the stream is never drawn from)
+    glitch_rate: float = 0.0             # single-sample jumps of one angle per second
+    glitch_size: Range = Range(0.5, 2.0)   # rad: a jump's size, either sign
+    nonfinite_rate: float = 0.0          # single non-finite samples of one angle per second
+                                         # (NaN, +-inf or +-1e300)
+    dropout_rate: float = 0.0            # dropouts per second: both angles NaN
+    dropout_length: float = 0.05         # s: a dropout's longest (uniform from one sample)
+    freeze_rate: float = 0.0             # frozen spans per second: the last angles repeated
+    freeze_length: float = 0.05          # s: a span's longest (uniform from one sample)
 
 
 @dataclass(frozen=True)
@@ -289,6 +299,19 @@ def _validate(sc: Scenario) -> None:
     _require((m.kind == "encoder" and m.rates == "chain") or m.rate_filter == 0,
              "measurement.rate_filter", m.rate_filter,
              'filters the rig\'s differenced rates: only with kind = "encoder", rates = "chain"')
+    rates = ("glitch_rate", "nonfinite_rate", "dropout_rate", "freeze_rate")
+    for k in rates:
+        _require(0 <= getattr(m, k) <= 10, f"measurement.{k}", getattr(m, k),
+                 "must be in [0, 10] per second (0: none)")
+    _range_in(m.glitch_size, "measurement.glitch_size", 0.0, 100.0,
+              "must lie within [0, 100] rad")
+    for k in ("dropout_length", "freeze_length"):
+        _require(0 < getattr(m, k) <= 10, f"measurement.{k}", getattr(m, k), "must be in (0, 10] s")
+    for k in rates:
+        _require(getattr(m, k) == 0 or (m.kind == "encoder" and m.rates == "controller"),
+                 f"measurement.{k}", getattr(m, k),
+                 'glitches are of the encoder angles the angle step gets: only with '
+                 'kind = "encoder", rates = "controller"')
     from .rig import DRAWN_COLUMNS
     _require(sc.report.map.v[0] != sc.report.map.v[1], "report.map", list(sc.report.map.v),
              "must name two different columns")
