@@ -20,7 +20,7 @@ from pendubot.cside.build import build
 from pendubot.sim import campaign_report as R
 from pendubot.sim.campaign import chunk_task, run_chunk
 from pendubot.sim.replay import TRAJECTORY_GAP, compare, reference_run, trace_run
-from pendubot.sim.rig import Xoshiro256, draw_run
+from pendubot.sim.rig import RunSpec, Xoshiro256, draw_run
 from pendubot.sim.scenario import load_scenario, scenario_from_dict
 from pendubot_codegen.config import ConfigError
 from pendubot_codegen.model import TRUTH_PARAMS, truth_functions
@@ -40,6 +40,11 @@ HARD = {"campaign": {"runs": 20, "seed": 11, "duration": 4.0},
 # the same rig handing the angles to the controller's angle step (its estimator)
 HARD_ANGLES = {**HARD, "measurement": {**{k: v for k, v in HARD["measurement"].items()
                                           if k not in ("rate_filter", "rates")}}}
+
+# the angle-step rig with every glitch of the encoder angles, often
+GLITCHY = {**HARD_ANGLES, "measurement": {**HARD_ANGLES["measurement"], "glitch_rate": 2.0,
+                                          "nonfinite_rate": 2.0, "dropout_rate": 1.0,
+                                          "freeze_rate": 1.0}}
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +86,15 @@ def test_the_library_loads():
     ({"success": {"tol": 0.0}}, "success.tol"),
     ({"report": {"map": ["m2", "colour"]}}, "report.map"),
     ({"plant": {}}, "plant"),
+    ({"measurement": {"kind": "encoder", "glitch_rate": -0.1}}, "measurement.glitch_rate"),
+    ({"measurement": {"kind": "encoder", "nonfinite_rate": 11.0}}, "measurement.nonfinite_rate"),
+    ({"measurement": {"kind": "encoder", "glitch_size": [2.0, 1.0]}}, "measurement.glitch_size"),
+    ({"measurement": {"kind": "encoder", "glitch_size": [0.5, 200.0]}}, "measurement.glitch_size"),
+    ({"measurement": {"kind": "encoder", "dropout_length": 0.0}}, "measurement.dropout_length"),
+    ({"measurement": {"kind": "encoder", "freeze_length": 11.0}}, "measurement.freeze_length"),
+    ({"measurement": {"dropout_rate": 0.1}}, "measurement.dropout_rate"),
+    ({"measurement": {"kind": "encoder", "rates": "chain", "freeze_rate": 0.1}},
+     "measurement.freeze_rate"),
 ])
 def test_bad_scenarios_name_the_key(raw, key):
     with pytest.raises(ConfigError) as e:
@@ -167,7 +181,8 @@ def test_coulomb_friction_against_finite_energy_balance(cfg):
     assert de == pytest.approx(-0.05 * math.tanh(2.0 / 0.01) * 2.0, rel=1e-6)
 
 
-@pytest.mark.parametrize("raw", [HARD, HARD_ANGLES], ids=["chain rates", "angle step"])
+@pytest.mark.parametrize("raw", [HARD, HARD_ANGLES, GLITCHY],
+                         ids=["chain rates", "angle step", "glitches"])
 def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
     """Same rig in pdb_campaign and in Python (CasADi truth, Python controller, the
     chain written again): the same trajectory to 1e-9 over the first 2 s, and each
@@ -188,12 +203,14 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
         if gap["parted_at_s"] is None:    # the whole run agrees: so must its figures
             assert row["class"] == pym["class"]
             assert row["switch_time"] == pytest.approx(pym["switch_time"], nan_ok=True)
+        assert (row["glitches"], row["glitch_falls"]) == (pym["glitches"], pym["glitch_falls"])
+        assert (row["glitches"] > 0) == (raw is GLITCHY)
 
 
 def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
     """pdb_rig.c computes its figures online; rig_metrics from the trajectory."""
     from pendubot.sim.rig import rig_metrics
-    for raw in (HARD, HARD_ANGLES, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
+    for raw in (HARD, HARD_ANGLES, GLITCHY, {"campaign": {"runs": 3, "seed": 1, "duration": 8.0}},
                 {"initial": {"kind": "balance", "kick_time": 1.0, "kick_dq2": [2.5, 2.8]},
                  "campaign": {"duration": 6.0}}):
         sc = scenario_from_dict(raw)
@@ -209,6 +226,37 @@ def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
             assert (row["catches"], row["falls"]) == (m["catches"], m["falls"])
             assert [row[f"steps_{n}"] for n in ("ok", "nonfinite", "qp_maxiter", "qp_infeasible",
                                                  "qp_nonfinite", "qp_failed")] == m["status_counts"][:6]
+
+
+def test_glitches_are_their_own_stream(exe, cfg):
+    """Glitch keys change no other draw of a run, and without glitches the glitch seed
+    changes nothing in C (the noise stream is not consumed for them)."""
+    plain, glitchy = scenario_from_dict(HARD_ANGLES), scenario_from_dict(GLITCHY)
+    names = [f.name for f in dataclasses.fields(RunSpec)
+             if not f.name.startswith(("glitch_rate", "glitch_size", "nonfinite", "dropout", "freeze"))]
+    for i in range(4):
+        a, b = draw_run(plain, cfg, i), draw_run(glitchy, cfg, i)
+        assert [getattr(a, n) for n in names] == [getattr(b, n) for n in names]
+    spec = draw_run(plain, cfg, 0)
+    other = dataclasses.replace(spec, glitch_seed=spec.glitch_seed ^ 12345)
+    assert (json.dumps(run_chunk(exe, [spec], 60), sort_keys=True)         # NaN-safe
+            == json.dumps(run_chunk(exe, [other], 60), sort_keys=True))
+
+
+def test_a_fall_after_a_single_sample_glitch_is_counted(cfg):
+    """rig_metrics' glitch_falls: falls at most 0.5 s (50 samples) after a jump or a
+    non-finite sample, counted once each, a fall before the glitch or later not."""
+    from pendubot.sim.rig import RigTrajectory, rig_metrics
+    spec = draw_run(scenario_from_dict({"campaign": {"duration": 3.0}}), cfg, 0)
+    mode = np.ones(300, int)
+    mode[[20, 130, 260]] = 0                 # three falls (and catches again)
+    z = np.zeros(300)
+    tr = RigTrajectory(t=z, x=np.zeros((300, 4)), y=np.zeros((300, 4)), u=z, u_applied=z,
+                       mode=mode, status=np.zeros(300, int), iterations=np.zeros(300, int),
+                       nonfinite=False, glitches=3, single_glitches=(30, 80, 200))
+    spec = dataclasses.replace(spec, start_mode=1)
+    m = rig_metrics(tr, spec, cfg.mpc.T)
+    assert (m["falls"], m["glitches"], m["glitch_falls"]) == (3, 3, 1)   # 130 - 80 = 50
 
 
 def test_balancing_at_rest_is_a_success_from_the_first_sample(exe, cfg):

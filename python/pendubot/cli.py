@@ -278,7 +278,8 @@ def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
     if g:
         mg = g["max_gap"]
         rows.append(("campaign rig (pdb_campaign)", f"max gap of state, measurement, torque over the "
-                     f"first {g['seconds']:g} s, {g['runs']} runs of verify's rig",
+                     f"first {g['seconds']:g} s, {g['runs']} runs of verify's rig"
+                     + (f" (half glitching: {g['glitches']} glitches)" if g.get("glitches") else ""),
                      f"{max(mg['state'], mg['measurement'], mg['torque']):.1e}",
                      f"{g['threshold']:.0e}", g["passed"]))
         rows.append(("campaign rig (pdb_campaign)", "truth plant steps vs CasADi RK4, relative",

@@ -396,11 +396,22 @@ VERIFY_RIG = {"campaign": {"seed": 2024, "duration": 4.0},
               "measurement": {"kind": "encoder", "counts": [8000, 4096],
                               "noise": [1e-4, 0, 2e-4, 0], "delay": 1,
                               "angle_offset1": [-2e-3, 2e-3], "angle_offset2": [-1e-3, 1e-3]}}
+#: The same rig with every glitch of the encoder angles, often (the angle step's gate:
+#: jumps, non-finite samples, dropouts up to 50 ms, frozen spans). Not longer dropouts:
+#: after one beyond gate_max_missing in the fast swing-up, the EKF's covariance is so
+#: large that its next updates amplify C's and numpy's different rounding (1e-16) to
+#: 1e-11 in the rates, which the chaotic swing-up grows past 1e-9 within 2 s (the safe
+#: path's C = Python is in tests/test_gate.py, while balancing).
+VERIFY_GLITCH_RIG = {**VERIFY_RIG, "campaign": {"seed": 2025, "duration": 4.0},
+                     "measurement": {**VERIFY_RIG["measurement"], "glitch_rate": 2.0,
+                                     "nonfinite_rate": 2.0, "dropout_rate": 1.0,
+                                     "dropout_length": 0.05, "freeze_rate": 1.0}}
 PLANT_STEP_GAP = 1e-12    # pdb_truth_rk4 in C vs the CasADi function, relative
 
 
 def check_rig(exe: Path, design: Design, n: int = 5, san_exe: Path | None = None) -> dict:
-    """pdb_campaign against the Python reference on n runs of VERIFY_RIG: the
+    """pdb_campaign against the Python reference on n runs of VERIFY_RIG and n of
+    VERIFY_GLITCH_RIG: the
     trajectories (true state, measurement, torque) over the first 2 s, every traced
     plant step against CasADi's RK4, and the run figures where the runs agree to
     the end; with san_exe, the sanitized build must print the same result lines."""
@@ -416,7 +427,9 @@ def check_rig(exe: Path, design: Design, n: int = 5, san_exe: Path | None = None
     T = cfg.mpc.T
     worst = dict(state=0.0, measurement=0.0, torque=0.0, plant=0.0)
     same_class = agreeing = 0
-    specs = [draw_run(sc, cfg, i) for i in range(n)]
+    scg = scenario_from_dict(VERIFY_GLITCH_RIG, name="verify-glitch-rig")
+    specs = [draw_run(sc, cfg, i) for i in range(n)] + [draw_run(scg, cfg, i) for i in range(n)]
+    glitches = 0
     for spec in specs:
         row, ctr = trace_run(exe, spec)
         pym, pytr = reference_run(spec, design)
@@ -432,7 +445,10 @@ def check_rig(exe: Path, design: Design, n: int = 5, san_exe: Path | None = None
                                                        / max(1.0, np.abs(want).max())))
         if g["parted_at_s"] is None:
             agreeing += 1
-            same_class += row["class"] == pym["class"]
+            same_class += (row["class"] == pym["class"]
+                           and (row["glitches"], row["glitch_falls"]) == (pym["glitches"],
+                                                                          pym["glitch_falls"]))
+        glitches += row["glitches"]
     san = None
     if san_exe is not None and san_exe.is_file():
         a = run_chunk(exe, specs, 600)
@@ -440,6 +456,6 @@ def check_rig(exe: Path, design: Design, n: int = 5, san_exe: Path | None = None
         san = json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)   # NaN-safe
     passed = (max(worst["state"], worst["measurement"], worst["torque"]) <= TRAJECTORY_GAP
               and worst["plant"] <= PLANT_STEP_GAP and same_class == agreeing and san is not False)
-    return dict(runs=n, seconds=2.0, max_gap=worst, threshold=TRAJECTORY_GAP,
+    return dict(runs=len(specs), glitches=glitches, seconds=2.0, max_gap=worst, threshold=TRAJECTORY_GAP,
                 plant_threshold=PLANT_STEP_GAP, agreeing_runs=agreeing, same_class=same_class,
                 sanitized_same=san, passed=passed)

@@ -73,6 +73,10 @@ def summarize(rows: list[dict], sc: Scenario, requested: int, interrupted: bool,
         "kick_recovery_s": _stats(r["kick_recovery"] for r in rows),
         "max_abs_u_Nm": max((r["max_abs_u"] for r in rows if math.isfinite(r["max_abs_u"])), default=None),
         "qp_iter_max": max((r["qp_iter_max"] for r in rows), default=None),
+        # glitches of the encoder angles injected, and falls within 0.5 s after a
+        # single-sample one (a jump or a non-finite sample): "no fall caused by a bad sample"
+        "glitches": sum(max(r.get("glitches", 0), 0) for r in rows),
+        "glitch_falls": sum(max(r.get("glitch_falls", 0), 0) for r in rows),
         "failed_runs": {c: [r["index"] for r in rows if r["class"] == c][:20]
                         for c in CLASSES if c != "success" and counts[c]},
     }
@@ -105,6 +109,9 @@ def table_lines(s: dict) -> list[str]:
     st("kick_recovery_s", "s", fmt=".2f")
     if s["max_abs_u_Nm"] is not None:
         out.append(f"  max |u|            {s['max_abs_u_Nm']:.3f} N m;  QP iterations max {s['qp_iter_max']}")
+    if s.get("glitches"):
+        out.append(f"  glitches           {s['glitches']} injected ({s['glitches'] / max(s['runs'], 1):.1f} "
+                   f"a run); falls within 0.5 s after a single-sample glitch: {s['glitch_falls']}")
     for c, idx in s["failed_runs"].items():
         out.append(f"  {c} runs: {', '.join(map(str, idx))}{' ...' if s['classes'][c] > len(idx) else ''}")
     return out
