@@ -81,7 +81,8 @@ def fig_run(tr: RigTrajectory, path: Path, title: str, q_ref=(-math.pi / 2, math
     from .plots import _shade_swingup
 
     def wrap(a):
-        return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+        with np.errstate(invalid="ignore"):   # the angle step's safe path: NaN estimates
+            return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
     t = tr.t
     fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
     panels = [
