@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6
+ * Design hash:   4174004f8d669d27fc81a6fe75b6a80489399a41bdc81b60008e82967e967a75
  */
 #include "pdb_data.h"
 
@@ -5633,6 +5633,10 @@ const double PDB_KF_AD[16] = {
 
 const double PDB_KF_BD[4] = {
     0.006349191933155671, 1.247545614252318, 0.001366627926208056, 0.26928590630997884
+};
+
+const double PDB_EST_GATE_RATE[2] = {
+    30.0, 30.0
 };
 
 const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4] = {

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6
+ * Design hash:   4174004f8d669d27fc81a6fe75b6a80489399a41bdc81b60008e82967e967a75
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "5cdc867600843308dfe84574e9f51e082735f39c8bf7c54496150b5e4432d7a6"
+#define PDB_DESIGN_HASH "4174004f8d669d27fc81a6fe75b6a80489399a41bdc81b60008e82967e967a75"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -71,6 +71,8 @@
 #define PDB_COMP_COULOMB_WIDTH (0.02)
 #define PDB_COMP_COULOMB_INTENT (0.01)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
+#define PDB_EST_GATE_MARGIN (0.1)
+#define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
 #define PDB_REC_BRAKE_ENERGY (0.3)
 #define PDB_REC_BRAKE_KP (0.2)
@@ -96,6 +98,8 @@
 #define PDB_EST_KIND 2
 #define PDB_EST_DELAY 0
 #define PDB_EST_N 5
+#define PDB_EST_GATE 1
+#define PDB_EST_GATE_MAX_MISSING 10
 #define PDB_PLAN_LEN 150
 #define PDB_RECOVERY 1
 #define PDB_REC_ENERGY_STEPS 150
@@ -144,6 +148,7 @@ extern const double PDB_EST_P0[PDB_EST_N];
 extern const double PDB_KF_L[8];
 extern const double PDB_KF_AD[16];
 extern const double PDB_KF_BD[4];
+extern const double PDB_EST_GATE_RATE[2];
 extern const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4];
 extern const double PDB_PLAN_U[PDB_PLAN_LEN];
 extern const double PDB_PLAN_K[PDB_PLAN_LEN * 4];
