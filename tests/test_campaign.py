@@ -293,7 +293,7 @@ def test_glitches_are_their_own_stream(exe, cfg):
 def test_a_fall_after_a_single_sample_glitch_is_counted(cfg):
     """rig_metrics' glitch_falls: falls at most 0.5 s (50 samples) after a jump or a
     non-finite sample, counted once each, a fall before the glitch or later not."""
-    from pendubot.sim.rig import RigTrajectory, rig_metrics
+    from pendubot.sim.rig import RigTrajectory, reference_angles, rig_metrics
     spec = draw_run(scenario_from_dict({"campaign": {"duration": 3.0}}), cfg, 0)
     mode = np.ones(300, int)
     mode[[20, 130, 260]] = 0                 # three falls (and catches again)
@@ -302,7 +302,7 @@ def test_a_fall_after_a_single_sample_glitch_is_counted(cfg):
                        mode=mode, status=np.zeros(300, int), iterations=np.zeros(300, int),
                        nonfinite=False, glitches=3, single_glitches=(30, 80, 200))
     spec = dataclasses.replace(spec, start_mode=1)
-    m = rig_metrics(tr, spec, cfg.mpc.T)
+    m = rig_metrics(tr, spec, cfg.mpc.T, reference_angles(cfg))
     assert (m["falls"], m["glitches"], m["glitch_falls"]) == (3, 3, 1)   # 130 - 80 = 50
 
 

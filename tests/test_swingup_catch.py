@@ -267,12 +267,12 @@ def test_surplus_gain_adds_the_missing_energy(cfg):
     p = cfg.plant
     th5 = p.m2 * p.lc2
     st = SurplusState()
-    st.update(_state(0.6, 0.01), s, sw, p)
-    got = st.update(_state(0.6, -1e-9), s, sw, p)
+    st.update(_state(0.6, 0.01), s, sw, p, X_MID)
+    got = st.update(_state(0.6, -1e-9), s, sw, p, X_MID)
     assert got == pytest.approx(s.energy_target + th5 * p.g * (1 - math.cos(0.6)), rel=1e-6)
     st.reset()
-    st.update(_state(1.2, 0.01), s, sw, p)                    # outside the window: no event
-    assert st.update(_state(1.2, -1e-9), s, sw, p) == 0.0
+    st.update(_state(1.2, 0.01), s, sw, p, X_MID)                    # outside the window: no event
+    assert st.update(_state(1.2, -1e-9), s, sw, p, X_MID) == 0.0
 
 
 def test_catch_box_is_the_predicted_excursion(cfg, rng):

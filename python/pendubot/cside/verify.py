@@ -341,7 +341,8 @@ def check_catch(lib: Path, design: Design, design_hash: str, n: int = 400, seed:
         w = rng.uniform(-1, 1) * sw.enter_dpendulum
         dq1 = rng.uniform(-4, 4)
         q1 = design.x_ref[0] + phi
-        x = np.array([q1, dq1, np.pi / 2 + defl - q1, w - dq1])
+        # the pendulum deflected from its absolute angle at the equilibrium
+        x = np.array([q1, dq1, design.x_ref[0] + design.x_ref[2] + defl - q1, w - dq1])
         up = float(rng.uniform(m.u_min, m.u_max))
         for ctl in (c, py):
             ctl.reset()
