@@ -18,26 +18,14 @@ docs/controller.md); each candidate's folders go under out/candidates/<name>/.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from pendubot.cli import main
 from pendubot_codegen.config import default_config_path
-from pendubot_codegen.config_text import set_keys
+from variants import campaign_summaries, rate_cell, variant   # benchmarks/
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ("nominal", "mismatch10", "mismatch20", "encoder", "friction", "delay", "delay2",
              "kicks", "rig")
-
-
-def variant(out: Path, name: str, sections: dict[str, dict]) -> Path:
-    """The default configuration with some keys set, written to out/<name>.toml."""
-    text = default_config_path().read_text()
-    for section, keys in sections.items():
-        text = set_keys(text, section, keys)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.toml").write_text(text)
-    return out / f"{name}.toml"
 
 
 def candidates(base: Path) -> list[tuple[str, Path]]:
@@ -61,27 +49,13 @@ def main_() -> int:
     base = Path(a.out)
     rates: dict[str, dict[str, dict]] = {}
     for name, cfg in candidates(base):
-        gen = base / name / "generated"
-        if main(["generate", "--config", str(cfg), "--out", str(gen)]) != 0:
-            return 1
-        for sc in a.scenario:
-            sname = Path(sc).stem
-            rc = main(["campaign", "--config", str(cfg), "--generated", str(gen), "--scenario", sc,
-                       "--runs", str(a.runs), "--out", str(base / name / sname), "--no-progress",
-                       "--worst", "1"])
-            if rc not in (0, 1):
-                return rc
-            rates.setdefault(sname, {})[name] = json.loads(
-                (base / name / sname / "summary.json").read_text())
+        for sname, s in campaign_summaries(name, cfg, a.scenario, a.runs, base).items():
+            rates.setdefault(sname, {})[name] = s
     names = [n for n, _ in candidates(base)]
     print(f"\n| scenario ({a.runs} runs each) | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(names))
     for sname, by in rates.items():
-        cells = []
-        for n in names:
-            s = by[n]
-            lo, hi = s["success_rate_95"]
-            cells.append(f"{100 * s['success_rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})")
+        cells = [rate_cell(by[n]) for n in names]
         print(f"| `{sname}` | " + " | ".join(cells) + " |")
     return 0
 

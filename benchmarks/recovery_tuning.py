@@ -16,13 +16,10 @@ median kick recovery (kicks_hard) per scenario and variant. Folders: out/recover
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
-from controller_candidates import variant   # benchmarks/: the default with keys set
-
-from pendubot.cli import main
+from variants import campaign_summaries, rate_cell, variant   # benchmarks/
 
 SCENARIOS = ("anywhere", "anywhere_rig", "kicks_hard", "rig")
 VARIANTS = {
@@ -53,22 +50,10 @@ def main_() -> int:
     cells: dict[str, dict[str, str]] = {}
     for name in a.variants:
         cfg = variant(base / name, name, {"recovery": VARIANTS[name]} if VARIANTS[name] else {})
-        gen = base / name / "generated"
-        if main(["generate", "--config", str(cfg), "--out", str(gen)]) != 0:
-            return 1
-        for sc in a.scenario:
-            sname = Path(sc).stem
-            rc = main(["campaign", "--config", str(cfg), "--generated", str(gen), "--scenario", sc,
-                       "--runs", str(a.runs), "--out", str(base / name / sname), "--no-progress",
-                       "--worst", "1"])
-            if rc not in (0, 1):
-                return rc
-            s = json.loads((base / name / sname / "summary.json").read_text())
-            lo, hi = s["success_rate_95"]
+        for sname, s in campaign_summaries(name, cfg, a.scenario, a.runs, base).items():
             timing = (_median(s, "kick_recovery_s") if "kick" in sname
                       else _median(s, "switch_time_s"))
-            cells.setdefault(sname, {})[name] = (f"{100 * s['success_rate']:.1f} % "
-                                                 f"({100 * lo:.1f}-{100 * hi:.1f}), {timing} s")
+            cells.setdefault(sname, {})[name] = f"{rate_cell(s)}, {timing} s"
     print(f"\n| scenario ({a.runs} runs each): success (95 % interval), median first catch "
           "or kick recovery | " + " | ".join(a.variants) + " |")
     print("|---|" + "---|" * len(a.variants))

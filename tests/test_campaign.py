@@ -45,6 +45,9 @@ HARD_ANGLES = {**HARD, "measurement": {**{k: v for k, v in HARD["measurement"].i
 GLITCHY = {**HARD_ANGLES, "measurement": {**HARD_ANGLES["measurement"], "glitch_rate": 2.0,
                                           "nonfinite_rate": 2.0, "dropout_rate": 1.0,
                                           "freeze_rate": 1.0}}
+# spinning starts anywhere, through the angle step: the brake, the plan and the catch
+ANYWHERE = {**HARD_ANGLES, "campaign": {"runs": 20, "seed": 3, "duration": 4.0},
+            "initial": {"kind": "anywhere"}}
 
 
 @pytest.fixture(scope="module")
@@ -211,32 +214,17 @@ def test_anywhere_and_either_sign_draws(cfg):
     assert 100 < np.count_nonzero(k2 > 0) < 200 and 100 < np.count_nonzero(k1 > 0) < 200
 
 
-def test_c_rig_matches_the_python_reference_from_anywhere(exe, cfg, design):
-    """From spinning starts through the angle step: the brake, the plan and the catch
-    in pdb_campaign as in Python, to 1e-9 over the first 2 s."""
-    sc = scenario_from_dict({**HARD_ANGLES, "campaign": {"seed": 3, "duration": 4.0},
-                             "initial": {"kind": "anywhere"}})
-    T = cfg.mpc.T
-    braked = 0
-    for i in range(3):
-        spec = draw_run(sc, cfg, i)
-        _, ctr = trace_run(exe, spec)
-        _, pytr = reference_run(spec, design)
-        gap = compare(ctr, pytr, T)
-        assert gap["ok"] and gap["mode_equal"], gap
-        braked += int(np.any(ctr.mode == 2))
-    assert braked >= 1
-
-
-@pytest.mark.parametrize("raw", [HARD, HARD_ANGLES, GLITCHY],
-                         ids=["chain rates", "angle step", "glitches"])
+@pytest.mark.parametrize("raw", [HARD, HARD_ANGLES, GLITCHY, ANYWHERE],
+                         ids=["chain rates", "angle step", "glitches", "anywhere"])
 def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
     """Same rig in pdb_campaign and in Python (CasADi truth, Python controller, the
     chain written again): the same trajectory to 1e-9 over the first 2 s, and each
-    sample's plant step is the CasADi RK4 of the state and applied torque."""
+    sample's plant step is the CasADi RK4 of the state and applied torque. From
+    anywhere, the runs go through the brake, the plan and the catch."""
     sc = scenario_from_dict(raw)
     _, rk4 = truth_functions(cfg.simulation.substeps)
     T = cfg.mpc.T
+    braked = 0
     for i in range(4):
         spec = draw_run(sc, cfg, i)
         row, ctr = trace_run(exe, spec)
@@ -252,6 +240,8 @@ def test_c_rig_matches_the_python_reference(exe, cfg, design, raw):
             assert row["switch_time"] == pytest.approx(pym["switch_time"], nan_ok=True)
         assert (row["glitches"], row["glitch_falls"]) == (pym["glitches"], pym["glitch_falls"])
         assert (row["glitches"] > 0) == (raw is GLITCHY)
+        braked += int(np.any(ctr.mode == 2))
+    assert braked > 0 or raw is not ANYWHERE
 
 
 def test_c_metrics_match_the_python_metrics_on_one_trace(exe, cfg):
