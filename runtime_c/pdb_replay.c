@@ -119,8 +119,9 @@ static int replay(int n_items, int repeat, int quiet)
             if (it->kind == ITEM_RESET) {
                 pdb_reset(&ws);
             } else if (it->kind == ITEM_HISTORY) {
-                /* the mode must be 0 or 1: compared as a double, never cast when out of range */
-                int mode = it->v[0] == 1.0 ? 1 : (it->v[0] == 0.0 ? 0 : -1);
+                /* a whole mode 0, 1 or 2 (pdb_set_history decides which it takes): compared
+                 * as a double, never cast when out of range */
+                int mode = it->v[0] == 2.0 ? 2 : (it->v[0] == 1.0 ? 1 : (it->v[0] == 0.0 ? 0 : -1));
                 if (pdb_set_history(&ws, mode, it->v[1], it->v[2]) != PDB_OK) {
                     fprintf(stderr, "pdb_replay: item %d: history %g %g %g refused\n", i + 1,
                             it->v[0], it->v[1], it->v[2]);

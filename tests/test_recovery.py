@@ -4,6 +4,7 @@ brake, a plan and a catch; and recovery from states the energy law alone never l
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -110,6 +111,7 @@ def test_brake_mode_needs_recovery(cfg):
     ("rest_angle", 0.5, "recovery.rest_angle = 0.5: must be <= swingup.plan.start_angle"),
     ("rest_rate", 3.0, "recovery.rest_rate = 3.0: must be <= swingup.plan.start_rate"),
     ("energy_time", -1.0, "recovery.energy_time = -1.0: out of range"),
+    ("energy_time", 0.004, "recovery.energy_time = 0.004: must be 0 (the brake at once) or at least one sample"),
     ("brake_kd", -0.1, "recovery.brake_kd = -0.1: out of range"),
 ])
 def test_bad_recovery_keys(key, value, msg):
@@ -117,7 +119,7 @@ def test_bad_recovery_keys(key, value, msg):
     from pendubot_codegen.config import default_config_path
     raw = tomllib.loads(default_config_path().read_text())
     raw["recovery"][key] = value
-    with pytest.raises(ConfigError, match=msg.replace("(", r"\(").replace(".", r"\.")):
+    with pytest.raises(ConfigError, match=re.escape(msg)):
         config_from_dict(raw)
 
 

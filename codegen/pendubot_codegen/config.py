@@ -201,8 +201,9 @@ class Recovery:
     rest_rate: float = 2.0        # rad/s
 
     def energy_steps(self, T: float) -> int:
-        """Samples of T the energy law may run without a catch before the brake."""
-        return int(round(self.energy_time / T))
+        """Samples of T the energy law may run without a catch before the brake (as every
+        duration here: floor(t / T + 0.5))."""
+        return int(math.floor(self.energy_time / T + 0.5))
 
 
 @dataclass(frozen=True)
@@ -660,6 +661,8 @@ def _validate(cfg: Config) -> None:
              "must be >= 0 (0: only the exit box is checked)")
 
     rc = cfg.recovery
+    _require(rc.energy_time <= 0 or rc.energy_time >= m.T, "recovery.energy_time", rc.energy_time,
+             f"must be 0 (the brake at once) or at least one sample (mpc.T = {m.T!r})")
     if EQUILIBRIA[cfg.task.equilibrium][0] != EQUILIBRIA[START][0]:
         # the energy law pumps the pendulum with the arm held about its reference: it
         # cannot raise the arm, so an equilibrium with the arm up is reached by the plan

@@ -7,7 +7,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pendubot.reference.supervisor import BRAKE, SWINGUP  # noqa: E402
+from pendubot.reference.supervisor import BALANCING, BRAKE, SWINGUP  # noqa: E402
 
 #: The shading of the modes that are not balancing (balancing stays white).
 MODE_SHADES = ((SWINGUP, "0.85", "swing-up (grey band)"),
@@ -87,8 +87,8 @@ def fig5(traj, plant, path, panels: int = 8) -> None:
 def fig5_figure(traj, plant, panels: int = 8):
     """Stroboscopic snapshots of both links over the swing-up, darker as time goes on;
     a scale bar of 0.1 m in every panel."""
-    sw_end = int(np.argmax(np.asarray(traj.mode) != SWINGUP)) if (np.asarray(traj.mode) != SWINGUP).any() \
-        else len(traj.u)
+    bal = np.asarray(traj.mode) == BALANCING    # the swing-up ends at the catch (a brake is in it)
+    sw_end = int(np.argmax(bal)) if bal.any() else len(traj.u)
     k_end = max(sw_end + 50, panels * 5)
     k_end = min(k_end, len(traj.x) - 1)
     bounds = np.linspace(0, k_end, panels + 1).astype(int)

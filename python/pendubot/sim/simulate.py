@@ -71,7 +71,8 @@ def metrics(traj: Trajectory, cfg: Config) -> dict:
     x_ref = task.x_ref(cfg.task.equilibrium)
     mode = traj.mode
     bal = mode == BALANCING
-    switches = int(np.count_nonzero(np.diff(mode))) if len(mode) > 1 else 0
+    # catches and falls (swing-up and brake are one side of it)
+    switches = int(np.count_nonzero(np.diff(bal.astype(int)))) if len(mode) > 1 else 0
     first = int(np.argmax(bal)) if bal.any() else None
     last_on = None
     if bal.any():
