@@ -13,7 +13,7 @@ import pytest
 from pendubot.reference import supervisor
 from pendubot.reference.controller import Controller
 from pendubot.sim.simulate import simulate
-from pendubot_codegen.config import ConfigError, config_from_dict, load_config
+from pendubot_codegen.config import ConfigError, config_from_dict
 from pendubot_codegen.design import make_design
 from pendubot_codegen.model import EQUILIBRIA, pendulum_energy_expr
 

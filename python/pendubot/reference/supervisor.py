@@ -10,7 +10,6 @@ known phase (controller.py; the same as runtime_c/pdb_controller.c).
 """
 from __future__ import annotations
 
-import math
 
 from pendubot_codegen.config import Recovery, Switching
 from pendubot_codegen.task import EQUILIBRIA, START

@@ -9,7 +9,6 @@ compared by their outcome: class and switch time).
 """
 from __future__ import annotations
 
-import math
 import subprocess
 import tempfile
 from pathlib import Path
