@@ -9,6 +9,9 @@ from .config import ConfigError
 
 #: a `key = value  # comment` line: (indent, key, " = ", value, spaces, comment)
 KEY_LINE = re.compile(r"^(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#\n]*?)(\s*)(#.*)?$")
+#: a `[section]` header; not a continued matrix row such as `[0.0, 1.0],` (which also
+#: starts with "[" and would otherwise end the section before the keys after a matrix)
+SECTION_LINE = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-]+)\s*\]\s*(#.*)?$")
 
 
 def toml_value(v) -> str:
@@ -30,9 +33,9 @@ def set_keys(text: str, section: str, values: dict, note: str | None = None) -> 
     error naming it."""
     out, cur, seen = [], None, set()
     for ln in text.splitlines():
-        s = ln.strip()
-        if s.startswith("["):
-            cur = s.strip("[]").strip()
+        sec = SECTION_LINE.match(ln)
+        if sec:
+            cur = sec.group(1)
         m = KEY_LINE.match(ln)
         if cur == section and m and m.group(2) in values and m.group(2) not in seen:
             k = m.group(2)

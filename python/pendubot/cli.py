@@ -14,6 +14,7 @@
     pendubot excite    [--config F] [--kind K] --out DIR          an excitation experiment (simulated rig)
     pendubot excite    [--config F] [--kind K] --emit-c DIR       the same experiment as C data for the target
     pendubot identify  --data CSV... [--config F] --out DIR       the plant's parameters from its data
+    pendubot import dfki FILE --out F.toml [--torque-limit N] [--drop b,cf,Ir]  DFKI's plant as a configuration
 
 Exit codes: 0 success, 1 the run failed its success criteria (or a build or a
 tool failed: said in full), 2 bad input (configuration, arguments, a design stage
@@ -265,6 +266,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--replay", default=None, metavar="DIR", help="a campaign's output folder")
     sp.add_argument("--run", type=int, default=None, help="with --replay: the run's index")
     sp.set_defaults(func=_command("pendubot.sim.campaign_command", "cmd_campaign"))
+
+    sp = sub.add_parser("import", help="another project's plant as a configuration of ours")
+    isub = sp.add_subparsers(dest="import_command", required=True)
+    ip = isub.add_parser("dfki", help="DFKI's double pendulum (model_parameters.yml) as an up-up "
+                         "configuration")
+    ip.add_argument("file", help="their model_parameters.yml")
+    ip.add_argument("--out", required=True, help="the TOML configuration to write")
+    ip.add_argument("--torque-limit", type=float, default=None,
+                    help="shoulder torque bound, N m (default: the file's tl1)")
+    ip.add_argument("--drop", default=None, metavar="NAMES",
+                    help="comma-separated terms to set to 0: b, cf, Ir (cf and Ir must be dropped "
+                    "when non-zero: our model has neither; the leaderboards drop all three)")
+    ip.add_argument("--base", default=None, metavar="FILE",
+                    help="the configuration to start from (default: configs/top.toml)")
+    ip.set_defaults(func=_command("pendubot.integrations.import_command", "cmd_import_dfki"))
 
     return p
 

@@ -1,0 +1,1 @@
+"""Other projects' plants and conventions, converted to this toolchain's (issue 19)."""
