@@ -3,6 +3,7 @@ ours, written from configs/top.toml's text (its comments kept) with [plant] from
 file, [task] up-up and the torque bounds from the torque limit."""
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 from pendubot_codegen.config import ConfigError, config_from_dict, tomllib
@@ -36,13 +37,16 @@ def import_text(base_text: str, params: dict, source: str, torque_limit: float,
     plant = dfki.plant_values(params, drop)
     dropped = ", ".join(f"{k} = {params[k]!r}" for d in drop
                         for k in ((d,) if d == "Ir" else (d + "1", d + "2")) if k in params)
+    why = ("our model has no Coulomb friction and no motor inertia; the RealAIGym leaderboards "
+           "simulate their plant with b, cf and Ir all 0, which --drop b,cf,Ir reproduces"
+           if drop else "")
     header = [f"# Imported by `pendubot import dfki` from {source}",
               "# (DFKI's double pendulum, dfki-ric-underactuated-lab/double_pendulum: their I about",
-              "# the joint axes moved to the centroids, I - m r^2; lc = r).",
-              f"# Dropped (set to 0): {dropped or 'nothing'}."
-              + (" Our model has no Coulomb friction and no motor inertia." if drop else ""),
-              f"# Torque bound +-{torque_limit!r} N m on the shoulder; the elbow is unactuated.",
-              "# The rest is configs/top.toml's (up-up with a planned swing-up)."]
+              "# the joint axes moved to the centroids, I - m r^2; lc = r)."]
+    header += ["# " + ln for ln in textwrap.wrap(
+        f"Dropped (set to 0): {dropped or 'nothing'}" + (f" ({why})." if why else "."), 88)]
+    header += [f"# Torque bound +-{torque_limit!r} N m on the shoulder; the elbow is unactuated.",
+               "# The rest is configs/top.toml's (up-up with a planned swing-up)."]
     lines = base_text.splitlines()
     while lines and lines[0].startswith("#"):   # the base's own header describes the base
         lines.pop(0)
