@@ -216,3 +216,12 @@ def test_committed_config_designs():
     # the plan ends at up-up within the shoulder's 6 N m
     assert d.plan_length > 0 and np.abs(d.plan_u).max() <= 6.0
     np.testing.assert_allclose(d.plan_x[-1], d.x_ref, atol=1e-3)
+
+
+def test_set_keys_finds_a_key_after_a_matrix():
+    """A matrix's continued rows start with "[" but are not sections (the importer sets
+    mpc.u_max, which comes after mpc.Q)."""
+    from pendubot_codegen.config_text import set_keys
+    text = "[mpc]\nQ = [[1.0, 0.0],\n     [0.0, 1.0]]\nu_max = 1.0  # bound\n[other]\nu_max = 2.0\n"
+    assert set_keys(text, "mpc", {"u_max": 6.0}) == (
+        "[mpc]\nQ = [[1.0, 0.0],\n     [0.0, 1.0]]\nu_max = 6.0  # bound\n[other]\nu_max = 2.0\n")
