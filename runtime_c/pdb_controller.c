@@ -503,6 +503,7 @@ static pdb_status_t mpc_solve(pdb_ws_t *ws, double u_prev, double *u, pdb_info_t
 static double recover_torque(pdb_ws_t *ws, const double y[4])
 {
     double out;
+    (void)ws;   /* the paper's law alone (no plan, no recovery, no surplus) does not use it */
 #if PDB_RECOVERY
     if (ws->mode == PDB_MODE_BRAKE) {
         if (!at_rest(y)) {

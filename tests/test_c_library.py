@@ -18,8 +18,11 @@ from pendubot.cside.cbinding import CController, CModel, StaleLibraryError
 from pendubot.reference.controller import Controller
 from pendubot.reference.mpc import Status
 from pendubot.sim.simulate import initial_state, metrics, simulate
+from pendubot_codegen.config import load_config
 from pendubot_codegen.design import make_design
 from pendubot_codegen.export import generate
+
+from conftest import built_library
 
 REPO = Path(__file__).resolve().parents[1]
 GEN = REPO / "generated"
@@ -294,3 +297,17 @@ def test_selftest_and_replay_clean_under_valgrind(variant):
     assert p.returncode == 0, p.stderr[-3000:]
     r = V.check_replay(variant.lib.parent / "pdb_replay", variant.reference, wrapper=vg, name="valgrind")
     assert r["passed"] and r["tool_reports"] == 0, r
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (REPO / "configs").glob("*.toml")
+                                        if p.stem != "paper"))
+def test_every_shipped_configuration_builds_and_steps(name, tmp_path_factory):
+    """Each configs/*.toml compiles under -Werror (its own #if branches: no plan, no
+    recovery, the paper's law, another equilibrium or plant) and its C controller runs the
+    first second of the swing-up as the Python reference does."""
+    c = load_config(REPO / "configs" / f"{name}.toml")
+    d, lib, h = built_library(c, tmp_path_factory, name)
+    tc = simulate(c, CController(lib, h), initial_state(c), 1.0)
+    tp = simulate(c, Controller(d), initial_state(c), 1.0)
+    np.testing.assert_array_equal(tc.mode, tp.mode)
+    assert np.max(np.abs(tc.u - tp.u)) <= 1e-9
