@@ -206,6 +206,14 @@ def cmd_campaign(args) -> int:
         raise ConfigError(f"--table = {args.table!r}: its folder does not exist")
     if not args.replay and not args.scenario:
         raise ConfigError("--scenario FILE is needed (the library: configs/campaigns/*.toml)")
+    if args.scenario:   # a RealAIGym benchmark file runs their plant and loop instead
+        from pendubot.integrations.dfki_command import cmd_dfki_campaign, split_scenarios
+        dfki, ours = split_scenarios(args.scenario)
+        if dfki and ours:
+            raise ConfigError(f"--scenario: {dfki[0]} is a DFKI benchmark, {ours[0]} a campaign "
+                              "scenario: run them apart")
+        if dfki:
+            return cmd_dfki_campaign(args, dfki)
     # every scenario and number checked before anything is built or run
     scenarios = [load_scenario(f) for f in (args.scenario or [])]
     if args.workers is not None and not 1 <= args.workers <= 256:
