@@ -10,8 +10,8 @@ their plant and their loop without their package:
       x      = RK4(x, u_out, dt)                              step
 
 with u_last the last applied torque (pulses and noise included, as their record holds).
-Their quirks are kept: the delay is int(delay / dt) samples (0.006 / 0.002 = 2.999...
-gives 2), a torque on a joint whose limit is 0 does nothing (dfki_plant), and the
+Their quirks are kept: the delay is int(delay / dt) samples (rounded down: 0.0079 s is
+3 samples of 0.002 s), the first samples see x0, a torque on a joint whose limit is 0 does nothing (dfki_plant), and the
 pulses are added after the clip. `rng` (numpy Generator) replaces their global
 np.random, so a run is reproducible from its seed (not their draws).
 
