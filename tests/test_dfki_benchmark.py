@@ -366,3 +366,23 @@ def test_benchmark_runs_and_scores(dfki_generated):
     assert r["criterion"] == "perturbation" and isinstance(r["success"], bool)
     lines = table_lines(sc, s)
     assert lines[0].startswith("| controller | model") and any("AR-EAPO" in ln for ln in lines)
+
+
+def test_replica_matches_their_simulator_when_installed(dfki_generated):
+    """With their package importable (not a dependency: benchmarks/dfki_crosscheck.py says
+    how), their Simulator and ours give the same closed loop with our C inside."""
+    pytest.importorskip("double_pendulum.simulation.simulation")
+    from double_pendulum.model.plant import DoublePendulumPlant
+    from double_pendulum.simulation.simulation import Simulator
+    cfg, gen = dfki_generated
+    ctl = make_controller(cfg, gen)
+    p = LEADERBOARD.with_(cf2=0.05)
+    sim = Simulator(plant=DoublePendulumPlant(
+        mass=[p.m1, p.m2], length=[p.l1, p.l2], com=[p.r1, p.r2], damping=[0.0, 0.0], gravity=p.g,
+        coulomb_fric=[p.cf1, p.cf2], inertia=[p.I1, p.I2], motor_inertia=0.0, torque_limit=[6.0, 0.0]))
+    sim.set_motor_parameters(u_responsiveness=0.7)
+    ctl.init()
+    _, X, _ = sim.simulate(t0=0.0, x0=[0.0] * 4, tf=4.0, dt=0.002, controller=ctl)
+    ctl.init()
+    ours = simulate(p, ctl, (0.0,) * 4, 4.0, 0.002, Imperfections(u_responsiveness=0.7))
+    assert np.max(np.abs(np.asarray(X) - ours.X)) < 1e-9
