@@ -83,7 +83,10 @@ def test_bad_values_are_named(section, key, value, expected):
 def test_unknown_key_is_named():
     with pytest.raises(ConfigError, match=r"^plant\.mass3: unknown key"):
         config_from_dict(_with("plant", "mass3", 1.0))
-    with pytest.raises(ConfigError, match=r"^controller: unknown key"):
+    # (not "controller": that section exists since issue 20)
+    with pytest.raises(ConfigError, match=r"^regulator: unknown key"):
+        config_from_dict(_with("regulator", "x", 1.0))
+    with pytest.raises(ConfigError, match=r"^controller\.x: unknown key"):
         config_from_dict(_with("controller", "x", 1.0))
 
 

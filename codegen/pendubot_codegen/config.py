@@ -298,6 +298,82 @@ class Compensation:
 
 
 @dataclass(frozen=True)
+class Controller:
+    """Which balancing controller the configuration asks for. "lmpc": the linear MPC of
+    the paper ([mpc], generated as C; the default). "nmpc": the nonlinear MPC of [nmpc]
+    (issue 20; for now a Python reference only, python/pendubot/nmpc/: `pendubot
+    generate` refuses it)."""
+    kind: str = "lmpc"
+
+
+@dataclass(frozen=True)
+class TerminalWeight:
+    """[nmpc] terminal: "dare" (the DARE's P at the reference, of the OCP's own discrete
+    map) or a 4 x 4 symmetric positive semi-definite matrix (state order q1, dq1, q2, dq2)."""
+    v: object
+
+    @classmethod
+    def from_toml(cls, value, key: str):
+        if value == "dare":
+            return cls("dare")
+        if (isinstance(value, list) and len(value) == 4
+                and all(isinstance(r, list) and len(r) == 4 for r in value)
+                and all(not isinstance(e, bool) and isinstance(e, (int, float))
+                        and math.isfinite(e) for r in value for e in r)):
+            return cls(tuple(tuple(float(e) for e in r) for r in value))
+        raise ConfigError(f'{key} = {value!r}: must be "dare" or a 4 x 4 matrix of finite '
+                          "numbers (state order q1, dq1, q2, dq2)")
+
+    @property
+    def is_dare(self) -> bool:
+        return self.v == "dare"
+
+
+#: [nmpc] x_min / x_max entries at or beyond this magnitude: that side has no bound
+NMPC_NO_BOUND = 1e6
+
+
+@dataclass(frozen=True)
+class Nmpc:
+    """The nonlinear MPC (controller.kind = "nmpc"; docs/nmpc.md): multiple shooting on the
+    CasADi model over N intervals of dt (0: mpc.T), each integrated by `substeps` RK4
+    steps with the torque held; stage cost (x - x_ref)' Q (x - x_ref) + R (u - u_ref)^2,
+    terminal cost (x_N - x_ref)' P (x_N - x_ref) with P from `terminal`; u_min <= u <= u_max
+    and du_min <= u_k - u_k-1 <= du_max (0: [mpc]'s bound), the previous torque the last
+    applied; x_min <= x_k <= x_max for k = 1..N (entries at or beyond 1e6 in magnitude: no
+    bound; hard constraints). Solved by an SQP real-time iteration (Gauss-Newton, one QP a
+    sample) with the QP by `qp_solver`: "riccati" (a primal-dual interior-point method on
+    the stages, O(N)) or "daqp" (the condensed dense QP into DAQP), to qp_tol within
+    qp_max_iter iterations."""
+    N: int = 50
+    dt: float = 0.0                # s (0: mpc.T)
+    substeps: int = 1
+    Q: tuple = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
+                (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 0.1))
+    R: float = 10.0
+    terminal: TerminalWeight = TerminalWeight("dare")
+    u_min: float = 0.0             # N m (0: mpc.u_min)
+    u_max: float = 0.0             # N m (0: mpc.u_max)
+    du_min: float = 0.0            # N m per sample (0: mpc.du_min)
+    du_max: float = 0.0            # N m per sample (0: mpc.du_max)
+    x_min: StateNumbers = StateNumbers((-NMPC_NO_BOUND,) * 4)
+    x_max: StateNumbers = StateNumbers((NMPC_NO_BOUND,) * 4)
+    qp_solver: str = "riccati"
+    qp_tol: float = 1e-10
+    qp_max_iter: int = 50
+
+    @property
+    def Q_array(self) -> np.ndarray:
+        return np.array(self.Q, dtype=float)
+
+    def resolved(self, mpc: "Mpc") -> "Nmpc":
+        """This table with its 0 entries (dt and the bounds) taken from [mpc]."""
+        pick = {name: getattr(mpc, "T" if name == "dt" else name)
+                for name in ("dt", "u_min", "u_max", "du_min", "du_max") if getattr(self, name) == 0}
+        return dataclasses.replace(self, **pick)
+
+
+@dataclass(frozen=True)
 class Task:
     """What the controller is for: the equilibrium (Fig. 2, pendubot_codegen.task) that
     the swing-up goes to from hanging and the MPC balances. x_ref, u_ref = 0 and what
@@ -317,6 +393,8 @@ class Config:
     simulation: Simulation = field(default_factory=Simulation)
     estimator: Estimator = field(default_factory=Estimator)
     compensation: Compensation = field(default_factory=Compensation)
+    controller: Controller = field(default_factory=Controller)
+    nmpc: Nmpc = field(default_factory=Nmpc)
     source: str = field(default="<dict>", compare=False)
 
 
@@ -512,6 +590,11 @@ _RANGES = {
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
     "estimator.gate_margin": (0.0, math.pi, "an angle from 0 to pi rad"),
     "estimator.gate_max_missing": (0, 1_000_000, "0 to 1000000 samples (a C int)"),
+    "nmpc.N": (1, N_MAX, f"a horizon of 1 to {N_MAX} intervals (each is a stage of the QP)"),
+    "nmpc.substeps": (1, 50, "1 to 50 RK4 steps per interval (each costs the preparation's time)"),
+    "nmpc.R": _WEIGHT,
+    "nmpc.qp_tol": (1e-14, 1e-3, "a tolerance from 1e-14 to 1e-3"),
+    "nmpc.qp_max_iter": (1, 1000, "1 to 1000 interior-point iterations (it bounds the feedback)"),
     "estimator.angle_range": (2 * math.pi, 1e12, "a range from 2 pi rad (a wrapped encoder "
                               "reads [-pi, pi) or [0, 2 pi)) to 1e12 rad"),
 }
@@ -747,9 +830,59 @@ def _validate(cfg: Config) -> None:
     _require(c.coulomb_gain == 0 or c.coulomb_max > 0, "compensation.coulomb_gain",
              c.coulomb_gain, "an estimate clipped to compensation.coulomb_max = 0 stays 0: "
              "set coulomb_max > 0, or coulomb_gain = 0")
+    _validate_nmpc(cfg)
     p, m = cfg.plant, cfg.mpc
     rate = plant_rate_bound(p)
     _require(TIME_RATIO_MIN <= m.T * rate <= TIME_RATIO_MAX, "mpc.T", m.T,
              f"against the plant's fastest rate (at most {rate:.4g} rad/s from plant.m*, l*, I*, "
              f"b*, g) a sample covers {m.T * rate:.3g} rad: must be {TIME_RATIO_MIN:g} to "
              f"{TIME_RATIO_MAX:g} (T from {TIME_RATIO_MIN / rate:.3g} to {TIME_RATIO_MAX / rate:.3g} s)")
+
+
+def _check_weight_matrix(key: str, M: np.ndarray) -> None:
+    """A 4 x 4 weight: symmetric, positive semi-definite, every entry within _WEIGHT."""
+    shown = [list(r) for r in M.tolist()]
+    scale = max(1.0, float(np.abs(M).max()))
+    _require(np.allclose(M, M.T, rtol=0, atol=1e-12 * scale), key, shown, "must be symmetric")
+    _require(float(np.abs(M).max()) <= _WEIGHT[1], key, shown,
+             f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
+    _require(np.linalg.eigvalsh(M).min() >= -1e-12 * scale, key, shown,
+             "must be positive semi-definite")
+
+
+def _validate_nmpc(cfg: Config) -> None:
+    """[controller] and [nmpc]: each value alone, then the bounds resolved against [mpc]."""
+    _require(cfg.controller.kind in ("lmpc", "nmpc"), "controller.kind", cfg.controller.kind,
+             'must be "lmpc" (the linear MPC of [mpc]) or "nmpc" (the nonlinear MPC of [nmpc])')
+    nm = cfg.nmpc
+    Q = nm.Q
+    _require(len(Q) == 4 and all(len(row) == 4 for row in Q), "nmpc.Q", [list(r) for r in Q],
+             "must be 4 x 4 (state order q1, dq1, q2, dq2)")
+    _check_weight_matrix("nmpc.Q", nm.Q_array)
+    if not nm.terminal.is_dare:
+        _check_weight_matrix("nmpc.terminal", np.array(nm.terminal.v, float))
+    _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,
+             'must be "riccati" (the interior-point method on the stages) or "daqp" '
+             "(the condensed dense QP)")
+    _require(nm.dt == 0 or T_MIN <= nm.dt <= T_MAX, "nmpc.dt", nm.dt,
+             f"must be 0 (mpc.T) or from {T_MIN:g} to {T_MAX:g} s")
+    for name in ("u_min", "du_min"):
+        v = getattr(nm, name)
+        _require(-1e3 <= v <= 0, f"nmpc.{name}", v, "must be 0 ([mpc]'s) or from -1e3 to 0 N m")
+    for name in ("u_max", "du_max"):
+        v = getattr(nm, name)
+        _require(0 <= v <= 1e3, f"nmpc.{name}", v, "must be 0 ([mpc]'s) or from 0 to 1e3 N m")
+    r = nm.resolved(cfg.mpc)
+    _require(r.u_min < r.u_max, "nmpc.u_min", r.u_min, f"must be below nmpc.u_max = {r.u_max!r}")
+    _require(r.du_min < 0 < r.du_max, "nmpc.du_min", r.du_min,
+             f"with nmpc.du_max = {r.du_max!r}: the rate bounds must hold 0 strictly inside "
+             "(holding the torque must be allowed)")
+    for i, (lo, hi) in enumerate(zip(nm.x_min.v, nm.x_max.v)):
+        _require(lo < hi, "nmpc.x_min", list(nm.x_min.v),
+                 f"entry {i} must be below nmpc.x_max's ({hi!r})")
+    rate = plant_rate_bound(cfg.plant)
+    _require(TIME_RATIO_MIN <= r.dt * rate / nm.substeps and r.dt * rate / nm.substeps
+             <= TIME_RATIO_MAX, "nmpc.dt", r.dt,
+             f"against the plant's fastest rate (at most {rate:.4g} rad/s) one RK4 step of "
+             f"dt / nmpc.substeps covers {r.dt * rate / nm.substeps:.3g} rad: must be "
+             f"{TIME_RATIO_MIN:g} to {TIME_RATIO_MAX:g}")

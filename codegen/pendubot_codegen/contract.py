@@ -44,7 +44,7 @@ def _plain(v):
 # Sections added to the Config after schema version 1, written only when they differ
 # from their defaults: a design of the defaults keeps its bytes and its hash (its task
 # is then the default one, task.DEFAULT; x_ref is written either way).
-_WRITTEN_WHEN_SET = ("task",)
+_WRITTEN_WHEN_SET = ("task", "controller", "nmpc")
 
 
 def config_dict(cfg) -> dict:

@@ -29,6 +29,7 @@ import numpy as np
 import osqp
 
 from . import contract
+from .config import ConfigError
 from .design import Design
 from .qp import osqp_settings, qp_matrices
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
@@ -323,6 +324,12 @@ def tool_versions(backend: str) -> dict:
 
 def generate(design: Design, out: Path) -> dict:
     """Write every generated file for `design` into `out`; return a summary."""
+    kind = design.config.controller.kind
+    if kind != "lmpc":
+        # the NMPC is a Python reference so far (python/pendubot/nmpc/, issue 20): generating
+        # the linear MPC for it would hand over a controller the file did not ask for
+        raise ConfigError(f"controller.kind = {kind!r}: its C generation is not done yet "
+                          '(docs/nmpc.md); "lmpc" generates the linear MPC')
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     text = contract.design_json(design)
