@@ -1,0 +1,180 @@
+"""The SQP real-time iteration (Diehl's RTI) on the augmented multiple-shooting OCP.
+
+Each sample, one Gauss-Newton SQP step around the guess (Zb, Vb) (z_k = (x_k, u_{k-1}),
+v_k = u_k - u_{k-1}; dynamics.py):
+
+  preparation (before the state is measured): shift the last solution one sample (the new
+  last interval holds the torque), linearize Fa at every stage (A_k, B_k, the defect
+  b_k = Fa(Zb_k, Vb_k) - Zb_{k+1}), and build the QP of `build_qp` in the deltas;
+  feedback (once x(t) arrives): dz_0 = (x(t), u applied last) - Zb_0, solve that QP, take
+  the full step Zb += dz, Vb += dv and apply u_0 = u_{-1} + Vb_0.
+
+The stage cost is linear least squares, so Gauss-Newton's Hessian is its exact Hessian
+(2 Q, 2 R); the model's second derivatives are left out. If the QP fails the torque is the
+previous plan's (the shifted guess's u_0, within the bounds) and the status says so.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import condensed, riccati_ipm
+from .dynamics import NV, NX, NZ, StageFunctions, stage_functions, terminal_weight
+from .problem import Ocp, Reference
+from .qp import OcpQp, two_sided_rows
+
+
+@dataclass(frozen=True)
+class RtiStep:
+    """What a feedback phase gives: the torque, the QP's outcome and the two phases' times
+    (prep_s: the preparation that built this QP, after the previous feedback)."""
+    u: float
+    qp_status: int
+    qp_iterations: int
+    prep_s: float
+    feedback_s: float
+
+
+def stage_cost(ocp: Ocp, P: np.ndarray):
+    """The Gauss-Newton (here exact) Hessian blocks of the cost in (z, v), 1/2 convention:
+    stage 2 diag(Q, R) on z, S = 2 R e_5', R_v = 2 R (u = z[4] + v); terminal 2 diag(P, 0)."""
+    Qk = np.zeros((NZ, NZ))
+    Qk[:NX, :NX] = 2 * ocp.Q
+    Qk[NX, NX] = 2 * ocp.R
+    S = np.zeros((NV, NZ))
+    S[0, NX] = 2 * ocp.R
+    R = np.full((NV, NV), 2 * ocp.R)
+    QN = np.zeros((NZ, NZ))
+    QN[:NX, :NX] = 2 * P
+    return Qk, S, R, QN
+
+
+def build_qp(ocp: Ocp, fns: StageFunctions, ref: Reference, P: np.ndarray,
+             Zb: np.ndarray, Vb: np.ndarray) -> OcpQp:
+    """The QP of one SQP step at the guess Zb (N+1 x 5), Vb (N x 1): qp.OcpQp in the deltas.
+
+    Gradients 2 Q (x - x_r), 2 R (u - u_r) at the guess; rows u_min <= u <= u_max and
+    du_min <= v <= du_max for k < N, x_min <= x_k <= x_max for k >= 1 (finite sides)."""
+    N = ocp.N
+    Fa, A, B = fns.stages(Zb[:N].T, Vb.T)
+    Fa, A, B = np.array(Fa), np.array(A), np.array(B)
+    Qk, S, R, QN = stage_cost(ocp, P)
+    ub = Zb[:N, NX] + Vb[:, 0]                  # the guess's torques u_k
+    Qs, qs, Rs, Ss, rs, As, Bs, bs, Gzs, Gvs, hs = ([] for _ in range(11))
+    e_u = np.zeros((1, NZ))
+    e_u[0, NX] = 1.0
+    box = np.hstack([np.eye(NX), np.zeros((NX, 1))])
+    has_box = bool(np.any(np.isfinite(ocp.x_min)) or np.any(np.isfinite(ocp.x_max)))
+    for k in range(N + 1):
+        xk = Zb[k, :NX]
+        if k < N:
+            Qs.append(Qk)
+            qs.append(np.concatenate([2 * ocp.Q @ (xk - ref.x), [2 * ocp.R * (ub[k] - ref.u)]]))
+            Rs.append(R)
+            Ss.append(S)
+            rs.append(np.array([2 * ocp.R * (ub[k] - ref.u)]))
+            As.append(A[:, k * NZ:(k + 1) * NZ])
+            Bs.append(B[:, k:k + 1])
+            bs.append(Fa[:, k] - Zb[k + 1])
+            Cz = [e_u, np.zeros((1, NZ))]
+            Cv = [np.ones((1, NV)), np.ones((1, NV))]
+            lo = [ocp.u_min - ub[k], ocp.du_min - Vb[k, 0]]
+            hi = [ocp.u_max - ub[k], ocp.du_max - Vb[k, 0]]
+        else:
+            Qs.append(QN)
+            qs.append(np.concatenate([2 * P @ (xk - ref.x), [0.0]]))
+            Cz, Cv, lo, hi = [], [], [], []
+        if k >= 1 and has_box:
+            Cz.append(box)
+            Cv.append(np.zeros((NX, NV)))
+            lo.extend(ocp.x_min - xk)
+            hi.extend(ocp.x_max - xk)
+        if Cz:
+            Gz, Gv, h = two_sided_rows(np.vstack(Cz), np.vstack(Cv), np.array(lo, float),
+                                       np.array(hi, float))
+        else:
+            Gz, Gv, h = np.zeros((0, NZ)), np.zeros((0, NV)), np.zeros(0)
+        Gzs.append(Gz)
+        Gvs.append(Gv)
+        hs.append(h)
+    return OcpQp(Qs, qs, Rs, Ss, rs, As, Bs, bs, Gzs, Gvs, hs)
+
+
+class Rti:
+    """The RTI controller: reset(x, u_prev) once, then step(x, u_prev) each sample."""
+
+    def __init__(self, ocp: Ocp, ref: Reference, fns: StageFunctions | None = None):
+        self.ocp = ocp
+        self.fns = fns or stage_functions(ocp)
+        self._P_cache: dict = {}
+        self.set_reference(ref)
+        self.Zb = self.Vb = self.qp = None
+        self.prep_s = 0.0
+
+    def set_reference(self, ref: Reference) -> None:
+        """Track `ref` from the next preparation on (its terminal weight computed once)."""
+        key = (tuple(np.asarray(ref.x, float)), float(ref.u))
+        if key not in self._P_cache:
+            self._P_cache[key] = terminal_weight(self.ocp, self.fns, ref)
+        self.ref, self.P = ref, self._P_cache[key]
+
+    def reset(self, x, u_prev: float = 0.0) -> None:
+        """A cold guess (every stage at x, the torque held at u_prev), prepared."""
+        z = np.append(np.asarray(x, float), u_prev)
+        self.Zb = np.tile(z, (self.ocp.N + 1, 1))
+        self.Vb = np.zeros((self.ocp.N, NV))
+        self.prepare()
+
+    def prepare(self) -> float:
+        """Linearize around the current guess and build the QP; returns its time (s)."""
+        t0 = time.perf_counter()
+        self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+        self.prep_s = time.perf_counter() - t0
+        return self.prep_s
+
+    def shift(self) -> None:
+        """The guess one sample on; the new last interval holds the last torque (v = 0)."""
+        last = np.array(self.fns.stage(self.Zb[-1], 0.0)[0]).reshape(NZ)
+        self.Zb = np.vstack([self.Zb[1:], last])
+        self.Vb = np.vstack([self.Vb[1:], np.zeros((1, NV))])
+
+    def solve_qp(self, dz0):
+        o = self.ocp
+        if o.qp_solver == "daqp":
+            return condensed.solve(self.qp, dz0)
+        return riccati_ipm.solve(self.qp, dz0, tol=o.qp_tol, max_iter=o.qp_max_iter)
+
+    def feedback(self, x, u_prev: float) -> RtiStep:
+        """Insert the measured state, solve the prepared QP, update the guess, give u_0."""
+        t0 = time.perf_counter()
+        z0 = np.append(np.asarray(x, float), u_prev)
+        sol = self.solve_qp(z0 - self.Zb[0])
+        if sol.status in (0, 1) and np.all(np.isfinite(sol.v)):
+            self.Zb = self.Zb + sol.z
+            self.Vb = self.Vb + sol.v
+            self.Zb[0] = z0
+            u = float(u_prev + self.Vb[0, 0])
+        else:   # keep the previous plan's torque, within the torque and rate bounds
+            self.Zb[0] = z0
+            u = float(self.Zb[0, NX] + self.Vb[0, 0])
+            u = min(max(u, u_prev + self.ocp.du_min), u_prev + self.ocp.du_max)
+        u = min(max(u, self.ocp.u_min), self.ocp.u_max)
+        return RtiStep(u, sol.status, sol.iterations, self.prep_s, time.perf_counter() - t0)
+
+    def step(self, x, u_prev: float) -> RtiStep:
+        """One sample: feedback, then shift and prepare the next QP (timed for the next)."""
+        out = self.feedback(x, u_prev)
+        t0 = time.perf_counter()
+        self.shift()
+        self.prepare()
+        self.prep_s = time.perf_counter() - t0
+        return out
+
+    def iterate(self, x, u_prev: float) -> RtiStep:
+        """A full SQP step on a fixed state (no shift): feedback, then re-linearize there.
+        Repeated, this is Gauss-Newton SQP converging to the NLP's solution."""
+        out = self.feedback(x, u_prev)
+        self.prepare()
+        return out

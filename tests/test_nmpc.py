@@ -1,0 +1,359 @@
+"""The NMPC of issue 20 (python/pendubot/nmpc/, docs/nmpc.md) against independent truths:
+
+- the Riccati interior-point QP solver against DAQP on the full sparse QP (equality rows for
+  the dynamics, assembled here from the stage lists, not by the condensing code) and against
+  the KKT conditions checked here, on random feasible instances with active rows;
+- unconstrained, with the DARE's P at the end: every stage's input is scipy's LQ gain;
+- the shooting map's Jacobians against central differences of the map itself;
+- the forced reference against the model's f = 0;
+- the RTI iterated on one state against IPOPT on the plain (x, u) transcription;
+- a closed loop on the paper's plant from mid to the top within the bounds, and a move of
+  the reference to a forced equilibrium;
+- the configuration's [controller] and [nmpc] errors naming the key and the value.
+"""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import solve_discrete_are
+
+from pendubot_codegen.config import ConfigError, config_from_dict, load_config
+from pendubot_codegen.model import build_model
+
+from pendubot.nmpc import condensed, riccati_ipm
+from pendubot.nmpc.dynamics import stage_functions
+from pendubot.nmpc.nlp import solve_nlp
+from pendubot.nmpc.problem import Reference, equilibrium_reference, forced_reference, ocp_from_config
+from pendubot.nmpc.qp import OcpQp
+from pendubot.nmpc.rti import Rti
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = REPO / "configs" / "paper.toml"
+TOP = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+MID = np.array([-np.pi / 2, 0.0, np.pi, 0.0])
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+# --- random stage QPs ---------------------------------------------------------------------
+
+def random_qp(rng, N=15, nz=5, nv=1, m=4) -> tuple[OcpQp, np.ndarray]:
+    """A feasible stage QP with rows made tight by a strong linear cost: a random point
+    (z0, v*) and its trajectory satisfy every row with a slack in [0, 0.3)."""
+    def pd(n):
+        X = rng.standard_normal((n, n))
+        return X @ X.T / n + 0.1 * np.eye(n)
+    A = [np.eye(nz) + 0.1 * rng.standard_normal((nz, nz)) for _ in range(N)]
+    B = [rng.standard_normal((nz, nv)) for _ in range(N)]
+    b = [0.1 * rng.standard_normal(nz) for _ in range(N)]
+    z0 = 0.3 * rng.standard_normal(nz)
+    vs = 0.3 * rng.standard_normal((N, nv))
+    zs = [z0]
+    for k in range(N):
+        zs.append(A[k] @ zs[k] + B[k] @ vs[k] + b[k])
+    Gz = [rng.standard_normal((m, nz)) for _ in range(N + 1)]
+    Gv = [rng.standard_normal((m, nv)) for _ in range(N)] + [np.zeros((m, nv))]
+    h = [Gz[k] @ zs[k] + (Gv[k] @ vs[k] if k < N else 0) + 0.3 * rng.random(m) for k in range(N + 1)]
+    qp = OcpQp(Q=[pd(nz) for _ in range(N + 1)], q=[5 * rng.standard_normal(nz) for _ in range(N + 1)],
+               R=[pd(nv) for _ in range(N)], S=[0.1 * rng.standard_normal((nv, nz)) for _ in range(N)],
+               r=[5 * rng.standard_normal(nv) for _ in range(N)], A=A, B=B, b=b, Gz=Gz, Gv=Gv, h=h)
+    return qp, z0
+
+
+def sparse_qp(qp: OcpQp, z0):
+    """The QP in w = (z_1..z_N, v_0..v_{N-1}): 1/2 w'Hw + g'w, E w = e, G w <= h, assembled
+    stage by stage here (independent of the solvers' code)."""
+    N, nz, nv = qp.N, qp.nz, qp.nv
+    nZ = N * nz
+    n = nZ + N * nv
+    iz = lambda k: slice((k - 1) * nz, k * nz)                    # noqa: E731, k >= 1
+    iv = lambda k: slice(nZ + k * nv, nZ + (k + 1) * nv)          # noqa: E731
+    H, g = np.zeros((n, n)), np.zeros(n)
+    E, e = np.zeros((nZ, n)), np.zeros(nZ)
+    G_rows, h_rows = [], []
+    for k in range(N + 1):
+        if k >= 1:
+            H[iz(k), iz(k)] += qp.Q[k]
+            g[iz(k)] += qp.q[k]
+        if k < N:
+            H[iv(k), iv(k)] += qp.R[k]
+            g[iv(k)] += qp.r[k] + (qp.S[k] @ z0 if k == 0 else 0)
+            if k >= 1:
+                H[iv(k), iz(k)] += qp.S[k]
+                H[iz(k), iv(k)] += qp.S[k].T
+            # z_{k+1} - A z_k - B v_k = b_k
+            r = slice(k * nz, (k + 1) * nz)
+            E[r, iz(k + 1)] = np.eye(nz)
+            E[r, iv(k)] = -qp.B[k]
+            if k >= 1:
+                E[r, iz(k)] = -qp.A[k]
+                e[r] = qp.b[k]
+            else:
+                e[r] = qp.b[k] + qp.A[k] @ z0
+        Gk = np.zeros((len(qp.h[k]), n))
+        hk = qp.h[k].copy()
+        if k >= 1:
+            Gk[:, iz(k)] = qp.Gz[k]
+        else:
+            hk = hk - qp.Gz[k] @ z0
+        if k < N:
+            Gk[:, iv(k)] = qp.Gv[k]
+        G_rows.append(Gk)
+        h_rows.append(hk)
+    return H, g, E, e, np.vstack(G_rows), np.concatenate(h_rows)
+
+
+def dense_truth(qp: OcpQp, z0):
+    """DAQP on the sparse QP, the dynamics as equality rows: (z_1..N, v)."""
+    import daqp
+    H, g, E, e, G, h = sparse_qp(qp, z0)
+    A = np.vstack([E, G])
+    hi = np.concatenate([e, h])
+    lo = np.concatenate([e, np.full(len(h), -1e30)])
+    sense = np.concatenate([np.full(len(e), 5), np.zeros(len(h))]).astype(np.intc)  # 5: equality
+    x, _f, flag, _info = daqp.solve(H, g, A, hi, lo, sense, primal_tol=1e-12)
+    assert flag == 1
+    N, nz = qp.N, qp.nz
+    return np.asarray(x[:N * nz]).reshape(N, nz), np.asarray(x[N * nz:]).reshape(N, qp.nv)
+
+
+def active_rows(qp, sol, tol=1e-7) -> int:
+    return sum(int(np.sum(l > tol)) for l in sol.lam)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_riccati_ipm_equals_the_dense_solution(seed):
+    qp, z0 = random_qp(np.random.default_rng(seed))
+    sol = riccati_ipm.solve(qp, z0, tol=1e-12)
+    assert sol.status == 0
+    assert active_rows(qp, sol) >= 2               # the rows matter on these instances
+    z, v = dense_truth(qp, z0)
+    assert np.abs(sol.v - v).max() <= 1e-8
+    assert np.abs(sol.z[1:] - z).max() <= 1e-8
+    assert np.array_equal(sol.z[0], z0)
+    # the condensed DAQP fallback on the same QP
+    dsol = condensed.solve(qp, z0)
+    assert dsol.status == 0
+    assert np.abs(dsol.v - v).max() <= 1e-8
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_riccati_ipm_satisfies_the_kkt_conditions(seed):
+    qp, z0 = random_qp(np.random.default_rng(100 + seed), N=25)
+    sol = riccati_ipm.solve(qp, z0, tol=1e-12)
+    H, g, E, e, G, h = sparse_qp(qp, z0)
+    w = np.concatenate([sol.z[1:].reshape(-1), sol.v.reshape(-1)])
+    lam = np.concatenate(sol.lam)
+    nu = -sol.pi[1:].reshape(-1)            # pi multiplies A z + B v + b - z_{k+1}: E's rows negated
+    assert np.abs(H @ w + g + E.T @ nu + G.T @ lam).max() <= 1e-8          # stationarity
+    assert np.abs(E @ w - e).max() <= 1e-10                               # dynamics
+    assert (G @ w - h).max() <= 1e-10                                     # rows
+    assert lam.min() >= 0
+    assert np.abs(lam * (h - G @ w)).max() <= 1e-10                       # complementarity
+
+
+def test_unconstrained_is_the_lq_regulator():
+    """No rows, time-invariant stages, Q_N = the DARE's P: v_k = K z_k with scipy's K."""
+    rng = np.random.default_rng(7)
+    nz, nv, N = 5, 1, 30
+    A = np.eye(nz) + 0.2 * rng.standard_normal((nz, nz))
+    B = rng.standard_normal((nz, nv))
+    X = rng.standard_normal((nz, nz))
+    Q = X @ X.T + 0.1 * np.eye(nz)
+    R = np.array([[2.0]])
+    S = 0.1 * rng.standard_normal((nv, nz))
+    P = solve_discrete_are(A, B, Q, R, s=S.T)
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S)
+    qp = OcpQp(Q=[Q] * N + [P], q=[np.zeros(nz)] * (N + 1), R=[R] * N, S=[S] * N,
+               r=[np.zeros(nv)] * N, A=[A] * N, B=[B] * N, b=[np.zeros(nz)] * N,
+               Gz=[np.zeros((0, nz))] * (N + 1), Gv=[np.zeros((0, nv))] * (N + 1),
+               h=[np.zeros(0)] * (N + 1))
+    z0 = rng.standard_normal(nz)
+    sol = riccati_ipm.solve(qp, z0)
+    assert sol.status == 0 and sol.iterations == 1
+    for k in range(N):
+        assert np.abs(sol.v[k] - K @ sol.z[k]).max() <= 1e-9 * max(1.0, np.abs(sol.v[k]).max())
+        assert np.abs(sol.z[k + 1] - (A @ sol.z[k] + B @ sol.v[k])).max() <= 1e-10
+
+
+# --- the model side -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(PAPER)
+
+
+def test_linearization_matches_finite_differences(cfg):
+    ocp = ocp_from_config(cfg, N=5, substeps=2)
+    fns = stage_functions(ocp)
+    rng = np.random.default_rng(3)
+    h = 1e-6
+    f = build_model(cfg.plant).f
+    for _ in range(5):
+        z = np.concatenate([rng.uniform(-3, 3, 4) * [1, 3, 1, 3], [rng.uniform(-1, 1)]])
+        v = rng.uniform(-0.5, 0.5)
+        zn, A, B = (np.array(o) for o in fns.stage(z, v))
+        Fa = lambda zz, vv: np.array(fns.stage(zz, vv)[0]).reshape(-1)  # noqa: E731
+        A_fd = np.column_stack([(Fa(z + h * d, v) - Fa(z - h * d, v)) / (2 * h) for d in np.eye(5)])
+        B_fd = (Fa(z, v + h) - Fa(z, v - h)) / (2 * h)
+        assert np.abs(A - A_fd).max() <= 1e-6 * max(1.0, np.abs(A).max())
+        assert np.abs(B.reshape(-1) - B_fd).max() <= 1e-6 * max(1.0, np.abs(B).max())
+        # the augmented map: (F(x, u), u) with u = u_prev + v, F one interval of the model
+        u = z[4] + v
+        # (the interval by scipy's adaptive integrator on the model's f: RK4 with 2 steps of
+        # 5 ms is that close at these rates, up to 10 rad/s)
+        ivp = solve_ivp(lambda t, xx: np.array(f(xx, u)).reshape(-1), (0, ocp.dt), z[:4],
+                        rtol=1e-12, atol=1e-12)
+        assert zn[4, 0] == u
+        assert np.abs(zn[:4, 0] - ivp.y[:, -1]).max() <= 3e-6
+
+
+def test_forced_reference_is_an_equilibrium(cfg):
+    f = build_model(cfg.plant).f
+    for q1 in (-1.2, -0.3, 0.4, 1.1):
+        for up in (True, False):
+            ref = forced_reference(cfg.plant, q1, up)
+            assert np.abs(np.array(f(ref.x, ref.u))).max() <= 1e-12
+            assert ref.u != 0.0
+    assert np.abs(np.array(f(equilibrium_reference("up-up").x, 0.0))).max() <= 1e-12
+
+
+# --- the RTI --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bounds,active,gap", [
+    ({}, 0, 1e-9),                                              # the paper's bounds: none active
+    ({"u_min": -0.5, "u_max": 0.5, "du_min": -0.1, "du_max": 0.1}, 2, 1e-6),
+])
+def test_rti_iterated_converges_to_ipopt(cfg, bounds, active, gap):
+    """Gauss-Newton SQP (the RTI without shift) on one state against IPOPT's converged NLP
+    in the plain variables. With rate rows active IPOPT stays ~1e-8 inside them (its barrier),
+    so the gap allowed there is 1e-6; without, both are exact."""
+    ocp = ocp_from_config(cfg, N=30, **bounds)
+    ref = equilibrium_reference("up-up")
+    x0 = TOP + np.array([0.25, 0.0, -0.35, 1.0])
+    rti = Rti(ocp, ref)
+    rti.reset(x0, 0.0)
+    for _ in range(40):
+        rti.iterate(x0, 0.0)
+    u_rti = rti.Zb[:-1, 4] + rti.Vb[:, 0]
+    nlp = solve_nlp(ocp, ref, x0, 0.0)
+    assert nlp.status == "Solve_Succeeded"
+    du = np.diff(np.concatenate([[0.0], nlp.u]))
+    assert np.sum(np.abs(du) > ocp.du_max - 1e-6) == active
+    assert np.abs(u_rti - nlp.u).max() <= gap
+    assert np.abs(rti.Zb[:, :4] - nlp.x).max() <= gap
+
+
+def test_rti_qp_solvers_agree(cfg):
+    """One RTI step with the Riccati IPM and with the condensed DAQP: the same torque."""
+    ref = equilibrium_reference("up-up")
+    x0 = TOP + np.array([0.2, 0.5, -0.3, 0.0])
+    us = []
+    for solver in ("riccati", "daqp"):
+        rti = Rti(ocp_from_config(cfg, N=40, qp_solver=solver), ref)
+        rti.reset(x0, 0.2)
+        steps = [rti.step(x0, 0.2) for _ in range(3)]
+        us.append([s.u for s in steps])
+        assert all(s.qp_status == 0 for s in steps)
+    assert np.abs(np.subtract(*us)).max() <= 1e-8
+
+
+def closed_loop(cfg, x0, refs, samples, N=50):
+    """The RTI on the nominal plant (RK4, 20 substeps per sample); refs(k) gives the
+    reference of sample k. Returns states (samples + 1), torques."""
+    ocp = ocp_from_config(cfg, N=N)
+    plant = build_model(cfg.plant, substeps=20)
+    rti = Rti(ocp, refs(0))
+    x, u = np.array(x0, float), 0.0
+    rti.reset(x, u)
+    xs, us = [x], []
+    for k in range(samples):
+        rti.set_reference(refs(k))
+        s = rti.step(x, u)
+        assert s.qp_status == 0, (k, s)
+        u = s.u
+        x = plant.step(x, u, ocp.dt)
+        xs.append(x)
+        us.append(u)
+    return np.array(xs), np.array(us), ocp
+
+
+def test_closed_loop_mid_to_top(cfg):
+    ref = equilibrium_reference("up-up")
+    xs, us, ocp = closed_loop(cfg, MID, lambda k: ref, 500)
+    err = np.abs(_wrap(xs[:, [0, 2]] - TOP[[0, 2]])).max(axis=1)
+    outside = np.nonzero(err >= 0.05)[0]
+    t_reach = (outside[-1] + 1) * ocp.dt            # from here on within 0.05 rad
+    assert t_reach <= 3.5
+    assert np.abs(us).max() <= 1.0 + 1e-9
+    assert np.abs(np.diff(np.concatenate([[0.0], us]))).max() <= 0.5 + 1e-9
+    assert np.abs(_wrap(xs[-1] - TOP)).max() <= 1e-2  # held, still converging
+
+
+def test_closed_loop_to_a_forced_equilibrium_and_back(cfg):
+    """The reference changes between samples: from the top to the arm 0.4 rad lower (held
+    by a torque), then back."""
+    forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
+    top = Reference(TOP, 0.0)
+    xs, us, _ = closed_loop(cfg, TOP, lambda k: forced if k < 300 else top, 600)
+    assert np.abs(xs[300] - forced.x).max() <= 2e-2
+    assert abs(us[299] - forced.u) <= 1e-2 and abs(forced.u) > 0.1
+    assert np.abs(xs[-1] - TOP).max() <= 2e-2
+    assert np.abs(us).max() <= 1.0 + 1e-9
+
+
+# --- configuration --------------------------------------------------------------------------
+
+def _raw(**tables):
+    raw = tomllib.loads(PAPER.read_text())
+    raw.update(tables)
+    return raw
+
+
+@pytest.mark.parametrize("tables,expected", [
+    ({"controller": {"kind": "mpc"}}, "controller.kind = 'mpc': must be"),
+    ({"nmpc": {"N": 0}}, "nmpc.N = 0: out of range"),
+    ({"nmpc": {"N": 2.5}}, "nmpc.N = 2.5: must be an integer"),
+    ({"nmpc": {"substeps": 0}}, "nmpc.substeps = 0: out of range"),
+    ({"nmpc": {"R": -1.0}}, "nmpc.R = -1.0: out of range"),
+    ({"nmpc": {"dt": -0.01}}, "nmpc.dt = -0.01: must be 0 (mpc.T)"),
+    ({"nmpc": {"terminal": "lqr"}}, "nmpc.terminal = 'lqr': must be \"dare\" or a 4 x 4"),
+    ({"nmpc": {"terminal": [[1, 2, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
+     "nmpc.terminal = [[1.0, 2.0, 0.0, 0.0]"),
+    ({"nmpc": {"Q": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
+     "must be positive semi-definite"),
+    ({"nmpc": {"Q": [[1, 0], [0, 1]]}}, "nmpc.Q = [[1.0, 0.0], [0.0, 1.0]]: must be 4 x 4"),
+    ({"nmpc": {"u_max": -1.0}}, "nmpc.u_max = -1.0: must be 0 ([mpc]'s)"),
+    ({"nmpc": {"u_min": -2.0, "u_max": 0.0}}, None),   # u_max from [mpc]: valid
+    ({"nmpc": {"x_min": [0, 0, 0, 0], "x_max": [1, 1, 0, 1]}}, "nmpc.x_min = [0.0, 0.0, 0.0, 0.0]: entry 2"),
+    ({"nmpc": {"qp_solver": "hpipm"}}, "nmpc.qp_solver = 'hpipm': must be"),
+    ({"nmpc": {"horizon": 10}}, "nmpc.horizon: unknown key"),
+])
+def test_bad_nmpc_values_are_named(tables, expected):
+    if expected is None:
+        cfg = config_from_dict(_raw(**tables))
+        assert cfg.nmpc.resolved(cfg.mpc).u_max == cfg.mpc.u_max
+        return
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(_raw(**tables))
+    assert expected in str(e.value) and "\n" not in str(e.value)
+
+
+def test_defaults_resolve_from_mpc_and_generate_refuses_nmpc(cfg, tmp_path):
+    from pendubot_codegen.design import make_design
+    from pendubot_codegen.export import generate
+    assert cfg.controller.kind == "lmpc"
+    ocp = ocp_from_config(cfg)
+    assert (ocp.dt, ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) == (
+        cfg.mpc.T, cfg.mpc.u_min, cfg.mpc.u_max, cfg.mpc.du_min, cfg.mpc.du_max)
+    assert not np.any(np.isfinite(ocp.x_min)) and ocp.terminal == "dare"
+    n_cfg = config_from_dict(_raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02}))
+    assert ocp_from_config(n_cfg).dt == 0.02
+    with pytest.raises(ConfigError, match=r"^controller\.kind = 'nmpc': its C generation"):
+        generate(make_design(n_cfg), tmp_path)
