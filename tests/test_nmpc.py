@@ -25,6 +25,7 @@ from pendubot_codegen.config import ConfigError, config_from_dict, load_config
 from pendubot_codegen.model import build_model
 
 from pendubot.nmpc import condensed, riccati_ipm
+from pendubot.nmpc.closed_loop import reach_time, run_closed_loop
 from pendubot.nmpc.dynamics import stage_functions
 from pendubot.nmpc.nlp import solve_nlp
 from pendubot.nmpc.problem import Reference, equilibrium_reference, forced_reference, ocp_from_config
@@ -250,6 +251,25 @@ def test_rti_iterated_converges_to_ipopt(cfg, bounds, active, gap):
     assert np.abs(rti.Zb[:, :4] - nlp.x).max() <= gap
 
 
+def test_rti_with_an_active_state_box_converges_to_ipopt(cfg):
+    """The same with the arm's rate boxed below its unconstrained peak (0.70 rad/s there)."""
+    x_max = np.array([np.inf, 0.63, np.inf, np.inf])
+    ocp = ocp_from_config(cfg, N=30, x_min=-np.full(4, np.inf), x_max=x_max)
+    ref = equilibrium_reference("up-up")
+    x0 = TOP + np.array([0.25, 0.0, -0.35, 1.0])
+    rti = Rti(ocp, ref)
+    rti.reset(x0, 0.0)
+    for _ in range(40):
+        step = rti.iterate(x0, 0.0)
+    assert step.qp_status == 0
+    nlp = solve_nlp(ocp, ref, x0, 0.0)
+    assert nlp.status == "Solve_Succeeded"
+    assert np.sum(nlp.x[1:, 1] > 0.63 - 1e-6) >= 2
+    assert rti.plan_x[1:, 1].max() <= 0.63 + 1e-9
+    assert np.abs(rti.plan_u - nlp.u).max() <= 1e-6
+    assert np.abs(rti.plan_x - nlp.x).max() <= 1e-6
+
+
 def test_rti_qp_solvers_agree(cfg):
     """One RTI step with the Riccati IPM and with the condensed DAQP: the same torque."""
     ref = equilibrium_reference("up-up")
@@ -264,36 +284,17 @@ def test_rti_qp_solvers_agree(cfg):
     assert np.abs(np.subtract(*us)).max() <= 1e-8
 
 
-def closed_loop(cfg, x0, refs, samples, N=50):
-    """The RTI on the nominal plant (RK4, 20 substeps per sample); refs(k) gives the
-    reference of sample k. Returns states (samples + 1), torques."""
-    ocp = ocp_from_config(cfg, N=N)
-    plant = build_model(cfg.plant, substeps=20)
-    rti = Rti(ocp, refs(0))
-    x, u = np.array(x0, float), 0.0
-    rti.reset(x, u)
-    xs, us = [x], []
-    for k in range(samples):
-        rti.set_reference(refs(k))
-        s = rti.step(x, u)
-        assert s.qp_status == 0, (k, s)
-        u = s.u
-        x = plant.step(x, u, ocp.dt)
-        xs.append(x)
-        us.append(u)
-    return np.array(xs), np.array(us), ocp
-
-
 def test_closed_loop_mid_to_top(cfg):
     ref = equilibrium_reference("up-up")
-    xs, us, ocp = closed_loop(cfg, MID, lambda k: ref, 500)
-    err = np.abs(_wrap(xs[:, [0, 2]] - TOP[[0, 2]])).max(axis=1)
-    outside = np.nonzero(err >= 0.05)[0]
-    t_reach = (outside[-1] + 1) * ocp.dt            # from here on within 0.05 rad
-    assert t_reach <= 3.5
-    assert np.abs(us).max() <= 1.0 + 1e-9
-    assert np.abs(np.diff(np.concatenate([[0.0], us]))).max() <= 0.5 + 1e-9
-    assert np.abs(_wrap(xs[-1] - TOP)).max() <= 1e-2  # held, still converging
+    ocp = ocp_from_config(cfg, N=50)
+    run = run_closed_loop(ocp, MID, lambda k: ref, 500)
+    assert np.all(run.qp_status == 0)
+    assert reach_time(run, TOP) <= 3.5               # from then on within 0.05 rad
+    err = np.abs(_wrap(run.x[:, [0, 2]] - TOP[[0, 2]])).max(axis=1)
+    assert err[0] > 3 and err[-150:].max() < 0.05      # it moved, and holds
+    assert np.abs(run.u).max() <= 1.0 + 1e-9
+    assert np.abs(np.diff(np.concatenate([[0.0], run.u]))).max() <= 0.5 + 1e-9
+    assert np.abs(_wrap(run.x[-1] - TOP)).max() <= 1e-2
 
 
 def test_closed_loop_to_a_forced_equilibrium_and_back(cfg):
@@ -301,11 +302,12 @@ def test_closed_loop_to_a_forced_equilibrium_and_back(cfg):
     by a torque), then back."""
     forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
     top = Reference(TOP, 0.0)
-    xs, us, _ = closed_loop(cfg, TOP, lambda k: forced if k < 300 else top, 600)
-    assert np.abs(xs[300] - forced.x).max() <= 2e-2
-    assert abs(us[299] - forced.u) <= 1e-2 and abs(forced.u) > 0.1
-    assert np.abs(xs[-1] - TOP).max() <= 2e-2
-    assert np.abs(us).max() <= 1.0 + 1e-9
+    run = run_closed_loop(ocp_from_config(cfg, N=50), TOP, lambda k: forced if k < 300 else top, 600)
+    assert np.all(run.qp_status == 0)
+    assert np.abs(run.x[300] - forced.x).max() <= 2e-2
+    assert abs(run.u[299] - forced.u) <= 1e-2 and abs(forced.u) > 0.1
+    assert np.abs(run.x[-1] - TOP).max() <= 2e-2
+    assert np.abs(run.u).max() <= 1.0 + 1e-9
 
 
 # --- configuration --------------------------------------------------------------------------

@@ -590,18 +590,24 @@ _RANGES = {
     "estimator.substeps": (1, 50, "1 to 50 RK4 steps per sample (each costs the step time)"),
     "estimator.gate_margin": (0.0, math.pi, "an angle from 0 to pi rad"),
     "estimator.gate_max_missing": (0, 1_000_000, "0 to 1000000 samples (a C int)"),
-    "nmpc.N": (1, N_MAX, f"a horizon of 1 to {N_MAX} intervals (each is a stage of the QP)"),
-    "nmpc.substeps": (1, 50, "1 to 50 RK4 steps per interval (each costs the preparation's time)"),
-    "nmpc.R": _WEIGHT,
-    "nmpc.qp_tol": (1e-14, 1e-3, "a tolerance from 1e-14 to 1e-3"),
-    "nmpc.qp_max_iter": (1, 1000, "1 to 1000 interior-point iterations (it bounds the feedback)"),
     "estimator.angle_range": (2 * math.pi, 1e12, "a range from 2 pi rad (a wrapped encoder "
                               "reads [-pi, pi) or [0, 2 pi)) to 1e12 rad"),
 }
 
 
-def _check_ranges(cfg: Config) -> None:
-    for key, (lo, hi, why) in _RANGES.items():
+# [nmpc]'s ranges, apart from _RANGES: the design of [mpc] does not read them (the in-range
+# fuzz of tests/test_config_fuzz.py draws its keys from _RANGES and designs each draw)
+_NMPC_RANGES = {
+    "nmpc.N": (1, N_MAX, f"a horizon of 1 to {N_MAX} intervals (each is a stage of the QP)"),
+    "nmpc.substeps": (1, 50, "1 to 50 RK4 steps per interval (each costs the preparation's time)"),
+    "nmpc.R": _WEIGHT,
+    "nmpc.qp_tol": (1e-14, 1e-3, "a tolerance from 1e-14 to 1e-3"),
+    "nmpc.qp_max_iter": (1, 1000, "1 to 1000 interior-point iterations (it bounds the feedback)"),
+}
+
+
+def _check_ranges(cfg: Config, ranges: dict = _RANGES) -> None:
+    for key, (lo, hi, why) in ranges.items():
         obj = cfg
         for part in key.split("."):
             obj = getattr(obj, part)
@@ -854,6 +860,7 @@ def _validate_nmpc(cfg: Config) -> None:
     """[controller] and [nmpc]: each value alone, then the bounds resolved against [mpc]."""
     _require(cfg.controller.kind in ("lmpc", "nmpc"), "controller.kind", cfg.controller.kind,
              'must be "lmpc" (the linear MPC of [mpc]) or "nmpc" (the nonlinear MPC of [nmpc])')
+    _check_ranges(cfg, _NMPC_RANGES)
     nm = cfg.nmpc
     Q = nm.Q
     _require(len(Q) == 4 and all(len(row) == 4 for row in Q), "nmpc.Q", [list(r) for r in Q],

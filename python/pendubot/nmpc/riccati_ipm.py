@@ -21,8 +21,15 @@ recursion (backward)
 
 and forward pass dv = K dz + k, dz+ = A dz + B dv + b, dpi = P dz + p give the step. Mehrotra's
 predictor-corrector: one factorization (Re, K, P) per iteration, two right-hand sides.
+
+Internally the stages are stacked into arrays (stage N gets a dummy input v_N with R = I,
+no rows, so it stays 0; every stage is padded to the most rows with masked rows: lam = 0,
+t = 1, no complementarity), so that everything but the two recursions is one batched
+numpy operation over the stages.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,96 +38,136 @@ from .qp import OcpQp, QpSolution
 TAU = 0.995           # fraction to the boundary
 
 
-def _residuals(qp: OcpQp, z, v, pi, lam, t):
-    N = qp.N
-    rv, rz, re, ri = [], [None], [None], []
-    for k in range(N + 1):
-        w_rows = qp.Gz[k] @ z[k] + (qp.Gv[k] @ v[k] if k < N else 0.0)
-        ri.append(w_rows + t[k] - qp.h[k])
+@dataclass(frozen=True)
+class _Stacked:
+    Q: np.ndarray      # K x nz x nz   (K = N + 1 stages)
+    q: np.ndarray      # K x nz
+    R: np.ndarray      # K x nv x nv   (R_N = I: the dummy v_N)
+    S: np.ndarray      # K x nv x nz
+    r: np.ndarray      # K x nv
+    A: np.ndarray      # N x nz x nz
+    B: np.ndarray      # N x nz x nv
+    Gz: np.ndarray     # K x m x nz
+    Gv: np.ndarray     # K x m x nv
+    h: np.ndarray      # K x m
+    mask: np.ndarray   # K x m: a real row
+    rows: tuple        # each stage's number of rows
+
+
+def _stack(qp: OcpQp) -> _Stacked:
+    N, nz, nv = qp.N, qp.nz, qp.nv
+    K = N + 1
+    rows = tuple(len(h) for h in qp.h)
+    m = max(rows) if rows else 0
+    Gz, Gv = np.zeros((K, m, nz)), np.zeros((K, m, nv))
+    h, mask = np.ones((K, m)), np.zeros((K, m), bool)
+    for k in range(K):
+        n = rows[k]
+        Gz[k, :n] = qp.Gz[k]
         if k < N:
-            rv.append(qp.R[k] @ v[k] + qp.S[k] @ z[k] + qp.r[k] + qp.B[k].T @ pi[k + 1]
-                      + qp.Gv[k].T @ lam[k])
-            re.append(qp.A[k] @ z[k] + qp.B[k] @ v[k] + qp.b[k] - z[k + 1])
-        if k >= 1:
-            g = qp.Q[k] @ z[k] + qp.q[k] - pi[k] + qp.Gz[k].T @ lam[k]
-            if k < N:
-                g = g + qp.S[k].T @ v[k] + qp.A[k].T @ pi[k + 1]
-            rz.append(g)
+            Gv[k, :n] = qp.Gv[k]
+        h[k, :n] = qp.h[k]
+        mask[k, :n] = True
+    R = np.concatenate([np.array(qp.R), np.eye(nv)[None]])
+    S = np.concatenate([np.array(qp.S), np.zeros((1, nv, nz))])
+    r = np.concatenate([np.array(qp.r), np.zeros((1, nv))])
+    return _Stacked(np.array(qp.Q), np.array(qp.q), R, S, r, np.array(qp.A), np.array(qp.B),
+                    Gz, Gv, h, mask, rows)
+
+
+def _mv(M, x):
+    """Stage-wise M_k x_k."""
+    return np.einsum("kij,kj->ki", M, x)
+
+
+def _mtv(M, x):
+    """Stage-wise M_k' x_k."""
+    return np.einsum("kji,kj->ki", M, x)
+
+
+def _residuals(st: _Stacked, b, z, v, pi, lam, t):
+    Gw = _mv(st.Gz, z) + _mv(st.Gv, v)
+    ri = Gw + t - st.h
+    rv = _mv(st.R, v) + _mv(st.S, z) + st.r + _mtv(st.Gv, lam)
+    rv[:-1] += _mtv(st.B, pi[1:])
+    rz = _mv(st.Q, z) + _mtv(st.S, v) + st.q - pi + _mtv(st.Gz, lam)
+    rz[:-1] += _mtv(st.A, pi[1:])
+    rz[0] = 0.0                                   # z_0 is given
+    re = np.zeros_like(z)
+    re[1:] = _mv(st.A, z[:-1]) + _mv(st.B, v[:-1]) + b - z[1:]
     return rv, rz, re, ri
 
 
-def _factor(qp: OcpQp, W):
-    """The backward recursion's matrices for the barrier weights W: per stage (Re's Cholesky
-    factor, Se, P_k), with P_N = Q_N + Gz_N' W_N Gz_N."""
-    N = qp.N
-    P = [None] * (N + 1)
-    Gz, Gv = qp.Gz, qp.Gv
-    P[N] = qp.Q[N] + Gz[N].T @ (W[N][:, None] * Gz[N])
-    L, Se_l, K = [None] * N, [None] * N, [None] * N
+def _factor(st: _Stacked, W):
+    """The backward recursion's matrices for the barrier weights W: P_k, Re_k^-1, Se_k, K_k."""
+    N = len(st.A)
+    WGz = W[:, :, None] * st.Gz
+    Qt = st.Q + np.einsum("kmi,kmj->kij", st.Gz, WGz)
+    St = st.S + np.einsum("kmi,kmj->kij", st.Gv, WGz)
+    Rt = st.R + np.einsum("kmi,kmj->kij", st.Gv, W[:, :, None] * st.Gv)
+    nz, nv = st.B.shape[1], st.B.shape[2]
+    P = np.empty((N + 1, nz, nz))
+    Rinv = np.empty((N, nv, nv))
+    Se = np.empty((N, nv, nz))
+    K = np.empty((N, nv, nz))
+    P[N] = Qt[N]
+    At, Bt = st.A.transpose(0, 2, 1), st.B.transpose(0, 2, 1)
     for k in range(N - 1, -1, -1):
-        WGz = W[k][:, None] * Gz[k]
-        Qt = qp.Q[k] + Gz[k].T @ WGz
-        St = qp.S[k] + Gv[k].T @ WGz
-        Rt = qp.R[k] + Gv[k].T @ (W[k][:, None] * Gv[k])
-        PA = P[k + 1] @ qp.A[k]
-        PB = P[k + 1] @ qp.B[k]
-        Re = Rt + qp.B[k].T @ PB
-        Se = St + qp.B[k].T @ PA
-        Lk = np.linalg.cholesky(Re)
-        Kk = -np.linalg.solve(Lk.T, np.linalg.solve(Lk, Se))
-        Pk = Qt + qp.A[k].T @ PA + Se.T @ Kk
+        PA = P[k + 1] @ st.A[k]
+        PB = P[k + 1] @ st.B[k]
+        Re = Rt[k] + Bt[k] @ PB
+        if nv == 1:
+            if not Re[0, 0] > 0:
+                raise np.linalg.LinAlgError("Re not positive")
+            Ri = 1.0 / Re
+        else:
+            Li = np.linalg.inv(np.linalg.cholesky(Re))
+            Ri = Li.T @ Li
+        Sek = St[k] + Bt[k] @ PA
+        Kk = -Ri @ Sek
+        Pk = Qt[k] + At[k] @ PA + Sek.T @ Kk
         P[k] = 0.5 * (Pk + Pk.T)
-        L[k], Se_l[k], K[k] = Lk, Se, Kk
-    return P, L, Se_l, K
+        Rinv[k], Se[k], K[k] = Ri, Sek, Kk
+    return P, Rinv, Se, K, At, Bt
 
 
-def _solve_rhs(qp: OcpQp, P, L, Se, K, qt, rt, bt):
-    """Backward p, k and the forward pass for the linear terms qt (N+1), rt (N), offsets bt
+def _solve_rhs(st: _Stacked, fac, qt, rt, bt):
+    """Backward p, k and the forward pass for the linear terms qt, rt and the offsets bt
     (bt[k+1] the offset of the row defining z_{k+1}); dz_0 = 0."""
-    N = qp.N
-    p = [None] * (N + 1)
-    kff = [None] * N
+    P, Rinv, Se, K, At, Bt = fac
+    N = len(st.A)
+    p = np.empty_like(qt)
+    kff = np.empty((N, rt.shape[1]))
     p[N] = qt[N]
     for k in range(N - 1, -1, -1):
         Pb = P[k + 1] @ bt[k + 1] + p[k + 1]
-        re = rt[k] + qp.B[k].T @ Pb
-        kk = -np.linalg.solve(L[k].T, np.linalg.solve(L[k], re))
+        kk = -Rinv[k] @ (rt[k] + Bt[k] @ Pb)
         kff[k] = kk
-        if k >= 1:
-            p[k] = qt[k] + qp.A[k].T @ Pb + Se[k].T @ kk
-    dz = np.zeros((N + 1, qp.nz))
-    dv = np.zeros((N, qp.nv))
-    dpi = np.zeros((N + 1, qp.nz))
+        p[k] = qt[k] + At[k] @ Pb + Se[k].T @ kk
+    dz = np.zeros_like(qt)
+    dv = np.zeros_like(rt)
     for k in range(N):
         dv[k] = K[k] @ dz[k] + kff[k]
-        dz[k + 1] = qp.A[k] @ dz[k] + qp.B[k] @ dv[k] + bt[k + 1]
-        dpi[k + 1] = P[k + 1] @ dz[k + 1] + p[k + 1]
+        dz[k + 1] = st.A[k] @ dz[k] + st.B[k] @ dv[k] + bt[k + 1]
+    dpi = np.zeros_like(qt)
+    dpi[1:] = _mv(P[1:], dz[1:]) + p[1:]
     return dz, dv, dpi
 
 
-def _direction(qp, W, t, lam, rv, rz, re, ri, rc, fac):
+def _direction(st, fac, W, t, lam, rv, rz, re, ri, rc):
     """(dz, dv, dpi, dlam, dt) of the Newton system with complementarity residual rc."""
-    N = qp.N
-    g = [(lam[k] * ri[k] - rc[k]) / t[k] for k in range(N + 1)]
-    qt = [None] + [rz[k] + qp.Gz[k].T @ g[k] for k in range(1, N + 1)]
-    rt = [rv[k] + qp.Gv[k].T @ g[k] for k in range(N)]
-    dz, dv, dpi = _solve_rhs(qp, *fac, qt, rt, re)
-    dlam, dt = [], []
-    for k in range(N + 1):
-        Gdw = qp.Gz[k] @ dz[k] + (qp.Gv[k] @ dv[k] if k < N else 0.0)
-        dlam.append(W[k] * Gdw + g[k])
-        dt.append(-ri[k] - Gdw)
-    return dz, dv, dpi, dlam, dt
+    g = (lam * ri - rc) / t
+    qt = rz + _mtv(st.Gz, g)
+    rt = rv + _mtv(st.Gv, g)
+    dz, dv, dpi = _solve_rhs(st, fac, qt, rt, re)
+    Gdw = _mv(st.Gz, dz) + _mv(st.Gv, dv)
+    return dz, dv, dpi, W * Gdw + g, -ri - Gdw
 
 
 def _max_step(x, dx):
-    """The largest a > 0 with x + a dx >= 0 over every stage's vector (inf: any)."""
-    a = np.inf
-    for xi, di in zip(x, dx):
-        neg = di < 0
-        if np.any(neg):
-            a = min(a, float(np.min(-xi[neg] / di[neg])))
-    return a
+    """The largest a > 0 with x + a dx >= 0 (inf: any)."""
+    neg = dx < 0
+    return float(np.min(-x[neg] / dx[neg])) if np.any(neg) else np.inf
 
 
 def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
@@ -131,22 +178,23 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
     largest entry <= res_tol (rounding keeps those near 1e-12 times the data as the barrier
     weights grow, so they get their own, looser tolerance). status 3: the iterates diverge
     (mu above 1e12 times its start: an infeasible QP)."""
+    st = _stack(qp)
     N, nz, nv = qp.N, qp.nz, qp.nv
+    b = np.array(qp.b)
+    mask = st.mask
+    m = int(mask.sum())
     z = np.zeros((N + 1, nz))
     z[0] = z0
-    v = np.zeros((N, nv))
+    v = np.zeros((N + 1, nv))
     pi = np.zeros((N + 1, nz))
-    t, lam = [], []
-    for k in range(N + 1):
-        s = qp.h[k] - qp.Gz[k] @ z[k]
-        t.append(np.maximum(s, 1.0))
-        lam.append(np.ones_like(s))
-    m = sum(len(x) for x in t)
-    status, it = 1, 0
+    t = np.where(mask, np.maximum(st.h - _mv(st.Gz, z), 1.0), 1.0)
+    lam = mask.astype(float)
+    status, it, mu0 = 1, 0, 1.0
     for it in range(max_iter + 1):
-        rv, rz, re, ri = _residuals(qp, z, v, pi, lam, t)
-        mu = sum(float(lam[k] @ t[k]) for k in range(N + 1)) / max(m, 1)
-        res = max([0.0] + [float(np.abs(x).max()) for x in rv + rz[1:] + re[1:] + ri if x.size])
+        rv, rz, re, ri = _residuals(st, b, z, v, pi, lam, t)
+        mu = float(np.sum(lam * t)) / max(m, 1)
+        res = max(float(np.abs(rv).max()), float(np.abs(rz).max()), float(np.abs(re).max()),
+                  float(np.abs(ri).max()) if ri.size else 0.0)
         if it == 0:
             mu0 = max(mu, 1.0)
         if res <= res_tol and mu <= tol:
@@ -157,28 +205,28 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
             break
         if it == max_iter:
             break
-        W = [lam[k] / t[k] for k in range(N + 1)]
+        W = lam / t
         try:
-            fac = _factor(qp, W)
+            fac = _factor(st, W)
         except np.linalg.LinAlgError:
             status = 2
             break
         # predictor: sigma = 0
-        rc = [lam[k] * t[k] for k in range(N + 1)]
-        dz, dv, dpi, dlam, dt = _direction(qp, W, t, lam, rv, rz, re, ri, rc, fac)
-        a_aff = min(1.0, _max_step(t, dt), _max_step(lam, dlam))
+        dz, dv, dpi, dlam, dt = _direction(st, fac, W, t, lam, rv, rz, re, ri, lam * t)
         if m:
-            mu_aff = sum(float((lam[k] + a_aff * dlam[k]) @ (t[k] + a_aff * dt[k]))
-                         for k in range(N + 1)) / m
+            a_aff = min(1.0, _max_step(t, dt), _max_step(lam, dlam))
+            mu_aff = float(np.sum((lam + a_aff * dlam) * (t + a_aff * dt))) / m
             sigma = (mu_aff / mu) ** 3 if mu > 0 else 0.0
-            # corrector: the second-order term and the centring
-            rc = [lam[k] * t[k] + dlam[k] * dt[k] - sigma * mu for k in range(N + 1)]
-            dz, dv, dpi, dlam, dt = _direction(qp, W, t, lam, rv, rz, re, ri, rc, fac)
-        a = min(1.0, TAU * _max_step(t, dt), TAU * _max_step(lam, dlam)) if m else 1.0
+            # corrector: the second-order term and the centring (not on the padded rows)
+            rc = (lam * t + dlam * dt - sigma * mu) * mask
+            dz, dv, dpi, dlam, dt = _direction(st, fac, W, t, lam, rv, rz, re, ri, rc)
+            a = min(1.0, TAU * _max_step(t, dt), TAU * _max_step(lam, dlam))
+        else:
+            a = 1.0
         z, v, pi = z + a * dz, v + a * dv, pi + a * dpi
-        t = [t[k] + a * dt[k] for k in range(N + 1)]
-        lam = [lam[k] + a * dlam[k] for k in range(N + 1)]
+        t, lam = t + a * dt, lam + a * dlam
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(v))):
             status = 2
             break
-    return QpSolution(z, v, pi, lam, it, status)
+    lam_out = [lam[k, :n].copy() for k, n in enumerate(st.rows)]
+    return QpSolution(z, v[:N].copy(), pi, lam_out, it, status)

@@ -163,6 +163,16 @@ class Rti:
         u = min(max(u, self.ocp.u_min), self.ocp.u_max)
         return RtiStep(u, sol.status, sol.iterations, self.prep_s, time.perf_counter() - t0)
 
+    @property
+    def plan_x(self) -> np.ndarray:
+        """The predicted states x_0..x_N of the current guess (after a feedback: the plan)."""
+        return self.Zb[:, :NX].copy()
+
+    @property
+    def plan_u(self) -> np.ndarray:
+        """The predicted torques u_0..u_{N-1} of the current guess."""
+        return self.Zb[:-1, NX] + self.Vb[:, 0]
+
     def step(self, x, u_prev: float) -> RtiStep:
         """One sample: feedback, then shift and prepare the next QP (timed for the next)."""
         out = self.feedback(x, u_prev)
