@@ -3,12 +3,14 @@ Riccati interior-point QP against the condensed QP into DAQP, and the RTI's gap 
 converged NLP (IPOPT) along the same loop (reported, not asserted).
 
     python benchmarks/nmpc_timing.py [--config configs/paper.toml] [--duration 3] [--N 50 100]
-                                     [--gap-every 25]
+                                     [--gap-every 25] [--sweep]
 
 The loop: the paper's plant (nominal, RK4 with 20 substeps) from mid (-pi/2, 0, pi, 0) to
 the top (pi/2, 0, 0, 0), [nmpc]'s weights and bounds (defaults: Q = diag(1, 1, 1, 0.1),
 R = 10, the DARE's P, |u| <= 1, |du| <= 0.5 per sample, dt = 0.01 s, 1 RK4 step). These are
 Python times on a shared machine: the C targets of issue 20 are for generated C, not these.
+--sweep adds the trade-off of horizon, interval and substeps (Riccati IPM): reach time, the
+torque's peak, the phases' medians, the QP iterations.
 """
 from __future__ import annotations
 
@@ -40,12 +42,34 @@ def rti_gap(ocp, run, ref, every: int):
     return np.array(gaps)
 
 
+SWEEP = [  # (N, dt, substeps): the horizon in samples and seconds, the integration accuracy
+    (20, 0.01, 1), (30, 0.01, 1), (50, 0.01, 1), (50, 0.01, 2), (100, 0.01, 1),
+    (25, 0.02, 1), (25, 0.02, 2), (50, 0.02, 2),
+]
+
+
+def sweep(cfg, ref, duration: float) -> None:
+    print("\n| N | dt (s) | substeps | horizon (s) | within 0.05 rad from (s) | max abs(u) | "
+          "prep / feedback median (ms) | QP iterations median / max | QPs not solved |")
+    print("|" + "---|" * 9)
+    for N, dt, sub in SWEEP:
+        ocp = ocp_from_config(cfg, N=N, dt=dt, substeps=sub)
+        run = run_closed_loop(ocp, MID, lambda k: ref, int(round(duration / dt)))
+        print(f"| {N} | {dt:g} | {sub} | {N * dt:g} | {reach_time(run, ref.x):.2f} | "
+              f"{np.abs(run.u).max():.4f} | {1e3 * np.median(run.prep_s[1:]):.2f} / "
+              f"{1e3 * np.median(run.feedback_s):.2f} | {np.median(run.qp_iterations):.0f} / "
+              f"{run.qp_iterations.max()} | {int(np.sum(run.qp_status != 0))} |")
+    print("(the rate bound stays [nmpc] du per sample: at dt = 0.02 s half the torque rate per second; "
+          "the plant is always simulated with 20 RK4 steps per sample)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--N", type=int, nargs="+", default=[50, 100])
     ap.add_argument("--gap-every", type=int, default=25)
+    ap.add_argument("--sweep", action="store_true")
     a = ap.parse_args(argv)
     cfg = load_config(a.config)
     ref = equilibrium_reference("up-up")
@@ -93,6 +117,8 @@ def main(argv=None) -> None:
     u_rti = rti.Zb[:-1, 4] + rti.Vb[:, 0]
     print(f"RTI iterated 60 times at mid vs IPOPT from its result ({nlp.status}): "
           f"max |u| gap {np.abs(u_rti - nlp.u).max():.2e} N m")
+    if a.sweep:
+        sweep(cfg, ref, a.duration)
 
 
 if __name__ == "__main__":

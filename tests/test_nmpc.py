@@ -270,6 +270,23 @@ def test_rti_with_an_active_state_box_converges_to_ipopt(cfg):
     assert np.abs(rti.plan_x - nlp.x).max() <= 1e-6
 
 
+def test_an_infeasible_qp_takes_the_previous_plan(cfg):
+    """A state the box cannot hold (the arm at 2 rad/s, dq1 <= 0.5 on x_1..x_N): the IPM
+    reports divergence and the torque is the previous plan's, within the rate bounds."""
+    ocp = ocp_from_config(cfg, N=30, x_min=-np.full(4, np.inf),
+                          x_max=np.array([np.inf, 0.5, np.inf, np.inf]))
+    rti = Rti(ocp, equilibrium_reference("up-up"))
+    x = TOP + np.array([0.1, 0.0, -0.1, 0.0])
+    rti.reset(x, 0.0)
+    first = rti.step(x, 0.0)
+    assert first.qp_status == 0
+    planned = rti.plan_u[0]                        # the plan's next torque, after the shift
+    bad = rti.step(x + np.array([0.0, 2.0, 0.0, 0.0]), first.u)
+    assert bad.qp_status == 3
+    expected = min(max(planned, first.u + ocp.du_min), first.u + ocp.du_max)
+    assert bad.u == pytest.approx(expected, abs=1e-12)
+
+
 def test_rti_qp_solvers_agree(cfg):
     """One RTI step with the Riccati IPM and with the condensed DAQP: the same torque."""
     ref = equilibrium_reference("up-up")
