@@ -654,13 +654,7 @@ def _validate(cfg: Config) -> None:
     Q = m.Q
     _require(len(Q) == 4 and all(len(row) == 4 for row in Q), "mpc.Q", [list(r) for r in Q],
              "must be 4 x 4 (state order q1, dq1, q2, dq2)")
-    Qa = m.Q_array
-    _require(np.allclose(Qa, Qa.T, rtol=0, atol=1e-12 * max(1.0, np.abs(Qa).max())),
-             "mpc.Q", [list(r) for r in Q], "must be symmetric")
-    _require(np.linalg.eigvalsh(Qa).min() >= -1e-12 * max(1.0, np.abs(Qa).max()),
-             "mpc.Q", [list(r) for r in Q], "must be positive semi-definite")
-    _require(float(np.abs(Qa).max()) <= _WEIGHT[1], "mpc.Q", [list(r) for r in Q],
-             f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
+    _check_weight_matrix("mpc.Q", m.Q_array)
     _require(m.r > 0, "mpc.r", m.r, "must be > 0")
     _require(m.u_min < m.u_max, "mpc.u_min", m.u_min, f"must be below mpc.u_max = {m.u_max!r}")
     _require(m.du_min < m.du_max, "mpc.du_min", m.du_min,
@@ -846,14 +840,15 @@ def _validate(cfg: Config) -> None:
 
 
 def _check_weight_matrix(key: str, M: np.ndarray) -> None:
-    """A 4 x 4 weight: symmetric, positive semi-definite, every entry within _WEIGHT."""
-    shown = [list(r) for r in M.tolist()]
+    """A square weight (mpc.Q, nmpc.Q, nmpc.terminal): symmetric, positive semi-definite,
+    every entry within _WEIGHT, checked in that order."""
+    shown = M.tolist()
     scale = max(1.0, float(np.abs(M).max()))
     _require(np.allclose(M, M.T, rtol=0, atol=1e-12 * scale), key, shown, "must be symmetric")
-    _require(float(np.abs(M).max()) <= _WEIGHT[1], key, shown,
-             f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
     _require(np.linalg.eigvalsh(M).min() >= -1e-12 * scale, key, shown,
              "must be positive semi-definite")
+    _require(float(np.abs(M).max()) <= _WEIGHT[1], key, shown,
+             f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
 
 
 def _validate_nmpc(cfg: Config) -> None:
