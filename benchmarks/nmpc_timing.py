@@ -78,7 +78,7 @@ def main(argv=None) -> None:
     print("PYTHON TIMES: the issue's targets (median <= 50 us at N = 50) are for the generated "
           "C, which does not exist yet; these measure the reference, not the controller.\n")
     head = ("| N | QP | prep median / max (ms) | feedback median / max (ms) | QP iterations "
-            "median / max | within 0.05 rad from (s) | max abs(u) (N m) |")
+            "median / max | angles within 0.05 rad (state norm < 0.05) from (s) | max abs(u) (N m) |")
     print(head)
     print("|" + "---|" * 7)
     runs = {}
@@ -90,10 +90,11 @@ def main(argv=None) -> None:
             runs[(N, solver)] = (ocp, run)
             bad = int(np.sum(run.qp_status != 0))
             tp, tf = 1e3 * run.prep_s[1:], 1e3 * run.feedback_s
+            reach = f"{reach_time(run, ref.x):.2f} ({reach_time(run, ref.x, measure='state'):.2f})"
             print(f"| {N} | {'Riccati IPM' if solver == 'riccati' else 'condensed DAQP'} | "
                   f"{np.median(tp):.2f} / {tp.max():.2f} | {np.median(tf):.2f} / {tf.max():.2f} | "
                   f"{np.median(run.qp_iterations):.0f} / {run.qp_iterations.max()} | "
-                  f"{reach_time(run, ref.x):.2f} | {np.abs(run.u).max():.6f} |"
+                  f"{reach} | {np.abs(run.u).max():.6f} |"
                   + (f" ({bad} QPs not solved)" if bad else ""))
     for N in a.N:
         _, r1 = runs[(N, "riccati")]

@@ -60,11 +60,18 @@ def wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def reach_time(run: NmpcRun, target, tol: float = 0.05) -> float:
-    """The time from which both angles stay within tol of the target's (wrapped); inf if
-    the last state is not."""
-    target = np.asarray(target, float)
-    err = np.abs(wrap(run.x[:, [0, 2]] - target[[0, 2]])).max(axis=1)
+def reach_time(run: NmpcRun, target, tol: float = 0.05, measure: str = "angles") -> float:
+    """The time from which the error to the target stays below tol; inf if the last state's
+    is not. measure "angles": both angles' (wrapped) largest; "state": the Euclidean norm of
+    the whole state's error (angles wrapped, rates in rad/s)."""
+    e = run.x - np.asarray(target, float)
+    e[:, [0, 2]] = wrap(e[:, [0, 2]])
+    if measure == "angles":
+        err = np.abs(e[:, [0, 2]]).max(axis=1)
+    elif measure == "state":
+        err = np.linalg.norm(e, axis=1)
+    else:
+        raise ValueError(f"measure = {measure!r}: must be 'angles' or 'state'")
     outside = np.nonzero(err >= tol)[0]
     if len(outside) and outside[-1] == len(err) - 1:
         return float("inf")
