@@ -181,6 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--generated", default="generated", help="generated folder for --controller c")
     sp.add_argument("--touch-q2", type=float, default=None, help="initial pendulum offset, rad")
     sp.add_argument("--touch-dq2", type=float, default=None, help="initial pendulum rate, rad/s")
+    sp.add_argument("--route", default=None, metavar="A,B,...",
+                    help="equilibria to visit in turn with the NMPC ([nmpc]), e.g. "
+                         "down-down,mid,up-up,up-down,mid")
+    sp.add_argument("--dwell", type=float, default=None, help="with --route: s held at each (default 2)")
     sp.set_defaults(func=_command("pendubot.sim.simulate_command", "cmd_simulate"))
 
     sp = sub.add_parser("verify", help="the generated C beside the Python reference: gap table")

@@ -28,6 +28,11 @@ def cmd_simulate(args) -> int:
     from pendubot.sim import plots
     from pendubot.reference.controller import Controller
     from pendubot.sim.simulate import initial_state, metrics, simulate, write_csv, write_json
+    if getattr(args, "route", None) is not None:
+        from pendubot.nmpc.route_command import cmd_route
+        return cmd_route(args)
+    if getattr(args, "dwell", None) is not None:
+        raise ConfigError("--dwell: only with --route")
     cfg, d = load_design(args)
     duration = args.duration if args.duration is not None else cfg.simulation.duration
     if not duration > 0:
