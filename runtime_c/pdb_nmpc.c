@@ -1,0 +1,306 @@
+/*
+ * pdb_nmpc.c: the SQP real-time iteration of pdb_nmpc.h (the C port of
+ * python/pendubot/nmpc/rti.py: build_qp, Rti.shift/prepare/feedback).
+ *
+ * QP of one Gauss-Newton step in the deltas around the guess (Zb, Vb), per stage k < PDB_NMPC_N:
+ *   Q_k = diag(2 Q, 2 R), S_k = 2 R e_5', R_k = 2 R, q_k = (2 Q (x_k - x_r), 2 R (u_k - u_r)),
+ *   r_k = 2 R (u_k - u_r), u_k = Zb_k[4] + Vb_k;  A_k = [dF/dx dF/du; 0 1], B_k = [dF/du; 1],
+ *   b_k = Fa(Zb_k, Vb_k) - Zb_{k+1};  rows (qp.two_sided_rows' order: upper sides, then lower)
+ *   u_min <= u_k + dz_k[4] + dv_k <= u_max, du_min <= Vb_k + dv_k <= du_max,
+ *   x_min <= x_k + dx_k <= x_max (k >= 1, finite sides only);
+ * stage N: Q_N = diag(2 P, 0), q_N = (2 P (x_N - x_r), 0), the box rows.
+ */
+#include "pdb_nmpc.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "pdb_nmpc_model.h"
+
+#define NX PDB_NMPC_NX
+#define NZ PDB_NMPC_NZ
+
+size_t pdb_nmpc_ws_size(void) { return sizeof(pdb_nmpc_ws_t); }
+int pdb_nmpc_horizon(void) { return PDB_NMPC_N; }
+const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws) { return ws ? &ws->Zb[0][0] : NULL; }
+const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws) { return ws ? ws->Vb : NULL; }
+const pdb_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws) { return ws ? &ws->sol : NULL; }
+const pdb_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws) { return ws ? &ws->qp : NULL; }
+
+const char *pdb_nmpc_status_str(int status)
+{
+    switch (status) {
+    case PDB_NMPC_OK: return "ok";
+    case PDB_NMPC_QP_MAXITER: return "QP at its iteration cap (iterate taken)";
+    case PDB_NMPC_QP_NUMERICAL: return "QP numerical failure: previous plan's torque";
+    case PDB_NMPC_QP_INFEASIBLE: return "QP infeasible: previous plan's torque";
+    case PDB_NMPC_ERR_NONFINITE: return "measurement or reference not finite: previous plan's torque";
+    case PDB_NMPC_ERR_ARG: return "bad argument or call order";
+    case PDB_NMPC_QP_BADARG: return "QP data not finite: previous plan's torque";
+    default: return "unknown status";
+    }
+}
+
+static int all_finite(const double *a, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!isfinite(a[i])) return 0;
+    return 1;
+}
+
+static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* The rows of stage k: (Gz, Gv) constant, the number of rows; upper sides first. */
+static int stage_rows(int k, double *Gz, double *Gv)
+{
+    int n = 0, i, side;
+    for (side = 0; side < 2; ++side) {          /* 0: upper (+row), 1: lower (-row) */
+        const double sg = side == 0 ? 1.0 : -1.0;
+        if (k < PDB_NMPC_N) {
+            memset(Gz + n * NZ, 0, NZ * sizeof *Gz);   /* u = z[4] + v */
+            Gz[n * NZ + NX] = sg;
+            Gv[n++] = sg;
+            memset(Gz + n * NZ, 0, NZ * sizeof *Gz);   /* v */
+            Gv[n++] = sg;
+        }
+        if (k >= 1 && PDB_NMPC_HAS_BOX)
+            for (i = 0; i < NX; ++i)
+                if (side == 0 ? pdb_nmpc_x_max_on[i] : pdb_nmpc_x_min_on[i]) {
+                    memset(Gz + n * NZ, 0, NZ * sizeof *Gz);
+                    Gz[n * NZ + i] = sg;
+                    Gv[n++] = 0.0;
+                }
+    }
+    return n;
+}
+
+/* h of stage k at the guess (the same order as stage_rows). */
+static void stage_h(const pdb_nmpc_ws_t *ws, int k, double *h)
+{
+    int n = 0, i, side;
+    for (side = 0; side < 2; ++side) {
+        if (k < PDB_NMPC_N) {
+            const double uk = ws->Zb[k][NX] + ws->Vb[k];
+            if (side == 0) {
+                h[n++] = PDB_NMPC_U_MAX - uk;
+                h[n++] = PDB_NMPC_DU_MAX - ws->Vb[k];
+            } else {
+                h[n++] = -(PDB_NMPC_U_MIN - uk);
+                h[n++] = -(PDB_NMPC_DU_MIN - ws->Vb[k]);
+            }
+        }
+        if (k >= 1 && PDB_NMPC_HAS_BOX)
+            for (i = 0; i < NX; ++i) {
+                if (side == 0 && pdb_nmpc_x_max_on[i]) h[n++] = pdb_nmpc_x_max[i] - ws->Zb[k][i];
+                if (side == 1 && pdb_nmpc_x_min_on[i]) h[n++] = -(pdb_nmpc_x_min[i] - ws->Zb[k][i]);
+            }
+    }
+}
+
+/* The cost's gradients at the guess for ws->ref (q_k, r_k; q_N with P). */
+static void gradients(pdb_nmpc_ws_t *ws)
+{
+    const double *Mq;
+    double dx[NX];
+    int k, i, j;
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        Mq = (k < PDB_NMPC_N) ? pdb_nmpc_Q : ws->P;
+        for (i = 0; i < NX; ++i) dx[i] = ws->Zb[k][i] - ws->ref.x[i];
+        for (i = 0; i < NX; ++i) {
+            double s = 0.0;
+            for (j = 0; j < NX; ++j) s += (2.0 * Mq[i * NX + j]) * dx[j];
+            ws->qp.q[k][i] = s;
+        }
+        if (k < PDB_NMPC_N) {
+            const double gu = 2.0 * PDB_NMPC_R * (ws->Zb[k][NX] + ws->Vb[k] - ws->ref.u);
+            ws->qp.q[k][NX] = gu;
+            ws->qp.r[k] = gu;
+        } else {
+            ws->qp.q[k][NX] = 0.0;
+        }
+    }
+}
+
+static void set_terminal_hessian(pdb_nmpc_ws_t *ws)
+{
+    int i, j;
+    memset(ws->qp.Q[PDB_NMPC_N], 0, sizeof ws->qp.Q[PDB_NMPC_N]);
+    for (i = 0; i < NX; ++i)
+        for (j = 0; j < NX; ++j) ws->qp.Q[PDB_NMPC_N][i * NZ + j] = 2.0 * ws->P[i * NX + j];
+}
+
+pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
+{
+    int k, i, j;
+    if (ws == NULL) return PDB_NMPC_ERR_ARG;
+    memset(ws, 0, sizeof *ws);
+    ws->qp.N = PDB_NMPC_N;
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        if (k < PDB_NMPC_N) {
+            memset(ws->qp.Q[k], 0, sizeof ws->qp.Q[k]);
+            for (i = 0; i < NX; ++i)
+                for (j = 0; j < NX; ++j) ws->qp.Q[k][i * NZ + j] = 2.0 * pdb_nmpc_Q[i * NX + j];
+            ws->qp.Q[k][NX * NZ + NX] = 2.0 * PDB_NMPC_R;
+            memset(ws->qp.S[k], 0, sizeof ws->qp.S[k]);
+            ws->qp.S[k][NX] = 2.0 * PDB_NMPC_R;
+            ws->qp.R[k] = 2.0 * PDB_NMPC_R;
+            /* A_k's last row: u_k = z[4] + v carried on */
+            memset(ws->qp.A[k], 0, sizeof ws->qp.A[k]);
+            ws->qp.A[k][NX * NZ + NX] = 1.0;
+            ws->qp.B[k][NX] = 1.0;
+        }
+        ws->qp.m[k] = stage_rows(k, ws->qp.Gz[k], ws->qp.Gv[k]);
+    }
+    memcpy(ws->P, pdb_nmpc_P, sizeof ws->P);
+    set_terminal_hessian(ws);
+    memcpy(ws->ref.x, pdb_nmpc_x_ref, sizeof ws->ref.x);
+    ws->ref.u = PDB_NMPC_U_REF;
+    ws->prepared = 0;
+    ws->need_last = 0;
+    ws->have_guess = 0;
+    return PDB_NMPC_OK;
+}
+
+pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[NX * NX])
+{
+    if (ws == NULL || P == NULL || !all_finite(P, NX * NX)) return PDB_NMPC_ERR_ARG;
+    memcpy(ws->P, P, sizeof ws->P);
+    set_terminal_hessian(ws);
+    if (ws->have_guess) gradients(ws);
+    return PDB_NMPC_OK;
+}
+
+pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[NX], double u_prev,
+                                 const pdb_nmpc_ref_t *ref)
+{
+    int k, i;
+    if (ws == NULL || x == NULL || !all_finite(x, NX) || !isfinite(u_prev) ||
+        u_prev < PDB_NMPC_U_MIN || u_prev > PDB_NMPC_U_MAX)
+        return PDB_NMPC_ERR_ARG;
+    if (ref != NULL) {
+        if (!all_finite(ref->x, NX) || !isfinite(ref->u)) return PDB_NMPC_ERR_ARG;
+        ws->ref = *ref;
+    }
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        for (i = 0; i < NX; ++i) ws->Zb[k][i] = x[i];
+        ws->Zb[k][NX] = u_prev;
+        if (k < PDB_NMPC_N) ws->Vb[k] = 0.0;
+    }
+    ws->u_prev = u_prev;
+    ws->need_last = 0;
+    ws->have_guess = 1;
+    return pdb_nmpc_prepare(ws);
+}
+
+pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
+{
+    double xn[NX], Ar[NX * NX], Bx[NX];
+    int k, i, j;
+    if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
+    ws->cs_res[0] = xn;
+    ws->cs_res[1] = Ar;
+    ws->cs_res[2] = Bx;
+    for (k = 0; k < PDB_NMPC_N; ++k) {
+        pdb_qp_t *qp = &ws->qp;
+        const double uk = ws->Zb[k][NX] + ws->Vb[k];
+        ws->cs_arg[0] = ws->Zb[k];
+        ws->cs_arg[1] = &uk;
+        pdb_nmpc_F_jac(ws->cs_arg, ws->cs_res, ws->cs_iw, ws->cs_w, 0);
+        for (i = 0; i < NX; ++i) {
+            for (j = 0; j < NX; ++j) qp->A[k][i * NZ + j] = Ar[i * NX + j];
+            qp->A[k][i * NZ + NX] = Bx[i];
+            qp->B[k][i] = Bx[i];
+        }
+        if (k == PDB_NMPC_N - 1 && ws->need_last) {   /* the shift's new last node: the torque held */
+            for (i = 0; i < NX; ++i) ws->Zb[PDB_NMPC_N][i] = xn[i];
+            ws->Zb[PDB_NMPC_N][NX] = uk;
+        }
+        for (i = 0; i < NX; ++i) qp->b[k][i] = xn[i] - ws->Zb[k + 1][i];
+        qp->b[k][NX] = uk - ws->Zb[k + 1][NX];
+    }
+    for (k = 0; k <= PDB_NMPC_N; ++k) stage_h(ws, k, ws->qp.h[k]);
+    gradients(ws);
+    ws->need_last = 0;
+    ws->prepared = 1;
+    return PDB_NMPC_OK;
+}
+
+static void shift(pdb_nmpc_ws_t *ws)
+{
+    memmove(ws->Zb[0], ws->Zb[1], PDB_NMPC_N * sizeof ws->Zb[0]);
+    memmove(ws->Vb, ws->Vb + 1, (PDB_NMPC_N - 1) * sizeof ws->Vb[0]);
+    ws->Vb[PDB_NMPC_N - 1] = 0.0;
+    ws->need_last = 1;
+    ws->prepared = 0;
+}
+
+pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
+                                    const pdb_nmpc_ref_t *ref, double *u, pdb_nmpc_info_t *info)
+{
+    pdb_nmpc_status_t status = PDB_NMPC_OK;
+    double z0[NZ], dz0[NZ], uo;
+    const double up = ws ? ws->u_prev : 0.0;
+    int k, j, accept = 0;
+    if (info) {
+        info->status = PDB_NMPC_ERR_ARG;
+        info->qp_status = -1;
+        info->qp_iterations = 0;
+    }
+    if (ws == NULL || u == NULL || !ws->prepared) return PDB_NMPC_ERR_ARG;
+    if (x_meas == NULL || !all_finite(x_meas, NX) ||
+        (ref != NULL && (!all_finite(ref->x, NX) || !isfinite(ref->u)))) {
+        status = PDB_NMPC_ERR_NONFINITE;
+    } else {
+        if (ref != NULL && (memcmp(ref->x, ws->ref.x, sizeof ws->ref.x) != 0 || ref->u != ws->ref.u)) {
+            ws->ref = *ref;
+            gradients(ws);
+        }
+        for (j = 0; j < NX; ++j) z0[j] = x_meas[j];
+        z0[NX] = up;
+        for (j = 0; j < NZ; ++j) dz0[j] = z0[j] - ws->Zb[0][j];
+        pdb_qp_solve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
+                     &ws->work, &ws->sol);
+        if (info) {
+            info->qp_status = ws->sol.status;
+            info->qp_iterations = ws->sol.iterations;
+        }
+        switch (ws->sol.status) {
+        case PDB_QP_SOLVED: status = PDB_NMPC_OK; accept = 1; break;
+        case PDB_QP_MAXITER: status = PDB_NMPC_QP_MAXITER; accept = 1; break;
+        case PDB_QP_NUMERICAL: status = PDB_NMPC_QP_NUMERICAL; break;
+        case PDB_QP_DIVERGED: status = PDB_NMPC_QP_INFEASIBLE; break;
+        default: status = PDB_NMPC_QP_BADARG; break;
+        }
+        if (accept && !all_finite(ws->sol.v, PDB_NMPC_N)) {
+            accept = 0;
+            status = PDB_NMPC_QP_NUMERICAL;
+        }
+        if (accept) {
+            for (k = 0; k <= PDB_NMPC_N; ++k)
+                for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
+            for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
+        }
+        for (j = 0; j < NZ; ++j) ws->Zb[0][j] = z0[j];
+    }
+    if (accept) {
+        uo = up + ws->Vb[0];
+    } else {   /* the previous plan's torque, within the rate bounds */
+        uo = clip(up + ws->Vb[0], up + PDB_NMPC_DU_MIN, up + PDB_NMPC_DU_MAX);
+    }
+    if (!isfinite(uo)) uo = up;
+    uo = clip(uo, PDB_NMPC_U_MIN, PDB_NMPC_U_MAX);
+    ws->u_prev = uo;
+    *u = uo;
+    shift(ws);
+    if (info) info->status = status;
+    return status;
+}
+
+pdb_nmpc_status_t pdb_nmpc_step(pdb_nmpc_ws_t *ws, const double x_meas[NX],
+                                const pdb_nmpc_ref_t *ref, double *u, pdb_nmpc_info_t *info)
+{
+    const pdb_nmpc_status_t s = pdb_nmpc_feedback(ws, x_meas, ref, u, info);
+    if (s != PDB_NMPC_ERR_ARG) pdb_nmpc_prepare(ws);
+    return s;
+}

@@ -1,0 +1,105 @@
+/*
+ * pdb_nmpc.h: the nonlinear MPC of issue 20 as C99 (docs/nmpc_c.md): an SQP real-time
+ * iteration on the multiple-shooting OCP of docs/nmpc.md, the C port of
+ * python/pendubot/nmpc/rti.py, its QP by the Riccati interior-point method of pdb_riccati.h.
+ *
+ * Hand-written; reads only the generated pdb_nmpc_data.h (the OCP's constants, N) and
+ * pdb_nmpc_model.h (CasADi: the RK4 shooting map and its Jacobians). No malloc, no printf:
+ * every byte is in pdb_nmpc_ws_t (pdb_nmpc_ws_size() bytes, fixed by PDB_NMPC_N).
+ *
+ * Augmented stage state z_k = (x_k, u_{k-1}), input v_k = u_k - u_{k-1}, so the rate bounds
+ * are bounds on v and z_0 = (x measured, u applied last) is known.
+ *
+ * Use:   pdb_nmpc_init(ws); pdb_nmpc_reset(ws, x, u_prev, &ref);    (a cold guess, prepared)
+ *        each sample:  pdb_nmpc_feedback(ws, x_meas, &ref, &u, &info);   apply u at once
+ *                      pdb_nmpc_prepare(ws);                             before the next sample
+ * or pdb_nmpc_step (feedback, then prepare).
+ */
+#ifndef PDB_NMPC_H
+#define PDB_NMPC_H
+
+#include <stddef.h>
+
+#include "pdb_nmpc_data.h"
+#include "pdb_riccati.h"
+
+/* Status of a feedback (or of the other calls). The torque written by a feedback is always
+ * finite and within [PDB_NMPC_U_MIN, PDB_NMPC_U_MAX]; with a non-zero status, except
+ * PDB_NMPC_QP_MAXITER, it is the fallback's: the previous plan's torque for this sample
+ * (u_prev + v_0 of the shifted guess) clipped to the rate bounds around u_prev, then to the
+ * torque bounds (rti.Rti.feedback's fallback). */
+typedef enum {
+    PDB_NMPC_OK = 0,              /* QP solved to tolerance; u = u_prev + v_0 */
+    PDB_NMPC_QP_MAXITER = 1,      /* QP at its iteration cap; its iterate taken (as the Python) */
+    PDB_NMPC_QP_NUMERICAL = 2,    /* QP: a pivot not positive or a non-finite iterate: fallback */
+    PDB_NMPC_QP_INFEASIBLE = 3,   /* QP diverged (infeasible): fallback */
+    PDB_NMPC_ERR_NONFINITE = 4,   /* x_meas or ref not finite: fallback, the guess keeps its z_0 */
+    PDB_NMPC_ERR_ARG = 5,         /* NULL argument, or feedback before reset/prepare: u not written
+                                     (reset: u_prev outside the torque bounds or not finite) */
+    PDB_NMPC_QP_BADARG = 6        /* the QP's data not finite (e.g. a diverged guess): fallback */
+} pdb_nmpc_status_t;
+
+/* The tracked point: a state and the torque holding it (f(x, u) = 0). */
+typedef struct {
+    double x[PDB_NMPC_NX];
+    double u;
+} pdb_nmpc_ref_t;
+
+typedef struct {
+    int status;         /* pdb_nmpc_status_t */
+    int qp_status;      /* pdb_qp_status_t of this feedback's QP (-1: no QP solved) */
+    int qp_iterations;  /* IPM iterations */
+} pdb_nmpc_info_t;
+
+typedef struct {
+    double Zb[PDB_NMPC_N + 1][PDB_NMPC_NZ];   /* the guess: z_0..z_N */
+    double Vb[PDB_NMPC_N];                    /* and v_0..v_{N-1} */
+    double u_prev;                            /* the torque applied last */
+    pdb_nmpc_ref_t ref;                       /* the reference the QP's gradients are of */
+    double P[PDB_NMPC_NX * PDB_NMPC_NX];      /* terminal weight (row-major) */
+    int have_guess;                           /* reset was called */
+    int prepared;                             /* the QP is built for the current guess */
+    int need_last;                            /* shifted: z_N is the last interval's image */
+    pdb_qp_t qp;
+    pdb_qp_sol_t sol;
+    pdb_qp_work_t work;
+    const double *cs_arg[PDB_NMPC_CASADI_SZ_ARG];
+    double *cs_res[PDB_NMPC_CASADI_SZ_RES];
+    int cs_iw[PDB_NMPC_CASADI_SZ_IW];
+    double cs_w[PDB_NMPC_CASADI_SZ_W];
+} pdb_nmpc_ws_t;
+
+/* The constant parts of the QP (Hessian, row matrices), P = pdb_nmpc_P, ref = the
+ * generated x_ref / u_ref; no guess yet (a feedback before a reset is PDB_NMPC_ERR_ARG). */
+pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws);
+/* A cold guess (every stage at x with the torque held at u_prev), then prepare. ref may be
+ * NULL (keep the current one). */
+pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[PDB_NMPC_NX], double u_prev,
+                                 const pdb_nmpc_ref_t *ref);
+/* Preparation: (after a feedback's shift) the last node as the image of the held torque,
+ * linearize the shooting map at every stage along the guess, build the QP's vectors. */
+pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws);
+/* Feedback: dz_0 = (x_meas, u_prev) - z_0 of the guess, solve the prepared QP, take the full
+ * step, write u = u_prev + v_0 (or the fallback's), remember it as u_prev, shift the guess
+ * one sample. ref: the reference of this sample (NULL: unchanged); if it differs from the
+ * prepared one, the QP's gradients are rebuilt for it here (affine in ref; P is kept: set it
+ * with pdb_nmpc_set_terminal). info may be NULL. */
+pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[PDB_NMPC_NX],
+                                    const pdb_nmpc_ref_t *ref, double *u, pdb_nmpc_info_t *info);
+/* feedback, then prepare (the feedback's status). */
+pdb_nmpc_status_t pdb_nmpc_step(pdb_nmpc_ws_t *ws, const double x_meas[PDB_NMPC_NX],
+                                const pdb_nmpc_ref_t *ref, double *u, pdb_nmpc_info_t *info);
+/* Another terminal weight (4 x 4 row-major, e.g. the DARE's at a new reference, computed
+ * offline); the prepared QP is updated with it. PDB_NMPC_ERR_ARG if not finite. */
+pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[PDB_NMPC_NX * PDB_NMPC_NX]);
+/* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
+const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
+const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
+/* The last feedback's QP solution (for tests). */
+const pdb_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
+const pdb_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
+int pdb_nmpc_horizon(void);        /* PDB_NMPC_N */
+size_t pdb_nmpc_ws_size(void);     /* sizeof(pdb_nmpc_ws_t) */
+const char *pdb_nmpc_status_str(int status);
+
+#endif /* PDB_NMPC_H */

@@ -1,0 +1,103 @@
+/*
+ * pdb_riccati.h: a primal-dual interior-point QP solver for the stage-structured QP of the
+ * NMPC (docs/nmpc_c.md), each Newton system solved by a Riccati recursion over the stages:
+ * O(N) per iteration. The C port of python/pendubot/nmpc/riccati_ipm.py (Mehrotra
+ * predictor-corrector, one factorization per iteration, cold start, the same stopping
+ * tests and status codes).
+ *
+ *     min  sum_{k=0}^{N} 1/2 z_k' Q_k z_k + q_k' z_k
+ *        + sum_{k=0}^{N-1} 1/2 R_k v_k^2 + v_k S_k z_k + r_k v_k
+ *     s.t. z_{k+1} = A_k z_k + B_k v_k + b_k       k = 0..N-1
+ *          Gz_k z_k + Gv_k v_k <= h_k              k = 0..N  (m_k rows; Gv_N unused)
+ *          z_0 given
+ *
+ * nz = PDB_NMPC_NZ (5), nv = 1. Matrices row-major. Sizes are fixed at compile time by
+ * pdb_nmpc_data.h (PDB_NMPC_N stages at most, PDB_NMPC_M rows a stage at most); a QP may
+ * use fewer (qp->N <= PDB_NMPC_N, m_k <= PDB_NMPC_M). C99, no malloc, no printf.
+ */
+#ifndef PDB_RICCATI_H
+#define PDB_RICCATI_H
+
+#include <stddef.h>
+
+#include "pdb_nmpc_data.h"
+
+#define PDB_QP_NMAX PDB_NMPC_N
+#define PDB_QP_MMAX PDB_NMPC_M
+#define PDB_QP_NZ PDB_NMPC_NZ
+
+/* The solver's outcome (the numbers of riccati_ipm.QpSolution.status). */
+typedef enum {
+    PDB_QP_SOLVED = 0,      /* mean complementarity <= tol and every KKT residual <= res_tol */
+    PDB_QP_MAXITER = 1,     /* the iteration cap was reached (the iterate is returned) */
+    PDB_QP_NUMERICAL = 2,   /* a Riccati pivot R + B'PB not positive, or a non-finite iterate */
+    PDB_QP_DIVERGED = 3,    /* mu above 1e12 times its start: an infeasible QP */
+    PDB_QP_BADARG = 4       /* NULL pointer, N or a row count out of range, a non-finite datum */
+} pdb_qp_status_t;
+
+typedef struct {
+    int N;                                          /* stages 0..N, 1 <= N <= PDB_QP_NMAX */
+    int m[PDB_QP_NMAX + 1];                         /* rows of each stage */
+    double Q[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_NZ];
+    double q[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double R[PDB_QP_NMAX];
+    double S[PDB_QP_NMAX][PDB_QP_NZ];
+    double r[PDB_QP_NMAX];
+    double A[PDB_QP_NMAX][PDB_QP_NZ * PDB_QP_NZ];
+    double B[PDB_QP_NMAX][PDB_QP_NZ];
+    double b[PDB_QP_NMAX][PDB_QP_NZ];
+    double Gz[PDB_QP_NMAX + 1][PDB_QP_MMAX * PDB_QP_NZ];
+    double Gv[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double h[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+} pdb_qp_t;
+
+/* The solution: z[0] = z_0, v[N] = 0 (no input at N), pi[k] the multiplier of the row
+ * defining z_k (pi[0] = 0), lam/t the rows' multipliers and slacks. */
+typedef struct {
+    double z[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double v[PDB_QP_NMAX + 1];
+    double pi[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double lam[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double t[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    int iterations;
+    int status;                                     /* pdb_qp_status_t */
+} pdb_qp_sol_t;
+
+/* Scratch of one solve (the recursions' matrices, residuals, directions). */
+typedef struct {
+    double P[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_NZ];
+    double Se[PDB_QP_NMAX][PDB_QP_NZ];
+    double K[PDB_QP_NMAX][PDB_QP_NZ];
+    double Ri[PDB_QP_NMAX];
+    double St[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double Rt[PDB_QP_NMAX + 1];
+    double p[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double kff[PDB_QP_NMAX];
+    double rv[PDB_QP_NMAX + 1];
+    double rz[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double re[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double ri[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double W[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double g[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double qt[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double rt[PDB_QP_NMAX + 1];
+    double dz[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double dv[PDB_QP_NMAX + 1];
+    double dpi[PDB_QP_NMAX + 1][PDB_QP_NZ];
+    double dlam[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double dt[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double rc[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+} pdb_qp_work_t;
+
+/* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1) to
+ * tol (mean complementarity) and res_tol (largest other KKT residual) in at most max_iter
+ * iterations. Returns sol->status; sol is always written (PDB_QP_BADARG: zeros). */
+pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
+                             double res_tol, int max_iter, pdb_qp_work_t *work,
+                             pdb_qp_sol_t *sol);
+
+size_t pdb_qp_size(void);        /* sizeof(pdb_qp_t), for bindings */
+size_t pdb_qp_sol_size(void);    /* sizeof(pdb_qp_sol_t) */
+size_t pdb_qp_work_size(void);   /* sizeof(pdb_qp_work_t) */
+
+#endif /* PDB_RICCATI_H */
