@@ -34,7 +34,7 @@ def build(gen_dir: Path, out: Path | None = None, opt: str = "-O2", sanitize: bo
     """Compile the generated files in gen_dir with the runtime into a shared library."""
     gen_dir = Path(gen_dir)
     out = Path(out) if out else gen_dir / ("libpdb_nmpc_san.so" if sanitize else "libpdb_nmpc.so")
-    flags = STRICT + [opt, "-fPIC", f"-I{gen_dir}", f"-I{RUNTIME}"] + list(extra_flags)
+    flags = STRICT + opt.split() + ["-fPIC", f"-I{gen_dir}", f"-I{RUNTIME}"] + list(extra_flags)
     if sanitize:
         flags += SANITIZE
     objs = []

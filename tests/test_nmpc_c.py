@@ -1,0 +1,272 @@
+"""The generated C NMPC (runtime_c/pdb_nmpc.c, pdb_riccati.c; docs/nmpc_c.md) against the
+Python reference (python/pendubot/nmpc/), the independent implementation:
+
+- generation is deterministic, the data header holds the OCP's constants;
+- the C Riccati IPM equals the Python IPM on the same QP data (random feasible instances
+  with active rows: z, v, multipliers, iterations, status);
+- the C RTI step equals the Python RTI step along closed loops (mid -> top on the paper's
+  plant, N = 50 as tests/test_nmpc.py; a forced reference and back), in u and in the states;
+- failure paths: an infeasible QP, a non-finite measurement, calls out of order: the
+  documented status and a bounded torque;
+- everything compiled with -Wall -Wextra -Werror -pedantic, and a closed loop under
+  -fsanitize=address,undefined.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendubot_codegen.config import load_config
+from pendubot_codegen.model import build_model
+
+from pendubot.cside.nmpc_cbinding import CNmpc, build_for, sanitizer_env
+from pendubot.nmpc import riccati_ipm
+from pendubot.nmpc.closed_loop import run_closed_loop
+from pendubot.nmpc.dynamics import stage_functions, terminal_weight
+from pendubot.nmpc.problem import Reference, equilibrium_reference, forced_reference, ocp_from_config
+from pendubot.nmpc.rti import Rti
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_nmpc import MID, PAPER, TOP, random_qp  # noqa: E402
+
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(PAPER)
+
+
+@pytest.fixture(scope="module")
+def lib50(cfg, tmp_path_factory):
+    """The paper's plant, the settings of tests/test_nmpc.py's closed loop (N = 50)."""
+    ocp = ocp_from_config(cfg, N=50)
+    lib, _ = build_for(ocp, equilibrium_reference("up-up"), tmp_path_factory.mktemp("n50"))
+    return ocp, lib
+
+
+def test_generation_is_deterministic(cfg, tmp_path):
+    from pendubot_codegen.nmpc_export import export_nmpc
+    ocp = ocp_from_config(cfg, N=20)
+    ref = equilibrium_reference("up-up")
+    export_nmpc(ocp, ref, tmp_path / "a")
+    export_nmpc(ocp, ref, tmp_path / "b")
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == ["pdb_nmpc_data.c", "pdb_nmpc_data.h", "pdb_nmpc_model.c", "pdb_nmpc_model.h"]
+    for n in names:
+        assert (tmp_path / "a" / n).read_bytes() == (tmp_path / "b" / n).read_bytes()
+    h = (tmp_path / "a" / "pdb_nmpc_data.h").read_text()
+    c = (tmp_path / "a" / "pdb_nmpc_data.c").read_text()
+    assert "#define PDB_NMPC_N 20 " in h and "#define PDB_NMPC_R 10.0 " in h
+    assert "extern const double pdb_nmpc_P[16];" in h and "const double pdb_nmpc_P[16] = {" in c
+    P = terminal_weight(ocp, stage_functions(ocp), ref)
+    body = c.split("pdb_nmpc_P[16] = {")[1].split("}")[0]
+    assert np.array_equal(np.array([float(v) for v in body.split(",")]), P.reshape(-1))
+    assert "malloc" not in (tmp_path / "a" / "pdb_nmpc_model.c").read_text()
+
+
+# --- the QP solver ------------------------------------------------------------------------
+
+def _compare_qp(lib, qp, z0, tol=1e-12):
+    py = riccati_ipm.solve(qp, z0, tol=tol)
+    c = lib.qp_solve(qp, z0, tol=tol)
+    assert c["status"] == py.status == 0
+    assert c["iterations"] == py.iterations
+    dz = np.abs(c["z"] - py.z).max()
+    dv = np.abs(c["v"] - py.v).max()
+    dlam = max(np.abs(a - b).max() / max(1.0, np.abs(b).max()) for a, b in zip(c["lam"], py.lam) if len(b))
+    return dz, dv, dlam, py
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_c_qp_equals_python_ipm(lib50, seed):
+    _, lib = lib50
+    qp, z0 = random_qp(np.random.default_rng(seed))
+    dz, dv, dlam, py = _compare_qp(lib, qp, z0)
+    assert sum(int(np.sum(l > 1e-7)) for l in py.lam) >= 2      # rows active
+    assert dz <= TOL and dv <= TOL and dlam <= TOL
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_c_qp_equals_python_ipm_longer(lib50, seed):
+    _, lib = lib50
+    qp, z0 = random_qp(np.random.default_rng(100 + seed), N=25)
+    dz, dv, dlam, _ = _compare_qp(lib, qp, z0)
+    assert dz <= TOL and dv <= TOL and dlam <= TOL
+
+
+def test_c_qp_refuses_bad_data(lib50):
+    _, lib = lib50
+    qp, z0 = random_qp(np.random.default_rng(1))
+    qp.h[3][0] = np.nan
+    assert lib.qp_solve(qp, z0)["status"] == 4                   # PDB_QP_BADARG
+
+
+# --- the RTI along closed loops -----------------------------------------------------------
+
+def c_closed_loop(lib, ocp, x0, reference, samples, P_of=None, substeps=20):
+    """run_closed_loop's loop with the C RTI (the same plant, the same order of calls)."""
+    plant = build_model(ocp.plant, substeps=substeps)
+    c = CNmpc(lib)
+    x, u = np.array(x0, float), 0.0
+    ref = reference(0)
+    if P_of is not None:
+        assert c.set_terminal(P_of(ref)) == 0
+    assert c.reset(x, u, ref) == 0
+    xs, us, st, it, plans = [x], [], [], [], []
+    for k in range(samples):
+        r = reference(k)
+        if r is not ref and P_of is not None:
+            assert c.set_terminal(P_of(r)) == 0
+        ref = r
+        s = c.step(x, r)
+        us.append(s.u)
+        st.append(s.status)
+        it.append(s.qp_iterations)
+        plans.append(c.plan_u)
+        u = s.u
+        x = plant.step(x, u, ocp.dt)
+        xs.append(x)
+    return np.array(xs), np.array(us), np.array(st), np.array(it), np.array(plans)
+
+
+def test_c_rti_equals_python_mid_to_top(lib50):
+    ocp, lib = lib50
+    ref = equilibrium_reference("up-up")
+    run = run_closed_loop(ocp, MID, lambda k: ref, 500)
+    xs, us, st, it, plans = c_closed_loop(lib, ocp, MID, lambda k: ref, 500)
+    assert np.all(st == 0) and np.all(run.qp_status == 0)
+    assert np.array_equal(it, run.qp_iterations)
+    du, dx = np.abs(us - run.u).max(), np.abs(xs - run.x).max()
+    dplan = np.abs(plans - run.plan_u).max()
+    print(f"C vs Python along mid -> top (500 samples): max |du| {du:.2e}, max |dx| {dx:.2e}, "
+          f"max |d plan_u| {dplan:.2e}")
+    assert du <= TOL and dx <= TOL and dplan <= TOL
+    assert np.abs(us).max() <= 1.0 + 1e-12
+    err = np.abs((xs[-1] - TOP + np.pi) % (2 * np.pi) - np.pi).max()
+    assert err <= 1e-2                                             # it got there
+
+
+def test_c_rti_equals_python_forced_reference_and_back(cfg, lib50):
+    """The reference moves between samples (test_nmpc's forced equilibrium), the terminal
+    weight handed to the C by pdb_nmpc_set_terminal (the DARE is offline)."""
+    ocp, lib = lib50
+    forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
+    top = Reference(TOP, 0.0)
+    fns = stage_functions(ocp)
+    reference = lambda k: forced if k < 150 else top                 # noqa: E731
+    run = run_closed_loop(ocp, TOP, reference, 300)
+    xs, us, st, it, _ = c_closed_loop(lib, ocp, TOP, reference, 300,
+                                      P_of=lambda r: terminal_weight(ocp, fns, r))
+    assert np.all(st == 0) and np.array_equal(it, run.qp_iterations)
+    assert np.abs(us - run.u).max() <= TOL and np.abs(xs - run.x).max() <= TOL
+    assert abs(us[149] - forced.u) <= 5e-2
+
+
+# --- failure paths ------------------------------------------------------------------------
+
+def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path):
+    """test_nmpc's infeasible case (a state the box cannot hold): status 3 on both sides,
+    the same torque, within the rate and torque bounds."""
+    ocp = ocp_from_config(cfg, N=30, x_min=-np.full(4, np.inf),
+                          x_max=np.array([np.inf, 0.5, np.inf, np.inf]))
+    ref = equilibrium_reference("up-up")
+    lib, _ = build_for(ocp, ref, tmp_path)
+    x = TOP + np.array([0.1, 0.0, -0.1, 0.0])
+    bad_x = x + np.array([0.0, 2.0, 0.0, 0.0])
+    rti = Rti(ocp, ref)
+    rti.reset(x, 0.0)
+    first = rti.step(x, 0.0)
+    bad = rti.step(bad_x, first.u)
+    again = rti.step(x, bad.u)
+    c = CNmpc(lib)
+    assert c.reset(x, 0.0, ref) == 0
+    cf = c.step(x, ref)
+    cb = c.step(bad_x, ref)
+    ca_ = c.step(x, ref)
+    assert (cf.status, cb.status, cb.qp_status) == (0, 3, 3) and bad.qp_status == 3
+    assert abs(cf.u - first.u) <= TOL and abs(cb.u - bad.u) <= TOL
+    assert abs(ca_.u - again.u) <= TOL and ca_.status == again.qp_status
+    assert first.u + ocp.du_min - 1e-12 <= cb.u <= first.u + ocp.du_max + 1e-12
+    assert ocp.u_min <= cb.u <= ocp.u_max
+
+
+def test_nonfinite_measurement_and_bad_calls(lib50):
+    ocp, lib = lib50
+    ref = equilibrium_reference("up-up")
+    c = CNmpc(lib)
+    s = c.feedback(TOP, ref)                                   # before any reset
+    assert s.status == 5 and np.isnan(s.u)
+    assert c.prepare() == 5
+    assert c.reset(TOP, 2.0, ref) == 5                         # u_prev out of the bounds
+    x = TOP + np.array([0.2, 0.0, -0.2, 0.0])
+    assert c.reset(x, 0.0, ref) == 0
+    u_prev = 0.0
+    for _ in range(5):
+        u_prev = c.step(x, ref).u
+    plan = c.plan_u[0]
+    for bad in (np.array([np.nan, 0, 0, 0]), np.array([0, np.inf, 0, 0])):
+        s = c.step(x + bad, ref)
+        assert s.status == 4 and s.qp_status == -1
+        assert np.isfinite(s.u) and ocp.u_min <= s.u <= ocp.u_max
+        assert s.u == pytest.approx(min(max(plan, u_prev + ocp.du_min), u_prev + ocp.du_max), abs=1e-15)
+        u_prev, plan = s.u, c.plan_u[0]
+    nan_ref = Reference(np.array([np.nan, 0, 0, 0]), 0.0)
+    assert c.step(x, nan_ref).status == 4
+    s = c.step(x, ref)                                          # and back to normal
+    assert s.status == 0 and np.isfinite(s.u)
+
+
+SANITIZED_LOOP = r"""
+import json, sys
+import numpy as np
+from pendubot_codegen.model import build_model
+from pendubot_codegen.config import load_config
+from pendubot.cside.nmpc_cbinding import CNmpc, CNmpcLib
+from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
+ocp = ocp_from_config(load_config(sys.argv[2]), N=50)
+lib = CNmpcLib(sys.argv[1], 50, 4)
+ref = equilibrium_reference("up-up")
+plant = build_model(ocp.plant, substeps=20)
+c = CNmpc(lib)
+x = np.array([-np.pi / 2, 0.0, np.pi, 0.0])
+c.reset(x, 0.0, ref)
+us, st = [], []
+for k in range(200):
+    s = c.step(x if k != 100 else x * np.nan, ref)
+    us.append(s.u); st.append(s.status)
+    x = plant.step(x, s.u, ocp.dt)
+print(json.dumps({"u": us, "status": st}))
+"""
+
+
+def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path):
+    """The closed loop (with a non-finite sample) on a -fsanitize=address,undefined build,
+    in a python with the sanitizers' runtimes preloaded; the same torques as the plain build."""
+    ocp, _ = lib50
+    ref = equilibrium_reference("up-up")
+    _, san = build_for(ocp, ref, tmp_path, sanitize=True, opt="-O1")
+    script = tmp_path / "loop.py"
+    script.write_text(SANITIZED_LOOP)
+    out = subprocess.run([sys.executable, str(script), str(san), str(PAPER)], env=sanitizer_env(),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    # the plain build on the same loop
+    _, lib = lib50
+    plant = build_model(ocp.plant, substeps=20)
+    c = CNmpc(lib)
+    x = MID.copy()
+    c.reset(x, 0.0, ref)
+    us = []
+    for k in range(200):
+        us.append(c.step(x if k != 100 else x * np.nan, ref).u)
+        x = plant.step(x, us[-1], ocp.dt)
+    assert got["status"][100] == 4 and all(s == 0 for i, s in enumerate(got["status"]) if i != 100)
+    assert np.abs(np.array(got["u"]) - us).max() <= 1e-12
