@@ -44,15 +44,77 @@ static void mv(const double *M, const double *x, double *y)
     }
 }
 
-/* y = M' x */
-static void mtv(const double *M, const double *x, double *y)
+/* --- structure: the same products, skipping known zeros and ones -------------------------
+ * aug: A = [A11 a; 0 1] (A11 4 x 4), B = [a; 1]. iz/gz: a row of Gz with one non-zero. */
+
+/* y = A x */
+static void A_mv(const double *A, int aug, const double *x, double *y)
 {
     int i, j;
-    for (i = 0; i < NZ; ++i) y[i] = 0.0;
-    for (j = 0; j < NZ; ++j) {
-        const double xj = x[j];
-        for (i = 0; i < NZ; ++i) y[i] += M[j * NZ + i] * xj;
+    const int rows = aug ? NZ - 1 : NZ;
+    for (i = 0; i < rows; ++i) {
+        double s = 0.0;
+        for (j = 0; j < NZ; ++j) s += A[i * NZ + j] * x[j];
+        y[i] = s;
     }
+    if (aug) y[NZ - 1] = x[NZ - 1];
+}
+
+/* y = A' x */
+static void A_mtv(const double *A, int aug, const double *x, double *y)
+{
+    int i, j;
+    const int rows = aug ? NZ - 1 : NZ;
+    for (i = 0; i < NZ; ++i) y[i] = 0.0;
+    for (j = 0; j < rows; ++j) {
+        const double xj = x[j];
+        for (i = 0; i < NZ; ++i) y[i] += A[j * NZ + i] * xj;
+    }
+    if (aug) y[NZ - 1] += x[NZ - 1];
+}
+
+/* Gz_i z (row i of stage k) */
+static double row_z(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, const double *z)
+{
+    const int iz = w->iz[k][i];
+    if (iz >= 0) return w->gz[k][i] * z[iz];
+    if (iz == -1) return 0.0;
+    return dot5(qp->Gz[k] + i * NZ, z);
+}
+
+/* y += a Gz_i' */
+static void row_axpy(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, double a, double *y)
+{
+    const int iz = w->iz[k][i];
+    int j;
+    if (iz >= 0) {
+        y[iz] += w->gz[k][i] * a;
+    } else if (iz == -2) {
+        for (j = 0; j < NZ; ++j) y[j] += qp->Gz[k][i * NZ + j] * a;
+    }
+}
+
+static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    int k, i, j;
+    for (k = 0; k < qp->N; ++k) {
+        const double *A = qp->A[k], *B = qp->B[k];
+        int aug = B[NZ - 1] == 1.0 && A[(NZ - 1) * NZ + NZ - 1] == 1.0;
+        for (j = 0; j < NZ - 1 && aug; ++j)
+            aug = A[(NZ - 1) * NZ + j] == 0.0 && B[j] == A[j * NZ + NZ - 1];
+        w->aug[k] = aug;
+    }
+    for (k = 0; k <= qp->N; ++k)
+        for (i = 0; i < qp->m[k]; ++i) {
+            int nnz = 0, at = -1;
+            for (j = 0; j < NZ; ++j)
+                if (qp->Gz[k][i * NZ + j] != 0.0) {
+                    ++nnz;
+                    at = j;
+                }
+            w->iz[k][i] = nnz == 0 ? -1 : (nnz == 1 ? at : -2);
+            w->gz[k][i] = nnz == 1 ? qp->Gz[k][i * NZ + at] : 0.0;
+        }
 }
 
 /* The KKT residuals at (z, v, pi, lam, t); returns the largest |entry|, *mu the mean
@@ -67,20 +129,22 @@ static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t
         const int m = qp->m[k];
         const double *z = s->z[k];
         const double vk = (k < N) ? s->v[k] : 0.0;
-        double tmp[NZ];
+        double tmp[NZ], *rz = w->rz[k];
         /* rows */
         for (i = 0; i < m; ++i) {
-            const double Gw = dot5(qp->Gz[k] + i * NZ, z) + ((k < N) ? qp->Gv[k][i] * vk : 0.0);
+            const double Gw = row_z(qp, w, k, i, z) + ((k < N) ? qp->Gv[k][i] * vk : 0.0);
             const double ri = Gw + s->t[k][i] - qp->h[k][i];
             w->ri[k][i] = ri;
             if (fabs(ri) > res) res = fabs(ri);
             comp += s->lam[k][i] * s->t[k][i];
         }
+        /* A' pi_{k+1} (its last entry is B' pi_{k+1} when aug) */
+        if (k < N) A_mtv(qp->A[k], w->aug[k], s->pi[k + 1], tmp);
         /* r_v */
         if (k < N) {
             double rv = qp->R[k] * vk + dot5(qp->S[k], z) + qp->r[k];
             for (i = 0; i < m; ++i) rv += qp->Gv[k][i] * s->lam[k][i];
-            rv += dot5(qp->B[k], s->pi[k + 1]);
+            rv += w->aug[k] ? tmp[NZ - 1] : dot5(qp->B[k], s->pi[k + 1]);
             w->rv[k] = rv;
             if (fabs(rv) > res) res = fabs(rv);
         } else {
@@ -88,27 +152,22 @@ static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t
         }
         /* r_z (z_0 given: 0) */
         if (k == 0) {
-            for (j = 0; j < NZ; ++j) w->rz[0][j] = 0.0;
+            for (j = 0; j < NZ; ++j) rz[j] = 0.0;
         } else {
-            mv(qp->Q[k], z, w->rz[k]);
+            mv(qp->Q[k], z, rz);
             for (j = 0; j < NZ; ++j) {
-                w->rz[k][j] += qp->q[k][j] - s->pi[k][j];
-                if (k < N) w->rz[k][j] += qp->S[k][j] * vk;
+                rz[j] += qp->q[k][j] - s->pi[k][j];
+                if (k < N) rz[j] += qp->S[k][j] * vk + tmp[j];
             }
-            for (i = 0; i < m; ++i)
-                for (j = 0; j < NZ; ++j) w->rz[k][j] += qp->Gz[k][i * NZ + j] * s->lam[k][i];
-            if (k < N) {
-                mtv(qp->A[k], s->pi[k + 1], tmp);
-                for (j = 0; j < NZ; ++j) w->rz[k][j] += tmp[j];
-            }
+            for (i = 0; i < m; ++i) row_axpy(qp, w, k, i, s->lam[k][i], rz);
             for (j = 0; j < NZ; ++j)
-                if (fabs(w->rz[k][j]) > res) res = fabs(w->rz[k][j]);
+                if (fabs(rz[j]) > res) res = fabs(rz[j]);
         }
         /* r_e: the row defining z_k */
         if (k == 0) {
             for (j = 0; j < NZ; ++j) w->re[0][j] = 0.0;
         } else {
-            mv(qp->A[k - 1], s->z[k - 1], tmp);
+            A_mv(qp->A[k - 1], w->aug[k - 1], s->z[k - 1], tmp);
             for (j = 0; j < NZ; ++j) {
                 const double re = tmp[j] + qp->B[k - 1][j] * s->v[k - 1] + qp->b[k - 1][j] - z[j];
                 w->re[k][j] = re;
@@ -120,74 +179,106 @@ static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t
     return res;
 }
 
+/* Qt = Q + Gz'W Gz (k >= 1), St = S + Gv'W Gz, Rt = R + Gv'W Gv of stage k. */
+static void barrier_terms(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, double *Qt,
+                          double *St, double *Rt)
+{
+    const int m = qp->m[k];
+    int l, i, j;
+    memcpy(Qt, qp->Q[k], NZ * NZ * sizeof *Qt);
+    if (k < qp->N) {
+        memcpy(St, qp->S[k], NZ * sizeof *St);
+        *Rt = qp->R[k];
+    }
+    for (l = 0; l < m; ++l) {
+        const double W = w->W[k][l];
+        const int iz = w->iz[k][l];
+        if (k < qp->N) {
+            const double gv = qp->Gv[k][l];
+            row_axpy(qp, w, k, l, gv * W, St);
+            *Rt += gv * W * gv;
+        }
+        if (iz >= 0) {
+            Qt[iz * NZ + iz] += w->gz[k][l] * W * w->gz[k][l];
+        } else if (iz == -2) {
+            const double *g = qp->Gz[k] + l * NZ;
+            for (i = 0; i < NZ; ++i)
+                for (j = 0; j < NZ; ++j) Qt[i * NZ + j] += g[i] * W * g[j];
+        }
+    }
+}
+
 /* The backward recursion's matrices for the weights W = lam / t. 0 on success, -1 when a
  * pivot Re is not positive. */
 static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
 {
     const int N = qp->N;
-    double Qt[NZ * NZ], PA[NZ * NZ], PB[NZ];
+    double Qt[NZ * NZ], PA[NZ * NZ], PB[NZ], St[NZ], Rt = 0.0, BPA[NZ];
     int k, i, j, l;
-    /* P_N = Qt_N */
-    {
-        const int m = qp->m[N];
-        memcpy(w->P[N], qp->Q[N], sizeof Qt);
-        for (l = 0; l < m; ++l) {
-            const double *g = qp->Gz[N] + l * NZ;
-            const double W = w->W[N][l];
-            for (i = 0; i < NZ; ++i)
-                for (j = 0; j < NZ; ++j) w->P[N][i * NZ + j] += g[i] * W * g[j];
-        }
-    }
+    barrier_terms(qp, w, N, w->P[N], St, &Rt);
     for (k = N - 1; k >= 0; --k) {
-        const int m = qp->m[k];
         const double *A = qp->A[k], *B = qp->B[k], *Pn = w->P[k + 1];
-        double St[NZ], Rt = qp->R[k], Re, Ri;
-        memcpy(St, qp->S[k], sizeof St);
-        if (k > 0) memcpy(Qt, qp->Q[k], sizeof Qt);
-        for (l = 0; l < m; ++l) {
-            const double *g = qp->Gz[k] + l * NZ;
-            const double gv = qp->Gv[k][l];
-            const double W = w->W[k][l];
-            for (i = 0; i < NZ; ++i) St[i] += gv * W * g[i];
-            Rt += gv * W * gv;
-            if (k > 0)
-                for (i = 0; i < NZ; ++i)
-                    for (j = 0; j < NZ; ++j) Qt[i * NZ + j] += g[i] * W * g[j];
-        }
-        /* PA = P A, PB = P B */
-        for (i = 0; i < NZ; ++i) {
-            double sb = 0.0;
+        double Re, Ri;
+        barrier_terms(qp, w, k, Qt, St, &Rt);
+        if (w->aug[k]) {
+            /* PA = P A: A's last row e_5', its last column a = B[0..3] */
+            for (i = 0; i < NZ; ++i) {
+                const double *Pi = Pn + i * NZ;
+                for (j = 0; j < NZ; ++j) {
+                    double s = 0.0;
+                    for (l = 0; l < NZ - 1; ++l) s += Pi[l] * A[l * NZ + j];
+                    PA[i * NZ + j] = s;
+                }
+                PA[i * NZ + NZ - 1] += Pi[NZ - 1];
+            }
+            /* B'PA (= the last row of A'PA); PB = PA's last column, B'PB = BPA[4] */
+            for (j = 0; j < NZ; ++j) {
+                double s = PA[(NZ - 1) * NZ + j];
+                for (l = 0; l < NZ - 1; ++l) s += B[l] * PA[l * NZ + j];
+                BPA[j] = s;
+            }
+            Re = Rt + BPA[NZ - 1];
+        } else {
+            for (i = 0; i < NZ; ++i) {
+                double sb = 0.0;
+                for (j = 0; j < NZ; ++j) {
+                    double s = 0.0;
+                    for (l = 0; l < NZ; ++l) s += Pn[i * NZ + l] * A[l * NZ + j];
+                    PA[i * NZ + j] = s;
+                    sb += Pn[i * NZ + j] * B[j];
+                }
+                PB[i] = sb;
+            }
             for (j = 0; j < NZ; ++j) {
                 double s = 0.0;
-                for (l = 0; l < NZ; ++l) s += Pn[i * NZ + l] * A[l * NZ + j];
-                PA[i * NZ + j] = s;
-                sb += Pn[i * NZ + j] * B[j];
+                for (l = 0; l < NZ; ++l) s += B[l] * PA[l * NZ + j];
+                BPA[j] = s;
             }
-            PB[i] = sb;
+            Re = Rt + dot5(B, PB);
         }
-        Re = Rt + dot5(B, PB);
         if (!(Re > 0.0)) return -1;
+        mv(Pn, w->re[k + 1], w->Pre[k]);   /* P_{k+1} r_e: the same in both directions */
         Ri = 1.0 / Re;
         for (j = 0; j < NZ; ++j) {
-            double s = St[j];
-            for (l = 0; l < NZ; ++l) s += B[l] * PA[l * NZ + j];
-            w->Se[k][j] = s;
-            w->K[k][j] = -Ri * s;
+            const double sj = St[j] + BPA[j];
+            w->Se[k][j] = sj;
+            w->K[k][j] = -Ri * sj;
         }
         w->Ri[k] = Ri;
-        if (k > 0) {
+        if (k > 0) {   /* P_k = Qt + A'PA + Se'K, symmetric: the upper triangle, mirrored */
             double *P = w->P[k];
+            const int rows = w->aug[k] ? NZ - 1 : NZ;
             for (i = 0; i < NZ; ++i)
-                for (j = 0; j < NZ; ++j) {
-                    double s = Qt[i * NZ + j];
-                    for (l = 0; l < NZ; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
-                    P[i * NZ + j] = s + w->Se[k][i] * w->K[k][j];
-                }
-            for (i = 0; i < NZ; ++i)
-                for (j = i + 1; j < NZ; ++j) {
-                    const double a = 0.5 * (P[i * NZ + j] + P[j * NZ + i]);
-                    P[i * NZ + j] = a;
-                    P[j * NZ + i] = a;
+                for (j = i; j < NZ; ++j) {
+                    double s = 0.0;
+                    if (i < rows) {          /* aug: A's last row is e_5', 0 for i < 4 */
+                        for (l = 0; l < rows; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
+                    } else {
+                        s = BPA[j];                /* aug, i = 4: row 4 of A'PA is B'PA */
+                    }
+                    s += Qt[i * NZ + j] + w->Se[k][i] * w->K[k][j];
+                    P[i * NZ + j] = s;
+                    P[j * NZ + i] = s;
                 }
         }
     }
@@ -196,20 +287,24 @@ static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
 
 /* The Newton direction for the complementarity residual rc. */
 static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
-                      double rc[][PDB_QP_MMAX])
+                      double rc[][PDB_QP_MMAX], int with_dpi)
 {
     const int N = qp->N;
     double Pb[NZ], tmp[NZ];
     int k, i, j;
-    /* g, and the linear terms qt (k >= 1), rt (k < N) */
+    /* g (flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0), and the
+     * linear terms qt (k >= 1), rt (k < N) */
+    {
+        const int n = (N + 1) * PDB_QP_MMAX;
+        const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *t = &s->t[0][0], *c = &rc[0][0];
+        double *g = &w->g[0][0];
+        for (i = 0; i < n; ++i) g[i] = (lam[i] * ri[i] - c[i]) / t[i];
+    }
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
-        for (i = 0; i < m; ++i)
-            w->g[k][i] = (s->lam[k][i] * w->ri[k][i] - rc[k][i]) / s->t[k][i];
         if (k > 0) {
             for (j = 0; j < NZ; ++j) w->qt[k][j] = w->rz[k][j];
-            for (i = 0; i < m; ++i)
-                for (j = 0; j < NZ; ++j) w->qt[k][j] += qp->Gz[k][i * NZ + j] * w->g[k][i];
+            for (i = 0; i < m; ++i) row_axpy(qp, w, k, i, w->g[k][i], w->qt[k]);
         }
         if (k < N) {
             double rt = w->rv[k];
@@ -220,15 +315,19 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     /* backward */
     memcpy(w->p[N], w->qt[N], sizeof Pb);
     for (k = N - 1; k >= 0; --k) {
-        double kk;
-        mv(w->P[k + 1], w->re[k + 1], Pb);
-        for (j = 0; j < NZ; ++j) Pb[j] += w->p[k + 1][j];
-        kk = -w->Ri[k] * (w->rt[k] + dot5(qp->B[k], Pb));
-        w->kff[k] = kk;
-        if (k > 0) {
-            mtv(qp->A[k], Pb, tmp);
-            for (j = 0; j < NZ; ++j) w->p[k][j] = w->qt[k][j] + tmp[j] + w->Se[k][j] * kk;
+        double kk, BPb;
+        for (j = 0; j < NZ; ++j) Pb[j] = w->Pre[k][j] + w->p[k + 1][j];
+        if (w->aug[k]) {             /* B'Pb is the last entry of A'Pb */
+            A_mtv(qp->A[k], 1, Pb, tmp);
+            BPb = tmp[NZ - 1];
+        } else {
+            if (k > 0) A_mtv(qp->A[k], 0, Pb, tmp);
+            BPb = dot5(qp->B[k], Pb);
         }
+        kk = -w->Ri[k] * (w->rt[k] + BPb);
+        w->kff[k] = kk;
+        if (k > 0)
+            for (j = 0; j < NZ; ++j) w->p[k][j] = w->qt[k][j] + tmp[j] + w->Se[k][j] * kk;
     }
     /* forward */
     for (j = 0; j < NZ; ++j) {
@@ -238,11 +337,11 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     for (k = 0; k < N; ++k) {
         const double dv = dot5(w->K[k], w->dz[k]) + w->kff[k];
         w->dv[k] = dv;
-        mv(qp->A[k], w->dz[k], tmp);
+        A_mv(qp->A[k], w->aug[k], w->dz[k], tmp);
         for (j = 0; j < NZ; ++j) w->dz[k + 1][j] = tmp[j] + qp->B[k][j] * dv + w->re[k + 1][j];
     }
     w->dv[N] = 0.0;
-    for (k = 1; k <= N; ++k) {
+    for (k = 1; k <= N && with_dpi; ++k) {
         mv(w->P[k], w->dz[k], tmp);
         for (j = 0; j < NZ; ++j) w->dpi[k][j] = tmp[j] + w->p[k][j];
     }
@@ -250,7 +349,7 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
         for (i = 0; i < m; ++i) {
-            const double Gdw = dot5(qp->Gz[k] + i * NZ, w->dz[k]) +
+            const double Gdw = row_z(qp, w, k, i, w->dz[k]) +
                                ((k < N) ? qp->Gv[k][i] * w->dv[k] : 0.0);
             w->dlam[k][i] = w->W[k][i] * Gdw + w->g[k][i];
             w->dt[k][i] = -w->ri[k][i] - Gdw;
@@ -258,17 +357,16 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     }
 }
 
-/* The largest a with x + a dx >= 0 over the rows (HUGE_VAL: any). */
-static double max_step(const pdb_qp_t *qp, double x[][PDB_QP_MMAX], double dx[][PDB_QP_MMAX])
+/* The largest a with x + a dx >= 0 over n entries (HUGE_VAL: any; padded rows have dx = 0). */
+static double max_step(const double *x, const double *dx, int n)
 {
     double a = HUGE_VAL;
-    int k, i;
-    for (k = 0; k <= qp->N; ++k)
-        for (i = 0; i < qp->m[k]; ++i)
-            if (dx[k][i] < 0.0) {
-                const double c = -x[k][i] / dx[k][i];
-                if (c < a) a = c;
-            }
+    int i;
+    for (i = 0; i < n; ++i)
+        if (dx[i] < 0.0) {
+            const double c = -x[i] / dx[i];
+            if (c < a) a = c;
+        }
     return a;
 }
 
@@ -307,8 +405,9 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
                              double res_tol, int max_iter, pdb_qp_work_t *w,
                              pdb_qp_sol_t *s)
 {
-    int N, k, i, j, it, mtot = 0, status = PDB_QP_MAXITER;
+    int N, n, k, i, j, it, mtot = 0, status = PDB_QP_MAXITER;
     double mu0 = 1.0;
+    double *lam, *t, *dlam, *dt, *W, *rc, *mask;
     if (s == NULL) return PDB_QP_BADARG;
     memset(s, 0, sizeof *s);
     if (qp == NULL || z0 == NULL || w == NULL || max_iter < 0 || bad_data(qp, z0)) {
@@ -316,15 +415,34 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
         return PDB_QP_BADARG;
     }
     N = qp->N;
+    n = (N + 1) * PDB_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_QP_MMAX a stage */
+    lam = &s->lam[0][0];
+    t = &s->t[0][0];
+    dlam = &w->dlam[0][0];
+    dt = &w->dt[0][0];
+    W = &w->W[0][0];
+    rc = &w->rc[0][0];
+    mask = &w->mask[0][0];
+    find_structure(qp, w);
+    /* padded rows stay inert: lam = 0, t = 1, every row vector 0 */
+    memset(w->ri, 0, (size_t)n * sizeof *dt);
+    memset(w->dlam, 0, (size_t)n * sizeof *dt);
+    memset(w->dt, 0, (size_t)n * sizeof *dt);
     /* cold start */
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
         mtot += m;
-        for (i = 0; i < m; ++i) {
-            const double slack = qp->h[k][i] - dot5(qp->Gz[k] + i * NZ, s->z[k]);
-            s->t[k][i] = slack > 1.0 ? slack : 1.0;
-            s->lam[k][i] = 1.0;
+        for (i = 0; i < PDB_QP_MMAX; ++i) {
+            if (i < m) {
+                const double slack = qp->h[k][i] - row_z(qp, w, k, i, s->z[k]);
+                s->t[k][i] = slack > 1.0 ? slack : 1.0;
+                s->lam[k][i] = 1.0;
+                w->mask[k][i] = 1.0;
+            } else {
+                s->t[k][i] = 1.0;
+                w->mask[k][i] = 0.0;
+            }
         }
     }
     for (it = 0; it <= max_iter; ++it) {
@@ -340,36 +458,26 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
             break;
         }
         if (it == max_iter) break;
-        for (k = 0; k <= N; ++k)
-            for (i = 0; i < qp->m[k]; ++i) w->W[k][i] = s->lam[k][i] / s->t[k][i];
+        for (i = 0; i < n; ++i) W[i] = lam[i] / t[i];
         if (factor(qp, w) != 0) {
             status = PDB_QP_NUMERICAL;
             break;
         }
         /* predictor: rc = lam t */
-        {
-            double (*rc)[PDB_QP_MMAX] = w->rc;
-            for (k = 0; k <= N; ++k)
-                for (i = 0; i < qp->m[k]; ++i) rc[k][i] = s->lam[k][i] * s->t[k][i];
-            direction(qp, s, w, rc);
-            if (mtot > 0) {
-                double a_aff, mu_aff = 0.0, sigma;
-                a_aff = min3(1.0, max_step(qp, s->t, w->dt), max_step(qp, s->lam, w->dlam));
-                for (k = 0; k <= N; ++k)
-                    for (i = 0; i < qp->m[k]; ++i)
-                        mu_aff += (s->lam[k][i] + a_aff * w->dlam[k][i]) *
-                                  (s->t[k][i] + a_aff * w->dt[k][i]);
-                mu_aff /= (double)mtot;
-                sigma = (mu > 0.0) ? (mu_aff / mu) * (mu_aff / mu) * (mu_aff / mu) : 0.0;
-                for (k = 0; k <= N; ++k)
-                    for (i = 0; i < qp->m[k]; ++i)
-                        rc[k][i] = s->lam[k][i] * s->t[k][i] + w->dlam[k][i] * w->dt[k][i] -
-                                   sigma * mu;
-                direction(qp, s, w, rc);
-                a = min3(1.0, TAU * max_step(qp, s->t, w->dt), TAU * max_step(qp, s->lam, w->dlam));
-            } else {
-                a = 1.0;
-            }
+        for (i = 0; i < n; ++i) rc[i] = lam[i] * t[i];
+        direction(qp, s, w, w->rc, mtot == 0);
+        if (mtot > 0) {
+            double a_aff, mu_aff = 0.0, sigma;
+            a_aff = min3(1.0, max_step(t, dt, n), max_step(lam, dlam, n));
+            for (i = 0; i < n; ++i) mu_aff += (lam[i] + a_aff * dlam[i]) * (t[i] + a_aff * dt[i]);
+            mu_aff /= (double)mtot;
+            sigma = (mu > 0.0) ? (mu_aff / mu) * (mu_aff / mu) * (mu_aff / mu) : 0.0;
+            /* corrector: the second-order term and the centring (not on the padded rows) */
+            for (i = 0; i < n; ++i) rc[i] = (lam[i] * t[i] + dlam[i] * dt[i] - sigma * mu) * mask[i];
+            direction(qp, s, w, w->rc, 1);
+            a = min3(1.0, TAU * max_step(t, dt, n), TAU * max_step(lam, dlam, n));
+        } else {
+            a = 1.0;
         }
         {
             int finite = 1;
@@ -381,10 +489,10 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
                 }
                 s->v[k] += a * w->dv[k];
                 if (!isfinite(s->v[k])) finite = 0;
-                for (i = 0; i < qp->m[k]; ++i) {
-                    s->t[k][i] += a * w->dt[k][i];
-                    s->lam[k][i] += a * w->dlam[k][i];
-                }
+            }
+            for (i = 0; i < n; ++i) {
+                t[i] += a * dt[i];
+                lam[i] += a * dlam[i];
             }
             if (!finite) {
                 status = PDB_QP_NUMERICAL;

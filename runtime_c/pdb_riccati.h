@@ -52,7 +52,8 @@ typedef struct {
 } pdb_qp_t;
 
 /* The solution: z[0] = z_0, v[N] = 0 (no input at N), pi[k] the multiplier of the row
- * defining z_k (pi[0] = 0), lam/t the rows' multipliers and slacks. */
+ * defining z_k (pi[0] = 0), lam/t the rows' multipliers and slacks (entries beyond m_k:
+ * lam = 0, t = 1). */
 typedef struct {
     double z[PDB_QP_NMAX + 1][PDB_QP_NZ];
     double v[PDB_QP_NMAX + 1];
@@ -73,6 +74,7 @@ typedef struct {
     double Rt[PDB_QP_NMAX + 1];
     double p[PDB_QP_NMAX + 1][PDB_QP_NZ];
     double kff[PDB_QP_NMAX];
+    double Pre[PDB_QP_NMAX][PDB_QP_NZ];     /* P_{k+1} r_e,{k+1} */
     double rv[PDB_QP_NMAX + 1];
     double rz[PDB_QP_NMAX + 1][PDB_QP_NZ];
     double re[PDB_QP_NMAX + 1][PDB_QP_NZ];
@@ -87,6 +89,11 @@ typedef struct {
     double dlam[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double dt[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double rc[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double mask[PDB_QP_NMAX + 1][PDB_QP_MMAX];  /* 1: a row, 0: padding */
+    /* structure found at the start of a solve (the same math, fewer operations): */
+    int aug[PDB_QP_NMAX];                   /* A_k = [A11 a; 0 1], B_k = [a; 1] (the NMPC's z, v) */
+    int iz[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* a row's one non-zero of Gz (-1: none, -2: dense) */
+    double gz[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* and its value */
 } pdb_qp_work_t;
 
 /* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1) to

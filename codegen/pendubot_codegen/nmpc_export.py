@@ -31,7 +31,7 @@ def f_jac_function(ocp) -> ca.Function:
     xn = rk4_expr(f, x, u, ocp.dt, ocp.substeps)
     return ca.Function("pdb_nmpc_F_jac", [x, u],
                        [xn, ca.densify(ca.jacobian(xn, x).T), ca.densify(ca.jacobian(xn, u))],
-                       ["x", "u"], ["xnext", "A_rowmajor", "B"])
+                       ["x", "u"], ["xnext", "A_rowmajor", "B"], {"cse": True})
 
 
 def _num(v: float) -> str:

@@ -29,6 +29,12 @@ def generate(ocp, ref, out: Path, P=None) -> dict:
     return export_nmpc(ocp, ref, out, P=P)
 
 
+def _cc(cmd: list) -> None:
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(" ".join(cmd) + "\n" + r.stderr)
+
+
 def build(gen_dir: Path, out: Path | None = None, opt: str = "-O2", sanitize: bool = False,
           extra_sources: tuple = (), extra_flags: tuple = ()) -> Path:
     """Compile the generated files in gen_dir with the runtime into a shared library."""
@@ -43,11 +49,9 @@ def build(gen_dir: Path, out: Path | None = None, opt: str = "-O2", sanitize: bo
     srcs += [(Path(s), []) for s in extra_sources]
     for src, more in srcs:
         obj = out.parent / (src.stem + ("_san" if sanitize else "") + ".o")
-        subprocess.run(["cc", *flags, *more, "-c", str(src), "-o", str(obj)], check=True,
-                       capture_output=True, text=True)
+        _cc(["cc", *flags, *more, "-c", str(src), "-o", str(obj)])
         objs.append(str(obj))
-    subprocess.run(["cc", "-shared", *(SANITIZE if sanitize else []), "-o", str(out), *objs, "-lm"],
-                   check=True, capture_output=True, text=True)
+    _cc(["cc", "-shared", *(SANITIZE if sanitize else []), "-o", str(out), *objs, "-lm"])
     return out
 
 
