@@ -357,17 +357,23 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     }
 }
 
-/* The largest a with x + a dx >= 0 over n entries (HUGE_VAL: any; padded rows have dx = 0). */
-static double max_step(const double *x, const double *dx, int n)
+/* The largest a with t + a dt >= 0 and lam + a dlam >= 0 over n entries (HUGE_VAL: any;
+ * padded rows have dt = dlam = 0): *at for t, *al for lam. */
+static void max_steps(const double *t, const double *dt, const double *lam, const double *dlam,
+                      int n, double *at, double *al)
 {
-    double a = HUGE_VAL;
+    double a1 = HUGE_VAL, a2 = HUGE_VAL;
     int i;
-    for (i = 0; i < n; ++i)
-        if (dx[i] < 0.0) {
-            const double c = -x[i] / dx[i];
-            if (c < a) a = c;
-        }
-    return a;
+    for (i = 0; i < n; ++i) {   /* branch-free (vectorizes): the ratios of the negative ones */
+        const int n1 = dt[i] < 0.0, n2 = dlam[i] < 0.0;
+        const double c1 = -t[i] / (n1 ? dt[i] : -1.0);
+        const double c2 = -lam[i] / (n2 ? dlam[i] : -1.0);
+        const double d1 = n1 ? c1 : HUGE_VAL, d2 = n2 ? c2 : HUGE_VAL;
+        a1 = d1 < a1 ? d1 : a1;
+        a2 = d2 < a2 ? d2 : a2;
+    }
+    *at = a1;
+    *al = a2;
 }
 
 static double min3(double a, double b, double c)
@@ -376,29 +382,33 @@ static double min3(double a, double b, double c)
     return r < c ? r : c;
 }
 
+/* 1 if any of a[0..n) is a NaN or an infinity (x - x is NaN exactly then). */
+static int any_nonfinite(const double *a, int n)
+{
+    int i, bad = 0;
+    for (i = 0; i < n; ++i) bad |= (a[i] - a[i]) != 0.0;
+    return bad;
+}
+
 static int bad_data(const pdb_qp_t *qp, const double *z0)
 {
-    int k, i, j;
-    double acc = 0.0;
-    if (qp->N < 1 || qp->N > PDB_QP_NMAX) return 1;
-    for (k = 0; k <= qp->N; ++k)
+    const int N = qp->N;
+    int k, bad;
+    if (N < 1 || N > PDB_QP_NMAX) return 1;
+    for (k = 0; k <= N; ++k)
         if (qp->m[k] < 0 || qp->m[k] > PDB_QP_MMAX) return 1;
-    /* one sum of everything: finite iff every entry is (a NaN or inf propagates) */
-    for (j = 0; j < NZ; ++j) acc += 0.0 * z0[j];
-    for (k = 0; k <= qp->N; ++k) {
-        for (j = 0; j < NZ * NZ; ++j) acc += 0.0 * qp->Q[k][j];
-        for (j = 0; j < NZ; ++j) acc += 0.0 * qp->q[k][j];
-        for (i = 0; i < qp->m[k]; ++i) {
-            acc += 0.0 * qp->h[k][i] + (k < qp->N ? 0.0 * qp->Gv[k][i] : 0.0);
-            for (j = 0; j < NZ; ++j) acc += 0.0 * qp->Gz[k][i * NZ + j];
-        }
-        if (k < qp->N) {
-            acc += 0.0 * (qp->R[k] + qp->r[k]);
-            for (j = 0; j < NZ * NZ; ++j) acc += 0.0 * qp->A[k][j];
-            for (j = 0; j < NZ; ++j) acc += 0.0 * (qp->S[k][j] + qp->B[k][j] + qp->b[k][j]);
-        }
+    bad = any_nonfinite(z0, NZ);
+    bad |= any_nonfinite(&qp->Q[0][0], (N + 1) * NZ * NZ);
+    bad |= any_nonfinite(&qp->q[0][0], (N + 1) * NZ);
+    bad |= any_nonfinite(qp->R, N) | any_nonfinite(qp->r, N);
+    bad |= any_nonfinite(&qp->S[0][0], N * NZ) | any_nonfinite(&qp->B[0][0], N * NZ);
+    bad |= any_nonfinite(&qp->b[0][0], N * NZ) | any_nonfinite(&qp->A[0][0], N * NZ * NZ);
+    for (k = 0; k <= N; ++k) {
+        const int m = qp->m[k];
+        bad |= any_nonfinite(qp->Gz[k], m * NZ) | any_nonfinite(qp->h[k], m);
+        if (k < N) bad |= any_nonfinite(qp->Gv[k], m);
     }
-    return !(acc == 0.0);
+    return bad;
 }
 
 pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
@@ -467,15 +477,17 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
         for (i = 0; i < n; ++i) rc[i] = lam[i] * t[i];
         direction(qp, s, w, w->rc, mtot == 0);
         if (mtot > 0) {
-            double a_aff, mu_aff = 0.0, sigma;
-            a_aff = min3(1.0, max_step(t, dt, n), max_step(lam, dlam, n));
+            double a_aff, mu_aff = 0.0, sigma, at, al;
+            max_steps(t, dt, lam, dlam, n, &at, &al);
+            a_aff = min3(1.0, at, al);
             for (i = 0; i < n; ++i) mu_aff += (lam[i] + a_aff * dlam[i]) * (t[i] + a_aff * dt[i]);
             mu_aff /= (double)mtot;
             sigma = (mu > 0.0) ? (mu_aff / mu) * (mu_aff / mu) * (mu_aff / mu) : 0.0;
             /* corrector: the second-order term and the centring (not on the padded rows) */
             for (i = 0; i < n; ++i) rc[i] = (lam[i] * t[i] + dlam[i] * dt[i] - sigma * mu) * mask[i];
             direction(qp, s, w, w->rc, 1);
-            a = min3(1.0, TAU * max_step(t, dt, n), TAU * max_step(lam, dlam, n));
+            max_steps(t, dt, lam, dlam, n, &at, &al);
+            a = min3(1.0, TAU * at, TAU * al);
         } else {
             a = 1.0;
         }
