@@ -100,6 +100,62 @@ def test_c_qp_equals_python_ipm_longer(lib50, seed):
     assert dz <= TOL and dv <= TOL and dlam <= TOL
 
 
+def structured_qp(rng, N=30):
+    """random_qp's instance made of the NMPC's stage shape, so that the C takes its structured
+    path (A = [A11 a; 0 1], B = [a; 1]; rows on u = z[4] + v, on v and a box on z[1]), rows
+    tight by a strong linear cost."""
+    qp, z0 = random_qp(rng, N=N)
+    A, B, Gz, Gv, h = [], [], [], [], []
+    for k in range(N):
+        Ak = np.eye(5)
+        Ak[:4, :] = np.eye(4, 5) + 0.1 * rng.standard_normal((4, 5))
+        A.append(Ak)
+        B.append(Ak[:, 4:5].copy())
+    zs, vs = [z0], 0.3 * rng.standard_normal((N, 1))
+    for k in range(N):
+        zs.append(A[k] @ zs[k] + B[k] @ vs[k] + qp.b[k])
+    for k in range(N + 1):
+        Cz = [np.eye(5)[4:5], np.zeros((1, 5))] if k < N else []
+        Cv = [np.ones((1, 1)), np.ones((1, 1))] if k < N else []
+        if k >= 1:
+            Cz.append(np.eye(5)[1:2])
+            Cv.append(np.zeros((1, 1)))
+        Czm = np.vstack(Cz + [-c for c in Cz])
+        Cvm = np.vstack(Cv + [-c for c in Cv]) if k < N else np.zeros((len(Czm), 1))
+        w = Czm @ zs[k] + (Cvm @ vs[k] if k < N else 0)
+        Gz.append(Czm)
+        Gv.append(Cvm)
+        h.append(w + 0.3 * rng.random(len(w)))
+    return type(qp)(Q=qp.Q, q=qp.q, R=qp.R, S=qp.S, r=qp.r, A=A, B=B, b=qp.b, Gz=Gz, Gv=Gv, h=h), z0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_c_qp_structured_path_equals_python_ipm(seed):
+    """The augmented-stage path (what the NMPC's QPs take) on random instances."""
+    from pendubot.cside.nmpc_cbinding import CNmpcLib
+    qp, z0 = structured_qp(np.random.default_rng(200 + seed))
+    assert max(len(h) for h in qp.h) == 6
+    lib = CNmpcLib(_box_lib(), 30, 6)
+    dz, dv, dlam, py = _compare_qp(lib, qp, z0)
+    assert sum(int(np.sum(l > 1e-7)) for l in py.lam) >= 2
+    assert dz <= TOL and dv <= TOL and dlam <= TOL
+
+
+_BOX_LIB = {}
+
+
+def _box_lib():
+    """A build with N = 30 and 6 rows a stage (a two-sided box on dq1), once per session."""
+    if "lib" not in _BOX_LIB:
+        import tempfile
+        cfg = load_config(PAPER)
+        ocp = ocp_from_config(cfg, N=30, x_min=np.array([-np.inf, -5.0, -np.inf, -np.inf]),
+                              x_max=np.array([np.inf, 5.0, np.inf, np.inf]))
+        d = Path(tempfile.mkdtemp(prefix="nmpc_box_"))
+        _, _BOX_LIB["lib"] = build_for(ocp, equilibrium_reference("up-up"), d)
+    return _BOX_LIB["lib"]
+
+
 def test_c_qp_refuses_bad_data(lib50):
     _, lib = lib50
     qp, z0 = random_qp(np.random.default_rng(1))
