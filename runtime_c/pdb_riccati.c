@@ -285,37 +285,48 @@ static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
     return 0;
 }
 
-/* The Newton direction for the complementarity residual rc. */
+/* dlam, dt of stage k's rows for its dz_k, dv_k. */
+static void row_steps(const pdb_qp_t *qp, pdb_qp_work_t *w, int k)
+{
+    const int m = qp->m[k];
+    int i;
+    for (i = 0; i < m; ++i) {
+        const double Gdw = row_z(qp, w, k, i, w->dz[k]) +
+                           ((k < qp->N) ? qp->Gv[k][i] * w->dv[k] : 0.0);
+        w->dlam[k][i] = w->W[k][i] * Gdw + w->g[k][i];
+        w->dt[k][i] = -w->ri[k][i] - Gdw;
+    }
+}
+
+/* qt_k = r_z,k + Gz_k' g_k into q */
+static void linear_z(const pdb_qp_t *qp, pdb_qp_work_t *w, int k, double *q)
+{
+    int i, j;
+    for (j = 0; j < NZ; ++j) q[j] = w->rz[k][j];
+    for (i = 0; i < qp->m[k]; ++i) row_axpy(qp, w, k, i, w->g[k][i], q);
+}
+
+/* The Newton direction for the complementarity residual rc: g = (lam r_i - rc) / t, the
+ * backward pass for the linear terms (r_z + Gz'g, r_v + Gv'g), the forward pass with each
+ * stage's dlam, dt (and dpi = P dz + p when asked: the corrector's; the predictor's is not
+ * used). */
 static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
                       double rc[][PDB_QP_MMAX], int with_dpi)
 {
     const int N = qp->N;
-    double Pb[NZ], tmp[NZ];
+    double Pb[NZ], tmp[NZ], qt[NZ];
     int k, i, j;
-    /* g (flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0), and the
-     * linear terms qt (k >= 1), rt (k < N) */
-    {
+    {   /* flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0 */
         const int n = (N + 1) * PDB_QP_MMAX;
         const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *t = &s->t[0][0], *c = &rc[0][0];
         double *g = &w->g[0][0];
         for (i = 0; i < n; ++i) g[i] = (lam[i] * ri[i] - c[i]) / t[i];
     }
-    for (k = 0; k <= N; ++k) {
-        const int m = qp->m[k];
-        if (k > 0) {
-            for (j = 0; j < NZ; ++j) w->qt[k][j] = w->rz[k][j];
-            for (i = 0; i < m; ++i) row_axpy(qp, w, k, i, w->g[k][i], w->qt[k]);
-        }
-        if (k < N) {
-            double rt = w->rv[k];
-            for (i = 0; i < m; ++i) rt += qp->Gv[k][i] * w->g[k][i];
-            w->rt[k] = rt;
-        }
-    }
     /* backward */
-    memcpy(w->p[N], w->qt[N], sizeof Pb);
+    linear_z(qp, w, N, w->p[N]);
     for (k = N - 1; k >= 0; --k) {
-        double kk, BPb;
+        double kk, BPb, rt = w->rv[k];
+        for (i = 0; i < qp->m[k]; ++i) rt += qp->Gv[k][i] * w->g[k][i];
         for (j = 0; j < NZ; ++j) Pb[j] = w->Pre[k][j] + w->p[k + 1][j];
         if (w->aug[k]) {             /* B'Pb is the last entry of A'Pb */
             A_mtv(qp->A[k], 1, Pb, tmp);
@@ -324,10 +335,12 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
             if (k > 0) A_mtv(qp->A[k], 0, Pb, tmp);
             BPb = dot5(qp->B[k], Pb);
         }
-        kk = -w->Ri[k] * (w->rt[k] + BPb);
+        kk = -w->Ri[k] * (rt + BPb);
         w->kff[k] = kk;
-        if (k > 0)
-            for (j = 0; j < NZ; ++j) w->p[k][j] = w->qt[k][j] + tmp[j] + w->Se[k][j] * kk;
+        if (k > 0) {
+            linear_z(qp, w, k, qt);
+            for (j = 0; j < NZ; ++j) w->p[k][j] = qt[j] + tmp[j] + w->Se[k][j] * kk;
+        }
     }
     /* forward */
     for (j = 0; j < NZ; ++j) {
@@ -337,23 +350,19 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     for (k = 0; k < N; ++k) {
         const double dv = dot5(w->K[k], w->dz[k]) + w->kff[k];
         w->dv[k] = dv;
+        row_steps(qp, w, k);
+        if (with_dpi && k > 0) {
+            mv(w->P[k], w->dz[k], tmp);
+            for (j = 0; j < NZ; ++j) w->dpi[k][j] = tmp[j] + w->p[k][j];
+        }
         A_mv(qp->A[k], w->aug[k], w->dz[k], tmp);
         for (j = 0; j < NZ; ++j) w->dz[k + 1][j] = tmp[j] + qp->B[k][j] * dv + w->re[k + 1][j];
     }
     w->dv[N] = 0.0;
-    for (k = 1; k <= N && with_dpi; ++k) {
-        mv(w->P[k], w->dz[k], tmp);
-        for (j = 0; j < NZ; ++j) w->dpi[k][j] = tmp[j] + w->p[k][j];
-    }
-    /* dlam, dt */
-    for (k = 0; k <= N; ++k) {
-        const int m = qp->m[k];
-        for (i = 0; i < m; ++i) {
-            const double Gdw = row_z(qp, w, k, i, w->dz[k]) +
-                               ((k < N) ? qp->Gv[k][i] * w->dv[k] : 0.0);
-            w->dlam[k][i] = w->W[k][i] * Gdw + w->g[k][i];
-            w->dt[k][i] = -w->ri[k][i] - Gdw;
-        }
+    row_steps(qp, w, N);
+    if (with_dpi) {
+        mv(w->P[N], w->dz[N], tmp);
+        for (j = 0; j < NZ; ++j) w->dpi[N][j] = tmp[j] + w->p[N][j];
     }
 }
 

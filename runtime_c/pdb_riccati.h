@@ -81,8 +81,6 @@ typedef struct {
     double ri[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double W[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double g[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double qt[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double rt[PDB_QP_NMAX + 1];
     double dz[PDB_QP_NMAX + 1][PDB_QP_NZ];
     double dv[PDB_QP_NMAX + 1];
     double dpi[PDB_QP_NMAX + 1][PDB_QP_NZ];
