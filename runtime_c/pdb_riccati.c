@@ -318,9 +318,10 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     int k, i, j;
     {   /* flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0 */
         const int n = (N + 1) * PDB_QP_MMAX;
-        const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *t = &s->t[0][0], *c = &rc[0][0];
+        const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *ti = &w->tinv[0][0];
+        const double *c = &rc[0][0];
         double *g = &w->g[0][0];
-        for (i = 0; i < n; ++i) g[i] = (lam[i] * ri[i] - c[i]) / t[i];
+        for (i = 0; i < n; ++i) g[i] = (lam[i] * ri[i] - c[i]) * ti[i];
     }
     /* backward */
     linear_z(qp, w, N, w->p[N]);
@@ -426,7 +427,7 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
 {
     int N, n, k, i, j, it, mtot = 0, status = PDB_QP_MAXITER;
     double mu0 = 1.0;
-    double *lam, *t, *dlam, *dt, *W, *rc, *mask;
+    double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     if (s == NULL) return PDB_QP_BADARG;
     memset(s, 0, sizeof *s);
     if (qp == NULL || z0 == NULL || w == NULL || max_iter < 0 || bad_data(qp, z0)) {
@@ -442,6 +443,7 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
     W = &w->W[0][0];
     rc = &w->rc[0][0];
     mask = &w->mask[0][0];
+    tinv = &w->tinv[0][0];
     find_structure(qp, w);
     /* padded rows stay inert: lam = 0, t = 1, every row vector 0 */
     memset(w->ri, 0, (size_t)n * sizeof *dt);
@@ -477,7 +479,10 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
             break;
         }
         if (it == max_iter) break;
-        for (i = 0; i < n; ++i) W[i] = lam[i] / t[i];
+        for (i = 0; i < n; ++i) {   /* 1 / t once an iteration (both directions use it) */
+            tinv[i] = 1.0 / t[i];
+            W[i] = lam[i] * tinv[i];
+        }
         if (factor(qp, w) != 0) {
             status = PDB_QP_NUMERICAL;
             break;

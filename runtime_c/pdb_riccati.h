@@ -88,6 +88,7 @@ typedef struct {
     double dt[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double rc[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double mask[PDB_QP_NMAX + 1][PDB_QP_MMAX];  /* 1: a row, 0: padding */
+    double tinv[PDB_QP_NMAX + 1][PDB_QP_MMAX];  /* 1 / t */
     /* structure found at the start of a solve (the same math, fewer operations): */
     int aug[PDB_QP_NMAX];                   /* A_k = [A11 a; 0 1], B_k = [a; 1] (the NMPC's z, v) */
     int iz[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* a row's one non-zero of Gz (-1: none, -2: dense) */
