@@ -195,23 +195,20 @@ pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[NX], double u
 
 pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
 {
-    double xn[NX], Ar[NX * NX], Bx[NX];
-    int k, i, j;
+    double xn[NX], J[NX * NZ];
+    int k, i;
     if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
     ws->cs_res[0] = xn;
-    ws->cs_res[1] = Ar;
-    ws->cs_res[2] = Bx;
+    ws->cs_res[1] = J;
     for (k = 0; k < PDB_NMPC_N; ++k) {
         pdb_qp_t *qp = &ws->qp;
         const double uk = ws->Zb[k][NX] + ws->Vb[k];
         ws->cs_arg[0] = ws->Zb[k];
         ws->cs_arg[1] = &uk;
         pdb_nmpc_F_jac(ws->cs_arg, ws->cs_res, ws->cs_iw, ws->cs_w, 0);
-        for (i = 0; i < NX; ++i) {
-            for (j = 0; j < NX; ++j) qp->A[k][i * NZ + j] = Ar[i * NX + j];
-            qp->A[k][i * NZ + NX] = Bx[i];
-            qp->B[k][i] = Bx[i];
-        }
+        /* A_k = [dF/dx dF/du; 0 1] (the last row set in init), B_k = [dF/du; 1] */
+        memcpy(qp->A[k], J, sizeof J);
+        for (i = 0; i < NX; ++i) qp->B[k][i] = J[i * NZ + NX];
         if (k == PDB_NMPC_N - 1 && ws->need_last) {   /* the shift's new last node: the torque held */
             for (i = 0; i < NX; ++i) ws->Zb[PDB_NMPC_N][i] = xn[i];
             ws->Zb[PDB_NMPC_N][NX] = uk;
