@@ -20,7 +20,6 @@
 
 #define NZ PDB_QP_NZ
 #define TAU 0.995
-#define PS PDB_QP_PS
 
 size_t pdb_qp_size(void) { return sizeof(pdb_qp_t); }
 size_t pdb_qp_sol_size(void) { return sizeof(pdb_qp_sol_t); }
@@ -209,65 +208,44 @@ static void barrier_terms(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, dou
     }
 }
 
-/* y = P x, P with row stride PS (the recursion's P_k) */
-static void mv_ps(const double *P, const double *x, double *y)
-{
-    int i, j;
-    for (i = 0; i < NZ; ++i) {
-        double s = 0.0;
-        for (j = 0; j < NZ; ++j) s += P[i * PS + j] * x[j];
-        y[i] = s;
-    }
-}
-
 /* The backward recursion's matrices for the weights W = lam / t. 0 on success, -1 when a
- * pivot Re is not positive. P_k is kept with rows of PS entries (zeros beyond NZ) so that the
- * augmented stages' products are whole rows: with A = [A11 a; 0 1],
- *     M = A'P     row j = sum_{l<4} A_lj P_l   (+ P_4 for j = 4)
- *     A'PA = M A  row i = sum_{l<4} M_il A_l   (+ M_i4 e_5)
- * and B'PA = row 4 of A'PA, B'PB its (4, 4) entry, as B = A's last column. */
+ * pivot Re is not positive. */
 static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
 {
     const int N = qp->N;
-    double Qt[NZ * NZ], St[NZ], Rt = 0.0, BPA[NZ];
-    double M[NZ][PS], MA[NZ][PS], Ap[NZ - 1][PS];
-    int k, i, j, l, c;
-    barrier_terms(qp, w, N, Qt, St, &Rt);
-    for (i = 0; i < NZ; ++i)
-        for (c = 0; c < PS; ++c) w->P[N][i * PS + c] = c < NZ ? Qt[i * NZ + c] : 0.0;
+    double Qt[NZ * NZ], PA[NZ * NZ], PB[NZ], St[NZ], Rt = 0.0, BPA[NZ];
+    int k, i, j, l;
+    barrier_terms(qp, w, N, w->P[N], St, &Rt);
     for (k = N - 1; k >= 0; --k) {
         const double *A = qp->A[k], *B = qp->B[k], *Pn = w->P[k + 1];
         double Re, Ri;
         barrier_terms(qp, w, k, Qt, St, &Rt);
         if (w->aug[k]) {
-            for (l = 0; l < NZ - 1; ++l)
-                for (c = 0; c < PS; ++c) Ap[l][c] = c < NZ ? A[l * NZ + c] : 0.0;
-            for (j = 0; j < NZ; ++j) {
-                for (c = 0; c < PS; ++c) M[j][c] = j == NZ - 1 ? Pn[(NZ - 1) * PS + c] : 0.0;
-                for (l = 0; l < NZ - 1; ++l) {
-                    const double s = A[l * NZ + j];
-                    for (c = 0; c < PS; ++c) M[j][c] += s * Pn[l * PS + c];
-                }
-            }
+            /* PA = P A: A's last row e_5', its last column a = B[0..3] */
             for (i = 0; i < NZ; ++i) {
-                for (c = 0; c < PS; ++c) MA[i][c] = 0.0;
-                for (l = 0; l < NZ - 1; ++l) {
-                    const double s = M[i][l];
-                    for (c = 0; c < PS; ++c) MA[i][c] += s * Ap[l][c];
+                const double *Pi = Pn + i * NZ;
+                for (j = 0; j < NZ; ++j) {
+                    double s = 0.0;
+                    for (l = 0; l < NZ - 1; ++l) s += Pi[l] * A[l * NZ + j];
+                    PA[i * NZ + j] = s;
                 }
-                MA[i][NZ - 1] += M[i][NZ - 1];
+                PA[i * NZ + NZ - 1] += Pi[NZ - 1];
             }
-            for (j = 0; j < NZ; ++j) BPA[j] = MA[NZ - 1][j];
+            /* B'PA (= the last row of A'PA); PB = PA's last column, B'PB = BPA[4] */
+            for (j = 0; j < NZ; ++j) {
+                double s = PA[(NZ - 1) * NZ + j];
+                for (l = 0; l < NZ - 1; ++l) s += B[l] * PA[l * NZ + j];
+                BPA[j] = s;
+            }
             Re = Rt + BPA[NZ - 1];
         } else {
-            double PA[NZ * NZ], PB[NZ];
             for (i = 0; i < NZ; ++i) {
                 double sb = 0.0;
                 for (j = 0; j < NZ; ++j) {
                     double s = 0.0;
-                    for (l = 0; l < NZ; ++l) s += Pn[i * PS + l] * A[l * NZ + j];
+                    for (l = 0; l < NZ; ++l) s += Pn[i * NZ + l] * A[l * NZ + j];
                     PA[i * NZ + j] = s;
-                    sb += Pn[i * PS + j] * B[j];
+                    sb += Pn[i * NZ + j] * B[j];
                 }
                 PB[i] = sb;
             }
@@ -276,16 +254,10 @@ static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
                 for (l = 0; l < NZ; ++l) s += B[l] * PA[l * NZ + j];
                 BPA[j] = s;
             }
-            for (i = 0; i < NZ; ++i)
-                for (j = 0; j < NZ; ++j) {
-                    double s = 0.0;
-                    for (l = 0; l < NZ; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
-                    MA[i][j] = s;
-                }
             Re = Rt + dot5(B, PB);
         }
         if (!(Re > 0.0)) return -1;
-        mv_ps(Pn, w->re[k + 1], w->Pre[k]);   /* P_{k+1} r_e: the same in both directions */
+        mv(Pn, w->re[k + 1], w->Pre[k]);   /* P_{k+1} r_e: the same in both directions */
         Ri = 1.0 / Re;
         for (j = 0; j < NZ; ++j) {
             const double sj = St[j] + BPA[j];
@@ -293,13 +265,21 @@ static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
             w->K[k][j] = -Ri * sj;
         }
         w->Ri[k] = Ri;
-        if (k > 0) {   /* P_k = Qt + A'PA + Se'K, symmetrized as the Python's */
+        if (k > 0) {   /* P_k = Qt + A'PA + Se'K, symmetric: the upper triangle, mirrored */
             double *P = w->P[k];
+            const int rows = w->aug[k] ? NZ - 1 : NZ;
             for (i = 0; i < NZ; ++i)
-                for (c = 0; c < PS; ++c)
-                    MA[i][c] = c < NZ ? Qt[i * NZ + c] + MA[i][c] + w->Se[k][i] * w->K[k][c] : 0.0;
-            for (i = 0; i < NZ; ++i)
-                for (c = 0; c < PS; ++c) P[i * PS + c] = c < NZ ? 0.5 * (MA[i][c] + MA[c][i]) : 0.0;
+                for (j = i; j < NZ; ++j) {
+                    double s = 0.0;
+                    if (i < rows) {          /* aug: A's last row is e_5', 0 for i < 4 */
+                        for (l = 0; l < rows; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
+                    } else {
+                        s = BPA[j];                /* aug, i = 4: row 4 of A'PA is B'PA */
+                    }
+                    s += Qt[i * NZ + j] + w->Se[k][i] * w->K[k][j];
+                    P[i * NZ + j] = s;
+                    P[j * NZ + i] = s;
+                }
         }
     }
     return 0;
@@ -373,7 +353,7 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
         w->dv[k] = dv;
         row_steps(qp, w, k);
         if (with_dpi && k > 0) {
-            mv_ps(w->P[k], w->dz[k], tmp);
+            mv(w->P[k], w->dz[k], tmp);
             for (j = 0; j < NZ; ++j) w->dpi[k][j] = tmp[j] + w->p[k][j];
         }
         A_mv(qp->A[k], w->aug[k], w->dz[k], tmp);
@@ -382,7 +362,7 @@ static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *
     w->dv[N] = 0.0;
     row_steps(qp, w, N);
     if (with_dpi) {
-        mv_ps(w->P[N], w->dz[N], tmp);
+        mv(w->P[N], w->dz[N], tmp);
         for (j = 0; j < NZ; ++j) w->dpi[N][j] = tmp[j] + w->p[N][j];
     }
 }

@@ -25,7 +25,6 @@
 #define PDB_QP_NMAX PDB_NMPC_N
 #define PDB_QP_MMAX PDB_NMPC_M
 #define PDB_QP_NZ PDB_NMPC_NZ
-#define PDB_QP_PS 8   /* the row stride of the recursion's P_k (NZ padded to a vector) */
 
 /* The solver's outcome (the numbers of riccati_ipm.QpSolution.status). */
 typedef enum {
@@ -67,7 +66,7 @@ typedef struct {
 
 /* Scratch of one solve (the recursions' matrices, residuals, directions). */
 typedef struct {
-    double P[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_PS];
+    double P[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_NZ];
     double Se[PDB_QP_NMAX][PDB_QP_NZ];
     double K[PDB_QP_NMAX][PDB_QP_NZ];
     double Ri[PDB_QP_NMAX];
