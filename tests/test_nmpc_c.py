@@ -70,6 +70,24 @@ def test_generation_is_deterministic(cfg, tmp_path):
     assert "malloc" not in (tmp_path / "a" / "pdb_nmpc_model.c").read_text()
 
 
+def test_generation_from_an_nmpc_configuration(tmp_path):
+    """controller.kind = "nmpc" with an [nmpc] table: its N, dt and bounds in the data."""
+    import tomllib
+    from types import SimpleNamespace
+    from pendubot_codegen.config import config_from_dict
+    from pendubot_codegen.nmpc_export import export_from_design
+    raw = tomllib.loads(PAPER.read_text())
+    raw.update(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "u_max": 0.8})
+    n_cfg = config_from_dict(raw)
+    out = export_from_design(SimpleNamespace(config=n_cfg), tmp_path, ref=equilibrium_reference("up-up"))
+    assert out["N"] == 20
+    h = (tmp_path / "pdb_nmpc_data.h").read_text()
+    assert "#define PDB_NMPC_N 20 " in h and "#define PDB_NMPC_DT 0.02 " in h
+    assert "#define PDB_NMPC_U_MAX 0.8 " in h and "#define PDB_NMPC_U_MIN -1.0 " in h
+    with pytest.raises(ValueError, match="controller.kind = 'lmpc'"):
+        export_from_design(SimpleNamespace(config=load_config(PAPER)), tmp_path)
+
+
 # --- the QP solver ------------------------------------------------------------------------
 
 def _compare_qp(lib, qp, z0, tol=1e-12):

@@ -144,3 +144,11 @@ def export_from_config(cfg, out: Path, ref=None, **overrides) -> dict:
     if ref is None:
         ref = equilibrium_reference(cfg.task.equilibrium)
     return export_nmpc(ocp, ref, out)
+
+
+def export_from_design(design, out: Path, ref=None, **overrides) -> dict:
+    """From a `Design` (design.make_design) whose configuration has controller.kind = "nmpc"."""
+    cfg = design.config
+    if cfg.controller.kind != "nmpc":
+        raise ValueError(f"controller.kind = {cfg.controller.kind!r}: the NMPC's C needs \"nmpc\"")
+    return export_from_config(cfg, out, ref=ref, **overrides)
