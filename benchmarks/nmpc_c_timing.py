@@ -28,7 +28,6 @@ from pendubot_codegen.config import load_config
 from pendubot_codegen.model import build_model
 
 from pendubot.cside.nmpc_cbinding import CNmpc, build_for
-from pendubot.nmpc.closed_loop import reach_time, run_closed_loop  # noqa: F401  (reach_time)
 from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
 
 REPO = Path(__file__).resolve().parents[1]
