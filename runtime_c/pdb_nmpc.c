@@ -133,7 +133,13 @@ static void set_terminal_hessian(pdb_nmpc_ws_t *ws)
 pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
 {
     int k, i, j;
+    casadi_int sz_arg, sz_res, sz_iw, sz_w;
     if (ws == NULL) return PDB_NMPC_ERR_ARG;
+    /* the generated map's own work sizes within the workspace's (rendered at generation) */
+    if (pdb_nmpc_F_jac_work(&sz_arg, &sz_res, &sz_iw, &sz_w) != 0 ||
+        sz_arg > PDB_NMPC_CASADI_SZ_ARG || sz_res > PDB_NMPC_CASADI_SZ_RES ||
+        sz_iw > PDB_NMPC_CASADI_SZ_IW || sz_w > PDB_NMPC_CASADI_SZ_W)
+        return PDB_NMPC_ERR_ARG;
     memset(ws, 0, sizeof *ws);
     ws->qp.N = PDB_NMPC_N;
     for (k = 0; k <= PDB_NMPC_N; ++k) {

@@ -70,7 +70,9 @@ typedef struct {
 } pdb_nmpc_ws_t;
 
 /* The constant parts of the QP (Hessian, row matrices), P = pdb_nmpc_P, ref = the
- * generated x_ref / u_ref; no guess yet (a feedback before a reset is PDB_NMPC_ERR_ARG). */
+ * generated x_ref / u_ref; no guess yet (a feedback before a reset is PDB_NMPC_ERR_ARG).
+ * PDB_NMPC_ERR_ARG also if the CasADi map's work sizes (pdb_nmpc_F_jac_work) exceed the
+ * workspace's (the model and data files not generated together). */
 pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws);
 /* A cold guess (every stage at x with the torque held at u_prev), then prepare. ref may be
  * NULL (keep the current one). */
