@@ -1,0 +1,532 @@
+/*
+ * pdb_riccati.c: the Riccati-based primal-dual interior-point method of pdb_riccati.h, the
+ * math of python/pendubot/nmpc/riccati_ipm.py (see its docstring for the derivation):
+ *
+ *   residuals  r_v, r_z, r_e, r_i of the KKT system, mu = lam't / m
+ *   factor     W = lam / t; Qt = Q + Gz'W Gz, St = S + Gv'W Gz, Rt = R + Gv'W Gv;
+ *              backward Re = Rt + B'PB, Se = St + B'PA, K = -Se / Re, P <- Qt + A'PA + Se'K
+ *   direction  g = (lam r_i - r_c) / t, linear terms r_z + Gz'g, r_v + Gv'g, offsets r_e;
+ *              backward p, k; forward dv = K dz + k, dz+ = A dz + B dv + r_e, dpi = P dz + p;
+ *              dlam = W G dw + g, dt = -r_i - G dw
+ *   Mehrotra   predictor (r_c = lam t), sigma = (mu_aff / mu)^3, corrector
+ *              (r_c = lam t + dlam_aff dt_aff - sigma mu), fraction to the boundary 0.995
+ *
+ * P_0 and p_0 are not formed (nothing reads them: dz_0 = 0, dpi_0 = 0).
+ */
+#include "pdb_riccati.h"
+
+#include <math.h>
+#include <string.h>
+
+#define NZ PDB_QP_NZ
+#define TAU 0.995
+
+size_t pdb_qp_size(void) { return sizeof(pdb_qp_t); }
+size_t pdb_qp_sol_size(void) { return sizeof(pdb_qp_sol_t); }
+size_t pdb_qp_work_size(void) { return sizeof(pdb_qp_work_t); }
+
+static double dot5(const double *a, const double *b)
+{
+    double s = 0.0;
+    int i;
+    for (i = 0; i < NZ; ++i) s += a[i] * b[i];
+    return s;
+}
+
+/* y = M x (M row-major NZ x NZ) */
+static void mv(const double *M, const double *x, double *y)
+{
+    int i, j;
+    for (i = 0; i < NZ; ++i) {
+        double s = 0.0;
+        for (j = 0; j < NZ; ++j) s += M[i * NZ + j] * x[j];
+        y[i] = s;
+    }
+}
+
+/* --- structure: the same products, skipping known zeros and ones -------------------------
+ * aug: A = [A11 a; 0 1] (A11 4 x 4), B = [a; 1]. iz/gz: a row of Gz with one non-zero. */
+
+/* y = A x */
+static void A_mv(const double *A, int aug, const double *x, double *y)
+{
+    int i, j;
+    const int rows = aug ? NZ - 1 : NZ;
+    for (i = 0; i < rows; ++i) {
+        double s = 0.0;
+        for (j = 0; j < NZ; ++j) s += A[i * NZ + j] * x[j];
+        y[i] = s;
+    }
+    if (aug) y[NZ - 1] = x[NZ - 1];
+}
+
+/* y = A' x */
+static void A_mtv(const double *A, int aug, const double *x, double *y)
+{
+    int i, j;
+    const int rows = aug ? NZ - 1 : NZ;
+    for (i = 0; i < NZ; ++i) y[i] = 0.0;
+    for (j = 0; j < rows; ++j) {
+        const double xj = x[j];
+        for (i = 0; i < NZ; ++i) y[i] += A[j * NZ + i] * xj;
+    }
+    if (aug) y[NZ - 1] += x[NZ - 1];
+}
+
+/* Gz_i z (row i of stage k) */
+static double row_z(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, const double *z)
+{
+    const int iz = w->iz[k][i];
+    if (iz >= 0) return w->gz[k][i] * z[iz];
+    if (iz == -1) return 0.0;
+    return dot5(qp->Gz[k] + i * NZ, z);
+}
+
+/* y += a Gz_i' */
+static void row_axpy(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, double a, double *y)
+{
+    const int iz = w->iz[k][i];
+    int j;
+    if (iz >= 0) {
+        y[iz] += w->gz[k][i] * a;
+    } else if (iz == -2) {
+        for (j = 0; j < NZ; ++j) y[j] += qp->Gz[k][i * NZ + j] * a;
+    }
+}
+
+static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    int k, i, j;
+    for (k = 0; k < qp->N; ++k) {
+        const double *A = qp->A[k], *B = qp->B[k];
+        int aug = B[NZ - 1] == 1.0 && A[(NZ - 1) * NZ + NZ - 1] == 1.0;
+        for (j = 0; j < NZ - 1 && aug; ++j)
+            aug = A[(NZ - 1) * NZ + j] == 0.0 && B[j] == A[j * NZ + NZ - 1];
+        w->aug[k] = aug;
+    }
+    for (k = 0; k <= qp->N; ++k)
+        for (i = 0; i < qp->m[k]; ++i) {
+            int nnz = 0, at = -1;
+            for (j = 0; j < NZ; ++j)
+                if (qp->Gz[k][i * NZ + j] != 0.0) {
+                    ++nnz;
+                    at = j;
+                }
+            w->iz[k][i] = nnz == 0 ? -1 : (nnz == 1 ? at : -2);
+            w->gz[k][i] = nnz == 1 ? qp->Gz[k][i * NZ + at] : 0.0;
+        }
+}
+
+/* The KKT residuals at (z, v, pi, lam, t); returns the largest |entry|, *mu the mean
+ * complementarity. */
+static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
+                        int mtot, double *mu)
+{
+    const int N = qp->N;
+    double res = 0.0, comp = 0.0;
+    int k, i, j;
+    for (k = 0; k <= N; ++k) {
+        const int m = qp->m[k];
+        const double *z = s->z[k];
+        const double vk = (k < N) ? s->v[k] : 0.0;
+        double tmp[NZ], *rz = w->rz[k];
+        /* rows */
+        for (i = 0; i < m; ++i) {
+            const double Gw = row_z(qp, w, k, i, z) + ((k < N) ? qp->Gv[k][i] * vk : 0.0);
+            const double ri = Gw + s->t[k][i] - qp->h[k][i];
+            w->ri[k][i] = ri;
+            if (fabs(ri) > res) res = fabs(ri);
+            comp += s->lam[k][i] * s->t[k][i];
+        }
+        /* A' pi_{k+1} (its last entry is B' pi_{k+1} when aug) */
+        if (k < N) A_mtv(qp->A[k], w->aug[k], s->pi[k + 1], tmp);
+        /* r_v */
+        if (k < N) {
+            double rv = qp->R[k] * vk + dot5(qp->S[k], z) + qp->r[k];
+            for (i = 0; i < m; ++i) rv += qp->Gv[k][i] * s->lam[k][i];
+            rv += w->aug[k] ? tmp[NZ - 1] : dot5(qp->B[k], s->pi[k + 1]);
+            w->rv[k] = rv;
+            if (fabs(rv) > res) res = fabs(rv);
+        } else {
+            w->rv[k] = 0.0;
+        }
+        /* r_z (z_0 given: 0) */
+        if (k == 0) {
+            for (j = 0; j < NZ; ++j) rz[j] = 0.0;
+        } else {
+            mv(qp->Q[k], z, rz);
+            for (j = 0; j < NZ; ++j) {
+                rz[j] += qp->q[k][j] - s->pi[k][j];
+                if (k < N) rz[j] += qp->S[k][j] * vk + tmp[j];
+            }
+            for (i = 0; i < m; ++i) row_axpy(qp, w, k, i, s->lam[k][i], rz);
+            for (j = 0; j < NZ; ++j)
+                if (fabs(rz[j]) > res) res = fabs(rz[j]);
+        }
+        /* r_e: the row defining z_k */
+        if (k == 0) {
+            for (j = 0; j < NZ; ++j) w->re[0][j] = 0.0;
+        } else {
+            A_mv(qp->A[k - 1], w->aug[k - 1], s->z[k - 1], tmp);
+            for (j = 0; j < NZ; ++j) {
+                const double re = tmp[j] + qp->B[k - 1][j] * s->v[k - 1] + qp->b[k - 1][j] - z[j];
+                w->re[k][j] = re;
+                if (fabs(re) > res) res = fabs(re);
+            }
+        }
+    }
+    *mu = comp / (double)(mtot > 1 ? mtot : 1);
+    return res;
+}
+
+/* Qt = Q + Gz'W Gz (k >= 1), St = S + Gv'W Gz, Rt = R + Gv'W Gv of stage k. */
+static void barrier_terms(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, double *Qt,
+                          double *St, double *Rt)
+{
+    const int m = qp->m[k];
+    int l, i, j;
+    memcpy(Qt, qp->Q[k], NZ * NZ * sizeof *Qt);
+    if (k < qp->N) {
+        memcpy(St, qp->S[k], NZ * sizeof *St);
+        *Rt = qp->R[k];
+    }
+    for (l = 0; l < m; ++l) {
+        const double W = w->W[k][l];
+        const int iz = w->iz[k][l];
+        if (k < qp->N) {
+            const double gv = qp->Gv[k][l];
+            row_axpy(qp, w, k, l, gv * W, St);
+            *Rt += gv * W * gv;
+        }
+        if (iz >= 0) {
+            Qt[iz * NZ + iz] += w->gz[k][l] * W * w->gz[k][l];
+        } else if (iz == -2) {
+            const double *g = qp->Gz[k] + l * NZ;
+            for (i = 0; i < NZ; ++i)
+                for (j = 0; j < NZ; ++j) Qt[i * NZ + j] += g[i] * W * g[j];
+        }
+    }
+}
+
+/* The backward recursion's matrices for the weights W = lam / t. 0 on success, -1 when a
+ * pivot Re is not positive. */
+static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    const int N = qp->N;
+    double Qt[NZ * NZ], PA[NZ * NZ], PB[NZ], St[NZ], Rt = 0.0, BPA[NZ];
+    int k, i, j, l;
+    barrier_terms(qp, w, N, w->P[N], St, &Rt);
+    for (k = N - 1; k >= 0; --k) {
+        const double *A = qp->A[k], *B = qp->B[k], *Pn = w->P[k + 1];
+        double Re, Ri;
+        barrier_terms(qp, w, k, Qt, St, &Rt);
+        if (w->aug[k]) {
+            /* PA = P A: A's last row e_5', its last column a = B[0..3] */
+            for (i = 0; i < NZ; ++i) {
+                const double *Pi = Pn + i * NZ;
+                for (j = 0; j < NZ; ++j) {
+                    double s = 0.0;
+                    for (l = 0; l < NZ - 1; ++l) s += Pi[l] * A[l * NZ + j];
+                    PA[i * NZ + j] = s;
+                }
+                PA[i * NZ + NZ - 1] += Pi[NZ - 1];
+            }
+            /* B'PA (= the last row of A'PA); PB = PA's last column, B'PB = BPA[4] */
+            for (j = 0; j < NZ; ++j) {
+                double s = PA[(NZ - 1) * NZ + j];
+                for (l = 0; l < NZ - 1; ++l) s += B[l] * PA[l * NZ + j];
+                BPA[j] = s;
+            }
+            Re = Rt + BPA[NZ - 1];
+        } else {
+            for (i = 0; i < NZ; ++i) {
+                double sb = 0.0;
+                for (j = 0; j < NZ; ++j) {
+                    double s = 0.0;
+                    for (l = 0; l < NZ; ++l) s += Pn[i * NZ + l] * A[l * NZ + j];
+                    PA[i * NZ + j] = s;
+                    sb += Pn[i * NZ + j] * B[j];
+                }
+                PB[i] = sb;
+            }
+            for (j = 0; j < NZ; ++j) {
+                double s = 0.0;
+                for (l = 0; l < NZ; ++l) s += B[l] * PA[l * NZ + j];
+                BPA[j] = s;
+            }
+            Re = Rt + dot5(B, PB);
+        }
+        if (!(Re > 0.0)) return -1;
+        mv(Pn, w->re[k + 1], w->Pre[k]);   /* P_{k+1} r_e: the same in both directions */
+        Ri = 1.0 / Re;
+        for (j = 0; j < NZ; ++j) {
+            const double sj = St[j] + BPA[j];
+            w->Se[k][j] = sj;
+            w->K[k][j] = -Ri * sj;
+        }
+        w->Ri[k] = Ri;
+        if (k > 0) {   /* P_k = Qt + A'PA + Se'K, symmetric: the upper triangle, mirrored */
+            double *P = w->P[k];
+            const int rows = w->aug[k] ? NZ - 1 : NZ;
+            for (i = 0; i < NZ; ++i)
+                for (j = i; j < NZ; ++j) {
+                    double s = 0.0;
+                    if (i < rows) {          /* aug: A's last row is e_5', 0 for i < 4 */
+                        for (l = 0; l < rows; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
+                    } else {
+                        s = BPA[j];                /* aug, i = 4: row 4 of A'PA is B'PA */
+                    }
+                    s += Qt[i * NZ + j] + w->Se[k][i] * w->K[k][j];
+                    P[i * NZ + j] = s;
+                    P[j * NZ + i] = s;
+                }
+        }
+    }
+    return 0;
+}
+
+/* dlam, dt of stage k's rows for its dz_k, dv_k. */
+static void row_steps(const pdb_qp_t *qp, pdb_qp_work_t *w, int k)
+{
+    const int m = qp->m[k];
+    int i;
+    for (i = 0; i < m; ++i) {
+        const double Gdw = row_z(qp, w, k, i, w->dz[k]) +
+                           ((k < qp->N) ? qp->Gv[k][i] * w->dv[k] : 0.0);
+        w->dlam[k][i] = w->W[k][i] * Gdw + w->g[k][i];
+        w->dt[k][i] = -w->ri[k][i] - Gdw;
+    }
+}
+
+/* qt_k = r_z,k + Gz_k' g_k into q */
+static void linear_z(const pdb_qp_t *qp, pdb_qp_work_t *w, int k, double *q)
+{
+    int i, j;
+    for (j = 0; j < NZ; ++j) q[j] = w->rz[k][j];
+    for (i = 0; i < qp->m[k]; ++i) row_axpy(qp, w, k, i, w->g[k][i], q);
+}
+
+/* The Newton direction for the complementarity residual rc: g = (lam r_i - rc) / t, the
+ * backward pass for the linear terms (r_z + Gz'g, r_v + Gv'g), the forward pass with each
+ * stage's dlam, dt (and dpi = P dz + p when asked: the corrector's; the predictor's is not
+ * used). */
+static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
+                      double rc[][PDB_QP_MMAX], int with_dpi)
+{
+    const int N = qp->N;
+    double Pb[NZ], tmp[NZ], qt[NZ];
+    int k, i, j;
+    {   /* flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0 */
+        const int n = (N + 1) * PDB_QP_MMAX;
+        const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *ti = &w->tinv[0][0];
+        const double *c = &rc[0][0];
+        double *g = &w->g[0][0];
+        for (i = 0; i < n; ++i) g[i] = (lam[i] * ri[i] - c[i]) * ti[i];
+    }
+    /* backward */
+    linear_z(qp, w, N, w->p[N]);
+    for (k = N - 1; k >= 0; --k) {
+        double kk, BPb, rt = w->rv[k];
+        for (i = 0; i < qp->m[k]; ++i) rt += qp->Gv[k][i] * w->g[k][i];
+        for (j = 0; j < NZ; ++j) Pb[j] = w->Pre[k][j] + w->p[k + 1][j];
+        if (w->aug[k]) {             /* B'Pb is the last entry of A'Pb */
+            A_mtv(qp->A[k], 1, Pb, tmp);
+            BPb = tmp[NZ - 1];
+        } else {
+            if (k > 0) A_mtv(qp->A[k], 0, Pb, tmp);
+            BPb = dot5(qp->B[k], Pb);
+        }
+        kk = -w->Ri[k] * (rt + BPb);
+        w->kff[k] = kk;
+        if (k > 0) {
+            linear_z(qp, w, k, qt);
+            for (j = 0; j < NZ; ++j) w->p[k][j] = qt[j] + tmp[j] + w->Se[k][j] * kk;
+        }
+    }
+    /* forward */
+    for (j = 0; j < NZ; ++j) {
+        w->dz[0][j] = 0.0;
+        w->dpi[0][j] = 0.0;
+    }
+    for (k = 0; k < N; ++k) {
+        const double dv = dot5(w->K[k], w->dz[k]) + w->kff[k];
+        w->dv[k] = dv;
+        row_steps(qp, w, k);
+        if (with_dpi && k > 0) {
+            mv(w->P[k], w->dz[k], tmp);
+            for (j = 0; j < NZ; ++j) w->dpi[k][j] = tmp[j] + w->p[k][j];
+        }
+        A_mv(qp->A[k], w->aug[k], w->dz[k], tmp);
+        for (j = 0; j < NZ; ++j) w->dz[k + 1][j] = tmp[j] + qp->B[k][j] * dv + w->re[k + 1][j];
+    }
+    w->dv[N] = 0.0;
+    row_steps(qp, w, N);
+    if (with_dpi) {
+        mv(w->P[N], w->dz[N], tmp);
+        for (j = 0; j < NZ; ++j) w->dpi[N][j] = tmp[j] + w->p[N][j];
+    }
+}
+
+/* The largest a with t + a dt >= 0 and lam + a dlam >= 0 over n entries (HUGE_VAL: any;
+ * padded rows have dt = dlam = 0): *at for t, *al for lam. */
+static void max_steps(const double *t, const double *dt, const double *lam, const double *dlam,
+                      int n, double *at, double *al)
+{
+    double a1 = HUGE_VAL, a2 = HUGE_VAL;
+    int i;
+    for (i = 0; i < n; ++i) {   /* branch-free (vectorizes): the ratios of the negative ones */
+        const int n1 = dt[i] < 0.0, n2 = dlam[i] < 0.0;
+        const double c1 = -t[i] / (n1 ? dt[i] : -1.0);
+        const double c2 = -lam[i] / (n2 ? dlam[i] : -1.0);
+        const double d1 = n1 ? c1 : HUGE_VAL, d2 = n2 ? c2 : HUGE_VAL;
+        a1 = d1 < a1 ? d1 : a1;
+        a2 = d2 < a2 ? d2 : a2;
+    }
+    *at = a1;
+    *al = a2;
+}
+
+static double min3(double a, double b, double c)
+{
+    double r = a < b ? a : b;
+    return r < c ? r : c;
+}
+
+/* 1 if any of a[0..n) is a NaN or an infinity (x - x is NaN exactly then). */
+static int any_nonfinite(const double *a, int n)
+{
+    int i, bad = 0;
+    for (i = 0; i < n; ++i) bad |= (a[i] - a[i]) != 0.0;
+    return bad;
+}
+
+static int bad_data(const pdb_qp_t *qp, const double *z0)
+{
+    const int N = qp->N;
+    int k, bad;
+    if (N < 1 || N > PDB_QP_NMAX) return 1;
+    for (k = 0; k <= N; ++k)
+        if (qp->m[k] < 0 || qp->m[k] > PDB_QP_MMAX) return 1;
+    bad = any_nonfinite(z0, NZ);
+    bad |= any_nonfinite(&qp->Q[0][0], (N + 1) * NZ * NZ);
+    bad |= any_nonfinite(&qp->q[0][0], (N + 1) * NZ);
+    bad |= any_nonfinite(qp->R, N) | any_nonfinite(qp->r, N);
+    bad |= any_nonfinite(&qp->S[0][0], N * NZ) | any_nonfinite(&qp->B[0][0], N * NZ);
+    bad |= any_nonfinite(&qp->b[0][0], N * NZ) | any_nonfinite(&qp->A[0][0], N * NZ * NZ);
+    for (k = 0; k <= N; ++k) {
+        const int m = qp->m[k];
+        bad |= any_nonfinite(qp->Gz[k], m * NZ) | any_nonfinite(qp->h[k], m);
+        if (k < N) bad |= any_nonfinite(qp->Gv[k], m);
+    }
+    return bad;
+}
+
+pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
+                             double res_tol, int max_iter, pdb_qp_work_t *w,
+                             pdb_qp_sol_t *s)
+{
+    int N, n, k, i, j, it, mtot = 0, status = PDB_QP_MAXITER;
+    double mu0 = 1.0;
+    double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
+    if (s == NULL) return PDB_QP_BADARG;
+    memset(s, 0, sizeof *s);
+    if (qp == NULL || z0 == NULL || w == NULL || max_iter < 0 || bad_data(qp, z0)) {
+        s->status = PDB_QP_BADARG;
+        return PDB_QP_BADARG;
+    }
+    N = qp->N;
+    n = (N + 1) * PDB_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_QP_MMAX a stage */
+    lam = &s->lam[0][0];
+    t = &s->t[0][0];
+    dlam = &w->dlam[0][0];
+    dt = &w->dt[0][0];
+    W = &w->W[0][0];
+    rc = &w->rc[0][0];
+    mask = &w->mask[0][0];
+    tinv = &w->tinv[0][0];
+    find_structure(qp, w);
+    /* padded rows stay inert: lam = 0, t = 1, every row vector 0 */
+    memset(w->ri, 0, (size_t)n * sizeof *dt);
+    memset(w->dlam, 0, (size_t)n * sizeof *dt);
+    memset(w->dt, 0, (size_t)n * sizeof *dt);
+    /* cold start */
+    for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
+    for (k = 0; k <= N; ++k) {
+        const int m = qp->m[k];
+        mtot += m;
+        for (i = 0; i < PDB_QP_MMAX; ++i) {
+            if (i < m) {
+                const double slack = qp->h[k][i] - row_z(qp, w, k, i, s->z[k]);
+                s->t[k][i] = slack > 1.0 ? slack : 1.0;
+                s->lam[k][i] = 1.0;
+                w->mask[k][i] = 1.0;
+            } else {
+                s->t[k][i] = 1.0;
+                w->mask[k][i] = 0.0;
+            }
+        }
+    }
+    for (it = 0; it <= max_iter; ++it) {
+        double mu, res, a;
+        res = residuals(qp, s, w, mtot, &mu);
+        if (it == 0) mu0 = mu > 1.0 ? mu : 1.0;
+        if (res <= res_tol && mu <= tol) {
+            status = PDB_QP_SOLVED;
+            break;
+        }
+        if (mu > 1e12 * mu0) {
+            status = PDB_QP_DIVERGED;
+            break;
+        }
+        if (it == max_iter) break;
+        for (i = 0; i < n; ++i) {   /* 1 / t once an iteration (both directions use it) */
+            tinv[i] = 1.0 / t[i];
+            W[i] = lam[i] * tinv[i];
+        }
+        if (factor(qp, w) != 0) {
+            status = PDB_QP_NUMERICAL;
+            break;
+        }
+        /* predictor: rc = lam t */
+        for (i = 0; i < n; ++i) rc[i] = lam[i] * t[i];
+        direction(qp, s, w, w->rc, mtot == 0);
+        if (mtot > 0) {
+            double a_aff, mu_aff = 0.0, sigma, at, al;
+            max_steps(t, dt, lam, dlam, n, &at, &al);
+            a_aff = min3(1.0, at, al);
+            for (i = 0; i < n; ++i) mu_aff += (lam[i] + a_aff * dlam[i]) * (t[i] + a_aff * dt[i]);
+            mu_aff /= (double)mtot;
+            sigma = (mu > 0.0) ? (mu_aff / mu) * (mu_aff / mu) * (mu_aff / mu) : 0.0;
+            /* corrector: the second-order term and the centring (not on the padded rows) */
+            for (i = 0; i < n; ++i) rc[i] = (lam[i] * t[i] + dlam[i] * dt[i] - sigma * mu) * mask[i];
+            direction(qp, s, w, w->rc, 1);
+            max_steps(t, dt, lam, dlam, n, &at, &al);
+            a = min3(1.0, TAU * at, TAU * al);
+        } else {
+            a = 1.0;
+        }
+        {
+            int finite = 1;
+            for (k = 0; k <= N; ++k) {
+                for (j = 0; j < NZ; ++j) {
+                    s->z[k][j] += a * w->dz[k][j];
+                    s->pi[k][j] += a * w->dpi[k][j];
+                    if (!isfinite(s->z[k][j])) finite = 0;
+                }
+                s->v[k] += a * w->dv[k];
+                if (!isfinite(s->v[k])) finite = 0;
+            }
+            for (i = 0; i < n; ++i) {
+                t[i] += a * dt[i];
+                lam[i] += a * dlam[i];
+            }
+            if (!finite) {
+                status = PDB_QP_NUMERICAL;
+                break;
+            }
+        }
+    }
+    s->iterations = it > max_iter ? max_iter : it;
+    s->status = status;
+    return (pdb_qp_status_t)status;
+}
