@@ -99,7 +99,7 @@ VARIANTS: dict[str, dict[str, str]] = {
     "dist0": {"estimator.disturbance_noise": "3e-3"},
     "plan25": {"swingup.plan.duration": "2.5", "swingup.plan.duration_max": "2.5"},
     "brake_15": {"recovery.brake_kp": "1.0", "recovery.brake_kd": "0.5"},
-    # the committed configuration (configs/dfki_pendubot.toml on branch tune)
+    # F+abort15 is the committed configuration (configs/dfki_pendubot.toml on branch tune)
     "F": {"recovery.brake_kp": "1.0", "recovery.brake_kd": "0.5", "mpc.du_min": "-2.0",
           "mpc.du_max": "2.0", "mpc.r": "1.0", "estimator.delay": "1",
           "estimator.process_noise": "[1e-4, 0.1, 1e-4, 0.1]", "estimator.disturbance_noise": "3e-2"},
