@@ -414,11 +414,12 @@ def table_lines(sc: DfkiScenario, s: dict, ours: str = "pendubot-mpc (generated 
         rows = [[ours] + [f"{s[c]:.3f}" for c in cols]]
         for who, sco in sc.published:
             rows.append([who] + [f"{sco[c]:.3f}" if c in sco else "-" for c in cols])
-    else:
-        head = ["controller", "uptime", "score"]
-        rows = [[ours, f"{s['uptime']:.2f}", f"{s['score']:.3f}"]]
+    else:   # run 0 is their seed's, as their board; the mean over the runs beside it
+        head = ["controller", "uptime", "score", f"mean score of {s['runs']} runs"]
+        rows = [[ours, f"{s['uptime']:.2f}", f"{s['score']:.3f}", f"{s['score_mean']:.3f}"]]
         for who, sco in sc.published:
-            rows.append([who] + [f"{sco[c]:.3f}" if c in sco else "-" for c in ("uptime", "score")])
+            rows.append([who] + [f"{sco[c]:.3f}" if c in sco else "-" for c in ("uptime", "score")]
+                        + ["-"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return lines

@@ -70,6 +70,8 @@ def _write(out: Path, sc, rows, s) -> None:
 
 
 _FIRST = ["criterion", "label", "level", "value", "rep", "success"]
+_UNITS = {"meas_noise": "velocity noise std (rad/s)", "u_noise": "torque noise std (N m)",
+          "u_responsiveness": "k of u_last + k (u - u_last)", "delay": "measurement delay (s)"}
 
 
 def _figure(sc, s, path: Path) -> None:
@@ -79,9 +81,14 @@ def _figure(sc, s, path: Path) -> None:
     crit = s["criteria"]
     n = len(crit)
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
+    kinds = {c.name: c.kind for c in sc.criteria}
     for ax, (name, c) in zip(axes[0], crit.items()):
         lv = c["levels"]
-        if name == "model" or len({x["label"] for x in lv}) > 1:
+        if kinds.get(name) == "perturbation":
+            ax.bar([0], [lv[0]["rate"]], color="tab:blue")
+            ax.set_xticks([0], ["Gaussian pulses"])
+            ax.set_ylabel("fraction of the runs that succeeded")
+        elif kinds.get(name) == "model" or len({x["label"] for x in lv}) > 1:
             labels = []
             for lab in dict.fromkeys(x["label"] for x in lv):
                 rates = [x["rate"] for x in lv if x["label"] == lab]
@@ -94,7 +101,7 @@ def _figure(sc, s, path: Path) -> None:
                     label="success rate per level")
             if c["rule"] == "majority":
                 ax.axhline(0.5, color="grey", lw=0.8, ls="--", label="a level passes above 0.5")
-            ax.set_xlabel("level")
+            ax.set_xlabel(_UNITS.get(kinds.get(name), "level"))
             ax.legend(fontsize=6, loc="lower left")
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(f"{name}: {c['score']:.3f}", fontsize=9)
