@@ -468,11 +468,14 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_finished(tmp_path):
                          start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, cwd=REPO)
     try:
+        # Ctrl-C once runs are in flight (a pdb_campaign of this build is running) and a few
+        # seconds of them are done: on a busy machine the design, the build check and the
+        # cluster's start can take longer than a fixed wait, and a Ctrl-C during the
+        # cluster's start is ignored (its workers must not inherit it)
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and p.poll() is None:
-            time.sleep(2)
-            if time.monotonic() > deadline - 110:   # about 10 s of runs, then Ctrl-C
-                break
+        while time.monotonic() < deadline and p.poll() is None and not (_campaign_processes() - before):
+            time.sleep(0.5)
+        time.sleep(5)
         os.killpg(p.pid, signal.SIGINT)
         _, err = p.communicate(timeout=60)
     finally:
