@@ -250,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "compiled, on Dask; or --replay one run")
     add_config(sp)
     sp.add_argument("--scenario", nargs="+", default=None,
-                    help="scenario TOML file(s) (configs/campaigns/*.toml); several: one table")
+                    help="scenario TOML file(s) (configs/campaigns/*.toml; configs/campaigns/dfki/*.toml: "
+                         "DFKI's RealAIGym boards, docs/dfki.md); several: one table")
     sp.add_argument("--table", default=None, help="write the scenarios' markdown table here")
     sp.add_argument("--generated", default="generated", help="generated folder (built if needed)")
     sp.add_argument("--runs", type=int, default=None, help="runs (default: the scenario's)")
