@@ -100,9 +100,7 @@ def rhs(p: DfkiPlant, x, tau1: float, tau2: float) -> tuple[float, float, float,
     m01 = p.I2 + a - p.gr * p.Ir
     m11 = p.I2 + rot
     h = p.m2 * p.l1 * p.r2 * s2
-    s1, s12 = math.sin(q1), math.sin(q1 + q2)
-    g0 = -p.m1 * p.g * p.r1 * s1 - p.m2 * p.g * (p.l1 * s1 + p.r2 * s12)
-    g1 = -p.m2 * p.g * p.r2 * s12
+    g0, g1 = gravity_vector(p, q1, q2)
     b0, b1 = p.actuated
     f0 = p.b1 * dq1 + p.cf1 * math.atan(100.0 * dq1)
     f1 = p.b2 * dq2 + p.cf2 * math.atan(100.0 * dq2)

@@ -37,6 +37,8 @@ import numpy as np
 
 from pendubot_codegen.config import ConfigError
 
+from .dfki import state_to_ours
+
 try:   # their base class when their package is there; the same methods otherwise
     from double_pendulum.controller.abstract_controller import AbstractController as _Base
     HAVE_DOUBLE_PENDULUM = True
@@ -59,12 +61,6 @@ MEASURES = ("angles", "state")
 HOLDS = ("zoh", "ramp")
 #: a call this much (s) before a sample instant counts as at it (their t accumulates dt)
 _T_TOL = 1e-9
-
-
-def their_state_to_ours(x) -> np.ndarray:
-    """[q1, q2, dq1, dq2] (q1 from hanging) -> (q1, dq1, q2, dq2) (q1 from the horizontal)."""
-    q1, q2, dq1, dq2 = (float(v) for v in x)
-    return np.array([q1 - math.pi / 2, dq1, q2, dq2])
 
 
 class PendubotController(_Base):
@@ -144,7 +140,7 @@ class PendubotController(_Base):
         if self.measure == "angles":
             r = self.c.step_angles([x[0] - math.pi / 2, x[1]])
         else:
-            r = self.c.step(their_state_to_ours(x))
+            r = self.c.step(state_to_ours(x))
         self.steps += 1
         self.last_result = r
         return float(r.u)
