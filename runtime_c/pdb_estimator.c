@@ -233,3 +233,8 @@ void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev)
         }
     }
 }
+
+size_t pdb_est_size(void)
+{
+    return sizeof(pdb_est_t);
+}

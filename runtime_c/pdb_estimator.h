@@ -24,6 +24,8 @@
 #ifndef PDB_ESTIMATOR_H
 #define PDB_ESTIMATOR_H
 
+#include <stddef.h>
+
 typedef struct {
     int seen;            /* a finite angle pair has been measured since the reset */
     int gap;             /* missing samples since the last accepted pair */
@@ -46,5 +48,7 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
 /* After it ran with torque u in mode: predict to the next instant (and, for the kf,
  * start or stop the filter with the mode). */
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
+/* sizeof(pdb_est_t): for bindings that hold one (python/pendubot/nmpc/route_controller.py). */
+size_t pdb_est_size(void);
 
 #endif /* PDB_ESTIMATOR_H */

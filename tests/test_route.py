@@ -81,5 +81,4 @@ def test_simulate_route_command(tmp_path, capsys):
     assert m["route"] == ["mid", "up-up"] and m["legs"][0]["reached"]
     assert (tmp_path / "route.png").stat().st_size > 10_000 and (tmp_path / "route.csv").is_file()
     assert main(["simulate", "--config", str(ROUTE_CFG), "--route", "mid,top"]) == 2
-    assert main(["simulate", "--route", "mid,up-up", "--controller", "c"]) == 2
     assert main(["simulate", "--dwell", "1"]) == 2

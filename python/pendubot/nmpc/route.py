@@ -1,5 +1,5 @@
 """Routes: the NMPC moving the pendubot from equilibrium to equilibrium, leg by leg
-(issue 20, item 3), on the nominal plant (RK4 with `substeps` steps per sample).
+(issue 20, item 3).
 
 A route is a list of the equilibria of Fig. 2 (pendubot_codegen.task.EQUILIBRIA), the
 first the start. Leg i tracks equilibrium i + 1 from the moment leg i - 1 ended; a leg is
@@ -8,6 +8,10 @@ wrapped) and `tol_rate` (both rates) of the reference for `settle` s, and *ends*
 after that (held); a leg not reached within `leg_timeout` s ends the route incomplete. At
 each leg's start the reference's angles move by whole turns to those nearest the state, so
 a pendulum that went round once is not unwound.
+
+The leg logic is `Sequencer`: it sees what the controller sees (the true state on the
+nominal plant here, the estimator's state on a rig: nmpc/route_controller.py), so the
+same logic runs in `run_route` and in the route campaigns (nmpc/route_campaign.py).
 """
 from __future__ import annotations
 
@@ -27,11 +31,12 @@ from .rti import Rti
 @dataclass(frozen=True)
 class RouteSpec:
     legs: tuple          # equilibrium names, the first the start
-    dwell: float = 2.0   # s held after a leg is reached
+    dwell: float = 2.0   # s held after a leg is reached (or one per leg: dwells)
     settle: float = 0.5  # s within the tolerances that count as reached
     tol_angle: float = 0.05
     tol_rate: float = 0.5
     leg_timeout: float = 10.0
+    dwells: tuple = ()   # per leg (len(legs) - 1), overriding dwell: a campaign's draws
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,11 @@ def check_spec(s: RouteSpec) -> None:
                            ("leg_timeout", s.leg_timeout, 0.01, 3600.0)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
             raise ConfigError(f"{key} = {v!r}: must be finite, from {lo:g} to {hi:g}")
+    if s.dwells and len(s.dwells) != len(s.legs) - 1:
+        raise ConfigError(f"dwells = {s.dwells!r}: one per leg ({len(s.legs) - 1})")
+    for v in s.dwells:
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= 600.0):
+            raise ConfigError(f"dwells: {v!r} must be finite, from 0 to 600")
 
 
 def nearest_turn(x, x_ref) -> np.ndarray:
@@ -96,66 +106,244 @@ def nearest_turn(x, x_ref) -> np.ndarray:
     return r
 
 
-def _error(x, r) -> np.ndarray:
+def wrapped_error(x, r) -> np.ndarray:
+    """x - r with the two angles' differences wrapped into [-pi, pi)."""
     e = np.asarray(x, float) - r
     e[[0, 2]] = (e[[0, 2]] + math.pi) % (2 * math.pi) - math.pi
     return e
 
 
+def within(spec: RouteSpec, x, r) -> bool:
+    """Both angles within tol_angle and both rates within tol_rate of r."""
+    e = wrapped_error(x, r)
+    return bool(np.all(np.abs(e[[0, 2]]) < spec.tol_angle) and np.all(np.abs(e[[1, 3]]) < spec.tol_rate))
+
+
+#: turns an angle may be from the leg's reference before the reference follows it (a spin)
+RECENTRE = 0.75
+
+
+@dataclass
+class LegEvents:
+    """Where a leg began, was reached and ended, in samples (None: not (yet))."""
+    target: str
+    ref: Reference
+    k_start: int
+    k_reached: int | None = None
+    k_end: int | None = None
+
+
+class Sequencer:
+    """The route's leg logic, fed the state the controller has at each sample k.
+
+    `observe(k, x)` before the controller's step: it ends the leg whose dwell is over
+    (starting the next with its reference at the turns nearest x) and says whether the
+    route goes on; `ref` is then the reference to track at k."""
+
+    def __init__(self, spec: RouteSpec, dt: float):
+        check_spec(spec)
+        self.spec, self.dt = spec, dt
+        self.settle_n = max(1, int(round(spec.settle / dt)))
+        self.timeout_n = int(round(spec.leg_timeout / dt))
+        self.legs: list[LegEvents] = []
+        self.inside = 0
+        self.recentred = 0
+        self.state = "running"      # "complete" or "timeout" once it stops
+
+    def dwell(self, li: int) -> float:
+        return self.spec.dwells[li] if self.spec.dwells else self.spec.dwell
+
+    def _start(self, li: int, k: int, x) -> None:
+        name = self.spec.legs[li + 1]
+        r0 = equilibrium_reference(name)
+        self.legs.append(LegEvents(name, Reference(nearest_turn(x, r0.x), r0.u), k))
+        self.inside = 0
+
+    @property
+    def ref(self) -> Reference:
+        return self.legs[-1].ref
+
+    @property
+    def leg(self) -> int:
+        return len(self.legs) - 1
+
+    def recentre(self, x) -> bool:
+        """The leg's reference moved by whole turns to the state's, when an angle is more
+        than RECENTRE turns from it (a spin), so the quadratic cost measures the way to the
+        nearest copy of the equilibrium; True when it moved (the RTI's guess, built for the
+        old copy, is then no use: start it again). Not at half a turn: a pendulum swinging
+        about hanging is half a turn from both copies of upright, and would flip them."""
+        lg = self.legs[-1]
+        d = np.abs(np.asarray(x, float)[[0, 2]] - lg.ref.x[[0, 2]])
+        if not np.any(d > RECENTRE * 2 * math.pi):
+            return False
+        r = nearest_turn(x, lg.ref.x)
+        lg.ref = Reference(r, lg.ref.u)
+        self.recentred += 1
+        return True
+
+    def observe(self, k: int, x) -> bool:
+        if self.state != "running":
+            return False
+        if not self.legs:
+            self._start(0, k, x)
+        lg = self.legs[-1]
+        if lg.k_end is not None and k >= lg.k_end:
+            if len(self.legs) == len(self.spec.legs) - 1:
+                self.state = "complete"
+                return False
+            self._start(len(self.legs), k, x)
+            lg = self.legs[-1]
+        self.inside = self.inside + 1 if (np.all(np.isfinite(x)) and within(self.spec, x, lg.ref.x)) else 0
+        if lg.k_reached is None:
+            if self.inside >= self.settle_n:
+                lg.k_reached = k - self.settle_n + 1
+                lg.k_end = lg.k_reached + max(self.settle_n,
+                                              int(round(self.dwell(self.leg) / self.dt)))
+            elif k - lg.k_start >= self.timeout_n:
+                self.state = "timeout"
+                lg.k_end = k
+                return False
+        return True
+
+
+#: N m: how far past a bound a torque or rate still counts as within it: the interior-point
+#: QP's solutions meet the rate rows to its tolerance (measured: 2.5e-12 over 1000 routes)
+BOUND_TOL = 1e-9
+
+
+def leg_results(seq: Sequencer, x, u, u_bounds, du_bounds, k_last: int) -> tuple:
+    """LegResult per leg from the samples' states x (the truth to judge on) and torques u."""
+    dt, out, tol = seq.dt, [], BOUND_TOL
+    du_all = np.diff(np.concatenate([[0.0], u]))
+    for lg in seq.legs:
+        k_end = min(lg.k_end if lg.k_end is not None else k_last, len(u))
+        seg = slice(lg.k_start, max(k_end, lg.k_start + 1))
+        su, sdu = u[seg], du_all[seg]
+        if lg.k_start == 0:   # the first sample's rate is from the u_prev the run started with
+            sdu = sdu[1:]
+        ok = bool(np.all(su <= u_bounds[1] + tol) and np.all(su >= u_bounds[0] - tol)
+                  and np.all(sdu <= du_bounds[1] + tol) and np.all(sdu >= du_bounds[0] - tol))
+        xe = x[min(k_end, len(x) - 1)]
+        out.append(LegResult(lg.target, lg.k_start * dt,
+                             None if lg.k_reached is None else lg.k_reached * dt, k_end * dt,
+                             float(np.max(np.abs(su))) if len(su) else 0.0,
+                             float(np.max(np.abs(sdu))) if len(sdu) else 0.0, ok,
+                             tuple(float(v) for v in wrapped_error(xe, lg.ref.x))))
+    return tuple(out)
+
+
+#: NMPC samples in a row whose QP failed (the fallback's torque applied) after which the
+#: RTI starts again from a cold guess at the state: the shifted guess the fallback runs on
+#: ends in a held torque, and a guess the plant has left does not come back by itself
+#: (measured on route_rig.toml: 5 s at one torque, the pendulum hanging at a forced rest)
+RESTART_AFTER = 5
+
+
+class PythonRti:
+    """The Python RTI behind the (reset, step) of the C's binding, references changing;
+    fails: the samples in a row whose QP failed."""
+
+    def __init__(self, ocp: Ocp, ref: Reference):
+        self.rti, self.u, self.fails = Rti(ocp, ref), 0.0, 0
+
+    def reset(self, x, u_prev: float, ref: Reference) -> None:
+        self.rti.set_reference(ref)
+        self.rti.reset(x, u_prev)
+        self.u, self.fails = u_prev, 0
+
+    def step(self, x, ref: Reference) -> float:
+        if ref is not self.rti.ref:
+            self.rti.set_reference(ref)
+            self.rti.prepare()
+        s = self.rti.step(x, self.u)
+        self.fails = 0 if s.qp_status in (0, 1) else self.fails + 1
+        self.u = s.u
+        return self.u
+
+
+class CRti:
+    """The generated C RTI (cside/nmpc_cbinding.py), its terminal weight set per reference."""
+
+    def __init__(self, ocp: Ocp, ref: Reference, build_dir=None, lib=None):
+        """Generated and built into build_dir, or lib: a CNmpcLib built for this ocp."""
+        from pendubot.cside.nmpc_cbinding import CNmpc, build_for
+        from .dynamics import stage_functions
+        if lib is None:
+            lib, _ = build_for(ocp, ref, build_dir)
+        self.c, self.ocp, self.fns = CNmpc(lib), ocp, stage_functions(ocp)
+        self._P: dict = {}
+        self._ref = None
+        self.fails = 0
+
+    def _terminal(self, ref: Reference) -> None:
+        from .dynamics import terminal_weight
+        r0 = equilibrium_reference_key(ref)
+        if r0 not in self._P:
+            self._P[r0] = terminal_weight(self.ocp, self.fns, ref)
+        self.c.set_terminal(self._P[r0])
+        self._ref = ref
+
+    def reset(self, x, u_prev: float, ref: Reference) -> None:
+        self.c.reset(x, u_prev, ref)
+        self._terminal(ref)
+        self.fails = 0
+
+    def step(self, x, ref: Reference) -> float:
+        if ref is not self._ref:
+            self._terminal(ref)
+        s = self.c.step(x, ref)
+        self.fails = 0 if s.status in (0, 1) else self.fails + 1   # PDB_NMPC_OK, _QP_MAXITER
+        return s.u
+
+
+def equilibrium_reference_key(ref: Reference) -> tuple:
+    """The reference modulo whole turns of its angles (the terminal weight's key)."""
+    x = np.array(ref.x, float)
+    x[[0, 2]] = np.round(((x[[0, 2]] + math.pi) % (2 * math.pi) - math.pi), 12)
+    return tuple(x) + (round(float(ref.u), 12),)
+
+
+def make_rti(ocp: Ocp, ref: Reference, controller: str = "python", build_dir=None):
+    """'python': the numpy + CasADi RTI; 'c': the generated C (built into build_dir)."""
+    if controller == "python":
+        return PythonRti(ocp, ref)
+    if controller == "c":
+        if build_dir is None:
+            raise ConfigError("the C RTI needs a folder to be generated and built in")
+        return CRti(ocp, ref, build_dir)
+    raise ConfigError(f"controller = {controller!r}: 'python' or 'c'")
+
+
 def run_route(ocp: Ocp, spec: RouteSpec, x0=None, u0: float = 0.0, substeps: int = 20,
-              progress=None) -> RouteRun:
-    """The route from x0 (default: at its first equilibrium)."""
+              progress=None, controller: str = "python", build_dir=None) -> RouteRun:
+    """The route on the nominal plant (RK4 with `substeps` steps per sample), the RTI fed
+    the exact state, from x0 (default: at its first equilibrium)."""
     check_spec(spec)
     plant = build_model(ocp.plant, substeps=substeps)
     x = np.array(EQUILIBRIA[spec.legs[0]] if x0 is None else x0, float)
     u = float(u0)
     dt = ocp.dt
-    settle_n = max(1, int(round(spec.settle / dt)))
+    seq = Sequencer(spec, dt)
     rti = None
-    rows, legs, k = [], [], 0
-    for li, name in enumerate(spec.legs[1:]):
-        ref0 = equilibrium_reference(name)
-        ref = Reference(nearest_turn(x, ref0.x), ref0.u)
+    rows, k = [], 0
+    while seq.observe(k, x):
         if rti is None:
-            rti = Rti(ocp, ref)
-            rti.reset(x, u)
-        else:
-            rti.set_reference(ref)
-            rti.prepare()
-        k0, inside, k_reached, k_end = k, 0, None, None
-        timeout_n = int(round(spec.leg_timeout / dt))
-        while True:
-            s = rti.step(x, u)
-            du = s.u - u
-            rows.append((k * dt, x.copy(), s.u, du, ref.x.copy(), li))
-            u = s.u
-            x = plant.step(x, u, dt)
-            k += 1
-            e = _error(x, ref.x)
-            ok = np.all(np.abs(e[[0, 2]]) < spec.tol_angle) and np.all(np.abs(e[[1, 3]]) < spec.tol_rate)
-            inside = inside + 1 if ok else 0
-            if k_reached is None and inside >= settle_n:
-                k_reached = k - settle_n
-                k_end = k_reached + max(settle_n, int(round(spec.dwell / dt)))
-            if k_end is not None and k >= k_end:
-                break
-            if k_reached is None and k - k0 >= timeout_n:
-                break
-            if progress:
-                progress(li, k)
-        seg = rows[k0:]
-        seg_u = np.array([r[2] for r in seg])
-        seg_du = np.array([r[3] for r in seg])
-        within = bool(np.all(seg_u <= ocp.u_max + 1e-12) and np.all(seg_u >= ocp.u_min - 1e-12)
-                      and np.all(seg_du <= ocp.du_max + 1e-12) and np.all(seg_du >= ocp.du_min - 1e-12))
-        legs.append(LegResult(name, k0 * dt, None if k_reached is None else k_reached * dt,
-                              k * dt, float(np.max(np.abs(seg_u))), float(np.max(np.abs(seg_du))),
-                              within, tuple(float(v) for v in _error(x, ref.x))))
-        if k_reached is None:
-            break
-    t, xs, us, _, xr, lg = zip(*rows)
-    return RouteRun(spec, dt, np.array(t), np.array(xs), np.array(us), np.array(xr),
-                    np.array(lg), tuple(legs))
+            rti = make_rti(ocp, seq.ref, controller, build_dir)
+            rti.reset(x, u, seq.ref)
+        elif seq.recentre(x) or rti.fails >= RESTART_AFTER:
+            rti.reset(x, u, seq.ref)
+        u_new = rti.step(x, seq.ref)
+        rows.append((k * dt, x.copy(), u_new, seq.ref.x.copy(), seq.leg))
+        u = u_new
+        x = plant.step(x, u, dt)
+        k += 1
+        if progress:
+            progress(seq.leg, k)
+    t, xs, us, xr, lg = (np.array(v) for v in zip(*rows))
+    legs = leg_results(seq, np.vstack([xs, x]), us, (ocp.u_min, ocp.u_max),
+                       (ocp.du_min, ocp.du_max), k)
+    return RouteRun(spec, dt, t, xs, us, xr, lg, legs)
 
 
 def route_metrics(run: RouteRun) -> dict:

@@ -1,6 +1,8 @@
-"""`pendubot simulate --route A,B,C [--dwell S]`: the NMPC of the configuration's [nmpc]
-table (the Python RTI; its C is not generated yet) moving the pendubot leg by leg on the
-nominal plant; route.json (per-leg metrics), route.csv and route.png in --out."""
+"""`pendubot simulate --route A,B,C [--dwell S] [--controller python|c]`: the NMPC of the
+configuration's [nmpc] table (the Python RTI, or its generated C built into --out/nmpc_c)
+moving the pendubot leg by leg on the nominal plant; route.json (per-leg metrics),
+route.csv and route.png in --out. On a simulated rig, many runs: `pendubot campaign
+--scenario configs/campaigns/route*.toml` (nmpc/route_campaign.py)."""
 from __future__ import annotations
 
 import csv
@@ -22,9 +24,6 @@ from .route_figure import fig_route
 
 
 def cmd_route(args) -> int:
-    if args.controller != "python":
-        raise ConfigError("--route runs the NMPC's Python reference (its C is not generated "
-                          "yet): drop --controller c")
     if args.duration is not None:
         raise ConfigError("--duration: not with --route (it lasts until its last leg's dwell ends, "
                           "or a leg's timeout)")
@@ -48,11 +47,13 @@ def cmd_route(args) -> int:
         if k % 100 == 0:
             print(f"\r  leg {leg + 1}/{len(legs) - 1} ({legs[leg + 1]}): {k * ocp.dt:.1f} s simulated",
                   end="", file=sys.stderr, flush=True)
-    run = run_route(ocp, spec, x0=x0, progress=progress)
+    run = run_route(ocp, spec, x0=x0, progress=progress, controller=args.controller,
+                    build_dir=out / "nmpc_c")
     print(file=sys.stderr)
     m = route_metrics(run)
     m.update({"config": str(Path(cfg.source).resolve()), "N": ocp.N, "dt": ocp.dt,
-              "u_bounds": [ocp.u_min, ocp.u_max], "du_bounds": [ocp.du_min, ocp.du_max]})
+              "u_bounds": [ocp.u_min, ocp.u_max], "du_bounds": [ocp.du_min, ocp.du_max],
+              "controller": args.controller})
     (out / "route.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
     with open(out / "route.csv", "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
@@ -61,7 +62,7 @@ def cmd_route(args) -> int:
             w.writerow([f"{run.t[i]:.4f}", int(run.leg[i])] + [f"{v:.9g}" for v in run.x[i]]
                        + [f"{run.u[i]:.9g}", f"{run.x_ref[i][0]:.9g}", f"{run.x_ref[i][2]:.9g}"])
     fig_route(run, out / "route.png", (ocp.u_min, ocp.u_max))
-    print(f"route {' -> '.join(legs)} (NMPC N = {ocp.N}, dt = {ocp.dt} s, |u| <= {ocp.u_max} N m; "
+    print(f"route {' -> '.join(legs)} ({'generated C' if args.controller == 'c' else 'Python'} NMPC N = {ocp.N}, dt = {ocp.dt} s, |u| <= {ocp.u_max} N m; "
           f"dwell {spec.dwell} s)")
     for leg in m["legs"]:
         t = leg["time_to_reach_s"]

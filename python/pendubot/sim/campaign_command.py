@@ -216,6 +216,14 @@ def cmd_campaign(args) -> int:
             return cmd_dfki_campaign(args, dfki)
     # every scenario and number checked before anything is built or run
     scenarios = [load_scenario(f) for f in (args.scenario or [])]
+    routes = [sc for sc in scenarios if sc.is_route]
+    if routes:   # the NMPC moving the rig between equilibria (nmpc/route_campaign.py)
+        if len(routes) != len(scenarios):
+            other = next(sc for sc in scenarios if not sc.is_route)
+            raise ConfigError(f"--scenario: {routes[0].source} is a route scenario, {other.source} "
+                              "not: run them apart")
+        from pendubot.nmpc.route_campaign_command import cmd_route_campaign
+        return cmd_route_campaign(args, routes)
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
     if args.chunk is not None and not 1 <= args.chunk <= 100_000:

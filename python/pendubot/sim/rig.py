@@ -302,8 +302,9 @@ class RigTrajectory:
     single_glitches: tuple = ()  # the samples of the single-sample ones (jumps, non-finite)
 
 
-def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajectory:
-    """What pdb_rig_run does, in Python: controller is the reference or the C one."""
+def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float, until=None) -> RigTrajectory:
+    """What pdb_rig_run does, in Python: controller is the reference or the C one.
+    until(k): True ends the run after sample k (a route that has finished or failed)."""
     K = int(math.floor(spec.duration / T + 0.5))
     rng = Xoshiro256(spec.noise_seed)
     controller.reset()
@@ -363,6 +364,8 @@ def simulate_rig(spec: RunSpec, controller, truth_rk4, T: float) -> RigTrajector
             nonfinite = True
             break
         x = xn
+        if until is not None and until(k):
+            break
     n = len(rows["u"])
     return RigTrajectory(t=np.arange(n) * T, x=np.array(rows["x"]).reshape(n, 4),
                          y=np.array(rows["y"]).reshape(n, 4), u=np.array(rows["u"]),

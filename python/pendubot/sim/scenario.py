@@ -197,6 +197,18 @@ class Report:
 
 
 @dataclass(frozen=True)
+class Route:
+    """A route campaign (python/pendubot/nmpc/route_campaign.py): the configuration's NMPC
+    moving the rig leg by leg (nmpc/route.py's rules); legs "" = not a route scenario."""
+    legs: str = ""                      # e.g. "down-down,mid,up-up,up-down,mid"
+    dwell: Range = Range(1.0, 1.0)      # s held at each reached leg, drawn per leg and run
+    settle: float = 0.5                 # s within the tolerances that count as reached
+    tol_angle: float = 0.05             # rad, both angles (wrapped)
+    tol_rate: float = 0.5               # rad/s, both rates
+    leg_timeout: float = 10.0           # s a leg may take to be reached
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     campaign: Campaign = field(default_factory=Campaign)
@@ -205,7 +217,12 @@ class Scenario:
     truth: Truth = field(default_factory=Truth)
     measurement: Measurement = field(default_factory=Measurement)
     report: Report = field(default_factory=Report)
+    route: Route = field(default_factory=Route)
     source: str = "<dict>"
+
+    @property
+    def is_route(self) -> bool:
+        return bool(self.route.legs)
 
     def with_runs(self, runs: int) -> "Scenario":
         return dataclasses.replace(self, campaign=dataclasses.replace(self.campaign, runs=runs))
@@ -225,7 +242,7 @@ def scenario_from_dict(raw: dict, name: str = "scenario", source: str = "<dict>"
     parts = {}
     for fname in sections:
         cls = {"campaign": Campaign, "success": Success, "initial": Initial, "truth": Truth,
-               "measurement": Measurement, "report": Report}[fname]
+               "measurement": Measurement, "report": Report, "route": Route}[fname]
         parts[fname] = build_section(cls, raw.get(fname, {}), fname + ".")
     sc = Scenario(name=name, source=source, **parts)
     _validate(sc)
@@ -330,8 +347,33 @@ def _validate(sc: Scenario) -> None:
                  f"measurement.{k}", getattr(m, k),
                  'glitches are of the encoder angles the angle step gets: only with '
                  'kind = "encoder", rates = "controller"')
+    _validate_route(sc)
     _require(sc.report.map.v[0] != sc.report.map.v[1], "report.map", list(sc.report.map.v),
              "must name two different columns")
     for v in sc.report.map.v:
         _require(v in DRAWN_COLUMNS, "report.map", list(sc.report.map.v),
                  f"{v!r} is not a drawn column (known: {', '.join(DRAWN_COLUMNS)})")
+
+
+def _validate_route(sc: Scenario) -> None:
+    r = sc.route
+    if not r.legs:
+        return
+    from pendubot_codegen.task import EQUILIBRIA
+    names = [n.strip() for n in r.legs.split(",")]
+    for n in names:
+        _require(n in EQUILIBRIA, "route.legs", r.legs,
+                 f"{n!r} is not an equilibrium (known: {', '.join(EQUILIBRIA)})")
+    _require(len(names) >= 2, "route.legs", r.legs, "needs a start and at least one more equilibrium")
+    for a, b in zip(names, names[1:]):
+        _require(a != b, "route.legs", r.legs, f"{a!r} twice in a row (a leg must move)")
+    _require(sc.initial.kind == "touch", "initial.kind", sc.initial.kind,
+             'a route starts at its first equilibrium, touched: only "touch"')
+    _range_in(r.dwell, "route.dwell", 0.0, 600.0, "must lie within [0, 600] s")
+    for key, lo, hi in (("settle", 0.0, 60.0), ("tol_angle", 1e-6, math.pi),
+                        ("tol_rate", 1e-6, 100.0), ("leg_timeout", 0.01, 3600.0)):
+        v = getattr(r, key)
+        _require(math.isfinite(v) and lo <= v <= hi, f"route.{key}", v, f"must be in [{lo:g}, {hi:g}]")
+    m = sc.measurement
+    _require(not (m.kind == "encoder" and m.rates == "chain"), "measurement.rates", m.rates,
+             'a route\'s NMPC gets the estimator\'s state: "controller" (the angle step)')

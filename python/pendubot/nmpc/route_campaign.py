@@ -1,0 +1,229 @@
+"""Route campaigns (issue 20, item 3): `pendubot campaign --scenario configs/campaigns/route*.toml`.
+
+A route scenario is a campaign scenario (sim/scenario.py) with a [route] table: its truth
+(drawn parameters, friction, offsets) and measurement (encoder angles, delays, glitches)
+are drawn per run exactly as for the linear MPC's campaigns (sim/rig.draw_run, the same
+seeds), the start is the route's first equilibrium touched as [initial] says, and each
+leg's dwell is drawn from route.dwell (its own stream, so the rigs do not change with it).
+The configuration's NMPC (the generated C; [nmpc]) runs behind the estimator of the
+configuration's built library (nmpc/route_controller.py), in Python on sim/rig.simulate_rig.
+
+A run *completes* when every leg was reached within route.leg_timeout (judged by the
+controller, on its estimate), every commanded torque and rate was within the bounds, and
+the true state at each leg's end was within the tolerances of that leg's equilibrium.
+Otherwise its class says the first thing that went wrong: "timeout" (a leg not reached),
+"off_target" (the estimate said reached, the truth was not there), "out_of_bounds",
+"nonfinite" (the truth left the finite numbers).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pendubot_codegen.config import Config
+from pendubot_codegen.task import EQUILIBRIA
+
+from pendubot.sim.rig import draw_run, drawn_row, simulate_rig
+from pendubot.sim.scenario import Scenario
+
+from .problem import Ocp, equilibrium_reference, ocp_from_config
+from .route import RouteSpec, leg_results, parse_route, wrapped_error
+from .route_controller import CEstimator, RouteController
+
+#: a run's classes, the success first
+CLASSES = ("complete", "timeout", "off_target", "out_of_bounds", "nonfinite")
+#: the route stream's tag in each run's seed sequence (draw_run uses [seed, index])
+_ROUTE_STREAM = 20
+
+
+@dataclass(frozen=True)
+class RouteRunSpec:
+    """One run: the rig (sim/rig.RunSpec, started at the route's first equilibrium) and the
+    route with its drawn dwells."""
+    rig: object
+    route: RouteSpec
+
+
+def route_spec(sc: Scenario, index: int) -> RouteSpec:
+    """The route of run `index`: [route]'s rules, each leg's dwell drawn (pure)."""
+    r = sc.route
+    legs = parse_route(r.legs)
+    rng = np.random.default_rng(np.random.SeedSequence([sc.campaign.seed, index, _ROUTE_STREAM]))
+    dwells = tuple(float(rng.uniform(r.dwell.lo, r.dwell.hi)) for _ in legs[1:])
+    return RouteSpec(legs, dwell=dwells[0], settle=r.settle, tol_angle=r.tol_angle,
+                     tol_rate=r.tol_rate, leg_timeout=r.leg_timeout, dwells=dwells)
+
+
+def draw_route_run(sc: Scenario, cfg: Config, index: int) -> RouteRunSpec:
+    """Run `index`: the rig of draw_run, its touch moved to the route's first equilibrium,
+    and long enough for every leg's timeout and dwell (the run stops when the route does)."""
+    rs = route_spec(sc, index)
+    rig = draw_run(sc, cfg, index)
+    touch = np.array(rig.x0) - np.array(EQUILIBRIA["down-down"])
+    x0 = np.array(EQUILIBRIA[rs.legs[0]]) + touch
+    longest = sum(rs.leg_timeout + rs.settle + d for d in rs.dwells) + 1.0
+    return RouteRunSpec(dataclasses.replace(rig, x0=tuple(float(v) for v in x0), duration=longest), rs)
+
+
+def judge(spec: RouteRunSpec, ctl: RouteController, tr, ocp: Ocp) -> dict:
+    """A run's row: its class, each leg's times and true final error, the bounds."""
+    seq, T = ctl.seq, ctl.T
+    n = len(tr.u)
+    x_end = np.vstack([tr.x, tr.x[-1:]]) if n else np.zeros((1, 4))
+    legs = leg_results(seq, x_end, tr.u, (ocp.u_min, ocp.u_max), (ocp.du_min, ocp.du_max), n) if n else ()
+    row = {"index": spec.rig.index, "legs_reached": sum(l.reached for l in legs),
+           "duration_s": n * T, "max_abs_u": float(np.max(np.abs(tr.u))) if n else 0.0}
+    du = np.diff(np.concatenate([[0.0], tr.u]))[1:] if n else np.zeros(0)
+    row["max_abs_du"] = float(np.max(np.abs(du))) if len(du) else 0.0
+    off = []
+    for i, l in enumerate(legs):
+        row[f"leg{i + 1}_reach_s"] = (l.t_reached - l.t_start) if l.reached else math.nan
+        e = np.abs(np.array(l.final_error))
+        row[f"leg{i + 1}_err_angle"] = float(max(e[0], e[2]))
+        row[f"leg{i + 1}_err_rate"] = float(max(e[1], e[3]))
+        off.append(l.reached and not (max(e[0], e[2]) < spec.route.tol_angle
+                                      and max(e[1], e[3]) < spec.route.tol_rate))
+    if tr.nonfinite:
+        cls = "nonfinite"
+    elif seq.state != "complete":
+        cls = "timeout"
+    elif not all(l.within_bounds for l in legs):
+        cls = "out_of_bounds"
+    elif any(off):
+        cls = "off_target"
+    else:
+        cls = "complete"
+    row["class"] = cls
+    row["success"] = cls == "complete"
+    row["failed_leg"] = next((l.target for l, o in zip(legs, off) if not l.reached or o), "")
+    return row
+
+
+def run_one(spec: RouteRunSpec, ctl: RouteController, truth_rk4, ocp: Ocp, sc: Scenario) -> dict:
+    ctl.spec = spec.route
+    t0 = time.perf_counter()
+    tr = simulate_rig(spec.rig, ctl, truth_rk4, ctl.T, until=lambda k: ctl.done())
+    row = judge(spec, ctl, tr, ocp)
+    row["wall_s"] = time.perf_counter() - t0
+    row.update({f"dwell{i + 1}_s": d for i, d in enumerate(spec.route.dwells)})
+    row.update(drawn_row(spec.rig, sc))
+    return row
+
+
+# -- the workers -------------------------------------------------------------------
+_W: dict = {}
+
+
+def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c") -> tuple:
+    """(RouteController, ocp) for cfg's [nmpc] on the estimator of est_lib; nmpc_lib: the
+    C NMPC built for that ocp (nmpc_cbinding.build_for), or None for the Python RTI."""
+    from .route import CRti, PythonRti
+    ocp = ocp_from_config(cfg)
+    ref = equilibrium_reference(cfg.task.equilibrium)
+    rti = CRti(ocp, ref, lib=nmpc_lib) if controller == "c" else PythonRti(ocp, ref)
+    est = CEstimator(est_lib) if est_lib is not None else None
+    legs = ("down-down", "mid")   # replaced by each run's route
+    bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
+    return RouteController(rti, RouteSpec(legs), cfg.mpc.T, ocp.dt, est, bounds), ocp
+
+
+def _worker_init(sc, cfg, nmpc_path, est_lib, controller):
+    from pendubot_codegen.model import truth_functions
+    from pendubot.cside.nmpc_cbinding import CNmpcLib
+    from pendubot_codegen.nmpc_export import rows_per_stage
+    ocp = ocp_from_config(cfg)
+    lib = (CNmpcLib(nmpc_path, ocp.N, max(max(rows_per_stage(ocp)), 1))
+           if controller == "c" else None)
+    _W["ctl"], _W["ocp"] = make_route_controller(cfg, lib, est_lib, controller)
+    _W["rk4"] = truth_functions(cfg.simulation.substeps)[1]
+    _W["sc"], _W["cfg"] = sc, cfg
+
+
+def _worker_run(index):
+    sc, cfg = _W["sc"], _W["cfg"]
+    return run_one(draw_route_run(sc, cfg, index), _W["ctl"], _W["rk4"], _W["ocp"], sc)
+
+
+def build_nmpc(cfg: Config, out: Path) -> Path:
+    """The C NMPC of cfg's [nmpc] generated and built into out; the library's path."""
+    from pendubot.cside.nmpc_cbinding import build_for
+    ocp = ocp_from_config(cfg)
+    _, path = build_for(ocp, equilibrium_reference(cfg.task.equilibrium), out)
+    return path
+
+
+def run_route_campaign(sc: Scenario, cfg: Config, nmpc_path, est_lib, workers=None, runs=None,
+                       progress: bool = True, controller: str = "c") -> list[dict]:
+    """Every run of sc (or its first `runs`) on `workers` processes (default: the cores)."""
+    n = runs if runs is not None else sc.campaign.runs
+    workers = max(1, min(workers or os.cpu_count() or 1, n))
+    rows, t0 = [], time.perf_counter()
+    ctx = mp.get_context("fork")
+    with ctx.Pool(workers, _worker_init, (sc, cfg, str(nmpc_path) if nmpc_path else None,
+                                          str(est_lib) if est_lib else None, controller)) as pool:
+        for row in pool.imap_unordered(_worker_run, range(n), chunksize=1):
+            rows.append(row)
+            if progress and (len(rows) % 10 == 0 or len(rows) == n):
+                el = time.perf_counter() - t0
+                print(f"\r  {sc.name}: {len(rows)}/{n} routes, {sum(r['success'] for r in rows)} "
+                      f"complete, {el:.0f} s, ~{el / len(rows) * (n - len(rows)):.0f} s left",
+                      end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    return sorted(rows, key=lambda r: r["index"])
+
+
+def summarize(sc: Scenario, rows: list[dict]) -> dict:
+    """The campaign's figures: the completion rate (with its 95 % Wilson interval), the
+    classes, per leg the reach rate and reach times (median, 95th percentile)."""
+    n = len(rows)
+    k = sum(r["success"] for r in rows)
+    legs = parse_route(sc.route.legs)
+    out = {"scenario": sc.name, "source": sc.source, "route": list(legs), "runs": n,
+           "complete": k, "success_rate": k / n if n else math.nan,
+           "wilson95": list(_wilson(k, n)),
+           "classes": {c: sum(r["class"] == c for r in rows) for c in CLASSES},
+           "max_abs_u": max((r["max_abs_u"] for r in rows), default=0.0),
+           "max_abs_du": max((r["max_abs_du"] for r in rows), default=0.0),
+           "route_time_median_s": _pct([r["duration_s"] for r in rows if r["success"]], 50),
+           "legs": []}
+    for i, name in enumerate(legs[1:]):
+        t = [r.get(f"leg{i + 1}_reach_s", math.nan) for r in rows]
+        t = [v for v in t if not math.isnan(v)]
+        out["legs"].append({"target": name, "reached": len(t), "reach_median_s": _pct(t, 50),
+                            "reach_p95_s": _pct(t, 95)})
+    return out
+
+
+def _pct(v, q) -> float:
+    return float(np.percentile(v, q)) if len(v) else math.nan
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple:
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def table_lines(s: dict) -> list[str]:
+    """A markdown table row per scenario (header first)."""
+    legs = " / ".join(f"{l['reach_median_s']:.2f}" for l in s["legs"])
+    lo, hi = s["wilson95"]
+    fails = ", ".join(f"{c} {v}" for c, v in s["classes"].items() if c != "complete" and v)
+    return ["| scenario | runs | routes complete | 95 % interval | median reach per leg (s) | "
+            "max \\|u\\| | failures |",
+            "|---|---|---|---|---|---|---|",
+            f"| `{s['source']}` | {s['runs']} | **{100 * s['success_rate']:.1f} %** | "
+            f"{100 * lo:.1f}-{100 * hi:.1f} % | {legs} | {s['max_abs_u']:.3f} | {fails or 'none'} |"]

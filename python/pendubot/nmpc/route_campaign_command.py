@@ -1,0 +1,90 @@
+"""`pendubot campaign --scenario configs/campaigns/route*.toml`: the route campaigns of
+nmpc/route_campaign.py. Writes to --out (default out/campaign/<scenario>): runs.csv (a row
+per run), summary.json, routes.png (per leg the time to reach it; the classes), and with
+--table the markdown table."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+from pendubot_codegen.config import ConfigError
+
+from .route_campaign import CLASSES, build_nmpc, run_route_campaign, summarize, table_lines
+
+#: campaign options that mean nothing here (Dask's, the C rig's)
+_UNUSED = ("scheduler", "chunk", "inject", "replay", "run")
+
+
+def cmd_route_campaign(args, scenarios) -> int:
+    for opt in _UNUSED:
+        if getattr(args, opt, None):
+            raise ConfigError(f"--{opt}: not for a route scenario ({scenarios[0].source})")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
+    if args.runs is not None and not 1 <= args.runs <= 10_000_000:
+        raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
+    from pendubot.command_common import generated_lib, load_design
+    cfg, d = load_design(args)
+    est_lib, _ = generated_lib(d, Path(args.generated))   # the estimator the rig's angles go through
+    base = Path(args.out or "out/campaign")
+    nmpc_lib = build_nmpc(cfg, base / "nmpc_c")
+    summaries = []
+    for sc in scenarios:
+        out = base if (args.out and len(scenarios) == 1) else base / sc.name
+        out.mkdir(parents=True, exist_ok=True)
+        rows = run_route_campaign(sc, cfg, nmpc_lib, est_lib, args.workers, args.runs,
+                                  not args.no_progress)
+        s = summarize(sc, rows)
+        summaries.append(s)
+        print(f"{sc.name}: route {' -> '.join(s['route'])}, {s['runs']} runs")
+        print("\n".join(table_lines(s)))
+        _write(out, rows, s)
+        print(f"wrote {out}/runs.csv, summary.json, routes.png")
+    if args.table:
+        lines = table_lines(summaries[0])[:2] + [table_lines(s)[2] for s in summaries]
+        Path(args.table).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        print(f"wrote {args.table}")
+    worst = min(s["success_rate"] for s in summaries)
+    return 0 if worst >= args.require else 1
+
+
+def _write(out: Path, rows, s) -> None:
+    first = ["index", "class", "success", "failed_leg", "legs_reached", "duration_s"]
+    cols = first + sorted({k for r in rows for k in r} - set(first))
+    with open(out / "runs.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(s, indent=1, default=float) + "\n", encoding="utf-8")
+    _figure(rows, s, out / "routes.png")
+
+
+def _figure(rows, s, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    legs = s["legs"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), gridspec_kw={"width_ratios": [3, 1.2]})
+    ax = axes[0]
+    for i, leg in enumerate(legs):
+        t = [r[f"leg{i + 1}_reach_s"] for r in rows
+             if not math.isnan(r.get(f"leg{i + 1}_reach_s", math.nan))]
+        if t:
+            ax.hist(t, bins=30, histtype="step", lw=1.3,
+                    label=f"-> {leg['target']} (leg {i + 1}): {len(t)} reached")
+    ax.set_xlabel("time from the leg's start to reached (s)")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    counts = [s["classes"][c] for c in CLASSES]
+    ax.bar(range(len(CLASSES)), counts, color=["tab:green"] + ["tab:red"] * (len(CLASSES) - 1))
+    ax.set_xticks(range(len(CLASSES)), CLASSES, rotation=30, fontsize=7)
+    ax.set_ylabel("runs")
+    ax.set_title("how each run ended", fontsize=9)
+    fig.suptitle(f"{s['scenario']}: {100 * s['success_rate']:.1f} % of {s['runs']} routes "
+                 f"{' -> '.join(s['route'])} complete", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

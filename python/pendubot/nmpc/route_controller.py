@@ -1,0 +1,170 @@
+"""A route on a rig: the NMPC (the generated C, or the Python RTI) fed by the linear MPC's
+estimator (runtime_c/pdb_estimator.c in the configuration's built library, the same EKF
+the angle step runs), with the leg logic of nmpc/route.py on the estimate.
+
+`RouteController` has the methods sim/rig.simulate_rig calls (reset, set_history,
+step_angles, estimate, step), so a route runs on the campaign's simulated rigs: drawn
+parameters, friction, offsets, encoder angles, delays, glitches. The estimator runs every
+sample T of the configuration; the NMPC every dt / T samples (its [nmpc] interval), the
+torque held in between, so its rate bound is per NMPC interval.
+"""
+from __future__ import annotations
+
+import ctypes as C
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendubot_codegen.config import ConfigError
+
+from .route import RESTART_AFTER, RouteSpec, Sequencer, wrapped_error
+
+#: pdb_nmpc_status_t's 0 (ok) and the runtime's codes this adapter adds for its own cases
+STATUS_OK, STATUS_NO_STATE = 0, 100
+
+_DP = C.POINTER(C.c_double)
+
+
+@dataclass(frozen=True)
+class RouteStep:
+    """What simulate_rig records per sample: mode is the leg index."""
+    u: float
+    mode: int
+    status: int
+    iterations: int
+
+
+class EstState(C.Structure):
+    """pdb_est_t (runtime_c/pdb_estimator.h), field for field."""
+    _fields_ = [("seen", C.c_int), ("gap", C.c_int), ("missing", C.c_int), ("filtering", C.c_int),
+                ("q_prev", C.c_double * 2), ("rate", C.c_double * 2), ("xd", C.c_double * 4),
+                ("x", C.c_double * 4), ("d", C.c_double), ("P", C.c_double * 25),
+                ("x_hat", C.c_double * 4)]
+
+
+class CEstimator:
+    """pdb_est_* of a built libpdb (pendubot build): reset, measure, after_step, and the
+    EKF's torque-disturbance estimate d (0 for the other kinds)."""
+
+    def __init__(self, lib_path):
+        self.lib = C.CDLL(str(lib_path))
+        self.lib.pdb_est_reset.argtypes = [C.c_void_p]
+        self.lib.pdb_est_measure.argtypes = [C.c_void_p, _DP, C.c_double, _DP]
+        self.lib.pdb_est_after_step.argtypes = [C.c_void_p, C.c_double, C.c_int, C.c_double]
+        self.lib.pdb_est_size.restype = C.c_size_t
+        if self.lib.pdb_est_size() != C.sizeof(EstState):
+            raise RuntimeError(f"{lib_path}: pdb_est_t is {self.lib.pdb_est_size()} bytes, "
+                               f"the binding's layout {C.sizeof(EstState)}")
+        self.st = EstState()
+        self.buf = C.byref(self.st)
+        self.x = np.zeros(4)
+
+    @property
+    def d(self) -> float:
+        return float(self.st.d)
+
+    def reset(self) -> None:
+        self.lib.pdb_est_reset(self.buf)
+
+    def measure(self, q, u_prev: float) -> np.ndarray:
+        q = np.ascontiguousarray(q, float)
+        self.lib.pdb_est_measure(self.buf, q.ctypes.data_as(_DP), float(u_prev),
+                                 self.x.ctypes.data_as(_DP))
+        return self.x.copy()
+
+    def after_step(self, u: float, u_prev: float) -> None:
+        self.lib.pdb_est_after_step(self.buf, float(u), 0, float(u_prev))
+
+
+def decimation(dt: float, T: float) -> int:
+    """dt / T as a whole number of samples, or the error naming both."""
+    r = dt / T
+    n = int(round(r))
+    if n < 1 or abs(r - n) > 1e-9 * max(1.0, r):
+        raise ConfigError(f"nmpc.dt = {dt!r}: must be a whole number of the sample time "
+                          f"mpc.T = {T!r} (the estimator runs every T)")
+    return n
+
+
+class RouteController:
+    """The route's controller on a rig (see the module's docstring)."""
+
+    def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
+                 bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
+                 disturbance: float = 0.3, d_tau: float = 0.5, d_max: float = 0.1):
+        """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
+        interval); disturbance: within this many rad of the reference (both angles) the
+        EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
+        holding: the NMPC's model has no friction or offset of the rig's); 0: never. Not in
+        the swings between: there the estimate takes up the model's and the delay's error
+        (measured: with it everywhere, 0 of 20 routes on encoder angles reach up-up).
+        d_tau: the estimate low-passed with this time constant first, and d_max its most
+        (N m): the raw estimate, fed back, takes up the unmodelled delay of the angles and
+        rings at the top (measured: +-0.28 N m, a limit cycle)."""
+        self.rti, self.spec, self.T = rti, spec, T
+        self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
+        self.d_a = math.exp(-T / d_tau) if d_tau > 0 else 0.0
+        self.every = decimation(dt, T)
+        self.est = estimator
+        self.reset()
+
+    def reset(self) -> None:
+        self.seq = Sequencer(self.spec, self.T)
+        self.u, self.k, self.fresh = 0.0, 0, True
+        self.u_nmpc = 0.0       # the NMPC's own torque (its model's), u_prev of its state
+        self.d_f = 0.0          # the low-passed disturbance estimate
+        self.restarts = 0       # RTI cold starts after RESTART_AFTER failed QPs
+        self.x_hat = np.full(4, math.nan)
+        if self.est is not None:
+            self.est.reset()
+
+    def set_history(self, mode, u, u_prev) -> None:   # noqa: ARG002 (simulate_rig's API)
+        self.u = self.u_nmpc = float(u)
+
+    def done(self) -> bool:
+        return self.seq.state != "running"
+
+    def estimate(self) -> np.ndarray:
+        return self.x_hat.copy()
+
+    def step_angles(self, q) -> RouteStep:
+        if self.est is None:
+            raise ConfigError("the route's angle step needs the estimator's library")
+        u_prev = self.u
+        self.x_hat = self.est.measure(q, u_prev)
+        if math.isfinite(self.est.d):
+            self.d_f = self.d_a * self.d_f + (1.0 - self.d_a) * self.est.d
+        r = self._control(self.x_hat)
+        self.est.after_step(r.u, u_prev)
+        return r
+
+    def step(self, y) -> RouteStep:
+        self.x_hat = np.asarray(y, float).copy()
+        return self._control(self.x_hat)
+
+    def _control(self, x) -> RouteStep:
+        k, self.k = self.k, self.k + 1
+        if not np.all(np.isfinite(x)):   # no state (missing angles not bridged): hold
+            return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+        self.seq.observe(k, x)
+        if k % self.every == 0:
+            ref = self.seq.ref
+            if self.seq.recentre(x):
+                ref, self.fresh = self.seq.ref, True
+            if self.rti.fails >= RESTART_AFTER:
+                self.fresh = True
+                self.restarts += 1
+            if self.fresh:
+                self.rti.reset(x, self.u_nmpc, ref)
+                self.fresh = False
+            u = self.rti.step(x, ref)
+            if math.isfinite(u):
+                self.u_nmpc = float(u)
+                e = wrapped_error(x, ref.x)
+                near = max(abs(e[0]), abs(e[2])) < self.disturbance
+                d = min(max(self.d_f, -self.d_max), self.d_max) if near else 0.0
+                lo, hi, dlo, dhi = self.bounds
+                c = min(max(self.u_nmpc - d, self.u + dlo), self.u + dhi)
+                self.u = min(max(c, lo), hi)
+        return RouteStep(self.u, self.seq.leg, STATUS_OK, 0)

@@ -1,0 +1,166 @@
+"""Route campaigns (python/pendubot/nmpc/route_campaign.py, route_controller.py; issue 20
+item 3): the leg logic on synthetic states (independent of any controller), the scenario's
+checks, the draws, the judging of a run on the truth, the C RTI against the Python along a
+route whose reference changes, and the command end to end."""
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendubot.cli import main
+from pendubot.nmpc.problem import ocp_from_config
+from pendubot.nmpc.route import RECENTRE, RouteSpec, Sequencer, run_route
+from pendubot.nmpc.route_campaign import draw_route_run, route_spec
+from pendubot.nmpc.route_controller import decimation
+from pendubot.sim.scenario import load_scenario, scenario_from_dict
+from pendubot_codegen.config import ConfigError, load_config
+from pendubot_codegen.task import EQUILIBRIA
+
+ROOT = Path(__file__).resolve().parents[1]
+ROUTE_CFG = ROOT / "configs" / "route.toml"
+ROUTE_SC = ROOT / "configs" / "campaigns" / "route.toml"
+ROUTE_RIG_SC = ROOT / "configs" / "campaigns" / "route_rig.toml"
+MID, TOP = np.array(EQUILIBRIA["mid"]), np.array(EQUILIBRIA["up-up"])
+
+
+def _feed(seq, states):
+    k = 0
+    for x in states:
+        if not seq.observe(k, x):
+            break
+        k += 1
+    return k
+
+
+def test_sequencer_reached_after_settle_and_ends_after_dwell():
+    """dt 0.1 s, settle 0.3 s (3 samples), dwell 0.5 s: outside for 4 samples, then inside.
+    Reached at the first of the 3 inside samples (k = 4), ended 5 samples later (k = 9)."""
+    spec = RouteSpec(("mid", "up-up"), dwell=0.5, settle=0.3, tol_angle=0.05, tol_rate=0.5)
+    seq = Sequencer(spec, 0.1)
+    far, near = TOP + [0.2, 0, 0, 0], TOP + [0.04, 0.4, -0.04, -0.4]
+    k = _feed(seq, [far] * 4 + [near] * 20)
+    lg = seq.legs[0]
+    assert (lg.k_start, lg.k_reached, lg.k_end) == (0, 4, 9)
+    assert seq.state == "complete" and k == 9
+
+
+def test_sequencer_inside_must_be_consecutive_and_angles_wrap():
+    spec = RouteSpec(("mid", "up-up"), dwell=0.0, settle=0.3)
+    seq = Sequencer(spec, 0.1)
+    near_wrapped = TOP + [2 * math.pi, 0.0, -2 * math.pi + 0.01, 0.0]   # a turn away: the same point
+    far = TOP + [0.0, 0.0, 0.06, 0.0]
+    _feed(seq, [near_wrapped, near_wrapped, far, near_wrapped, near_wrapped, near_wrapped, far])
+    assert seq.legs[0].k_reached == 3
+
+
+def test_sequencer_timeout_and_next_leg_reference_at_nearest_turn():
+    spec = RouteSpec(("down-down", "mid", "up-up"), dwell=0.1, settle=0.1, leg_timeout=0.5,
+                     tol_angle=0.2)
+    seq = Sequencer(spec, 0.1)
+    # mid reached with both links a turn on (and 0.1 rad off): the top nearest that is
+    # q1 + 1 turn (4.81 - 1.57 is 0.52 turn) and q2 + 2 turns (9.52 - 0 is 1.52 turns)
+    x_mid_turned = MID + [2 * math.pi + 0.1, 0, 2 * math.pi + 0.1, 0]
+    _feed(seq, [np.array(EQUILIBRIA["down-down"])] + [x_mid_turned] * 12)
+    assert len(seq.legs) == 2
+    np.testing.assert_allclose(seq.legs[0].ref.x, MID)   # leg 1 started at rest hanging: no turn
+    np.testing.assert_allclose(seq.legs[1].ref.x, TOP + [2 * math.pi, 0, 4 * math.pi, 0])
+    assert seq.state == "timeout" and seq.legs[1].k_reached is None
+    assert seq.legs[1].k_end - seq.legs[1].k_start == 5
+
+
+def test_recentre_only_past_the_threshold():
+    seq = Sequencer(RouteSpec(("mid", "up-up")), 0.01)
+    seq.observe(0, MID)
+    swing = TOP + [0.0, 0.0, math.pi, 0.0]   # pendulum half a turn off: no move
+    assert not seq.recentre(swing)
+    spun = TOP + [2 * math.pi * (RECENTRE + 0.01), 0, 0, 0]
+    assert seq.recentre(spun) and seq.recentred == 1
+    assert abs(seq.ref.x[0] - TOP[0] - 2 * math.pi) < 1e-12
+
+
+def test_decimation_names_the_values():
+    assert decimation(0.02, 0.01) == 2 and decimation(0.01, 0.01) == 1
+    with pytest.raises(ConfigError, match="nmpc.dt = 0.015"):
+        decimation(0.015, 0.01)
+
+
+@pytest.mark.parametrize("patch, msg", [
+    ({"route": {"legs": "mid,top"}}, "route.legs"),
+    ({"route": {"legs": "mid"}}, "needs a start"),
+    ({"route": {"legs": "mid,up-up", "dwell": [2.0, 1.0]}}, "route.dwell"),
+    ({"route": {"legs": "mid,up-up", "tol_angle": 0.0}}, "route.tol_angle"),
+    ({"route": {"legs": "mid,up-up"}, "initial": {"kind": "balance"}}, "initial.kind"),
+    ({"route": {"legs": "mid,up-up"}, "measurement": {"kind": "encoder", "rates": "chain"}},
+     "measurement.rates"),
+    ({"route": {"legs": "mid,up-up", "lag": 1}}, "lag"),
+])
+def test_route_scenario_refuses(patch, msg):
+    with pytest.raises(ConfigError, match=msg):
+        scenario_from_dict(patch)
+
+
+def test_route_draws_are_per_run_and_leave_the_rig_unchanged():
+    sc = load_scenario(ROUTE_RIG_SC)
+    cfg = load_config(ROUTE_CFG)
+    a, b = route_spec(sc, 3), route_spec(sc, 4)
+    assert a == route_spec(sc, 3) and a.dwells != b.dwells
+    assert all(sc.route.dwell.lo <= d <= sc.route.dwell.hi for d in a.dwells + b.dwells)
+    # the rig of run i is rig.toml's run i (same seed and truth), its touch moved to the start
+    from pendubot.sim.rig import draw_run
+    rig = load_scenario(ROOT / "configs" / "campaigns" / "rig.toml")
+    r0, r1 = draw_run(rig, cfg, 3), draw_route_run(sc, cfg, 3).rig
+    assert r0.p == r1.p and r0.offset == r1.offset and r0.noise_seed == r1.noise_seed
+    np.testing.assert_allclose(np.array(r1.x0) - EQUILIBRIA["down-down"],
+                               np.array(r0.x0) - EQUILIBRIA["down-down"])
+
+
+def test_c_route_equals_python_route(tmp_path):
+    """The generated C RTI and the Python RTI along mid -> up-up -> mid (the reference and
+    terminal weight changing at the leg's end): the same torques to 1e-9."""
+    ocp = ocp_from_config(load_config(ROUTE_CFG))
+    spec = RouteSpec(("mid", "up-up", "mid"), dwell=0.2, settle=0.2)
+    x0 = MID + [0.0, 0.0, 0.02, 0.0]
+    py = run_route(ocp, spec, x0=x0, controller="python")
+    c = run_route(ocp, spec, x0=x0, controller="c", build_dir=tmp_path / "c")
+    assert py.complete and c.complete and len(py.u) == len(c.u)
+    assert np.max(np.abs(py.u - c.u)) <= 1e-9
+    assert [l.t_reached for l in py.legs] == [l.t_reached for l in c.legs]
+
+
+@pytest.fixture(scope="module")
+def route_generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("route_gen")
+    assert main(["generate", "--config", str(ROUTE_CFG), "--out", str(out)]) == 0
+    return out
+
+
+def test_route_campaign_command(route_generated, tmp_path, capsys):
+    """A few nominal routes end to end: the table, the files, each row's class judged again
+    here from its own columns."""
+    out = tmp_path / "c"
+    table = tmp_path / "t.md"
+    rc = main(["campaign", "--config", str(ROUTE_CFG), "--generated", str(route_generated),
+               "--scenario", str(ROUTE_SC), "--runs", "3", "--workers", "1", "--out", str(out),
+               "--no-progress", "--table", str(table)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "routes complete" in text and "route.toml" in table.read_text()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["runs"] == 3 and sum(s["classes"].values()) == 3
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    for r in rows:
+        ok = all(float(r[f"leg{i}_err_angle"]) < 0.05 and float(r[f"leg{i}_err_rate"]) < 0.5
+                 for i in range(1, 5))
+        assert (r["class"] == "complete") == (ok and float(r["max_abs_u"]) <= 1.0 + 1e-9)
+    assert (out / "routes.png").stat().st_size > 10_000
+
+
+def test_route_campaign_refuses_mixing_and_dask_options(route_generated, tmp_path):
+    rig = str(ROOT / "configs" / "campaigns" / "rig.toml")
+    base = ["campaign", "--config", str(ROUTE_CFG), "--generated", str(route_generated),
+            "--out", str(tmp_path)]
+    assert main(base + ["--scenario", str(ROUTE_SC), rig]) == 2
+    assert main(base + ["--scenario", str(ROUTE_SC), "--chunk", "4"]) == 2
