@@ -361,6 +361,10 @@ class Nmpc:
     qp_solver: str = "riccati"
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
+    # who flies a route's leg from hanging (down-down) to the task's equilibrium: "nmpc",
+    # or "lmpc": the linear MPC's swing-up and balancing (the generated C of [mpc] and
+    # [swingup]), the NMPC taking over at the leg's end (nmpc/route_controller.py)
+    swing_up: str = "nmpc"
 
     @property
     def Q_array(self) -> np.ndarray:
@@ -866,6 +870,8 @@ def _validate_nmpc(cfg: Config) -> None:
     _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,
              'must be "riccati" (the interior-point method on the stages) or "daqp" '
              "(the condensed dense QP)")
+    _require(nm.swing_up in ("nmpc", "lmpc"), "nmpc.swing_up", nm.swing_up,
+             'must be "nmpc" or "lmpc" (the linear MPC swings up to the task\'s equilibrium)')
     _require(nm.dt == 0 or T_MIN <= nm.dt <= T_MAX, "nmpc.dt", nm.dt,
              f"must be 0 (mpc.T) or from {T_MIN:g} to {T_MAX:g} s")
     for name in ("u_min", "du_min"):

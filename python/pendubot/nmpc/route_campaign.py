@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot_codegen.config import Config
+from pendubot_codegen.config import Config, ConfigError
 from pendubot_codegen.task import EQUILIBRIA
 
 from pendubot.sim.rig import draw_run, drawn_row, simulate_rig
@@ -122,9 +122,12 @@ def run_one(spec: RouteRunSpec, ctl: RouteController, truth_rk4, ocp: Ocp, sc: S
 _W: dict = {}
 
 
-def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c") -> tuple:
-    """(RouteController, ocp) for cfg's [nmpc] on the estimator of est_lib; nmpc_lib: the
-    C NMPC built for that ocp (nmpc_cbinding.build_for), or None for the Python RTI."""
+def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
+                          generated=None) -> tuple:
+    """(RouteController, ocp) for cfg's [nmpc] on the estimator of est_lib (the library
+    `pendubot build` made of `generated`); nmpc_lib: the C NMPC built for that ocp
+    (nmpc_cbinding.build_for), or None for the Python RTI. With [nmpc] swing_up = "lmpc"
+    the leg from down-down to the task's equilibrium is the linear MPC's (that library)."""
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
     ref = equilibrium_reference(cfg.task.equilibrium)
@@ -132,17 +135,25 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c")
     est = CEstimator(est_lib) if est_lib is not None else None
     legs = ("down-down", "mid")   # replaced by each run's route
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
-    return RouteController(rti, RouteSpec(legs), cfg.mpc.T, ocp.dt, est, bounds), ocp
+    lmpc = lmpc_leg = None
+    if cfg.nmpc.swing_up == "lmpc":
+        from pendubot.cside.cbinding import CController
+        if est_lib is None or generated is None:
+            raise ConfigError('nmpc.swing_up = "lmpc" needs the linear MPC\'s built library '
+                              "and its generated folder")
+        lmpc, lmpc_leg = CController(est_lib, generated=generated), ("down-down", cfg.task.equilibrium)
+    return RouteController(rti, RouteSpec(legs), cfg.mpc.T, ocp.dt, est, bounds,
+                           lmpc=lmpc, lmpc_leg=lmpc_leg), ocp
 
 
-def _worker_init(sc, cfg, nmpc_path, est_lib, controller):
+def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated):
     from pendubot_codegen.model import truth_functions
     from pendubot.cside.nmpc_cbinding import CNmpcLib
     from pendubot_codegen.nmpc_export import rows_per_stage
     ocp = ocp_from_config(cfg)
     lib = (CNmpcLib(nmpc_path, ocp.N, max(max(rows_per_stage(ocp)), 1))
            if controller == "c" else None)
-    _W["ctl"], _W["ocp"] = make_route_controller(cfg, lib, est_lib, controller)
+    _W["ctl"], _W["ocp"] = make_route_controller(cfg, lib, est_lib, controller, generated)
     _W["rk4"] = truth_functions(cfg.simulation.substeps)[1]
     _W["sc"], _W["cfg"] = sc, cfg
 
@@ -161,14 +172,15 @@ def build_nmpc(cfg: Config, out: Path) -> Path:
 
 
 def run_route_campaign(sc: Scenario, cfg: Config, nmpc_path, est_lib, workers=None, runs=None,
-                       progress: bool = True, controller: str = "c") -> list[dict]:
+                       progress: bool = True, controller: str = "c", generated=None) -> list[dict]:
     """Every run of sc (or its first `runs`) on `workers` processes (default: the cores)."""
     n = runs if runs is not None else sc.campaign.runs
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
     with ctx.Pool(workers, _worker_init, (sc, cfg, str(nmpc_path) if nmpc_path else None,
-                                          str(est_lib) if est_lib else None, controller)) as pool:
+                                          str(est_lib) if est_lib else None, controller,
+                                          str(generated) if generated else None)) as pool:
         for row in pool.imap_unordered(_worker_run, range(n), chunksize=1):
             rows.append(row)
             if progress and (len(rows) % 10 == 0 or len(rows) == n):

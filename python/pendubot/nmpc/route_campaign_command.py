@@ -35,7 +35,7 @@ def cmd_route_campaign(args, scenarios) -> int:
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         out.mkdir(parents=True, exist_ok=True)
         rows = run_route_campaign(sc, cfg, nmpc_lib, est_lib, args.workers, args.runs,
-                                  not args.no_progress)
+                                  not args.no_progress, generated=Path(args.generated))
         s = summarize(sc, rows)
         summaries.append(s)
         print(f"{sc.name}: route {' -> '.join(s['route'])}, {s['runs']} runs")

@@ -92,7 +92,8 @@ class RouteController:
 
     def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
-                 disturbance: float = 0.3, d_tau: float = 0.5, d_max: float = 0.1):
+                 disturbance: float = 0.3, d_tau: float = 0.5, d_max: float = 0.1,
+                 lmpc=None, lmpc_leg: tuple | None = None):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -101,8 +102,13 @@ class RouteController:
         (measured: with it everywhere, 0 of 20 routes on encoder angles reach up-up).
         d_tau: the estimate low-passed with this time constant first, and d_max its most
         (N m): the raw estimate, fed back, takes up the unmodelled delay of the angles and
-        rings at the top (measured: +-0.28 N m, a limit cycle)."""
+        rings at the top (measured: +-0.28 N m, a limit cycle).
+        lmpc, lmpc_leg: the linear MPC's controller (cside/cbinding.CController, the same
+        library the estimator is from) and the leg (start, target) it flies, swing-up and
+        balancing, instead of the NMPC ([nmpc] swing_up = "lmpc"); the NMPC takes over at
+        that leg's end from the estimate, the torque applied last its u_prev."""
         self.rti, self.spec, self.T = rti, spec, T
+        self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
         self.d_a = math.exp(-T / d_tau) if d_tau > 0 else 0.0
         self.every = decimation(dt, T)
@@ -115,6 +121,7 @@ class RouteController:
         self.u_nmpc = 0.0       # the NMPC's own torque (its model's), u_prev of its state
         self.d_f = 0.0          # the low-passed disturbance estimate
         self.restarts = 0       # RTI cold starts after RESTART_AFTER failed QPs
+        self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
         self.x_hat = np.full(4, math.nan)
         if self.est is not None:
             self.est.reset()
@@ -135,20 +142,44 @@ class RouteController:
         self.x_hat = self.est.measure(q, u_prev)
         if math.isfinite(self.est.d):
             self.d_f = self.d_a * self.d_f + (1.0 - self.d_a) * self.est.d
-        r = self._control(self.x_hat)
+        # the linear MPC's full-state step on this estimate (the same EKF as its angle step's),
+        # not its angle step: that one's estimator would have to start again at each
+        # hand-over, or follow torques it did not choose (measured: a recovery that began
+        # with its EKF reset threw the pendulum to 24 rad/s)
+        r = self._control(self.x_hat, lambda: self.lmpc.step(self.x_hat))
         self.est.after_step(r.u, u_prev)
         return r
 
     def step(self, y) -> RouteStep:
         self.x_hat = np.asarray(y, float).copy()
-        return self._control(self.x_hat)
+        return self._control(self.x_hat, lambda: self.lmpc.step(y))
 
-    def _control(self, x) -> RouteStep:
+    def _on_lmpc_leg(self) -> bool:
+        lg = self.seq.legs[-1] if self.seq.legs else None
+        if lg is None or self.lmpc is None or self.lmpc_leg is None:
+            return False
+        start = self.spec.legs[len(self.seq.legs) - 1]
+        return (start, lg.target) == tuple(self.lmpc_leg)
+
+    def _control(self, x, lmpc_step) -> RouteStep:
         k, self.k = self.k, self.k + 1
-        if not np.all(np.isfinite(x)):   # no state (missing angles not bridged): hold
+        if not np.all(np.isfinite(x)) and not self.lmpc_on:   # no state: hold
             return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
-        self.seq.observe(k, x)
-        if k % self.every == 0:
+        if np.all(np.isfinite(x)):
+            self.seq.observe(k, x)
+        if self.seq.state == "running" and self._on_lmpc_leg():
+            if not self.lmpc_on:   # bumpless: its rate limit from the torque applied last
+                self.lmpc.reset()
+                self.lmpc.set_history(0, min(max(self.u, self.bounds[0]), self.bounds[1]))
+                self.lmpc_on = True
+            r = lmpc_step()
+            self.u = self.u_nmpc = float(r.u)
+            return RouteStep(self.u, self.seq.leg, int(r.status), int(r.iterations))
+        if self.lmpc_on:   # its leg ended: the NMPC from here, cold
+            self.lmpc_on, self.fresh = False, True
+        if not np.all(np.isfinite(x)):
+            return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+        if k % self.every == 0 or self.fresh:
             ref = self.seq.ref
             if self.seq.recentre(x):
                 ref, self.fresh = self.seq.ref, True
