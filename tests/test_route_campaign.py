@@ -164,3 +164,86 @@ def test_route_campaign_refuses_mixing_and_dask_options(route_generated, tmp_pat
             "--out", str(tmp_path)]
     assert main(base + ["--scenario", str(ROUTE_SC), rig]) == 2
     assert main(base + ["--scenario", str(ROUTE_SC), "--chunk", "4"]) == 2
+
+
+def test_swing_up_key_is_checked():
+    import tomllib
+    from pendubot_codegen.config import config_from_dict
+    raw = tomllib.loads(ROUTE_CFG.read_text())
+    raw["nmpc"]["swing_up"] = "both"
+    with pytest.raises(ConfigError, match="nmpc.swing_up"):
+        config_from_dict(raw)
+    assert load_config(ROUTE_CFG).nmpc.swing_up == "lmpc"
+
+
+class _FakeRti:
+    def __init__(self, u):
+        self.u, self.fails, self.resets = u, 0, 0
+
+    def reset(self, x, u_prev, ref):
+        self.resets += 1
+
+    def step(self, x, ref):
+        return self.u
+
+
+class _FakeEst:
+    def __init__(self, d):
+        self.d, self.x = d, None
+
+    def reset(self):
+        pass
+
+    def measure(self, q, u_prev):
+        return self.x.copy()
+
+    def after_step(self, u, u_prev):
+        pass
+
+
+def test_disturbance_fed_forward_only_near_the_equilibrium_low_passed_and_bounded():
+    """A constant d = 0.5 N m estimate: near up-up the torque tends to u_nmpc - d_max (the
+    low-pass of 0.5 s, the bound 0.1 N m), rate-limited; 1 rad away, u_nmpc itself."""
+    from pendubot.nmpc.route_controller import RouteController
+    spec = RouteSpec(("mid", "up-up"), dwell=100.0, leg_timeout=100.0)
+    for offset, want in ((0.01, 0.3 - 0.1), (1.0, 0.3)):
+        est = _FakeEst(0.5)
+        est.x = TOP + [offset, 0.0, 0.0, 0.0]
+        ctl = RouteController(_FakeRti(0.3), spec, 0.01, 0.02, est, bounds=(-1, 1, -0.05, 0.05))
+        us = [ctl.step_angles(np.zeros(2)).u for _ in range(600)]
+        assert abs(us[-1] - want) < 1e-9
+        assert np.all(np.abs(np.diff(us)) <= 0.05 + 1e-12)
+    # the low-pass (0.5 s): after 50 samples of 0.01 s the estimate is 1 - 1/e of its value
+    est = _FakeEst(0.05)
+    est.x = TOP.copy()
+    ctl = RouteController(_FakeRti(0.0), spec, 0.01, 0.01, est, bounds=(-1, 1, -1, 1))
+    us = [ctl.step_angles(np.zeros(2)).u for _ in range(50)]
+    assert abs(-us[49] - 0.05 * (1 - math.exp(-1.0))) < 1e-12
+
+
+def test_lmpc_flies_its_leg_then_the_nmpc_cold():
+    from pendubot.nmpc.route_controller import RouteController
+
+    class Lmpc:
+        def __init__(self):
+            self.calls, self.history = 0, []
+
+        def reset(self):
+            pass
+
+        def set_history(self, mode, u):
+            self.history.append(u)
+
+        def step(self, x):
+            self.calls += 1
+            return type("R", (), {"u": 0.2, "status": 0, "iterations": 0})()
+
+    spec = RouteSpec(("down-down", "mid", "up-up"), dwell=0.1, settle=0.1, leg_timeout=100.0)
+    rti, lm = _FakeRti(-0.4), Lmpc()
+    ctl = RouteController(rti, spec, 0.01, 0.01, None, bounds=(-1, 1, -1, 1), lmpc=lm,
+                          lmpc_leg=("down-down", "mid"))
+    us = [ctl.step(MID).u for _ in range(40)]
+    # mid inside from the start: reached at sample 0 (known after the 10 of settle), ended
+    # 0.1 s (10 samples) after the reached instant: 10 samples by the linear MPC
+    assert lm.calls == 10 and us[:10] == [0.2] * 10 and us[10:] == [-0.4] * 30
+    assert rti.resets == 1 and lm.history == [0.0]
