@@ -8,6 +8,10 @@
 #include "pdb_data.h"
 #include "pdb_model.h"
 
+#if PDB_EST_DELAY < 0 || PDB_EST_DELAY > PDB_EST_DELAY_MAX
+#error "PDB_EST_DELAY must be within [0, PDB_EST_DELAY_MAX] samples"
+#endif
+
 #define EST_PI 3.14159265358979323846
 #define EN PDB_EST_N   /* the EKF's state: 4, or 5 with the disturbance */
 
@@ -71,38 +75,78 @@ static void update(pdb_est_t *e, const double q[2])
     x[2] = q[1] + wrap_angle(x[2] - q[1]);
 }
 
+/* The kf's step of x (in place): the linearized model on the deviation, wrapped angles */
+static void kf_step(double x[4], double u)
+{
+    double d[4], dn[4];
+    int i, j;
+    d[0] = wrap_angle(x[0] - PDB_Q1_REF);
+    d[1] = x[1];
+    d[2] = wrap_angle(x[2] - PDB_Q2_REF);
+    d[3] = x[3];
+    for (i = 0; i < 4; ++i) {
+        dn[i] = PDB_KF_BD[i] * u;
+        for (j = 0; j < 4; ++j) dn[i] += PDB_KF_AD[4 * i + j] * d[j];
+    }
+    for (i = 0; i < 4; ++i) x[i] += dn[i] - d[i];
+}
+
+/* The EKF's model step from x with torque u (+ e->d with PDB_EST_N = 5): xn, and the
+ * Jacobians F = d xn / d x (row-major) and G = d xn / d u */
+static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[4],
+                     double F[16], double G[4])
+{
+    const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
+    casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
+    int iw[PDB_EST_PREDICT_SZ_IW + 1];
+    /* static, as the QP solver's workspace: one controller per program, and 2.5 KB
+     * less on the stack of a small target */
+    static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
+    double ud = u;
+#if PDB_EST_N == 5
+    ud = u + e->d;
+#else
+    (void)e;
+#endif
+    arg[0] = x;
+    arg[1] = &ud;
+    res[0] = xn;
+    res[1] = F;
+    res[2] = G;
+    pdb_est_predict(arg, res, iw, w, 0);
+}
+
+/* u(k-j), 1 <= j <= PDB_EST_DELAY_MAX, at step k (after this step's push of u(k-1)) */
+static double u_back(const pdb_est_t *e, int j)
+{
+    return e->u_hist[(e->u_head + PDB_EST_DELAY_MAX - j) % PDB_EST_DELAY_MAX];
+}
+
+/* The filter's estimate (at instant k-d+1 once predicted) carried to instant k through
+ * u(k-d+1) .. u(k-1): the model's step only, no covariance */
+static void ahead(const pdb_est_t *e, double x[4])
+{
+    int j;
+    memcpy(x, e->x, sizeof e->x);
+    for (j = PDB_EST_DELAY - 1; j >= 1; --j) {
+        if (PDB_EST_KIND == 1) {
+            kf_step(x, u_back(e, j));
+        } else {
+            double xn[4], F[16], G[4];
+            ekf_step(e, x, u_back(e, j), xn, F, G);
+            memcpy(x, xn, sizeof xn);
+        }
+    }
+}
+
 static void predict(pdb_est_t *e, double u)
 {
     int i, j, l;
     if (PDB_EST_KIND == 1) {
-        double d[4], dn[4];
-        d[0] = wrap_angle(e->x[0] - PDB_Q1_REF);
-        d[1] = e->x[1];
-        d[2] = wrap_angle(e->x[2] - PDB_Q2_REF);
-        d[3] = e->x[3];
-        for (i = 0; i < 4; ++i) {
-            dn[i] = PDB_KF_BD[i] * u;
-            for (j = 0; j < 4; ++j) dn[i] += PDB_KF_AD[4 * i + j] * d[j];
-        }
-        for (i = 0; i < 4; ++i) e->x[i] += dn[i] - d[i];
+        kf_step(e->x, u);
     } else {
-        const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
-        casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
-        int iw[PDB_EST_PREDICT_SZ_IW + 1];
-        /* static, as the QP solver's workspace: one controller per program, and 2.5 KB
-         * less on the stack of a small target */
-        static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
         double xn[4], F[16], G[4], Fa[EN * EN], FP[EN * EN];
-        double ud = u;
-#if PDB_EST_N == 5
-        ud = u + e->d;
-#endif
-        arg[0] = e->x;
-        arg[1] = &ud;
-        res[0] = xn;
-        res[1] = F;
-        res[2] = G;
-        pdb_est_predict(arg, res, iw, w, 0);
+        ekf_step(e, e->x, u, xn, F, G);
         memset(Fa, 0, sizeof Fa);
         for (i = 0; i < 4; ++i)
             for (j = 0; j < 4; ++j) Fa[EN * i + j] = F[4 * i + j];
@@ -165,7 +209,10 @@ static int plausible(const pdb_est_t *e, const double q[2], int *restart)
 void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4])
 {
     int restart, bridged, i;
-    const int finite = plausible(e, q, &restart);   /* the pair is used */
+    int finite;
+    e->u_hist[e->u_head] = u_prev;
+    e->u_head = (e->u_head + 1) % PDB_EST_DELAY_MAX;
+    finite = plausible(e, q, &restart);   /* the pair is used */
     if (restart) {   /* as after a reset: angles as measured, rates 0, the filter from them */
         e->seen = 0;
         e->rate[0] = e->rate[1] = 0.0;
@@ -201,12 +248,13 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
                 e->filtering = 1;
             }
         }
-        if (e->filtering && PDB_EST_DELAY == 1) predict(e, u_prev);
-        memcpy(x_hat, e->x, sizeof e->x);
+        if (e->filtering && PDB_EST_DELAY >= 1) predict(e, u_back(e, PDB_EST_DELAY));
+        if (e->filtering) ahead(e, x_hat);
+        else memcpy(x_hat, e->x, sizeof e->x);
     } else if (PDB_EST_KIND == 1 && e->filtering) {
         if (finite) update(e, q);
-        if (PDB_EST_DELAY == 1) predict(e, u_prev);
-        memcpy(x_hat, e->x, sizeof e->x);
+        if (PDB_EST_DELAY >= 1) predict(e, u_back(e, PDB_EST_DELAY));
+        ahead(e, x_hat);
     } else {
         memcpy(x_hat, e->xd, sizeof e->xd);
     }
@@ -217,6 +265,7 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
 
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev)
 {
+    (void)u_prev;   /* u(k-1): in the ring since pdb_est_measure */
     if (PDB_EST_KIND == 2) {
         if (e->filtering && PDB_EST_DELAY == 0) predict(e, u);
     } else if (PDB_EST_KIND == 1) {
@@ -226,7 +275,7 @@ void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev)
             if (isfinite(e->xd[0]) && isfinite(e->xd[2])) {
                 memcpy(e->x, e->xd, sizeof e->x);
                 e->filtering = 1;
-                predict(e, PDB_EST_DELAY == 1 ? u_prev : u);
+                predict(e, PDB_EST_DELAY >= 1 ? u_back(e, PDB_EST_DELAY) : u);
             }
         } else if (PDB_EST_DELAY == 0) {
             predict(e, u);

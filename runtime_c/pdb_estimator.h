@@ -6,8 +6,13 @@
  * a stationary Kalman filter on the linearized model, PDB_KF_*, in balancing), 2 "ekf"
  * (an extended Kalman filter on the generated model step pdb_est_predict, both
  * modes; with PDB_EST_N = 5 its state has a torque disturbance d, the model stepping
- * with u + d). With PDB_EST_DELAY = 1 the angles of step k are of instant k-1: the
- * filter updates there and predicts through the delay with u(k-1). Innovations are
+ * with u + d). With PDB_EST_DELAY = d (0 .. PDB_EST_DELAY_MAX) the angles of step k
+ * are of instant k-d: the filter (ekf; kf while it filters) holds its estimate and
+ * covariance at the measured instant, updates there and predicts one sample with
+ * u(k-d); the controller gets that estimate carried on to instant k through the d-1
+ * torques applied since, u(k-d+1) .. u(k-1) (the model's step only; the EKF's with
+ * u + d), taken from a ring of the last PDB_EST_DELAY_MAX u_prev. The difference
+ * estimate (PDB_EST_KIND 0, and 1 in swing-up) is that of the measured instant. Innovations are
  * wrapped and the estimate follows the measurement's branch, so multi-turn and
  * wrapped encoders both work. No malloc, fixed work; all state in pdb_est_t.
  *
@@ -24,6 +29,10 @@
 #ifndef PDB_ESTIMATOR_H
 #define PDB_ESTIMATOR_H
 
+/* The largest PDB_EST_DELAY, samples: the ring of past torques (pendubot_codegen's
+ * config.ESTIMATOR_DELAY_MAX, which the configuration is checked against). */
+#define PDB_EST_DELAY_MAX 4
+
 typedef struct {
     int seen;            /* a finite angle pair has been measured since the reset */
     int gap;             /* missing samples since the last accepted pair */
@@ -36,6 +45,8 @@ typedef struct {
     double d;            /* ekf with PDB_EST_N = 5: the torque disturbance estimate (N m) */
     double P[25];        /* the covariance (ekf) of (x, d), PDB_EST_N x PDB_EST_N row-major */
     double x_hat[4];     /* what the controller got at the last angle step */
+    double u_hist[PDB_EST_DELAY_MAX];   /* ring of the torques u_prev of the last steps */
+    int u_head;          /* where the next one goes */
 } pdb_est_t;
 
 void pdb_est_reset(pdb_est_t *e);

@@ -234,6 +234,11 @@ class Simulation:
 
 
 
+#: The largest [estimator] delay, samples: runtime_c/pdb_estimator.h's PDB_EST_DELAY_MAX
+#: (the ring of the torques applied since the measured instant).
+ESTIMATOR_DELAY_MAX = 4
+
+
 @dataclass(frozen=True)
 class Estimator:
     """What the angle step (pdb_step_angles) makes of the two measured angles.
@@ -241,8 +246,12 @@ class Estimator:
     kind "difference": rates by backward difference of the angles; "kf": that in
     swing-up, a steady-state Kalman filter on the linearized model (eqs. 7-8) in
     balancing; "ekf": an extended Kalman filter on the CasADi model in both modes.
-    delay: samples between the angles' instant and the step that receives them
-    (0 or 1); the filters predict through it. The full-state step is unchanged."""
+    delay: samples between the angles' instant and the step that receives them, an
+    integer from 0 to ESTIMATOR_DELAY_MAX (4; runtime_c/pdb_estimator.h's
+    PDB_EST_DELAY_MAX, the length of the ring of past torques). The filters (ekf; kf
+    while it filters) update at the delayed instant and predict through the delay with
+    the torques applied since; the difference estimate is that of the measured instant.
+    The full-state step is unchanged."""
     kind: str = "ekf"
     delay: int = 0
     substeps: int = 2                                 # RK4 steps of the EKF's model per sample
@@ -786,7 +795,10 @@ def _validate(cfg: Config) -> None:
     e = cfg.estimator
     _require(e.kind in ("difference", "kf", "ekf"), "estimator.kind", e.kind,
              'must be "difference", "kf" or "ekf"')
-    _require(e.delay in (0, 1), "estimator.delay", e.delay, "must be 0 or 1 sample")
+    _require(isinstance(e.delay, int) and not isinstance(e.delay, bool)
+             and 0 <= e.delay <= ESTIMATOR_DELAY_MAX, "estimator.delay", e.delay,
+             f"must be an integer from 0 to {ESTIMATOR_DELAY_MAX} samples (the angle step's "
+             "ring of past torques, PDB_EST_DELAY_MAX)")
     _require(e.disturbance_noise >= 0, "estimator.disturbance_noise", e.disturbance_noise,
              "must be >= 0 (0: no disturbance state)")
     _require(e.disturbance_noise == 0 or e.kind == "ekf", "estimator.disturbance_noise",

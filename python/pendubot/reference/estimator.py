@@ -15,8 +15,14 @@ Reference of runtime_c/pdb_estimator.c, operation for operation. Three kinds
               friction, an actuator offset and the model's error are estimated
               instead of biasing the rates
 Angles may be multi-turn or wrapped: innovations are wrapped, and the estimate is
-kept on the measurement's branch. With delay = 1 the angles of step k are those of
-instant k-1: the filter updates there and predicts one sample with u(k-1).
+kept on the measurement's branch. With delay = d (0..DELAY_MAX samples) the angles of
+step k are those of instant k-d: the filter (ekf, and kf while it filters) keeps its
+estimate and covariance at the measured instant, updates there, predicts one sample
+with u(k-d), and the controller gets that estimate carried on to instant k through the
+d-1 torques applied since, u(k-d+1) .. u(k-1) (the model's step only, no covariance;
+the EKF with its disturbance estimate, u + d). The torques come from a ring of the
+last DELAY_MAX u_prev. The difference estimate (kind "difference", and "kf" in
+swing-up) is not predicted: it is that of the measured instant.
 
 The plausibility gate ([estimator] gate, `plausible`): a pair that no physical motion
 explains (an angle non-finite, beyond +-angle_range, or farther, wrapped, from the
@@ -35,6 +41,7 @@ import math
 
 import numpy as np
 
+from pendubot_codegen.config import ESTIMATOR_DELAY_MAX as DELAY_MAX
 from pendubot_codegen.estimator import ekf_covariances, kalman_gain, noise_covariances
 from pendubot_codegen.model import estimator_step_function
 
@@ -82,6 +89,17 @@ class AngleEstimator:
         self.d = 0.0               # the torque disturbance estimate (n = 5)
         self.P = self.P0.copy()
         self.x_hat = np.full(4, math.nan)
+        self.u_hist = [0.0] * DELAY_MAX   # ring of the torques u_prev of the last steps
+        self.u_head = 0                   # where the next one goes
+
+    # --- the torques since the measured instant ----------------------------------
+    def _push(self, u_prev: float) -> None:
+        self.u_hist[self.u_head] = u_prev
+        self.u_head = (self.u_head + 1) % DELAY_MAX
+
+    def _u_back(self, j: int) -> float:
+        """u(k-j), 1 <= j <= DELAY_MAX, at step k (after this step's push of u(k-1))."""
+        return self.u_hist[(self.u_head + DELAY_MAX - j) % DELAY_MAX]
 
     # --- the two filters' steps --------------------------------------------------
     def _update(self, q) -> None:
@@ -112,12 +130,28 @@ class AngleEstimator:
         x[0] = q[0] + _wrap(x[0] - q[0])   # the measurement's branch (multi-turn encoders)
         x[2] = q[1] + _wrap(x[2] - q[1])
 
+    def _kf_step(self, x, u: float) -> np.ndarray:
+        e = x - self.x_ref
+        e[0], e[2] = _wrap(e[0]), _wrap(e[2])
+        en = self.Ad @ e + self.Bd * u
+        return x + (en - e)
+
+    def _ahead(self) -> np.ndarray:
+        """The filter's estimate (at instant k-d+1 once predicted) carried to instant k
+        through u(k-d+1) .. u(k-1): the model's step only (the EKF's with u + d)."""
+        x = self.x.copy()
+        for j in range(self.delay - 1, 0, -1):
+            u = self._u_back(j)
+            if self.kind == "kf":
+                x = self._kf_step(x, u)
+            else:
+                xn, _, _ = self._predict_fn(x, u + self.d if self.n == 5 else u)
+                x = np.asarray(xn).reshape(4)
+        return x
+
     def _predict(self, u: float) -> None:
         if self.kind == "kf":
-            e = self.x - self.x_ref
-            e[0], e[2] = _wrap(e[0]), _wrap(e[2])
-            en = self.Ad @ e + self.Bd * u
-            self.x = self.x + (en - e)
+            self.x = self._kf_step(self.x, u)
             return
         if self.n == 5:
             xn, F, G = self._predict_fn(self.x, u + self.d)
@@ -154,6 +188,7 @@ class AngleEstimator:
     def measure(self, q, mode: int, u_prev: float) -> np.ndarray:
         """The state the controller gets at this step (before it runs)."""
         q = (float(q[0]), float(q[1]))
+        self._push(float(u_prev))
         finite, restart = self.plausible(q)     # finite: the pair is used
         if restart:   # as after a reset: angles as measured, rates 0, the filter from them
             self.seen, self.rate, self.filtering = False, [0.0, 0.0], False
@@ -183,15 +218,15 @@ class AngleEstimator:
                 else:
                     self.x, self.P, self.filtering = xd.copy(), self.P0.copy(), True
                     self.d = 0.0
-            if self.filtering and self.delay == 1:
-                self._predict(u_prev)
-            est = self.x.copy()
+            if self.filtering and self.delay >= 1:
+                self._predict(self._u_back(self.delay))
+            est = self._ahead() if self.filtering else self.x.copy()
         elif self.kind == "kf" and self.filtering:
             if finite:
                 self._update(q)
-            if self.delay == 1:
-                self._predict(u_prev)
-            est = self.x.copy()
+            if self.delay >= 1:
+                self._predict(self._u_back(self.delay))
+            est = self._ahead()
         else:
             est = xd
         self.x_hat = est if finite or bridged else np.full(4, math.nan)
@@ -209,6 +244,6 @@ class AngleEstimator:
             elif not self.filtering:
                 if math.isfinite(self._xd[0]) and math.isfinite(self._xd[2]):
                     self.x, self.filtering = self._xd.copy(), True
-                    self._predict(u_prev if self.delay == 1 else u)
+                    self._predict(self._u_back(self.delay) if self.delay >= 1 else u)
             elif self.delay == 0:
                 self._predict(u)
