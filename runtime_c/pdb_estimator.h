@@ -54,8 +54,9 @@ void pdb_est_reset(pdb_est_t *e);
  * angles are missing and not bridged). u_prev: the torque applied over the last sample.
  * e->missing then says how many samples in a row were missing (0: this one was used). */
 void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4]);
-/* After it ran with torque u in mode: predict to the next instant (and, for the kf,
- * start or stop the filter with the mode). */
+/* After it ran with torque u in mode: with PDB_EST_DELAY 0, predict to the next instant
+ * (with a delay the filter stays at its delayed instant); for the kf, start (predicting
+ * it one sample) or stop the filter with the mode. u_prev: u(k-1), in the ring already. */
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
 
 #endif /* PDB_ESTIMATOR_H */

@@ -234,7 +234,9 @@ class AngleEstimator:
         return self.x_hat.copy()
 
     def after_step(self, u: float, mode: int, u_prev: float) -> None:
-        """After the controller chose torque u in `mode`: predict to the next instant."""
+        """After the controller chose torque u in `mode`: with delay 0, predict to the next
+        instant (with a delay the filter stays at its delayed instant); the kf starts
+        (predicting one sample) or stops with the mode. u_prev: u(k-1), in the ring already."""
         if self.kind == "ekf":
             if self.filtering and self.delay == 0:
                 self._predict(u)
