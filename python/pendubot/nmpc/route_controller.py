@@ -40,7 +40,7 @@ class EstState(C.Structure):
     _fields_ = [("seen", C.c_int), ("gap", C.c_int), ("missing", C.c_int), ("filtering", C.c_int),
                 ("q_prev", C.c_double * 2), ("rate", C.c_double * 2), ("xd", C.c_double * 4),
                 ("x", C.c_double * 4), ("d", C.c_double), ("P", C.c_double * 25),
-                ("x_hat", C.c_double * 4)]
+                ("x_hat", C.c_double * 4), ("u_hist", C.c_double * 4), ("u_head", C.c_int)]
 
 
 class CEstimator:
