@@ -421,6 +421,385 @@ static int bad_data(const pdb_qp_t *qp, const double *z0)
     return bad;
 }
 
+/* --- the fast path: the NMPC's QPs ---------------------------------------------------------
+ * Every stage augmented (A = [A11 a; 0 1], B = [a; 1]), every row of Gz with at most one
+ * non-zero, some rows. The same math as above in fixed-size, branch-free loops (over all
+ * PDB_QP_MMAX rows of a stage, the padded ones inert: gzf = gvf = 0, h = 1, t = 1, lam = 0),
+ * with fewer passes: the factorization and the predictor's backward pass are one sweep, the
+ * step lengths are found in the forward sweeps, the predictor's dz, dv and p are not stored.
+ * A z + B v is formed as A[:, 0:4] x + a (z_4 + v). */
+#define MM PDB_QP_MMAX
+#define UNROLL _Pragma("GCC unroll 8")
+
+static int fast_structure(const pdb_qp_t *qp, pdb_qp_work_t *w, int mtot)
+{
+    int k, i;
+    if (mtot == 0) return 0;
+    for (k = 0; k < qp->N; ++k)
+        if (!w->aug[k]) return 0;
+    for (k = 0; k <= qp->N; ++k)
+        for (i = 0; i < MM; ++i) {
+            const int real = i < qp->m[k];
+            if (real && w->iz[k][i] == -2) return 0;
+            w->zi[k][i] = (real && w->iz[k][i] >= 0) ? w->iz[k][i] : 0;
+            w->gzf[k][i] = (real && w->iz[k][i] >= 0) ? w->gz[k][i] : 0.0;
+            w->gvf[k][i] = (real && k < qp->N) ? qp->Gv[k][i] : 0.0;
+            w->hh[k][i] = real ? qp->h[k][i] : 1.0;
+        }
+    return 1;
+}
+
+/* y = A z + B v = A[:, 0:4] z[0:4] + a (z_4 + v) (rows 0..3), z_4 + v */
+static void fast_Azv(const double *A, const double *z, double v, double *y)
+{
+    const double u = z[NZ - 1] + v;
+    int i, j;
+    UNROLL
+    for (i = 0; i < NZ - 1; ++i) {
+        double s = A[i * NZ + NZ - 1] * u;
+        UNROLL
+        for (j = 0; j < NZ - 1; ++j) s += A[i * NZ + j] * z[j];
+        y[i] = s;
+    }
+    y[NZ - 1] = u;
+}
+
+/* y = A' x */
+static void fast_Atx(const double *A, const double *x, double *y)
+{
+    int i, j;
+    UNROLL
+    for (j = 0; j < NZ; ++j) y[j] = A[j] * x[0];
+    UNROLL
+    for (i = 1; i < NZ - 1; ++i) {
+        UNROLL
+        for (j = 0; j < NZ; ++j) y[j] += A[i * NZ + j] * x[i];
+    }
+    y[NZ - 1] += x[NZ - 1];
+}
+
+static void fast_mv(const double *M, const double *x, double *y)
+{
+    int i, j;
+    UNROLL
+    for (i = 0; i < NZ; ++i) {
+        double s = M[i * NZ] * x[0];
+        UNROLL
+        for (j = 1; j < NZ; ++j) s += M[i * NZ + j] * x[j];
+        y[i] = s;
+    }
+}
+
+static double fast_residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
+                             int mtot, double *mu)
+{
+    const int N = qp->N;
+    double res = 0.0, comp = 0.0;
+    int k, i, j;
+    for (j = 0; j < NZ; ++j) {
+        w->rz[0][j] = 0.0;
+        w->re[0][j] = 0.0;
+    }
+    for (k = 0; k <= N; ++k) {
+        const double *z = s->z[k], *lam = s->lam[k], *t = s->t[k];
+        const double vk = (k < N) ? s->v[k] : 0.0;
+        double At[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0}, rz[NZ], gvlam = 0.0;
+        double glam[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0};
+        UNROLL
+        for (i = 0; i < MM; ++i) {
+            const double gz = w->gzf[k][i], gv = w->gvf[k][i];
+            const int zi = w->zi[k][i];
+            const double ri = gz * z[zi] + gv * vk + t[i] - w->hh[k][i];
+            w->ri[k][i] = ri;
+            res = fabs(ri) > res ? fabs(ri) : res;
+            comp += lam[i] * t[i];
+            glam[zi] += gz * lam[i];
+            gvlam += gv * lam[i];
+        }
+        if (k < N) {
+            const double *A = qp->A[k];
+            double rv, y[NZ];
+            fast_Atx(A, s->pi[k + 1], At);
+            rv = qp->R[k] * vk + dot5(qp->S[k], z) + qp->r[k] + gvlam + At[NZ - 1];
+            w->rv[k] = rv;
+            res = fabs(rv) > res ? fabs(rv) : res;
+            /* r_e of the row defining z_{k+1} */
+            fast_Azv(A, z, vk, y);
+            UNROLL
+            for (j = 0; j < NZ; ++j) {
+                const double re = y[j] + qp->b[k][j] - s->z[k + 1][j];
+                w->re[k + 1][j] = re;
+                res = fabs(re) > res ? fabs(re) : res;
+            }
+        } else {
+            w->rv[k] = 0.0;
+        }
+        if (k > 0) {
+            fast_mv(qp->Q[k], z, rz);
+            UNROLL
+            for (j = 0; j < NZ; ++j) {
+                double r = rz[j] + qp->q[k][j] - s->pi[k][j] + glam[j];
+                if (k < N) r += qp->S[k][j] * vk + At[j];
+                w->rz[k][j] = r;
+                res = fabs(r) > res ? fabs(r) : res;
+            }
+        }
+    }
+    *mu = comp / (double)(mtot > 1 ? mtot : 1);
+    return res;
+}
+
+/* The factorization for W (stored: P_k, Se_k, K_k, Ri_k, Pre_k) and the predictor's backward
+ * pass for its g (w->g), kff into w->kff. 0, or -1 at a pivot not positive. */
+static int fast_factor_pred(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    const int N = qp->N;
+    double pn[NZ];
+    int k, i, j, l;
+    {   /* stage N: P_N = Q_N + Gz'W Gz, p_N = r_z + Gz'g */
+        double *P = w->P[N];
+        memcpy(P, qp->Q[N], sizeof w->P[N]);
+        for (j = 0; j < NZ; ++j) pn[j] = w->rz[N][j];
+        UNROLL
+        for (i = 0; i < MM; ++i) {
+            const double gz = w->gzf[N][i];
+            const int zi = w->zi[N][i];
+            P[zi * NZ + zi] += gz * w->W[N][i] * gz;
+            pn[zi] += gz * w->g[N][i];
+        }
+    }
+    for (k = N - 1; k >= 0; --k) {
+        const double *A = qp->A[k], *Pn = w->P[k + 1], *re = w->re[k + 1];
+        double dQ[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0}, St[NZ], qt[NZ], Rt = qp->R[k], rt = w->rv[k];
+        double PA[NZ * NZ], BPA[NZ], Pb[NZ], tmp[NZ], Re, Ri, kk;
+        for (j = 0; j < NZ; ++j) {
+            St[j] = qp->S[k][j];
+            qt[j] = w->rz[k][j];
+        }
+        UNROLL
+        for (i = 0; i < MM; ++i) {
+            const double gz = w->gzf[k][i], gv = w->gvf[k][i], Wi = w->W[k][i], gi = w->g[k][i];
+            const int zi = w->zi[k][i];
+            dQ[zi] += gz * Wi * gz;
+            St[zi] += gz * (gv * Wi);
+            Rt += gv * Wi * gv;
+            qt[zi] += gz * gi;
+            rt += gv * gi;
+        }
+        /* PA = P A (A's last row e_5'), B'PA = a'PA[0:4] + PA[4] */
+        UNROLL
+        for (i = 0; i < NZ; ++i) {
+            const double *Pi = Pn + i * NZ;
+            UNROLL
+            for (j = 0; j < NZ; ++j) {
+                double s = Pi[0] * A[j];
+                UNROLL
+                for (l = 1; l < NZ - 1; ++l) s += Pi[l] * A[l * NZ + j];
+                PA[i * NZ + j] = s;
+            }
+            PA[i * NZ + NZ - 1] += Pi[NZ - 1];
+        }
+        UNROLL
+        for (j = 0; j < NZ; ++j) {
+            double s = PA[(NZ - 1) * NZ + j];
+            UNROLL
+            for (l = 0; l < NZ - 1; ++l) s += A[l * NZ + NZ - 1] * PA[l * NZ + j];
+            BPA[j] = s;
+        }
+        Re = Rt + BPA[NZ - 1];
+        if (!(Re > 0.0)) return -1;
+        Ri = 1.0 / Re;
+        fast_mv(Pn, re, w->Pre[k]);
+        UNROLL
+        for (j = 0; j < NZ; ++j) {
+            const double sj = St[j] + BPA[j];
+            w->Se[k][j] = sj;
+            w->K[k][j] = -Ri * sj;
+            Pb[j] = w->Pre[k][j] + pn[j];
+        }
+        w->Ri[k] = Ri;
+        fast_Atx(A, Pb, tmp);
+        kk = -Ri * (rt + tmp[NZ - 1]);
+        w->kff[k] = kk;
+        if (k > 0) {   /* P_k = Qt + A'PA + Se'K (upper triangle, mirrored); p_k */
+            double *P = w->P[k];
+            const double *Q = qp->Q[k], *Se = w->Se[k], *K = w->K[k];
+            UNROLL
+            for (i = 0; i < NZ - 1; ++i) {
+                UNROLL
+                for (j = i; j < NZ; ++j) {
+                    double s = A[i] * PA[j];
+                    UNROLL
+                    for (l = 1; l < NZ - 1; ++l) s += A[l * NZ + i] * PA[l * NZ + j];
+                    s += Q[i * NZ + j] + Se[i] * K[j];
+                    if (i == j) s += dQ[i];
+                    P[i * NZ + j] = s;
+                    P[j * NZ + i] = s;
+                }
+            }
+            P[NZ * NZ - 1] = BPA[NZ - 1] + Q[NZ * NZ - 1] + Se[NZ - 1] * K[NZ - 1] + dQ[NZ - 1];
+            UNROLL
+            for (j = 0; j < NZ; ++j) pn[j] = qt[j] + tmp[j] + Se[j] * kk;
+        }
+    }
+    return 0;
+}
+
+/* The corrector's backward pass for its g (the factorization's matrices given): kff, p. */
+static void fast_back(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    const int N = qp->N;
+    int k, i, j;
+    {
+        double *p = w->p[N];
+        for (j = 0; j < NZ; ++j) p[j] = w->rz[N][j];
+        UNROLL
+        for (i = 0; i < MM; ++i) p[w->zi[N][i]] += w->gzf[N][i] * w->g[N][i];
+    }
+    for (k = N - 1; k >= 0; --k) {
+        double qt[NZ], Pb[NZ], tmp[NZ], rt = w->rv[k], kk;
+        for (j = 0; j < NZ; ++j) qt[j] = w->rz[k][j];
+        UNROLL
+        for (i = 0; i < MM; ++i) {
+            const double gi = w->g[k][i];
+            qt[w->zi[k][i]] += w->gzf[k][i] * gi;
+            rt += w->gvf[k][i] * gi;
+        }
+        UNROLL
+        for (j = 0; j < NZ; ++j) Pb[j] = w->Pre[k][j] + w->p[k + 1][j];
+        fast_Atx(qp->A[k], Pb, tmp);
+        kk = -w->Ri[k] * (rt + tmp[NZ - 1]);
+        w->kff[k] = kk;
+        if (k > 0) {
+            UNROLL
+            for (j = 0; j < NZ; ++j) w->p[k][j] = qt[j] + tmp[j] + w->Se[k][j] * kk;
+        }
+    }
+}
+
+/* The forward pass: dv, dz (stored, with dpi = P dz + p, when corr), each row's dlam, dt,
+ * and the step lengths to the boundary (*at for t, *al for lam; HUGE_VAL: any). */
+static void fast_forward(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w, int corr,
+                         double *at, double *al)
+{
+    const int N = qp->N;
+    double dz[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0}, a1 = HUGE_VAL, a2 = HUGE_VAL;
+    int k, i, j;
+    for (k = 0; k <= N; ++k) {
+        const double dv = (k < N) ? dot5(w->K[k], dz) + w->kff[k] : 0.0;
+        const double *t = s->t[k], *lam = s->lam[k];
+        UNROLL
+        for (i = 0; i < MM; ++i) {
+            const double Gdw = w->gzf[k][i] * dz[w->zi[k][i]] + w->gvf[k][i] * dv;
+            const double dl = w->W[k][i] * Gdw + w->g[k][i];
+            const double dtt = -w->ri[k][i] - Gdw;
+            const int n1 = dtt < 0.0, n2 = dl < 0.0;
+            const double c1 = -t[i] / (n1 ? dtt : -1.0), c2 = -lam[i] / (n2 ? dl : -1.0);
+            const double d1 = n1 ? c1 : HUGE_VAL, d2 = n2 ? c2 : HUGE_VAL;
+            w->dlam[k][i] = dl;
+            w->dt[k][i] = dtt;
+            a1 = d1 < a1 ? d1 : a1;
+            a2 = d2 < a2 ? d2 : a2;
+        }
+        if (corr) {
+            for (j = 0; j < NZ; ++j) w->dz[k][j] = dz[j];
+            w->dv[k] = dv;
+            if (k > 0) {
+                double Pdz[NZ];
+                fast_mv(w->P[k], dz, Pdz);
+                UNROLL
+                for (j = 0; j < NZ; ++j) w->dpi[k][j] = Pdz[j] + w->p[k][j];
+            }
+        }
+        if (k < N) {
+            double y[NZ];
+            fast_Azv(qp->A[k], dz, dv, y);
+            UNROLL
+            for (j = 0; j < NZ; ++j) dz[j] = y[j] + w->re[k + 1][j];
+        }
+    }
+    *at = a1;
+    *al = a2;
+}
+
+/* The IPM of pdb_qp_solve on the fast path (the same iterations, tests and statuses). */
+static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int mtot,
+                    double tol, double res_tol, int max_iter, int *iters)
+{
+    const int N = qp->N, n = (N + 1) * MM, nzv = (N + 1) * NZ;
+    double *lam = &s->lam[0][0], *t = &s->t[0][0], *dlam = &w->dlam[0][0], *dt = &w->dt[0][0];
+    double *W = &w->W[0][0], *mask = &w->mask[0][0], *tinv = &w->tinv[0][0];
+    double *g = &w->g[0][0], *ri = &w->ri[0][0];
+    double mu0 = 1.0;
+    int it, i, status = PDB_QP_MAXITER;
+    for (i = 0; i < NZ; ++i) {
+        w->dz[0][i] = 0.0;
+        w->dpi[0][i] = 0.0;
+    }
+    w->dv[N] = 0.0;
+    for (it = 0; it <= max_iter; ++it) {
+        double mu, res, a, a_aff, mu_aff = 0.0, sigma, at, al, *z, *pi, *dz, *dpi;
+        int finite = 1;
+        res = fast_residuals(qp, s, w, mtot, &mu);
+        if (it == 0) mu0 = mu > 1.0 ? mu : 1.0;
+        if (res <= res_tol && mu <= tol) {
+            status = PDB_QP_SOLVED;
+            break;
+        }
+        if (mu > 1e12 * mu0) {
+            status = PDB_QP_DIVERGED;
+            break;
+        }
+        if (it == max_iter) break;
+        /* W = lam / t, the predictor's g = (lam r_i - lam t) / t */
+        for (i = 0; i < n; ++i) {
+            tinv[i] = 1.0 / t[i];
+            W[i] = lam[i] * tinv[i];
+            g[i] = (lam[i] * ri[i] - lam[i] * t[i]) * tinv[i];
+        }
+        if (fast_factor_pred(qp, w) != 0) {
+            status = PDB_QP_NUMERICAL;
+            break;
+        }
+        fast_forward(qp, s, w, 0, &at, &al);
+        a_aff = min3(1.0, at, al);
+        for (i = 0; i < n; ++i) mu_aff += (lam[i] + a_aff * dlam[i]) * (t[i] + a_aff * dt[i]);
+        mu_aff /= (double)mtot;
+        sigma = (mu > 0.0) ? (mu_aff / mu) * (mu_aff / mu) * (mu_aff / mu) : 0.0;
+        /* the corrector: r_c = lam t + dlam_aff dt_aff - sigma mu (not on padded rows) */
+        for (i = 0; i < n; ++i) {
+            const double rc = (lam[i] * t[i] + dlam[i] * dt[i] - sigma * mu) * mask[i];
+            g[i] = (lam[i] * ri[i] - rc) * tinv[i];
+        }
+        fast_back(qp, w);
+        fast_forward(qp, s, w, 1, &at, &al);
+        a = min3(1.0, TAU * at, TAU * al);
+        z = &s->z[0][0];
+        pi = &s->pi[0][0];
+        dz = &w->dz[0][0];
+        dpi = &w->dpi[0][0];
+        for (i = 0; i < nzv; ++i) {
+            z[i] += a * dz[i];
+            pi[i] += a * dpi[i];
+            finite &= isfinite(z[i]) != 0;
+        }
+        for (i = 0; i <= N; ++i) {
+            s->v[i] += a * w->dv[i];
+            finite &= isfinite(s->v[i]) != 0;
+        }
+        for (i = 0; i < n; ++i) {
+            t[i] += a * dt[i];
+            lam[i] += a * dlam[i];
+        }
+        if (!finite) {
+            status = PDB_QP_NUMERICAL;
+            break;
+        }
+    }
+    *iters = it > max_iter ? max_iter : it;
+    return status;
+}
+
 pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
                              double res_tol, int max_iter, pdb_qp_work_t *w,
                              pdb_qp_sol_t *s)
@@ -465,6 +844,13 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
                 w->mask[k][i] = 0.0;
             }
         }
+    }
+    w->fast = fast_structure(qp, w, mtot);
+    if (w->fast) {
+        status = fast_ipm(qp, s, w, mtot, tol, res_tol, max_iter, &it);
+        s->iterations = it;
+        s->status = status;
+        return (pdb_qp_status_t)status;
     }
     for (it = 0; it <= max_iter; ++it) {
         double mu, res, a;

@@ -93,6 +93,13 @@ typedef struct {
     int aug[PDB_QP_NMAX];                   /* A_k = [A11 a; 0 1], B_k = [a; 1] (the NMPC's z, v) */
     int iz[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* a row's one non-zero of Gz (-1: none, -2: dense) */
     double gz[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* and its value */
+    /* the fast path (every stage aug, no dense row, some rows: the NMPC's QPs), branch-free
+     * over all PDB_QP_MMAX rows a stage: padded rows and rows without a z entry get gzf = 0 */
+    int fast;
+    int zi[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* the row's z index (0 when none) */
+    double gzf[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double gvf[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* Gv (0: padding, stage N) */
+    double hh[PDB_QP_NMAX + 1][PDB_QP_MMAX]; /* h (1: padding, so that r_i = 0 there) */
 } pdb_qp_work_t;
 
 /* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1) to
