@@ -683,23 +683,22 @@ static void fast_forward(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_
                          double *at, double *al)
 {
     const int N = qp->N;
-    double dz[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0}, a1 = HUGE_VAL, a2 = HUGE_VAL;
+    double dz[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0}, m1 = 0.0, m2 = 0.0;
     int k, i, j;
+    (void)s;
     for (k = 0; k <= N; ++k) {
         const double dv = (k < N) ? dot5(w->K[k], dz) + w->kff[k] : 0.0;
-        const double *t = s->t[k], *lam = s->lam[k];
+        const double *ti = w->tinv[k], *li = w->linv[k];
         UNROLL
         for (i = 0; i < MM; ++i) {
             const double Gdw = w->gzf[k][i] * dz[w->zi[k][i]] + w->gvf[k][i] * dv;
             const double dl = w->W[k][i] * Gdw + w->g[k][i];
             const double dtt = -w->ri[k][i] - Gdw;
-            const int n1 = dtt < 0.0, n2 = dl < 0.0;
-            const double c1 = -t[i] / (n1 ? dtt : -1.0), c2 = -lam[i] / (n2 ? dl : -1.0);
-            const double d1 = n1 ? c1 : HUGE_VAL, d2 = n2 ? c2 : HUGE_VAL;
+            const double r1 = -dtt * ti[i], r2 = -dl * li[i];
             w->dlam[k][i] = dl;
             w->dt[k][i] = dtt;
-            a1 = d1 < a1 ? d1 : a1;
-            a2 = d2 < a2 ? d2 : a2;
+            m1 = r1 > m1 ? r1 : m1;
+            m2 = r2 > m2 ? r2 : m2;
         }
         if (corr) {
             for (j = 0; j < NZ; ++j) w->dz[k][j] = dz[j];
@@ -718,8 +717,8 @@ static void fast_forward(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_
             for (j = 0; j < NZ; ++j) dz[j] = y[j] + w->re[k + 1][j];
         }
     }
-    *at = a1;
-    *al = a2;
+    *at = m1 > 0.0 ? 1.0 / m1 : HUGE_VAL;
+    *al = m2 > 0.0 ? 1.0 / m2 : HUGE_VAL;
 }
 
 /* The IPM of pdb_qp_solve on the fast path (the same iterations, tests and statuses). */
@@ -729,7 +728,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
     const int N = qp->N, n = (N + 1) * MM, nzv = (N + 1) * NZ;
     double *lam = &s->lam[0][0], *t = &s->t[0][0], *dlam = &w->dlam[0][0], *dt = &w->dt[0][0];
     double *W = &w->W[0][0], *mask = &w->mask[0][0], *tinv = &w->tinv[0][0];
-    double *g = &w->g[0][0], *ri = &w->ri[0][0];
+    double *g = &w->g[0][0], *ri = &w->ri[0][0], *linv = &w->linv[0][0];
     double mu0 = 1.0;
     int it, i, status = PDB_QP_MAXITER;
     for (i = 0; i < NZ; ++i) {
@@ -754,6 +753,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
         /* W = lam / t, the predictor's g = (lam r_i - lam t) / t */
         for (i = 0; i < n; ++i) {
             tinv[i] = 1.0 / t[i];
+            linv[i] = 1.0 / (lam[i] + (1.0 - mask[i]));   /* padded: lam = 0, 1 / 1 */
             W[i] = lam[i] * tinv[i];
             g[i] = (lam[i] * ri[i] - lam[i] * t[i]) * tinv[i];
         }

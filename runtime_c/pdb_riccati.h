@@ -100,6 +100,7 @@ typedef struct {
     double gzf[PDB_QP_NMAX + 1][PDB_QP_MMAX];
     double gvf[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* Gv (0: padding, stage N) */
     double hh[PDB_QP_NMAX + 1][PDB_QP_MMAX]; /* h (1: padding, so that r_i = 0 there) */
+    double linv[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* 1 / lam (padding: 1) */
 } pdb_qp_work_t;
 
 /* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1) to
