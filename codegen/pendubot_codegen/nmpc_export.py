@@ -25,14 +25,34 @@ RES_TOL = 1e-9
 
 def f_jac_function(ocp) -> ca.Function:
     """(x, u) -> (F(x, u), J = [dF/dx dF/du] row-major, 4 x 5): `substeps` RK4 steps over dt on
-    the project's model (the same expressions as nmpc.dynamics), J by reverse-mode AD (J' as
-    a CasADi column-major 5 x 4 is J row by row: 8 % fewer operations than jacobian's)."""
+    the project's model (F: the same expressions as nmpc.dynamics, model.rk4_expr's
+    arithmetic), J by the variational equations of the RK4 stages: each stage's Jacobian
+    [f_x f_u] at its point (CasADi's AD on the 4-state f), the sensitivities S = dy/d(x, u)
+    carried through the stages (S' as a CasADi column-major 5 x 4 is J row by row). 31 % fewer
+    operations than reverse-mode AD through the whole map (992 against 1431 at 1 step)."""
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u")
-    f = ca.Function("f", [x, u], [dynamics_expr(ocp.plant, x, u)])
-    xn = rk4_expr(f, x, u, ocp.dt, ocp.substeps)
-    Jt = ca.densify(ca.jtimes(xn, ca.vertcat(x, u), ca.DM.eye(NX), True))
-    return ca.Function("pdb_nmpc_F_jac", [x, u], [xn, Jt], ["x", "u"], ["xnext", "J_rowmajor"],
-                       {"cse": True})
+    w = ca.vertcat(x, u)
+    fx = dynamics_expr(ocp.plant, x, u)
+    f = ca.Function("f", [x, u], [fx])
+    fw = ca.Function("fw", [x, u], [fx, ca.jacobian(fx, w)], {"cse": True})
+    e_u = ca.SX(ca.DM.eye(NZ)[NX:, :])
+
+    def stage(y, Sy):
+        fy, Jy = fw(y, u)
+        return fy, ca.mtimes(Jy[:, :NX], Sy) + ca.mtimes(Jy[:, NX], e_u)
+
+    dt = ocp.dt / ocp.substeps
+    xk, S = x, ca.SX(ca.DM.eye(NZ)[:NX, :])
+    for _ in range(ocp.substeps):       # model.rk4_expr's steps, with their sensitivities
+        k1, S1 = stage(xk, S)
+        k2, S2 = stage(xk + dt / 2 * k1, S + dt / 2 * S1)
+        k3, S3 = stage(xk + dt / 2 * k2, S + dt / 2 * S2)
+        k4, S4 = stage(xk + dt * k3, S + dt * S3)
+        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        S = S + dt / 6 * (S1 + 2 * S2 + 2 * S3 + S4)
+    del f
+    return ca.Function("pdb_nmpc_F_jac", [x, u], [xk, ca.densify(S).T], ["x", "u"],
+                       ["xnext", "J_rowmajor"], {"cse": True})
 
 
 def _num(v: float) -> str:
