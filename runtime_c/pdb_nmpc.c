@@ -262,7 +262,7 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
         for (j = 0; j < NX; ++j) z0[j] = x_meas[j];
         z0[NX] = up;
         for (j = 0; j < NZ; ++j) dz0[j] = z0[j] - ws->Zb[0][j];
-        pdb_qp_solve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
+        pdb_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
                      &ws->work, &ws->sol);
         if (info) {
             info->qp_status = ws->sol.status;

@@ -94,16 +94,25 @@ static void row_axpy(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, d
     }
 }
 
-static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
+/* aug of every stage; 1 if it is unchanged (the last analysis's) */
+static int find_aug(const pdb_qp_t *qp, pdb_qp_work_t *w)
 {
-    int k, i, j;
+    int k, j, same = 1;
     for (k = 0; k < qp->N; ++k) {
         const double *A = qp->A[k], *B = qp->B[k];
         int aug = B[NZ - 1] == 1.0 && A[(NZ - 1) * NZ + NZ - 1] == 1.0;
         for (j = 0; j < NZ - 1 && aug; ++j)
             aug = A[(NZ - 1) * NZ + j] == 0.0 && B[j] == A[j * NZ + NZ - 1];
+        same &= w->aug[k] == aug;
         w->aug[k] = aug;
     }
+    return same;
+}
+
+static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    int k, i, j;
+    (void)find_aug(qp, w);
     for (k = 0; k <= qp->N; ++k)
         for (i = 0; i < qp->m[k]; ++i) {
             int nnz = 0, at = -1;
@@ -444,7 +453,6 @@ static int fast_structure(const pdb_qp_t *qp, pdb_qp_work_t *w, int mtot)
             w->zi[k][i] = (real && w->iz[k][i] >= 0) ? w->iz[k][i] : 0;
             w->gzf[k][i] = (real && w->iz[k][i] >= 0) ? w->gz[k][i] : 0.0;
             w->gvf[k][i] = (real && k < qp->N) ? qp->Gv[k][i] : 0.0;
-            w->hh[k][i] = real ? qp->h[k][i] : 1.0;
         }
     return 1;
 }
@@ -800,19 +808,82 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
     return status;
 }
 
+/* The structure of qp's constant data: aug, the rows' entries, the padding's mask, the
+ * fast path's arrays; remembered for pdb_qp_resolve. */
+static void analyse(const pdb_qp_t *qp, pdb_qp_work_t *w)
+{
+    int k, i, mtot = 0;
+    find_structure(qp, w);
+    for (k = 0; k <= qp->N; ++k) {
+        mtot += qp->m[k];
+        for (i = 0; i < PDB_QP_MMAX; ++i) w->mask[k][i] = i < qp->m[k] ? 1.0 : 0.0;
+    }
+    w->mtot = mtot;
+    w->fast = fast_structure(qp, w, mtot);
+    w->an_N = qp->N;
+    w->analysed = 1;
+}
+
+/* The data pdb_qp_resolve takes as changed: z0, A, B, b, q, r, h, Q_N (1: one not finite). */
+static int bad_varying(const pdb_qp_t *qp, const double *z0)
+{
+    const int N = qp->N;
+    int k, bad;
+    bad = any_nonfinite(z0, NZ) | any_nonfinite(qp->Q[N], NZ * NZ);
+    bad |= any_nonfinite(&qp->q[0][0], (N + 1) * NZ) | any_nonfinite(qp->r, N);
+    bad |= any_nonfinite(&qp->B[0][0], N * NZ) | any_nonfinite(&qp->b[0][0], N * NZ);
+    bad |= any_nonfinite(&qp->A[0][0], N * NZ * NZ);
+    for (k = 0; k <= N; ++k) bad |= any_nonfinite(qp->h[k], qp->m[k]);
+    return bad;
+}
+
+static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double res_tol,
+                      int max_iter, pdb_qp_work_t *w, pdb_qp_sol_t *s);
+
 pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
                              double res_tol, int max_iter, pdb_qp_work_t *w,
                              pdb_qp_sol_t *s)
 {
-    int N, n, k, i, j, it, mtot = 0, status = PDB_QP_MAXITER;
-    double mu0 = 1.0;
-    double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     if (s == NULL) return PDB_QP_BADARG;
     memset(s, 0, sizeof *s);
+    if (w != NULL) w->analysed = 0;
     if (qp == NULL || z0 == NULL || w == NULL || max_iter < 0 || bad_data(qp, z0)) {
         s->status = PDB_QP_BADARG;
         return PDB_QP_BADARG;
     }
+    analyse(qp, w);
+    return (pdb_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
+}
+
+pdb_qp_status_t pdb_qp_resolve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
+                               double res_tol, int max_iter, pdb_qp_work_t *w,
+                               pdb_qp_sol_t *s)
+{
+    int k, mtot = 0;
+    if (s == NULL || qp == NULL || w == NULL || !w->analysed || w->an_N != qp->N)
+        return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+    for (k = 0; k <= qp->N; ++k) {
+        if (qp->m[k] < 0 || qp->m[k] > PDB_QP_MMAX)
+            return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+        mtot += qp->m[k];
+    }
+    if (mtot != w->mtot) return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+    memset(s, 0, sizeof *s);
+    if (z0 == NULL || max_iter < 0 || bad_varying(qp, z0)) {
+        s->status = PDB_QP_BADARG;
+        return PDB_QP_BADARG;
+    }
+    if (!find_aug(qp, w)) analyse(qp, w);        /* another stage shape: its fast path anew */
+    return (pdb_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
+}
+
+/* The cold start and the iterations (qp checked, w analysed; s zeroed). */
+static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double res_tol,
+                      int max_iter, pdb_qp_work_t *w, pdb_qp_sol_t *s)
+{
+    int N, n, k, i, j, it, mtot = w->mtot, status = PDB_QP_MAXITER;
+    double mu0 = 1.0;
+    double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     N = qp->N;
     n = (N + 1) * PDB_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_QP_MMAX a stage */
     lam = &s->lam[0][0];
@@ -823,7 +894,6 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
     rc = &w->rc[0][0];
     mask = &w->mask[0][0];
     tinv = &w->tinv[0][0];
-    find_structure(qp, w);
     /* padded rows stay inert: lam = 0, t = 1, every row vector 0 */
     memset(w->ri, 0, (size_t)n * sizeof *dt);
     memset(w->dlam, 0, (size_t)n * sizeof *dt);
@@ -832,25 +902,23 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
-        mtot += m;
         for (i = 0; i < PDB_QP_MMAX; ++i) {
             if (i < m) {
                 const double slack = qp->h[k][i] - row_z(qp, w, k, i, s->z[k]);
                 s->t[k][i] = slack > 1.0 ? slack : 1.0;
                 s->lam[k][i] = 1.0;
-                w->mask[k][i] = 1.0;
+                w->hh[k][i] = qp->h[k][i];
             } else {
                 s->t[k][i] = 1.0;
-                w->mask[k][i] = 0.0;
+                w->hh[k][i] = 1.0;
             }
         }
     }
-    w->fast = fast_structure(qp, w, mtot);
     if (w->fast) {
         status = fast_ipm(qp, s, w, mtot, tol, res_tol, max_iter, &it);
         s->iterations = it;
         s->status = status;
-        return (pdb_qp_status_t)status;
+        return status;
     }
     for (it = 0; it <= max_iter; ++it) {
         double mu, res, a;
@@ -914,5 +982,5 @@ pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], dou
     }
     s->iterations = it > max_iter ? max_iter : it;
     s->status = status;
-    return (pdb_qp_status_t)status;
+    return status;
 }

@@ -95,6 +95,7 @@ typedef struct {
     double gz[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* and its value */
     /* the fast path (every stage aug, no dense row, some rows: the NMPC's QPs), branch-free
      * over all PDB_QP_MMAX rows a stage: padded rows and rows without a z entry get gzf = 0 */
+    int analysed, an_N, mtot;               /* the analysis of the last pdb_qp_solve */
     int fast;
     int zi[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* the row's z index (0 when none) */
     double gzf[PDB_QP_NMAX + 1][PDB_QP_MMAX];
@@ -109,6 +110,15 @@ typedef struct {
 pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
                              double res_tol, int max_iter, pdb_qp_work_t *work,
                              pdb_qp_sol_t *sol);
+
+/* pdb_qp_solve for a QP whose constant data (N, m, Q_0..Q_{N-1}, R, S, Gz, Gv) are those
+ * of the last pdb_qp_solve or pdb_qp_resolve with this work: only z0, A, B, b, q, r, h and
+ * Q_N are checked for finiteness, the rows' structure is not analysed again (the stages'
+ * shapes are; a work not analysed, or another N or row count: pdb_qp_solve). The same
+ * iterations and results as pdb_qp_solve then. */
+pdb_qp_status_t pdb_qp_resolve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
+                               double res_tol, int max_iter, pdb_qp_work_t *work,
+                               pdb_qp_sol_t *sol);
 
 size_t pdb_qp_size(void);        /* sizeof(pdb_qp_t), for bindings */
 size_t pdb_qp_sol_size(void);    /* sizeof(pdb_qp_sol_t) */

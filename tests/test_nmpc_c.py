@@ -174,6 +174,34 @@ def _box_lib():
     return _BOX_LIB["lib"]
 
 
+def test_c_qp_resolve_equals_solve():
+    """pdb_qp_resolve (the NMPC's call: the rows' analysis of the last solve kept) on a QP
+    whose A, B, b, q, r, h, Q_N changed: the same as a fresh pdb_qp_solve and the Python; a
+    non-finite A refused (4); then a QP of another shape (generic A) analysed anew."""
+    from pendubot.cside.nmpc_cbinding import CNmpcLib
+    lib = CNmpcLib(_box_lib(), 30, 6)
+    rng = np.random.default_rng(300)
+    qp, z0 = structured_qp(rng)
+    lib.qp_solve(qp, z0, tol=1e-12)
+    qp2, z02 = structured_qp(rng)                 # the same rows' shape, new data
+    qp2 = type(qp2)(Q=qp.Q[:-1] + [qp2.Q[-1]], q=qp2.q, R=qp.R, S=qp.S, r=qp2.r, A=qp2.A, B=qp2.B,
+                    b=qp2.b, Gz=qp.Gz, Gv=qp.Gv, h=qp2.h)
+    again = lib.qp_solve(qp2, z02, tol=1e-12, resolve=True)
+    fresh = lib.qp_solve(qp2, z02, tol=1e-12)
+    py = riccati_ipm.solve(qp2, z02, tol=1e-12)
+    assert again["status"] == fresh["status"] == py.status == 0
+    assert again["iterations"] == fresh["iterations"] == py.iterations
+    assert np.array_equal(again["z"], fresh["z"]) and np.array_equal(again["v"], fresh["v"])
+    assert np.abs(again["z"] - py.z).max() <= TOL
+    qp2.A[4][1, 2] = np.nan
+    assert lib.qp_solve(qp2, z02, resolve=True)["status"] == 4
+    qp3, z03 = random_qp(np.random.default_rng(301), N=30, m=6)     # generic stages
+    d = lib.qp_solve(qp3, z03, tol=1e-12, resolve=True)
+    py3 = riccati_ipm.solve(qp3, z03, tol=1e-12)
+    assert d["status"] == py3.status == 0 and d["iterations"] == py3.iterations
+    assert np.abs(d["z"] - py3.z).max() <= TOL
+
+
 def test_c_qp_refuses_bad_data(lib50):
     _, lib = lib50
     qp, z0 = random_qp(np.random.default_rng(1))

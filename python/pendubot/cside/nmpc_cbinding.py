@@ -105,8 +105,9 @@ class CNmpcLib:
         assert L.pdb_qp_size() == C.sizeof(self.Qp), "pdb_qp_t layout"
         assert L.pdb_qp_sol_size() == C.sizeof(self.Sol), "pdb_qp_sol_t layout"
         assert L.pdb_nmpc_horizon() == nmax
-        L.pdb_qp_solve.argtypes = [C.POINTER(self.Qp), C.POINTER(C.c_double), C.c_double, C.c_double,
-                                   C.c_int, C.c_void_p, C.POINTER(self.Sol)]
+        for name in ("pdb_qp_solve", "pdb_qp_resolve"):
+            getattr(L, name).argtypes = [C.POINTER(self.Qp), C.POINTER(C.c_double), C.c_double,
+                                         C.c_double, C.c_int, C.c_void_p, C.POINTER(self.Sol)]
         for name in ("pdb_nmpc_guess_z", "pdb_nmpc_guess_v"):
             getattr(L, name).restype = C.POINTER(C.c_double)
             getattr(L, name).argtypes = [C.c_void_p]
@@ -157,12 +158,15 @@ class CNmpcLib:
                 "lam": [_np(sol.lam)[k, :m[k]].copy() for k in range(N + 1)],
                 "iterations": int(sol.iterations), "status": int(sol.status)}
 
-    def qp_solve(self, qp, z0, tol=1e-10, res_tol=1e-9, max_iter=50) -> dict:
+    def qp_solve(self, qp, z0, tol=1e-10, res_tol=1e-9, max_iter=50, resolve: bool = False) -> dict:
+        """pdb_qp_solve (resolve: pdb_qp_resolve, reusing the analysis of the last solve with
+        this library's work: the caller's promise that only z0, A, B, b, q, r, h, Q_N changed)."""
         s = self.qp_struct(qp)
         sol = self.Sol()
         z0 = np.ascontiguousarray(z0, float)
-        self.lib.pdb_qp_solve(C.byref(s), z0.ctypes.data_as(C.POINTER(C.c_double)), tol, res_tol,
-                              max_iter, C.cast(self._work, C.c_void_p), C.byref(sol))
+        fn = self.lib.pdb_qp_resolve if resolve else self.lib.pdb_qp_solve
+        fn(C.byref(s), z0.ctypes.data_as(C.POINTER(C.c_double)), tol, res_tol, max_iter,
+           C.cast(self._work, C.c_void_p), C.byref(sol))
         return self.solution(sol, qp.N, [len(h) for h in qp.h])
 
 
