@@ -25,7 +25,7 @@ size_t pdb_qp_size(void) { return sizeof(pdb_qp_t); }
 size_t pdb_qp_sol_size(void) { return sizeof(pdb_qp_sol_t); }
 size_t pdb_qp_work_size(void) { return sizeof(pdb_qp_work_t); }
 
-static double dot5(const double *a, const double *b)
+static inline double dot5(const double *a, const double *b)
 {
     double s = 0.0;
     int i;
@@ -458,7 +458,7 @@ static int fast_structure(const pdb_qp_t *qp, pdb_qp_work_t *w, int mtot)
 }
 
 /* y = A z + B v = A[:, 0:4] z[0:4] + a (z_4 + v) (rows 0..3), z_4 + v */
-static void fast_Azv(const double *A, const double *z, double v, double *y)
+static inline void fast_Azv(const double *A, const double *z, double v, double *y)
 {
     const double u = z[NZ - 1] + v;
     int i, j;
@@ -473,7 +473,7 @@ static void fast_Azv(const double *A, const double *z, double v, double *y)
 }
 
 /* y = A' x */
-static void fast_Atx(const double *A, const double *x, double *y)
+static inline void fast_Atx(const double *A, const double *x, double *y)
 {
     int i, j;
     UNROLL
@@ -486,7 +486,7 @@ static void fast_Atx(const double *A, const double *x, double *y)
     y[NZ - 1] += x[NZ - 1];
 }
 
-static void fast_mv(const double *M, const double *x, double *y)
+static inline void fast_mv(const double *M, const double *x, double *y)
 {
     int i, j;
     UNROLL
