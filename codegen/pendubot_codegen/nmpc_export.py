@@ -23,18 +23,41 @@ NX, NZ = 4, 5
 RES_TOL = 1e-9
 
 
+def _stage_jacobian(fx, w) -> ca.SX:
+    """[f_x f_u] of the continuous model fx(w): CasADi's AD, except that a row of the form
+    n / den (model.dynamics_expr's accelerations: both over the same den) is differentiated
+    as (dn - (n / den) dden) / den with one reciprocal of den for all its entries: AD spends
+    a division per partial derivative (44 of the 56 divisions of the map at 1 RK4 step).
+    The reciprocal enters as 0.5 * (x * (2 / den)), exactly x * fl(1 / den): CasADi would
+    simplify x * (1 / den) back into x / den."""
+    rows, dens = [], []
+    for i in range(fx.numel()):
+        e = fx[i]
+        if e.is_op(ca.OP_DIV):
+            n, den = e.dep(0), e.dep(1)
+            hit = [r for d, r in dens if ca.is_equal(d, den, 2)]
+            if not hit:
+                hit = [2.0 / den]
+                dens.append((den, hit[0]))
+            rows.append(0.5 * ((ca.jacobian(n, w) - e * ca.jacobian(den, w)) * hit[0]))
+        else:
+            rows.append(ca.jacobian(e, w))
+    return ca.vertcat(*rows)
+
+
 def f_jac_function(ocp) -> ca.Function:
     """(x, u) -> (F(x, u), J = [dF/dx dF/du] row-major, 4 x 5): `substeps` RK4 steps over dt on
     the project's model (F: the same expressions as nmpc.dynamics, model.rk4_expr's
     arithmetic), J by the variational equations of the RK4 stages: each stage's Jacobian
-    [f_x f_u] at its point (CasADi's AD on the 4-state f), the sensitivities S = dy/d(x, u)
-    carried through the stages (S' as a CasADi column-major 5 x 4 is J row by row). 31 % fewer
-    operations than reverse-mode AD through the whole map (992 against 1431 at 1 step)."""
+    [f_x f_u] at its point (`_stage_jacobian`), the sensitivities S = dy/d(x, u) carried
+    through the stages (S' as a CasADi column-major 5 x 4 is J row by row). At 1 step: 1431
+    operations and 56 divisions for reverse-mode AD through the whole map, 992 and 56 for
+    the variational equations with AD's stage Jacobians, DIVS here with those of
+    `_stage_jacobian`."""
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u")
     w = ca.vertcat(x, u)
     fx = dynamics_expr(ocp.plant, x, u)
-    f = ca.Function("f", [x, u], [fx])
-    fw = ca.Function("fw", [x, u], [fx, ca.jacobian(fx, w)], {"cse": True})
+    fw = ca.Function("fw", [x, u], [fx, _stage_jacobian(fx, w)], {"cse": True})
     e_u = ca.SX(ca.DM.eye(NZ)[NX:, :])
 
     def stage(y, Sy):
@@ -50,7 +73,6 @@ def f_jac_function(ocp) -> ca.Function:
         k4, S4 = stage(xk + dt * k3, S + dt * S3)
         xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         S = S + dt / 6 * (S1 + 2 * S2 + 2 * S3 + S4)
-    del f
     return ca.Function("pdb_nmpc_F_jac", [x, u], [xk, ca.densify(S).T], ["x", "u"],
                        ["xnext", "J_rowmajor"], {"cse": True})
 
