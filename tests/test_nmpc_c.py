@@ -70,6 +70,25 @@ def test_generation_is_deterministic(cfg, tmp_path):
     assert "malloc" not in (tmp_path / "a" / "pdb_nmpc_model.c").read_text()
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_generated_map_is_the_pythons(cfg, substeps):
+    """pdb_nmpc_F_jac's expression (the RK4 stages' variational equations, the quotient rule
+    with one reciprocal): F bit for bit nmpc.dynamics' F, J its AD Jacobian to rounding."""
+    import casadi as ca
+    from pendubot_codegen.nmpc_export import f_jac_function
+    ocp = ocp_from_config(cfg, N=20, substeps=substeps)
+    fn, fns = f_jac_function(ocp), stage_functions(ocp)
+    assert sum(fn.instruction_id(i) == ca.OP_DIV for i in range(fn.n_instructions())) == 12 * substeps
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        x, u = 2 * rng.standard_normal(4), rng.standard_normal()
+        xn, J = fn(x, u)
+        A, B = fns.F_jac(x, u)
+        assert np.array_equal(np.array(xn), np.array(fns.F(x, u)))
+        ref = np.hstack([np.array(A), np.array(B)])
+        assert np.abs(np.array(J).T - ref).max() <= 1e-14 * max(1.0, np.abs(ref).max())
+
+
 def test_generation_from_an_nmpc_configuration(tmp_path):
     """controller.kind = "nmpc" with an [nmpc] table: its N, dt and bounds in the data."""
     import tomllib

@@ -52,7 +52,7 @@ def f_jac_function(ocp) -> ca.Function:
     [f_x f_u] at its point (`_stage_jacobian`), the sensitivities S = dy/d(x, u) carried
     through the stages (S' as a CasADi column-major 5 x 4 is J row by row). At 1 step: 1431
     operations and 56 divisions for reverse-mode AD through the whole map, 992 and 56 for
-    the variational equations with AD's stage Jacobians, DIVS here with those of
+    the variational equations with AD's stage Jacobians, 1013 and 12 with those of
     `_stage_jacobian`."""
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u")
     w = ca.vertcat(x, u)
