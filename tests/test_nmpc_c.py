@@ -70,6 +70,25 @@ def test_generation_is_deterministic(cfg, tmp_path):
     assert "malloc" not in (tmp_path / "a" / "pdb_nmpc_model.c").read_text()
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_generated_map_is_the_pythons(cfg, substeps):
+    """pdb_nmpc_F_jac's expression (the RK4 stages' variational equations, the quotient rule
+    with one reciprocal): F bit for bit nmpc.dynamics' F, J its AD Jacobian to rounding."""
+    import casadi as ca
+    from pendubot_codegen.nmpc_export import f_jac_function
+    ocp = ocp_from_config(cfg, N=20, substeps=substeps)
+    fn, fns = f_jac_function(ocp), stage_functions(ocp)
+    assert sum(fn.instruction_id(i) == ca.OP_DIV for i in range(fn.n_instructions())) == 12 * substeps
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        x, u = 2 * rng.standard_normal(4), rng.standard_normal()
+        xn, J = fn(x, u)
+        A, B = fns.F_jac(x, u)
+        assert np.array_equal(np.array(xn), np.array(fns.F(x, u)))
+        ref = np.hstack([np.array(A), np.array(B)])
+        assert np.abs(np.array(J).T - ref).max() <= 1e-14 * max(1.0, np.abs(ref).max())
+
+
 def test_generation_from_an_nmpc_configuration(tmp_path):
     """controller.kind = "nmpc" with an [nmpc] table: its N, dt and bounds in the data."""
     import tomllib
@@ -172,6 +191,34 @@ def _box_lib():
         d = Path(tempfile.mkdtemp(prefix="nmpc_box_"))
         _, _BOX_LIB["lib"] = build_for(ocp, equilibrium_reference("up-up"), d)
     return _BOX_LIB["lib"]
+
+
+def test_c_qp_resolve_equals_solve():
+    """pdb_qp_resolve (the NMPC's call: the rows' analysis of the last solve kept) on a QP
+    whose A, B, b, q, r, h, Q_N changed: the same as a fresh pdb_qp_solve and the Python; a
+    non-finite A refused (4); then a QP of another shape (generic A) analysed anew."""
+    from pendubot.cside.nmpc_cbinding import CNmpcLib
+    lib = CNmpcLib(_box_lib(), 30, 6)
+    rng = np.random.default_rng(300)
+    qp, z0 = structured_qp(rng)
+    lib.qp_solve(qp, z0, tol=1e-12)
+    qp2, z02 = structured_qp(rng)                 # the same rows' shape, new data
+    qp2 = type(qp2)(Q=qp.Q[:-1] + [qp2.Q[-1]], q=qp2.q, R=qp.R, S=qp.S, r=qp2.r, A=qp2.A, B=qp2.B,
+                    b=qp2.b, Gz=qp.Gz, Gv=qp.Gv, h=qp2.h)
+    again = lib.qp_solve(qp2, z02, tol=1e-12, resolve=True)
+    fresh = lib.qp_solve(qp2, z02, tol=1e-12)
+    py = riccati_ipm.solve(qp2, z02, tol=1e-12)
+    assert again["status"] == fresh["status"] == py.status == 0
+    assert again["iterations"] == fresh["iterations"] == py.iterations
+    assert np.array_equal(again["z"], fresh["z"]) and np.array_equal(again["v"], fresh["v"])
+    assert np.abs(again["z"] - py.z).max() <= TOL
+    qp2.A[4][1, 2] = np.nan
+    assert lib.qp_solve(qp2, z02, resolve=True)["status"] == 4
+    qp3, z03 = random_qp(np.random.default_rng(301), N=30, m=6)     # generic stages
+    d = lib.qp_solve(qp3, z03, tol=1e-12, resolve=True)
+    py3 = riccati_ipm.solve(qp3, z03, tol=1e-12)
+    assert d["status"] == py3.status == 0 and d["iterations"] == py3.iterations
+    assert np.abs(d["z"] - py3.z).max() <= TOL
 
 
 def test_c_qp_refuses_bad_data(lib50):
