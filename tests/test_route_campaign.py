@@ -50,10 +50,13 @@ def test_sequencer_reached_after_settle_and_ends_after_dwell():
 def test_sequencer_inside_must_be_consecutive_and_angles_wrap():
     spec = RouteSpec(("mid", "up-up"), dwell=0.0, settle=0.3)
     seq = Sequencer(spec, 0.1)
-    near_wrapped = TOP + [2 * math.pi, 0.0, -2 * math.pi + 0.01, 0.0]   # a turn away: the same point
+    # the leg's reference set at the top's own turns by the first state, then the state a
+    # turn on (the same point): inside only with the angles wrapped
+    near_wrapped = TOP + [2 * math.pi, 0.0, -2 * math.pi + 0.01, 0.0]
     far = TOP + [0.0, 0.0, 0.06, 0.0]
-    _feed(seq, [near_wrapped, near_wrapped, far, near_wrapped, near_wrapped, near_wrapped, far])
-    assert seq.legs[0].k_reached == 3
+    _feed(seq, [far, near_wrapped, near_wrapped, far, near_wrapped, near_wrapped, near_wrapped, far])
+    np.testing.assert_allclose(seq.legs[0].ref.x, TOP)
+    assert seq.legs[0].k_reached == 4
 
 
 def test_sequencer_timeout_and_next_leg_reference_at_nearest_turn():
@@ -74,8 +77,8 @@ def test_sequencer_timeout_and_next_leg_reference_at_nearest_turn():
 def test_recentre_only_past_the_threshold():
     seq = Sequencer(RouteSpec(("mid", "up-up")), 0.01)
     seq.observe(0, MID)
-    swing = TOP + [0.0, 0.0, math.pi, 0.0]   # pendulum half a turn off: no move
-    assert not seq.recentre(swing)
+    for turns in (0.5, 0.6, 0.74):   # a pendulum swinging about hanging is not a spin
+        assert not seq.recentre(TOP + [0.0, 0.0, 2 * math.pi * turns, 0.0])
     spun = TOP + [2 * math.pi * (RECENTRE + 0.01), 0, 0, 0]
     assert seq.recentre(spun) and seq.recentred == 1
     assert abs(seq.ref.x[0] - TOP[0] - 2 * math.pi) < 1e-12
@@ -96,6 +99,8 @@ def test_decimation_names_the_values():
     ({"route": {"legs": "mid,up-up"}, "measurement": {"kind": "encoder", "rates": "chain"}},
      "measurement.rates"),
     ({"route": {"legs": "mid,up-up", "lag": 1}}, "lag"),
+    ({"route": {"dwell": 2.0}}, "route.legs"),
+    ({"route": {"legs": "mid,up-up", "settle": 3.0, "leg_timeout": 2.0}}, "route.settle"),
 ])
 def test_route_scenario_refuses(patch, msg):
     with pytest.raises(ConfigError, match=msg):
@@ -151,10 +156,11 @@ def test_route_campaign_command(route_generated, tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["runs"] == 3 and sum(s["classes"].values()) == 3
     rows = list(csv.DictReader(open(out / "runs.csv")))
-    for r in rows:
-        ok = all(float(r[f"leg{i}_err_angle"]) < 0.05 and float(r[f"leg{i}_err_rate"]) < 0.5
-                 for i in range(1, 5))
-        assert (r["class"] == "complete") == (ok and float(r["max_abs_u"]) <= 1.0 + 1e-9)
+    for r in rows:   # a complete row's own columns say so: every leg's true end inside
+        if r["class"] == "complete":
+            assert all(float(r[f"leg{i}_err_angle"]) < 0.05 and float(r[f"leg{i}_err_rate"]) < 0.5
+                       for i in range(1, 5))
+            assert float(r["max_abs_u"]) <= 1.0 + 1e-9 and r["failed_leg"] == ""
     assert (out / "routes.png").stat().st_size > 10_000
 
 
@@ -178,10 +184,11 @@ def test_swing_up_key_is_checked():
 
 class _FakeRti:
     def __init__(self, u):
-        self.u, self.fails, self.resets = u, 0, 0
+        self.u, self.fails, self.resets, self.u_prevs = u, 0, 0, []
 
     def reset(self, x, u_prev, ref):
         self.resets += 1
+        self.u_prevs.append(u_prev)
 
     def step(self, x, ref):
         return self.u
@@ -209,14 +216,16 @@ def test_disturbance_fed_forward_only_near_the_equilibrium_low_passed_and_bounde
     for offset, want in ((0.01, 0.3 - 0.1), (1.0, 0.3)):
         est = _FakeEst(0.5)
         est.x = TOP + [offset, 0.0, 0.0, 0.0]
-        ctl = RouteController(_FakeRti(0.3), spec, 0.01, 0.02, est, bounds=(-1, 1, -0.05, 0.05))
+        ctl = RouteController(_FakeRti(0.3), spec, 0.01, 0.02, est, bounds=(-1, 1, -0.05, 0.05),
+                              disturbance=0.3, d_tau=0.5, d_max=0.1)
         us = [ctl.step_angles(np.zeros(2)).u for _ in range(600)]
         assert abs(us[-1] - want) < 1e-9
         assert np.all(np.abs(np.diff(us)) <= 0.05 + 1e-12)
     # the low-pass (0.5 s): after 50 samples of 0.01 s the estimate is 1 - 1/e of its value
     est = _FakeEst(0.05)
     est.x = TOP.copy()
-    ctl = RouteController(_FakeRti(0.0), spec, 0.01, 0.01, est, bounds=(-1, 1, -1, 1))
+    ctl = RouteController(_FakeRti(0.0), spec, 0.01, 0.01, est, bounds=(-1, 1, -1, 1),
+                          disturbance=0.3, d_tau=0.5, d_max=0.1)
     us = [ctl.step_angles(np.zeros(2)).u for _ in range(50)]
     assert abs(-us[49] - 0.05 * (1 - math.exp(-1.0))) < 1e-12
 
@@ -247,3 +256,71 @@ def test_lmpc_flies_its_leg_then_the_nmpc_cold():
     # 0.1 s (10 samples) after the reached instant: 10 samples by the linear MPC
     assert lm.calls == 10 and us[:10] == [0.2] * 10 and us[10:] == [-0.4] * 30
     assert rti.resets == 1 and lm.history == [0.0]
+    assert rti.u_prevs == [0.2]   # the NMPC starts from the torque the linear MPC applied last
+
+
+def _judged(truth, u, est, spec):
+    """judge() on a hand-made run: the sequencer fed `est` (what the controller saw), the
+    trajectory's truth `truth` and torques `u`."""
+    from types import SimpleNamespace
+    from pendubot.nmpc.route_campaign import RouteRunSpec, judge
+    from pendubot.sim.rig import RigTrajectory
+    seq = Sequencer(spec, 0.1)
+    for k, x in enumerate(est):
+        if not seq.observe(k, x):
+            break
+    n = k + 1   # simulate_rig records the sample at which the route stopped, then ends
+    tr = RigTrajectory(t=np.arange(n) * 0.1, x=np.array(truth[:n]), y=np.array(est[:n]),
+                       u=np.array(u[:n]), u_applied=np.array(u[:n]), mode=np.zeros(n, int),
+                       status=np.zeros(n, int), iterations=np.zeros(n, int), nonfinite=False)
+    ocp = SimpleNamespace(u_min=-1.0, u_max=1.0, du_min=-0.5, du_max=0.5)
+    ctl = SimpleNamespace(seq=seq, T=0.1)
+    return judge(RouteRunSpec(SimpleNamespace(index=7), spec), ctl, tr, ocp)
+
+
+@pytest.mark.parametrize("case, cls", [("good", "complete"), ("truth_off_end", "off_target"),
+                                       ("truth_off_settle", "off_target"),
+                                       ("rate_bound", "out_of_bounds"), ("never", "timeout")])
+def test_judge_on_the_truth(case, cls):
+    """The estimate always says 'at the top' (so the sequencer reaches and ends the leg); the
+    class comes from the truth and the torques: a truth 0.06 rad off at the leg's end or in the
+    settle window is off target, a torque step of 0.6 N m is out of bounds."""
+    spec = RouteSpec(("mid", "up-up"), dwell=0.5, settle=0.3, leg_timeout=2.0)
+    n = 12
+    est = [TOP.copy() for _ in range(n)]
+    truth = [TOP + [0.01, 0.0, 0.0, 0.0] for _ in range(n)]
+    u = [0.0] * n
+    if case == "truth_off_end":
+        truth[5] = TOP + [0.06, 0.0, 0.0, 0.0]      # the leg ends at sample 5 (0 + 0.5 s)
+    elif case == "truth_off_settle":
+        truth[1] = TOP + [0.0, 0.0, -0.06, 0.0]     # inside the settle window 0..2
+    elif case == "rate_bound":
+        u[3] = 0.6
+    elif case == "never":
+        est = [TOP + [0.2, 0, 0, 0] for _ in range(30)]
+        truth, u = est, [0.0] * 30
+    row = _judged(truth, u, est, spec)
+    assert row["class"] == cls
+    assert row["success"] == (cls == "complete")
+    assert row["failed_leg"] == ("" if cls == "complete" else "up-up")
+
+
+def test_a_bad_configuration_is_refused_before_the_workers(tmp_path):
+    """nmpc.dt not a whole number of mpc.T: a ConfigError from run_route_campaign itself (a
+    pool's initializer raising would restart its workers forever)."""
+    import tomllib
+    from pendubot.nmpc.route_campaign import run_route_campaign
+    from pendubot_codegen.config import config_from_dict
+    raw = tomllib.loads(ROUTE_CFG.read_text())
+    raw["nmpc"]["dt"] = 0.015
+    raw["nmpc"]["swing_up"] = "nmpc"
+    cfg = config_from_dict(raw)
+    with pytest.raises(ConfigError, match="nmpc.dt = 0.015"):
+        run_route_campaign(load_scenario(ROUTE_SC), cfg, None, None, workers=2, runs=2,
+                           progress=False, controller="python")
+    raw["nmpc"]["dt"] = 0.02
+    raw["estimator"]["kind"] = "kf"
+    raw["estimator"]["disturbance_noise"] = 0.0
+    with pytest.raises(ConfigError, match="estimator.kind"):
+        run_route_campaign(load_scenario(ROUTE_SC), config_from_dict(raw), None, None, workers=2,
+                           runs=2, progress=False, controller="python")

@@ -68,7 +68,8 @@ class RouteRun:
 
     @property
     def complete(self) -> bool:
-        return len(self.legs) == len(self.spec.legs) - 1 and all(l.reached for l in self.legs)
+        return (len(self.legs) == len(self.spec.legs) - 1
+                and all(l.reached and l.within_bounds for l in self.legs))
 
 
 def parse_route(text: str) -> tuple:
@@ -245,7 +246,7 @@ class PythonRti:
     fails: the samples in a row whose QP failed."""
 
     def __init__(self, ocp: Ocp, ref: Reference):
-        self.rti, self.u, self.fails = Rti(ocp, ref), 0.0, 0
+        self.rti, self.u, self.fails, self.status = Rti(ocp, ref), 0.0, 0, 0
 
     def reset(self, x, u_prev: float, ref: Reference) -> None:
         self.rti.set_reference(ref)
@@ -257,6 +258,7 @@ class PythonRti:
             self.rti.set_reference(ref)
             self.rti.prepare()
         s = self.rti.step(x, self.u)
+        self.status = s.qp_status
         self.fails = 0 if s.qp_status in (0, 1) else self.fails + 1
         self.u = s.u
         return self.u
@@ -281,18 +283,23 @@ class CRti:
         r0 = equilibrium_reference_key(ref)
         if r0 not in self._P:
             self._P[r0] = terminal_weight(self.ocp, self.fns, ref)
-        self.c.set_terminal(self._P[r0])
+        if self.c.set_terminal(self._P[r0]) != 0:
+            raise ValueError(f"pdb_nmpc_set_terminal: refused the DARE's P at {list(ref.x)}")
         self._ref = ref
 
     def reset(self, x, u_prev: float, ref: Reference) -> None:
-        self.c.reset(x, u_prev, ref)
+        st = self.c.reset(x, u_prev, ref)
+        if st != 0:   # a state, torque or reference the C refuses: not a run to go on with
+            raise ValueError(f"pdb_nmpc_reset(x = {list(np.round(x, 6))}, u_prev = {u_prev!r}): "
+                             f"status {st}")
         self._terminal(ref)
-        self.fails = 0
+        self.fails, self.status = 0, 0
 
     def step(self, x, ref: Reference) -> float:
         if ref is not self._ref:
             self._terminal(ref)
         s = self.c.step(x, ref)
+        self.status = s.status
         self.fails = 0 if s.status in (0, 1) else self.fails + 1   # PDB_NMPC_OK, _QP_MAXITER
         return s.u
 

@@ -35,11 +35,11 @@ from pendubot.sim.rig import draw_run, drawn_row, simulate_rig
 from pendubot.sim.scenario import Scenario
 
 from .problem import Ocp, equilibrium_reference, ocp_from_config
-from .route import RouteSpec, leg_results, parse_route, wrapped_error
+from .route import RouteSpec, leg_results, parse_route, within, wrapped_error
 from .route_controller import CEstimator, RouteController
 
-#: a run's classes, the success first
-CLASSES = ("complete", "timeout", "off_target", "out_of_bounds", "nonfinite")
+#: a run's classes, the success first; "error": the run raised (its message in the row)
+CLASSES = ("complete", "timeout", "off_target", "out_of_bounds", "nonfinite", "error")
 #: the route stream's tag in each run's seed sequence (draw_run uses [seed, index])
 _ROUTE_STREAM = 20
 
@@ -74,36 +74,53 @@ def draw_route_run(sc: Scenario, cfg: Config, index: int) -> RouteRunSpec:
 
 
 def judge(spec: RouteRunSpec, ctl: RouteController, tr, ocp: Ocp) -> dict:
-    """A run's row: its class, each leg's times and true final error, the bounds."""
-    seq, T = ctl.seq, ctl.T
+    """A run's row: its class, each leg's times and true errors, the bounds.
+
+    Legs are judged in turn, each on the true state (tr.x) and the commanded torques; the
+    first leg that fails names the class: "out_of_bounds" (a torque or rate past its bound
+    in the leg), "timeout" (not reached), "off_target" (reached by the estimate, but the
+    truth outside the tolerances at a sample of the settle window that counted it as
+    reached, or at the leg's end). A run whose truth left the finite numbers is "nonfinite"."""
+    seq, T, rs = ctl.seq, ctl.T, spec.route
     n = len(tr.u)
     x_end = np.vstack([tr.x, tr.x[-1:]]) if n else np.zeros((1, 4))
     legs = leg_results(seq, x_end, tr.u, (ocp.u_min, ocp.u_max), (ocp.du_min, ocp.du_max), n) if n else ()
+    end = seq.legs[-1].k_end if (seq.legs and seq.legs[-1].k_end is not None) else n
     row = {"index": spec.rig.index, "legs_reached": sum(l.reached for l in legs),
-           "duration_s": n * T, "max_abs_u": float(np.max(np.abs(tr.u))) if n else 0.0}
+           "duration_s": end * T, "max_abs_u": float(np.max(np.abs(tr.u))) if n else 0.0,
+           "restarts": getattr(ctl, "restarts", 0), "qp_failures": getattr(ctl, "qp_failures", 0),
+           "no_state": getattr(ctl, "no_state", 0)}
     du = np.diff(np.concatenate([[0.0], tr.u]))[1:] if n else np.zeros(0)
     row["max_abs_du"] = float(np.max(np.abs(du))) if len(du) else 0.0
-    off = []
-    for i, l in enumerate(legs):
-        row[f"leg{i + 1}_reach_s"] = (l.t_reached - l.t_start) if l.reached else math.nan
+    cls, failed = "complete", ""
+    for i, (l, ev) in enumerate(zip(legs, seq.legs)):
+        row[f"leg{i + 1}_reach_s"] = (l.t_reached - l.t_start) if l.reached else None
         e = np.abs(np.array(l.final_error))
         row[f"leg{i + 1}_err_angle"] = float(max(e[0], e[2]))
         row[f"leg{i + 1}_err_rate"] = float(max(e[1], e[3]))
-        off.append(l.reached and not (max(e[0], e[2]) < spec.route.tol_angle
-                                      and max(e[1], e[3]) < spec.route.tol_rate))
+        true_off = False
+        if l.reached:
+            win = range(ev.k_reached, min(ev.k_reached + seq.settle_n, len(x_end)))
+            true_off = not all(within(rs, x_end[k], ev.ref.x) for k in win)
+            true_off = true_off or not (max(e[0], e[2]) < rs.tol_angle and max(e[1], e[3]) < rs.tol_rate)
+            hold = x_end[ev.k_reached:min(ev.k_end, len(x_end) - 1) + 1]
+            row[f"leg{i + 1}_hold_err_angle"] = float(np.max(np.abs(
+                [wrapped_error(x, ev.ref.x)[[0, 2]] for x in hold]))) if len(hold) else 0.0
+        if cls == "complete":
+            if not l.within_bounds:
+                cls = "out_of_bounds"
+            elif not l.reached:
+                cls = "timeout"
+            elif true_off:
+                cls = "off_target"
+            failed = l.target if cls != "complete" else ""
     if tr.nonfinite:
         cls = "nonfinite"
-    elif seq.state != "complete":
-        cls = "timeout"
-    elif not all(l.within_bounds for l in legs):
-        cls = "out_of_bounds"
-    elif any(off):
-        cls = "off_target"
-    else:
-        cls = "complete"
+    elif cls == "complete" and seq.state != "complete":
+        cls = "timeout"   # the route stopped before its last leg began (no leg left to blame)
     row["class"] = cls
     row["success"] = cls == "complete"
-    row["failed_leg"] = next((l.target for l, o in zip(legs, off) if not l.reached or o), "")
+    row["failed_leg"] = failed
     return row
 
 
@@ -130,6 +147,16 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
     the leg from down-down to the task's equilibrium is the linear MPC's (that library)."""
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
+    if cfg.estimator.kind == "kf":
+        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
+                          'mode only, which a route\'s NMPC does not have: "ekf" or "difference"')
+    if cfg.nmpc.swing_up == "lmpc":
+        m = cfg.mpc
+        if (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
+            raise ConfigError(f'nmpc.swing_up = "lmpc": the NMPC\'s torque and rate bounds '
+                              f"({ocp.u_min}, {ocp.u_max}, {ocp.du_min}, {ocp.du_max}) must be the "
+                              f"linear MPC's ({m.u_min}, {m.u_max}, {m.du_min}, {m.du_max}): a leg "
+                              "is judged against one set")
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=nmpc_lib) if controller == "c" else PythonRti(ocp, ref)
     est = CEstimator(est_lib) if est_lib is not None else None
@@ -160,7 +187,12 @@ def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated):
 
 def _worker_run(index):
     sc, cfg = _W["sc"], _W["cfg"]
-    return run_one(draw_route_run(sc, cfg, index), _W["ctl"], _W["rk4"], _W["ocp"], sc)
+    try:
+        return run_one(draw_route_run(sc, cfg, index), _W["ctl"], _W["rk4"], _W["ocp"], sc)
+    except Exception as exc:   # one run's failure is a row, not the campaign's end
+        return {"index": index, "class": "error", "success": False, "failed_leg": "",
+                "legs_reached": 0, "duration_s": 0.0, "max_abs_u": 0.0, "max_abs_du": 0.0,
+                "error": f"{type(exc).__name__}: {exc}"}
 
 
 def build_nmpc(cfg: Config, out: Path) -> Path:
@@ -176,6 +208,10 @@ def run_route_campaign(sc: Scenario, cfg: Config, nmpc_path, est_lib, workers=No
     """Every run of sc (or its first `runs`) on `workers` processes (default: the cores)."""
     n = runs if runs is not None else sc.campaign.runs
     workers = max(1, min(workers or os.cpu_count() or 1, n))
+    # everything a worker builds, built once here first: an error in a pool's initializer
+    # would restart the worker forever instead of reaching the user
+    _worker_init(sc, cfg, str(nmpc_path) if nmpc_path else None, str(est_lib) if est_lib else None,
+                 controller, str(generated) if generated else None)
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
     with ctx.Pool(workers, _worker_init, (sc, cfg, str(nmpc_path) if nmpc_path else None,
@@ -206,17 +242,18 @@ def summarize(sc: Scenario, rows: list[dict]) -> dict:
            "max_abs_u": max((r["max_abs_u"] for r in rows), default=0.0),
            "max_abs_du": max((r["max_abs_du"] for r in rows), default=0.0),
            "route_time_median_s": _pct([r["duration_s"] for r in rows if r["success"]], 50),
+           "errors": sorted({r["error"] for r in rows if r["class"] == "error"})[:5],
            "legs": []}
     for i, name in enumerate(legs[1:]):
-        t = [r.get(f"leg{i + 1}_reach_s", math.nan) for r in rows]
-        t = [v for v in t if not math.isnan(v)]
+        t = [r.get(f"leg{i + 1}_reach_s") for r in rows]
+        t = [v for v in t if v is not None]
         out["legs"].append({"target": name, "reached": len(t), "reach_median_s": _pct(t, 50),
                             "reach_p95_s": _pct(t, 95)})
     return out
 
 
-def _pct(v, q) -> float:
-    return float(np.percentile(v, q)) if len(v) else math.nan
+def _pct(v, q):
+    return float(np.percentile(v, q)) if len(v) else None
 
 
 def _wilson(k: int, n: int, z: float = 1.96) -> tuple:
@@ -231,7 +268,8 @@ def _wilson(k: int, n: int, z: float = 1.96) -> tuple:
 
 def table_lines(s: dict) -> list[str]:
     """A markdown table row per scenario (header first)."""
-    legs = " / ".join(f"{l['reach_median_s']:.2f}" for l in s["legs"])
+    legs = " / ".join("-" if l["reach_median_s"] is None else f"{l['reach_median_s']:.2f}"
+                      for l in s["legs"])
     lo, hi = s["wilson95"]
     fails = ", ".join(f"{c} {v}" for c, v in s["classes"].items() if c != "complete" and v)
     return ["| scenario | runs | routes complete | 95 % interval | median reach per leg (s) | "

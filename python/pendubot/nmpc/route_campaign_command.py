@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
@@ -14,13 +13,14 @@ from pendubot_codegen.config import ConfigError
 from .route_campaign import CLASSES, build_nmpc, run_route_campaign, summarize, table_lines
 
 #: campaign options that mean nothing here (Dask's, the C rig's)
-_UNUSED = ("scheduler", "chunk", "inject", "replay", "run")
+_UNUSED = ("scheduler", "chunk", "inject", "replay", "run", "csv")
 
 
 def cmd_route_campaign(args, scenarios) -> int:
     for opt in _UNUSED:
         if getattr(args, opt, None):
-            raise ConfigError(f"--{opt}: not for a route scenario ({scenarios[0].source})")
+            raise ConfigError(f"--{opt}: not for a route scenario ({scenarios[0].source}; it "
+                              "writes runs.csv always)")
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
     if args.runs is not None and not 1 <= args.runs <= 10_000_000:
@@ -40,6 +40,8 @@ def cmd_route_campaign(args, scenarios) -> int:
         summaries.append(s)
         print(f"{sc.name}: route {' -> '.join(s['route'])}, {s['runs']} runs")
         print("\n".join(table_lines(s)))
+        for e in s["errors"]:
+            print(f"  a run raised: {e}")
         _write(out, rows, s)
         print(f"wrote {out}/runs.csv, summary.json, routes.png")
     if args.table:
@@ -69,10 +71,11 @@ def _figure(rows, s, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), gridspec_kw={"width_ratios": [3, 1.2]})
     ax = axes[0]
     for i, leg in enumerate(legs):
-        t = [r[f"leg{i + 1}_reach_s"] for r in rows
-             if not math.isnan(r.get(f"leg{i + 1}_reach_s", math.nan))]
-        if t:
-            ax.hist(t, bins=30, histtype="step", lw=1.3,
+        t = [r[f"leg{i + 1}_reach_s"] for r in rows if r.get(f"leg{i + 1}_reach_s") is not None]
+        if t:   # a range of its own when the times are all one (a few deterministic runs)
+            lo, hi = min(t), max(t)
+            span = (lo - 0.05, hi + 0.05) if hi - lo < 0.1 else (lo, hi)
+            ax.hist(t, bins=30, range=span, histtype="step", lw=1.3,
                     label=f"-> {leg['target']} (leg {i + 1}): {len(t)} reached")
     ax.set_xlabel("time from the leg's start to reached (s)")
     ax.set_ylabel("runs")

@@ -32,6 +32,9 @@ def cmd_route(args) -> int:
     check_spec(spec)
     cfg = load_config(args.config)
     ocp = ocp_from_config(cfg)
+    if cfg.nmpc.swing_up != "nmpc":
+        print(f'note: nmpc.swing_up = "{cfg.nmpc.swing_up}" is for the route campaigns; '
+              "simulate --route flies every leg with the NMPC", file=sys.stderr)
     # the start: the first equilibrium with the configuration's touch (as `simulate`'s)
     s = cfg.simulation
     x0 = np.array(EQUILIBRIA[legs[0]], float)

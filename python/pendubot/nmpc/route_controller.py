@@ -92,14 +92,16 @@ class RouteController:
 
     def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
-                 disturbance: float = 0.3, d_tau: float = 0.5, d_max: float = 0.1,
+                 disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
                  lmpc=None, lmpc_leg: tuple | None = None):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
         holding: the NMPC's model has no friction or offset of the rig's); 0: never. Not in
         the swings between: there the estimate takes up the model's and the delay's error
-        (measured: with it everywhere, 0 of 20 routes on encoder angles reach up-up).
+        (measured: with it everywhere, 0 of 20 routes on encoder angles reach up-up; on the
+        same 300 rigs of route_rig.toml, 0.3 rad and 0.5 s: 85.7 %, 0.6 rad and 0.2 s: 90.7 %,
+        0.6 and 0.1 s with 0.2 N m: 90.3 %, 1.0 rad and 0.2 s: 89.7 %).
         d_tau: the estimate low-passed with this time constant first, and d_max its most
         (N m): the raw estimate, fed back, takes up the unmodelled delay of the angles and
         rings at the top (measured: +-0.28 N m, a limit cycle).
@@ -121,6 +123,9 @@ class RouteController:
         self.u_nmpc = 0.0       # the NMPC's own torque (its model's), u_prev of its state
         self.d_f = 0.0          # the low-passed disturbance estimate
         self.restarts = 0       # RTI cold starts after RESTART_AFTER failed QPs
+        self.qp_failures = 0    # NMPC samples whose QP failed (the fallback's torque)
+        self.no_state = 0       # samples without a state (missing angles not bridged): held
+        self.k0 = 0             # the sample the NMPC was (re)started at: its intervals' phase
         self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
         self.x_hat = np.full(4, math.nan)
         if self.est is not None:
@@ -164,6 +169,7 @@ class RouteController:
     def _control(self, x, lmpc_step) -> RouteStep:
         k, self.k = self.k, self.k + 1
         if not np.all(np.isfinite(x)) and not self.lmpc_on:   # no state: hold
+            self.no_state += 1
             return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
         if np.all(np.isfinite(x)):
             self.seq.observe(k, x)
@@ -178,18 +184,25 @@ class RouteController:
         if self.lmpc_on:   # its leg ended: the NMPC from here, cold
             self.lmpc_on, self.fresh = False, True
         if not np.all(np.isfinite(x)):
+            self.no_state += 1
             return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
-        if k % self.every == 0 or self.fresh:
+        status = STATUS_OK
+        if (k - self.k0) % self.every == 0 or self.fresh:
             ref = self.seq.ref
             if self.seq.recentre(x):
                 ref, self.fresh = self.seq.ref, True
             if self.rti.fails >= RESTART_AFTER:
                 self.fresh = True
                 self.restarts += 1
-            if self.fresh:
+            if self.fresh:   # u_prev within the NMPC's bounds (the linear MPC's may be wider)
+                lo, hi = self.bounds[0], self.bounds[1]
+                self.u_nmpc = min(max(self.u_nmpc, lo), hi)
                 self.rti.reset(x, self.u_nmpc, ref)
-                self.fresh = False
+                self.fresh, self.k0 = False, k
             u = self.rti.step(x, ref)
+            status = getattr(self.rti, "status", STATUS_OK)
+            if self.rti.fails:
+                self.qp_failures += 1
             if math.isfinite(u):
                 self.u_nmpc = float(u)
                 e = wrapped_error(x, ref.x)
@@ -198,4 +211,4 @@ class RouteController:
                 lo, hi, dlo, dhi = self.bounds
                 c = min(max(self.u_nmpc - d, self.u + dlo), self.u + dhi)
                 self.u = min(max(c, lo), hi)
-        return RouteStep(self.u, self.seq.leg, STATUS_OK, 0)
+        return RouteStep(self.u, self.seq.leg, status, 0)

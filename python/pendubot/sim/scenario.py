@@ -246,6 +246,7 @@ def scenario_from_dict(raw: dict, name: str = "scenario", source: str = "<dict>"
         parts[fname] = build_section(cls, raw.get(fname, {}), fname + ".")
     sc = Scenario(name=name, source=source, **parts)
     _validate(sc)
+    _validate_route(sc, raw.get("route"))
     return sc
 
 
@@ -347,7 +348,6 @@ def _validate(sc: Scenario) -> None:
                  f"measurement.{k}", getattr(m, k),
                  'glitches are of the encoder angles the angle step gets: only with '
                  'kind = "encoder", rates = "controller"')
-    _validate_route(sc)
     _require(sc.report.map.v[0] != sc.report.map.v[1], "report.map", list(sc.report.map.v),
              "must name two different columns")
     for v in sc.report.map.v:
@@ -355,9 +355,11 @@ def _validate(sc: Scenario) -> None:
                  f"{v!r} is not a drawn column (known: {', '.join(DRAWN_COLUMNS)})")
 
 
-def _validate_route(sc: Scenario) -> None:
+def _validate_route(sc: Scenario, raw_route: dict | None = None) -> None:
     r = sc.route
     if not r.legs:
+        _require(not raw_route, "route.legs", r.legs,
+                 "a [route] table needs its legs (e.g. \"down-down,mid,up-up\")")
         return
     from pendubot_codegen.task import EQUILIBRIA
     names = [n.strip() for n in r.legs.split(",")]
@@ -374,6 +376,8 @@ def _validate_route(sc: Scenario) -> None:
                         ("tol_rate", 1e-6, 100.0), ("leg_timeout", 0.01, 3600.0)):
         v = getattr(r, key)
         _require(math.isfinite(v) and lo <= v <= hi, f"route.{key}", v, f"must be in [{lo:g}, {hi:g}]")
+    _require(r.settle < r.leg_timeout, "route.settle", r.settle,
+             f"must be below route.leg_timeout = {r.leg_timeout!r} (a leg is reached only after it)")
     m = sc.measurement
     _require(not (m.kind == "encoder" and m.rates == "chain"), "measurement.rates", m.rates,
              'a route\'s NMPC gets the estimator\'s state: "controller" (the angle step)')
