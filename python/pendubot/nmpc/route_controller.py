@@ -11,6 +11,7 @@ torque held in between, so its rate bound is per NMPC interval.
 from __future__ import annotations
 
 import ctypes as C
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,6 +23,12 @@ from .route import RESTART_AFTER, RouteSpec, Sequencer, wrapped_error
 
 #: pdb_nmpc_status_t's 0 (ok) and the runtime's codes this adapter adds for its own cases
 STATUS_OK, STATUS_NO_STATE = 0, 100
+
+#: the fraction of the route's tolerances the controller asks of its estimate before it calls a
+#: leg reached: the campaign judges the truth against the whole tolerances, and at the edge the
+#: estimate's own error decides (measured on route_rig.toml, 1000 runs, at 1.0: 282 routes whose
+#: estimate was inside while the truth was 0.049-0.052 rad off in the settle window)
+MARGIN = 0.8
 
 _DP = C.POINTER(C.c_double)
 
@@ -118,7 +125,9 @@ class RouteController:
         self.reset()
 
     def reset(self) -> None:
-        self.seq = Sequencer(self.spec, self.T)
+        sp = self.spec
+        self.seq = Sequencer(dataclasses.replace(sp, tol_angle=MARGIN * sp.tol_angle,
+                                                 tol_rate=MARGIN * sp.tol_rate), self.T)
         self.u, self.k, self.fresh = 0.0, 0, True
         self.u_nmpc = 0.0       # the NMPC's own torque (its model's), u_prev of its state
         self.d_f = 0.0          # the low-passed disturbance estimate
