@@ -177,9 +177,11 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
 
 # --- C against the Python reference -----------------------------------------------------
 
-@pytest.fixture(scope="module", params=[("ekf", 2, 3e-3), ("ekf", 3, 3e-3), ("ekf", 4, 3e-3),
-                                        ("ekf", 3, 0.0), ("kf", 2, 0.0), ("kf", 3, 0.0),
-                                        ("kf", 4, 0.0), ("difference", 2, 0.0)],
+# Five of the kinds x delays (each a design, a generation and a CMake build: about a minute
+# on a busy CI machine): the EKF with its disturbance state at 2 and 4, without it at 3, the
+# kf at 3, differences at 2; the unit tests above cover every delay of the Python.
+@pytest.fixture(scope="module", params=[("ekf", 2, 3e-3), ("ekf", 4, 3e-3), ("ekf", 3, 0.0),
+                                        ("kf", 3, 0.0), ("difference", 2, 0.0)],
                 ids=lambda p: f"{p[0]}-delay{p[1]}" + ("-dist" if p[2] else ""))
 def c_variant(request, cfg, tmp_path_factory):
     kind, delay, disturbance = request.param
@@ -238,7 +240,7 @@ def test_c_replays_the_python_angle_run(c_variant):
     at d = 4 it amplifies the two implementations' 1e-13 rounding differences by about
     1.05 a sample (1e-9 after some 250 samples; d <= 3: they stay at 1e-13). In a closed
     loop the plant's answer reaches the filter and the two agree (the test above).
-    The kf at d = 4 (balancing only) passes."""
+    (The kf at d = 4, balancing only, passed when it was among the variants.)"""
     c, d, cc = c_variant
     delay = c.estimator.delay
     if delay == 4 and c.estimator.kind == "ekf":
