@@ -37,10 +37,8 @@ class NmpcAsC:
     def __init__(self, ocp, ref, backend: str, rates: str, build_dir: Path, est_lib=None):
         self.ref, self.dt, self.rates, self.backend = ref, ocp.dt, rates, backend
         if rates == "ekf":   # the linear MPC library's EKF (pdb_estimator.h), fed our torque
-            import ctypes as C
-            self.C, self.est_lib = C, C.CDLL(str(est_lib))
-            self.est = C.create_string_buffer(4096)   # > sizeof(pdb_est_t)
-            self.xh = np.zeros(4)
+            from pendubot.cside.estimator_binding import CEstimator
+            self.est = CEstimator(est_lib)
         if backend == "c":
             from pendubot.cside.nmpc_cbinding import CNmpc, build_for
             lib, _ = build_for(ocp, ref, build_dir)
@@ -52,17 +50,13 @@ class NmpcAsC:
     def reset(self):
         self.u, self.fresh, self.q = 0.0, True, None
         if self.rates == "ekf":
-            self.est_lib.pdb_est_reset(self.est)
+            self.est.reset()
 
     def step(self, x):
         x = np.asarray(x, float).copy()
         if self.rates == "ekf":
-            C = self.C
-            dp = C.POINTER(C.c_double)
-            q = np.array([x[0], x[2]])
-            self.est_lib.pdb_est_measure(self.est, q.ctypes.data_as(dp), C.c_double(self.u),
-                                         self.xh.ctypes.data_as(dp))
-            x = self.xh.copy() if np.all(np.isfinite(self.xh)) else x
+            xh = self.est.measure(np.array([x[0], x[2]]), self.u)
+            x = xh if np.all(np.isfinite(xh)) else x
         elif self.rates == "difference":
             q = (x[0], x[2])
             x[1] = 0.0 if self.q is None else (q[0] - self.q[0]) / self.dt
@@ -79,8 +73,7 @@ class NmpcAsC:
         self.fresh = False
         u_prev, self.u = self.u, float(u) if np.isfinite(u) else 0.0
         if self.rates == "ekf":
-            self.est_lib.pdb_est_after_step(self.est, self.C.c_double(self.u), 0,
-                                            self.C.c_double(u_prev))
+            self.est.after_step(self.u, u_prev)
         return type("Step", (), {"u": self.u})()
 
 

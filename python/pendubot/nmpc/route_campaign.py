@@ -36,7 +36,9 @@ from pendubot.sim.scenario import Scenario
 
 from .problem import Ocp, equilibrium_reference, ocp_from_config
 from .route import RouteSpec, leg_results, parse_route, within, wrapped_error
-from .route_controller import CEstimator, RouteController
+from pendubot.cside.estimator_binding import CEstimator
+
+from .route_controller import RouteController
 
 #: a run's classes, the success first; "error": the run raised (its message in the row)
 CLASSES = ("complete", "timeout", "off_target", "out_of_bounds", "nonfinite", "error")

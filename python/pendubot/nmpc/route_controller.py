@@ -10,7 +10,6 @@ torque held in between, so its rate bound is per NMPC interval.
 """
 from __future__ import annotations
 
-import ctypes as C
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -18,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pendubot_codegen.config import ConfigError
+
+from pendubot.cside.estimator_binding import CEstimator
 
 from .route import RESTART_AFTER, RouteSpec, Sequencer, wrapped_error
 
@@ -30,9 +31,6 @@ STATUS_OK, STATUS_NO_STATE = 0, 100
 #: estimate was inside while the truth was 0.049-0.052 rad off in the settle window)
 MARGIN = 0.8
 
-_DP = C.POINTER(C.c_double)
-
-
 @dataclass(frozen=True)
 class RouteStep:
     """What simulate_rig records per sample: mode is the leg index."""
@@ -40,48 +38,6 @@ class RouteStep:
     mode: int
     status: int
     iterations: int
-
-
-class EstState(C.Structure):
-    """pdb_est_t (runtime_c/pdb_estimator.h), field for field."""
-    _fields_ = [("seen", C.c_int), ("gap", C.c_int), ("missing", C.c_int), ("filtering", C.c_int),
-                ("q_prev", C.c_double * 2), ("rate", C.c_double * 2), ("xd", C.c_double * 4),
-                ("x", C.c_double * 4), ("d", C.c_double), ("P", C.c_double * 25),
-                ("x_hat", C.c_double * 4), ("u_hist", C.c_double * 4), ("u_head", C.c_int)]
-
-
-class CEstimator:
-    """pdb_est_* of a built libpdb (pendubot build): reset, measure, after_step, and the
-    EKF's torque-disturbance estimate d (0 for the other kinds)."""
-
-    def __init__(self, lib_path):
-        self.lib = C.CDLL(str(lib_path))
-        self.lib.pdb_est_reset.argtypes = [C.c_void_p]
-        self.lib.pdb_est_measure.argtypes = [C.c_void_p, _DP, C.c_double, _DP]
-        self.lib.pdb_est_after_step.argtypes = [C.c_void_p, C.c_double, C.c_int, C.c_double]
-        self.lib.pdb_est_size.restype = C.c_size_t
-        if self.lib.pdb_est_size() != C.sizeof(EstState):
-            raise RuntimeError(f"{lib_path}: pdb_est_t is {self.lib.pdb_est_size()} bytes, "
-                               f"the binding's layout {C.sizeof(EstState)}")
-        self.st = EstState()
-        self.buf = C.byref(self.st)
-        self.x = np.zeros(4)
-
-    @property
-    def d(self) -> float:
-        return float(self.st.d)
-
-    def reset(self) -> None:
-        self.lib.pdb_est_reset(self.buf)
-
-    def measure(self, q, u_prev: float) -> np.ndarray:
-        q = np.ascontiguousarray(q, float)
-        self.lib.pdb_est_measure(self.buf, q.ctypes.data_as(_DP), float(u_prev),
-                                 self.x.ctypes.data_as(_DP))
-        return self.x.copy()
-
-    def after_step(self, u: float, u_prev: float) -> None:
-        self.lib.pdb_est_after_step(self.buf, float(u), 0, float(u_prev))
 
 
 def decimation(dt: float, T: float) -> int:
