@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   4174004f8d669d27fc81a6fe75b6a80489399a41bdc81b60008e82967e967a75
+ * Design hash:   f5adb317eb858fc7b1540f1ac00878491a5010a9362c3d13b84fd480e5fd952b
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "4174004f8d669d27fc81a6fe75b6a80489399a41bdc81b60008e82967e967a75"
+#define PDB_DESIGN_HASH "f5adb317eb858fc7b1540f1ac00878491a5010a9362c3d13b84fd480e5fd952b"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -25,7 +25,7 @@
 #define PDB_U_MAX (1.0)
 #define PDB_DU_MIN (-0.5)
 #define PDB_DU_MAX (0.5)
-#define PDB_S (16.485943975567714)
+#define PDB_S (16.48594397556713)
 #define PDB_Q1_REF (-1.5707963267948966)
 #define PDB_Q2_REF (3.141592653589793)
 #define PDB_PEND_REF (1.5707963267948966)

@@ -1,3 +1,7 @@
+# before numpy: the numerical libraries' code path pinned as in a user's `pendubot` process
+# (pendubot_codegen/_reproducible.py), so designs here are the committed generated/'s to the bit
+import pendubot_codegen._reproducible  # noqa: F401,I001
+
 import dataclasses
 
 import numpy as np

@@ -1,5 +1,7 @@
 """Generation is deterministic: regenerating the default configuration reproduces generated/."""
 import filecmp
+import subprocess
+import sys
 from pathlib import Path
 
 from pendubot_codegen.config import load_config
@@ -14,7 +16,14 @@ def _tree(root: Path) -> list[str]:
 
 
 def test_regeneration_is_byte_identical(tmp_path):
-    generate(make_design(load_config()), tmp_path)
+    """`pendubot generate` in a fresh process (as a user runs it: the numerical libraries'
+    code path pinned before numpy loads, pendubot_codegen/_reproducible.py; this process
+    imported numpy first)."""
+    out = subprocess.run([sys.executable, "-c", "import sys; from pendubot.cli import main; "
+                          "sys.exit(main(['generate', '--out', sys.argv[1]]))", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "note:" not in out.stderr, out.stderr
     committed = REPO / "generated"
     assert _tree(tmp_path) == _tree(committed)
     differ = [f for f in _tree(committed) if not filecmp.cmp(committed / f, tmp_path / f, shallow=False)]

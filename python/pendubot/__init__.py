@@ -9,3 +9,5 @@
                 each command's glue is beside its stage (*_command.py, */command.py)
     command_common.py  what the commands' glue shares (design, option checks, generated folder)
 """
+
+import pendubot_codegen._reproducible  # noqa: E402,F401  (before numpy: one code path)

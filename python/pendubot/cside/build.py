@@ -1,6 +1,7 @@
 """Drive CMake on a generated folder (the edge where Python meets the C build)."""
 from __future__ import annotations
 
+import contextlib
 import shutil
 import subprocess
 from pathlib import Path
@@ -66,7 +67,28 @@ def build_folder(generated: Path, build_dir: Path | None = None, sanitize: bool 
 def configure_and_build(configure: list[str], build_dir: Path, target: str | None = None) -> None:
     """Run a CMake configure command, then the build (of everything, or of `target`); a
     failure says what CMake said."""
-    for cmd in (configure, ["cmake", "--build", str(build_dir), "-j2", *(["--target", target] if target else [])]):
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
+    with _locked(build_dir):
+        for cmd in (configure, ["cmake", "--build", str(build_dir), "-j2",
+                                *(["--target", target] if target else [])]):
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            if p.returncode != 0:
+                raise BuildError(f"{' '.join(cmd[:2])} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
+
+
+@contextlib.contextmanager
+def _locked(build_dir: Path):
+    """One CMake at a time in a build folder: two processes building the same generated folder
+    (parallel tests, two commands at once) would otherwise configure it over each other. An
+    exclusive flock on build_dir.lock beside it; where there is no fcntl, no lock."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    build_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(build_dir.parent / (build_dir.name + ".lock"), "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

@@ -2,6 +2,7 @@
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from pendubot.command_common import load_design
@@ -14,6 +15,9 @@ def cmd_generate(args) -> int:
     print(f"config      {cfg.source}")
     print(f"design hash {res['hash']}")
     print(f"wrote       {len(res['files'])} files into {args.out}")
+    from pendubot_codegen import _reproducible
+    for line in _reproducible.notes():
+        print(f"note: {line}", file=sys.stderr)
     return 0
 
 
