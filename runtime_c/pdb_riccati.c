@@ -15,6 +15,14 @@
  */
 #include "pdb_riccati.h"
 
+/* The stopping test's residual is relative to the first iterate's (the data's scale, at
+ * least 1): an absolute res_tol at the rounding floor of a QP with large gradients is met
+ * or missed by rounding alone (the C and the Python then part). Past mu < MU_FLOOR tol the
+ * barrier weights lam / t grow past 1e13 and the iterations only amplify rounding (measured:
+ * residuals from 1e-9 to 8 within 10 iterations, or a Riccati pivot lost two iterations
+ * on): stop there, PDB_QP_MAXITER, the iterate returned. */
+#define MU_FLOOR 1e-3
+
 #include <math.h>
 #include <string.h>
 
@@ -737,7 +745,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
     double *lam = &s->lam[0][0], *t = &s->t[0][0], *dlam = &w->dlam[0][0], *dt = &w->dt[0][0];
     double *W = &w->W[0][0], *mask = &w->mask[0][0], *tinv = &w->tinv[0][0];
     double *g = &w->g[0][0], *ri = &w->ri[0][0], *linv = &w->linv[0][0];
-    double mu0 = 1.0;
+    double mu0 = 1.0, rscale = 1.0;
     int it, i, status = PDB_QP_MAXITER;
     for (i = 0; i < NZ; ++i) {
         w->dz[0][i] = 0.0;
@@ -748,11 +756,15 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
         double mu, res, a, a_aff, mu_aff = 0.0, sigma, at, al, *z, *pi, *dz, *dpi;
         int finite = 1;
         res = fast_residuals(qp, s, w, mtot, &mu);
-        if (it == 0) mu0 = mu > 1.0 ? mu : 1.0;
-        if (res <= res_tol && mu <= tol) {
+        if (it == 0) {
+            mu0 = mu > 1.0 ? mu : 1.0;
+            rscale = res > 1.0 ? res : 1.0;
+        }
+        if (res <= res_tol * rscale && mu <= tol) {
             status = PDB_QP_SOLVED;
             break;
         }
+        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_QP_MAXITER */
         if (mu > 1e12 * mu0) {
             status = PDB_QP_DIVERGED;
             break;
@@ -882,7 +894,7 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
                       int max_iter, pdb_qp_work_t *w, pdb_qp_sol_t *s)
 {
     int N, n, k, i, j, it, mtot = w->mtot, status = PDB_QP_MAXITER;
-    double mu0 = 1.0;
+    double mu0 = 1.0, rscale = 1.0;
     double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     N = qp->N;
     n = (N + 1) * PDB_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_QP_MMAX a stage */
@@ -923,11 +935,15 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
     for (it = 0; it <= max_iter; ++it) {
         double mu, res, a;
         res = residuals(qp, s, w, mtot, &mu);
-        if (it == 0) mu0 = mu > 1.0 ? mu : 1.0;
-        if (res <= res_tol && mu <= tol) {
+        if (it == 0) {
+            mu0 = mu > 1.0 ? mu : 1.0;
+            rscale = res > 1.0 ? res : 1.0;
+        }
+        if (res <= res_tol * rscale && mu <= tol) {
             status = PDB_QP_SOLVED;
             break;
         }
+        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_QP_MAXITER */
         if (mu > 1e12 * mu0) {
             status = PDB_QP_DIVERGED;
             break;

@@ -28,8 +28,11 @@
 
 /* The solver's outcome (the numbers of riccati_ipm.QpSolution.status). */
 typedef enum {
-    PDB_QP_SOLVED = 0,      /* mean complementarity <= tol and every KKT residual <= res_tol */
-    PDB_QP_MAXITER = 1,     /* the iteration cap was reached (the iterate is returned) */
+    PDB_QP_SOLVED = 0,      /* mean complementarity <= tol and every KKT residual <= res_tol
+                               times the first iterate's largest (at least 1) */
+    PDB_QP_MAXITER = 1,     /* the iteration cap was reached, or complementarity fell below
+                               1e-3 tol before the residuals met theirs (the rounding floor);
+                               the iterate is returned */
     PDB_QP_NUMERICAL = 2,   /* a Riccati pivot R + B'PB not positive, or a non-finite iterate */
     PDB_QP_DIVERGED = 3,    /* mu above 1e12 times its start: an infeasible QP */
     PDB_QP_BADARG = 4       /* NULL pointer, N or a row count out of range, a non-finite datum */

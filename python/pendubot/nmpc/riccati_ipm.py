@@ -170,13 +170,22 @@ def _max_step(x, dx):
     return float(np.min(-x[neg] / dx[neg])) if np.any(neg) else np.inf
 
 
+#: Past mean complementarity MU_FLOOR * tol the barrier weights lam / t grow past 1e13 and the
+#: iterations only amplify rounding (measured: residuals from 1e-9 to 8 within 10 iterations,
+#: the returned iterate then far off, or a Riccati pivot lost two iterations on): the solve
+#: stops there with status 1 (the iteration cap's), the iterate returned.
+MU_FLOOR = 1e-3
+
+
 def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
           max_iter: int = 50) -> QpSolution:
     """The QP's solution from a cold start (v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1).
 
     Stops when the mean complementarity lam't / m is <= tol and every other KKT residual's
-    largest entry <= res_tol (rounding keeps those near 1e-12 times the data as the barrier
-    weights grow, so they get their own, looser tolerance). status 3: the iterates diverge
+    largest entry <= res_tol times the first iterate's (at least 1; rounding keeps those near
+    1e-12 times the data as the barrier weights grow, so they get their own, looser and
+    relative tolerance: an absolute one at the rounding floor is met or missed by rounding
+    alone, and the C and this part). status 3: the iterates diverge
     (mu above 1e12 times its start: an infeasible QP)."""
     st = _stack(qp)
     N, nz, nv = qp.N, qp.nz, qp.nv
@@ -196,9 +205,11 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
         res = max(float(np.abs(rv).max()), float(np.abs(rz).max()), float(np.abs(re).max()),
                   float(np.abs(ri).max()) if ri.size else 0.0)
         if it == 0:
-            mu0 = max(mu, 1.0)
-        if res <= res_tol and mu <= tol:
+            mu0, rscale = max(mu, 1.0), max(res, 1.0)
+        if res <= res_tol * rscale and mu <= tol:
             status = 0
+            break
+        if m and mu < MU_FLOOR * tol:   # past the rounding floor (see MU_FLOOR): status 1
             break
         if mu > 1e12 * mu0:
             status = 3
