@@ -75,6 +75,17 @@ static int stage_rows(int k, double *Gz, double *Gv)
     return n;
 }
 
+/* The plan's margin at stage k: u_tighten, ramped in at the slower rate bound a stage
+ * (min(u_tighten, k r), r = min(-du_min, du_max)) so that a torque at a bound at stage 0
+ * can always reach the tightened bounds: without the ramp a margin above 2 r makes the
+ * QP infeasible whenever u_prev is at a bound. */
+static double tighten(int k)
+{
+    const double r = -PDB_NMPC_DU_MIN < PDB_NMPC_DU_MAX ? -PDB_NMPC_DU_MIN : PDB_NMPC_DU_MAX;
+    const double t = (double)k * r;
+    return t < PDB_NMPC_U_TIGHTEN ? t : PDB_NMPC_U_TIGHTEN;
+}
+
 /* h of stage k at the guess (the same order as stage_rows). */
 static void stage_h(const pdb_nmpc_ws_t *ws, int k, double *h)
 {
@@ -82,11 +93,12 @@ static void stage_h(const pdb_nmpc_ws_t *ws, int k, double *h)
     for (side = 0; side < 2; ++side) {
         if (k < PDB_NMPC_N) {
             const double uk = ws->Zb[k][NX] + ws->Vb[k];
+            const double tk = tighten(k);   /* the plan's margin */
             if (side == 0) {
-                h[n++] = PDB_NMPC_U_MAX - uk;
+                h[n++] = PDB_NMPC_U_MAX - tk - uk;
                 h[n++] = PDB_NMPC_DU_MAX - ws->Vb[k];
             } else {
-                h[n++] = -(PDB_NMPC_U_MIN - uk);
+                h[n++] = -(PDB_NMPC_U_MIN + tk - uk);
                 h[n++] = -(PDB_NMPC_DU_MIN - ws->Vb[k]);
             }
         }
@@ -105,7 +117,7 @@ static void gradients(pdb_nmpc_ws_t *ws)
     double dx[NX];
     int k, i, j;
     for (k = 0; k <= PDB_NMPC_N; ++k) {
-        Mq = (k < PDB_NMPC_N) ? pdb_nmpc_Q : ws->P;
+        Mq = (k < PDB_NMPC_N) ? ws->Qw : ws->P;
         for (i = 0; i < NX; ++i) dx[i] = ws->Zb[k][i] - ws->ref.x[i];
         for (i = 0; i < NX; ++i) {
             double s = 0.0;
@@ -113,12 +125,27 @@ static void gradients(pdb_nmpc_ws_t *ws)
             ws->qp.q[k][i] = s;
         }
         if (k < PDB_NMPC_N) {
-            const double gu = 2.0 * PDB_NMPC_R * (ws->Zb[k][NX] + ws->Vb[k] - ws->ref.u);
+            const double gu = 2.0 * ws->Rw * (ws->Zb[k][NX] + ws->Vb[k] - ws->ref.u);
             ws->qp.q[k][NX] = gu;
             ws->qp.r[k] = gu;
         } else {
             ws->qp.q[k][NX] = 0.0;
         }
+    }
+}
+
+/* The stage Hessians of the Gauss-Newton cost, 2 blkdiag(Q, R) in z = (x, u_prev), v. */
+static void set_stage_hessians(pdb_nmpc_ws_t *ws)
+{
+    int k, i, j;
+    for (k = 0; k < PDB_NMPC_N; ++k) {
+        memset(ws->qp.Q[k], 0, sizeof ws->qp.Q[k]);
+        for (i = 0; i < NX; ++i)
+            for (j = 0; j < NX; ++j) ws->qp.Q[k][i * NZ + j] = 2.0 * ws->Qw[i * NX + j];
+        ws->qp.Q[k][NX * NZ + NX] = 2.0 * ws->Rw;
+        memset(ws->qp.S[k], 0, sizeof ws->qp.S[k]);
+        ws->qp.S[k][NX] = 2.0 * ws->Rw;
+        ws->qp.R[k] = 2.0 * ws->Rw;
     }
 }
 
@@ -132,7 +159,7 @@ static void set_terminal_hessian(pdb_nmpc_ws_t *ws)
 
 pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
 {
-    int k, i, j;
+    int k;
     casadi_int sz_arg, sz_res, sz_iw, sz_w;
     if (ws == NULL) return PDB_NMPC_ERR_ARG;
     /* the generated map's own work sizes within the workspace's (rendered at generation) */
@@ -144,13 +171,6 @@ pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
     ws->qp.N = PDB_NMPC_N;
     for (k = 0; k <= PDB_NMPC_N; ++k) {
         if (k < PDB_NMPC_N) {
-            memset(ws->qp.Q[k], 0, sizeof ws->qp.Q[k]);
-            for (i = 0; i < NX; ++i)
-                for (j = 0; j < NX; ++j) ws->qp.Q[k][i * NZ + j] = 2.0 * pdb_nmpc_Q[i * NX + j];
-            ws->qp.Q[k][NX * NZ + NX] = 2.0 * PDB_NMPC_R;
-            memset(ws->qp.S[k], 0, sizeof ws->qp.S[k]);
-            ws->qp.S[k][NX] = 2.0 * PDB_NMPC_R;
-            ws->qp.R[k] = 2.0 * PDB_NMPC_R;
             /* A_k's last row: u_k = z[4] + v carried on */
             memset(ws->qp.A[k], 0, sizeof ws->qp.A[k]);
             ws->qp.A[k][NX * NZ + NX] = 1.0;
@@ -158,6 +178,9 @@ pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
         }
         ws->qp.m[k] = stage_rows(k, ws->qp.Gz[k], ws->qp.Gv[k]);
     }
+    memcpy(ws->Qw, pdb_nmpc_Q, sizeof ws->Qw);
+    ws->Rw = PDB_NMPC_R;
+    set_stage_hessians(ws);
     memcpy(ws->P, pdb_nmpc_P, sizeof ws->P);
     set_terminal_hessian(ws);
     memcpy(ws->ref.x, pdb_nmpc_x_ref, sizeof ws->ref.x);
@@ -173,6 +196,47 @@ pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[NX * N
     if (ws == NULL || P == NULL || !all_finite(P, NX * NX)) return PDB_NMPC_ERR_ARG;
     memcpy(ws->P, P, sizeof ws->P);
     set_terminal_hessian(ws);
+    if (ws->have_guess) gradients(ws);
+    return PDB_NMPC_OK;
+}
+
+/* 1 if the symmetric 4 x 4 Q is positive semi-definite to rounding: the Cholesky factor of
+ * Q + d I exists, d = 1e-12 (1 + max |Q_ij|) (the configuration's own tolerance). */
+static int semidefinite(const double Q[NX * NX])
+{
+    double L[NX][NX], d = 0.0;
+    int i, j, k;
+    for (i = 0; i < NX * NX; ++i) d = fabs(Q[i]) > d ? fabs(Q[i]) : d;
+    d = 1e-12 * (1.0 + d);
+    for (j = 0; j < NX; ++j) {
+        double s = Q[j * NX + j] + d;
+        for (k = 0; k < j; ++k) s -= L[j][k] * L[j][k];
+        if (!(s > 0.0)) return 0;
+        L[j][j] = sqrt(s);
+        for (i = j + 1; i < NX; ++i) {
+            double t = Q[i * NX + j];
+            for (k = 0; k < j; ++k) t -= L[i][k] * L[j][k];
+            L[i][j] = t / L[j][j];
+        }
+    }
+    return 1;
+}
+
+pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[NX * NX], double R)
+{
+    int i, j;
+    if (ws == NULL || Q == NULL || !all_finite(Q, NX * NX) || !isfinite(R) || R <= 0.0)
+        return PDB_NMPC_ERR_ARG;
+    for (i = 0; i < NX; ++i) {
+        if (Q[i * NX + i] < 0.0) return PDB_NMPC_ERR_ARG;
+        for (j = 0; j < i; ++j)
+            if (Q[i * NX + j] != Q[j * NX + i]) return PDB_NMPC_ERR_ARG;
+    }
+    if (!semidefinite(Q)) return PDB_NMPC_ERR_ARG;   /* an indefinite Q: a non-convex QP */
+    memcpy(ws->Qw, Q, sizeof ws->Qw);
+    ws->Rw = R;
+    set_stage_hessians(ws);
+    ws->work.analysed = 0;   /* the stages' constant data changed: the next QP analysed anew */
     if (ws->have_guess) gradients(ws);
     return PDB_NMPC_OK;
 }

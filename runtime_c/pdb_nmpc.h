@@ -57,6 +57,8 @@ typedef struct {
     double u_prev;                            /* the torque applied last */
     pdb_nmpc_ref_t ref;                       /* the reference the QP's gradients are of */
     double P[PDB_NMPC_NX * PDB_NMPC_NX];      /* terminal weight (row-major) */
+    double Qw[PDB_NMPC_NX * PDB_NMPC_NX];    /* the stage weights in use (pdb_nmpc_set_weights) */
+    double Rw;
     int have_guess;                           /* reset was called */
     int prepared;                             /* the QP is built for the current guess */
     int need_last;                            /* shifted: z_N is the last interval's image */
@@ -94,6 +96,12 @@ pdb_nmpc_status_t pdb_nmpc_step(pdb_nmpc_ws_t *ws, const double x_meas[PDB_NMPC_
 /* Another terminal weight (4 x 4 row-major, e.g. the DARE's at a new reference, computed
  * offline); the prepared QP is updated with it. PDB_NMPC_ERR_ARG if not finite. */
 pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[PDB_NMPC_NX * PDB_NMPC_NX]);
+/* Other stage weights (Q: 4 x 4 row-major, symmetric, positive semi-definite; R > 0), e.g. a stiffer
+ * pair for holding an equilibrium than for moving to it; the prepared QP is updated with
+ * them (its next solve analysed anew). The terminal weight is not changed: give the one
+ * that goes with them by pdb_nmpc_set_terminal. PDB_NMPC_ERR_ARG otherwise (nothing changed). */
+pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMPC_NX * PDB_NMPC_NX],
+                                       double R);
 /* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);

@@ -101,6 +101,9 @@ def test_decimation_names_the_values():
     ({"route": {"legs": "mid,up-up", "lag": 1}}, "lag"),
     ({"route": {"dwell": 2.0}}, "route.legs"),
     ({"route": {"legs": "mid,up-up", "settle": 3.0, "leg_timeout": 2.0}}, "route.settle"),
+    # judged by [route]'s tolerances: these would be ignored silently
+    ({"route": {"legs": "mid,up-up"}, "success": {"tol": 0.1}}, "success.*remove the \\[success\\]"),
+    ({"route": {"legs": "mid,up-up"}, "report": {"map": ["m1", "m2"]}}, "report"),
 ])
 def test_route_scenario_refuses(patch, msg):
     with pytest.raises(ConfigError, match=msg):
@@ -124,12 +127,16 @@ def test_route_draws_are_per_run_and_leave_the_rig_unchanged():
 
 def test_c_route_equals_python_route(tmp_path):
     """The generated C RTI and the Python RTI along mid -> up-up -> mid (the reference and
-    terminal weight changing at the leg's end): the same torques to 1e-9."""
-    ocp = ocp_from_config(load_config(ROUTE_CFG))
+    terminal weight changing at the leg's end, the stage weights at each arrival and
+    departure, route.toml's plan margin): the same torques to 1e-9."""
+    cfg = load_config(ROUTE_CFG)
+    ocp = ocp_from_config(cfg)
+    assert ocp.u_tighten > 0 and cfg.nmpc.hold_weights is not None
     spec = RouteSpec(("mid", "up-up", "mid"), dwell=0.2, settle=0.2)
     x0 = MID + [0.0, 0.0, 0.02, 0.0]
-    py = run_route(ocp, spec, x0=x0, controller="python")
-    c = run_route(ocp, spec, x0=x0, controller="c", build_dir=tmp_path / "c")
+    hold = cfg.nmpc.hold_weights
+    py = run_route(ocp, spec, x0=x0, controller="python", hold=hold)
+    c = run_route(ocp, spec, x0=x0, controller="c", build_dir=tmp_path / "c", hold=hold)
     assert py.complete and c.complete and len(py.u) == len(c.u)
     assert np.max(np.abs(py.u - c.u)) <= 1e-9
     assert [l.t_reached for l in py.legs] == [l.t_reached for l in c.legs]
@@ -170,6 +177,8 @@ def test_route_campaign_refuses_mixing_and_dask_options(route_generated, tmp_pat
             "--out", str(tmp_path)]
     assert main(base + ["--scenario", str(ROUTE_SC), rig]) == 2
     assert main(base + ["--scenario", str(ROUTE_SC), "--chunk", "4"]) == 2
+    assert main(base + ["--scenario", str(ROUTE_SC), "--worst", "5"]) == 2   # no Fig. 6 of routes
+    assert main(base + ["--scenario", str(ROUTE_SC), "--worst", "0"]) == 2   # given is given
 
 
 def test_swing_up_key_is_checked():

@@ -374,10 +374,35 @@ class Nmpc:
     # or "lmpc": the linear MPC's swing-up and balancing (the generated C of [mpc] and
     # [swingup]), the NMPC taking over at the leg's end (nmpc/route_controller.py)
     swing_up: str = "nmpc"
+    # the plan's margin: N m off both torque bounds at stages 1..N-1, ramped in at the rate
+    # bound (min(u_tighten, k min(-du_min, du_max)); the applied u_0 keeps
+    # the whole range), so a plan made on the model leaves the feedback room on a rig the
+    # model does not match; 0: none
+    u_tighten: float = 0.0
+    # a route's weights once a leg's equilibrium is reached, until the next leg starts
+    # (the NMPC's pdb_nmpc_set_weights, the terminal weight the DARE's for them): the
+    # transfer wants Q, R, holding a stiffer law; hold_Q empty and hold_R 0: Q and R
+    hold_Q: tuple = ()
+    hold_R: float = 0.0
 
     @property
     def Q_array(self) -> np.ndarray:
-        return np.array(self.Q, dtype=float)
+        """Q made exactly symmetric (the check allows 1e-12 of rounding; the C's
+        pdb_nmpc_set_weights asks for equality)."""
+        M = np.array(self.Q, dtype=float)
+        return (M + M.T) / 2
+
+    @property
+    def hold_weights(self) -> tuple | None:
+        """(Q, R) for holding, or None when they are the transfer's (no switch)."""
+        if not self.hold_Q and self.hold_R == 0:
+            return None
+        if self.hold_Q:
+            M = np.array(self.hold_Q, float)
+            Q = (M + M.T) / 2
+        else:
+            Q = self.Q_array
+        return Q, (self.hold_R or self.R)
 
     def resolved(self, mpc: "Mpc") -> "Nmpc":
         """This table with its 0 entries (dt and the bounds) taken from [mpc]."""
@@ -877,6 +902,13 @@ def _validate_nmpc(cfg: Config) -> None:
     _require(len(Q) == 4 and all(len(row) == 4 for row in Q), "nmpc.Q", [list(r) for r in Q],
              "must be 4 x 4 (state order q1, dq1, q2, dq2)")
     _check_weight_matrix("nmpc.Q", nm.Q_array)
+    if nm.hold_Q:
+        _require(len(nm.hold_Q) == 4 and all(len(row) == 4 for row in nm.hold_Q), "nmpc.hold_Q",
+                 [list(r) for r in nm.hold_Q], "must be 4 x 4 (state order q1, dq1, q2, dq2), "
+                 "or absent (nmpc.Q)")
+        _check_weight_matrix("nmpc.hold_Q", np.array(nm.hold_Q, float))
+    _require(nm.hold_R == 0 or _WEIGHT[0] <= nm.hold_R <= _WEIGHT[1], "nmpc.hold_R", nm.hold_R,
+             f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
     if not nm.terminal.is_dare:
         _check_weight_matrix("nmpc.terminal", np.array(nm.terminal.v, float))
     _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,
@@ -894,6 +926,9 @@ def _validate_nmpc(cfg: Config) -> None:
         _require(0 <= v <= 1e3, f"nmpc.{name}", v, "must be 0 ([mpc]'s) or from 0 to 1e3 N m")
     r = nm.resolved(cfg.mpc)
     _require(r.u_min < r.u_max, "nmpc.u_min", r.u_min, f"must be below nmpc.u_max = {r.u_max!r}")
+    _require(math.isfinite(nm.u_tighten) and 0 <= nm.u_tighten < (r.u_max - r.u_min) / 2,
+             "nmpc.u_tighten", nm.u_tighten,
+             f"must be from 0 to below half the torque range ({(r.u_max - r.u_min) / 2:g} N m)")
     _require(r.du_min < 0 < r.du_max, "nmpc.du_min", r.du_min,
              f"with nmpc.du_max = {r.du_max!r}: the rate bounds must hold 0 strictly inside "
              "(holding the torque must be allowed)")

@@ -121,6 +121,8 @@ def render_data(ocp, ref, P, fn: ca.Function) -> tuple[str, str]:
         ("PDB_NMPC_R", _num(ocp.R), "stage weight of (u - u_ref)^2"),
         ("PDB_NMPC_U_MIN", _num(ocp.u_min), "N m"),
         ("PDB_NMPC_U_MAX", _num(ocp.u_max), "N m"),
+        ("PDB_NMPC_U_TIGHTEN", _num(getattr(ocp, "u_tighten", 0.0)),
+         "N m off both torque bounds at stages 1..N-1, ramped in (pdb_nmpc.c: tighten)"),
         ("PDB_NMPC_DU_MIN", _num(ocp.du_min), "N m per sample"),
         ("PDB_NMPC_DU_MAX", _num(ocp.du_max), "N m per sample"),
         ("PDB_NMPC_QP_TOL", _num(ocp.qp_tol), "IPM: mean complementarity at the end"),

@@ -262,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--chunk", type=int, default=None, help="runs per task (default: about 8 tasks a worker, at most 50)")
     sp.add_argument("--out", default=None, help="output folder (default out/campaign/<scenario>)")
     sp.add_argument("--csv", action="store_true", help="also write runs.csv")
-    sp.add_argument("--worst", type=int, default=3, help="Fig. 6 of this many worst runs")
+    sp.add_argument("--worst", type=int, default=None,
+                    help="Fig. 6 of this many worst runs (default 3; not for route scenarios)")
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     sp.add_argument("--require", type=float, default=0.0,
                     help="exit 1 when the success rate is below this (default 0: a campaign measures)")

@@ -122,6 +122,7 @@ class CNmpcLib:
             getattr(L, name).argtypes = [C.c_void_p, C.POINTER(C.c_double), C.POINTER(self.Ref),
                                          C.POINTER(C.c_double), C.POINTER(self.Info)]
         L.pdb_nmpc_set_terminal.argtypes = [C.c_void_p, C.POINTER(C.c_double)]
+        L.pdb_nmpc_set_weights.argtypes = [C.c_void_p, C.POINTER(C.c_double), C.c_double]
         L.pdb_nmpc_status_str.restype = C.c_char_p
         self._work = C.create_string_buffer(L.pdb_qp_work_size())
 
@@ -199,6 +200,11 @@ class CNmpc:
     def set_terminal(self, P) -> int:
         P = np.ascontiguousarray(P, float).reshape(-1)
         return self.L.lib.pdb_nmpc_set_terminal(self.p, P.ctypes.data_as(C.POINTER(C.c_double)))
+
+    def set_weights(self, Q, R: float) -> int:
+        Q = np.ascontiguousarray(Q, float).reshape(-1)
+        return self.L.lib.pdb_nmpc_set_weights(self.p, Q.ctypes.data_as(C.POINTER(C.c_double)),
+                                               C.c_double(float(R)))
 
     def feedback(self, x, ref=None, prepare: bool = False) -> CStep:
         x = np.ascontiguousarray(x, float)

@@ -10,6 +10,7 @@ import numpy as np
 
 from .dynamics import NX, StageFunctions, stage_functions, terminal_weight
 from .problem import Ocp, Reference
+from .rti import plan_margin
 
 
 @dataclass(frozen=True)
@@ -53,10 +54,12 @@ def solve_nlp(ocp: Ocp, ref: Reference, x0, u_prev: float, guess=None,
     eN = X[:, N] - xr
     J += ca.bilin(ca.DM(P), eN, eN)
     w = ca.veccat(X, U)
+    # u_0 within the bounds, u_1..u_N-1 within them less the plan's margin (rti.plan_margin)
+    t = np.array([plan_margin(ocp, k) for k in range(N)])
     lbx = np.concatenate([np.tile(np.where(np.isfinite(ocp.x_min), ocp.x_min, -np.inf), N + 1),
-                          np.full(N, ocp.u_min)])
+                          ocp.u_min + t])
     ubx = np.concatenate([np.tile(np.where(np.isfinite(ocp.x_max), ocp.x_max, np.inf), N + 1),
-                          np.full(N, ocp.u_max)])
+                          ocp.u_max - t])
     lbx[:NX], ubx[:NX] = -np.inf, np.inf      # x_0 is fixed by its row, not boxed
     solver = ca.nlpsol("nmpc_nlp", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g)},
                        {"ipopt.tol": tol, "ipopt.print_level": 0, "print_time": False,

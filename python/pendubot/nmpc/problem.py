@@ -38,6 +38,7 @@ class Ocp:
     qp_solver: str = "riccati"
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
+    u_tighten: float = 0.0   # N m off both torque bounds at stages 1..N-1 (u_0 keeps them)
 
 
 def ocp_from_config(cfg: Config, **overrides) -> Ocp:
@@ -50,7 +51,8 @@ def ocp_from_config(cfg: Config, **overrides) -> Ocp:
     fields = dict(plant=cfg.plant, N=nm.N, dt=nm.dt, substeps=nm.substeps, Q=nm.Q_array,
                   R=nm.R, terminal=terminal, u_min=nm.u_min, u_max=nm.u_max,
                   du_min=nm.du_min, du_max=nm.du_max, x_min=x_min, x_max=x_max,
-                  qp_solver=nm.qp_solver, qp_tol=nm.qp_tol, qp_max_iter=nm.qp_max_iter)
+                  qp_solver=nm.qp_solver, qp_tol=nm.qp_tol, qp_max_iter=nm.qp_max_iter,
+                  u_tighten=nm.u_tighten)
     fields.update(overrides)
     return Ocp(**fields)
 

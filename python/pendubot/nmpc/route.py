@@ -15,6 +15,8 @@ same logic runs in `run_route` and in the route campaigns (nmpc/route_campaign.p
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import dataclass
 
@@ -208,6 +210,38 @@ class Sequencer:
         return True
 
 
+class HoldSwitch:
+    """The RTI's stage weights along a route ([nmpc] hold_Q, hold_R): the hold pair from the
+    first sample a leg's equilibrium is within the sequencer's tolerances until the next leg
+    starts, the transfer pair (the ocp's Q, R) otherwise; hold None: never switched."""
+
+    def __init__(self, rti, hold: tuple | None):
+        self.rti, self.hold = rti, hold
+        self.leg = -1           # the leg being held, -1: none
+        self.switches = 0
+
+    def start(self, ref) -> None:
+        """The transfer pair (a reset RTI, a new run)."""
+        self.leg = -1
+        if self.hold is not None:
+            o = self.rti.ocp
+            self.rti.set_weights(o.Q, o.R, ref)
+
+    def update(self, seq: "Sequencer") -> None:
+        if self.hold is None or not seq.legs:
+            return
+        inside = seq.inside > 0 or seq.legs[-1].k_reached is not None
+        if self.leg != seq.leg and inside:
+            self.leg = seq.leg
+            self.rti.set_weights(*self.hold, seq.ref)
+            self.switches += 1
+        elif self.leg >= 0 and self.leg != seq.leg:
+            self.leg = -1
+            o = self.rti.ocp
+            self.rti.set_weights(o.Q, o.R, seq.ref)
+            self.switches += 1
+
+
 #: N m: how far past a bound a torque or rate still counts as within it: the interior-point
 #: QP's solutions meet the rate rows to its tolerance (measured: 2.5e-12 over 1000 routes)
 BOUND_TOL = 1e-9
@@ -247,11 +281,20 @@ class PythonRti:
 
     def __init__(self, ocp: Ocp, ref: Reference):
         self.rti, self.u, self.fails, self.status = Rti(ocp, ref), 0.0, 0, 0
+        self.ocp = ocp          # the transfer's weights (rti.ocp carries the ones in use)
 
     def reset(self, x, u_prev: float, ref: Reference) -> None:
         self.rti.set_reference(ref)
         self.rti.reset(x, u_prev)
         self.u, self.fails = u_prev, 0
+
+    def set_weights(self, Q, R: float, ref: Reference) -> None:
+        """Stage weights (Q, R) from this sample on (the prepared QP rebuilt with them and the
+        DARE's terminal weight for them, as pdb_nmpc_set_weights + set_terminal do)."""
+        self.rti.set_weights(Q, R)
+        self.rti.set_reference(ref)
+        if self.rti.Zb is not None:   # not yet reset: its reset prepares
+            self.rti.prepare()
 
     def step(self, x, ref: Reference) -> float:
         if ref is not self.rti.ref:
@@ -265,7 +308,8 @@ class PythonRti:
 
 
 class CRti:
-    """The generated C RTI (cside/nmpc_cbinding.py), its terminal weight set per reference."""
+    """The generated C RTI (cside/nmpc_cbinding.py), its terminal weight set per reference
+    and per stage weights (the DARE's for them)."""
 
     def __init__(self, ocp: Ocp, ref: Reference, build_dir=None, lib=None):
         """Generated and built into build_dir, or lib: a CNmpcLib built for this ocp."""
@@ -274,18 +318,28 @@ class CRti:
         if lib is None:
             lib, _ = build_for(ocp, ref, build_dir)
         self.c, self.ocp, self.fns = CNmpc(lib), ocp, stage_functions(ocp)
+        self.weights = (np.asarray(ocp.Q, float), float(ocp.R))
         self._P: dict = {}
         self._ref = None
         self.fails = 0
 
     def _terminal(self, ref: Reference) -> None:
         from .dynamics import terminal_weight
-        r0 = equilibrium_reference_key(ref)
-        if r0 not in self._P:
-            self._P[r0] = terminal_weight(self.ocp, self.fns, ref)
-        if self.c.set_terminal(self._P[r0]) != 0:
+        Q, R = self.weights
+        key = (equilibrium_reference_key(ref), tuple(Q.ravel()), R)
+        if key not in self._P:
+            self._P[key] = terminal_weight(dataclasses.replace(self.ocp, Q=Q, R=R), self.fns, ref)
+        if self.c.set_terminal(self._P[key]) != 0:
             raise ValueError(f"pdb_nmpc_set_terminal: refused the DARE's P at {list(ref.x)}")
         self._ref = ref
+
+    def set_weights(self, Q, R: float, ref: Reference) -> None:
+        """Stage weights (Q, R) from this sample on, with the DARE's terminal weight for them."""
+        Q = np.asarray(Q, float)
+        if self.c.set_weights(Q, R) != 0:
+            raise ValueError(f"pdb_nmpc_set_weights: refused Q = {Q.tolist()}, R = {R!r}")
+        self.weights = (Q, float(R))
+        self._terminal(ref)
 
     def reset(self, x, u_prev: float, ref: Reference) -> None:
         st = self.c.reset(x, u_prev, ref)
@@ -323,9 +377,11 @@ def make_rti(ocp: Ocp, ref: Reference, controller: str = "python", build_dir=Non
 
 
 def run_route(ocp: Ocp, spec: RouteSpec, x0=None, u0: float = 0.0, substeps: int = 20,
-              progress=None, controller: str = "python", build_dir=None) -> RouteRun:
+              progress=None, controller: str = "python", build_dir=None,
+              hold: tuple | None = None) -> RouteRun:
     """The route on the nominal plant (RK4 with `substeps` steps per sample), the RTI fed
-    the exact state, from x0 (default: at its first equilibrium)."""
+    the exact state, from x0 (default: at its first equilibrium); hold: the stage weights
+    (Q, R) once each leg is reached (HoldSwitch; [nmpc] hold_weights)."""
     check_spec(spec)
     plant = build_model(ocp.plant, substeps=substeps)
     x = np.array(EQUILIBRIA[spec.legs[0]] if x0 is None else x0, float)
@@ -337,9 +393,12 @@ def run_route(ocp: Ocp, spec: RouteSpec, x0=None, u0: float = 0.0, substeps: int
     while seq.observe(k, x):
         if rti is None:
             rti = make_rti(ocp, seq.ref, controller, build_dir)
+            weights = HoldSwitch(rti, hold)
+            weights.start(seq.ref)
             rti.reset(x, u, seq.ref)
         elif seq.recentre(x) or rti.fails >= RESTART_AFTER:
             rti.reset(x, u, seq.ref)
+        weights.update(seq)
         u_new = rti.step(x, seq.ref)
         rows.append((k * dt, x.copy(), u_new, seq.ref.x.copy(), seq.leg))
         u = u_new

@@ -91,7 +91,7 @@ def judge(spec: RouteRunSpec, ctl: RouteController, tr, ocp: Ocp) -> dict:
     row = {"index": spec.rig.index, "legs_reached": sum(l.reached for l in legs),
            "duration_s": end * T, "max_abs_u": float(np.max(np.abs(tr.u))) if n else 0.0,
            "restarts": getattr(ctl, "restarts", 0), "qp_failures": getattr(ctl, "qp_failures", 0),
-           "no_state": getattr(ctl, "no_state", 0)}
+           "no_state": getattr(ctl, "no_state", 0), "hold_switches": getattr(ctl, "hold_switches", 0)}
     du = np.diff(np.concatenate([[0.0], tr.u]))[1:] if n else np.zeros(0)
     row["max_abs_du"] = float(np.max(np.abs(du))) if len(du) else 0.0
     cls, failed = "complete", ""
@@ -172,7 +172,7 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
                               "and its generated folder")
         lmpc, lmpc_leg = CController(est_lib, generated=generated), ("down-down", cfg.task.equilibrium)
     return RouteController(rti, RouteSpec(legs), cfg.mpc.T, ocp.dt, est, bounds,
-                           lmpc=lmpc, lmpc_leg=lmpc_leg), ocp
+                           lmpc=lmpc, lmpc_leg=lmpc_leg, hold=cfg.nmpc.hold_weights), ocp
 
 
 def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated):

@@ -12,15 +12,19 @@ from pendubot_codegen.config import ConfigError
 
 from .route_campaign import CLASSES, build_nmpc, run_route_campaign, summarize, table_lines
 
-#: campaign options that mean nothing here (Dask's, the C rig's)
-_UNUSED = ("scheduler", "chunk", "inject", "replay", "run", "csv")
+#: the campaign options a route scenario has no use for, and why
+_UNUSED = {"scheduler": "its runs go to local processes, not a Dask cluster",
+           "chunk": "its runs go one by one to local processes",
+           "inject": "it has no fault injection", "replay": "its runs are not replayed",
+           "run": "its runs are not replayed", "csv": "it writes runs.csv always",
+           "worst": "it draws routes.png, not Fig. 6 of the worst runs"}
 
 
 def cmd_route_campaign(args, scenarios) -> int:
-    for opt in _UNUSED:
-        if getattr(args, opt, None):
-            raise ConfigError(f"--{opt}: not for a route scenario ({scenarios[0].source}; it "
-                              "writes runs.csv always)")
+    for opt, why in _UNUSED.items():
+        v = getattr(args, opt, None)
+        if not (v is None or v is False or v == []):   # 0 is a value given (0 == False)
+            raise ConfigError(f"--{opt}: not for a route scenario ({scenarios[0].source}: {why})")
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
     if args.runs is not None and not 1 <= args.runs <= 10_000_000:

@@ -51,7 +51,7 @@ def cmd_route(args) -> int:
             print(f"\r  leg {leg + 1}/{len(legs) - 1} ({legs[leg + 1]}): {k * ocp.dt:.1f} s simulated",
                   end="", file=sys.stderr, flush=True)
     run = run_route(ocp, spec, x0=x0, progress=progress, controller=args.controller,
-                    build_dir=out / "nmpc_c")
+                    build_dir=out / "nmpc_c", hold=cfg.nmpc.hold_weights)
     print(file=sys.stderr)
     m = route_metrics(run)
     m.update({"config": str(Path(cfg.source).resolve()), "N": ocp.N, "dt": ocp.dt,

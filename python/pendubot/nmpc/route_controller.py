@@ -20,7 +20,8 @@ from pendubot_codegen.config import ConfigError
 
 from pendubot.cside.estimator_binding import CEstimator
 
-from .route import RESTART_AFTER, RouteSpec, Sequencer, wrapped_error
+from .problem import equilibrium_reference
+from .route import RESTART_AFTER, HoldSwitch, RouteSpec, Sequencer, wrapped_error
 
 #: pdb_nmpc_status_t's 0 (ok) and the runtime's codes this adapter adds for its own cases
 STATUS_OK, STATUS_NO_STATE = 0, 100
@@ -56,7 +57,7 @@ class RouteController:
     def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
-                 lmpc=None, lmpc_leg: tuple | None = None):
+                 lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -71,12 +72,19 @@ class RouteController:
         lmpc, lmpc_leg: the linear MPC's controller (cside/cbinding.CController, the same
         library the estimator is from) and the leg (start, target) it flies, swing-up and
         balancing, instead of the NMPC ([nmpc] swing_up = "lmpc"); the NMPC takes over at
-        that leg's end from the estimate, the torque applied last its u_prev."""
+        that leg's end from the estimate, the torque applied last its u_prev.
+        hold: ([nmpc] hold_weights) the NMPC's stage weights (Q, R) from the first sample a
+        leg's equilibrium is within the tolerances (by the estimate, with MARGIN) until the
+        next leg starts, the transfer's (the ocp's) otherwise; None: the transfer's always.
+        Measured on route_rig.toml (200 runs, u_tighten 0.1): the transfer's weights at the
+        top leave a limit cycle of +-0.05 rad with a period of 2.5-3 s on the rigs whose
+        arm is off the model (off_target); Q's angles 10 once there hold them."""
         self.rti, self.spec, self.T = rti, spec, T
         self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
         self.d_a = math.exp(-T / d_tau) if d_tau > 0 else 0.0
         self.every = decimation(dt, T)
+        self.hold = hold
         self.est = estimator
         self.reset()
 
@@ -92,6 +100,8 @@ class RouteController:
         self.no_state = 0       # samples without a state (missing angles not bridged): held
         self.k0 = 0             # the sample the NMPC was (re)started at: its intervals' phase
         self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
+        self.weights = HoldSwitch(self.rti, self.hold)
+        self.weights.start(equilibrium_reference(self.spec.legs[0]))
         self.x_hat = np.full(4, math.nan)
         if self.est is not None:
             self.est.reset()
@@ -123,6 +133,11 @@ class RouteController:
     def step(self, y) -> RouteStep:
         self.x_hat = np.asarray(y, float).copy()
         return self._control(self.x_hat, lambda: self.lmpc.step(y))
+
+    @property
+    def hold_switches(self) -> int:
+        """Weight changes so far (transfer -> hold -> transfer ...)."""
+        return self.weights.switches
 
     def _on_lmpc_leg(self) -> bool:
         lg = self.seq.legs[-1] if self.seq.legs else None
@@ -156,6 +171,7 @@ class RouteController:
             ref = self.seq.ref
             if self.seq.recentre(x):
                 ref, self.fresh = self.seq.ref, True
+            self.weights.update(self.seq)
             if self.rti.fails >= RESTART_AFTER:
                 self.fresh = True
                 self.restarts += 1

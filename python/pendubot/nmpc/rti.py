@@ -15,6 +15,9 @@ previous plan's (the shifted guess's u_0, within the bounds) and the status says
 """
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import time
 from dataclasses import dataclass
 
@@ -80,8 +83,9 @@ def build_qp(ocp: Ocp, fns: StageFunctions, ref: Reference, P: np.ndarray,
             bs.append(Fa[:, k] - Zb[k + 1])
             Cz = [e_u, np.zeros((1, NZ))]
             Cv = [np.ones((1, NV)), np.ones((1, NV))]
-            lo = [ocp.u_min - ub[k], ocp.du_min - Vb[k, 0]]
-            hi = [ocp.u_max - ub[k], ocp.du_max - Vb[k, 0]]
+            tk = plan_margin(ocp, k)
+            lo = [ocp.u_min + tk - ub[k], ocp.du_min - Vb[k, 0]]
+            hi = [ocp.u_max - tk - ub[k], ocp.du_max - Vb[k, 0]]
         else:
             Qs.append(QN)
             qs.append(np.concatenate([2 * P @ (xk - ref.x), [0.0]]))
@@ -102,6 +106,14 @@ def build_qp(ocp: Ocp, fns: StageFunctions, ref: Reference, P: np.ndarray,
     return OcpQp(Qs, qs, Rs, Ss, rs, As, Bs, bs, Gzs, Gvs, hs)
 
 
+def plan_margin(ocp: Ocp, k: int) -> float:
+    """The torque margin of stage k (pdb_nmpc.c's tighten): u_tighten ramped in at the slower
+    rate bound a stage, min(u_tighten, k min(-du_min, du_max)), so a torque at a bound at stage
+    0 can always reach the tightened bounds (a margin above twice the rate bound would
+    otherwise make the QP infeasible with u_prev at a bound)."""
+    return min(ocp.u_tighten, k * min(-ocp.du_min, ocp.du_max))
+
+
 class Rti:
     """The RTI controller: reset(x, u_prev) once, then step(x, u_prev) each sample."""
 
@@ -113,9 +125,25 @@ class Rti:
         self.Zb = self.Vb = self.qp = None
         self.prep_s = 0.0
 
+    def set_weights(self, Q, R: float, P=None) -> None:
+        """Other stage weights from the next preparation on (pdb_nmpc_set_weights), and the
+        terminal weight with them: P, or the DARE's for them at the reference."""
+        Q = np.asarray(Q, float)
+        if (Q.shape != (NX, NX) or not np.all(np.isfinite(Q)) or not np.array_equal(Q, Q.T)
+                or np.linalg.eigvalsh(Q).min() < -1e-12 * (1.0 + np.abs(Q).max())
+                or not (math.isfinite(R) and R > 0)):   # as pdb_nmpc_set_weights refuses
+            raise ValueError(f"set_weights: Q = {Q.tolist()}, R = {R!r}: Q must be a symmetric "
+                             "positive semi-definite 4 x 4 and R > 0")
+        self.ocp = dataclasses.replace(self.ocp, Q=Q, R=float(R))
+        if P is not None:
+            self.P = np.asarray(P, float)
+        else:
+            self.set_reference(self.ref)
+
     def set_reference(self, ref: Reference) -> None:
         """Track `ref` from the next preparation on (its terminal weight computed once)."""
-        key = (tuple(np.asarray(ref.x, float)), float(ref.u))
+        key = (tuple(np.asarray(ref.x, float)), float(ref.u),
+               tuple(np.asarray(self.ocp.Q, float).ravel()), float(self.ocp.R))
         if key not in self._P_cache:
             self._P_cache[key] = terminal_weight(self.ocp, self.fns, ref)
         self.ref, self.P = ref, self._P_cache[key]

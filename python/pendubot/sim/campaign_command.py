@@ -230,8 +230,9 @@ def cmd_campaign(args) -> int:
         raise ConfigError(f"--chunk = {args.chunk!r}: must be in [1, 100000]")
     if args.runs is not None and not 1 <= args.runs <= 10_000_000:
         raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
-    if args.worst < 0:
-        raise ConfigError(f"--worst = {args.worst!r}: must be >= 0")
+    worst = 3 if args.worst is None else args.worst
+    if worst < 0:
+        raise ConfigError(f"--worst = {worst!r}: must be >= 0")
     if len(scenarios) > 1 and args.inject:
         raise ConfigError("--inject works with one --scenario")
     injects = [parse_inject(args.inject, args.runs or sc.campaign.runs) for sc in scenarios]
@@ -252,7 +253,7 @@ def cmd_campaign(args) -> int:
         base = Path(args.out or "out/campaign")
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         s = run_scenario(sc, d, exe, have, out, runs, args.workers, args.scheduler, args.chunk,
-                         inject, args.csv, not args.no_progress, args.worst, generated)
+                         inject, args.csv, not args.no_progress, worst, generated)
         for line in table_lines(s) + written_lines(s, out, args.csv):
             print(line)
         summaries.append(s)

@@ -246,7 +246,7 @@ def scenario_from_dict(raw: dict, name: str = "scenario", source: str = "<dict>"
         parts[fname] = build_section(cls, raw.get(fname, {}), fname + ".")
     sc = Scenario(name=name, source=source, **parts)
     _validate(sc)
-    _validate_route(sc, raw.get("route"))
+    _validate_route(sc, raw.get("route"), raw)
     return sc
 
 
@@ -355,12 +355,18 @@ def _validate(sc: Scenario) -> None:
                  f"{v!r} is not a drawn column (known: {', '.join(DRAWN_COLUMNS)})")
 
 
-def _validate_route(sc: Scenario, raw_route: dict | None = None) -> None:
+def _validate_route(sc: Scenario, raw_route: dict | None = None, raw: dict | None = None) -> None:
     r = sc.route
     if not r.legs:
         _require(not raw_route, "route.legs", r.legs,
                  "a [route] table needs its legs (e.g. \"down-down,mid,up-up\")")
         return
+    # a route is judged leg by leg on [route]'s tolerances: a [success] or [report] table
+    # would be silently ignored
+    for section in ("success", "report"):
+        _require(not (raw or {}).get(section), section, sorted((raw or {}).get(section, {})),
+                 f"not for a route scenario ([route]'s settle, tol_angle, tol_rate and "
+                 f"leg_timeout judge it): remove the [{section}] table")
     from pendubot_codegen.task import EQUILIBRIA
     names = [n.strip() for n in r.legs.split(",")]
     for n in names:
