@@ -41,7 +41,18 @@ set(OSQP_INC "${G}/osqp/inc/public" "${G}/osqp/inc/private" "${G}/osqp")
 # solver (osqp/) or DAQP's vendored core (runtime_c/vendor/daqp) on the generated
 # PDB_DAQP_* data. Vendored sources get their own warning flags (their warnings
 # are not ours to fix: unused helpers, empty print macros in embedded mode).
-if(EXISTS "${G}/osqp/pdb_workspace.c")
+file(STRINGS "${G}/pdb_data.h" PDB_RICCATI_LINE REGEX "^#define PDB_QP_BACKEND_RICCATI 1")
+if(PDB_RICCATI_LINE)
+  # the structured backend: our interior-point method on the generated PDB_RIC_* stage data
+  set(PDB_BACKEND riccati)
+  # (and CasADi's generated stage kernels, pdb_ric.c, which keep unused parameters)
+  add_library(pdb_qp OBJECT runtime_c/pdb_qp_riccati.c "${G}/pdb_ric.c")
+  target_include_directories(pdb_qp PUBLIC "${G}" runtime_c)
+  target_compile_options(pdb_qp PRIVATE ${PDB_STRICT})
+  set_source_files_properties("${G}/pdb_ric.c" PROPERTIES COMPILE_OPTIONS -Wno-unused-parameter)
+  set(PDB_QP_GLUE "")
+  set(QP_INC "")
+elseif(EXISTS "${G}/osqp/pdb_workspace.c")
   set(PDB_BACKEND osqp)
   file(GLOB QP_SRC "${G}/osqp/src/*.c")
   add_library(pdb_qp OBJECT ${QP_SRC} "${G}/osqp/pdb_workspace.c")

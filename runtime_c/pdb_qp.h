@@ -1,6 +1,7 @@
 /*
  * pdb_qp.h: the balancing QP solver behind one interface, whichever backend the
- * generated folder was made for (PDB_QP_BACKEND_DAQP or PDB_QP_BACKEND_OSQP):
+ * generated folder was made for (PDB_QP_BACKEND_DAQP, PDB_QP_BACKEND_OSQP, or
+ * PDB_QP_BACKEND_RICCATI: pdb_qp_riccati.c, cold every solve, docs/qp_riccati.md):
  *
  *     min s f'f  s.t.  l <= AQP f <= u        (Algorithm 1, S = s I)
  *
@@ -32,7 +33,7 @@ void pdb_qp_shift(void);
 pdb_qp_status_t pdb_qp_solve(const double *l, const double *u, double *f, int *iterations);
 /* The iteration cap; returns 0, or -1 (and changes nothing) if max_iter < 1. */
 int pdb_qp_set_max_iter(int max_iter);
-/* "daqp" or "osqp" */
+/* "daqp", "osqp" or "riccati" */
 const char *pdb_qp_backend(void);
 
 #endif /* PDB_QP_H */

@@ -55,7 +55,7 @@ CASES = [
     ("swingup", "k_s", -1.0, "swingup.k_s = -1.0: must be > 0"),
     ("switching", "exit_pendulum", 0.01, "switching.exit_pendulum = 0.01: must be >= switching.enter_pendulum"),
     ("solver", "alpha", 2.5, "solver.alpha = 2.5: must be in (0, 2)"),
-    ("solver", "backend", "qpoases", "solver.backend = 'qpoases': must be \"daqp\" or \"osqp\""),
+    ("solver", "backend", "qpoases", "solver.backend = 'qpoases': must be \"daqp\", \"osqp\" or \"riccati\""),
     ("solver", "warm_start", "cold", "solver.warm_start = 'cold'"),
     ("solver", "primal_tol", 0.1, "solver.primal_tol = 0.1: must be in (0, 1e-3)"),
     ("simulation", "substeps", 0, "simulation.substeps = 0: must be >= 1"),

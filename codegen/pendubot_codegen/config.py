@@ -210,7 +210,9 @@ class Recovery:
 class Solver:
     """The balancing QP's solver. backend "daqp": a dual active-set method, exact
     (primal_tol is its feasibility tolerance); "osqp": ADMM, with the eps_*, rho,
-    sigma, alpha, scaling and check_termination settings. max_iter caps both."""
+    sigma, alpha, scaling and check_termination settings; "riccati": an interior-point
+    method on the stage form with an exact active-set polish (docs/qp_riccati.md).
+    max_iter caps each."""
     backend: str = "daqp"
     primal_tol: float = 1e-10
     warm_start: str = "keep"      # DAQP: "keep" the last working set, or "shift" it by one sample
@@ -808,7 +810,8 @@ def _validate(cfg: Config) -> None:
         v = getattr(so, name)
         _require(v > 0, f"solver.{name}", v, "must be > 0")
     _require(0 < so.alpha < 2, "solver.alpha", so.alpha, "must be in (0, 2)")
-    _require(so.backend in ("daqp", "osqp"), "solver.backend", so.backend, 'must be "daqp" or "osqp"')
+    _require(so.backend in ("daqp", "osqp", "riccati"), "solver.backend", so.backend,
+             'must be "daqp", "osqp" or "riccati"')
     _require(so.warm_start in ("keep", "shift"), "solver.warm_start", so.warm_start,
              'must be "keep" or "shift"')
     _require(0 < so.primal_tol < 1e-3, "solver.primal_tol", so.primal_tol, "must be in (0, 1e-3)")

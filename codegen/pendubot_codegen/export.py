@@ -9,6 +9,8 @@
     pdb_truth.h                    jinja2: its parameter order and work-array sizes
     MANIFEST.sha256                the SHA-256 of every other file (contract.write_manifest)
     osqp/                          OSQP's generated embedded solver (vector updates only)
+    pdb_ric.c/.h                   CasADi: the structured (riccati) backend's stage kernels
+                                   (qp_stages.riccati_functions; that backend only)
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
 normalized, floats are written by repr (they round-trip), and nothing names the
@@ -32,6 +34,7 @@ from . import contract
 from .config import ConfigError
 from .design import Design
 from .qp import osqp_settings, qp_matrices
+from .qp_stages import riccati_data, riccati_functions
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
 from .estimator import ekf_covariances, kalman_gain, noise_covariances
 from .task import START, x_ref as equilibrium_state
@@ -144,6 +147,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
     cfg = design.config
     m, s, w, so = cfg.mpc, cfg.swingup, cfg.switching, cfg.solver
     work = _work_sizes(funcs)
+    ric = riccati_data(design) if so.backend == "riccati" else None
     return {
         "hash": design_hash, "versions": versions, "source": Path(cfg.source).name,
         "n": design.n, "N": design.N, "n_rows": design.n_rows,
@@ -185,7 +189,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             # the simulated scenario's start (down-down and the gentle touch), for the target
             ("X0_Q1", EQUILIBRIA["down-down"][0]), ("X0_DQ1", 0.0),
             ("X0_Q2", cfg.simulation.touch_q2), ("X0_DQ2", cfg.simulation.touch_dq2),
-        ] + ([("DAQP_PRIMAL_TOL", so.primal_tol)] if so.backend == "daqp" else []),
+        ] + ([("DAQP_PRIMAL_TOL", so.primal_tol)] if so.backend == "daqp" else [])
+          + (ric["scalars"] if ric else []),
         "backend": so.backend,
         "task": design.equilibrium,
         "ints": [("PEND_UP", int(design.pendulum_up)),
@@ -209,7 +214,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("COMP_OBSERVER", int(cfg.compensation.observer_tau > 0)),
                  ("COMP_FEEDFORWARD", int(coulomb_feedforward(cfg))),
                  ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
-                 ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))],
+                 ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))]
+                + ([("QP_BACKEND_RICCATI", 1)] + ric["ints"] if ric else []),
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -219,7 +225,9 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("HI", "n_rows", c_array(design.hi)),
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
             ("COMP_BD", "4", c_array(observer_direction(design))),
-        ] + estimator_arrays(design) + plan_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else []),
+        ] + estimator_arrays(design) + plan_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else [])
+          + (riccati_arrays(ric) if ric else []),
+        "int_arrays": riccati_int_arrays(ric) if ric else [],
         "work": work,
         "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
         "substeps": cfg.simulation.substeps,
@@ -295,6 +303,25 @@ def daqp_arrays(design: Design) -> list[tuple[str, str, str]]:
             ("DAQP_RINVD", "PDB_N", c_array(rinvd))]
 
 
+def riccati_arrays(ric: dict) -> list[tuple[str, str, str]]:
+    """The structured backend's stage form (qp_stages.riccati_data), row-major."""
+    return [("RIC_A", "PDB_RIC_NZ * PDB_RIC_NZ", c_array(ric["A"])),
+            ("RIC_B", "PDB_RIC_NZ", c_array(ric["B"])),
+            ("RIC_G", "n_rows * PDB_RIC_NZ", c_array(ric["G"])),
+            ("RIC_D", "n_rows", c_array(ric["D"]))]
+
+
+def c_int_array(values, per_line: int = 16) -> str:
+    flat = [str(int(v)) for v in np.asarray(values).ravel()]
+    lines = [", ".join(flat[i:i + per_line]) for i in range(0, len(flat), per_line)]
+    return ",\n    ".join(lines)
+
+
+def riccati_int_arrays(ric: dict) -> list[tuple[str, str, str]]:
+    return [("RIC_ROW", "n_rows", c_int_array(ric["row"])),
+            ("RIC_START", "PDB_N + 2", c_int_array(ric["start"]))]
+
+
 def render(template: str, ctx: dict) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
                              undefined=jinja2.StrictUndefined, trim_blocks=True,
@@ -316,7 +343,7 @@ def tool_versions(backend: str) -> dict:
          "jinja2": jinja2.__version__}
     if backend == "osqp":
         v["osqp"] = osqp.__version__
-    else:
+    elif backend == "daqp":
         # the Python package pinned to the version whose C core runtime_c/vendor/daqp holds
         v["daqp"] = importlib.metadata.version("daqp")
     return v
@@ -342,7 +369,14 @@ def generate(design: Design, out: Path) -> dict:
         export_osqp(design, out)
     elif (out / "osqp").is_dir():      # generated before for the other backend
         shutil.rmtree(out / "osqp")
-    ctx = data_context(design, funcs, design_hash, tool_versions(backend), plant_funcs)
+    ric_funcs = []
+    if backend == "riccati":           # the structured backend's stage kernels: pdb_ric.c/.h
+        ric_funcs = riccati_functions(design, PREFIX)
+        _casadi_c("ric", ric_funcs, out)
+    else:
+        for name in ("pdb_ric.c", "pdb_ric.h"):
+            (out / name).unlink(missing_ok=True)
+    ctx = data_context(design, funcs + ric_funcs, design_hash, tool_versions(backend), plant_funcs)
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
     # last: the digests of whatever files the folder now holds (checked by build and use)

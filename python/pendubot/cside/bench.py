@@ -324,6 +324,8 @@ def backend_library(design: Design, backend: str, work_dir: Path) -> tuple[Desig
     # OSQP gets the iteration cap it needs to converge on the random states (4000);
     # DAQP keeps the configured one
     cap = max(cfg.solver.max_iter, 4000) if backend == "osqp" else cfg.solver.max_iter
+    if backend == "daqp" and cfg.solver.backend == "riccati":
+        cap = max(cap, 400)   # the riccati cap counts interior-point iterations, not DAQP's
     d = make_design(dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, backend=backend,
                                                                         max_iter=cap)))
     gen = Path(work_dir) / backend / "generated"
@@ -344,7 +346,8 @@ def run_bench(design: Design, lib: Path, design_hash: str, traj, work_dir: Path,
     res = {"default_backend": default, "backends": {}, "machine": machine(),
            "scenario": dict(steps=len(traj.u), duration_s=len(traj.u) * design.config.mpc.T),
            "random_states_n": random_n, "seed": seed}
-    for backend in ("daqp", "osqp"):
+    # the structured backend is measured when it is the configuration's (beside the two others)
+    for backend in ("daqp", "osqp") + (("riccati",) if default == "riccati" else ()):
         if backend == default:
             d, blib, h = design, lib, design_hash
         else:

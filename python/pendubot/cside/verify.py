@@ -43,12 +43,12 @@ EXACT_GAP = 1e-9          # an exact backend's |f - f*|_inf
 def qp_tolerance(design: Design) -> float:
     """What "within the solver tolerance" means for the QP solution |f - f*|_inf.
 
-    DAQP is exact: 1e-9. OSQP stops on residuals, each below eps_abs + eps_rel *
+    DAQP is exact: 1e-9, and so is the structured backend (riccati: its polish). OSQP stops on residuals, each below eps_abs + eps_rel *
     (a norm of order 1 here), not on the distance to f*; that distance is the
     residual times the conditioning of the active rows. We allow ten times
     eps_abs + eps_rel."""
     s = design.config.solver
-    if s.backend == "daqp":
+    if s.backend in ("daqp", "riccati"):
         return EXACT_GAP
     return 10.0 * (s.eps_abs + s.eps_rel)
 

@@ -6,6 +6,8 @@ solve(lo, hi) -> QpOutcome(status, f, iterations), reset() for a cold start.
 "osqp": ADMM with the settings shared with the generated solver (codegen/qp.py).
 "daqp": the dual active-set method of DAQP, exact (up to its primal_tol); this
 reference sets it up once and only changes the bounds, like the generated C.
+"riccati": the structured backend's interior-point method with its exact polish
+(pendubot.reference.qp_riccati; the C runs it on the stage form), cold every solve.
 """
 from __future__ import annotations
 
@@ -137,6 +139,22 @@ class DaqpQp:
         return QpOutcome(status, f, int(info["iterations"]))
 
 
+class RiccatiQp:
+    name = "riccati"
+
+    def __init__(self, design: Design, max_iter: int | None = None):
+        from pendubot.reference.qp_riccati import RiccatiIpm
+        so = design.config.solver
+        self.ipm = RiccatiIpm(design.s, design.Aqp, so.max_iter if max_iter is None else max_iter)
+
+    def reset(self) -> None:
+        pass
+
+    def solve(self, lo, hi) -> QpOutcome:
+        status, f, it = self.ipm.solve(lo, hi)
+        return QpOutcome(status, np.asarray(f, float), int(it))
+
+
 def make_qp(design: Design, backend: str | None = None, **overrides):
     """The Python solver of the configured backend (or the one named)."""
     backend = backend or design.config.solver.backend
@@ -144,4 +162,6 @@ def make_qp(design: Design, backend: str | None = None, **overrides):
         return OsqpQp(design, **overrides)
     if backend == "daqp":
         return DaqpQp(design, **overrides)
-    raise ValueError(f"backend = {backend!r}: must be 'daqp' or 'osqp'")
+    if backend == "riccati":
+        return RiccatiQp(design, **overrides)
+    raise ValueError(f"backend = {backend!r}: must be 'daqp', 'osqp' or 'riccati'")
