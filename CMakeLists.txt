@@ -80,7 +80,7 @@ add_library(pdb_model OBJECT "${G}/pdb_model.c")
 target_include_directories(pdb_model PUBLIC "${G}")
 target_compile_options(pdb_model PRIVATE ${PDB_STRICT} -Wno-unused-parameter)
 
-add_library(pdb_runtime OBJECT "${G}/pdb_data.c" runtime_c/pdb_controller.c runtime_c/pdb_estimator.c ${PDB_QP_GLUE})
+add_library(pdb_runtime OBJECT "${G}/pdb_data.c" runtime_c/pdb_controller.c runtime_c/pdb_estimator.c runtime_c/pdb_mhe.c ${PDB_QP_GLUE})
 target_include_directories(pdb_runtime PUBLIC "${G}" runtime_c ${QP_INC})
 target_compile_definitions(pdb_runtime PRIVATE DAQP_NO_SOFT_WEIGHTS)
 target_compile_options(pdb_runtime PRIVATE ${PDB_STRICT})

@@ -1,5 +1,6 @@
 /* pdb_estimator.c: the angle step's estimate (pdb_estimator.h); the Python reference
- * is python/pendubot/reference/estimator.py, operation for operation. */
+ * is python/pendubot/reference/estimator.py, operation for operation. PDB_EST_KIND 3
+ * (the MHE, pdb_mhe.c) takes the EKF's paths with its start, update and prediction. */
 #include "pdb_estimator.h"
 
 #include <math.h>
@@ -41,10 +42,29 @@ static void set_p0(pdb_est_t *e)
     e->d = 0.0;
 }
 
+#if PDB_EST_KIND == 3
+/* the EKF's (x, d) from the MHE's last node */
+static void mhe_sync(pdb_est_t *e)
+{
+    const double *z = pdb_mhe_z(&e->mhe);
+    memcpy(e->x, z, 4 * sizeof z[0]);
+#if PDB_EST_N == 5
+    e->d = z[4];
+#endif
+}
+#endif
+
+/* q NULL: a missing sample (only the MHE iterates on one) */
 static void update(pdb_est_t *e, const double q[2])
 {
     double *x = e->x, *P = e->P, K[2 * EN], nu[2];
     int i, j;
+#if PDB_EST_KIND == 3
+    (void)x, (void)P, (void)K, (void)nu, (void)i, (void)j;
+    pdb_mhe_measure(&e->mhe, q);
+    mhe_sync(e);
+    return;
+#endif
     nu[0] = wrap_angle(q[0] - x[0]);
     nu[1] = wrap_angle(q[1] - x[2]);
     if (PDB_EST_KIND == 1) {
@@ -142,6 +162,12 @@ static void ahead(const pdb_est_t *e, double x[4])
 static void predict(pdb_est_t *e, double u)
 {
     int i, j, l;
+#if PDB_EST_KIND == 3
+    (void)i, (void)j, (void)l;
+    pdb_mhe_predict(&e->mhe, u);
+    mhe_sync(e);
+    return;
+#endif
     if (PDB_EST_KIND == 1) {
         kf_step(e->x, u);
     } else {
@@ -238,7 +264,7 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
                      : bridged ? e->q_prev[i] + e->rate[i] * ((double)e->gap * PDB_T) : NAN;
         e->xd[2 * i + 1] = e->rate[i];
     }
-    if (PDB_EST_KIND == 2) {
+    if (PDB_EST_KIND == 2 || PDB_EST_KIND == 3) {
         if (finite) {
             if (e->filtering) {
                 update(e, q);
@@ -246,7 +272,19 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
                 memcpy(e->x, e->xd, sizeof e->x);
                 set_p0(e);
                 e->filtering = 1;
+#if PDB_EST_KIND == 3
+                {
+                    double z[EN];
+                    memcpy(z, e->xd, sizeof e->xd);
+#if PDB_EST_N == 5
+                    z[4] = 0.0;
+#endif
+                    pdb_mhe_start(&e->mhe, z, PDB_EST_P0);
+                }
+#endif
             }
+        } else if (PDB_EST_KIND == 3 && e->filtering) {
+            update(e, NULL);
         }
         if (e->filtering && PDB_EST_DELAY >= 1) predict(e, u_back(e, PDB_EST_DELAY));
         if (e->filtering) ahead(e, x_hat);
@@ -266,7 +304,7 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev)
 {
     (void)u_prev;   /* u(k-1): in the ring since pdb_est_measure */
-    if (PDB_EST_KIND == 2) {
+    if (PDB_EST_KIND == 2 || PDB_EST_KIND == 3) {
         if (e->filtering && PDB_EST_DELAY == 0) predict(e, u);
     } else if (PDB_EST_KIND == 1) {
         if (mode != 1) {

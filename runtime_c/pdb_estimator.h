@@ -11,7 +11,9 @@
  * covariance at the measured instant, updates there and predicts one sample with
  * u(k-d); the controller gets that estimate carried on to instant k through the d-1
  * torques applied since, u(k-d+1) .. u(k-1) (the model's step only; the EKF's with
- * u + d), taken from a ring of the last PDB_EST_DELAY_MAX u_prev. The difference
+ * u + d), taken from a ring of the last PDB_EST_DELAY_MAX u_prev. PDB_EST_KIND 3 "mhe":
+ * the moving-horizon estimator of pdb_mhe.h on the same model step and state, in the
+ * EKF's place (its start, update and prediction; delay, gate and branch as the EKF's). The difference
  * estimate (PDB_EST_KIND 0, and 1 in swing-up) is that of the measured instant. Innovations are
  * wrapped and the estimate follows the measurement's branch, so multi-turn and
  * wrapped encoders both work. No malloc, fixed work; all state in pdb_est_t.
@@ -31,6 +33,8 @@
 
 #include <stddef.h>
 
+#include "pdb_mhe.h"   /* PDB_EST_KIND 3: the MHE's window (and pdb_data.h) */
+
 /* The largest PDB_EST_DELAY, samples: the ring of past torques (pendubot_codegen's
  * config.ESTIMATOR_DELAY_MAX, which the configuration is checked against). */
 #define PDB_EST_DELAY_MAX 4
@@ -49,6 +53,9 @@ typedef struct {
     double x_hat[4];     /* what the controller got at the last angle step */
     double u_hist[PDB_EST_DELAY_MAX];   /* ring of the torques u_prev of the last steps */
     int u_head;          /* where the next one goes */
+#if PDB_EST_KIND == 3
+    pdb_mhe_t mhe;       /* the MHE's window, in the EKF's place (x, d: its last node) */
+#endif
 } pdb_est_t;
 
 void pdb_est_reset(pdb_est_t *e);

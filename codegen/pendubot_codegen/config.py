@@ -275,6 +275,19 @@ class Estimator:
     gate_margin: float = 0.1                          # rad
     gate_max_missing: int = 10                        # samples bridged on the prediction
     angle_range: float = 1e6                          # rad: |q| beyond it is no reading
+    # kind "mhe" (docs/estimator.md#the-moving-horizon-estimator-kind--mhe): the window's
+    # intervals, Gauss-Newton iterations a sample, and the Huber threshold of the rates'
+    # process noise residuals in their stds (0: plain least squares). Not written to
+    # design.json at these defaults (contract.config_dict), so other kinds keep their hash.
+    mhe_window: int = 20
+    mhe_iterations: int = 1
+    mhe_huber: float = 10.0
+
+
+#: [estimator] keys of the MHE only: design.json holds them when not at their defaults
+MHE_KEYS = ("mhe_window", "mhe_iterations", "mhe_huber")
+#: the largest MHE window (intervals): runtime_c/pdb_mhe.h's PDB_MHE_WINDOW_MAX
+MHE_WINDOW_MAX = 50
 
 
 @dataclass(frozen=True)
@@ -825,16 +838,31 @@ def _validate(cfg: Config) -> None:
     _require(sim.substeps >= 1, "simulation.substeps", sim.substeps, "must be >= 1")
 
     e = cfg.estimator
-    _require(e.kind in ("difference", "kf", "ekf"), "estimator.kind", e.kind,
-             'must be "difference", "kf" or "ekf"')
+    _require(e.kind in ("difference", "kf", "ekf", "mhe"), "estimator.kind", e.kind,
+             'must be "difference", "kf", "ekf" or "mhe"')
     _require(isinstance(e.delay, int) and not isinstance(e.delay, bool)
              and 0 <= e.delay <= ESTIMATOR_DELAY_MAX, "estimator.delay", e.delay,
              f"must be an integer from 0 to {ESTIMATOR_DELAY_MAX} samples (the angle step's "
              "ring of past torques, PDB_EST_DELAY_MAX)")
     _require(e.disturbance_noise >= 0, "estimator.disturbance_noise", e.disturbance_noise,
              "must be >= 0 (0: no disturbance state)")
-    _require(e.disturbance_noise == 0 or e.kind == "ekf", "estimator.disturbance_noise",
-             e.disturbance_noise, f'a disturbance state needs kind = "ekf" (kind is {e.kind!r})')
+    _require(e.disturbance_noise == 0 or e.kind in ("ekf", "mhe"), "estimator.disturbance_noise",
+             e.disturbance_noise,
+             f'a disturbance state needs kind = "ekf" or "mhe" (kind is {e.kind!r})')
+    _require(isinstance(e.mhe_window, int) and not isinstance(e.mhe_window, bool)
+             and 1 <= e.mhe_window <= MHE_WINDOW_MAX, "estimator.mhe_window", e.mhe_window,
+             f"must be an integer from 1 to {MHE_WINDOW_MAX} intervals (the MHE's window: "
+             "its work grows with it, PDB_MHE_WINDOW_MAX)")
+    _require(isinstance(e.mhe_iterations, int) and not isinstance(e.mhe_iterations, bool)
+             and 1 <= e.mhe_iterations <= 20, "estimator.mhe_iterations", e.mhe_iterations,
+             "must be an integer from 1 to 20 Gauss-Newton iterations a sample (1: the "
+             "real-time iteration)")
+    _require(e.mhe_huber == 0 or 0.1 <= e.mhe_huber <= 1e6, "estimator.mhe_huber", e.mhe_huber,
+             "must be 0 (plain least squares) or a threshold from 0.1 to 1e6 stds")
+    for key in MHE_KEYS:
+        _require(e.kind == "mhe" or getattr(e, key) == getattr(Estimator, key),
+                 f"estimator.{key}", getattr(e, key),
+                 f'is for kind = "mhe" only (kind is {e.kind!r})')
     _require(e.disturbance_initial > 0, "estimator.disturbance_initial", e.disturbance_initial,
              "must be > 0")
     for key, val, lo in (("estimator.process_noise", e.process_noise.v, 0.0),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError
+from .config import MHE_KEYS, ConfigError, Estimator
 from .design import Design, design_arrays
 
 SCHEMA_VERSION = 1
@@ -55,6 +55,9 @@ def config_dict(cfg) -> dict:
     for name, default in defaults.items():
         if getattr(cfg, name) == default:
             d.pop(name)
+    for key in MHE_KEYS:   # the MHE's keys (kind "mhe" only) when set: other designs keep their hash
+        if getattr(cfg.estimator, key) == getattr(Estimator, key):
+            d["estimator"].pop(key)
     return _plain(d)
 
 

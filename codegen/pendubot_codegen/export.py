@@ -182,6 +182,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("EST_GATE_MARGIN", cfg.estimator.gate_margin),
             ("EST_ANGLE_RANGE", cfg.estimator.angle_range),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
+        ] + mhe_scalars(cfg) + [
             # the recovery's brake and its rest box, about START_Q1, START_Q2 (hanging)
             ("REC_BRAKE_ENERGY", cfg.recovery.brake_energy), ("REC_BRAKE_KP", cfg.recovery.brake_kp),
             ("REC_BRAKE_KD", cfg.recovery.brake_kd), ("REC_REST_ANGLE", cfg.recovery.rest_angle),
@@ -203,7 +204,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("QP_BACKEND_OSQP", int(so.backend == "osqp")),
                  ("QP_WARM_SHIFT", int(so.warm_start == "shift")),
                  ("QP_MAX_ITER", so.max_iter),
-                 ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2}[cfg.estimator.kind]),
+                 ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2, "mhe": 3}[cfg.estimator.kind]),
                  ("EST_DELAY", cfg.estimator.delay),
                  ("EST_N", 5 if cfg.estimator.disturbance_noise > 0 else 4),
                  ("EST_GATE", int(cfg.estimator.gate)),
@@ -215,7 +216,8 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("COMP_FEEDFORWARD", int(coulomb_feedforward(cfg))),
                  ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
                  ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))]
-                + ([("QP_BACKEND_RICCATI", 1)] + ric["ints"] if ric else []),
+                + ([("QP_BACKEND_RICCATI", 1)] + ric["ints"] if ric else [])
+                + mhe_ints(cfg),
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -269,6 +271,19 @@ def plan_arrays(design: Design) -> list[tuple[str, str, str]]:
     return [("PLAN_X", "( PDB_PLAN_LEN + 1 ) * 4", c_array(design.plan_x)),
             ("PLAN_U", "PDB_PLAN_LEN", c_array(design.plan_u)),
             ("PLAN_K", "PDB_PLAN_LEN * 4", c_array(design.plan_K))]
+
+
+def mhe_ints(cfg) -> list[tuple[str, int]]:
+    """The MHE's sizes (runtime_c/pdb_mhe.h), for kind "mhe" only: other designs' data keep their bytes."""
+    e = cfg.estimator
+    if e.kind != "mhe":
+        return []
+    return [("EST_MHE_M", e.mhe_window), ("EST_MHE_ITER", e.mhe_iterations),
+            ("EST_MHE_HUBER_ON", int(e.mhe_huber > 0))]
+
+
+def mhe_scalars(cfg) -> list[tuple[str, float]]:
+    return [("EST_MHE_HUBER", cfg.estimator.mhe_huber)] if cfg.estimator.kind == "mhe" else []
 
 
 def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:

@@ -14,6 +14,9 @@ Reference of runtime_c/pdb_estimator.c, operation for operation. Three kinds
               disturbance d (the model steps with u + d, d a random walk), so that
               friction, an actuator offset and the model's error are estimated
               instead of biasing the rates
+  mhe         a moving-horizon estimator on the same model step and state (mhe.py): a
+              window of the last mhe_window samples fitted by Gauss-Newton, in the
+              EKF's place (its start, update and prediction)
 Angles may be multi-turn or wrapped: innovations are wrapped, and the estimate is
 kept on the measurement's branch. With delay = d (0..DELAY_MAX samples) the angles of
 step k are those of instant k-d: the filter (ekf, and kf while it filters) keeps its
@@ -47,7 +50,8 @@ from pendubot_codegen.model import estimator_step_function
 
 from pendubot.reference.supervisor import BALANCING
 
-KINDS = {"difference": 0, "kf": 1, "ekf": 2}
+KINDS = {"difference": 0, "kf": 1, "ekf": 2, "mhe": 3}
+FILTERS = ("ekf", "mhe")   # the kinds that filter in both modes, on the model step
 
 
 def _wrap(a: float) -> float:
@@ -71,11 +75,15 @@ class AngleEstimator:
         Q, R = noise_covariances(cfg)
         self.R = np.diag(R).copy()
         self.Q, self.P0 = ekf_covariances(cfg)     # n x n: n = 5 with the disturbance state
-        self.n = self.P0.shape[0] if self.kind == "ekf" else 4
+        self.n = self.P0.shape[0] if self.kind in FILTERS else 4
         self.L, _ = kalman_gain(design.Ad, Q, R)
         self.Ad, self.Bd = np.array(design.Ad), np.array(design.Bd).reshape(4)
         self._predict_fn = (estimator_step_function(cfg.plant, cfg.mpc.T, e.substeps)
-                            if self.kind == "ekf" else None)
+                            if self.kind in FILTERS else None)
+        if self.kind == "mhe":   # the MHE's window in place of the EKF's (x, P): mhe.py
+            from pendubot.reference.mhe import MovingHorizon, model_step
+            self.mhe = MovingHorizon(model_step(self._predict_fn, self.n), np.diag(self.Q),
+                                     self.R, e.mhe_window, e.mhe_iterations, e.mhe_huber)
         self.reset()
 
     def reset(self) -> None:
@@ -102,7 +110,17 @@ class AngleEstimator:
         return self.u_hist[(self.u_head + DELAY_MAX - j) % DELAY_MAX]
 
     # --- the two filters' steps --------------------------------------------------
+    def _mhe_sync(self) -> None:
+        z = self.mhe.z
+        self.x = z[:4].copy()
+        if self.n == 5:
+            self.d = float(z[4])
+
     def _update(self, q) -> None:
+        if self.kind == "mhe":   # q None: a missing sample (the iteration runs on)
+            self.mhe.measure(q)
+            self._mhe_sync()
+            return
         x, P = self.x, self.P
         nu = (_wrap(q[0] - x[0]), _wrap(q[1] - x[2]))
         if self.kind == "kf":
@@ -152,6 +170,10 @@ class AngleEstimator:
     def _predict(self, u: float) -> None:
         if self.kind == "kf":
             self.x = self._kf_step(self.x, u)
+            return
+        if self.kind == "mhe":
+            self.mhe.predict(u)
+            self._mhe_sync()
             return
         if self.n == 5:
             xn, F, G = self._predict_fn(self.x, u + self.d)
@@ -211,13 +233,17 @@ class AngleEstimator:
                          self.q_prev[i] + self.rate[i] * (self.gap * self.T) if bridged
                          else math.nan)
             xd[2 * i + 1] = self.rate[i]
-        if self.kind == "ekf":
+        if self.kind in FILTERS:
             if finite:
                 if self.filtering:
                     self._update(q)
                 else:
                     self.x, self.P, self.filtering = xd.copy(), self.P0.copy(), True
                     self.d = 0.0
+                    if self.kind == "mhe":
+                        self.mhe.start(np.append(xd, 0.0)[:self.n], self.P0)
+            elif self.filtering and self.kind == "mhe":
+                self._update(None)
             if self.filtering and self.delay >= 1:
                 self._predict(self._u_back(self.delay))
             est = self._ahead() if self.filtering else self.x.copy()
@@ -237,7 +263,7 @@ class AngleEstimator:
         """After the controller chose torque u in `mode`: with delay 0, predict to the next
         instant (with a delay the filter stays at its delayed instant); the kf starts
         (predicting one sample) or stops with the mode. u_prev: u(k-1), in the ring already."""
-        if self.kind == "ekf":
+        if self.kind in FILTERS:
             if self.filtering and self.delay == 0:
                 self._predict(u)
         elif self.kind == "kf":
