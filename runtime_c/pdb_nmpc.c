@@ -24,8 +24,8 @@ size_t pdb_nmpc_ws_size(void) { return sizeof(pdb_nmpc_ws_t); }
 int pdb_nmpc_horizon(void) { return PDB_NMPC_N; }
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws) { return ws ? &ws->Zb[0][0] : NULL; }
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws) { return ws ? ws->Vb : NULL; }
-const pdb_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws) { return ws ? &ws->sol : NULL; }
-const pdb_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws) { return ws ? &ws->qp : NULL; }
+const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws) { return ws ? &ws->sol : NULL; }
+const pdb_ocp_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws) { return ws ? &ws->qp : NULL; }
 
 const char *pdb_nmpc_status_str(int status)
 {
@@ -271,7 +271,7 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
     ws->cs_res[0] = xn;
     ws->cs_res[1] = J;
     for (k = 0; k < PDB_NMPC_N; ++k) {
-        pdb_qp_t *qp = &ws->qp;
+        pdb_ocp_qp_t *qp = &ws->qp;
         const double uk = ws->Zb[k][NX] + ws->Vb[k];
         ws->cs_arg[0] = ws->Zb[k];
         ws->cs_arg[1] = &uk;
@@ -326,17 +326,17 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
         for (j = 0; j < NX; ++j) z0[j] = x_meas[j];
         z0[NX] = up;
         for (j = 0; j < NZ; ++j) dz0[j] = z0[j] - ws->Zb[0][j];
-        pdb_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
+        pdb_ocp_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
                      &ws->work, &ws->sol);
         if (info) {
             info->qp_status = ws->sol.status;
             info->qp_iterations = ws->sol.iterations;
         }
         switch (ws->sol.status) {
-        case PDB_QP_SOLVED: status = PDB_NMPC_OK; accept = 1; break;
-        case PDB_QP_MAXITER: status = PDB_NMPC_QP_MAXITER; accept = 1; break;
-        case PDB_QP_NUMERICAL: status = PDB_NMPC_QP_NUMERICAL; break;
-        case PDB_QP_DIVERGED: status = PDB_NMPC_QP_INFEASIBLE; break;
+        case PDB_OCP_QP_SOLVED: status = PDB_NMPC_OK; accept = 1; break;
+        case PDB_OCP_QP_MAXITER: status = PDB_NMPC_QP_MAXITER; accept = 1; break;
+        case PDB_OCP_QP_NUMERICAL: status = PDB_NMPC_QP_NUMERICAL; break;
+        case PDB_OCP_QP_DIVERGED: status = PDB_NMPC_QP_INFEASIBLE; break;
         default: status = PDB_NMPC_QP_BADARG; break;
         }
         if (accept && !all_finite(ws->sol.v, PDB_NMPC_N)) {

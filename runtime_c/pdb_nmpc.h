@@ -47,7 +47,7 @@ typedef struct {
 
 typedef struct {
     int status;         /* pdb_nmpc_status_t */
-    int qp_status;      /* pdb_qp_status_t of this feedback's QP (-1: no QP solved) */
+    int qp_status;      /* pdb_ocp_qp_status_t of this feedback's QP (-1: no QP solved) */
     int qp_iterations;  /* IPM iterations */
 } pdb_nmpc_info_t;
 
@@ -62,9 +62,9 @@ typedef struct {
     int have_guess;                           /* reset was called */
     int prepared;                             /* the QP is built for the current guess */
     int need_last;                            /* shifted: z_N is the last interval's image */
-    pdb_qp_t qp;
-    pdb_qp_sol_t sol;
-    pdb_qp_work_t work;
+    pdb_ocp_qp_t qp;
+    pdb_ocp_qp_sol_t sol;
+    pdb_ocp_qp_work_t work;
     const double *cs_arg[PDB_NMPC_CASADI_SZ_ARG];
     double *cs_res[PDB_NMPC_CASADI_SZ_RES];
     int cs_iw[PDB_NMPC_CASADI_SZ_IW];
@@ -106,8 +106,8 @@ pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMP
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
 /* The last feedback's QP solution (for tests). */
-const pdb_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
-const pdb_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
+const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
+const pdb_ocp_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
 int pdb_nmpc_horizon(void);        /* PDB_NMPC_N */
 size_t pdb_nmpc_ws_size(void);     /* sizeof(pdb_nmpc_ws_t) */
 const char *pdb_nmpc_status_str(int status);

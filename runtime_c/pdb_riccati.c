@@ -20,18 +20,18 @@
  * or missed by rounding alone (the C and the Python then part). Past mu < MU_FLOOR tol the
  * barrier weights lam / t grow past 1e13 and the iterations only amplify rounding (measured:
  * residuals from 1e-9 to 8 within 10 iterations, or a Riccati pivot lost two iterations
- * on): stop there, PDB_QP_MAXITER, the iterate returned. */
+ * on): stop there, PDB_OCP_QP_MAXITER, the iterate returned. */
 #define MU_FLOOR 1e-3
 
 #include <math.h>
 #include <string.h>
 
-#define NZ PDB_QP_NZ
+#define NZ PDB_OCP_QP_NZ
 #define TAU 0.995
 
-size_t pdb_qp_size(void) { return sizeof(pdb_qp_t); }
-size_t pdb_qp_sol_size(void) { return sizeof(pdb_qp_sol_t); }
-size_t pdb_qp_work_size(void) { return sizeof(pdb_qp_work_t); }
+size_t pdb_ocp_qp_size(void) { return sizeof(pdb_ocp_qp_t); }
+size_t pdb_ocp_qp_sol_size(void) { return sizeof(pdb_ocp_qp_sol_t); }
+size_t pdb_ocp_qp_work_size(void) { return sizeof(pdb_ocp_qp_work_t); }
 
 static inline double dot5(const double *a, const double *b)
 {
@@ -82,7 +82,7 @@ static void A_mtv(const double *A, int aug, const double *x, double *y)
 }
 
 /* Gz_i z (row i of stage k) */
-static double row_z(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, const double *z)
+static double row_z(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_work_t *w, int k, int i, const double *z)
 {
     const int iz = w->iz[k][i];
     if (iz >= 0) return w->gz[k][i] * z[iz];
@@ -91,7 +91,7 @@ static double row_z(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, co
 }
 
 /* y += a Gz_i' */
-static void row_axpy(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, double a, double *y)
+static void row_axpy(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_work_t *w, int k, int i, double a, double *y)
 {
     const int iz = w->iz[k][i];
     int j;
@@ -103,7 +103,7 @@ static void row_axpy(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, int i, d
 }
 
 /* aug of every stage; 1 if it is unchanged (the last analysis's) */
-static int find_aug(const pdb_qp_t *qp, pdb_qp_work_t *w)
+static int find_aug(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     int k, j, same = 1;
     for (k = 0; k < qp->N; ++k) {
@@ -117,7 +117,7 @@ static int find_aug(const pdb_qp_t *qp, pdb_qp_work_t *w)
     return same;
 }
 
-static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
+static void find_structure(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     int k, i, j;
     (void)find_aug(qp, w);
@@ -136,7 +136,7 @@ static void find_structure(const pdb_qp_t *qp, pdb_qp_work_t *w)
 
 /* The KKT residuals at (z, v, pi, lam, t); returns the largest |entry|, *mu the mean
  * complementarity. */
-static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
+static double residuals(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_sol_t *s, pdb_ocp_qp_work_t *w,
                         int mtot, double *mu)
 {
     const int N = qp->N;
@@ -197,7 +197,7 @@ static double residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t
 }
 
 /* Qt = Q + Gz'W Gz (k >= 1), St = S + Gv'W Gz, Rt = R + Gv'W Gv of stage k. */
-static void barrier_terms(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, double *Qt,
+static void barrier_terms(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_work_t *w, int k, double *Qt,
                           double *St, double *Rt)
 {
     const int m = qp->m[k];
@@ -227,7 +227,7 @@ static void barrier_terms(const pdb_qp_t *qp, const pdb_qp_work_t *w, int k, dou
 
 /* The backward recursion's matrices for the weights W = lam / t. 0 on success, -1 when a
  * pivot Re is not positive. */
-static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
+static int factor(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     const int N = qp->N;
     double Qt[NZ * NZ], PA[NZ * NZ], PB[NZ], St[NZ], Rt = 0.0, BPA[NZ];
@@ -303,7 +303,7 @@ static int factor(const pdb_qp_t *qp, pdb_qp_work_t *w)
 }
 
 /* dlam, dt of stage k's rows for its dz_k, dv_k. */
-static void row_steps(const pdb_qp_t *qp, pdb_qp_work_t *w, int k)
+static void row_steps(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w, int k)
 {
     const int m = qp->m[k];
     int i;
@@ -316,7 +316,7 @@ static void row_steps(const pdb_qp_t *qp, pdb_qp_work_t *w, int k)
 }
 
 /* qt_k = r_z,k + Gz_k' g_k into q */
-static void linear_z(const pdb_qp_t *qp, pdb_qp_work_t *w, int k, double *q)
+static void linear_z(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w, int k, double *q)
 {
     int i, j;
     for (j = 0; j < NZ; ++j) q[j] = w->rz[k][j];
@@ -327,14 +327,14 @@ static void linear_z(const pdb_qp_t *qp, pdb_qp_work_t *w, int k, double *q)
  * backward pass for the linear terms (r_z + Gz'g, r_v + Gv'g), the forward pass with each
  * stage's dlam, dt (and dpi = P dz + p when asked: the corrector's; the predictor's is not
  * used). */
-static void direction(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
-                      double rc[][PDB_QP_MMAX], int with_dpi)
+static void direction(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_sol_t *s, pdb_ocp_qp_work_t *w,
+                      double rc[][PDB_OCP_QP_MMAX], int with_dpi)
 {
     const int N = qp->N;
     double Pb[NZ], tmp[NZ], qt[NZ];
     int k, i, j;
     {   /* flat over the padded rows: lam = 0, r_i = 0, rc = 0, t = 1 there give 0 */
-        const int n = (N + 1) * PDB_QP_MMAX;
+        const int n = (N + 1) * PDB_OCP_QP_MMAX;
         const double *lam = &s->lam[0][0], *ri = &w->ri[0][0], *ti = &w->tinv[0][0];
         const double *c = &rc[0][0];
         double *g = &w->g[0][0];
@@ -417,13 +417,13 @@ static int any_nonfinite(const double *a, int n)
     return bad;
 }
 
-static int bad_data(const pdb_qp_t *qp, const double *z0)
+static int bad_data(const pdb_ocp_qp_t *qp, const double *z0)
 {
     const int N = qp->N;
     int k, bad;
-    if (N < 1 || N > PDB_QP_NMAX) return 1;
+    if (N < 1 || N > PDB_OCP_QP_NMAX) return 1;
     for (k = 0; k <= N; ++k)
-        if (qp->m[k] < 0 || qp->m[k] > PDB_QP_MMAX) return 1;
+        if (qp->m[k] < 0 || qp->m[k] > PDB_OCP_QP_MMAX) return 1;
     bad = any_nonfinite(z0, NZ);
     bad |= any_nonfinite(&qp->Q[0][0], (N + 1) * NZ * NZ);
     bad |= any_nonfinite(&qp->q[0][0], (N + 1) * NZ);
@@ -441,14 +441,14 @@ static int bad_data(const pdb_qp_t *qp, const double *z0)
 /* --- the fast path: the NMPC's QPs ---------------------------------------------------------
  * Every stage augmented (A = [A11 a; 0 1], B = [a; 1]), every row of Gz with at most one
  * non-zero, some rows. The same math as above in fixed-size, branch-free loops (over all
- * PDB_QP_MMAX rows of a stage, the padded ones inert: gzf = gvf = 0, h = 1, t = 1, lam = 0),
+ * PDB_OCP_QP_MMAX rows of a stage, the padded ones inert: gzf = gvf = 0, h = 1, t = 1, lam = 0),
  * with fewer passes: the factorization and the predictor's backward pass are one sweep, the
  * step lengths are found in the forward sweeps, the predictor's dz, dv and p are not stored.
  * A z + B v is formed as A[:, 0:4] x + a (z_4 + v). */
-#define MM PDB_QP_MMAX
+#define MM PDB_OCP_QP_MMAX
 #define UNROLL _Pragma("GCC unroll 8")
 
-static int fast_structure(const pdb_qp_t *qp, pdb_qp_work_t *w, int mtot)
+static int fast_structure(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w, int mtot)
 {
     int k, i;
     if (mtot == 0) return 0;
@@ -506,7 +506,7 @@ static inline void fast_mv(const double *M, const double *x, double *y)
     }
 }
 
-static double fast_residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w,
+static double fast_residuals(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_sol_t *s, pdb_ocp_qp_work_t *w,
                              int mtot, double *mu)
 {
     const int N = qp->N;
@@ -567,7 +567,7 @@ static double fast_residuals(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_w
 
 /* The factorization for W (stored: P_k, Se_k, K_k, Ri_k, Pre_k) and the predictor's backward
  * pass for its g (w->g), kff into w->kff. 0, or -1 at a pivot not positive. */
-static int fast_factor_pred(const pdb_qp_t *qp, pdb_qp_work_t *w)
+static int fast_factor_pred(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     const int N = qp->N;
     double pn[NZ];
@@ -662,7 +662,7 @@ static int fast_factor_pred(const pdb_qp_t *qp, pdb_qp_work_t *w)
 }
 
 /* The corrector's backward pass for its g (the factorization's matrices given): kff, p. */
-static void fast_back(const pdb_qp_t *qp, pdb_qp_work_t *w)
+static void fast_back(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     const int N = qp->N;
     int k, i, j;
@@ -695,7 +695,7 @@ static void fast_back(const pdb_qp_t *qp, pdb_qp_work_t *w)
 
 /* The forward pass: dv, dz (stored, with dpi = P dz + p, when corr), each row's dlam, dt,
  * and the step lengths to the boundary (*at for t, *al for lam; HUGE_VAL: any). */
-static void fast_forward(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_t *w, int corr,
+static void fast_forward(const pdb_ocp_qp_t *qp, const pdb_ocp_qp_sol_t *s, pdb_ocp_qp_work_t *w, int corr,
                          double *at, double *al)
 {
     const int N = qp->N;
@@ -737,8 +737,8 @@ static void fast_forward(const pdb_qp_t *qp, const pdb_qp_sol_t *s, pdb_qp_work_
     *al = m2 > 0.0 ? 1.0 / m2 : HUGE_VAL;
 }
 
-/* The IPM of pdb_qp_solve on the fast path (the same iterations, tests and statuses). */
-static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int mtot,
+/* The IPM of pdb_ocp_qp_solve on the fast path (the same iterations, tests and statuses). */
+static int fast_ipm(const pdb_ocp_qp_t *qp, pdb_ocp_qp_sol_t *s, pdb_ocp_qp_work_t *w, int mtot,
                     double tol, double res_tol, int max_iter, int *iters)
 {
     const int N = qp->N, n = (N + 1) * MM, nzv = (N + 1) * NZ;
@@ -746,7 +746,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
     double *W = &w->W[0][0], *mask = &w->mask[0][0], *tinv = &w->tinv[0][0];
     double *g = &w->g[0][0], *ri = &w->ri[0][0], *linv = &w->linv[0][0];
     double mu0 = 1.0, rscale = 1.0;
-    int it, i, status = PDB_QP_MAXITER;
+    int it, i, status = PDB_OCP_QP_MAXITER;
     for (i = 0; i < NZ; ++i) {
         w->dz[0][i] = 0.0;
         w->dpi[0][i] = 0.0;
@@ -761,12 +761,12 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
             rscale = res > 1.0 ? res : 1.0;
         }
         if (res <= res_tol * rscale && mu <= tol) {
-            status = PDB_QP_SOLVED;
+            status = PDB_OCP_QP_SOLVED;
             break;
         }
-        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_QP_MAXITER */
+        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_OCP_QP_MAXITER */
         if (mu > 1e12 * mu0) {
-            status = PDB_QP_DIVERGED;
+            status = PDB_OCP_QP_DIVERGED;
             break;
         }
         if (it == max_iter) break;
@@ -778,7 +778,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
             g[i] = (lam[i] * ri[i] - lam[i] * t[i]) * tinv[i];
         }
         if (fast_factor_pred(qp, w) != 0) {
-            status = PDB_QP_NUMERICAL;
+            status = PDB_OCP_QP_NUMERICAL;
             break;
         }
         fast_forward(qp, s, w, 0, &at, &al);
@@ -812,7 +812,7 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
             lam[i] += a * dlam[i];
         }
         if (!finite) {
-            status = PDB_QP_NUMERICAL;
+            status = PDB_OCP_QP_NUMERICAL;
             break;
         }
     }
@@ -821,14 +821,14 @@ static int fast_ipm(const pdb_qp_t *qp, pdb_qp_sol_t *s, pdb_qp_work_t *w, int m
 }
 
 /* The structure of qp's constant data: aug, the rows' entries, the padding's mask, the
- * fast path's arrays; remembered for pdb_qp_resolve. */
-static void analyse(const pdb_qp_t *qp, pdb_qp_work_t *w)
+ * fast path's arrays; remembered for pdb_ocp_qp_resolve. */
+static void analyse(const pdb_ocp_qp_t *qp, pdb_ocp_qp_work_t *w)
 {
     int k, i, mtot = 0;
     find_structure(qp, w);
     for (k = 0; k <= qp->N; ++k) {
         mtot += qp->m[k];
-        for (i = 0; i < PDB_QP_MMAX; ++i) w->mask[k][i] = i < qp->m[k] ? 1.0 : 0.0;
+        for (i = 0; i < PDB_OCP_QP_MMAX; ++i) w->mask[k][i] = i < qp->m[k] ? 1.0 : 0.0;
     }
     w->mtot = mtot;
     w->fast = fast_structure(qp, w, mtot);
@@ -836,8 +836,8 @@ static void analyse(const pdb_qp_t *qp, pdb_qp_work_t *w)
     w->analysed = 1;
 }
 
-/* The data pdb_qp_resolve takes as changed: z0, A, B, b, q, r, h, Q_N (1: one not finite). */
-static int bad_varying(const pdb_qp_t *qp, const double *z0)
+/* The data pdb_ocp_qp_resolve takes as changed: z0, A, B, b, q, r, h, Q_N (1: one not finite). */
+static int bad_varying(const pdb_ocp_qp_t *qp, const double *z0)
 {
     const int N = qp->N;
     int k, bad;
@@ -849,55 +849,55 @@ static int bad_varying(const pdb_qp_t *qp, const double *z0)
     return bad;
 }
 
-static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double res_tol,
-                      int max_iter, pdb_qp_work_t *w, pdb_qp_sol_t *s);
+static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, double res_tol,
+                      int max_iter, pdb_ocp_qp_work_t *w, pdb_ocp_qp_sol_t *s);
 
-pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
-                             double res_tol, int max_iter, pdb_qp_work_t *w,
-                             pdb_qp_sol_t *s)
+pdb_ocp_qp_status_t pdb_ocp_qp_solve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,
+                             double res_tol, int max_iter, pdb_ocp_qp_work_t *w,
+                             pdb_ocp_qp_sol_t *s)
 {
-    if (s == NULL) return PDB_QP_BADARG;
+    if (s == NULL) return PDB_OCP_QP_BADARG;
     memset(s, 0, sizeof *s);
     if (w != NULL) w->analysed = 0;
     if (qp == NULL || z0 == NULL || w == NULL || max_iter < 0 || bad_data(qp, z0)) {
-        s->status = PDB_QP_BADARG;
-        return PDB_QP_BADARG;
+        s->status = PDB_OCP_QP_BADARG;
+        return PDB_OCP_QP_BADARG;
     }
     analyse(qp, w);
-    return (pdb_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
+    return (pdb_ocp_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
 }
 
-pdb_qp_status_t pdb_qp_resolve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
-                               double res_tol, int max_iter, pdb_qp_work_t *w,
-                               pdb_qp_sol_t *s)
+pdb_ocp_qp_status_t pdb_ocp_qp_resolve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,
+                               double res_tol, int max_iter, pdb_ocp_qp_work_t *w,
+                               pdb_ocp_qp_sol_t *s)
 {
     int k, mtot = 0;
     if (s == NULL || qp == NULL || w == NULL || !w->analysed || w->an_N != qp->N)
-        return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+        return pdb_ocp_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
     for (k = 0; k <= qp->N; ++k) {
-        if (qp->m[k] < 0 || qp->m[k] > PDB_QP_MMAX)
-            return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+        if (qp->m[k] < 0 || qp->m[k] > PDB_OCP_QP_MMAX)
+            return pdb_ocp_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
         mtot += qp->m[k];
     }
-    if (mtot != w->mtot) return pdb_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
+    if (mtot != w->mtot) return pdb_ocp_qp_solve(qp, z0, tol, res_tol, max_iter, w, s);
     memset(s, 0, sizeof *s);
     if (z0 == NULL || max_iter < 0 || bad_varying(qp, z0)) {
-        s->status = PDB_QP_BADARG;
-        return PDB_QP_BADARG;
+        s->status = PDB_OCP_QP_BADARG;
+        return PDB_OCP_QP_BADARG;
     }
     if (!find_aug(qp, w)) analyse(qp, w);        /* another stage shape: its fast path anew */
-    return (pdb_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
+    return (pdb_ocp_qp_status_t)solve_core(qp, z0, tol, res_tol, max_iter, w, s);
 }
 
 /* The cold start and the iterations (qp checked, w analysed; s zeroed). */
-static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double res_tol,
-                      int max_iter, pdb_qp_work_t *w, pdb_qp_sol_t *s)
+static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, double res_tol,
+                      int max_iter, pdb_ocp_qp_work_t *w, pdb_ocp_qp_sol_t *s)
 {
-    int N, n, k, i, j, it, mtot = w->mtot, status = PDB_QP_MAXITER;
+    int N, n, k, i, j, it, mtot = w->mtot, status = PDB_OCP_QP_MAXITER;
     double mu0 = 1.0, rscale = 1.0;
     double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     N = qp->N;
-    n = (N + 1) * PDB_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_QP_MMAX a stage */
+    n = (N + 1) * PDB_OCP_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_OCP_QP_MMAX a stage */
     lam = &s->lam[0][0];
     t = &s->t[0][0];
     dlam = &w->dlam[0][0];
@@ -914,7 +914,7 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
-        for (i = 0; i < PDB_QP_MMAX; ++i) {
+        for (i = 0; i < PDB_OCP_QP_MMAX; ++i) {
             if (i < m) {
                 const double slack = qp->h[k][i] - row_z(qp, w, k, i, s->z[k]);
                 s->t[k][i] = slack > 1.0 ? slack : 1.0;
@@ -940,12 +940,12 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
             rscale = res > 1.0 ? res : 1.0;
         }
         if (res <= res_tol * rscale && mu <= tol) {
-            status = PDB_QP_SOLVED;
+            status = PDB_OCP_QP_SOLVED;
             break;
         }
-        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_QP_MAXITER */
+        if (mtot > 0 && mu < MU_FLOOR * tol) break;   /* past the rounding floor: PDB_OCP_QP_MAXITER */
         if (mu > 1e12 * mu0) {
-            status = PDB_QP_DIVERGED;
+            status = PDB_OCP_QP_DIVERGED;
             break;
         }
         if (it == max_iter) break;
@@ -954,7 +954,7 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
             W[i] = lam[i] * tinv[i];
         }
         if (factor(qp, w) != 0) {
-            status = PDB_QP_NUMERICAL;
+            status = PDB_OCP_QP_NUMERICAL;
             break;
         }
         /* predictor: rc = lam t */
@@ -991,7 +991,7 @@ static int solve_core(const pdb_qp_t *qp, const double *z0, double tol, double r
                 lam[i] += a * dlam[i];
             }
             if (!finite) {
-                status = PDB_QP_NUMERICAL;
+                status = PDB_OCP_QP_NUMERICAL;
                 break;
             }
         }

@@ -22,109 +22,109 @@
 
 #include "pdb_nmpc_data.h"
 
-#define PDB_QP_NMAX PDB_NMPC_N
-#define PDB_QP_MMAX PDB_NMPC_M
-#define PDB_QP_NZ PDB_NMPC_NZ
+#define PDB_OCP_QP_NMAX PDB_NMPC_N
+#define PDB_OCP_QP_MMAX PDB_NMPC_M
+#define PDB_OCP_QP_NZ PDB_NMPC_NZ
 
 /* The solver's outcome (the numbers of riccati_ipm.QpSolution.status). */
 typedef enum {
-    PDB_QP_SOLVED = 0,      /* mean complementarity <= tol and every KKT residual <= res_tol
+    PDB_OCP_QP_SOLVED = 0,      /* mean complementarity <= tol and every KKT residual <= res_tol
                                times the first iterate's largest (at least 1) */
-    PDB_QP_MAXITER = 1,     /* the iteration cap was reached, or complementarity fell below
+    PDB_OCP_QP_MAXITER = 1,     /* the iteration cap was reached, or complementarity fell below
                                1e-3 tol before the residuals met theirs (the rounding floor);
                                the iterate is returned */
-    PDB_QP_NUMERICAL = 2,   /* a Riccati pivot R + B'PB not positive, or a non-finite iterate */
-    PDB_QP_DIVERGED = 3,    /* mu above 1e12 times its start: an infeasible QP */
-    PDB_QP_BADARG = 4       /* NULL pointer, N or a row count out of range, a non-finite datum */
-} pdb_qp_status_t;
+    PDB_OCP_QP_NUMERICAL = 2,   /* a Riccati pivot R + B'PB not positive, or a non-finite iterate */
+    PDB_OCP_QP_DIVERGED = 3,    /* mu above 1e12 times its start: an infeasible QP */
+    PDB_OCP_QP_BADARG = 4       /* NULL pointer, N or a row count out of range, a non-finite datum */
+} pdb_ocp_qp_status_t;
 
 typedef struct {
-    int N;                                          /* stages 0..N, 1 <= N <= PDB_QP_NMAX */
-    int m[PDB_QP_NMAX + 1];                         /* rows of each stage */
-    double Q[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_NZ];
-    double q[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double R[PDB_QP_NMAX];
-    double S[PDB_QP_NMAX][PDB_QP_NZ];
-    double r[PDB_QP_NMAX];
-    double A[PDB_QP_NMAX][PDB_QP_NZ * PDB_QP_NZ];
-    double B[PDB_QP_NMAX][PDB_QP_NZ];
-    double b[PDB_QP_NMAX][PDB_QP_NZ];
-    double Gz[PDB_QP_NMAX + 1][PDB_QP_MMAX * PDB_QP_NZ];
-    double Gv[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double h[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-} pdb_qp_t;
+    int N;                                          /* stages 0..N, 1 <= N <= PDB_OCP_QP_NMAX */
+    int m[PDB_OCP_QP_NMAX + 1];                         /* rows of each stage */
+    double Q[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ * PDB_OCP_QP_NZ];
+    double q[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double R[PDB_OCP_QP_NMAX];
+    double S[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];
+    double r[PDB_OCP_QP_NMAX];
+    double A[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ * PDB_OCP_QP_NZ];
+    double B[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];
+    double b[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];
+    double Gz[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX * PDB_OCP_QP_NZ];
+    double Gv[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double h[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+} pdb_ocp_qp_t;
 
 /* The solution: z[0] = z_0, v[N] = 0 (no input at N), pi[k] the multiplier of the row
  * defining z_k (pi[0] = 0), lam/t the rows' multipliers and slacks (entries beyond m_k:
  * lam = 0, t = 1). */
 typedef struct {
-    double z[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double v[PDB_QP_NMAX + 1];
-    double pi[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double lam[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double t[PDB_QP_NMAX + 1][PDB_QP_MMAX];
+    double z[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double v[PDB_OCP_QP_NMAX + 1];
+    double pi[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double lam[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double t[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
     int iterations;
-    int status;                                     /* pdb_qp_status_t */
-} pdb_qp_sol_t;
+    int status;                                     /* pdb_ocp_qp_status_t */
+} pdb_ocp_qp_sol_t;
 
 /* Scratch of one solve (the recursions' matrices, residuals, directions). */
 typedef struct {
-    double P[PDB_QP_NMAX + 1][PDB_QP_NZ * PDB_QP_NZ];
-    double Se[PDB_QP_NMAX][PDB_QP_NZ];
-    double K[PDB_QP_NMAX][PDB_QP_NZ];
-    double Ri[PDB_QP_NMAX];
-    double St[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double Rt[PDB_QP_NMAX + 1];
-    double p[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double kff[PDB_QP_NMAX];
-    double Pre[PDB_QP_NMAX][PDB_QP_NZ];     /* P_{k+1} r_e,{k+1} */
-    double rv[PDB_QP_NMAX + 1];
-    double rz[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double re[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double ri[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double W[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double g[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double dz[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double dv[PDB_QP_NMAX + 1];
-    double dpi[PDB_QP_NMAX + 1][PDB_QP_NZ];
-    double dlam[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double dt[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double rc[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double mask[PDB_QP_NMAX + 1][PDB_QP_MMAX];  /* 1: a row, 0: padding */
-    double tinv[PDB_QP_NMAX + 1][PDB_QP_MMAX];  /* 1 / t */
+    double P[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ * PDB_OCP_QP_NZ];
+    double Se[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];
+    double K[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];
+    double Ri[PDB_OCP_QP_NMAX];
+    double St[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double Rt[PDB_OCP_QP_NMAX + 1];
+    double p[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double kff[PDB_OCP_QP_NMAX];
+    double Pre[PDB_OCP_QP_NMAX][PDB_OCP_QP_NZ];     /* P_{k+1} r_e,{k+1} */
+    double rv[PDB_OCP_QP_NMAX + 1];
+    double rz[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double re[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double ri[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double W[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double g[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double dz[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double dv[PDB_OCP_QP_NMAX + 1];
+    double dpi[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_NZ];
+    double dlam[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double dt[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double rc[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double mask[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];  /* 1: a row, 0: padding */
+    double tinv[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];  /* 1 / t */
     /* structure found at the start of a solve (the same math, fewer operations): */
-    int aug[PDB_QP_NMAX];                   /* A_k = [A11 a; 0 1], B_k = [a; 1] (the NMPC's z, v) */
-    int iz[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* a row's one non-zero of Gz (-1: none, -2: dense) */
-    double gz[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* and its value */
+    int aug[PDB_OCP_QP_NMAX];                   /* A_k = [A11 a; 0 1], B_k = [a; 1] (the NMPC's z, v) */
+    int iz[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];   /* a row's one non-zero of Gz (-1: none, -2: dense) */
+    double gz[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];/* and its value */
     /* the fast path (every stage aug, no dense row, some rows: the NMPC's QPs), branch-free
-     * over all PDB_QP_MMAX rows a stage: padded rows and rows without a z entry get gzf = 0 */
-    int analysed, an_N, mtot;               /* the analysis of the last pdb_qp_solve */
+     * over all PDB_OCP_QP_MMAX rows a stage: padded rows and rows without a z entry get gzf = 0 */
+    int analysed, an_N, mtot;               /* the analysis of the last pdb_ocp_qp_solve */
     int fast;
-    int zi[PDB_QP_NMAX + 1][PDB_QP_MMAX];   /* the row's z index (0 when none) */
-    double gzf[PDB_QP_NMAX + 1][PDB_QP_MMAX];
-    double gvf[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* Gv (0: padding, stage N) */
-    double hh[PDB_QP_NMAX + 1][PDB_QP_MMAX]; /* h (1: padding, so that r_i = 0 there) */
-    double linv[PDB_QP_NMAX + 1][PDB_QP_MMAX];/* 1 / lam (padding: 1) */
-} pdb_qp_work_t;
+    int zi[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];   /* the row's z index (0 when none) */
+    double gzf[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];
+    double gvf[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];/* Gv (0: padding, stage N) */
+    double hh[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX]; /* h (1: padding, so that r_i = 0 there) */
+    double linv[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];/* 1 / lam (padding: 1) */
+} pdb_ocp_qp_work_t;
 
 /* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1) to
  * tol (mean complementarity) and res_tol (largest other KKT residual) in at most max_iter
- * iterations. Returns sol->status; sol is always written (PDB_QP_BADARG: zeros). */
-pdb_qp_status_t pdb_qp_solve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
-                             double res_tol, int max_iter, pdb_qp_work_t *work,
-                             pdb_qp_sol_t *sol);
+ * iterations. Returns sol->status; sol is always written (PDB_OCP_QP_BADARG: zeros). */
+pdb_ocp_qp_status_t pdb_ocp_qp_solve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,
+                             double res_tol, int max_iter, pdb_ocp_qp_work_t *work,
+                             pdb_ocp_qp_sol_t *sol);
 
-/* pdb_qp_solve for a QP whose constant data (N, m, Q_0..Q_{N-1}, R, S, Gz, Gv) are those
- * of the last pdb_qp_solve or pdb_qp_resolve with this work: only z0, A, B, b, q, r, h and
+/* pdb_ocp_qp_solve for a QP whose constant data (N, m, Q_0..Q_{N-1}, R, S, Gz, Gv) are those
+ * of the last pdb_ocp_qp_solve or pdb_ocp_qp_resolve with this work: only z0, A, B, b, q, r, h and
  * Q_N are checked for finiteness, the rows' structure is not analysed again (the stages'
- * shapes are; a work not analysed, or another N or row count: pdb_qp_solve). The same
- * iterations and results as pdb_qp_solve then. */
-pdb_qp_status_t pdb_qp_resolve(const pdb_qp_t *qp, const double z0[PDB_QP_NZ], double tol,
-                               double res_tol, int max_iter, pdb_qp_work_t *work,
-                               pdb_qp_sol_t *sol);
+ * shapes are; a work not analysed, or another N or row count: pdb_ocp_qp_solve). The same
+ * iterations and results as pdb_ocp_qp_solve then. */
+pdb_ocp_qp_status_t pdb_ocp_qp_resolve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,
+                               double res_tol, int max_iter, pdb_ocp_qp_work_t *work,
+                               pdb_ocp_qp_sol_t *sol);
 
-size_t pdb_qp_size(void);        /* sizeof(pdb_qp_t), for bindings */
-size_t pdb_qp_sol_size(void);    /* sizeof(pdb_qp_sol_t) */
-size_t pdb_qp_work_size(void);   /* sizeof(pdb_qp_work_t) */
+size_t pdb_ocp_qp_size(void);        /* sizeof(pdb_ocp_qp_t), for bindings */
+size_t pdb_ocp_qp_sol_size(void);    /* sizeof(pdb_ocp_qp_sol_t) */
+size_t pdb_ocp_qp_work_size(void);   /* sizeof(pdb_ocp_qp_work_t) */
 
 #endif /* PDB_RICCATI_H */

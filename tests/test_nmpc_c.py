@@ -194,8 +194,8 @@ def _box_lib():
 
 
 def test_c_qp_resolve_equals_solve():
-    """pdb_qp_resolve (the NMPC's call: the rows' analysis of the last solve kept) on a QP
-    whose A, B, b, q, r, h, Q_N changed: the same as a fresh pdb_qp_solve and the Python; a
+    """pdb_ocp_qp_resolve (the NMPC's call: the rows' analysis of the last solve kept) on a QP
+    whose A, B, b, q, r, h, Q_N changed: the same as a fresh pdb_ocp_qp_solve and the Python; a
     non-finite A refused (4); then a QP of another shape (generic A) analysed anew."""
     from pendubot.cside.nmpc_cbinding import CNmpcLib
     lib = CNmpcLib(_box_lib(), 30, 6)
@@ -225,7 +225,7 @@ def test_c_qp_refuses_bad_data(lib50):
     _, lib = lib50
     qp, z0 = random_qp(np.random.default_rng(1))
     qp.h[3][0] = np.nan
-    assert lib.qp_solve(qp, z0)["status"] == 4                   # PDB_QP_BADARG
+    assert lib.qp_solve(qp, z0)["status"] == 4                   # PDB_OCP_QP_BADARG
 
 
 # --- the RTI along closed loops -----------------------------------------------------------

@@ -100,12 +100,12 @@ class CNmpcLib:
         L = self.lib
         self.nmax, self.mmax, self.nz = nmax, mmax, nz
         self.Qp, self.Sol, self.Info, self.Ref = _structs(nmax, mmax, nz)
-        for name in ("pdb_qp_size", "pdb_qp_sol_size", "pdb_qp_work_size", "pdb_nmpc_ws_size"):
+        for name in ("pdb_ocp_qp_size", "pdb_ocp_qp_sol_size", "pdb_ocp_qp_work_size", "pdb_nmpc_ws_size"):
             getattr(L, name).restype = C.c_size_t
-        assert L.pdb_qp_size() == C.sizeof(self.Qp), "pdb_qp_t layout"
-        assert L.pdb_qp_sol_size() == C.sizeof(self.Sol), "pdb_qp_sol_t layout"
+        assert L.pdb_ocp_qp_size() == C.sizeof(self.Qp), "pdb_ocp_qp_t layout"
+        assert L.pdb_ocp_qp_sol_size() == C.sizeof(self.Sol), "pdb_ocp_qp_sol_t layout"
         assert L.pdb_nmpc_horizon() == nmax
-        for name in ("pdb_qp_solve", "pdb_qp_resolve"):
+        for name in ("pdb_ocp_qp_solve", "pdb_ocp_qp_resolve"):
             getattr(L, name).argtypes = [C.POINTER(self.Qp), C.POINTER(C.c_double), C.c_double,
                                          C.c_double, C.c_int, C.c_void_p, C.POINTER(self.Sol)]
         for name in ("pdb_nmpc_guess_z", "pdb_nmpc_guess_v"):
@@ -124,11 +124,11 @@ class CNmpcLib:
         L.pdb_nmpc_set_terminal.argtypes = [C.c_void_p, C.POINTER(C.c_double)]
         L.pdb_nmpc_set_weights.argtypes = [C.c_void_p, C.POINTER(C.c_double), C.c_double]
         L.pdb_nmpc_status_str.restype = C.c_char_p
-        self._work = C.create_string_buffer(L.pdb_qp_work_size())
+        self._work = C.create_string_buffer(L.pdb_ocp_qp_work_size())
 
     # --- the QP ------------------------------------------------------------------------
     def qp_struct(self, qp):
-        """A python OcpQp (nz = 5, nv = 1) as a pdb_qp_t."""
+        """A python OcpQp (nz = 5, nv = 1) as a pdb_ocp_qp_t."""
         s = self.Qp()
         N = qp.N
         assert N <= self.nmax and qp.nz == self.nz and qp.nv == 1
@@ -160,12 +160,12 @@ class CNmpcLib:
                 "iterations": int(sol.iterations), "status": int(sol.status)}
 
     def qp_solve(self, qp, z0, tol=1e-10, res_tol=1e-9, max_iter=50, resolve: bool = False) -> dict:
-        """pdb_qp_solve (resolve: pdb_qp_resolve, reusing the analysis of the last solve with
+        """pdb_ocp_qp_solve (resolve: pdb_ocp_qp_resolve, reusing the analysis of the last solve with
         this library's work: the caller's promise that only z0, A, B, b, q, r, h, Q_N changed)."""
         s = self.qp_struct(qp)
         sol = self.Sol()
         z0 = np.ascontiguousarray(z0, float)
-        fn = self.lib.pdb_qp_resolve if resolve else self.lib.pdb_qp_solve
+        fn = self.lib.pdb_ocp_qp_resolve if resolve else self.lib.pdb_ocp_qp_solve
         fn(C.byref(s), z0.ctypes.data_as(C.POINTER(C.c_double)), tol, res_tol, max_iter,
            C.cast(self._work, C.c_void_p), C.byref(sol))
         return self.solution(sol, qp.N, [len(h) for h in qp.h])
