@@ -364,7 +364,7 @@ def test_bad_nmpc_values_are_named(tables, expected):
     assert expected in str(e.value) and "\n" not in str(e.value)
 
 
-def test_defaults_resolve_from_mpc_and_generate_refuses_nmpc(cfg, tmp_path):
+def test_defaults_resolve_from_mpc_and_generate_takes_nmpc(cfg, tmp_path):
     from pendubot_codegen.design import make_design
     from pendubot_codegen.export import generate
     assert cfg.controller.kind == "lmpc"
@@ -374,5 +374,5 @@ def test_defaults_resolve_from_mpc_and_generate_refuses_nmpc(cfg, tmp_path):
     assert not np.any(np.isfinite(ocp.x_min)) and ocp.terminal == "dare"
     n_cfg = config_from_dict(_raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02}))
     assert ocp_from_config(n_cfg).dt == 0.02
-    with pytest.raises(ConfigError, match=r"^controller\.kind = 'nmpc': its C generation"):
-        generate(make_design(n_cfg), tmp_path)
+    generate(make_design(n_cfg), tmp_path)   # the NMPC's C beside the linear MPC's
+    assert "#define PDB_NMPC_N 20 " in (tmp_path / "pdb_nmpc_data.h").read_text()

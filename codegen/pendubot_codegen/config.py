@@ -325,8 +325,9 @@ class Compensation:
 class Controller:
     """Which balancing controller the configuration asks for. "lmpc": the linear MPC of
     the paper ([mpc], generated as C; the default). "nmpc": the nonlinear MPC of [nmpc]
-    (issue 20; for now a Python reference only, python/pendubot/nmpc/: `pendubot
-    generate` refuses it)."""
+    (issue 20, docs/nmpc_c.md): `pendubot generate` writes its C (pdb_nmpc_*) beside the
+    linear MPC's, whose estimator and swing-up it runs with; simulate, verify, bench and pil
+    take it along a route."""
     kind: str = "lmpc"
 
 

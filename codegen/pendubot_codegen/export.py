@@ -11,6 +11,9 @@
     osqp/                          OSQP's generated embedded solver (vector updates only)
     pdb_ric.c/.h                   CasADi: the structured (riccati) backend's stage kernels
                                    (qp_stages.riccati_functions; that backend only)
+    pdb_nmpc_model.c/.h            CasADi: the NMPC's RK4 shooting map and its Jacobian, and
+    pdb_nmpc_data.c/.h             its OCP's constants (nmpc_export.py; controller.kind
+                                   "nmpc" only, for runtime_c/pdb_nmpc.c)
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
 normalized, floats are written by repr (they round-trip), and nothing names the
@@ -31,7 +34,6 @@ import numpy as np
 import osqp
 
 from . import contract
-from .config import ConfigError
 from .design import Design
 from .qp import osqp_settings, qp_matrices
 from .qp_stages import riccati_data, riccati_functions
@@ -364,14 +366,12 @@ def tool_versions(backend: str) -> dict:
     return v
 
 
+#: the NMPC's generated files (controller.kind = "nmpc"; nmpc_export.export_nmpc)
+NMPC_FILES = ("pdb_nmpc_model.c", "pdb_nmpc_model.h", "pdb_nmpc_data.c", "pdb_nmpc_data.h")
+
+
 def generate(design: Design, out: Path) -> dict:
     """Write every generated file for `design` into `out`; return a summary."""
-    kind = design.config.controller.kind
-    if kind != "lmpc":
-        # the NMPC is a Python reference so far (python/pendubot/nmpc/, issue 20): generating
-        # the linear MPC for it would hand over a controller the file did not ask for
-        raise ConfigError(f"controller.kind = {kind!r}: its C generation is not done yet "
-                          '(docs/nmpc.md); "lmpc" generates the linear MPC')
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     text = contract.design_json(design)
@@ -394,6 +394,15 @@ def generate(design: Design, out: Path) -> dict:
     ctx = data_context(design, funcs + ric_funcs, design_hash, tool_versions(backend), plant_funcs)
     for tpl in sorted(p.name for p in TEMPLATES.glob("*.j2")):
         (out / tpl[:-3]).write_text(render(tpl, ctx), encoding="utf-8")
+    # controller.kind "nmpc": the NMPC's files beside the linear MPC's, whose estimator, angle
+    # step and swing-up it runs with (nmpc/route_controller.py); design.json's hash covers
+    # [controller] and [nmpc], so the folder's one hash names both
+    if design.config.controller.kind == "nmpc":
+        from .nmpc_export import export_from_design
+        export_from_design(design, out)
+    else:
+        for name in NMPC_FILES:
+            (out / name).unlink(missing_ok=True)
     # last: the digests of whatever files the folder now holds (checked by build and use)
     contract.write_manifest(out)
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())

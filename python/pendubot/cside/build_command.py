@@ -26,4 +26,7 @@ def cmd_build(args) -> int:
     lib = build(Path(args.generated), Path(args.build_dir) if args.build_dir else None,
                 sanitize=args.sanitize)
     print(f"built       {lib}")
+    nmpc = lib.with_name("libpdb_nmpc.a")
+    if nmpc.is_file() and (Path(args.generated) / "pdb_nmpc_data.h").is_file():   # kind "nmpc"
+        print(f"built       {nmpc} (the NMPC)")
     return 0

@@ -31,6 +31,17 @@ def cmd_simulate(args) -> int:
     if getattr(args, "route", None) is not None:
         from pendubot.nmpc.route_command import cmd_route
         return cmd_route(args)
+    from pendubot_codegen.config import load_config
+    cfg = load_config(args.config)
+    if cfg.controller.kind == "nmpc" and cfg.task.equilibrium != "down-down":
+        # the configuration's controller is the NMPC: its one-leg route from hanging (the
+        # linear MPC's swing-up and balancing would be another controller than it asks for)
+        import sys
+        from pendubot.nmpc.route_command import cmd_route
+        args.route = f"down-down,{cfg.task.equilibrium}"
+        print(f"note: controller.kind = \"nmpc\": the route {args.route} (--route for another)",
+              file=sys.stderr)
+        return cmd_route(args)
     if getattr(args, "dwell", None) is not None:
         raise ConfigError("--dwell: only with --route")
     cfg, d = load_design(args)
