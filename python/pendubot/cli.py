@@ -193,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--states", type=int, default=1000, help="random states (and model states)")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--no-sanitizers", action="store_true", help="skip the ASan/UBSan and valgrind runs")
+    sp.add_argument("--route", default=None, help="controller.kind = \"nmpc\": the route the C and "
+                    "the Python RTI fly (default down-down,mid,up-up,up-down,mid)")
+    sp.add_argument("--dwell", type=float, default=None, help="NMPC: s held at each equilibrium (default 1)")
+    sp.add_argument("--build-dir", default="build/verify_nmpc", help="NMPC: where its libraries are built")
     sp.add_argument("--json", default=None, help="write every figure here")
     sp.set_defaults(func=_command("pendubot.cside.verify_command", "cmd_verify"))
 
@@ -206,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="more random states for DAQP's largest iteration count (0: skip)")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--out", default="out/bench", help="bench.json and bench_steps.png go here")
+    sp.add_argument("--route", default=None, help="controller.kind = \"nmpc\": the route timed "
+                    "(default down-down,mid,up-up,up-down,mid)")
+    sp.add_argument("--dwell", type=float, default=None, help="NMPC: s held at each equilibrium (default 1)")
     sp.add_argument("--json", default=None, help="also write the figures here")
     sp.set_defaults(func=_command("pendubot.cside.bench_command", "cmd_bench"))
 
@@ -239,10 +246,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_config(sp)
     sp.add_argument("--generated", default="generated")
     sp.add_argument("--build-dir", default="build/pil")
-    sp.add_argument("--cases", type=int, default=200, help="balancing cases besides the closed loop")
+    sp.add_argument("--cases", type=int, default=None,
+                    help="balancing cases besides the closed loop (default 200; linear MPC)")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--mhz", type=float, default=480.0,
                     help="processor clock for the time estimates from instruction counts (default 480)")
+    sp.add_argument("--route", default=None,
+                    help="controller.kind = \"nmpc\": the route replayed (default "
+                         "down-down,mid,up-up,up-down,mid)")
+    sp.add_argument("--dwell", type=float, default=None, help="NMPC: s held at each equilibrium (default 1)")
     sp.add_argument("--json", default=None)
     sp.set_defaults(func=_command("pendubot.target.pil_command", "cmd_pil"))
 

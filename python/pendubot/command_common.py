@@ -1,5 +1,6 @@
 """What the commands' glue shares: the design of --config, the checks of a number option
-and of a seed, and a generated folder's hash check, its library and its C controller.
+and of a seed, a generated folder's hash check, its library and its C controller, the NMPC
+commands' --route / --dwell, and the gap table verify prints.
 
 Each error is a ConfigError one-liner naming the bad value (pendubot exits 2).
 """
@@ -65,3 +66,39 @@ def c_controller(d, generated: Path):
     from pendubot.cside.cbinding import CController
     lib, have = generated_lib(d, generated)
     return CController(lib, have)
+
+
+#: the route verify, bench and pil fly for controller.kind = "nmpc" by default: issue 20's
+DEFAULT_ROUTE = "down-down,mid,up-up,up-down,mid"
+DEFAULT_DWELL = 1.0
+
+
+def route_options(args, cfg) -> tuple[tuple, float]:
+    """(legs, dwell) of --route / --dwell for an NMPC configuration; for another those options
+    are refused (they would be ignored)."""
+    if cfg.controller.kind != "nmpc":
+        for opt in ("route", "dwell"):
+            if getattr(args, opt, None) is not None:
+                raise ConfigError(f"--{opt}: for a configuration whose controller.kind is "
+                                  f"\"nmpc\" ({cfg.source} has {cfg.controller.kind!r})")
+        return (), 0.0
+    from pendubot.nmpc.route import RouteSpec, check_spec, parse_route
+    legs = parse_route(args.route or DEFAULT_ROUTE)
+    dwell = DEFAULT_DWELL if args.dwell is None else args.dwell
+    check_spec(RouteSpec(legs, dwell=dwell))
+    return legs, dwell
+
+
+def print_gap_table(title: str, rows: list) -> bool:
+    """verify's table of (check, measure, value, limit, passed: True, False or None for
+    skipped); True when nothing failed."""
+    passed = all(row[4] is not False for row in rows)
+    w = max(len(row[0]) for row in rows)
+    print(title)
+    print(f"{'check':<{w}}  {'value':>8}  {'limit':>8}  result  measure")
+    for check, measure, value, limit, ok in rows:
+        print(f"{check:<{w}}  {value:>8}  {limit:>8}  {'skip' if ok is None else 'pass' if ok else 'FAIL':<6}  {measure}")
+    skipped = sum(row[4] is None for row in rows)
+    print(("all checks passed" if passed else "SOME CHECKS FAILED")
+          + (f" ({skipped} skipped)" if skipped else ""))
+    return passed

@@ -24,44 +24,13 @@
 
 #include "pdb_controller.h"
 #include "pdb_pil_states.h"
+#include "pdb_pil_timer.h"
 
-#define PAINT 0xC5C5C5C5u
-#define PAINT_WORDS 8192u   /* 32 KB below main's frame (newlib's start-up puts the stack
-                             * where semihosting's HEAPINFO says: paint relative to it) */
 #define N_ALL (PDB_PIL_STEPS + PDB_PIL_N_CASES)
 
 static double u_out[N_ALL];
 static int info_out[N_ALL][3];
 static uint32_t ticks_out[N_ALL];
-
-/* the MPS2 board's CMSDK APB timer 0: a 32-bit down counter on the 25 MHz
- * peripheral clock (SysTick's 24 bits wrap within one OSQP step) */
-#define TIMER0_CTRL (*(volatile uint32_t *)0x40000000u)
-#define TIMER0_VALUE (*(volatile uint32_t *)0x40000004u)
-#define TIMER0_RELOAD (*(volatile uint32_t *)0x40000008u)
-
-#define CALIB_LOOPS 1000000u   /* two instructions each: subs, bne */
-
-static uint32_t ticks_at_start;
-
-static void ticks_start(void)
-{
-    ticks_at_start = TIMER0_VALUE;
-}
-
-/* ticks since ticks_start (modulo 2^32: 171 s of virtual time under -icount) */
-static uint32_t ticks_stop(void)
-{
-    return ticks_at_start - TIMER0_VALUE;
-}
-
-static uint32_t calibrate(void)
-{
-    uint32_t n = CALIB_LOOPS;
-    ticks_start();
-    __asm volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc");
-    return ticks_stop();
-}
 
 /* case i from a cold start in balancing; the ticks of its pdb_step */
 static uint32_t run_case(pdb_ws_t *ws, int i, double *u, pdb_info_t *info)
@@ -158,30 +127,21 @@ int main(void)
 {
     static pdb_ws_t ws;
     uintptr_t sp;
-    volatile uint32_t *here, *bottom, *p;
     uintptr_t used;
     uint32_t calib;
     int k;
-    TIMER0_RELOAD = 0xFFFFFFFFu;
-    TIMER0_VALUE = 0xFFFFFFFFu;
-    TIMER0_CTRL = 1u;         /* enable, no interrupt */
+    timer_enable();
     if (pdb_init(&ws) != PDB_OK) {
         printf("init failed\n");
         return 1;
     }
     printf("pil %s %s %d %d\n", pdb_design_hash(), pdb_qp_backend(), PDB_PIL_STEPS, PDB_PIL_N_CASES);
     __asm volatile("mov %0, sp" : "=r"(sp));
-    here = (volatile uint32_t *)(sp & ~(uintptr_t)7u) - 4;   /* just below main's own stack */
-    bottom = here - PAINT_WORDS;
-    for (p = bottom; p < here; ++p) {
-        *p = PAINT;
-    }
+    stack_paint(sp);
     calib = calibrate();
     run(&ws);
     run_angles(&ws);   /* inside the painted stack's measurement too */
-    for (p = bottom; p < here && *p == PAINT; ++p) {
-    }
-    used = sp - (uintptr_t)p;   /* PAINT_WORDS * 4 or more means: at least that */
+    used = stack_used(sp);
     for (k = 0; k < N_ALL; ++k) {
         if (k == PDB_PIL_STEPS) {
             printf("cases\n");

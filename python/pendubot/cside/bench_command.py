@@ -6,7 +6,8 @@ from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
-from pendubot.command_common import check_seed, generated_lib, load_design
+from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
+                                     route_options)
 
 
 def cmd_bench(args) -> int:
@@ -17,6 +18,9 @@ def cmd_bench(args) -> int:
     for name in ("min_steps", "states"):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} = {getattr(args, name)!r}: must be >= 1")
+    legs, dwell = route_options(args, cfg)
+    if cfg.controller.kind == "nmpc":
+        return cmd_bench_nmpc(cfg, d, args, legs, dwell)
     if args.large_set < 0:
         raise ConfigError(f"--large-set = {args.large_set!r}: must be >= 0")
     check_seed(args.seed)
@@ -41,4 +45,27 @@ def cmd_bench(args) -> int:
     for p in paths:
         write_json(b, p)
     print("wrote " + ", ".join(str(p) for p in paths) + f", {out / 'bench_steps.png'}")
+    return 0
+
+
+def cmd_bench_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
+    """The NMPC's sample times along a route (cside/bench_nmpc.py): a table, bench_nmpc.json
+    and bench_nmpc.png in --out."""
+    from pendubot.cside import bench_nmpc as BN
+    from pendubot.sim.simulate import write_json
+    generated = Path(args.generated)
+    h = generated_hash(d, generated)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    b = BN.run_bench_nmpc(cfg, generated, out / "nmpc_build", legs, dwell, args.min_steps)
+    b["design_hash"] = h
+    for line in BN.table_lines(b):
+        print(line)
+    BN.plot(b, out / "bench_nmpc.png")
+    for key in ("t", "leg", "sample_us_all"):
+        b.pop(key)
+    paths = [out / "bench_nmpc.json"] + ([Path(args.json)] if args.json else [])
+    for p in paths:
+        write_json(b, p)
+    print("wrote " + ", ".join(str(p) for p in paths) + f", {out / 'bench_nmpc.png'}")
     return 0

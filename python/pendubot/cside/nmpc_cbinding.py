@@ -246,6 +246,21 @@ def build_for(ocp, ref, out: Path, sanitize: bool = False, opt: str = "-O2", P=N
     return CNmpcLib(lib, ocp.N, mmax), lib
 
 
+def load_generated(ocp, generated: Path, build_dir: Path, opt: str = "-O2") -> CNmpcLib:
+    """The NMPC of a generated folder (controller.kind = "nmpc": its pdb_nmpc_* files),
+    built into build_dir (the folder itself is left as generated) and loaded; ocp: the
+    configuration's, whose N and rows the library's layouts are checked against."""
+    from pendubot_codegen.nmpc_export import rows_per_stage
+    generated, build_dir = Path(generated), Path(build_dir)
+    if not (generated / "pdb_nmpc_data.h").is_file():
+        from pendubot_codegen.config import ConfigError
+        raise ConfigError(f"--generated = {str(generated)!r}: no pdb_nmpc_data.h there (generated "
+                          'from a configuration whose controller.kind is not "nmpc"?)')
+    build_dir.mkdir(parents=True, exist_ok=True)
+    lib = build(generated, out=build_dir / "libpdb_nmpc.so", opt=opt)
+    return CNmpcLib(lib, ocp.N, max(max(rows_per_stage(ocp)), 1))
+
+
 def sanitizer_env() -> dict:
     """The environment to load a -fsanitize=address build into a non-instrumented python."""
     asan = subprocess.run(["cc", "-print-file-name=libasan.so"], capture_output=True, text=True,

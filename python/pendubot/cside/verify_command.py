@@ -6,7 +6,8 @@ from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
-from pendubot.command_common import check_seed, generated_lib, load_design
+from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
+                                     print_gap_table, route_options)
 
 
 def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
@@ -82,6 +83,9 @@ def cmd_verify(args) -> int:
     from pendubot.cside import verify as V
     from pendubot.sim.simulate import write_json
     cfg, d = load_design(args)
+    legs, dwell = route_options(args, cfg)
+    if cfg.controller.kind == "nmpc":
+        return cmd_verify_nmpc(cfg, d, args, legs, dwell)
     if args.states < 1:
         raise ConfigError(f"--states = {args.states!r}: must be >= 1")
     check_seed(args.seed)
@@ -118,16 +122,54 @@ def cmd_verify(args) -> int:
     r["closed_loop"] = V.check_closed_loop(lib, d, h, traj)
     san_exe = None if args.no_sanitizers else generated_lib(d, generated, sanitize=True)[0].with_name("pdb_campaign")
     r["rig"] = V.check_rig(lib.with_name("pdb_campaign"), d, san_exe=san_exe)
-    rows = _verify_rows(r)
-    r["passed"] = all(row[4] is not False for row in rows)   # None: skipped
-    w = max(len(row[0]) for row in rows)
-    print(f"verify {generated} (design {h[:12]}...) against the Python reference")
-    print(f"{'check':<{w}}  {'value':>8}  {'limit':>8}  result  measure")
-    for check, measure, value, limit, ok in rows:
-        print(f"{check:<{w}}  {value:>8}  {limit:>8}  {'skip' if ok is None else 'pass' if ok else 'FAIL':<6}  {measure}")
-    skipped = sum(row[4] is None for row in rows)
-    print(("all checks passed" if r["passed"] else "SOME CHECKS FAILED")
-          + (f" ({skipped} skipped)" if skipped else ""))
+    r["passed"] = print_gap_table(f"verify {generated} (design {h[:12]}...) against the Python "
+                                  "reference", _verify_rows(r))
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if r["passed"] else 1
+
+
+def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
+    """The NMPC's gap table (cside/verify_nmpc.py): C against the Python RTI along a route,
+    plain and sanitized; the RTI against IPOPT's NLP; the failure paths."""
+    from pendubot.cside import verify_nmpc as VN
+    from pendubot.sim.simulate import write_json
+    generated = Path(args.generated)
+    h = generated_hash(d, generated)
+    build_dir = Path(args.build_dir)
+    route, snaps, ocp = VN.route_gap(cfg, generated, build_dir / "plain", legs, dwell)
+    u_c = route.pop("u_c")
+    r = {"generated": str(generated), "design_hash": h, "config": cfg.source, "route": route,
+         "legs": list(legs), "dwell_s": dwell}
+    if args.no_sanitizers:
+        r["sanitized"] = dict(skipped="skipped (--no-sanitizers)", passed=None)
+    else:
+        r["sanitized"] = VN.sanitized_route(str(cfg.source), generated, build_dir / "san", legs,
+                                            dwell, u_c)
+    r["nlp"] = VN.nlp_gap(snaps)
+    from pendubot.cside.nmpc_cbinding import load_generated
+    r["failure_paths"] = VN.failure_paths(load_generated(ocp, generated, build_dir / "plain"), ocp)
+    ro, sa, nl, fp = r["route"], r["sanitized"], r["nlp"], r["failure_paths"]
+    rows = [("route (C vs Python RTI)", f"max |u_C - u_Py|, {ro['samples']} samples of "
+             f"{' -> '.join(legs)}; complete C {ro['complete_c']}, Python {ro['complete_python']}",
+             f"{ro['max_torque_gap']:.1e}", f"{ro['threshold']:.0e}", ro["passed"])]
+    if sa.get("skipped"):
+        rows.append(("route, ASan/UBSan build", sa["skipped"], "-", "-", None))
+    else:
+        rows.append(("route, ASan/UBSan build", "max |u_san - u_plain|"
+                     + (f"; report: {sa['report'][:60]}" if sa["report"] else "; no report"),
+                     "-" if sa["max_torque_gap"] is None else f"{sa['max_torque_gap']:.1e}",
+                     f"{sa['threshold']:.0e}", sa["passed"]))
+    st = ", ".join(f"{k} {v}" for k, v in nl["statuses"].items())
+    rows.append(("RTI vs converged NLP", f"|u_RTI - u_IPOPT| at {nl['samples']} samples of the "
+                 f"route, median {nl['median_torque_gap'] or 0:.1e} (reported, not a limit; {st})",
+                 "-" if nl["max_torque_gap"] is None else f"{nl['max_torque_gap']:.1e}", "", True))
+    rows.append(("failure paths", f"feedback before reset: status {fp['before_reset']}; NaN "
+                 f"measurement: status {fp['nan_step']}, torque {fp['nan_torque']:.3g} N m; then "
+                 f"status {fp['after']}", "", "documented", fp["passed"]))
+    r["passed"] = print_gap_table(f"verify {generated} (design {h[:12]}..., NMPC N = {ocp.N}) "
+                                  "against the Python RTI", rows)
     if args.json:
         write_json(r, args.json)
         print(f"wrote {args.json}")

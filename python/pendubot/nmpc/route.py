@@ -378,21 +378,23 @@ def make_rti(ocp: Ocp, ref: Reference, controller: str = "python", build_dir=Non
 
 def run_route(ocp: Ocp, spec: RouteSpec, x0=None, u0: float = 0.0, substeps: int = 20,
               progress=None, controller: str = "python", build_dir=None,
-              hold: tuple | None = None) -> RouteRun:
+              hold: tuple | None = None, rti=None) -> RouteRun:
     """The route on the nominal plant (RK4 with `substeps` steps per sample), the RTI fed
     the exact state, from x0 (default: at its first equilibrium); hold: the stage weights
-    (Q, R) once each leg is reached (HoldSwitch; [nmpc] hold_weights)."""
+    (Q, R) once each leg is reached (HoldSwitch; [nmpc] hold_weights). rti: a PythonRti or
+    CRti made by the caller (e.g. on a library built from a generated folder) instead of
+    the one `controller` names."""
     check_spec(spec)
     plant = build_model(ocp.plant, substeps=substeps)
     x = np.array(EQUILIBRIA[spec.legs[0]] if x0 is None else x0, float)
     u = float(u0)
     dt = ocp.dt
     seq = Sequencer(spec, dt)
-    rti = None
     rows, k = [], 0
     while seq.observe(k, x):
-        if rti is None:
-            rti = make_rti(ocp, seq.ref, controller, build_dir)
+        if k == 0:
+            if rti is None:
+                rti = make_rti(ocp, seq.ref, controller, build_dir)
             weights = HoldSwitch(rti, hold)
             weights.start(seq.ref)
             rti.reset(x, u, seq.ref)

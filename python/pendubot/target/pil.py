@@ -100,6 +100,14 @@ class PilOutput(NamedTuple):
     angles: np.ndarray     # the angle-step replay's rows, the same columns
 
 
+def check_calibration(calib: list[str]) -> None:
+    """The firmware's "calib TICKS INSTRUCTIONS": one tick must be 40 instructions."""
+    ticks, insns = (int(v) for v in calib)
+    if ticks <= 0 or abs(insns / ticks - INSTRUCTIONS_PER_TICK) > 0.01:
+        raise RuntimeError(f"the firmware's timer counted {ticks} ticks for {insns} instructions, "
+                           f"not one per {INSTRUCTIONS_PER_TICK}: is QEMU run with -icount shift=0?")
+
+
 def parse_output(lines: list[str], steps: int, n_cases: int) -> PilOutput:
     """The firmware's output, timer ticks turned into instructions (one tick is 40,
     checked against the firmware's loop of a known instruction count)."""
@@ -110,10 +118,7 @@ def parse_output(lines: list[str], steps: int, n_cases: int) -> PilOutput:
             or len(rows) != steps + n_cases or len(stack) != 1 or len(calib) != 1):
         raise RuntimeError(f"the firmware printed {len(rows)} of {steps + n_cases} steps:\n"
                            + "\n".join(lines[-10:]))
-    ticks, insns = (int(v) for v in calib[0])
-    if ticks <= 0 or abs(insns / ticks - INSTRUCTIONS_PER_TICK) > 0.01:
-        raise RuntimeError(f"the firmware's timer counted {ticks} ticks for {insns} instructions, "
-                           f"not one per {INSTRUCTIONS_PER_TICK}: is QEMU run with -icount shift=0?")
+    check_calibration(calib[0])
     a = np.array(rows, float)
     a[:, 4] *= INSTRUCTIONS_PER_TICK
     caps = [(int(c), int(t) * INSTRUCTIONS_PER_TICK, int(n))

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
-from pendubot.command_common import check_seed, generated_lib, load_design
+from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
+                                     route_options)
 
 
 def cmd_pil(args) -> int:
@@ -15,6 +16,11 @@ def cmd_pil(args) -> int:
     from pendubot.sim.simulate import write_json
     from pendubot.cside.verify import TORQUE_GAP, random_cases, reference_run
     cfg, d = load_design(args)
+    legs, dwell = route_options(args, cfg)
+    if cfg.controller.kind == "nmpc":
+        return cmd_pil_nmpc(cfg, d, args, legs, dwell)
+    if args.cases is None:
+        args.cases = 200
     if args.cases < 0:
         raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
     if not (math.isfinite(args.mhz) and args.mhz > 0):
@@ -81,3 +87,40 @@ def cmd_pil(args) -> int:
         write_json(r, args.json)
         print(f"wrote {args.json}")
     return 0 if ok else 1
+
+
+def cmd_pil_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
+    """The NMPC's PIL (target/pil_nmpc.py): the host C's calls along a route on the board."""
+    import sys
+    from pendubot.sim.simulate import write_json
+    from pendubot.target import pil_nmpc
+    if args.cases is not None:
+        raise ConfigError("--cases: the linear MPC's balancing cases; the NMPC replays a route "
+                          "(--route, --dwell)")
+    pil_nmpc.check_mhz(args.mhz)
+    generated = Path(args.generated)
+    generated_hash(d, generated)          # damaged, or from another design: refused
+
+    def progress(leg, k):
+        if k % 100 == 0:
+            print(f"\r  host C route, leg {leg + 1}/{len(legs) - 1}: {k} samples", end="",
+                  file=sys.stderr, flush=True)
+    r = pil_nmpc.run_pil_nmpc(cfg, generated, Path(args.build_dir), legs, dwell, mhz=args.mhz,
+                              progress=progress)
+    print(file=sys.stderr)
+    g = r["torque_gap"]
+    ok = (r["route"]["complete"] and r["statuses_identical"] and g["pil_vs_host_c"] <= TORQUE_GAP_NMPC
+          and g["host_c_vs_python"] <= TORQUE_GAP_NMPC)
+    r["passed"] = ok
+    pil_nmpc.print_report(r, cfg.nmpc.resolved(cfg.mpc).dt)
+    print("passed" if ok else "FAILED: the board's torques, statuses or the route differ from the "
+          "host's (see above)")
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if ok else 1
+
+
+#: N m: the NMPC's C against the Python RTI along closed loops (issue 20), and the board's
+#: against the host's
+TORQUE_GAP_NMPC = 1e-9

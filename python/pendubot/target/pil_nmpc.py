@@ -1,0 +1,198 @@
+"""`pendubot pil` for controller.kind = "nmpc": the generated NMPC (runtime_c/pdb_nmpc.c on the
+folder's pdb_nmpc_* files) cross-compiled for the Cortex-M7 (QEMU's mps2-an500), replaying
+the calls its host build made along a closed-loop route on the nominal plant: each sample's
+feedback and preparation, and the resets, terminal weights and stage weights between them
+(runtime_c/pil/pdb_pil_nmpc.c). The board's torques are compared with the host C's and with
+the Python RTI's along the same route; each call is counted in instructions (QEMU -icount).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pendubot.cside.build import configure_and_build, source_dir
+from pendubot.cside.nmpc_record import STEP, Recorder, record_route
+from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
+                                 image_sizes, run_qemu, worst_stack)
+
+#: the issue's figure for an NMPC step on the M7: half of T = 10 ms at 480 MHz, one
+#: instruction a cycle (the other half for the estimator, the I/O and the margin)
+STEP_TARGET_INSTRUCTIONS = 2.4e6
+
+def write_events_header(rec: Recorder, path: Path) -> None:
+    """The recorded calls as const C arrays (round-trip doubles; C99 has no empty array: an
+    unused row where a table is empty)."""
+    ev, refs, Ps, Ws = rec.arrays()
+    path.write_text(
+        "/* replayed by the NMPC's PIL firmware; written by pendubot pil */\n"
+        "#ifndef PDB_PIL_NMPC_EVENTS_H\n#define PDB_PIL_NMPC_EVENTS_H\n"
+        f"#define PDB_PIL_NMPC_N_EV {len(ev)}\n"
+        "/* kind (0 step, 1 reset, 2 set_terminal, 3 set_weights), x[4], u_prev or R, index */\n"
+        f"static const double PDB_PIL_NMPC_EV[{len(ev)}][7] = {{\n{_rows(ev)}\n}};\n"
+        f"static const double PDB_PIL_NMPC_REFS[{len(refs)}][5] = {{\n{_rows(refs)}\n}};\n"
+        f"static const double PDB_PIL_NMPC_PS[{len(Ps)}][16] = {{\n{_rows(Ps)}\n}};\n"
+        f"static const double PDB_PIL_NMPC_WS[{len(Ws)}][17] = {{\n{_rows(Ws)}\n}};\n"
+        "#endif\n")
+
+
+def build_firmware(generated: Path, build_dir: Path, rec: Recorder) -> Path:
+    check_tools()
+    src = source_dir()
+    build_dir = Path(build_dir).resolve()
+    build_dir.mkdir(parents=True, exist_ok=True)
+    write_events_header(rec, build_dir / "pdb_pil_nmpc_events.h")
+    cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
+           f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
+           f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
+           f"-DPDB_PIL_NMPC_DIR={build_dir}"]
+    configure_and_build(cfg, build_dir, target="pdb_pil_nmpc")
+    return build_dir / "pdb_pil_nmpc.elf"
+
+
+def parse_output(lines: list[str], n_events: int) -> dict:
+    """The firmware's lines: per event its row (ticks turned into instructions, one tick is
+    40, checked against the firmware's loop of a known count)."""
+    ev = [ln.split() for ln in lines if ln.startswith(("s ", "e "))]
+    calib = [ln.split()[1:] for ln in lines if ln.startswith("calib ")]
+    stack = [int(ln.split()[1]) for ln in lines if ln.startswith("stack ")]
+    ws = [int(ln.split()[1]) for ln in lines if ln.startswith("ws ")]
+    if (not any(ln.strip() == f"done {n_events}" for ln in lines) or len(ev) != n_events
+            or len(calib) != 1 or len(stack) != 1 or len(ws) != 1):
+        raise RuntimeError(f"the NMPC firmware printed {len(ev)} of {n_events} calls:\n"
+                           + "\n".join(lines[-10:]))
+    check_calibration(calib[0])
+    return {"events": ev, "stack": stack[0], "ws_bytes": ws[0]}
+
+
+def sample_figures(rec: Recorder, out: dict) -> dict:
+    """Per sample: the feedback, the preparation, and the sample's whole work (the calls
+    since the previous sample's preparation: a reset, new weights, then feedback and
+    preparation), in instructions; the board's torques and statuses."""
+    u, st, fb, prep, total = [], [], [], [], []
+    pending = 0.0
+    for (kind, *_), row in zip(rec.events, out["events"]):
+        if kind == STEP:
+            if row[0] != "s":
+                raise RuntimeError(f"the firmware's event order differs from the host's: {row}")
+            u.append(float(row[1]))
+            st.append(tuple(int(v) for v in row[2:5]))
+            f, p = int(row[5]) * INSTRUCTIONS_PER_TICK, int(row[6]) * INSTRUCTIONS_PER_TICK
+            fb.append(f)
+            prep.append(p)
+            total.append(pending + f + p)
+            pending = 0.0
+        else:
+            if row[0] != "e" or int(row[1]) != kind:
+                raise RuntimeError(f"the firmware's event order differs from the host's: {row}")
+            if int(row[2]) != 0:
+                raise RuntimeError(f"the board refused a call the host made (kind {kind}, "
+                                   f"status {row[2]})")
+            pending += int(row[3]) * INSTRUCTIONS_PER_TICK
+    return dict(u=np.array(u), status=np.array(st, int).reshape(-1, 3), feedback=np.array(fb),
+                prepare=np.array(prep), total=np.array(total))
+
+
+def at_cap(s: dict, cap: int) -> dict:
+    """The bound on a sample whose QP runs to its cap (nmpc.qp_max_iter): the feedback's
+    cost per interior-point iteration as the upper envelope over the samples (its increase
+    over the cheapest feedback of the fewest iterations, per extra iteration), charged up
+    to the cap, plus the dearest preparation and the dearest calls between samples. An
+    extrapolation: a route's samples stop well below the cap."""
+    it, fb = s["status"][:, 2], s["feedback"]
+    if it.size == 0:
+        return dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
+    lo = it.min()
+    base = float(fb[it == lo].min())
+    more = it > lo
+    per_it = float(np.max((fb[more] - base) / (it[more] - lo))) if np.any(more) else None
+    extra = float(np.max(s["total"] - s["feedback"] - s["prepare"], initial=0.0))
+    bound = (None if per_it is None
+             else base + per_it * (cap - lo) + float(s["prepare"].max()) + extra)
+    fits = (None if per_it is None else int(lo + max(0.0, (
+        STEP_TARGET_INSTRUCTIONS - base - float(s["prepare"].max()) - extra) // per_it)))
+    return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound, cap_within_target=fits)
+
+
+def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: float,
+                 mhz: float = 480.0, progress=None) -> dict:
+    """The route on the host's C (recorded) and the Python RTI, the recording replayed on the
+    board; the torques compared and the figures."""
+    from pendubot_codegen.contract import check_generated
+    from pendubot.cside.bench import stats
+    from pendubot.cside.nmpc_cbinding import load_generated
+    from pendubot.nmpc.problem import ocp_from_config
+    from pendubot.nmpc.route import RouteSpec, run_route
+    check_generated(generated)   # the folder as generated, before it is cross-compiled
+    build_dir = Path(build_dir)
+    ocp = ocp_from_config(cfg)
+    hold = cfg.nmpc.hold_weights
+    spec = RouteSpec(tuple(legs), dwell=dwell)
+    lib = load_generated(ocp, generated, build_dir / "host")
+    host, rec = record_route(ocp, lib, spec, hold, progress=progress)
+    py = run_route(ocp, spec, hold=hold, controller="python")
+    elf = build_firmware(generated, build_dir / "m7", rec)
+    out = parse_output(run_qemu(elf, timeout_s=1800.0), len(rec.events))
+    s = sample_figures(rec, out)
+    cap = at_cap(s, ocp.qp_max_iter)
+    n = min(len(py.u), len(host.u))
+    budget = cfg.nmpc.resolved(cfg.mpc).dt * mhz * 1e6
+    worst = float(s["total"].max())
+    return dict(
+        board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
+        route=dict(legs=list(legs), dwell_s=dwell, samples=len(s["u"]), complete=host.complete,
+                   python_complete=py.complete),
+        torque_gap=dict(pil_vs_host_c=float(np.abs(s["u"] - np.array(rec.u)).max()),
+                        host_c_vs_python=float(np.abs(host.u[:n] - py.u[:n]).max()),
+                        samples_compared_with_python=n, python_samples=len(py.u)),
+        statuses_identical=bool(np.array_equal(s["status"], np.array(rec.status, int).reshape(-1, 3))),
+        qp_iterations_max=int(s["status"][:, 2].max(initial=0)),
+        instructions=dict(feedback=stats(s["feedback"]), prepare=stats(s["prepare"]),
+                          sample=stats(s["total"]), worst=worst, mhz=mhz,
+                          worst_ms_at_mhz=worst / (mhz * 1e3), budget_dt_at_mhz=budget,
+                          target=STEP_TARGET_INSTRUCTIONS,
+                          within_target=bool(worst <= STEP_TARGET_INSTRUCTIONS), **cap),
+        sizes=image_sizes(elf), workspace_bytes=out["ws_bytes"],
+        stack_measured_bytes=out["stack"],
+        stack_static=dict(feedback=worst_stack(build_dir / "m7", root="pdb_nmpc_feedback"),
+                          prepare=worst_stack(build_dir / "m7", root="pdb_nmpc_prepare"),
+                          reset=worst_stack(build_dir / "m7", root="pdb_nmpc_reset"),
+                          set_weights=worst_stack(build_dir / "m7", root="pdb_nmpc_set_weights")))
+
+
+def print_report(r: dict, dt: float) -> None:
+    ins, g, ro = r["instructions"], r["torque_gap"], r["route"]
+
+    def m(v):
+        return f"{v / 1e6:.3f} M"
+    print(f"board       {r['board']}")
+    print(f"route       {' -> '.join(ro['legs'])}, dwell {ro['dwell_s']:g} s: {ro['samples']} samples "
+          f"(host C route {'complete' if ro['complete'] else 'INCOMPLETE'})")
+    print(f"torques     max |u_PIL - u_host C| {g['pil_vs_host_c']:.1e}, statuses identical: "
+          f"{r['statuses_identical']}; max |u_host C - u_Python| {g['host_c_vs_python']:.1e} "
+          f"over {g['samples_compared_with_python']} samples")
+    print(f"QP          interior-point iterations at most {r['qp_iterations_max']}")
+    for name in ("feedback", "prepare", "sample"):
+        st = ins[name]
+        print(f"{name:11s} instructions median {m(st['median'])}, p99 {m(st['p99'])}, max {m(st['max'])}")
+    print(f"at {ins['mhz']:g} MHz, one instruction a cycle (an estimate: confirm on the part): worst "
+          f"sample {ins['worst_ms_at_mhz']:.2f} ms of dt = {dt * 1e3:g} ms; the issue's target "
+          f"{m(ins['target'])} (T/2 of 10 ms): {'met' if ins['within_target'] else 'NOT met'}")
+    if ins["sample_at_cap"] is not None:
+        print(f"bound       {ins['per_iteration'] / 1e3:.1f} k instructions per QP iteration (upper "
+              f"envelope); a sample whose QP runs to its cap of {ins['qp_cap']}: "
+              f"{m(ins['sample_at_cap'])} ({ins['sample_at_cap'] / (ins['mhz'] * 1e3):.2f} ms, "
+              f"extrapolated); the largest cap whose bound meets the target: {ins['cap_within_target']}")
+    sz = r["sizes"]
+    print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B "
+          f"(workspace pdb_nmpc_ws_t {r['workspace_bytes']} B)")
+    st = r["stack_static"]
+    print(f"stack       measured high-water {r['stack_measured_bytes']} B; static, without recursion: "
+          + ", ".join(f"pdb_nmpc_{k} {v['without_recursion']} B" for k, v in st.items()))
+
+
+def check_mhz(v: float) -> None:
+    from pendubot_codegen.config import ConfigError
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"--mhz = {v!r}: must be a finite number > 0")

@@ -1,0 +1,70 @@
+/*
+ * pdb_nmpc_replay.c: the host's timing harness of the NMPC (`pendubot bench` for
+ * controller.kind = "nmpc"; not part of the controller). Replays a recorded sequence of
+ * calls (the events of target/pil_nmpc.py's Recorder: the same the PIL firmware replays)
+ * through pdb_nmpc_*, timing each with clock_gettime(CLOCK_MONOTONIC): a sample's feedback
+ * and its preparation apart. The NMPC is deterministic, so fed the states its own closed
+ * loop produced it reproduces that loop (the torques are written out to check it).
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <time.h>
+
+#include "pdb_nmpc.h"
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* ev: n x 7 (kind, x[4], u_prev or R, index; kinds 0 step, 1 reset, 2 set_terminal,
+ * 3 set_weights), refs: x[4], u per row; Ps: 16 per row; Ws: Q[16], R per row. Writes per
+ * event u[n], status[n], iterations[n], t[n][2] (s: the call, and a step's preparation).
+ * Returns 0, or -1 on a bad call (NULL, n < 0, an unknown kind). */
+int pdb_nmpc_replay(pdb_nmpc_ws_t *ws, const double *ev, int n, const double *refs,
+                    const double *Ps, const double *Ws, double *u, int *status, int *iterations,
+                    double *t)
+{
+    int k;
+    if (!ws || !ev || !refs || !Ps || !Ws || !u || !status || !iterations || !t || n < 0) {
+        return -1;
+    }
+    if (pdb_nmpc_init(ws) != PDB_NMPC_OK) return -1;
+    for (k = 0; k < n; ++k) {
+        const double *e = ev + 7 * k;
+        const int kind = (int)e[0], i = (int)e[6];
+        pdb_nmpc_ref_t ref;
+        pdb_nmpc_info_t info = {0, -1, 0};
+        double t0, t1, t2, uk = 0.0;
+        int j, st;
+        if (kind == 0 || kind == 1) {   /* index: a reference (else a P or a weight pair) */
+            for (j = 0; j < PDB_NMPC_NX; ++j) ref.x[j] = refs[5 * i + j];
+            ref.u = refs[5 * i + PDB_NMPC_NX];
+        }
+        t0 = now_s();
+        if (kind == 0) {
+            st = pdb_nmpc_feedback(ws, e + 1, &ref, &uk, &info);
+            t1 = now_s();
+            (void)pdb_nmpc_prepare(ws);
+            t2 = now_s();
+        } else {
+            if (kind == 1) {
+                st = pdb_nmpc_reset(ws, e + 1, e[5], &ref);
+            } else if (kind == 2) {
+                st = pdb_nmpc_set_terminal(ws, Ps + 16 * i);
+            } else if (kind == 3) {
+                st = pdb_nmpc_set_weights(ws, Ws + 17 * i, Ws[17 * i + 16]);
+            } else {
+                return -1;
+            }
+            t1 = t2 = now_s();
+        }
+        u[k] = uk;
+        status[k] = st;
+        iterations[k] = info.qp_iterations;
+        t[2 * k] = t1 - t0;
+        t[2 * k + 1] = t2 - t1;
+    }
+    return 0;
+}

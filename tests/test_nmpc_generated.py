@@ -1,0 +1,175 @@
+"""controller.kind = "nmpc" through the pipeline (configs/route.toml): `pendubot generate`
+writes the NMPC's files beside the linear MPC's (deterministic, in the manifest, gone when
+the kind is "lmpc" again), `pendubot build` compiles them into libpdb_nmpc.a, which links
+into one program with the linear MPC's libpdb.a (no clashing names); `pendubot verify` runs
+the C beside the Python RTI along a route (C and Python are independent implementations:
+the RTI in numpy + CasADi, the C port with its own Riccati IPM), `pendubot bench` replays the
+recorded calls (refusing a recording that is not the loop), `pendubot pil` replays them on
+the Cortex-M7 under QEMU (skipped without the cross tools unless PDB_REQUIRE_PIL=1)."""
+from __future__ import annotations
+
+import ctypes as C
+import dataclasses
+import filecmp
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendubot_codegen.config import load_config
+from pendubot_codegen.design import make_design
+from pendubot_codegen.export import NMPC_FILES, generate
+
+from pendubot.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+ROUTE_CFG = REPO / "configs" / "route.toml"
+SHORT = ["--route", "down-down,mid", "--dwell", "0.5"]
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory):
+    out = tmp_path_factory.mktemp("route-gen")
+    assert main(["generate", "--config", str(ROUTE_CFG), "--out", str(out)]) == 0
+    return out
+
+
+def test_generate_writes_the_nmpc_beside_the_lmpc(gen, tmp_path):
+    for name in NMPC_FILES + ("pdb_data.h", "pdb_model.c", "design.json"):
+        assert (gen / name).is_file(), name
+    manifest = (gen / "MANIFEST.sha256").read_text()
+    assert all(name in manifest for name in NMPC_FILES)
+    h = (gen / "pdb_nmpc_data.h").read_text()
+    cfg = load_config(ROUTE_CFG)
+    assert f"#define PDB_NMPC_N {cfg.nmpc.N} " in h
+    assert json.loads((gen / "design.json").read_text())["config"]["controller"]["kind"] == "nmpc"
+    # deterministic: a second generation is byte for byte the first
+    again = tmp_path / "again"
+    assert main(["generate", "--config", str(ROUTE_CFG), "--out", str(again)]) == 0
+    names = sorted(p.name for p in gen.iterdir() if p.is_file())
+    assert names == sorted(p.name for p in again.iterdir() if p.is_file())
+    assert all(filecmp.cmp(gen / n, again / n, shallow=False) for n in names)
+    # the same folder generated for the linear MPC: the NMPC's files are gone
+    lmpc = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, kind="lmpc"))
+    generate(make_design(lmpc), again)
+    assert not any((again / n).exists() for n in NMPC_FILES)
+    assert not any(n in (again / "MANIFEST.sha256").read_text() for n in NMPC_FILES)
+
+
+def test_build_links_the_nmpc_with_the_linear_mpc(gen, tmp_path, capsys):
+    """libpdb_nmpc.a (strict flags) and libpdb.a in one program: the NMPC's QP names
+    (pdb_ocp_qp_*) do not clash with the linear MPC's pdb_qp_*, both initialize."""
+    assert main(["build", "--generated", str(gen), "--build-dir", str(tmp_path / "b")]) == 0
+    assert "libpdb_nmpc.a (the NMPC)" in capsys.readouterr().out
+    src = tmp_path / "both.c"
+    src.write_text('#include "pdb_controller.h"\n#include "pdb_nmpc.h"\nint main(void)\n{\n'
+                   "    static pdb_ws_t ws;\n    static pdb_nmpc_ws_t nws;\n"
+                   "    return (pdb_init(&ws) != PDB_OK) + 2 * (pdb_nmpc_init(&nws) != PDB_NMPC_OK);\n}\n")
+    exe = tmp_path / "both"
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", f"-I{gen}",
+                    f"-I{REPO / 'runtime_c'}", str(src), str(tmp_path / "b" / "libpdb.a"),
+                    str(tmp_path / "b" / "libpdb_nmpc.a"), "-lm", "-o", str(exe)], check=True)
+    assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_verify_nmpc(gen, tmp_path, capsys):
+    js = tmp_path / "v.json"
+    rc = main(["verify", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
+               str(tmp_path / "vb"), "--json", str(js)] + SHORT)
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    r = json.loads(js.read_text())
+    assert r["route"]["complete_c"] and r["route"]["complete_python"]
+    assert r["route"]["max_torque_gap"] <= 1e-9
+    assert r["sanitized"]["passed"] and not r["sanitized"]["report"]
+    assert r["nlp"]["samples"] >= 10 and r["nlp"]["converged"] >= 1
+    assert r["failure_paths"] == {**r["failure_paths"], "before_reset": 5, "nan_step": 4, "passed": True}
+    assert "RTI vs converged NLP" in out
+
+
+def test_verify_refuses_another_folder_and_misplaced_options(gen, tmp_path, capsys):
+    paper = REPO / "configs" / "paper.toml"
+    # the route's folder for the paper's (lmpc) configuration: another design
+    assert main(["verify", "--config", str(paper), "--generated", str(gen)]) == 2
+    # --route is the NMPC's
+    assert main(["verify", "--config", str(paper), "--route", "mid,up-up"]) == 2
+    assert main(["pil", "--config", str(paper), "--dwell", "1"]) == 2
+    assert main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--cases", "5"]) == 2
+    assert main(["bench", "--config", str(paper), "--route", "mid,up-up"]) == 2
+    # a folder generated without the NMPC (the route's configuration as lmpc): named
+    cfg = load_config(ROUTE_CFG)
+    lm = tmp_path / "lm"
+    generate(make_design(dataclasses.replace(cfg, controller=dataclasses.replace(
+        cfg.controller, kind="lmpc"))), lm)
+    assert main(["verify", "--config", str(ROUTE_CFG), "--generated", str(lm)] + SHORT) == 2
+    err = capsys.readouterr().err
+    assert "another" in err or "generated from" in err
+
+
+def test_bench_nmpc_replays_the_loop(gen, tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--config", str(ROUTE_CFG), "--generated", str(gen), "--out", str(out),
+                 "--min-steps", "200"] + SHORT) == 0
+    text = capsys.readouterr().out
+    assert "| feedback (measurement to torque) |" in text
+    b = json.loads((out / "bench_nmpc.json").read_text())
+    assert b["samples"] > 0 and b["repeats"] >= 10 and b["complete"]
+    assert b["feedback_us"]["max"] > 0 and b["qp_iterations"]["max"] >= 1
+    assert (out / "bench_nmpc.png").stat().st_size > 0
+
+
+def test_replay_refuses_a_recording_that_is_not_the_loop(gen, tmp_path):
+    from pendubot.cside import bench_nmpc as BN
+    from pendubot.cside.nmpc_record import STEP, record_route
+    from pendubot.nmpc.problem import ocp_from_config
+    from pendubot.nmpc.route import RouteSpec
+    cfg = load_config(ROUTE_CFG)
+    ocp = ocp_from_config(cfg)
+    lib = BN.build_bench_lib(ocp, gen, tmp_path)
+    run, rec = record_route(ocp, lib, RouteSpec(("down-down", "mid"), dwell=0.3), cfg.nmpc.hold_weights)
+    assert BN.replay(lib, rec, 1)["samples"] == len(run.u)
+    k = next(i for i, e in enumerate(rec.events) if e[0] == STEP and i > 20)
+    kind, x, s, i, st = rec.events[k]
+    rec.events[k] = (kind, x + np.array([0.0, 0.0, 1e-3, 0.0]), s, i, st)   # another state
+    with pytest.raises(RuntimeError, match="not the recorded loop"):
+        BN.replay(lib, rec, 1)
+    # the harness refuses an unknown event kind
+    ev, refs, Ps, Ws = (np.ascontiguousarray(a, float) for a in rec.arrays())
+    ev[0, 0] = 7
+    n = len(ev)
+    ws = C.create_string_buffer(lib.lib.pdb_nmpc_ws_size())
+    f = lib.lib.pdb_nmpc_replay
+    f.argtypes = [C.c_void_p, BN.DP, C.c_int, BN.DP, BN.DP, BN.DP, BN.DP, BN.IP, BN.IP, BN.DP]
+    u, t, st_, it = np.zeros(n), np.zeros(2 * n), np.zeros(n, np.intc), np.zeros(n, np.intc)
+    assert f(C.cast(ws, C.c_void_p), ev.ctypes.data_as(BN.DP), n, refs.ctypes.data_as(BN.DP),
+             Ps.ctypes.data_as(BN.DP), Ws.ctypes.data_as(BN.DP), u.ctypes.data_as(BN.DP),
+             st_.ctypes.data_as(BN.IP), it.ctypes.data_as(BN.IP), t.ctypes.data_as(BN.DP)) == -1
+
+
+def _have_cross_tools() -> bool:
+    return all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm"))
+
+
+@pytest.mark.skipif(not _have_cross_tools() and os.environ.get("PDB_REQUIRE_PIL") != "1",
+                    reason="no arm-none-eabi-gcc / qemu-system-arm")
+def test_pil_nmpc(gen, tmp_path, capsys):
+    """The host C's calls replayed on the Cortex-M7: the same torques (to 1e-9) and statuses,
+    instruction counts and stack figures reported."""
+    js = tmp_path / "pil.json"
+    rc = main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
+               str(tmp_path / "pil"), "--json", str(js)] + SHORT)
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    r = json.loads(js.read_text())
+    assert r["passed"] and r["statuses_identical"]
+    assert r["torque_gap"]["pil_vs_host_c"] <= 1e-9 and r["torque_gap"]["host_c_vs_python"] <= 1e-9
+    ins = r["instructions"]
+    assert 0 < ins["feedback"]["median"] <= ins["sample"]["max"]
+    assert ins["sample_at_cap"] >= ins["sample"]["max"]
+    assert r["stack_static"]["feedback"]["without_recursion"] > 0
+    assert r["workspace_bytes"] > 0 and r["sizes"]["text"] > 0
+    assert "instructions median" in out
