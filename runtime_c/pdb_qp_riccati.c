@@ -22,6 +22,8 @@
  * The stages k < N (two rows each, the same at every stage) run CasADi's kernels pdb_ric_*
  * (generated pdb_ric.c, the constants folded in); stage N's rows run the loops here.
  *
+ * Work: at most max_iter iterations, each failed polish counted as PDB_RIC_POLISH_COST of
+ * them, and one polish more: bounded whatever the number of polishes.
  * Status: SOLVED (a polished, checked solution), MAXITER (the cap was reached), INFEASIBLE
  * (a Farkas certificate), FAILED (the IPM converged but no polish passed its checks, or a
  * Riccati pivot was not positive), NONFINITE (a non-finite iterate).
@@ -308,7 +310,7 @@ static int polish(double *f_out)
 pdb_qp_status_t pdb_qp_solve(const double *l, const double *u, double *f_out, int *iterations)
 {
     double mu0, mu, polish_at;
-    int i, k, it = 0;
+    int i, k, it = 0, spent = 0;   /* spent: the budget's part taken by failed polishes */
     *iterations = 0;
     for (i = 0; i < M; ++i) {
         lo_s[i] = l[PDB_RIC_ROW[i]];
@@ -367,6 +369,7 @@ pdb_qp_status_t pdb_qp_solve(const double *l, const double *u, double *f_out, in
                 return PDB_QP_SOLVED;
             }
             polish_at = mu * 1e-2;
+            spent += PDB_RIC_POLISH_COST;        /* bounded work: a failed polish counts */
             simulate(f, z, r_row);               /* the polish used the row scratch */
             for (i = 0; i < M; ++i) {
                 rp_hi[i] = r_row[i] + t_hi[i] - hi_s[i];
@@ -376,7 +379,7 @@ pdb_qp_status_t pdb_qp_solve(const double *l, const double *u, double *f_out, in
         if (mu <= PDB_RIC_MU_TOL * mu0) {
             return PDB_QP_FAILED;
         }
-        if (it >= max_iter) {
+        if (it + spent >= max_iter) {
             return PDB_QP_MAXITER;
         }
         ++it;

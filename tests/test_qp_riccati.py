@@ -196,3 +196,41 @@ def test_pil_of_the_structured_backend_fits_T_at_480_MHz(tmp_path, capsys):
     ins = r["instructions"]
     assert ins["cases"]["max"] <= ins["budget_at_mhz"] == 4_800_000
     assert "pil" in text and r["cases"]["qp_iterations_max"] > 5
+
+
+def test_failed_polishes_count_against_the_cap(clib):
+    """A polish that fails costs qp_stages.POLISH_COST iterations of the budget, so a solve's
+    work is bounded by max_iter (plus one last polish) however often it polishes: a state
+    that polishes three times and is solved at iteration k with cap 60 ends at the cap of
+    k - 1 + 2 POLISH_COST (MAXITER, nothing written; without the count it would be solved),
+    and is solved with one more; C and Python alike."""
+    d, so, _, _ = clib
+
+    class Counting(RiccatiIpm):
+        def _polish(self, *a, **k):
+            self.polishes += 1
+            return super()._polish(*a, **k)
+    ipm = Counting(d.s, d.Aqp, 60)
+    for lo, hi in qp_bounds_of_cases(d, 400, 11):
+        ipm.polishes = 0
+        st, f, it = ipm.solve(lo, hi)
+        if st == Status.OK and ipm.polishes == 3:
+            break
+    else:
+        pytest.fail("no state of the 400 polishes three times")
+    # the budget after the last interior-point iteration before the passing polish: it - 1
+    # iterations and the two failed polishes
+    spent = it - 1 + 2 * qp_stages.POLISH_COST
+    try:
+        for cap, want in ((spent, C_MAXITER), (spent + 1, C_SOLVED)):
+            assert so.pdb_qp_set_max_iter(cap) == 0
+            st_c, f_c, it_c = c_solve(so, lo, hi, d.N)
+            st_py, f_py, it_py = RiccatiIpm(d.s, d.Aqp, cap).solve(lo, hi)
+            assert st_c == want and (st_py == Status.OK) == (want == C_SOLVED), (cap, st_c, st_py)
+            assert it_c == it_py
+            if want == C_MAXITER:
+                assert np.all(np.isnan(f_c))
+            else:
+                assert np.abs(f_c - f_py).max() <= EXACT
+    finally:
+        assert so.pdb_qp_set_max_iter(60) == 0

@@ -32,6 +32,11 @@ TAU = 0.995
 MU_TOL = 1e-12          # relative: mean complementarity / mu_0 at which the IPM alone stops
 POLISH_MU = 1e-6        # relative mu at which the first polish is tried
 POLISH_ITERS = 8        # multiplier updates of one polish
+# What a polish that fails costs against max_iter, in interior-point iterations: a
+# factorization and up to POLISH_ITERS multiplier steps, about three iterations' work (PIL:
+# docs/qp_riccati.md). Counted, so that a solve's work is bounded by max_iter + POLISH_COST
+# iterations whatever the number of polishes (the last, successful or not, may start at the cap)
+POLISH_COST = 3
 RHO = 1e6               # the polish's weight on the active rows (relative to 2 s)
 FEAS_TOL = 1e-12        # a polished row's allowed violation (absolute, rows are O(1))
 EQ_TOL = 1e-13          # the polish has converged when the active rows hold to this
@@ -165,7 +170,8 @@ def riccati_data(design: Design) -> dict:
                     ("RIC_RHO", RHO), ("RIC_FEAS_TOL", FEAS_TOL), ("RIC_EQ_TOL", EQ_TOL), ("RIC_STAT_TOL", STAT_TOL),
                     ("RIC_DUAL_TOL", DUAL_TOL), ("RIC_T0", T0), ("RIC_L0", L0),
                     ("RIC_FARKAS_TOL", FARKAS_TOL)],
-        "ints": [("RIC_NZ", sq.nz), ("RIC_NA", na), ("RIC_POLISH_ITERS", POLISH_ITERS)],
+        "ints": [("RIC_NZ", sq.nz), ("RIC_NA", na), ("RIC_POLISH_ITERS", POLISH_ITERS),
+                 ("RIC_POLISH_COST", POLISH_COST)],
     }
 
 

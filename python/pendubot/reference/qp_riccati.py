@@ -29,7 +29,8 @@ from scipy.linalg import cho_factor, cho_solve
 from pendubot.reference.status import Status
 
 from pendubot_codegen.qp_stages import (DUAL_TOL, EQ_TOL, FARKAS_TOL, FEAS_TOL, L0, MU_TOL,
-                                        POLISH_ITERS, POLISH_MU, RHO, STAT_TOL, T0, TAU)
+                                        POLISH_COST, POLISH_ITERS, POLISH_MU, RHO, STAT_TOL, T0,
+                                        TAU)
 
 
 class RiccatiIpm:
@@ -96,7 +97,7 @@ class RiccatiIpm:
         lam_lo = np.full(m, L0)
         mu0 = (lam_hi @ t_hi + lam_lo @ t_lo) / (2 * m)
         polish_at = POLISH_MU * mu0
-        it = 0
+        it = spent = 0           # spent: the iterations' budget, with each failed polish's cost
         r = np.zeros(m)          # A f, updated with the steps (recomputed after a polish)
         while True:
             rp_hi = r + t_hi - hi
@@ -117,12 +118,13 @@ class RiccatiIpm:
                 if fp is not None:
                     return Status.OK, fp, it
                 polish_at = mu * 1e-2
+                spent += POLISH_COST
                 r = A @ f
                 rp_hi = r + t_hi - hi
                 rp_lo = r - t_lo - lo
             if mu <= MU_TOL * mu0:
                 return Status.QP_FAILED, f, it
-            if it >= self.max_iter:
+            if it + spent >= self.max_iter:
                 return Status.QP_MAX_ITER, f, it
             it += 1
             W = lam_hi / t_hi + lam_lo / t_lo
