@@ -111,6 +111,26 @@ def test_plan_switches_within_a_second_and_a_half_nominal(cfg, design):
     assert abs(math.remainder(tr.x[-1][0] + tr.x[-1][2] - math.pi / 2, 2 * math.pi)) < 1e-3
 
 
+def test_the_velocity_weight_trades_the_rates_for_torque(cfg, design):
+    """[swingup.plan] velocity_weight > 0: the plan's rates' squares (dq1^2 + dq2^2, summed
+    over its samples) fall and its torque's rise against the default plan's, it still ends
+    at the equilibrium within its bounds; the key is in design.json only when set."""
+    from pendubot_codegen.contract import config_dict
+    pl, m = cfg.swingup.plan, cfg.mpc
+    heavy = replace_section(cfg, "swingup.plan", velocity_weight=0.1)
+    d = make_design(heavy)
+    X0, U0 = design.plan_x, design.plan_u
+    X, U = d.plan_x, d.plan_u
+    rates = lambda X: float(np.sum(X[:, 1] ** 2 + X[:, 3] ** 2))  # noqa: E731
+    assert rates(X) < 0.8 * rates(X0)
+    assert float(np.sum(U ** 2)) > float(np.sum(U0 ** 2))
+    np.testing.assert_allclose(X[-1], EQUILIBRIA["mid"], atol=1e-10)
+    tol = 1e-7
+    assert np.all(np.abs(U) <= pl.torque * m.u_max + tol)
+    assert "velocity_weight" not in config_dict(cfg)["swingup"]["plan"]
+    assert config_dict(heavy)["swingup"]["plan"]["velocity_weight"] == 0.1
+
+
 def test_an_impossible_plan_is_a_design_error_naming_the_stage(cfg):
     """0.1 s (and no longer) is too short to swing up with 0.7 N m: IPOPT fails, and the
     design says which stage, which keys, and what to change."""
@@ -308,6 +328,8 @@ def test_coulomb_feedforward_stops_the_hunting(cfg, design, coulomb1):
     ("swingup.plan", "duration_max", 1.0, "swingup.plan.duration_max = 1.0: must be >= swingup.plan.duration"),
     ("swingup.plan", "pendulum_friction", -1e-3, "swingup.plan.pendulum_friction = -0.001"),
     ("swingup.plan", "substeps", 0, "swingup.plan.substeps = 0"),
+    ("swingup.plan", "velocity_weight", -0.1, "swingup.plan.velocity_weight = -0.1"),
+    ("swingup.plan", "velocity_weight", 2e3, "swingup.plan.velocity_weight = 2000.0"),
     ("compensation", "observer_tau", 0.001, "compensation.observer_tau = 0.001: must be 0 (off) or at least mpc.T"),
     ("compensation", "observer_limit", 1.5, "compensation.observer_limit = 1.5"),
     ("compensation", "coulomb1", -0.1, "compensation.coulomb1 = -0.1"),

@@ -128,6 +128,10 @@ class Plan:
     start_rate: float = 2.0
     abort: float = 0.8
     substeps: int = 4               # RK4 steps per sample of the plan's model
+    # the weight of both rates' squares in the plan's cost, beside the torque's (0: the arm's
+    # alone, at swingup_plan.ARM_RATE_WEIGHT): a slower, less whirling swing-up (the DFKI
+    # simulation board's velocity cost). Not written to design.json at 0 (contract.py)
+    velocity_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -610,6 +614,7 @@ _RANGES = {
     "swingup.plan.abort": _ANGLE, "swingup.plan.start_rate": _RATE,
     "swingup.plan.pendulum_friction": _FRICTION, "swingup.plan.r": _WEIGHT,
     "swingup.plan.substeps": (1, 50, "1 to 50 RK4 steps per sample"),
+    "swingup.plan.velocity_weight": (0.0, 1e3, "a weight from 0 to 1e3 (0: none)"),
     "switching.enter_q1": _ANGLE, "switching.exit_q1": _ANGLE,
     "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,
     "switching.enter_dpendulum": _RATE, "switching.exit_dpendulum": _RATE,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import MHE_KEYS, ConfigError, Estimator
+from .config import MHE_KEYS, ConfigError, Estimator, Plan
 from .design import Design, design_arrays
 
 SCHEMA_VERSION = 1
@@ -58,6 +58,9 @@ def config_dict(cfg) -> dict:
     for key in MHE_KEYS:   # the MHE's keys (kind "mhe" only) when set: other designs keep their hash
         if getattr(cfg.estimator, key) == getattr(Estimator, key):
             d["estimator"].pop(key)
+    # keys added after designs were committed: written when set, so those keep their hash
+    if cfg.swingup.plan.velocity_weight == Plan.velocity_weight:
+        d["swingup"]["plan"].pop("velocity_weight")
     return _plain(d)
 
 

@@ -113,6 +113,8 @@ def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
     path = ca.DM(arm_path).T
     opti.subject_to(opti.bounded(path - pl.arm_range, X[0, :], path + pl.arm_range))
     J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
+    if pl.velocity_weight > 0:   # (absent at 0: the same problem, to the bit, as before the key)
+        J = J + pl.velocity_weight * (ca.sumsqr(X[1, :]) + ca.sumsqr(X[3, :]))
     opti.minimize(J)
     opti.set_initial(X[0, :], q1_guess)
     opti.set_initial(X[2, :], q2_guess)
