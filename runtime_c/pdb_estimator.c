@@ -325,3 +325,8 @@ size_t pdb_est_size(void)
 {
     return sizeof(pdb_est_t);
 }
+
+int pdb_est_kind(void)
+{
+    return PDB_EST_KIND;
+}

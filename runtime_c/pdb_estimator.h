@@ -69,5 +69,8 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
 /* sizeof(pdb_est_t): for bindings that hold one (python/pendubot/nmpc/route_controller.py). */
 size_t pdb_est_size(void);
+/* PDB_EST_KIND (0 difference, 1 kf, 2 ekf, 3 mhe): with kind 3 pdb_est_t ends in the MHE's
+ * window, after the fields the other kinds have (a binding may read those alone). */
+int pdb_est_kind(void);
 
 #endif /* PDB_ESTIMATOR_H */

@@ -311,6 +311,37 @@ def test_c_mhe_equals_the_python_reference_along_closed_loops(c_mhe):
     assert abs((xs[-1][2] - d.x_ref[2] + math.pi) % (2 * math.pi) - math.pi) < 0.1
 
 
+def test_the_estimator_binding_runs_the_mhe(c_mhe):
+    """cside/estimator_binding.CEstimator on an MHE library (the NMPC routes' estimator): its
+    pdb_est_t is the other kinds' fields and the window (pdb_est_kind 3, a larger size); fed
+    the angles and torques of the Python reference's closed loop, its estimates and
+    torque-disturbance estimate are the reference MHE's (1e-9)."""
+    from pendubot.cside.build import build
+    from pendubot.cside.estimator_binding import CEstimator
+    c, d, gen, _ = c_mhe
+    if c.estimator.delay or c.estimator.mhe_huber == 0:
+        pytest.skip("one variant is enough")
+    est = CEstimator(build(gen))
+    assert est.kind == 3
+    fn = estimator_step_function(c.plant, c.mpc.T, 20)
+    p = Controller(d)
+    p.reset()
+    est.reset()
+    x = np.array([-math.pi / 2, 0, 0.05, 0.5])
+    gap = gap_d = 0.0
+    for k in range(500):
+        q = RES * np.floor(np.array([x[0], x[2]]) / RES)
+        u_prev = p.u_prev
+        r = p.step_angles(q)
+        x_c = est.measure(q, u_prev)
+        est.after_step(r.u, u_prev, int(r.mode))
+        gap = max(gap, float(np.max(np.abs(x_c - p.estimate()))))
+        gap_d = max(gap_d, abs(est.d - float(p.estimator.d)))
+        x = np.asarray(fn(x, r.u)[0]).ravel()
+    assert gap <= 1e-9 and gap_d <= 1e-9
+    assert p.mode == BALANCING
+
+
 def test_c_mhe_clean_under_asan_ubsan_and_malloc_free(c_mhe, tmp_path):
     """The MHE build's angle step replayed by pdb_replay under ASan/UBSan against the Python
     reference (verify's angle-step check), and no allocation or printing in libpdb.a."""

@@ -20,7 +20,7 @@ class EstState(C.Structure):
 
 class CEstimator:
     """pdb_est_* of a built libpdb (pendubot build): reset, measure, after_step, and the
-    EKF's torque-disturbance estimate d (0 for the other kinds)."""
+    EKF's or the MHE's torque-disturbance estimate d (0 for the other kinds)."""
 
     def __init__(self, lib_path):
         self.lib = C.CDLL(str(lib_path))
@@ -28,11 +28,17 @@ class CEstimator:
         self.lib.pdb_est_measure.argtypes = [C.c_void_p, _DP, C.c_double, _DP]
         self.lib.pdb_est_after_step.argtypes = [C.c_void_p, C.c_double, C.c_int, C.c_double]
         self.lib.pdb_est_size.restype = C.c_size_t
-        if self.lib.pdb_est_size() != C.sizeof(EstState):
-            raise RuntimeError(f"{lib_path}: pdb_est_t is {self.lib.pdb_est_size()} bytes, "
-                               f"the binding's layout {C.sizeof(EstState)}")
-        self.st = EstState()
-        self.buf = C.byref(self.st)
+        self.lib.pdb_est_kind.restype = C.c_int
+        size, base = self.lib.pdb_est_size(), C.sizeof(EstState)
+        self.kind = self.lib.pdb_est_kind()
+        # kind 3 (the MHE): pdb_est_t is EstState's fields, then the MHE's window, which the
+        # binding holds as bytes and does not read; the other kinds: EstState exactly
+        if not (size == base if self.kind != 3 else size > base):
+            raise RuntimeError(f"{lib_path}: pdb_est_t is {size} bytes (estimator kind "
+                               f"{self.kind}), the binding's layout {base}")
+        self._mem = (C.c_double * ((size + 7) // 8))()   # 8-byte aligned, as pdb_est_t
+        self.st = EstState.from_buffer(self._mem)
+        self.buf = C.cast(self._mem, C.c_void_p)
         self.x = np.zeros(4)
 
     @property
