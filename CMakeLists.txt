@@ -90,8 +90,8 @@ add_library(pdb_controller STATIC ${PDB_OBJECTS})
 set_target_properties(pdb_controller PROPERTIES OUTPUT_NAME pdb)   # libpdb.a
 
 # controller.kind "nmpc": the NMPC (runtime_c/pdb_nmpc.c and its Riccati IPM) on the generated
-# pdb_nmpc_* files, a library of its own, libpdb_nmpc.a (its QP's pdb_qp_* names are not the
-# linear MPC's pdb_qp.h: the two are separate images for now, docs/nmpc_c.md)
+# pdb_nmpc_* files, a library of its own, libpdb_nmpc.a; its QP's names (pdb_ocp_qp_*) are not
+# the linear MPC's (pdb_qp_*), so it links beside libpdb.a (the estimator, the swing-up)
 if(EXISTS "${G}/pdb_nmpc_data.h")
   add_library(pdb_nmpc_obj OBJECT runtime_c/pdb_nmpc.c runtime_c/pdb_riccati.c
               "${G}/pdb_nmpc_data.c" "${G}/pdb_nmpc_model.c")

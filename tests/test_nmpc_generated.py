@@ -87,7 +87,9 @@ def test_verify_nmpc(gen, tmp_path, capsys):
     assert r["route"]["max_torque_gap"] <= 1e-9
     assert r["sanitized"]["passed"] and not r["sanitized"]["report"]
     assert r["nlp"]["samples"] >= 10 and r["nlp"]["converged"] >= 1
-    assert r["failure_paths"] == {**r["failure_paths"], "before_reset": 5, "nan_step": 4, "passed": True}
+    assert r["failure_paths"] == {**r["failure_paths"], "before_reset": 5, "nan_step": 4,
+                                  "before_reset_u_written": False, "passed": True}
+    assert r["task_leg"]["passed"] and r["task_leg"]["max_torque_gap"] <= 1e-9
     assert "RTI vs converged NLP" in out
 
 
@@ -100,6 +102,18 @@ def test_verify_refuses_another_folder_and_misplaced_options(gen, tmp_path, caps
     assert main(["pil", "--config", str(paper), "--dwell", "1"]) == 2
     assert main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--cases", "5"]) == 2
     assert main(["bench", "--config", str(paper), "--route", "mid,up-up"]) == 2
+    # the linear MPC's draws mean nothing to the NMPC: refused, not ignored
+    for cmd, opt in (("verify", "--states"), ("verify", "--seed"), ("bench", "--large-set"),
+                     ("bench", "--seed"), ("pil", "--seed")):
+        assert main([cmd, "--config", str(ROUTE_CFG), "--generated", str(gen), opt, "3"]) == 2, (cmd, opt)
+    # nmpc.qp_solver = "daqp" has no C: generate refuses it
+    import tomllib
+    from pendubot_codegen.config import config_from_dict
+    raw = tomllib.loads(ROUTE_CFG.read_text())
+    raw["nmpc"]["qp_solver"] = "daqp"
+    from pendubot_codegen.config import ConfigError
+    with pytest.raises(ConfigError, match="qp_solver"):
+        generate(make_design(config_from_dict(raw)), tmp_path / "daqp")
     # a folder generated without the NMPC (the route's configuration as lmpc): named
     cfg = load_config(ROUTE_CFG)
     lm = tmp_path / "lm"
@@ -115,7 +129,7 @@ def test_bench_nmpc_replays_the_loop(gen, tmp_path, capsys):
     assert main(["bench", "--config", str(ROUTE_CFG), "--generated", str(gen), "--out", str(out),
                  "--min-steps", "200"] + SHORT) == 0
     text = capsys.readouterr().out
-    assert "| feedback (measurement to torque) |" in text
+    assert "| latency (measurement to torque, with a reset or new weights) |" in text
     b = json.loads((out / "bench_nmpc.json").read_text())
     assert b["samples"] > 0 and b["repeats"] >= 10 and b["complete"]
     assert b["feedback_us"]["max"] > 0 and b["qp_iterations"]["max"] >= 1
@@ -124,30 +138,60 @@ def test_bench_nmpc_replays_the_loop(gen, tmp_path, capsys):
 
 def test_replay_refuses_a_recording_that_is_not_the_loop(gen, tmp_path):
     from pendubot.cside import bench_nmpc as BN
-    from pendubot.cside.nmpc_record import STEP, record_route
+    from pendubot.cside.nmpc_record import INIT, SAMPLES, STEP, record_route
     from pendubot.nmpc.problem import ocp_from_config
     from pendubot.nmpc.route import RouteSpec
     cfg = load_config(ROUTE_CFG)
     ocp = ocp_from_config(cfg)
     lib = BN.build_bench_lib(ocp, gen, tmp_path)
-    run, rec = record_route(ocp, lib, RouteSpec(("down-down", "mid"), dwell=0.3), cfg.nmpc.hold_weights)
-    assert BN.replay(lib, rec, 1)["samples"] == len(run.u)
+    run, rec, (_, u_leg) = record_route(ocp, lib, RouteSpec(("down-down", "mid"), dwell=0.3),
+                                        cfg.nmpc.hold_weights)
+    kinds = [e[0] for e in rec.events]
+    assert INIT in kinds          # the leg on the folder's constants follows the route
+    assert BN.replay(lib, rec, 1)["samples"] == len(run.u) + len(u_leg) == sum(
+        k in SAMPLES for k in kinds)
     k = next(i for i, e in enumerate(rec.events) if e[0] == STEP and i > 20)
     kind, x, s, i, st = rec.events[k]
     rec.events[k] = (kind, x + np.array([0.0, 0.0, 1e-3, 0.0]), s, i, st)   # another state
     with pytest.raises(RuntimeError, match="not the recorded loop"):
         BN.replay(lib, rec, 1)
-    # the harness refuses an unknown event kind
-    ev, refs, Ps, Ws = (np.ascontiguousarray(a, float) for a in rec.arrays())
-    ev[0, 0] = 7
-    n = len(ev)
+    rec.events[k] = (kind, x, s, i, st)
+    ev0, refs, Ps, Ws = (np.ascontiguousarray(a, float) for a in rec.arrays())
+    n = len(ev0)
     ws = C.create_string_buffer(lib.lib.pdb_nmpc_ws_size())
-    f = lib.lib.pdb_nmpc_replay
-    f.argtypes = [C.c_void_p, BN.DP, C.c_int, BN.DP, BN.DP, BN.DP, BN.DP, BN.IP, BN.IP, BN.DP]
-    u, t, st_, it = np.zeros(n), np.zeros(2 * n), np.zeros(n, np.intc), np.zeros(n, np.intc)
-    assert f(C.cast(ws, C.c_void_p), ev.ctypes.data_as(BN.DP), n, refs.ctypes.data_as(BN.DP),
-             Ps.ctypes.data_as(BN.DP), Ws.ctypes.data_as(BN.DP), u.ctypes.data_as(BN.DP),
-             st_.ctypes.data_as(BN.IP), it.ctypes.data_as(BN.IP), t.ctypes.data_as(BN.DP)) == -1
+
+    def call(ev):
+        u, t = np.zeros(n), np.zeros(2 * n)
+        st_, it = np.zeros(n, np.intc), np.zeros(n, np.intc)
+        return BN.call_replay(lib, ws, ev, refs, Ps, Ws, u, st_, it, t)
+    assert call(ev0) == 0
+    # the harness refuses an unknown kind and an index outside its table (or not a whole
+    # number, or NaN) instead of reading past it
+    for col, v in ((0, 7.0), (6, float(len(refs))), (6, -1.0), (6, 0.5), (6, np.nan), (6, 1e300)):
+        ev = ev0.copy()
+        j = next(i for i, e in enumerate(ev) if e[0] == STEP) if col == 6 else 0
+        ev[j, col] = v
+        assert call(ev) == -1, (col, v)
+
+
+def test_verify_catches_a_folder_whose_constants_are_not_the_configurations(gen, tmp_path, capsys):
+    """The NMPC's generated Q changed (and the manifest written again, as a generator's bug
+    would leave it): the route alone would not see it (every route call hands over its own
+    weights and reference), the leg on the folder's constants does."""
+    from pendubot_codegen.contract import write_manifest
+    bad = tmp_path / "bad"
+    shutil.copytree(gen, bad)
+    c = (bad / "pdb_nmpc_data.c").read_text()
+    head, rest = c.split("pdb_nmpc_Q[16] = {", 1)
+    first, tail = rest.split(",", 1)
+    (bad / "pdb_nmpc_data.c").write_text(head + "pdb_nmpc_Q[16] = {" + repr(float(first) * 5) + "," + tail)
+    write_manifest(bad)
+    js = tmp_path / "v.json"
+    rc = main(["verify", "--config", str(ROUTE_CFG), "--generated", str(bad), "--build-dir",
+               str(tmp_path / "vb"), "--no-sanitizers", "--json", str(js)] + SHORT)
+    capsys.readouterr()
+    r = json.loads(js.read_text())
+    assert rc == 1 and r["route"]["passed"] and not r["task_leg"]["passed"]
 
 
 def _have_cross_tools() -> bool:
@@ -166,7 +210,9 @@ def test_pil_nmpc(gen, tmp_path, capsys):
     assert rc == 0, out
     r = json.loads(js.read_text())
     assert r["passed"] and r["statuses_identical"]
-    assert r["torque_gap"]["pil_vs_host_c"] <= 1e-9 and r["torque_gap"]["host_c_vs_python"] <= 1e-9
+    g = r["torque_gap"]
+    assert g["pil_vs_host_c"] <= 1e-9 and g["host_c_vs_python"] <= 1e-9
+    assert g["task_leg_host_c_vs_python"] <= 1e-9 and r["route"]["task_leg_samples"] > 0
     ins = r["instructions"]
     assert 0 < ins["feedback"]["median"] <= ins["sample"]["max"]
     assert ins["sample_at_cap"] >= ins["sample"]["max"]

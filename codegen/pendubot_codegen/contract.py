@@ -53,6 +53,10 @@ def config_dict(cfg) -> dict:
     defaults = {f.name: f.default_factory() for f in dataclasses.fields(cfg)
                 if f.name in _WRITTEN_WHEN_SET}
     for name, default in defaults.items():
+        # the NMPC's table is its generated C's input: named by the hash whenever it is the
+        # controller, defaults or not (a default changed in the code is then another design)
+        if name == "nmpc" and cfg.controller.kind == "nmpc":
+            continue
         if getattr(cfg, name) == default:
             d.pop(name)
     for key in MHE_KEYS:   # the MHE's keys (kind "mhe" only) when set: other designs keep their hash

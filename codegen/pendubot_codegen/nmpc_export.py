@@ -195,4 +195,10 @@ def export_from_design(design, out: Path, ref=None, **overrides) -> dict:
     cfg = design.config
     if cfg.controller.kind != "nmpc":
         raise ValueError(f"controller.kind = {cfg.controller.kind!r}: the NMPC's C needs \"nmpc\"")
+    if cfg.nmpc.qp_solver != "riccati":
+        from .config import ConfigError
+        raise ConfigError(f"nmpc.qp_solver = {cfg.nmpc.qp_solver!r}: the generated C solves its QP "
+                          "by the Riccati interior-point method only (runtime_c/pdb_riccati.c); "
+                          '"daqp" is the Python reference\'s condensed fallback, for measuring '
+                          'against: generate with qp_solver = "riccati"')
     return export_from_config(cfg, out, ref=ref, **overrides)

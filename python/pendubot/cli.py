@@ -178,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="out/simulate")
     sp.add_argument("--controller", choices=("python", "c"), default="python",
                     help="the Python reference or the generated C (built from --generated)")
-    sp.add_argument("--generated", default="generated", help="generated folder for --controller c")
+    sp.add_argument("--generated", default=None, help="generated folder for --controller c (default "
+                    "generated; with --route: the NMPC's folder, else its C is generated into --out)")
     sp.add_argument("--touch-q2", type=float, default=None, help="initial pendulum offset, rad")
     sp.add_argument("--touch-dq2", type=float, default=None, help="initial pendulum rate, rad/s")
     sp.add_argument("--route", default=None, metavar="A,B,...",
@@ -190,8 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("verify", help="the generated C beside the Python reference: gap table")
     add_config(sp)
     sp.add_argument("--generated", default="generated")
-    sp.add_argument("--states", type=int, default=1000, help="random states (and model states)")
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--states", type=int, default=None,
+                    help="random states (and model states; default 1000; linear MPC)")
+    sp.add_argument("--seed", type=int, default=None, help="of the random states (default 0; linear MPC)")
     sp.add_argument("--no-sanitizers", action="store_true", help="skip the ASan/UBSan and valgrind runs")
     sp.add_argument("--route", default=None, help="controller.kind = \"nmpc\": the route the C and "
                     "the Python RTI fly (default down-down,mid,up-up,up-down,mid)")
@@ -205,10 +207,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--generated", default="generated")
     sp.add_argument("--min-steps", type=int, default=10_000,
                     help="repeat the scenario until at least this many steps")
-    sp.add_argument("--states", type=int, default=1000, help="random states, each backend")
-    sp.add_argument("--large-set", type=int, default=100_000,
-                    help="more random states for DAQP's largest iteration count (0: skip)")
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--states", type=int, default=None,
+                    help="random states, each backend (default 1000; linear MPC)")
+    sp.add_argument("--large-set", type=int, default=None,
+                    help="more random states for DAQP's largest iteration count (default 100000, "
+                         "0: skip; linear MPC)")
+    sp.add_argument("--seed", type=int, default=None, help="of the random states (default 0; linear MPC)")
     sp.add_argument("--out", default="out/bench", help="bench.json and bench_steps.png go here")
     sp.add_argument("--route", default=None, help="controller.kind = \"nmpc\": the route timed "
                     "(default down-down,mid,up-up,up-down,mid)")
@@ -248,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--build-dir", default="build/pil")
     sp.add_argument("--cases", type=int, default=None,
                     help="balancing cases besides the closed loop (default 200; linear MPC)")
-    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--seed", type=int, default=None, help="of the cases (default 0; linear MPC)")
     sp.add_argument("--mhz", type=float, default=480.0,
                     help="processor clock for the time estimates from instruction counts (default 480)")
     sp.add_argument("--route", default=None,

@@ -102,3 +102,17 @@ def print_gap_table(title: str, rows: list) -> bool:
     print(("all checks passed" if passed else "SOME CHECKS FAILED")
           + (f" ({skipped} skipped)" if skipped else ""))
     return passed
+
+
+def linear_mpc_options(args, cfg, defaults: dict) -> None:
+    """Options of the linear MPC's checks (random states, seeds, cases: `defaults` holds
+    their default values): set to the default when not given; for an NMPC configuration,
+    whose checks fly a route and draw nothing, a given one is refused (it would be ignored)."""
+    for opt, default in defaults.items():
+        v = getattr(args, opt, None)
+        if cfg.controller.kind == "nmpc":
+            if v is not None:
+                raise ConfigError(f"--{opt.replace('_', '-')}: for the linear MPC; the NMPC "
+                                  "(controller.kind = \"nmpc\") flies a route (--route, --dwell)")
+        elif v is None:
+            setattr(args, opt, default)

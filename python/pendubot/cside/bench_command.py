@@ -7,7 +7,7 @@ from pathlib import Path
 from pendubot_codegen.config import ConfigError
 
 from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
-                                     route_options)
+                                     linear_mpc_options, route_options)
 
 
 def cmd_bench(args) -> int:
@@ -15,10 +15,11 @@ def cmd_bench(args) -> int:
     from pendubot.sim.simulate import write_json
     from pendubot.cside.verify import reference_run
     cfg, d = load_design(args)
-    for name in ("min_steps", "states"):
+    legs, dwell = route_options(args, cfg)
+    linear_mpc_options(args, cfg, {"states": 1000, "large_set": 100_000, "seed": 0})
+    for name in ("min_steps",) + (("states",) if cfg.controller.kind != "nmpc" else ()):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} = {getattr(args, name)!r}: must be >= 1")
-    legs, dwell = route_options(args, cfg)
     if cfg.controller.kind == "nmpc":
         return cmd_bench_nmpc(cfg, d, args, legs, dwell)
     if args.large_set < 0:

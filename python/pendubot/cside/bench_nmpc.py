@@ -1,8 +1,10 @@
 """`pendubot bench` for controller.kind = "nmpc": the generated NMPC's sample times on this
-machine along a closed-loop route (the calls its C made, recorded by cside/nmpc_record.py,
-replayed by runtime_c/pdb_nmpc_replay.c), best of R repeats per sample: the feedback (the
-latency from the measurement to the torque), the preparation (before the next sample) and
-the sample's whole work, with the QP's iterations and the workspace's size."""
+machine along a closed-loop route (the calls its C made, recorded by cside/nmpc_record.py, and
+then a leg on the folder's own constants; replayed by runtime_c/pdb_nmpc_replay.c), best of R
+repeats per sample: the feedback, the latency (from the measurement to the torque: the
+feedback and what the measurement set off before it, a reset or new weights), the
+preparation (before the next sample) and the sample's whole work, with the QP's iterations
+and the workspace's size."""
 from __future__ import annotations
 
 import ctypes as C
@@ -12,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.bench import machine, stats
-from pendubot.cside.nmpc_record import STEP, record_route
+from pendubot.cside.nmpc_record import INIT, SAMPLES, record_route
 
 REPO = Path(__file__).resolve().parents[3]
 HARNESS = REPO / "runtime_c" / "pdb_nmpc_replay.c"
@@ -30,41 +32,50 @@ def build_bench_lib(ocp, generated: Path, build_dir: Path, opt: str = "-O2"):
     return CNmpcLib(path, ocp.N, max(max(rows_per_stage(ocp)), 1))
 
 
+def call_replay(lib, ws, ev, refs, Ps, Ws, u, st, it, t) -> int:
+    """pdb_nmpc_replay on these arrays (each table with its row count)."""
+    f = lib.lib.pdb_nmpc_replay
+    f.argtypes = [C.c_void_p, DP, C.c_int, DP, C.c_int, DP, C.c_int, DP, C.c_int, DP, IP, IP, DP]
+    return f(C.cast(ws, C.c_void_p), ev.ctypes.data_as(DP), len(ev), refs.ctypes.data_as(DP),
+             len(refs), Ps.ctypes.data_as(DP), len(Ps), Ws.ctypes.data_as(DP), len(Ws),
+             u.ctypes.data_as(DP), st.ctypes.data_as(IP), it.ctypes.data_as(IP),
+             t.ctypes.data_as(DP))
+
+
 def replay(lib, rec, repeats: int) -> dict:
     """The recorded calls `repeats` times; per event the fastest repeat. Refused when a
     repeat's torques or statuses are not the recording's (then it is not the same loop)."""
     ev, refs, Ps, Ws = (np.ascontiguousarray(a, float) for a in rec.arrays())
     n = len(ev)
-    f = lib.lib.pdb_nmpc_replay
-    f.argtypes = [C.c_void_p, DP, C.c_int, DP, DP, DP, DP, IP, IP, DP]
     ws = C.create_string_buffer(lib.lib.pdb_nmpc_ws_size())
     best = np.full((n, 2), np.inf)
-    steps = ev[:, 0] == STEP
+    steps = np.isin(ev[:, 0], SAMPLES)
     want_u = np.array(rec.u)
     want_st = np.array(rec.status, int).reshape(-1, 3)
     for _ in range(repeats):
         u, t = np.zeros(n), np.zeros((n, 2))
         st, it = np.zeros(n, np.intc), np.zeros(n, np.intc)
-        if f(C.cast(ws, C.c_void_p), ev.ctypes.data_as(DP), n, refs.ctypes.data_as(DP),
-             Ps.ctypes.data_as(DP), Ws.ctypes.data_as(DP), u.ctypes.data_as(DP),
-             st.ctypes.data_as(IP), it.ctypes.data_as(IP), t.ctypes.data_as(DP)) != 0:
+        if call_replay(lib, ws, ev, refs, Ps, Ws, u, st, it, t) != 0:
             raise RuntimeError("pdb_nmpc_replay refused the recording")
         if not (np.array_equal(u[steps], want_u) and np.array_equal(st[steps], want_st[:, 0])
                 and np.array_equal(it[steps], want_st[:, 2])):
             raise RuntimeError("the replay is not the recorded loop (torques or statuses differ)")
         best = np.minimum(best, t)
-    # a sample's work: the calls since the previous sample, its feedback and its preparation
-    fb, prep, total, pending = [], [], [], 0.0
+    # a sample's latency: the calls its measurement set off before the feedback (a reset, new
+    # weights) and the feedback; its work: that and its preparation
+    fb, prep, lat, total, pending = [], [], [], [], 0.0
     for k in range(n):
         if steps[k]:
             fb.append(best[k, 0])
             prep.append(best[k, 1])
+            lat.append(pending + best[k, 0])
             total.append(pending + best[k, 0] + best[k, 1])
             pending = 0.0
-        else:
+        elif ev[k, 0] != INIT:   # start-up, before any sample: not a sample's work
             pending += best[k, 0]
     us = 1e6
-    return dict(feedback_us=stats(np.array(fb) * us), prepare_us=stats(np.array(prep) * us),
+    return dict(feedback_us=stats(np.array(fb) * us), latency_us=stats(np.array(lat) * us),
+                prepare_us=stats(np.array(prep) * us),
                 sample_us=stats(np.array(total) * us), repeats=repeats,
                 qp_iterations=stats(want_st[:, 2]), qp_status_counts={
                     int(s): int(np.count_nonzero(want_st[:, 1] == s)) for s in np.unique(want_st[:, 1])},
@@ -78,11 +89,12 @@ def run_bench_nmpc(cfg, generated: Path, build_dir: Path, legs, dwell: float, mi
     from pendubot.nmpc.route import RouteSpec
     ocp = ocp_from_config(cfg)
     lib = build_bench_lib(ocp, generated, build_dir, opt=opt)
-    run, rec = record_route(ocp, lib, RouteSpec(tuple(legs), dwell=dwell), cfg.nmpc.hold_weights)
+    run, rec, _ = record_route(ocp, lib, RouteSpec(tuple(legs), dwell=dwell), cfg.nmpc.hold_weights)
     repeats = max(10, math.ceil(min_steps / max(1, len(run.u))))
     r = replay(lib, rec, repeats)
     r.update(machine=machine(), route=list(legs), dwell_s=dwell, complete=run.complete,
-             N=ocp.N, dt=ocp.dt, substeps=ocp.substeps, cflags=opt, t=run.t, leg=run.leg)
+             N=ocp.N, dt=ocp.dt, substeps=ocp.substeps, cflags=opt, t=run.t, leg=run.leg,
+             route_samples=len(run.u))
     return r
 
 
@@ -91,11 +103,13 @@ def table_lines(r: dict) -> list[str]:
         return f"| {name} | {s['median']:.1f} | {s['p99']:.1f} | {s['max']:.1f} |"
     it = r["qp_iterations"]
     return [f"NMPC N = {r['N']}, dt = {r['dt']:g} s, {r['substeps']} RK4 step(s); route "
-            f"{' -> '.join(r['route'])} (dwell {r['dwell_s']:g} s, {r['samples']} samples, "
-            f"{'complete' if r['complete'] else 'INCOMPLETE'}); best of {r['repeats']} repeats per "
+            f"{' -> '.join(r['route'])} (dwell {r['dwell_s']:g} s, {r['route_samples']} samples, "
+            f"{'complete' if r['complete'] else 'INCOMPLETE'}) and {r['samples'] - r['route_samples']} "
+            f"samples on the folder's own constants; best of {r['repeats']} repeats per "
             f"sample, {r['cflags']}; {r['machine']}",
             "", "| phase | median (us) | p99 (us) | max (us) |", "|---|---|---|---|",
-            row("feedback (measurement to torque)", r["feedback_us"]),
+            row("feedback", r["feedback_us"]),
+            row("latency (measurement to torque, with a reset or new weights)", r["latency_us"]),
             row("preparation (before the next sample)", r["prepare_us"]),
             row("sample (with resets and weight changes)", r["sample_us"]), "",
             f"QP interior-point iterations: median {it['median']:.0f}, max {it['max']:.0f}; QP "
@@ -115,7 +129,7 @@ def plot(r: dict, path: Path) -> None:
             ax.axvspan(t[sel].min(), t[sel].max(), color="0.92", lw=0)
         ax.annotate(f"-> {r['route'][int(i) + 1]}", (t[sel].min(), 1.0), xycoords=("data", "axes fraction"),
                     xytext=(3, -12), textcoords="offset points", fontsize=8)
-    ax.plot(t, r["sample_us_all"], lw=0.8, label="sample (feedback + preparation), best of "
+    ax.plot(t, r["sample_us_all"][:len(t)], lw=0.8, label="sample (feedback + preparation), best of "
             f"{r['repeats']}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("us")

@@ -194,6 +194,10 @@ class CNmpc:
         return self.L.lib.pdb_nmpc_reset(self.p, x.ctypes.data_as(C.POINTER(C.c_double)),
                                          float(u_prev), self._ref(ref))
 
+    def init(self) -> int:
+        """pdb_nmpc_init again: the folder's constants, no guess."""
+        return self.L.lib.pdb_nmpc_init(self.p)
+
     def prepare(self) -> int:
         return self.L.lib.pdb_nmpc_prepare(self.p)
 

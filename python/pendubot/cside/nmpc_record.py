@@ -1,13 +1,20 @@
 """The NMPC's calls along a closed-loop route, recorded (the generated C's pdb_nmpc_reset,
-set_terminal, set_weights and step, as the route controller makes them): replayed on the
-Cortex-M7 by the PIL firmware (target/pil_nmpc.py, runtime_c/pil/pdb_pil_nmpc.c) and timed
-on the host by runtime_c/pdb_nmpc_replay.c (cside/bench_nmpc.py)."""
+set_terminal, set_weights and step, as the route controller makes them), then a leg to the
+task's equilibrium on the folder's own constants (pdb_nmpc_init, reset and steps with no
+reference: the generated x_ref, u_ref, P, Q and R, which the route's calls all override):
+replayed on the Cortex-M7 by the PIL firmware (target/pil_nmpc.py,
+runtime_c/pil/pdb_pil_nmpc.c) and timed on the host by runtime_c/pdb_nmpc_replay.c
+(cside/bench_nmpc.py)."""
 from __future__ import annotations
 
 import numpy as np
 
-#: the event kinds (the firmware's and the replay harness's numbers)
-STEP, RESET, TERMINAL, WEIGHTS = 0, 1, 2, 3
+#: the event kinds (the firmware's and the replay harness's numbers); STEP_OWN and RESET_OWN:
+#: with the generated reference (NULL), no table index
+STEP, RESET, TERMINAL, WEIGHTS, INIT, STEP_OWN, RESET_OWN = 0, 1, 2, 3, 4, 5, 6
+SAMPLES = (STEP, STEP_OWN)
+#: s of the leg on the folder's own constants after the route (from hanging)
+TASK_LEG_S = 4.0
 
 
 class Recorder:
@@ -30,9 +37,16 @@ class Recorder:
             self.refs.append(key)
         return self.refs.index(key)
 
+    def init(self) -> int:
+        st = self.c.init()
+        self.events.append((INIT, np.zeros(4), 0.0, 0, st))
+        return st
+
     def reset(self, x, u_prev: float = 0.0, ref=None) -> int:
         st = self.c.reset(x, u_prev, ref)
-        self.events.append((RESET, np.array(x, float), float(u_prev), self._ref(ref), st))
+        self.events.append((RESET, np.array(x, float), float(u_prev), self._ref(ref), st)
+                           if ref is not None else
+                           (RESET_OWN, np.array(x, float), float(u_prev), 0, st))
         return st
 
     def set_terminal(self, P) -> int:
@@ -49,14 +63,16 @@ class Recorder:
 
     def step(self, x, ref=None):
         s = self.c.step(x, ref)
-        self.events.append((STEP, np.array(x, float), 0.0, self._ref(ref), s.status))
+        self.events.append((STEP, np.array(x, float), 0.0, self._ref(ref), s.status)
+                           if ref is not None else (STEP_OWN, np.array(x, float), 0.0, 0, s.status))
         self.u.append(s.u)
         self.status.append((s.status, s.qp_status, s.qp_iterations))
         return s
 
     def arrays(self) -> tuple:
         """(events n x 7: kind, x[4], u_prev or R, index; refs x 5; Ps x 16; Ws x 17), an
-        unused zero row where a table is empty (C99 has no empty array)."""
+        unused zero row where a table is empty (C99 has no empty array); the tables' row
+        counts are len(refs) etc. (the harness and the firmware check each index)."""
         ev = np.array([[k, *x, s, i] for k, x, s, i, _ in self.events], float).reshape(-1, 7)
         refs = np.array(self.refs, float).reshape(-1, 5) if self.refs else np.zeros((1, 5))
         Ps = np.array(self.Ps).reshape(-1, 16) if self.Ps else np.zeros((1, 16))
@@ -64,10 +80,52 @@ class Recorder:
         return ev, refs, Ps, Ws
 
 
+def task_leg(ocp, step, seconds: float = TASK_LEG_S, substeps: int = 20):
+    """The closed loop from hanging at rest on the nominal plant (RK4, `substeps` a sample):
+    step(x) -> u each sample; (states, torques)."""
+    from pendubot_codegen.model import build_model
+    from pendubot_codegen.task import EQUILIBRIA
+    plant = build_model(ocp.plant, substeps=substeps)
+    x = np.array(EQUILIBRIA["down-down"], float)
+    xs, us = [], []
+    for _ in range(int(round(seconds / ocp.dt))):
+        xs.append(x.copy())
+        us.append(step(x))
+        x = plant.step(x, us[-1], ocp.dt)
+    return np.array(xs), np.array(us)
+
+
+def record_task_leg(rec: Recorder, ocp, seconds: float = TASK_LEG_S):
+    """On the recorder's workspace: pdb_nmpc_init, then the task leg with no reference (the
+    folder's constants); (states, torques)."""
+    from pendubot_codegen.task import EQUILIBRIA
+    rec.init()
+    rec.reset(np.array(EQUILIBRIA["down-down"], float), 0.0, None)
+    return task_leg(ocp, lambda x: rec.step(x, None).u, seconds)
+
+
+def python_task_leg(cfg, ocp, seconds: float = TASK_LEG_S):
+    """The same leg by the Python RTI tracking the task's equilibrium with the configuration's
+    Q, R and its DARE terminal weight (what the folder's constants must be)."""
+    from pendubot_codegen.task import EQUILIBRIA
+    from pendubot.nmpc.problem import equilibrium_reference
+    from pendubot.nmpc.rti import Rti
+    rti = Rti(ocp, equilibrium_reference(cfg.task.equilibrium))
+    rti.reset(np.array(EQUILIBRIA["down-down"], float), 0.0)
+    last = [0.0]
+
+    def step(x):
+        last[0] = rti.step(x, last[0]).u
+        return last[0]
+    return task_leg(ocp, step, seconds)
+
+
 def record_route(ocp, lib, spec, hold, progress=None):
-    """The route on the nominal plant through the C of `lib` (a CNmpcLib), its calls recorded:
-    (RouteRun, Recorder)."""
+    """The route on the nominal plant through the C of `lib` (a CNmpcLib), its calls recorded,
+    then the task leg on the folder's constants on the same workspace: (RouteRun, Recorder,
+    (states, torques) of the task leg)."""
     from pendubot.nmpc.route import CRti, run_route
     rti = CRti(ocp, None, lib=lib)
     rec = rti.c = Recorder(rti.c)
-    return run_route(ocp, spec, hold=hold, rti=rti, progress=progress), rec
+    run = run_route(ocp, spec, hold=hold, rti=rti, progress=progress)
+    return run, rec, record_task_leg(rec, ocp)

@@ -7,7 +7,7 @@ from pathlib import Path
 from pendubot_codegen.config import ConfigError
 
 from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
-                                     print_gap_table, route_options)
+                                     linear_mpc_options, print_gap_table, route_options)
 
 
 def _verify_rows(r: dict) -> list[tuple[str, str, str, str, bool]]:
@@ -84,6 +84,7 @@ def cmd_verify(args) -> int:
     from pendubot.sim.simulate import write_json
     cfg, d = load_design(args)
     legs, dwell = route_options(args, cfg)
+    linear_mpc_options(args, cfg, {"states": 1000, "seed": 0})
     if cfg.controller.kind == "nmpc":
         return cmd_verify_nmpc(cfg, d, args, legs, dwell)
     if args.states < 1:
@@ -149,11 +150,17 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
                                             dwell, u_c)
     r["nlp"] = VN.nlp_gap(snaps)
     from pendubot.cside.nmpc_cbinding import load_generated
-    r["failure_paths"] = VN.failure_paths(load_generated(ocp, generated, build_dir / "plain"), ocp)
-    ro, sa, nl, fp = r["route"], r["sanitized"], r["nlp"], r["failure_paths"]
+    lib = load_generated(ocp, generated, build_dir / "plain")
+    r["task_leg"] = VN.task_leg_gap(cfg, lib, ocp)
+    r["failure_paths"] = VN.failure_paths(lib, ocp)
+    ro, sa, nl, fp, tl = r["route"], r["sanitized"], r["nlp"], r["failure_paths"], r["task_leg"]
     rows = [("route (C vs Python RTI)", f"max |u_C - u_Py|, {ro['samples']} samples of "
              f"{' -> '.join(legs)}; complete C {ro['complete_c']}, Python {ro['complete_python']}",
-             f"{ro['max_torque_gap']:.1e}", f"{ro['threshold']:.0e}", ro["passed"])]
+             f"{ro['max_torque_gap']:.1e}", f"{ro['threshold']:.0e}", ro["passed"]),
+            ("the folder's constants", f"max |u_C - u_Py|, {tl['samples']} samples from hanging to "
+             f"{cfg.task.equilibrium}, the C on its generated x_ref, u_ref, P, Q, R (no reference "
+             "or weights handed to it)", f"{tl['max_torque_gap']:.1e}", f"{tl['threshold']:.0e}",
+             tl["passed"])]
     if sa.get("skipped"):
         rows.append(("route, ASan/UBSan build", sa["skipped"], "-", "-", None))
     else:
@@ -162,9 +169,10 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
                      "-" if sa["max_torque_gap"] is None else f"{sa['max_torque_gap']:.1e}",
                      f"{sa['threshold']:.0e}", sa["passed"]))
     st = ", ".join(f"{k} {v}" for k, v in nl["statuses"].items())
-    rows.append(("RTI vs converged NLP", f"|u_RTI - u_IPOPT| at {nl['samples']} samples of the "
-                 f"route, median {nl['median_torque_gap'] or 0:.1e} (reported, not a limit; {st})",
-                 "-" if nl["max_torque_gap"] is None else f"{nl['max_torque_gap']:.1e}", "", True))
+    rows.append(("RTI vs converged NLP", f"|u_RTI - u_IPOPT| at {nl['converged']} of {nl['samples']} "
+                 f"samples of the route (IPOPT: {st}), median {nl['median_torque_gap'] or 0:.1e}; "
+                 "the gap reported, not a limit", "-" if nl["max_torque_gap"] is None
+                 else f"{nl['max_torque_gap']:.1e}", ">= 1 solved", nl["converged"] > 0))
     rows.append(("failure paths", f"feedback before reset: status {fp['before_reset']}; NaN "
                  f"measurement: status {fp['nan_step']}, torque {fp['nan_torque']:.3g} N m; then "
                  f"status {fp['after']}", "", "documented", fp["passed"]))

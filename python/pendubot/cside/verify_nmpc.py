@@ -66,6 +66,22 @@ def route_gap(cfg, generated: Path, build_dir: Path, legs, dwell: float, nlp_sam
                 u_c=c.u), py_rti.snaps, ocp
 
 
+def task_leg_gap(cfg, lib, ocp) -> dict:
+    """The leg from hanging to the task's equilibrium on the folder's own constants (the C
+    initialized, reset and stepped with no reference: its generated x_ref, u_ref, P, Q and
+    R, which the route's calls all override) against the Python RTI on the configuration's."""
+    from pendubot.cside.nmpc_cbinding import CNmpc
+    from pendubot.cside.nmpc_record import python_task_leg, task_leg
+    from pendubot_codegen.task import EQUILIBRIA
+    c = CNmpc(lib)
+    c.reset(np.array(EQUILIBRIA["down-down"], float), 0.0, None)
+    _, u_c = task_leg(ocp, lambda x: c.step(x, None).u)
+    _, u_py = python_task_leg(cfg, ocp)
+    gap = float(np.abs(u_c - u_py).max())
+    return dict(samples=len(u_c), max_torque_gap=gap, threshold=TORQUE_GAP,
+                passed=bool(gap <= TORQUE_GAP))
+
+
 def nlp_gap(snaps: list, tol: float = 1e-10) -> dict:
     """At each snapshot the full NLP by IPOPT (the weights in use, started from the guess the
     RTI's QP was built on): |u_RTI - u_NLP| and the NLP's status; reported, not asserted."""
@@ -108,7 +124,7 @@ def sanitized_route(cfg_path: str, generated: Path, build_dir: Path, legs, dwell
 
 def failure_paths(lib, ocp) -> dict:
     """The C's documented statuses on bad input: a feedback before any reset
-    (PDB_NMPC_ERR_ARG, u not written), a non-finite measurement (PDB_NMPC_ERR_NONFINITE, the
+    (PDB_NMPC_ERR_ARG, u not written: the binding's NaN left as it was), a non-finite measurement (PDB_NMPC_ERR_NONFINITE, the
     fallback's torque: finite and within the bounds), and a good sample after it."""
     from pendubot.cside.nmpc_cbinding import CNmpc
     from pendubot.nmpc.problem import equilibrium_reference
@@ -119,10 +135,11 @@ def failure_paths(lib, ocp) -> dict:
     c.reset(x, 0.0, ref)
     bad = c.step(np.array([np.nan, 0.0, 0.0, 0.0]), ref)
     after = c.step(x, ref)
-    return dict(before_reset=before.status, nan_step=bad.status, nan_torque=bad.u,
-                after=after.status,
-                passed=bool(before.status == 5 and bad.status == 4 and np.isfinite(bad.u)
-                            and ocp.u_min <= bad.u <= ocp.u_max and after.status in (0, 1)))
+    return dict(before_reset=before.status, before_reset_u_written=bool(np.isfinite(before.u)),
+                nan_step=bad.status, nan_torque=bad.u, after=after.status,
+                passed=bool(before.status == 5 and not np.isfinite(before.u) and bad.status == 4
+                            and np.isfinite(bad.u) and ocp.u_min <= bad.u <= ocp.u_max
+                            and after.status in (0, 1)))
 
 
 def main(argv=None) -> int:

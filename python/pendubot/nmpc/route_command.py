@@ -50,8 +50,22 @@ def cmd_route(args) -> int:
         if k % 100 == 0:
             print(f"\r  leg {leg + 1}/{len(legs) - 1} ({legs[leg + 1]}): {k * ocp.dt:.1f} s simulated",
                   end="", file=sys.stderr, flush=True)
+    rti = None
+    if args.controller == "c" and getattr(args, "generated", None):
+        # the C of the folder named (its design checked against the configuration's)
+        from pendubot.command_common import generated_hash, load_design
+        from pendubot.cside.nmpc_cbinding import load_generated
+        from .route import CRti
+        _, d = load_design(args)
+        generated_hash(d, Path(args.generated))
+        rti = CRti(ocp, None, lib=load_generated(ocp, Path(args.generated), out / "nmpc_c"))
+    elif args.controller == "c":
+        print(f"note: --controller c without --generated: the NMPC's C generated and built into "
+              f"{out / 'nmpc_c'}", file=sys.stderr)
+    elif getattr(args, "generated", None):
+        raise ConfigError("--generated: for --controller c (the Python RTI needs no folder)")
     run = run_route(ocp, spec, x0=x0, progress=progress, controller=args.controller,
-                    build_dir=out / "nmpc_c", hold=cfg.nmpc.hold_weights)
+                    build_dir=out / "nmpc_c", hold=cfg.nmpc.hold_weights, rti=rti)
     print(file=sys.stderr)
     m = route_metrics(run)
     m.update({"config": str(Path(cfg.source).resolve()), "N": ocp.N, "dt": ocp.dt,

@@ -33,7 +33,10 @@ def cmd_simulate(args) -> int:
         return cmd_route(args)
     from pendubot_codegen.config import load_config
     cfg = load_config(args.config)
-    if cfg.controller.kind == "nmpc" and cfg.task.equilibrium != "down-down":
+    if cfg.controller.kind == "nmpc" and cfg.task.equilibrium == "down-down":
+        raise ConfigError(f"controller.kind = \"nmpc\" with task.equilibrium = 'down-down' "
+                          f"({cfg.source}): no leg to fly from hanging; name one with --route")
+    if cfg.controller.kind == "nmpc":
         # the configuration's controller is the NMPC: its one-leg route from hanging (the
         # linear MPC's swing-up and balancing would be another controller than it asks for)
         import sys
@@ -54,7 +57,7 @@ def cmd_simulate(args) -> int:
         if v is not None:
             check_number("--" + name.replace("_", "-"), v, -lim, lim, unit)
     if args.controller == "c":
-        ctrl = c_controller(d, Path(args.generated))
+        ctrl = c_controller(d, Path(args.generated or "generated"))
     else:
         ctrl = Controller(d)
     traj = simulate(cfg, ctrl, initial_state(cfg, args.touch_q2, args.touch_dq2), duration)

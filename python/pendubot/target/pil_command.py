@@ -8,7 +8,7 @@ from pathlib import Path
 from pendubot_codegen.config import ConfigError
 
 from pendubot.command_common import (check_seed, generated_hash, generated_lib, load_design,
-                                     route_options)
+                                     linear_mpc_options, route_options)
 
 
 def cmd_pil(args) -> int:
@@ -17,10 +17,9 @@ def cmd_pil(args) -> int:
     from pendubot.cside.verify import TORQUE_GAP, random_cases, reference_run
     cfg, d = load_design(args)
     legs, dwell = route_options(args, cfg)
+    linear_mpc_options(args, cfg, {"cases": 200, "seed": 0})
     if cfg.controller.kind == "nmpc":
         return cmd_pil_nmpc(cfg, d, args, legs, dwell)
-    if args.cases is None:
-        args.cases = 200
     if args.cases < 0:
         raise ConfigError(f"--cases = {args.cases!r}: must be >= 0")
     if not (math.isfinite(args.mhz) and args.mhz > 0):
@@ -94,9 +93,6 @@ def cmd_pil_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     import sys
     from pendubot.sim.simulate import write_json
     from pendubot.target import pil_nmpc
-    if args.cases is not None:
-        raise ConfigError("--cases: the linear MPC's balancing cases; the NMPC replays a route "
-                          "(--route, --dwell)")
     pil_nmpc.check_mhz(args.mhz)
     generated = Path(args.generated)
     generated_hash(d, generated)          # damaged, or from another design: refused
@@ -109,8 +105,11 @@ def cmd_pil_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
                               progress=progress)
     print(file=sys.stderr)
     g = r["torque_gap"]
-    ok = (r["route"]["complete"] and r["statuses_identical"] and g["pil_vs_host_c"] <= TORQUE_GAP_NMPC
-          and g["host_c_vs_python"] <= TORQUE_GAP_NMPC)
+    ro = r["route"]
+    ok = (ro["complete"] and ro["python_complete"] and ro["samples"] == ro["python_samples"]
+          and r["statuses_identical"] and g["pil_vs_host_c"] <= TORQUE_GAP_NMPC
+          and g["host_c_vs_python"] <= TORQUE_GAP_NMPC
+          and g["task_leg_host_c_vs_python"] <= TORQUE_GAP_NMPC)
     r["passed"] = ok
     pil_nmpc.print_report(r, cfg.nmpc.resolved(cfg.mpc).dt)
     print("passed" if ok else "FAILED: the board's torques, statuses or the route differ from the "

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.build import configure_and_build, source_dir
-from pendubot.cside.nmpc_record import STEP, Recorder, record_route
+from pendubot.cside.nmpc_record import INIT, SAMPLES, Recorder, python_task_leg, record_route
 from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
                                  image_sizes, run_qemu, worst_stack)
 
@@ -29,7 +29,10 @@ def write_events_header(rec: Recorder, path: Path) -> None:
         "/* replayed by the NMPC's PIL firmware; written by pendubot pil */\n"
         "#ifndef PDB_PIL_NMPC_EVENTS_H\n#define PDB_PIL_NMPC_EVENTS_H\n"
         f"#define PDB_PIL_NMPC_N_EV {len(ev)}\n"
-        "/* kind (0 step, 1 reset, 2 set_terminal, 3 set_weights), x[4], u_prev or R, index */\n"
+        f"#define PDB_PIL_NMPC_N_REFS {len(refs)}\n#define PDB_PIL_NMPC_N_PS {len(Ps)}\n"
+        f"#define PDB_PIL_NMPC_N_WS {len(Ws)}\n"
+        "/* kind (0 step, 1 reset, 2 set_terminal, 3 set_weights, 4 init, 5 step and 6 reset\n"
+        " * with the generated reference), x[4], u_prev or R, index (kinds 0-3) */\n"
         f"static const double PDB_PIL_NMPC_EV[{len(ev)}][7] = {{\n{_rows(ev)}\n}};\n"
         f"static const double PDB_PIL_NMPC_REFS[{len(refs)}][5] = {{\n{_rows(refs)}\n}};\n"
         f"static const double PDB_PIL_NMPC_PS[{len(Ps)}][16] = {{\n{_rows(Ps)}\n}};\n"
@@ -67,13 +70,14 @@ def parse_output(lines: list[str], n_events: int) -> dict:
 
 
 def sample_figures(rec: Recorder, out: dict) -> dict:
-    """Per sample: the feedback, the preparation, and the sample's whole work (the calls
-    since the previous sample's preparation: a reset, new weights, then feedback and
+    """Per sample: the feedback, the preparation, the latency (the calls the sample's
+    measurement set off before its feedback, a reset or new weights, and the feedback: from
+    the measurement to the torque) and the sample's whole work (the latency and the
     preparation), in instructions; the board's torques and statuses."""
-    u, st, fb, prep, total = [], [], [], [], []
+    u, st, fb, prep, lat, total = [], [], [], [], [], []
     pending = 0.0
     for (kind, *_), row in zip(rec.events, out["events"]):
-        if kind == STEP:
+        if kind in SAMPLES:
             if row[0] != "s":
                 raise RuntimeError(f"the firmware's event order differs from the host's: {row}")
             u.append(float(row[1]))
@@ -81,6 +85,7 @@ def sample_figures(rec: Recorder, out: dict) -> dict:
             f, p = int(row[5]) * INSTRUCTIONS_PER_TICK, int(row[6]) * INSTRUCTIONS_PER_TICK
             fb.append(f)
             prep.append(p)
+            lat.append(pending + f)
             total.append(pending + f + p)
             pending = 0.0
         else:
@@ -89,30 +94,39 @@ def sample_figures(rec: Recorder, out: dict) -> dict:
             if int(row[2]) != 0:
                 raise RuntimeError(f"the board refused a call the host made (kind {kind}, "
                                    f"status {row[2]})")
-            pending += int(row[3]) * INSTRUCTIONS_PER_TICK
+            if kind != INIT:   # start-up, before any sample: not a sample's work
+                pending += int(row[3]) * INSTRUCTIONS_PER_TICK
     return dict(u=np.array(u), status=np.array(st, int).reshape(-1, 3), feedback=np.array(fb),
-                prepare=np.array(prep), total=np.array(total))
+                prepare=np.array(prep), latency=np.array(lat), total=np.array(total))
 
 
 def at_cap(s: dict, cap: int) -> dict:
     """The bound on a sample whose QP runs to its cap (nmpc.qp_max_iter): the feedback's
     cost per interior-point iteration as the upper envelope over the samples (its increase
-    over the cheapest feedback of the fewest iterations, per extra iteration), charged up
-    to the cap, plus the dearest preparation and the dearest calls between samples. An
-    extrapolation: a route's samples stop well below the cap."""
+    over the cheapest feedback of the fewest iterations, per extra iteration), each sample
+    carried on at that cost from its own iterations to the cap, plus the dearest
+    preparation and the dearest calls before a feedback. An extrapolation: a route's
+    samples stop well below the cap. cap_within_target: the largest cap whose bound meets
+    the target, None when none does (not even the fewest iterations seen)."""
     it, fb = s["status"][:, 2], s["feedback"]
+    none = dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
     if it.size == 0:
-        return dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
+        return none
     lo = it.min()
     base = float(fb[it == lo].min())
     more = it > lo
-    per_it = float(np.max((fb[more] - base) / (it[more] - lo))) if np.any(more) else None
-    extra = float(np.max(s["total"] - s["feedback"] - s["prepare"], initial=0.0))
-    bound = (None if per_it is None
-             else base + per_it * (cap - lo) + float(s["prepare"].max()) + extra)
-    fits = (None if per_it is None else int(lo + max(0.0, (
-        STEP_TARGET_INSTRUCTIONS - base - float(s["prepare"].max()) - extra) // per_it)))
-    return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound, cap_within_target=fits)
+    if not np.any(more):
+        return none
+    per_it = float(np.max((fb[more] - base) / (it[more] - lo)))
+    extra = float(np.max(s["latency"] - s["feedback"], initial=0.0)) + float(s["prepare"].max())
+
+    def bound(c: int) -> float:
+        return float(np.max(fb + per_it * (c - it))) + extra
+    fits = None
+    for c in range(int(it.max()), cap + 1):
+        if bound(c) <= STEP_TARGET_INSTRUCTIONS:
+            fits = c
+    return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound(cap), cap_within_target=fits)
 
 
 def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: float,
@@ -130,8 +144,9 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
     hold = cfg.nmpc.hold_weights
     spec = RouteSpec(tuple(legs), dwell=dwell)
     lib = load_generated(ocp, generated, build_dir / "host")
-    host, rec = record_route(ocp, lib, spec, hold, progress=progress)
+    host, rec, (_, u_leg) = record_route(ocp, lib, spec, hold, progress=progress)
     py = run_route(ocp, spec, hold=hold, controller="python")
+    _, u_leg_py = python_task_leg(cfg, ocp)
     elf = build_firmware(generated, build_dir / "m7", rec)
     out = parse_output(run_qemu(elf, timeout_s=1800.0), len(rec.events))
     s = sample_figures(rec, out)
@@ -141,15 +156,18 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
     worst = float(s["total"].max())
     return dict(
         board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
-        route=dict(legs=list(legs), dwell_s=dwell, samples=len(s["u"]), complete=host.complete,
-                   python_complete=py.complete),
+        route=dict(legs=list(legs), dwell_s=dwell, samples=len(host.u), complete=host.complete,
+                   python_complete=py.complete, python_samples=len(py.u),
+                   task_leg_samples=len(u_leg), samples_replayed=len(s["u"])),
         torque_gap=dict(pil_vs_host_c=float(np.abs(s["u"] - np.array(rec.u)).max()),
                         host_c_vs_python=float(np.abs(host.u[:n] - py.u[:n]).max()),
-                        samples_compared_with_python=n, python_samples=len(py.u)),
+                        samples_compared_with_python=n,
+                        task_leg_host_c_vs_python=float(np.abs(u_leg - u_leg_py).max())),
         statuses_identical=bool(np.array_equal(s["status"], np.array(rec.status, int).reshape(-1, 3))),
         qp_iterations_max=int(s["status"][:, 2].max(initial=0)),
         instructions=dict(feedback=stats(s["feedback"]), prepare=stats(s["prepare"]),
-                          sample=stats(s["total"]), worst=worst, mhz=mhz,
+                          latency=stats(s["latency"]), sample=stats(s["total"]), worst=worst,
+                          worst_sample_index=int(np.argmax(s["total"])), mhz=mhz,
                           worst_ms_at_mhz=worst / (mhz * 1e3), budget_dt_at_mhz=budget,
                           target=STEP_TARGET_INSTRUCTIONS,
                           within_target=bool(worst <= STEP_TARGET_INSTRUCTIONS), **cap),
@@ -168,12 +186,14 @@ def print_report(r: dict, dt: float) -> None:
         return f"{v / 1e6:.3f} M"
     print(f"board       {r['board']}")
     print(f"route       {' -> '.join(ro['legs'])}, dwell {ro['dwell_s']:g} s: {ro['samples']} samples "
-          f"(host C route {'complete' if ro['complete'] else 'INCOMPLETE'})")
-    print(f"torques     max |u_PIL - u_host C| {g['pil_vs_host_c']:.1e}, statuses identical: "
-          f"{r['statuses_identical']}; max |u_host C - u_Python| {g['host_c_vs_python']:.1e} "
-          f"over {g['samples_compared_with_python']} samples")
+          f"(host C route {'complete' if ro['complete'] else 'INCOMPLETE'}, Python "
+          f"{'complete' if ro['python_complete'] else 'INCOMPLETE'}), then {ro['task_leg_samples']} "
+          "samples to the task's equilibrium on the folder's own constants")
+    print(f"torques     max |u_PIL - u_host C| {g['pil_vs_host_c']:.1e} over {ro['samples_replayed']} "
+          f"samples, statuses identical: {r['statuses_identical']}; max |u_host C - u_Python| "
+          f"{g['host_c_vs_python']:.1e} on the route, {g['task_leg_host_c_vs_python']:.1e} on the leg")
     print(f"QP          interior-point iterations at most {r['qp_iterations_max']}")
-    for name in ("feedback", "prepare", "sample"):
+    for name in ("feedback", "latency", "prepare", "sample"):
         st = ins[name]
         print(f"{name:11s} instructions median {m(st['median'])}, p99 {m(st['p99'])}, max {m(st['max'])}")
     print(f"at {ins['mhz']:g} MHz, one instruction a cycle (an estimate: confirm on the part): worst "
@@ -183,7 +203,8 @@ def print_report(r: dict, dt: float) -> None:
         print(f"bound       {ins['per_iteration'] / 1e3:.1f} k instructions per QP iteration (upper "
               f"envelope); a sample whose QP runs to its cap of {ins['qp_cap']}: "
               f"{m(ins['sample_at_cap'])} ({ins['sample_at_cap'] / (ins['mhz'] * 1e3):.2f} ms, "
-              f"extrapolated); the largest cap whose bound meets the target: {ins['cap_within_target']}")
+              "extrapolated); the largest cap whose bound meets the target: "
+              + (str(ins['cap_within_target']) if ins['cap_within_target'] is not None else "none"))
     sz = r["sizes"]
     print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B "
           f"(workspace pdb_nmpc_ws_t {r['workspace_bytes']} B)")
