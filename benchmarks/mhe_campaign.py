@@ -46,6 +46,8 @@ VARIANTS = {
     "mhe-h30": {"kind": "mhe", "mhe_huber": 30.0},
     "mhe-10": {"kind": "mhe", "mhe_window": 10},
     "mhe-30": {"kind": "mhe", "mhe_window": 30},
+    "mhe-i2": {"kind": "mhe", "mhe_iterations": 2},       # two Gauss-Newton iterations a sample
+    "mhe-h5-i2": {"kind": "mhe", "mhe_huber": 5.0, "mhe_iterations": 2},
 }
 AFTER_KICK = 10      # samples: 0.1 s at T = 0.01 s
 
