@@ -90,6 +90,7 @@ def test_verify_nmpc(gen, tmp_path, capsys):
     assert r["failure_paths"] == {**r["failure_paths"], "before_reset": 5, "nan_step": 4,
                                   "before_reset_u_written": False, "passed": True}
     assert r["task_leg"]["passed"] and r["task_leg"]["max_torque_gap"] <= 1e-9
+    assert r["cold"]["passed"] and r["cold"]["at_cap"] > 0
     assert "RTI vs converged NLP" in out
 
 
@@ -194,6 +195,10 @@ def test_verify_catches_a_folder_whose_constants_are_not_the_configurations(gen,
     assert rc == 1 and r["route"]["passed"] and not r["task_leg"]["passed"]
 
 
+def ins_at_cap_measured(r) -> float:
+    return r["instructions"]["measured_at_cap"]
+
+
 def _have_cross_tools() -> bool:
     return all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm"))
 
@@ -213,6 +218,9 @@ def test_pil_nmpc(gen, tmp_path, capsys):
     g = r["torque_gap"]
     assert g["pil_vs_host_c"] <= 1e-9 and g["host_c_vs_python"] <= 1e-9
     assert g["task_leg_host_c_vs_python"] <= 1e-9 and r["route"]["task_leg_samples"] > 0
+    # the cold samples run QPs to the cap: measured there, the extrapolation above them
+    assert g["cold_host_c_vs_python"] <= 1e-9 and r["cold"]["samples"] > 0
+    assert r["cold"]["at_cap"] > 0 and ins_at_cap_measured(r) <= r["instructions"]["sample_at_cap"]
     ins = r["instructions"]
     assert 0 < ins["feedback"]["median"] <= ins["sample"]["max"]
     assert ins["sample_at_cap"] >= ins["sample"]["max"]

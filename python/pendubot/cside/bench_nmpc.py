@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.bench import machine, stats
-from pendubot.cside.nmpc_record import INIT, SAMPLES, record_route
+from pendubot.cside.nmpc_record import INIT, SAMPLES, STRESS_N, record_route, record_stress
 
 REPO = Path(__file__).resolve().parents[3]
 HARNESS = REPO / "runtime_c" / "pdb_nmpc_replay.c"
@@ -90,6 +90,7 @@ def run_bench_nmpc(cfg, generated: Path, build_dir: Path, legs, dwell: float, mi
     ocp = ocp_from_config(cfg)
     lib = build_bench_lib(ocp, generated, build_dir, opt=opt)
     run, rec, _ = record_route(ocp, lib, RouteSpec(tuple(legs), dwell=dwell), cfg.nmpc.hold_weights)
+    record_stress(rec, ocp)
     repeats = max(10, math.ceil(min_steps / max(1, len(run.u))))
     r = replay(lib, rec, repeats)
     r.update(machine=machine(), route=list(legs), dwell_s=dwell, complete=run.complete,
@@ -104,8 +105,9 @@ def table_lines(r: dict) -> list[str]:
     it = r["qp_iterations"]
     return [f"NMPC N = {r['N']}, dt = {r['dt']:g} s, {r['substeps']} RK4 step(s); route "
             f"{' -> '.join(r['route'])} (dwell {r['dwell_s']:g} s, {r['route_samples']} samples, "
-            f"{'complete' if r['complete'] else 'INCOMPLETE'}) and {r['samples'] - r['route_samples']} "
-            f"samples on the folder's own constants; best of {r['repeats']} repeats per "
+            f"{'complete' if r['complete'] else 'INCOMPLETE'}), "
+            f"{r['samples'] - r['route_samples'] - STRESS_N} samples on the folder's own constants and "
+            f"{STRESS_N} cold samples from random states; best of {r['repeats']} repeats per "
             f"sample, {r['cflags']}; {r['machine']}",
             "", "| phase | median (us) | p99 (us) | max (us) |", "|---|---|---|---|",
             row("feedback", r["feedback_us"]),

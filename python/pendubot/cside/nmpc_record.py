@@ -1,7 +1,8 @@
 """The NMPC's calls along a closed-loop route, recorded (the generated C's pdb_nmpc_reset,
 set_terminal, set_weights and step, as the route controller makes them), then a leg to the
 task's equilibrium on the folder's own constants (pdb_nmpc_init, reset and steps with no
-reference: the generated x_ref, u_ref, P, Q and R, which the route's calls all override):
+reference: the generated x_ref, u_ref, P, Q and R, which the route's calls all override), and
+cold samples from random states (a reset, then one sample: the QP's hardest work):
 replayed on the Cortex-M7 by the PIL firmware (target/pil_nmpc.py,
 runtime_c/pil/pdb_pil_nmpc.c) and timed on the host by runtime_c/pdb_nmpc_replay.c
 (cside/bench_nmpc.py)."""
@@ -15,6 +16,9 @@ STEP, RESET, TERMINAL, WEIGHTS, INIT, STEP_OWN, RESET_OWN = 0, 1, 2, 3, 4, 5, 6
 SAMPLES = (STEP, STEP_OWN)
 #: s of the leg on the folder's own constants after the route (from hanging)
 TASK_LEG_S = 4.0
+#: cold samples after it: a reset at a random state, then one sample (no warm guess: the QP's
+#: hardest work), on the folder's constants; their number and seed
+STRESS_N, STRESS_SEED = 100, 0
 
 
 class Recorder:
@@ -129,3 +133,36 @@ def record_route(ocp, lib, spec, hold, progress=None):
     rec = rti.c = Recorder(rti.c)
     run = run_route(ocp, spec, hold=hold, rti=rti, progress=progress)
     return run, rec, record_task_leg(rec, ocp)
+
+
+def stress_states(ocp, n: int = STRESS_N, seed: int = STRESS_SEED):
+    """n random states (angles over a turn, rates up to 3 and 6 rad/s) with a torque before
+    each (within the bounds): (states n x 4, torques n)."""
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-3.0, 3.0, n),
+                         rng.uniform(-np.pi, np.pi, n), rng.uniform(-6.0, 6.0, n)])
+    return x, rng.uniform(ocp.u_min, ocp.u_max, n)
+
+
+def record_stress(rec: Recorder, ocp, n: int = STRESS_N, seed: int = STRESS_SEED) -> np.ndarray:
+    """The cold samples through the recorder (reset at the state with its torque, one sample,
+    the folder's reference): the host's torques."""
+    xs, ups = stress_states(ocp, n, seed)
+    out = []
+    for x, up in zip(xs, ups):
+        rec.reset(x, float(up), None)
+        out.append(rec.step(x, None).u)
+    return np.array(out)
+
+
+def python_stress(cfg, ocp, n: int = STRESS_N, seed: int = STRESS_SEED) -> np.ndarray:
+    """The same cold samples by the Python RTI on the configuration's task reference."""
+    from pendubot.nmpc.problem import equilibrium_reference
+    from pendubot.nmpc.rti import Rti
+    rti = Rti(ocp, equilibrium_reference(cfg.task.equilibrium))
+    xs, ups = stress_states(ocp, n, seed)
+    out = []
+    for x, up in zip(xs, ups):
+        rti.reset(x, float(up))
+        out.append(rti.step(x, float(up)).u)
+    return np.array(out)

@@ -152,6 +152,7 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     from pendubot.cside.nmpc_cbinding import load_generated
     lib = load_generated(ocp, generated, build_dir / "plain")
     r["task_leg"] = VN.task_leg_gap(cfg, lib, ocp)
+    r["cold"] = VN.cold_gap(cfg, lib, ocp)
     r["failure_paths"] = VN.failure_paths(lib, ocp)
     ro, sa, nl, fp, tl = r["route"], r["sanitized"], r["nlp"], r["failure_paths"], r["task_leg"]
     rows = [("route (C vs Python RTI)", f"max |u_C - u_Py|, {ro['samples']} samples of "
@@ -160,7 +161,10 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
             ("the folder's constants", f"max |u_C - u_Py|, {tl['samples']} samples from hanging to "
              f"{cfg.task.equilibrium}, the C on its generated x_ref, u_ref, P, Q, R (no reference "
              "or weights handed to it)", f"{tl['max_torque_gap']:.1e}", f"{tl['threshold']:.0e}",
-             tl["passed"])]
+             tl["passed"]),
+            ("cold samples", f"max |u_C - u_Py|, {r['cold']['samples']} random states, a reset and "
+             f"one sample each ({r['cold']['at_cap']} with the QP at its cap of {ocp.qp_max_iter})",
+             f"{r['cold']['max_torque_gap']:.1e}", f"{r['cold']['threshold']:.0e}", r["cold"]["passed"])]
     if sa.get("skipped"):
         rows.append(("route, ASan/UBSan build", sa["skipped"], "-", "-", None))
     else:

@@ -82,6 +82,25 @@ def task_leg_gap(cfg, lib, ocp) -> dict:
                 passed=bool(gap <= TORQUE_GAP))
 
 
+def cold_gap(cfg, lib, ocp) -> dict:
+    """Cold samples from random states (a reset, one sample: the QP from a held guess, often
+    to its cap) on the folder's constants, C against the Python RTI."""
+    from pendubot.cside.nmpc_cbinding import CNmpc
+    from pendubot.cside.nmpc_record import python_stress, stress_states
+    c = CNmpc(lib)
+    xs, ups = stress_states(ocp)
+    u_c, its = [], []
+    for x, up in zip(xs, ups):
+        c.reset(x, float(up), None)
+        st = c.step(x, None)
+        u_c.append(st.u)
+        its.append(st.qp_iterations)
+    gap = float(np.abs(np.array(u_c) - python_stress(cfg, ocp)).max())
+    return dict(samples=len(u_c), max_torque_gap=gap, threshold=TORQUE_GAP,
+                at_cap=int(np.count_nonzero(np.array(its) >= ocp.qp_max_iter)),
+                passed=bool(gap <= TORQUE_GAP))
+
+
 def nlp_gap(snaps: list, tol: float = 1e-10) -> dict:
     """At each snapshot the full NLP by IPOPT (the weights in use, started from the guess the
     RTI's QP was built on): |u_RTI - u_NLP| and the NLP's status; reported, not asserted."""

@@ -109,7 +109,8 @@ def cmd_pil_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     ok = (ro["complete"] and ro["python_complete"] and ro["samples"] == ro["python_samples"]
           and r["statuses_identical"] and g["pil_vs_host_c"] <= TORQUE_GAP_NMPC
           and g["host_c_vs_python"] <= TORQUE_GAP_NMPC
-          and g["task_leg_host_c_vs_python"] <= TORQUE_GAP_NMPC)
+          and g["task_leg_host_c_vs_python"] <= TORQUE_GAP_NMPC
+          and g["cold_host_c_vs_python"] <= TORQUE_GAP_NMPC)
     r["passed"] = ok
     pil_nmpc.print_report(r, cfg.nmpc.resolved(cfg.mpc).dt)
     print("passed" if ok else "FAILED: the board's torques, statuses or the route differ from the "

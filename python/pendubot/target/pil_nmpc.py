@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.build import configure_and_build, source_dir
-from pendubot.cside.nmpc_record import INIT, SAMPLES, Recorder, python_task_leg, record_route
+from pendubot.cside.nmpc_record import (INIT, SAMPLES, Recorder, python_stress, python_task_leg,
+                                       record_route, record_stress)
 from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
                                  image_sizes, run_qemu, worst_stack)
 
@@ -111,12 +112,12 @@ def at_cap(s: dict, cap: int) -> dict:
     it, fb = s["status"][:, 2], s["feedback"]
     none = dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
     if it.size == 0:
-        return none
+        return {**none, "samples_at_cap": 0, "measured_at_cap": None}
     lo = it.min()
     base = float(fb[it == lo].min())
     more = it > lo
     if not np.any(more):
-        return none
+        return {**none, "samples_at_cap": 0, "measured_at_cap": None}
     per_it = float(np.max((fb[more] - base) / (it[more] - lo)))
     extra = float(np.max(s["latency"] - s["feedback"], initial=0.0)) + float(s["prepare"].max())
 
@@ -126,13 +127,17 @@ def at_cap(s: dict, cap: int) -> dict:
     for c in range(int(it.max()), cap + 1):
         if bound(c) <= STEP_TARGET_INSTRUCTIONS:
             fits = c
-    return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound(cap), cap_within_target=fits)
+    hit = it >= cap
+    return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound(cap), cap_within_target=fits,
+                samples_at_cap=int(np.count_nonzero(hit)),
+                measured_at_cap=float(s["total"][hit].max()) if np.any(hit) else None)
 
 
 def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: float,
                  mhz: float = 480.0, progress=None) -> dict:
-    """The route on the host's C (recorded) and the Python RTI, the recording replayed on the
-    board; the torques compared and the figures."""
+    """The route on the host's C (recorded) and the Python RTI, then the leg on the folder's
+    constants and the cold samples; the recording replayed on the board; the torques compared
+    and the figures."""
     from pendubot_codegen.contract import check_generated
     from pendubot.cside.bench import stats
     from pendubot.cside.nmpc_cbinding import load_generated
@@ -145,12 +150,16 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
     spec = RouteSpec(tuple(legs), dwell=dwell)
     lib = load_generated(ocp, generated, build_dir / "host")
     host, rec, (_, u_leg) = record_route(ocp, lib, spec, hold, progress=progress)
+    u_stress = record_stress(rec, ocp)
     py = run_route(ocp, spec, hold=hold, controller="python")
     _, u_leg_py = python_task_leg(cfg, ocp)
+    u_stress_py = python_stress(cfg, ocp)
     elf = build_firmware(generated, build_dir / "m7", rec)
     out = parse_output(run_qemu(elf, timeout_s=1800.0), len(rec.events))
     s = sample_figures(rec, out)
     cap = at_cap(s, ocp.qp_max_iter)
+    cold = slice(len(s["u"]) - len(u_stress), len(s["u"]))
+    it_cold = s["status"][cold, 2]
     n = min(len(py.u), len(host.u))
     budget = cfg.nmpc.resolved(cfg.mpc).dt * mhz * 1e6
     worst = float(s["total"].max())
@@ -162,7 +171,11 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
         torque_gap=dict(pil_vs_host_c=float(np.abs(s["u"] - np.array(rec.u)).max()),
                         host_c_vs_python=float(np.abs(host.u[:n] - py.u[:n]).max()),
                         samples_compared_with_python=n,
-                        task_leg_host_c_vs_python=float(np.abs(u_leg - u_leg_py).max())),
+                        task_leg_host_c_vs_python=float(np.abs(u_leg - u_leg_py).max()),
+                        cold_host_c_vs_python=float(np.abs(u_stress - u_stress_py).max())),
+        cold=dict(samples=len(u_stress), qp_iterations_max=int(it_cold.max(initial=0)),
+                  at_cap=int(np.count_nonzero(it_cold >= ocp.qp_max_iter)),
+                  sample=stats(s["total"][cold]), latency=stats(s["latency"][cold])),
         statuses_identical=bool(np.array_equal(s["status"], np.array(rec.status, int).reshape(-1, 3))),
         qp_iterations_max=int(s["status"][:, 2].max(initial=0)),
         instructions=dict(feedback=stats(s["feedback"]), prepare=stats(s["prepare"]),
@@ -188,11 +201,16 @@ def print_report(r: dict, dt: float) -> None:
     print(f"route       {' -> '.join(ro['legs'])}, dwell {ro['dwell_s']:g} s: {ro['samples']} samples "
           f"(host C route {'complete' if ro['complete'] else 'INCOMPLETE'}, Python "
           f"{'complete' if ro['python_complete'] else 'INCOMPLETE'}), then {ro['task_leg_samples']} "
-          "samples to the task's equilibrium on the folder's own constants")
+          f"samples to the task's equilibrium on the folder's own constants, {r['cold']['samples']} "
+          "cold samples from random states")
     print(f"torques     max |u_PIL - u_host C| {g['pil_vs_host_c']:.1e} over {ro['samples_replayed']} "
           f"samples, statuses identical: {r['statuses_identical']}; max |u_host C - u_Python| "
-          f"{g['host_c_vs_python']:.1e} on the route, {g['task_leg_host_c_vs_python']:.1e} on the leg")
-    print(f"QP          interior-point iterations at most {r['qp_iterations_max']}")
+          f"{g['host_c_vs_python']:.1e} on the route, {g['task_leg_host_c_vs_python']:.1e} on the leg, "
+          f"{g['cold_host_c_vs_python']:.1e} on the cold samples")
+    co = r["cold"]
+    print(f"QP          interior-point iterations at most {r['qp_iterations_max']}; the cold samples: "
+          f"{co['at_cap']} of {co['samples']} at the cap of {ins['qp_cap']}, their worst sample "
+          f"{m(co['sample']['max'])} (latency {m(co['latency']['max'])})")
     for name in ("feedback", "latency", "prepare", "sample"):
         st = ins[name]
         print(f"{name:11s} instructions median {m(st['median'])}, p99 {m(st['p99'])}, max {m(st['max'])}")
@@ -200,10 +218,13 @@ def print_report(r: dict, dt: float) -> None:
           f"sample {ins['worst_ms_at_mhz']:.2f} ms of dt = {dt * 1e3:g} ms; the issue's target "
           f"{m(ins['target'])} (T/2 of 10 ms): {'met' if ins['within_target'] else 'NOT met'}")
     if ins["sample_at_cap"] is not None:
+        at = (f"measured {m(ins['measured_at_cap'])} at most over the {ins['samples_at_cap']} samples "
+              "that reached it; " if ins["measured_at_cap"] is not None else "")
         print(f"bound       {ins['per_iteration'] / 1e3:.1f} k instructions per QP iteration (upper "
-              f"envelope); a sample whose QP runs to its cap of {ins['qp_cap']}: "
-              f"{m(ins['sample_at_cap'])} ({ins['sample_at_cap'] / (ins['mhz'] * 1e3):.2f} ms, "
-              "extrapolated); the largest cap whose bound meets the target: "
+              f"envelope); a sample whose QP runs to its cap of {ins['qp_cap']}: {at}extrapolated, "
+              f"every cost at its worst at once, {m(ins['sample_at_cap'])} "
+              f"({ins['sample_at_cap'] / (ins['mhz'] * 1e3):.2f} ms); the largest cap whose "
+              "extrapolation meets the target: "
               + (str(ins['cap_within_target']) if ins['cap_within_target'] is not None else "none"))
     sz = r["sizes"]
     print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B "
