@@ -42,14 +42,14 @@ int pdb_nmpc_replay(pdb_nmpc_ws_t *ws, const double *ev, int n, const double *re
     if (pdb_nmpc_init(ws) != PDB_NMPC_OK) return -1;
     for (k = 0; k < n; ++k) {
         const double *e = ev + 7 * k;
-        const int kind = (int)e[0];
+        const int kind = table_index(e[0], 7);   /* a whole number 0..6, checked before use */
         const int of = kind <= 1 ? n_refs : kind == 2 ? n_Ps : kind == 3 ? n_Ws : 1;
-        const int i = kind <= 3 ? table_index(e[6], of) : 0;
+        const int i = (kind >= 0 && kind <= 3) ? table_index(e[6], of) : 0;
         pdb_nmpc_ref_t ref;
         pdb_nmpc_info_t info = {0, -1, 0};
         double t0, t1, t2, uk = 0.0;
         int j, st;
-        if (!(e[0] >= 0.0 && e[0] <= 6.0) || i < 0) {
+        if (kind < 0 || i < 0) {
             return -1;
         }
         if (kind == 0 || kind == 1) {   /* index: a reference (else a P or a weight pair) */

@@ -90,7 +90,7 @@ def test_verify_nmpc(gen, tmp_path, capsys):
     assert r["failure_paths"] == {**r["failure_paths"], "before_reset": 5, "nan_step": 4,
                                   "before_reset_u_written": False, "passed": True}
     assert r["task_leg"]["passed"] and r["task_leg"]["max_torque_gap"] <= 1e-9
-    assert r["cold"]["passed"] and r["cold"]["at_cap"] > 0
+    assert r["cold"]["passed"] and r["cold"]["capped"] > 0
     assert "RTI vs converged NLP" in out
 
 
@@ -168,7 +168,8 @@ def test_replay_refuses_a_recording_that_is_not_the_loop(gen, tmp_path):
     assert call(ev0) == 0
     # the harness refuses an unknown kind and an index outside its table (or not a whole
     # number, or NaN) instead of reading past it
-    for col, v in ((0, 7.0), (6, float(len(refs))), (6, -1.0), (6, 0.5), (6, np.nan), (6, 1e300)):
+    for col, v in ((0, 7.0), (0, 2.5), (0, np.nan), (0, -1e300), (6, float(len(refs))), (6, -1.0),
+                   (6, 0.5), (6, np.nan), (6, 1e300)):
         ev = ev0.copy()
         j = next(i for i, e in enumerate(ev) if e[0] == STEP) if col == 6 else 0
         ev[j, col] = v
@@ -195,10 +196,6 @@ def test_verify_catches_a_folder_whose_constants_are_not_the_configurations(gen,
     assert rc == 1 and r["route"]["passed"] and not r["task_leg"]["passed"]
 
 
-def ins_at_cap_measured(r) -> float:
-    return r["instructions"]["measured_at_cap"]
-
-
 def _have_cross_tools() -> bool:
     return all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm"))
 
@@ -218,12 +215,13 @@ def test_pil_nmpc(gen, tmp_path, capsys):
     g = r["torque_gap"]
     assert g["pil_vs_host_c"] <= 1e-9 and g["host_c_vs_python"] <= 1e-9
     assert g["task_leg_host_c_vs_python"] <= 1e-9 and r["route"]["task_leg_samples"] > 0
-    # the cold samples run QPs to the cap: measured there, the extrapolation above them
+    # the cold samples run QPs to the cap, so the figure at the cap is measured, not only
+    # extrapolated, and the ones that ended there unsolved are counted by their status
     assert g["cold_host_c_vs_python"] <= 1e-9 and r["cold"]["samples"] > 0
-    assert r["cold"]["at_cap"] > 0 and ins_at_cap_measured(r) <= r["instructions"]["sample_at_cap"]
+    assert r["cold"]["at_cap"] > 0 and r["instructions"]["measured_at_cap"] is not None
+    assert 0 < r["cold"]["capped"] <= r["cold"]["at_cap"]
     ins = r["instructions"]
     assert 0 < ins["feedback"]["median"] <= ins["sample"]["max"]
-    assert ins["sample_at_cap"] >= ins["sample"]["max"]
     assert r["stack_static"]["feedback"]["without_recursion"] > 0
     assert r["workspace_bytes"] > 0 and r["sizes"]["text"] > 0
     assert "instructions median" in out

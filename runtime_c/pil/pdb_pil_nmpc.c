@@ -49,15 +49,15 @@ static int run(pdb_nmpc_ws_t *ws)
     int k;
     for (k = 0; k < PDB_PIL_NMPC_N_EV; ++k) {
         const double *e = PDB_PIL_NMPC_EV[k];
-        const int kind = (int)e[0];
+        const int kind = table_index(e[0], 7);   /* a whole number 0..6, checked before use */
         const int of = kind <= 1 ? PDB_PIL_NMPC_N_REFS : kind == 2 ? PDB_PIL_NMPC_N_PS
                        : kind == 3 ? PDB_PIL_NMPC_N_WS : 1;
-        const int idx = kind <= 3 ? table_index(e[6], of) : 0;
+        const int idx = (kind >= 0 && kind <= 3) ? table_index(e[6], of) : 0;
         pdb_nmpc_ref_t ref;
         pdb_nmpc_info_t info = {0, -1, 0};
         double u = 0.0;
         int st = PDB_NMPC_ERR_ARG;
-        if (!(e[0] >= 0.0 && e[0] <= 6.0) || idx < 0) {
+        if (kind < 0 || idx < 0) {
             printf("bad event %d\n", k);
             return -1;
         }

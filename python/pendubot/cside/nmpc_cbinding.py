@@ -178,7 +178,10 @@ class CNmpc:
         self.L = lib
         self.ws = C.create_string_buffer(lib.lib.pdb_nmpc_ws_size())
         self.p = C.cast(self.ws, C.c_void_p)
-        assert lib.lib.pdb_nmpc_init(self.p) == 0
+        st = lib.lib.pdb_nmpc_init(self.p)
+        if st != 0:   # (not an assert: python -O would skip the initialisation itself)
+            raise RuntimeError(f"pdb_nmpc_init: status {st} (the library's model and data files "
+                               "not generated together?)")
         self.info = lib.Info()
 
     def _ref(self, ref):

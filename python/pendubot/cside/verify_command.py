@@ -163,7 +163,8 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
              "or weights handed to it)", f"{tl['max_torque_gap']:.1e}", f"{tl['threshold']:.0e}",
              tl["passed"]),
             ("cold samples", f"max |u_C - u_Py|, {r['cold']['samples']} random states, a reset and "
-             f"one sample each ({r['cold']['at_cap']} with the QP at its cap of {ocp.qp_max_iter})",
+             f"one sample each ({r['cold']['capped']} ended at the QP's cap of {ocp.qp_max_iter}, "
+             "its iterate taken)",
              f"{r['cold']['max_torque_gap']:.1e}", f"{r['cold']['threshold']:.0e}", r["cold"]["passed"])]
     if sa.get("skipped"):
         rows.append(("route, ASan/UBSan build", sa["skipped"], "-", "-", None))

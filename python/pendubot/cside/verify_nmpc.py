@@ -94,10 +94,10 @@ def cold_gap(cfg, lib, ocp) -> dict:
         c.reset(x, float(up), None)
         st = c.step(x, None)
         u_c.append(st.u)
-        its.append(st.qp_iterations)
+        its.append(st.status)
     gap = float(np.abs(np.array(u_c) - python_stress(cfg, ocp)).max())
     return dict(samples=len(u_c), max_torque_gap=gap, threshold=TORQUE_GAP,
-                at_cap=int(np.count_nonzero(np.array(its) >= ocp.qp_max_iter)),
+                capped=int(np.count_nonzero(np.array(its) == 1)),   # PDB_NMPC_QP_MAXITER
                 passed=bool(gap <= TORQUE_GAP))
 
 

@@ -47,6 +47,8 @@ def cmd_simulate(args) -> int:
         return cmd_route(args)
     if getattr(args, "dwell", None) is not None:
         raise ConfigError("--dwell: only with --route")
+    if args.generated is not None and args.controller != "c":
+        raise ConfigError("--generated: for --controller c (the Python reference needs no folder)")
     cfg, d = load_design(args)
     duration = args.duration if args.duration is not None else cfg.simulation.duration
     if not duration > 0:

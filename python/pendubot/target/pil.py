@@ -287,8 +287,11 @@ def instruction_figures(out: PilOutput, cap: int, T: float, mhz: float) -> dict:
     slopes = [(b["worst"] - a["worst"]) / (b["cap"] - a["cap"]) for a, b in zip(sw, sw[1:])]
     res["per_iteration_large_working_set"] = max(slopes, default=None)
     per_it = max(slopes + ([res["per_iteration"]] if res["per_iteration"] else []), default=None)
-    if rows.size and rows[:, 3].max() >= cap:
-        res["at_cap"], res["at_cap_measured"] = float(rows[rows[:, 3] >= cap, 4].max()), True
+    # at the cap: the iterations counted to it, or the cap's status (the structured backend
+    # counts a failed polish against the cap, and its count of iterations stays below it)
+    capped = (rows[:, 3] >= cap) | (rows[:, 2] == Status.QP_MAX_ITER) if rows.size else np.zeros(0, bool)
+    if np.any(capped):
+        res["at_cap"], res["at_cap_measured"] = float(rows[capped, 4].max()), True
     elif per_it:
         res["at_cap"] = base + per_it * cap
     worst = float(max(loop[:, 4].max(), rows[:, 4].max() if rows.size else 0.0))

@@ -21,6 +21,8 @@ from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration
 #: the issue's figure for an NMPC step on the M7: half of T = 10 ms at 480 MHz, one
 #: instruction a cycle (the other half for the estimator, the I/O and the margin)
 STEP_TARGET_INSTRUCTIONS = 2.4e6
+#: pdb_nmpc_status_t PDB_NMPC_QP_MAXITER: the QP ended at its cap, its iterate taken
+QP_MAXITER = 1
 
 def write_events_header(rec: Recorder, path: Path) -> None:
     """The recorded calls as const C arrays (round-trip doubles; C99 has no empty array: an
@@ -112,24 +114,25 @@ def at_cap(s: dict, cap: int) -> dict:
     it, fb = s["status"][:, 2], s["feedback"]
     none = dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
     if it.size == 0:
-        return {**none, "samples_at_cap": 0, "measured_at_cap": None}
+        return {**none, "samples_at_cap": 0, "samples_capped": 0, "measured_at_cap": None}
     lo = it.min()
     base = float(fb[it == lo].min())
     more = it > lo
     if not np.any(more):
-        return {**none, "samples_at_cap": 0, "measured_at_cap": None}
+        return {**none, "samples_at_cap": 0, "samples_capped": 0, "measured_at_cap": None}
     per_it = float(np.max((fb[more] - base) / (it[more] - lo)))
     extra = float(np.max(s["latency"] - s["feedback"], initial=0.0)) + float(s["prepare"].max())
 
     def bound(c: int) -> float:
         return float(np.max(fb + per_it * (c - it))) + extra
     fits = None
-    for c in range(int(it.max()), cap + 1):
+    for c in range(int(lo), cap + 1):   # a smaller cap than the counts seen caps those samples
         if bound(c) <= STEP_TARGET_INSTRUCTIONS:
             fits = c
-    hit = it >= cap
+    hit = it >= cap                       # ran the QP to its last allowed iteration
     return dict(per_iteration=per_it, qp_cap=cap, sample_at_cap=bound(cap), cap_within_target=fits,
                 samples_at_cap=int(np.count_nonzero(hit)),
+                samples_capped=int(np.count_nonzero(s["status"][:, 0] == QP_MAXITER)),
                 measured_at_cap=float(s["total"][hit].max()) if np.any(hit) else None)
 
 
@@ -175,6 +178,7 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
                         cold_host_c_vs_python=float(np.abs(u_stress - u_stress_py).max())),
         cold=dict(samples=len(u_stress), qp_iterations_max=int(it_cold.max(initial=0)),
                   at_cap=int(np.count_nonzero(it_cold >= ocp.qp_max_iter)),
+                  capped=int(np.count_nonzero(s["status"][cold, 0] == QP_MAXITER)),
                   sample=stats(s["total"][cold]), latency=stats(s["latency"][cold])),
         statuses_identical=bool(np.array_equal(s["status"], np.array(rec.status, int).reshape(-1, 3))),
         qp_iterations_max=int(s["status"][:, 2].max(initial=0)),
@@ -209,8 +213,9 @@ def print_report(r: dict, dt: float) -> None:
           f"{g['cold_host_c_vs_python']:.1e} on the cold samples")
     co = r["cold"]
     print(f"QP          interior-point iterations at most {r['qp_iterations_max']}; the cold samples: "
-          f"{co['at_cap']} of {co['samples']} at the cap of {ins['qp_cap']}, their worst sample "
-          f"{m(co['sample']['max'])} (latency {m(co['latency']['max'])})")
+          f"{co['at_cap']} of {co['samples']} ran the QP to the cap of {ins['qp_cap']} ({co['capped']} "
+          f"ended there unsolved), their worst sample {m(co['sample']['max'])} (latency "
+          f"{m(co['latency']['max'])})")
     for name in ("feedback", "latency", "prepare", "sample"):
         st = ins[name]
         print(f"{name:11s} instructions median {m(st['median'])}, p99 {m(st['p99'])}, max {m(st['max'])}")
