@@ -111,10 +111,7 @@ static void kf_step(double x[4], double u)
     for (i = 0; i < 4; ++i) x[i] += dn[i] - d[i];
 }
 
-/* The EKF's model step from x with torque u (+ e->d with PDB_EST_N = 5): xn, and the
- * Jacobians F = d xn / d x (row-major) and G = d xn / d u */
-static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[4],
-                     double F[16], double G[4])
+void pdb_est_model_step(const double x[4], double u, double xn[4], double F[16], double G[4])
 {
     const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
     casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
@@ -122,18 +119,25 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
     /* static, as the QP solver's workspace: one controller per program, and 2.5 KB
      * less on the stack of a small target */
     static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
-    double ud = u;
-#if PDB_EST_N == 5
-    ud = u + e->d;
-#else
-    (void)e;
-#endif
     arg[0] = x;
-    arg[1] = &ud;
+    arg[1] = &u;
     res[0] = xn;
     res[1] = F;
     res[2] = G;
     pdb_est_predict(arg, res, iw, w, 0);
+}
+
+/* The EKF's model step from x with torque u (+ e->d with PDB_EST_N = 5): xn, and the
+ * Jacobians F = d xn / d x (row-major) and G = d xn / d u */
+static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[4],
+                     double F[16], double G[4])
+{
+#if PDB_EST_N == 5
+    pdb_est_model_step(x, u + e->d, xn, F, G);
+#else
+    (void)e;
+    pdb_est_model_step(x, u, xn, F, G);
+#endif
 }
 
 /* u(k-j), 1 <= j <= PDB_EST_DELAY_MAX, at step k (after this step's push of u(k-1)) */

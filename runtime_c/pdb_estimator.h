@@ -69,6 +69,10 @@ void pdb_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_ha
 void pdb_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
 /* sizeof(pdb_est_t): for bindings that hold one (python/pendubot/nmpc/route_controller.py). */
 size_t pdb_est_size(void);
+/* The estimator's model step (the generated pdb_est_predict, its work arrays here): from x
+ * under the total torque u, xn and the Jacobians F = d xn / d x (row-major), G = d xn / d u.
+ * Shared by the EKF and the MHE (pdb_mhe.c). */
+void pdb_est_model_step(const double x[4], double u, double xn[4], double F[16], double G[4]);
 /* PDB_EST_KIND (0 difference, 1 kf, 2 ekf, 3 mhe): with kind 3 pdb_est_t ends in the MHE's
  * window, after the fields the other kinds have (a binding may read those alone). */
 int pdb_est_kind(void);

@@ -1,6 +1,7 @@
 /* pdb_mhe.c: the moving-horizon estimator (pdb_mhe.h); the Python reference is
  * python/pendubot/reference/mhe.py, operation for operation. */
 #include "pdb_mhe.h"
+#include "pdb_estimator.h"   /* pdb_est_model_step */
 
 #if PDB_EST_KIND == 3
 
@@ -26,21 +27,12 @@ static double wrap_angle(double a)   /* pdb_estimator.c's */
  * (N = 5, d a random walk) */
 static void model_step(const double z[N], double u, double zn[N], double A[NN])
 {
-    const casadi_real *arg[PDB_EST_PREDICT_SZ_ARG + 1];
-    casadi_real *res[PDB_EST_PREDICT_SZ_RES + 1];
-    int iw[PDB_EST_PREDICT_SZ_IW + 1];
-    static casadi_real w[PDB_EST_PREDICT_SZ_W + 1];
     double F[16], G[4], ud = u;
     int i, j;
 #if PDB_EST_N == 5
     ud = u + z[4];
 #endif
-    arg[0] = z;
-    arg[1] = &ud;
-    res[0] = zn;
-    res[1] = F;
-    res[2] = G;
-    pdb_est_predict(arg, res, iw, w, 0);
+    pdb_est_model_step(z, ud, zn, F, G);
     memset(A, 0, NN * sizeof A[0]);
     for (i = 0; i < 4; ++i)
         for (j = 0; j < 4; ++j) A[N * i + j] = F[4 * i + j];

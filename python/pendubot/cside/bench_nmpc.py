@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.bench import machine, stats
-from pendubot.cside.nmpc_record import INIT, SAMPLES, STRESS_N, record_route, record_stress
+from pendubot.cside.nmpc_record import SAMPLES, STRESS_N, per_sample, record_route, record_stress
 
 REPO = Path(__file__).resolve().parents[3]
 HARNESS = REPO / "runtime_c" / "pdb_nmpc_replay.c"
@@ -61,18 +61,8 @@ def replay(lib, rec, repeats: int) -> dict:
                 and np.array_equal(it[steps], want_st[:, 2])):
             raise RuntimeError("the replay is not the recorded loop (torques or statuses differ)")
         best = np.minimum(best, t)
-    # a sample's latency: the calls its measurement set off before the feedback (a reset, new
-    # weights) and the feedback; its work: that and its preparation
-    fb, prep, lat, total, pending = [], [], [], [], 0.0
-    for k in range(n):
-        if steps[k]:
-            fb.append(best[k, 0])
-            prep.append(best[k, 1])
-            lat.append(pending + best[k, 0])
-            total.append(pending + best[k, 0] + best[k, 1])
-            pending = 0.0
-        elif ev[k, 0] != INIT:   # start-up, before any sample: not a sample's work
-            pending += best[k, 0]
+    ps = per_sample(ev[:, 0], best[:, 0], best[:, 1])
+    fb, prep, lat, total = ps["feedback"], ps["prepare"], ps["latency"], ps["total"]
     us = 1e6
     return dict(feedback_us=stats(np.array(fb) * us), latency_us=stats(np.array(lat) * us),
                 prepare_us=stats(np.array(prep) * us),

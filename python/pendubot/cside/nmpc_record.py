@@ -84,6 +84,26 @@ class Recorder:
         return ev, refs, Ps, Ws
 
 
+def per_sample(kinds, call, prepare) -> dict:
+    """Per sample (kinds STEP, STEP_OWN) of a recording, from each event's cost: the feedback
+    (a sample's `call`), its preparation, the latency (the calls the sample's measurement set
+    off before its feedback, a reset or new weights, and the feedback: from the measurement to
+    the torque) and the whole work (the latency and the preparation). pdb_nmpc_init is
+    start-up, counted in no sample. Arrays, in the costs' unit."""
+    fb, prep, lat, total, pending = [], [], [], [], 0.0
+    for kind, c, p in zip(kinds, call, prepare):
+        if kind in SAMPLES:
+            fb.append(c)
+            prep.append(p)
+            lat.append(pending + c)
+            total.append(pending + c + p)
+            pending = 0.0
+        elif kind != INIT:
+            pending += c
+    return {k: np.array(v, float) for k, v in
+            (("feedback", fb), ("prepare", prep), ("latency", lat), ("total", total))}
+
+
 def task_leg(ocp, step, seconds: float = TASK_LEG_S, substeps: int = 20):
     """The closed loop from hanging at rest on the nominal plant (RK4, `substeps` a sample):
     step(x) -> u each sample; (states, torques)."""

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.cside.build import configure_and_build, source_dir
-from pendubot.cside.nmpc_record import (INIT, SAMPLES, Recorder, python_stress, python_task_leg,
-                                       record_route, record_stress)
+from pendubot.cside.nmpc_record import (SAMPLES, Recorder, per_sample, python_stress,
+                                       python_task_leg, record_route, record_stress)
 from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
                                  image_sizes, run_qemu, worst_stack)
 
@@ -73,34 +73,28 @@ def parse_output(lines: list[str], n_events: int) -> dict:
 
 
 def sample_figures(rec: Recorder, out: dict) -> dict:
-    """Per sample: the feedback, the preparation, the latency (the calls the sample's
-    measurement set off before its feedback, a reset or new weights, and the feedback: from
-    the measurement to the torque) and the sample's whole work (the latency and the
-    preparation), in instructions; the board's torques and statuses."""
-    u, st, fb, prep, lat, total = [], [], [], [], [], []
-    pending = 0.0
+    """Per sample (nmpc_record.per_sample, in instructions): the feedback, the preparation,
+    the latency and the whole work; the board's torques and statuses. The board's events must
+    be the host's, in order, none refused."""
+    u, st, call, prep = [], [], [], []
     for (kind, *_), row in zip(rec.events, out["events"]):
         if kind in SAMPLES:
             if row[0] != "s":
                 raise RuntimeError(f"the firmware's event order differs from the host's: {row}")
             u.append(float(row[1]))
             st.append(tuple(int(v) for v in row[2:5]))
-            f, p = int(row[5]) * INSTRUCTIONS_PER_TICK, int(row[6]) * INSTRUCTIONS_PER_TICK
-            fb.append(f)
-            prep.append(p)
-            lat.append(pending + f)
-            total.append(pending + f + p)
-            pending = 0.0
+            call.append(int(row[5]) * INSTRUCTIONS_PER_TICK)
+            prep.append(int(row[6]) * INSTRUCTIONS_PER_TICK)
         else:
             if row[0] != "e" or int(row[1]) != kind:
                 raise RuntimeError(f"the firmware's event order differs from the host's: {row}")
             if int(row[2]) != 0:
                 raise RuntimeError(f"the board refused a call the host made (kind {kind}, "
                                    f"status {row[2]})")
-            if kind != INIT:   # start-up, before any sample: not a sample's work
-                pending += int(row[3]) * INSTRUCTIONS_PER_TICK
-    return dict(u=np.array(u), status=np.array(st, int).reshape(-1, 3), feedback=np.array(fb),
-                prepare=np.array(prep), latency=np.array(lat), total=np.array(total))
+            call.append(int(row[3]) * INSTRUCTIONS_PER_TICK)
+            prep.append(0)
+    return dict(u=np.array(u), status=np.array(st, int).reshape(-1, 3),
+                **per_sample([e[0] for e in rec.events], call, prep))
 
 
 def at_cap(s: dict, cap: int) -> dict:
