@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   f5adb317eb858fc7b1540f1ac00878491a5010a9362c3d13b84fd480e5fd952b
+ * Design hash:   ba3c53fd66b8c5b4c63fe394bc4923bad94be15ec1505974b5c5a7468325e10c
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "f5adb317eb858fc7b1540f1ac00878491a5010a9362c3d13b84fd480e5fd952b"
+#define PDB_DESIGN_HASH "ba3c53fd66b8c5b4c63fe394bc4923bad94be15ec1505974b5c5a7468325e10c"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -107,6 +107,8 @@
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1
 #define PDB_COMP_INTENT_FILTER 1
+#define PDB_PLAN_RUNGS 2
+#define PDB_LADDER_LEN_SUM 150
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2
@@ -152,8 +154,13 @@ extern const double PDB_EST_GATE_RATE[2];
 extern const double PDB_PLAN_X[( PDB_PLAN_LEN + 1 ) * 4];
 extern const double PDB_PLAN_U[PDB_PLAN_LEN];
 extern const double PDB_PLAN_K[PDB_PLAN_LEN * 4];
+extern const double PDB_LADDER_X[( PDB_LADDER_LEN_SUM + PDB_PLAN_RUNGS - 1 ) * 4];
+extern const double PDB_LADDER_U[PDB_LADDER_LEN_SUM];
+extern const double PDB_LADDER_K[PDB_LADDER_LEN_SUM * 4];
 extern const double PDB_DAQP_M[PDB_N_ROWS * PDB_N];
 extern const double PDB_DAQP_SCALING[PDB_N_ROWS];
 extern const double PDB_DAQP_RINVD[PDB_N];
+extern const int PDB_LADDER_LEN[PDB_PLAN_RUNGS - 1];
+extern const int PDB_LADDER_START[PDB_PLAN_RUNGS - 1];
 
 #endif /* PDB_DATA_H */

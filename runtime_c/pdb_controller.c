@@ -134,14 +134,60 @@ static double swingup_torque(const double y[4], double surplus)
 }
 
 #if PDB_PLAN_LEN > 0
+#ifndef PDB_PLAN_RUNGS
+#define PDB_PLAN_RUNGS 1   /* the data of a design without alternates (export.ladder_ints) */
+#endif
+
+/* The plan of rung r (0: the main plan, then swingup.plan.alternates): its length,
+ * states ((len + 1) x 4), torques and gains (len x 4). */
+static int plan_rung(int r, const double **x, const double **u, const double **k)
+{
+#if PDB_PLAN_RUNGS > 1
+    if (r > 0) {
+        int s = PDB_LADDER_START[r - 1];
+        *x = PDB_LADDER_X + 4 * (s + r - 1);
+        *u = PDB_LADDER_U + s;
+        *k = PDB_LADDER_K + 4 * s;
+        return PDB_LADDER_LEN[r - 1];
+    }
+#else
+    (void)r;
+#endif
+    *x = PDB_PLAN_X;
+    *u = PDB_PLAN_U;
+    *k = PDB_PLAN_K;
+    return PDB_PLAN_LEN;
+}
+
+/* A swing-up left its plan (the abort, or the end without a catch) at state y: the
+ * pendulum's energy short of the equilibrium's, the next rung (a plan for more pendulum
+ * friction; past the last, the main plan again); not short (it went over), the rung
+ * before (plan.py, PlanTracker._climb). */
+static void plan_climb(pdb_ws_t *ws, const double y[4])
+{
+    if (PDB_PLAN_RUNGS < 2) {
+        return;
+    }
+    if (pendulum_energy(y) < PDB_PEND_E_REF) {
+        ws->plan_rung = ws->plan_rung + 1 < PDB_PLAN_RUNGS ? ws->plan_rung + 1 : 0;
+    } else if (ws->plan_rung > 0) {
+        --ws->plan_rung;
+    }
+}
+
 /* The planned swing-up's tracking (python/pendubot/reference/plan.py, PlanTracker):
- * the torque of plan sample ws->plan_k and 1, or 0 when off the plan (ws->plan_k = -1). */
+ * the torque of sample ws->plan_k of rung ws->plan_rung's plan and 1, or 0 when off
+ * the plan (ws->plan_k = -1). */
 static int plan_torque(pdb_ws_t *ws, const double y[4], double *u)
 {
+    const double *px;
+    const double *pu;
+    const double *pk;
     double e[4];
     double v;
     int i;
     int k;
+    int len = plan_rung(ws->plan_rung, &px, &pu, &pk);
     if (ws->plan_k < 0 && fabs(wrap(y[0] - PDB_START_Q1)) < PDB_PLAN_START_ANGLE
         && fabs(wrap(y[2] - PDB_START_Q2)) < PDB_PLAN_START_ANGLE && fabs(y[1]) < PDB_PLAN_START_RATE
         && fabs(y[3]) < PDB_PLAN_START_RATE) {
@@ -150,22 +196,24 @@ static int plan_torque(pdb_ws_t *ws, const double y[4], double *u)
     if (ws->plan_k < 0) {
         return 0;
     }
-    if (ws->plan_k >= PDB_PLAN_LEN) {
-        ws->plan_k = -1;
-        return 0;
-    }
     k = ws->plan_k;
-    e[0] = wrap(y[0] - PDB_PLAN_X[4 * k]);
-    e[1] = y[1] - PDB_PLAN_X[4 * k + 1];
-    e[2] = wrap(y[2] - PDB_PLAN_X[4 * k + 2]);
-    e[3] = y[3] - PDB_PLAN_X[4 * k + 3];
-    if (fabs(e[0]) > PDB_PLAN_ABORT || fabs(e[2]) > PDB_PLAN_ABORT) {
+    if (k >= len) {
+        plan_climb(ws, y);
         ws->plan_k = -1;
         return 0;
     }
-    v = PDB_PLAN_U[k];
+    e[0] = wrap(y[0] - px[4 * k]);
+    e[1] = y[1] - px[4 * k + 1];
+    e[2] = wrap(y[2] - px[4 * k + 2]);
+    e[3] = y[3] - px[4 * k + 3];
+    if (fabs(e[0]) > PDB_PLAN_ABORT || fabs(e[2]) > PDB_PLAN_ABORT) {
+        plan_climb(ws, y);
+        ws->plan_k = -1;
+        return 0;
+    }
+    v = pu[k];
     for (i = 0; i < 4; ++i) {
-        v += PDB_PLAN_K[4 * k + i] * e[i];
+        v += pk[4 * k + i] * e[i];
     }
     ws->plan_k = k + 1;
     *u = rate_limited(v, ws->u_prev);
@@ -434,6 +482,11 @@ const double *pdb_perturbations(const pdb_ws_t *ws)
 int pdb_n_perturbations(void)
 {
     return PDB_N;
+}
+
+int pdb_plan_rung(const pdb_ws_t *ws)
+{
+    return ws == NULL ? -1 : ws->plan_rung;
 }
 
 pdb_status_t pdb_set_max_iter(int max_iter)

@@ -107,6 +107,48 @@ class Mpc:
 
 
 @dataclass(frozen=True)
+class PlanRung:
+    """One alternate plan of the ladder (swingup.plan.alternates): the main plan's
+    problem with another pendulum friction and torque and rate fractions."""
+    pendulum_friction: float
+    torque: float
+    rate: float
+
+
+@dataclass(frozen=True)
+class PlanLadder:
+    """swingup.plan.alternates: plans for more pendulum friction than the main plan's,
+    in ascending order of it, tried in turn when a swing-up falls short (plan.py)."""
+    rungs: tuple = ()
+
+    @classmethod
+    def from_toml(cls, value, key: str):
+        form = ("a list of tables {pendulum_friction = N m s, torque = fraction, "
+                "rate = fraction}")
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} = {value!r}: must be {form}")
+        rungs = []
+        for i, item in enumerate(value):
+            where = f"{key}[{i}]"
+            if not isinstance(item, dict):
+                raise ConfigError(f"{where} = {item!r}: must be a table ({form})")
+            unknown = sorted(set(item) - {"pendulum_friction", "torque", "rate"})
+            if unknown:
+                raise ConfigError(f"{where}.{unknown[0]}: unknown key (known here: "
+                                  "pendulum_friction, torque, rate)")
+            vals = {}
+            for name in ("pendulum_friction", "torque", "rate"):
+                if name not in item:
+                    raise ConfigError(f"{where}.{name}: missing")
+                v = item[name]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"{where}.{name} = {v!r}: must be a finite number")
+                vals[name] = float(v)
+            rungs.append(PlanRung(**vals))
+        return cls(tuple(rungs))
+
+
+@dataclass(frozen=True)
 class Plan:
     """The planned swing-up (swingup.plan.enabled): a torque sequence from hanging at
     rest to the mid equilibrium, optimized offline on the model (IPOPT, with
@@ -132,6 +174,10 @@ class Plan:
     # alone, at swingup_plan.ARM_RATE_WEIGHT): a slower, less whirling swing-up (the DFKI
     # simulation board's velocity cost). Not written to design.json at 0 (contract.py)
     velocity_weight: float = 0.0
+    # plans for more pendulum friction, each with its own torque and rate fractions, in
+    # ascending order of friction (the ladder: plan.py). Empty: the main plan alone.
+    # Not written to design.json when empty (contract.py)
+    alternates: PlanLadder = PlanLadder()
 
 
 @dataclass(frozen=True)
@@ -582,6 +628,7 @@ T_MIN, T_MAX = 1e-5, 1.0
 TIME_RATIO_MIN, TIME_RATIO_MAX = 1e-3, 5.0
 MAX_ITER_MAX = 100_000
 PLAN_SECONDS_MAX = 5.0
+PLAN_RUNGS_MAX = 8      # the main plan and its alternates
 
 _RANGES = {
     "plant.m1": _MASS, "plant.m2": _MASS, "plant.l1": _LENGTH, "plant.l2": _LENGTH,
@@ -769,6 +816,22 @@ def _validate(cfg: Config) -> None:
     _require(all(0 <= v <= _WEIGHT[1] for v in pl.q.v), "swingup.plan.q", list(pl.q.v),
              f"every weight must be from 0 to {_WEIGHT[1]:g}")
     _require(pl.substeps >= 1, "swingup.plan.substeps", pl.substeps, "must be >= 1")
+    below = pl.pendulum_friction
+    for i, rung in enumerate(pl.alternates.rungs):
+        key = f"swingup.plan.alternates[{i}]"
+        _require(_FRICTION[0] <= rung.pendulum_friction <= _FRICTION[1],
+                 key + ".pendulum_friction", rung.pendulum_friction, _FRICTION[2])
+        _require(rung.pendulum_friction > below, key + ".pendulum_friction",
+                 rung.pendulum_friction, f"must be > {below!r}, the friction of the plan before "
+                 "it (the ladder climbs when a swing-up falls short)")
+        below = rung.pendulum_friction
+        _require(0 < rung.torque <= 1, key + ".torque", rung.torque,
+                 "must be in (0, 1]: a fraction of the torque bounds")
+        _require(0 < rung.rate <= 1, key + ".rate", rung.rate,
+                 "must be in (0, 1]: a fraction of the rate bounds")
+    _require(len(pl.alternates.rungs) <= PLAN_RUNGS_MAX - 1, "swingup.plan.alternates",
+             len(pl.alternates.rungs), f"at most {PLAN_RUNGS_MAX - 1} alternate plans "
+             "(each is the main plan's size again in the generated data)")
     _require(pl.duration_max >= pl.duration, "swingup.plan.duration_max", pl.duration_max,
              f"must be >= swingup.plan.duration = {pl.duration!r}")
     if pl.enabled:

@@ -45,6 +45,8 @@ def _plain(v):
 # from their defaults: a design of the defaults keeps its bytes and its hash (its task
 # is then the default one, task.DEFAULT; x_ref is written either way).
 _WRITTEN_WHEN_SET = ("task", "controller", "nmpc")
+#: the design's alternate plans (Design.ladder_*), written only when there are any
+LADDER_FIELDS = ("ladder_len", "ladder_x", "ladder_u", "ladder_K")
 
 
 def config_dict(cfg) -> dict:
@@ -65,6 +67,10 @@ def config_dict(cfg) -> dict:
     # keys added after designs were committed: written when set, so those keep their hash
     if cfg.swingup.plan.velocity_weight == Plan.velocity_weight:
         d["swingup"]["plan"].pop("velocity_weight")
+    if cfg.swingup.plan.alternates == Plan.alternates:
+        d["swingup"]["plan"].pop("alternates")
+    else:   # as the TOML has it: a list of tables
+        d["swingup"]["plan"]["alternates"] = d["swingup"]["plan"]["alternates"]["rungs"]
     return _plain(d)
 
 
@@ -77,6 +83,9 @@ def task_dict(d: Design) -> dict:
 def design_dict(d: Design) -> dict:
     """Everything in design.json but the hash."""
     out = {k: _plain(v) for k, v in design_arrays(d).items()}
+    if d.ladder_len.size == 0:   # no alternate plans: a design of before them keeps its hash
+        for k in LADDER_FIELDS:
+            out.pop(k)
     out["config"] = config_dict(d.config)
     out["eig_Phi"] = {"re": _plain(np.linalg.eigvals(d.Phi).real),
                       "im": _plain(np.linalg.eigvals(d.Phi).imag)}

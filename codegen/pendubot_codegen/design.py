@@ -11,7 +11,7 @@ from .config import Config, ConfigError
 from .linearize import linearize, zoh
 from .model import build_model, thetas
 from .prediction import predictions
-from .swingup_plan import make_plan   # its PlanError is a RuntimeError
+from .swingup_plan import make_ladder, make_plan   # PlanError is a RuntimeError
 from .terminal_set import size_terminal_set
 from . import task
 
@@ -71,6 +71,12 @@ class Design:
     plan_x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # (L + 1) x 4
     plan_u: np.ndarray = field(default_factory=lambda: np.zeros(0))        # L
     plan_K: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # L x 4
+    # its alternates (swingup.plan.alternates, make_ladder), one after the other: plan i
+    # has ladder_len[i] samples, its states ladder_len[i] + 1 rows of ladder_x
+    ladder_len: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ladder_x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    ladder_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ladder_K: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def equilibrium(self) -> str:
@@ -90,6 +96,19 @@ class Design:
     @property
     def plan_length(self) -> int:
         return int(self.plan_u.shape[0])
+
+    @property
+    def plan_rungs(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(x, u, K) of the main plan (rung 0), then of each alternate; [] without a plan."""
+        if self.plan_length == 0:
+            return []
+        rungs = [(self.plan_x, self.plan_u, self.plan_K)]
+        ox = ou = 0
+        for L in self.ladder_len.tolist():
+            rungs.append((self.ladder_x[ox:ox + L + 1], self.ladder_u[ou:ou + L],
+                          self.ladder_K[ou:ou + L]))
+            ox, ou = ox + L + 1, ou + L
+        return rungs
 
     @property
     def n(self) -> int:
@@ -134,6 +153,9 @@ _STAGE_KEYS = {
     "swing-up plan": "swingup.plan.* (duration, torque, rate, arm_range, pendulum_friction), "
                      "task.equilibrium, "
                      "mpc.u_min, mpc.u_max, mpc.du_min, mpc.du_max, mpc.T, " + _PLANT,
+    "swing-up plan (alternates)": "swingup.plan.alternates, swingup.plan.* (duration, "
+                                  "duration_max, arm_range), task.equilibrium, mpc.u_min, "
+                                  "mpc.u_max, mpc.du_min, mpc.du_max, mpc.T, " + _PLANT,
 }
 # the Riccati solution is checked against eq. (15) to this relative residual
 DARE_RESIDUAL_MAX = 1e-6
@@ -232,6 +254,14 @@ def make_design(cfg: Config) -> Design:
         pl = _run("swing-up plan", make_plan, cfg, P[:4, :4], x_ref)
         _finite("swing-up plan", x=pl.x, u=pl.u, K=pl.K)
         plan = {"plan_x": pl.x, "plan_u": pl.u, "plan_K": pl.K}
+        ladder = _run("swing-up plan (alternates)", make_ladder, cfg, P[:4, :4], x_ref)
+        if ladder:
+            for i, a in enumerate(ladder):
+                _finite(f"swing-up plan (alternate {i})", x=a.x, u=a.u, K=a.K)
+            plan.update(ladder_len=np.array([a.length for a in ladder], dtype=np.int64),
+                        ladder_x=np.vstack([a.x for a in ladder]),
+                        ladder_u=np.concatenate([a.u for a in ladder]),
+                        ladder_K=np.vstack([a.K for a in ladder]))
     return Design(
         **plan, config=cfg, thetas=np.array(thetas(cfg.plant)), x_ref=x_ref, u_ref=0.0,
         A=A, B=B, Ad=Ad, Bd=Bd, K_lq=K_lq, P_lq=P_lq,

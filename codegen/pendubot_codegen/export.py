@@ -219,7 +219,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
                  ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))]
                 + ([("QP_BACKEND_RICCATI", 1)] + ric["ints"] if ric else [])
-                + mhe_ints(cfg),
+                + mhe_ints(cfg) + ladder_ints(design),
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -229,9 +229,9 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("HI", "n_rows", c_array(design.hi)),
             ("AQP", "n_rows * PDB_N", c_array(design.Aqp)),
             ("COMP_BD", "4", c_array(observer_direction(design))),
-        ] + estimator_arrays(design) + plan_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else [])
+        ] + estimator_arrays(design) + plan_arrays(design) + ladder_arrays(design) + (daqp_arrays(design) if so.backend == "daqp" else [])
           + (riccati_arrays(ric) if ric else []),
-        "int_arrays": riccati_int_arrays(ric) if ric else [],
+        "int_arrays": (riccati_int_arrays(ric) if ric else []) + ladder_int_arrays(design),
         "work": work,
         "truth_params": TRUTH_PARAMS, "truth_work": _work_sizes(plant_funcs),
         "substeps": cfg.simulation.substeps,
@@ -273,6 +273,31 @@ def plan_arrays(design: Design) -> list[tuple[str, str, str]]:
     return [("PLAN_X", "( PDB_PLAN_LEN + 1 ) * 4", c_array(design.plan_x)),
             ("PLAN_U", "PDB_PLAN_LEN", c_array(design.plan_u)),
             ("PLAN_K", "PDB_PLAN_LEN * 4", c_array(design.plan_K))]
+
+
+def ladder_ints(design: Design) -> list[tuple[str, int]]:
+    """The plan ladder's size (the main plan and its alternates), with alternates only:
+    a design without them keeps its data's bytes (the C takes 1 when it is absent)."""
+    n = int(design.ladder_len.size)
+    return [("PLAN_RUNGS", 1 + n), ("LADDER_LEN_SUM", int(design.ladder_len.sum()))] if n else []
+
+
+def ladder_arrays(design: Design) -> list[tuple[str, str, str]]:
+    """The alternate plans one after the other (Design.ladder_*): plan i's torques and
+    gains from sample LADDER_START[i], its states from row LADDER_START[i] + i."""
+    if design.ladder_len.size == 0:
+        return []
+    return [("LADDER_X", "( PDB_LADDER_LEN_SUM + PDB_PLAN_RUNGS - 1 ) * 4", c_array(design.ladder_x)),
+            ("LADDER_U", "PDB_LADDER_LEN_SUM", c_array(design.ladder_u)),
+            ("LADDER_K", "PDB_LADDER_LEN_SUM * 4", c_array(design.ladder_K))]
+
+
+def ladder_int_arrays(design: Design) -> list[tuple[str, str, str]]:
+    if design.ladder_len.size == 0:
+        return []
+    start = np.concatenate([[0], np.cumsum(design.ladder_len)[:-1]])
+    return [("LADDER_LEN", "PDB_PLAN_RUNGS - 1", c_int_array(design.ladder_len)),
+            ("LADDER_START", "PDB_PLAN_RUNGS - 1", c_int_array(start))]
 
 
 def mhe_ints(cfg) -> list[tuple[str, int]]:

@@ -25,6 +25,11 @@ the Riccati recursion of the linearized plan (A_k, B_k the Jacobians of F):
     P_M = P (the balancing LQ's, its x block), K_k = -(r + B_k' P_k+1 B_k)^-1 B_k' P_k+1 A_k,
     P_k = Q + A_k' P_k+1 (A_k + B_k K_k),
 and the tracking law is u = u_k + K_k (x - x_k), angles wrapped.
+
+The ladder (swingup.plan.alternates, make_ladder): the same problem again for each
+alternate's pendulum friction and torque and rate fractions, each with its own duration
+(durations) and gains; the runtime tracks the next one after a swing-up that fell short
+(python/pendubot/reference/plan.py).
 """
 from __future__ import annotations
 
@@ -35,7 +40,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .config import Config
+from .config import Config, PlanLadder, PlanRung
 from .model import dynamics_expr, rk4_expr
 from .task import START, plan_target, x_ref as equilibrium_state
 
@@ -163,7 +168,9 @@ def make_plan(cfg: Config, P_end: np.ndarray, x_ref=None) -> SwingUpPlan:
     m = cfg.mpc
     P_end = np.ascontiguousarray(P_end, float)
     x_ref = np.array(equilibrium_state(cfg.task.equilibrium) if x_ref is None else x_ref, float)
-    key = (cfg.plant, m.T, m.u_min, m.u_max, m.du_min, m.du_max, cfg.swingup.plan, P_end.tobytes(),
+    # the alternates are plans of their own (make_ladder): not this one's problem
+    key = (cfg.plant, m.T, m.u_min, m.u_max, m.du_min, m.du_max,
+           dataclasses.replace(cfg.swingup.plan, alternates=PlanLadder()), P_end.tobytes(),
            x_ref.tobytes())
     hit = _CACHE.get(key)
     if hit is None:
@@ -174,6 +181,29 @@ def make_plan(cfg: Config, P_end: np.ndarray, x_ref=None) -> SwingUpPlan:
             _CACHE.pop(next(iter(_CACHE)))
         _CACHE[key] = hit
     return hit
+
+
+def rung_config(cfg: Config, rung: PlanRung) -> Config:
+    """cfg with the main plan's problem moved to one alternate's friction and fractions."""
+    pl = dataclasses.replace(cfg.swingup.plan, pendulum_friction=rung.pendulum_friction,
+                             torque=rung.torque, rate=rung.rate, alternates=PlanLadder())
+    return dataclasses.replace(cfg, swingup=dataclasses.replace(cfg.swingup, plan=pl))
+
+
+def make_ladder(cfg: Config, P_end: np.ndarray, x_ref=None) -> tuple[SwingUpPlan, ...]:
+    """The alternate plans of swingup.plan.alternates, in their (ascending friction) order:
+    each the main plan's problem with its pendulum friction, torque and rate, its own
+    duration found as the main plan's is (durations)."""
+    plans = []
+    for i, r in enumerate(cfg.swingup.plan.alternates.rungs):
+        try:
+            plans.append(make_plan(rung_config(cfg, r), P_end, x_ref))
+        except PlanError as exc:
+            raise PlanError(f"swingup.plan.alternates[{i}] (pendulum_friction = "
+                            f"{r.pendulum_friction!r}, torque = {r.torque!r}, rate = {r.rate!r}): "
+                            f"{str(exc).split(': allow')[0]}: give it more torque or rate, allow "
+                            "more time (swingup.plan.duration_max) or remove it") from None
+    return tuple(plans)
 
 
 def durations(cfg: Config) -> list[int]:

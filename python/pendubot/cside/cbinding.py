@@ -64,6 +64,8 @@ def load_library(path) -> ct.CDLL:
     lib.pdb_ws_size.restype = ct.c_size_t
     lib.pdb_n_perturbations.argtypes = []
     lib.pdb_n_perturbations.restype = ct.c_int
+    lib.pdb_plan_rung.argtypes = [ct.c_void_p]
+    lib.pdb_plan_rung.restype = ct.c_int
     lib.pdb_design_hash.argtypes = []
     lib.pdb_design_hash.restype = ct.c_char_p
     for name in ("pdb_f", "pdb_rk4", "pdb_jac", "pdb_energy_total", "pdb_energy_pendulum"):
@@ -136,6 +138,11 @@ class CController:
         """The perturbation sequence f behind the last balancing torque (a copy)."""
         p = self.lib.pdb_perturbations(self.ws)
         return np.ctypeslib.as_array(p, shape=(self.n_f,)).copy()
+
+    @property
+    def plan_rung(self) -> int:
+        """The plan the next planned swing-up tracks (0: the main one; pdb_plan_rung)."""
+        return int(self.lib.pdb_plan_rung(self.ws))
 
     def set_max_iter(self, n: int) -> None:
         if self.lib.pdb_set_max_iter(int(n)) != 0:

@@ -1,8 +1,10 @@
 """Tracking the planned swing-up (pendubot_codegen.swingup_plan), the numpy twin of
-plan_torque in runtime_c/pdb_controller.c.
+plan_torque and plan_climb in runtime_c/pdb_controller.c.
 
-The tracker's only memory is k, the plan's sample of this step (-1: off the plan).
-In swing-up mode, each step:
+The tracker's memory is k, the plan's sample of this step (-1: off the plan), and the
+rung: which plan of the ladder it tracks (0: the main plan; r: the alternate
+swingup.plan.alternates[r - 1], planned for more pendulum friction, with its own torque
+and rate fractions). In swing-up mode, each step:
   * off the plan and inside the start box (hanging near rest: |q1 + pi/2| and |q2|
     below start_angle, |dq1| and |dq2| below start_rate): k = 0;
   * on the plan, k past its end or the state more than `abort` rad (q1 or q2, wrapped)
@@ -11,6 +13,19 @@ In swing-up mode, each step:
   * on the plan: u = u_k + K_k (x - x_k), within the torque bounds and the rate
     bounds from the last torque; k += 1.
 A hand-over to balancing (or a reset) puts the tracker off the plan.
+
+The ladder (issue 18, item 3: the pumping adapts to the energy the rig actually
+gains). When a swing-up leaves its plan (the abort, or the end without a catch), the
+pendulum's energy (the swing-up law's, swingup.energy, of the design's model) at that
+state is compared with the equilibrium's: short of it (the rig dissipates more than
+the plan assumed: more pendulum friction, a heavier pendulum), the next swing-up tracks
+the next rung (past the last, the main plan again: every rung is tried in turn); not
+short (the pendulum went over the top, or passed it too fast to be caught), the rung
+before. The rung is kept across falls and hand-overs (the
+rig's friction stays), and only a reset (forget) returns to the main plan. Measured
+on configs/campaigns/friction_wide.toml (docs/controller.md): one plan for 1e-2 N m s
+at the full bounds fails half the nominal rigs (it overshoots them); the main plan
+alone fails the rigs above 4e-3.
 """
 from __future__ import annotations
 
@@ -19,6 +34,7 @@ from pendubot_codegen.task import EQUILIBRIA, START
 
 from pendubot.reference.angles import wrap_scalar
 from pendubot.reference.mpc import rate_limited
+from pendubot.reference.swingup import pendulum_energy
 
 
 def in_start_box(x, design: Design) -> bool:
@@ -33,30 +49,51 @@ def in_start_box(x, design: Design) -> bool:
 class PlanTracker:
     def __init__(self) -> None:
         self.k = -1
+        self.rung = 0
 
     def reset(self) -> None:
+        """Off the plan (a hand-over, a reset); the rung stays."""
         self.k = -1
+
+    def forget(self) -> None:
+        """Back to the main plan (a reset: another rig, or a fresh start)."""
+        self.rung = 0
+
+    def _climb(self, x, design: Design) -> None:
+        """The ladder's step on leaving the plan at x (the module's docstring)."""
+        n = len(design.plan_rungs)
+        if n < 2:
+            return
+        sc = design.config.swingup
+        if (pendulum_energy(x, design.config.plant, sc.energy)
+                < pendulum_energy(design.x_ref, design.config.plant, sc.energy)):
+            self.rung = self.rung + 1 if self.rung + 1 < n else 0
+        else:
+            self.rung = max(self.rung - 1, 0)
 
     def torque(self, x, u_prev: float, design: Design) -> float | None:
         """The tracking torque of this step, or None when off the plan."""
-        L = design.plan_length
-        if L == 0:
+        if design.plan_length == 0:
             return None
+        px, pu, pK = design.plan_rungs[self.rung]
+        L = int(pu.shape[0])
         pl = design.config.swingup.plan
         if self.k < 0 and in_start_box(x, design):
             self.k = 0
         if self.k < 0:
             return None
         if self.k >= L:
+            self._climb(x, design)
             self.k = -1
             return None
-        xr = design.plan_x[self.k]
+        xr = px[self.k]
         e = [wrap_scalar(x[0] - xr[0]), x[1] - xr[1], wrap_scalar(x[2] - xr[2]), x[3] - xr[3]]
         if abs(e[0]) > pl.abort or abs(e[2]) > pl.abort:
+            self._climb(x, design)
             self.k = -1
             return None
-        Kk = design.plan_K[self.k]
-        u = float(design.plan_u[self.k])
+        Kk = pK[self.k]
+        u = float(pu[self.k])
         for i in range(4):
             u += float(Kk[i]) * e[i]
         self.k += 1

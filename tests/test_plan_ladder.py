@@ -1,0 +1,184 @@
+"""The plan ladder (swingup.plan.alternates, issue 18 item 3): plans for more pendulum
+friction, tracked after a swing-up that fell short. Against independent truths: a finer
+numpy RK4 of eqs. (4)-(5) with each alternate's friction, its own torque and rate
+bounds, the pendulum's energy in closed form, the configuration's error messages, and
+the C library (C vs Python through a climb)."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from pendubot.reference import catch, supervisor
+from pendubot.reference.controller import Controller
+from pendubot.reference.plan import PlanTracker
+from pendubot.sim.simulate import initial_state, simulate
+from pendubot_codegen import contract
+from pendubot_codegen.config import ConfigError, PlanLadder, config_from_dict
+from pendubot_codegen.design import make_design
+from pendubot_codegen.model import EQUILIBRIA, thetas
+
+from conftest import replace_section
+
+
+def _raw_with(alternates):
+    import tomllib
+    from pendubot_codegen.config import default_config_path
+    raw = tomllib.loads(default_config_path().read_text())
+    raw["swingup"]["plan"]["alternates"] = alternates
+    return raw
+
+
+@pytest.mark.parametrize("alternates, named", [
+    ("1e-2", "swingup.plan.alternates = '1e-2'"),
+    ([1e-2], "swingup.plan.alternates[0] = 0.01"),
+    ([{"pendulum_friction": 1e-2, "torque": 1.0}], "swingup.plan.alternates[0].rate: missing"),
+    ([{"pendulum_friction": 1e-2, "torque": 1.0, "rate": 1.0, "r": 1.0}],
+     "swingup.plan.alternates[0].r: unknown key"),
+    ([{"pendulum_friction": "x", "torque": 1.0, "rate": 1.0}],
+     "swingup.plan.alternates[0].pendulum_friction = 'x'"),
+    ([{"pendulum_friction": 1e-3, "torque": 1.0, "rate": 1.0}],
+     "swingup.plan.alternates[0].pendulum_friction = 0.001: must be > 0.0025"),
+    ([{"pendulum_friction": 1e-2, "torque": 1.0, "rate": 1.0},
+      {"pendulum_friction": 5e-3, "torque": 1.0, "rate": 1.0}],
+     "swingup.plan.alternates[1].pendulum_friction = 0.005: must be > 0.01"),
+    ([{"pendulum_friction": 1e-2, "torque": 1.5, "rate": 1.0}],
+     "swingup.plan.alternates[0].torque = 1.5: must be in (0, 1]"),
+    ([{"pendulum_friction": 1e-2, "torque": 1.0, "rate": 0.0}],
+     "swingup.plan.alternates[0].rate = 0.0: must be in (0, 1]"),
+    ([{"pendulum_friction": 1e-2 * (i + 1), "torque": 1.0, "rate": 1.0} for i in range(8)],
+     "swingup.plan.alternates = 8: at most 7"),
+])
+def test_bad_alternates_are_refused_naming_the_value(alternates, named):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(_raw_with(alternates))
+    assert named in str(e.value)
+
+
+def test_each_alternate_follows_the_model_within_its_own_bounds(cfg, design):
+    """Every sample of every alternate plan is where 40 RK4 steps of the numpy model
+    (catch.model_f, not CasADi) with that plan's pendulum friction take the last one;
+    it starts hanging, ends at x_ref, and keeps its own fractions of the bounds."""
+    m, rungs = cfg.mpc, cfg.swingup.plan.alternates.rungs
+    assert len(rungs) >= 1 and len(design.plan_rungs) == 1 + len(rungs)
+    assert np.array_equal(design.plan_rungs[0][0], design.plan_x)
+    tol = 1e-7      # IPOPT's bounds hold to its bound_relax_factor (1e-8, relative)
+    for rung, (X, U, K) in zip(rungs, design.plan_rungs[1:]):
+        L = U.shape[0]
+        assert X.shape == (L + 1, 4) and K.shape == (L, 4)
+        np.testing.assert_allclose(X[0], EQUILIBRIA["down-down"], atol=1e-10)
+        np.testing.assert_allclose(X[-1], design.x_ref, atol=1e-10)
+        p = dataclasses.replace(cfg.plant, b2=rung.pendulum_friction)
+        for k in range(L):
+            z = catch.rk4(X[k], float(U[k]), p, m.T, 40)
+            assert np.max(np.abs(np.array(z) - X[k + 1])) < 1e-5, k
+        assert np.all(np.abs(U) <= rung.torque * m.u_max + tol)
+        du = np.diff(np.concatenate([[0.0], U, [0.0]]))
+        assert np.all(np.abs(du) <= rung.rate * m.du_max + tol)
+        # this rung is a harder swing-up than the main plan's: it uses more of the torque
+        assert np.max(np.abs(U)) > cfg.swingup.plan.torque * m.u_max + 0.05
+
+
+def test_a_design_without_alternates_writes_none(cfg):
+    """No ladder in design.json without alternates (a design of before keeps its hash);
+    with them, the plans' lengths and the keys as the TOML has them."""
+    plain = replace_section(cfg, "swingup.plan", alternates=PlanLadder())
+    d = make_design(plain)
+    out = contract.design_dict(d)
+    assert d.ladder_len.size == 0 and len(d.plan_rungs) == 1
+    assert not set(contract.LADDER_FIELDS) & set(out)
+    assert "alternates" not in out["config"]["swingup"]["plan"]
+    full = contract.design_dict(make_design(cfg))
+    assert full["config"]["swingup"]["plan"]["alternates"] == [
+        dataclasses.asdict(r) for r in cfg.swingup.plan.alternates.rungs]
+    assert full["ladder_len"] == [len(u) for _, u, _ in make_design(cfg).plan_rungs[1:]]
+
+
+def _pendulum_energy(x, p):
+    """The pendulum's energy about the elbow, zero upright (swingup.energy = "physical"),
+    written out: theta2 = I2 + m2 lc2^2."""
+    th2 = p.I2 + p.m2 * p.lc2 ** 2
+    return 0.5 * th2 * (x[1] + x[3]) ** 2 + p.m2 * p.lc2 * p.g * (math.sin(x[0] + x[2]) - 1.0)
+
+
+def test_the_ladder_climbs_when_short_wraps_and_steps_back_when_over(cfg, design):
+    """Leaving the plan (state beyond `abort`) with the pendulum's energy below the
+    upright's: the next rung, past the last the main plan; above it: the rung before."""
+    assert cfg.swingup.energy == "physical"
+    assert math.isclose(thetas(cfg.plant)[1], cfg.plant.I2 + cfg.plant.m2 * cfg.plant.lc2 ** 2)
+    n = len(design.plan_rungs)
+    t = PlanTracker()
+    low = EQUILIBRIA["down-down"] + np.array([0.0, 0.0, 1.0, 0.0])   # 1 rad off, hanging
+    high = design.x_ref + np.array([0.0, 0.0, 0.0, 8.0])             # upright and spinning
+    assert _pendulum_energy(low, cfg.plant) < 0 < _pendulum_energy(high, cfg.plant)
+    seen = []
+    for _ in range(n):
+        t.k = 5                                   # on the plan, near its start
+        assert t.torque(low, 0.0, design) is None and t.k == -1
+        seen.append(t.rung)
+    assert seen == list(range(1, n)) + [0]
+    t.rung = n - 1
+    t.k = 5
+    assert t.torque(high, 0.0, design) is None and t.rung == n - 2
+    t.rung = 0
+    t.k = 5
+    assert t.torque(high, 0.0, design) is None and t.rung == 0
+    # the end of a plan without a catch, short: a climb too
+    t.k = design.plan_length
+    assert t.torque(low, 0.0, design) is None and t.rung == 1
+    t.reset()
+    assert t.rung == 1
+    t.forget()
+    assert t.rung == 0
+
+
+def test_a_pendulum_with_more_friction_is_caught_on_the_next_rung(cfg, design, lib_default):
+    """On a pendulum with 8e-3 N m s (the main plan assumes 2.5e-3): the main plan falls
+    short, the ladder climbs, and the alternate's swing-up is caught and held. C and
+    Python alike: the same trajectory (1e-9), the same rung at every step."""
+    from pendubot.cside.cbinding import CController
+    lib, h = lib_default
+    heavy = dataclasses.replace(cfg.plant, b2=8e-3)
+    runs = {}
+    for name, ctl in (("python", Controller(design)), ("c", CController(lib, h))):
+        rungs = []
+        step = ctl.step
+
+        def logged(x, step=step, ctl=ctl, rungs=rungs):
+            r = step(x)
+            rungs.append(ctl.plan.rung if name == "python" else ctl.plan_rung)
+            return r
+        ctl.step = logged
+        runs[name] = (simulate(cfg, ctl, initial_state(cfg), 8.0, plant=heavy), np.array(rungs))
+    (tp, rp), (tc, rc) = runs["python"], runs["c"]
+    assert np.max(np.abs(tc.x - tp.x)) <= 1e-9
+    assert np.array_equal(rc, rp)
+    first = int(np.argmax(rp == 1))
+    assert rp[0] == 0 and first > 0, "the main plan was caught: not the case this test is for"
+    assert not np.any(tp.mode[:first] == supervisor.BALANCING)
+    assert np.all(tp.mode[-100:] == supervisor.BALANCING)
+
+
+@pytest.fixture(scope="module")
+def lib_default(tmp_path_factory):
+    """The committed generated/ (the default design, with its alternate), built."""
+    import json
+    from pathlib import Path
+    from pendubot.cside.build import build
+    gen = Path(__file__).resolve().parents[1] / "generated"
+    return (build(gen, tmp_path_factory.mktemp("build-ladder")),
+            json.loads((gen / "design.json").read_text())["hash"])
+
+
+def test_an_alternate_without_a_plan_is_a_one_line_error_naming_it(cfg):
+    """An alternate with too little torque for any swing-up within duration_max: the
+    design stage's error names that alternate and its keys, not the main plan's."""
+    from pendubot_codegen.config import PlanRung
+    from pendubot_codegen.design import DesignError
+    weak = replace_section(cfg, "swingup.plan",
+                           alternates=PlanLadder((PlanRung(1e-2, 0.05, 1.0),)))
+    with pytest.raises(DesignError) as e:
+        make_design(weak)
+    msg = str(e.value)
+    assert "swing-up plan (alternates)" in msg and "swingup.plan.alternates[0]" in msg
+    assert "torque = 0.05" in msg and "\n" not in msg
