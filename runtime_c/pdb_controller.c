@@ -136,19 +136,22 @@ static double swingup_torque(const double y[4], double surplus)
 #if PDB_PLAN_LEN > 0
 #ifndef PDB_PLAN_RUNGS
 #define PDB_PLAN_RUNGS 1   /* the data of a design without alternates (export.ladder_ints) */
+#define PDB_PLAN_START 0
 #endif
 
-/* The plan of rung r (0: the main plan, then swingup.plan.alternates): its length,
- * states ((len + 1) x 4), torques and gains (len x 4). */
+/* The plan of rung r (the ladder in ascending order of pendulum friction: the
+ * alternates, the main plan at PDB_PLAN_START): its length, states ((len + 1) x 4),
+ * torques and gains (len x 4). */
 static int plan_rung(int r, const double **x, const double **u, const double **k)
 {
 #if PDB_PLAN_RUNGS > 1
-    if (r > 0) {
-        int s = PDB_LADDER_START[r - 1];
-        *x = PDB_LADDER_X + 4 * (s + r - 1);
+    if (r != PDB_PLAN_START) {
+        int a = r < PDB_PLAN_START ? r : r - 1;
+        int s = PDB_LADDER_START[a];
+        *x = PDB_LADDER_X + 4 * (s + a);
         *u = PDB_LADDER_U + s;
         *k = PDB_LADDER_K + 4 * s;
-        return PDB_LADDER_LEN[r - 1];
+        return PDB_LADDER_LEN[a];
     }
 #else
     (void)r;
@@ -160,16 +163,16 @@ static int plan_rung(int r, const double **x, const double **u, const double **k
 }
 
 /* A swing-up left its plan (the abort, or the end without a catch) at state y: the
- * pendulum's energy short of the equilibrium's, the next rung (a plan for more pendulum
- * friction; past the last, the main plan again); not short (it went over), the rung
- * before (plan.py, PlanTracker._climb). */
+ * pendulum's energy short of the equilibrium's, the rung above (a plan for more pendulum
+ * friction; past the top, the main plan again); not short (it went over, or passed too
+ * fast to be caught), the rung below, at the bottom it stays (plan.py, PlanTracker._climb). */
 static void plan_climb(pdb_ws_t *ws, const double y[4])
 {
     if (PDB_PLAN_RUNGS < 2) {
         return;
     }
     if (pendulum_energy(y) < PDB_PEND_E_REF) {
-        ws->plan_rung = ws->plan_rung + 1 < PDB_PLAN_RUNGS ? ws->plan_rung + 1 : 0;
+        ws->plan_rung = ws->plan_rung < PDB_PLAN_RUNGS - 1 ? ws->plan_rung + 1 : PDB_PLAN_START;
     } else if (ws->plan_rung > 0) {
         --ws->plan_rung;
     }
@@ -447,6 +450,9 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     memset(ws, 0, sizeof *ws);
     ws->mode = PDB_MODE_SWINGUP;
     ws->plan_k = -1;
+#if PDB_PLAN_LEN > 0
+    ws->plan_rung = PDB_PLAN_START;
+#endif
     ws->comp_coulomb = PDB_COMP_COULOMB1;
     pdb_est_reset(&ws->est);
     pdb_qp_reset();

@@ -66,8 +66,9 @@ typedef struct {
     double sw_d_prev;             /* and signed deflection from upright */
     int sw_valid;                 /* those two are from the previous step */
     int plan_k;                   /* planned swing-up: this step's plan sample (-1: off the plan) */
-    int plan_rung;                /* and its plan: 0 the main one, r the alternate r - 1 (kept
-                                     across falls and hand-overs; 0 at a reset) */
+    int plan_rung;                /* and its plan, the ladder's rung in ascending order of
+                                     pendulum friction (the main one: PDB_PLAN_START, where a
+                                     reset puts it; kept across falls and hand-overs) */
     long sw_steps;                /* recovery: energy-law steps since the law took over */
     double comp_d;                /* compensation: the disturbance observer's torque estimate */
     double comp_e_prev[4];        /* and the last balancing step's deviation */
@@ -106,8 +107,9 @@ pdb_status_t pdb_set_history(pdb_ws_t *ws, int mode, double u_prev, double eps);
  * the QP solution, zeros after the f = 0 shortcut, or the fallback's sequence. */
 const double *pdb_perturbations(const pdb_ws_t *ws);
 int pdb_n_perturbations(void);   /* PDB_N, for bindings */
-/* The planned swing-up's rung (0: the main plan; r: swingup.plan.alternates[r - 1]), the
- * plan the next swing-up from the start box tracks; -1 if ws is NULL. */
+/* The planned swing-up's rung, the plan the next swing-up from the start box tracks: the
+ * ladder in ascending order of pendulum friction (swingup.plan.alternates with the main
+ * plan in its place, PDB_PLAN_START when it has alternates, else 0); -1 if ws is NULL. */
 int pdb_plan_rung(const pdb_ws_t *ws);
 /* The QP's iteration cap (tests use a tiny one); returns PDB_ERR_ARG if < 1. */
 pdb_status_t pdb_set_max_iter(int max_iter);

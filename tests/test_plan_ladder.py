@@ -37,11 +37,14 @@ def _raw_with(alternates):
      "swingup.plan.alternates[0].r: unknown key"),
     ([{"pendulum_friction": "x", "torque": 1.0, "rate": 1.0}],
      "swingup.plan.alternates[0].pendulum_friction = 'x'"),
-    ([{"pendulum_friction": 1e-3, "torque": 1.0, "rate": 1.0}],
-     "swingup.plan.alternates[0].pendulum_friction = 0.001: must be > 0.0025"),
+    ([{"pendulum_friction": 2.5e-3, "torque": 1.0, "rate": 1.0}],
+     "swingup.plan.alternates[0].pendulum_friction = 0.0025: must differ from "
+     "swingup.plan.pendulum_friction"),
     ([{"pendulum_friction": 1e-2, "torque": 1.0, "rate": 1.0},
       {"pendulum_friction": 5e-3, "torque": 1.0, "rate": 1.0}],
      "swingup.plan.alternates[1].pendulum_friction = 0.005: must be > 0.01"),
+    ([{"pendulum_friction": -2e3, "torque": 1.0, "rate": 1.0}],
+     "swingup.plan.alternates[0].pendulum_friction = -2000.0: must be from -1000"),
     ([{"pendulum_friction": 1e-2, "torque": 1.5, "rate": 1.0}],
      "swingup.plan.alternates[0].torque = 1.5: must be in (0, 1]"),
     ([{"pendulum_friction": 1e-2, "torque": 1.0, "rate": 0.0}],
@@ -101,35 +104,59 @@ def _pendulum_energy(x, p):
     return 0.5 * th2 * (x[1] + x[3]) ** 2 + p.m2 * p.lc2 * p.g * (math.sin(x[0] + x[2]) - 1.0)
 
 
-def test_the_ladder_climbs_when_short_wraps_and_steps_back_when_over(cfg, design):
+def test_the_ladder_climbs_when_short_and_steps_back_when_over(cfg, design):
     """Leaving the plan (state beyond `abort`) with the pendulum's energy below the
-    upright's: the next rung, past the last the main plan; above it: the rung before."""
+    upright's: the rung above, past the top the main plan's; above it: the rung below,
+    at the bottom it stays. A reset returns to the main plan's rung."""
     assert cfg.swingup.energy == "physical"
     assert math.isclose(thetas(cfg.plant)[1], cfg.plant.I2 + cfg.plant.m2 * cfg.plant.lc2 ** 2)
-    n = len(design.plan_rungs)
+    n, start = len(design.plan_rungs), design.plan_start
+    assert n >= 2 and start == 0      # the default's alternates are all above its main plan
     t = PlanTracker()
+    t.forget(design)
+    assert t.rung == start
     low = EQUILIBRIA["down-down"] + np.array([0.0, 0.0, 1.0, 0.0])   # 1 rad off, hanging
     high = design.x_ref + np.array([0.0, 0.0, 0.0, 8.0])             # upright and spinning
     assert _pendulum_energy(low, cfg.plant) < 0 < _pendulum_energy(high, cfg.plant)
     seen = []
-    for _ in range(n):
+    for _ in range(n + 1):
         t.k = 5                                   # on the plan, near its start
         assert t.torque(low, 0.0, design) is None and t.k == -1
         seen.append(t.rung)
-    assert seen == list(range(1, n)) + [0]
+    assert seen == [r % n for r in range(1, n + 2)]     # start = 0: up, past the top to it
     t.rung = n - 1
-    t.k = 5
-    assert t.torque(high, 0.0, design) is None and t.rung == n - 2
-    t.rung = 0
-    t.k = 5
-    assert t.torque(high, 0.0, design) is None and t.rung == 0
+    down = []
+    for _ in range(n + 1):
+        t.k = 5
+        assert t.torque(high, 0.0, design) is None
+        down.append(t.rung)
+    assert down == list(range(n - 2, -1, -1)) + [0, 0]
     # the end of a plan without a catch, short: a climb too
     t.k = design.plan_length
     assert t.torque(low, 0.0, design) is None and t.rung == 1
     t.reset()
     assert t.rung == 1
-    t.forget()
-    assert t.rung == 0
+    t.forget(design)
+    assert t.rung == start
+
+
+def test_alternates_below_the_main_plan_put_it_in_its_place(cfg):
+    """Alternates with less friction than the main plan's: the ladder in ascending order
+    of friction, the main plan at plan_start, where a reset of C and Python starts."""
+    from pendubot_codegen.config import PlanRung
+    low = replace_section(cfg, "swingup.plan", alternates=PlanLadder((
+        PlanRung(-1e-3, 0.7, 0.5), PlanRung(1e-2, 1.0, 1.0))))
+    d = make_design(low)
+    assert d.plan_start == 1 and len(d.plan_rungs) == 3
+    assert np.array_equal(d.plan_rungs[1][1], d.plan_u)
+    # each rung's plan is the one for its friction: the pendulum's friction torque
+    # b2 dq2 it was planned against shows in how much torque it needs (more, more)
+    peak = [float(np.sum(np.abs(u))) for _, u, _ in d.plan_rungs]
+    assert peak[0] < peak[1] < peak[2]
+    t = PlanTracker()
+    t.forget(d)
+    assert t.rung == 1
+    assert Controller(d).plan.rung == 1
 
 
 def test_a_pendulum_with_more_friction_is_caught_on_the_next_rung(cfg, design, lib_default):

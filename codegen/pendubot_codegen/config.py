@@ -117,8 +117,9 @@ class PlanRung:
 
 @dataclass(frozen=True)
 class PlanLadder:
-    """swingup.plan.alternates: plans for more pendulum friction than the main plan's,
-    in ascending order of it, tried in turn when a swing-up falls short (plan.py)."""
+    """swingup.plan.alternates: plans for other pendulum frictions than the main plan's,
+    in ascending order of it; with the main plan in its place, the ladder that a swing-up
+    climbs when it falls short and descends when it goes over (plan.py)."""
     rungs: tuple = ()
 
     @classmethod
@@ -174,7 +175,7 @@ class Plan:
     # alone, at swingup_plan.ARM_RATE_WEIGHT): a slower, less whirling swing-up (the DFKI
     # simulation board's velocity cost). Not written to design.json at 0 (contract.py)
     velocity_weight: float = 0.0
-    # plans for more pendulum friction, each with its own torque and rate fractions, in
+    # plans for other pendulum frictions, each with its own torque and rate fractions, in
     # ascending order of friction (the ladder: plan.py). Empty: the main plan alone.
     # Not written to design.json when empty (contract.py)
     alternates: PlanLadder = PlanLadder()
@@ -816,15 +817,21 @@ def _validate(cfg: Config) -> None:
     _require(all(0 <= v <= _WEIGHT[1] for v in pl.q.v), "swingup.plan.q", list(pl.q.v),
              f"every weight must be from 0 to {_WEIGHT[1]:g}")
     _require(pl.substeps >= 1, "swingup.plan.substeps", pl.substeps, "must be >= 1")
-    below = pl.pendulum_friction
+    before = None
     for i, rung in enumerate(pl.alternates.rungs):
         key = f"swingup.plan.alternates[{i}]"
-        _require(_FRICTION[0] <= rung.pendulum_friction <= _FRICTION[1],
-                 key + ".pendulum_friction", rung.pendulum_friction, _FRICTION[2])
-        _require(rung.pendulum_friction > below, key + ".pendulum_friction",
-                 rung.pendulum_friction, f"must be > {below!r}, the friction of the plan before "
-                 "it (the ladder climbs when a swing-up falls short)")
-        below = rung.pendulum_friction
+        # negative: a pendulum that gains energy at its joint (DFKI's model criterion
+        # draws b2 down to -0.1 N m s); the main plan's own is >= 0
+        _require(-_FRICTION[1] <= rung.pendulum_friction <= _FRICTION[1],
+                 key + ".pendulum_friction", rung.pendulum_friction,
+                 f"must be from {-_FRICTION[1]:g} to {_FRICTION[1]:g} N m s")
+        _require(before is None or rung.pendulum_friction > before, key + ".pendulum_friction",
+                 rung.pendulum_friction, f"must be > {before!r}, the alternate before it's (the "
+                 "alternates are in ascending order of friction)")
+        _require(rung.pendulum_friction != pl.pendulum_friction, key + ".pendulum_friction",
+                 rung.pendulum_friction, "must differ from swingup.plan.pendulum_friction (that "
+                 "is the main plan's)")
+        before = rung.pendulum_friction
         _require(0 < rung.torque <= 1, key + ".torque", rung.torque,
                  "must be in (0, 1]: a fraction of the torque bounds")
         _require(0 < rung.rate <= 1, key + ".rate", rung.rate,

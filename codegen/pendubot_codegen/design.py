@@ -99,16 +99,25 @@ class Design:
 
     @property
     def plan_rungs(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """(x, u, K) of the main plan (rung 0), then of each alternate; [] without a plan."""
+        """(x, u, K) of every plan of the ladder in ascending order of its pendulum friction:
+        the alternates, with the main plan at plan_start; [] without a plan."""
         if self.plan_length == 0:
             return []
-        rungs = [(self.plan_x, self.plan_u, self.plan_K)]
+        alts = []
         ox = ou = 0
         for L in self.ladder_len.tolist():
-            rungs.append((self.ladder_x[ox:ox + L + 1], self.ladder_u[ou:ou + L],
-                          self.ladder_K[ou:ou + L]))
+            alts.append((self.ladder_x[ox:ox + L + 1], self.ladder_u[ou:ou + L],
+                         self.ladder_K[ou:ou + L]))
             ox, ou = ox + L + 1, ou + L
-        return rungs
+        s = self.plan_start
+        return alts[:s] + [(self.plan_x, self.plan_u, self.plan_K)] + alts[s:]
+
+    @property
+    def plan_start(self) -> int:
+        """The main plan's rung (the alternates with less pendulum friction are below it):
+        where the ladder starts after a reset."""
+        pl = self.config.swingup.plan
+        return sum(r.pendulum_friction < pl.pendulum_friction for r in pl.alternates.rungs)
 
     @property
     def n(self) -> int:

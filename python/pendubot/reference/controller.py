@@ -58,7 +58,7 @@ class Controller:
         self.sw_steps = 0          # recovery: energy-law steps since the law took over
         self.surplus.reset()
         self.plan.reset()
-        self.plan.forget()
+        self.plan.forget(self.d)
         self.comp.forget()
         self.mpc.reset()
         self.estimator.reset()

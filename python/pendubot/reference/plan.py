@@ -2,9 +2,9 @@
 plan_torque and plan_climb in runtime_c/pdb_controller.c.
 
 The tracker's memory is k, the plan's sample of this step (-1: off the plan), and the
-rung: which plan of the ladder it tracks (0: the main plan; r: the alternate
-swingup.plan.alternates[r - 1], planned for more pendulum friction, with its own torque
-and rate fractions). In swing-up mode, each step:
+rung: which plan of the ladder it tracks (design.plan_rungs: swingup.plan.alternates,
+planned for other pendulum frictions with their own torque and rate fractions, and the
+main plan in its place, in ascending order of friction). In swing-up mode, each step:
   * off the plan and inside the start box (hanging near rest: |q1 + pi/2| and |q2|
     below start_angle, |dq1| and |dq2| below start_rate): k = 0;
   * on the plan, k past its end or the state more than `abort` rad (q1 or q2, wrapped)
@@ -19,9 +19,10 @@ gains). When a swing-up leaves its plan (the abort, or the end without a catch),
 pendulum's energy (the swing-up law's, swingup.energy, of the design's model) at that
 state is compared with the equilibrium's: short of it (the rig dissipates more than
 the plan assumed: more pendulum friction, a heavier pendulum), the next swing-up tracks
-the next rung (past the last, the main plan again: every rung is tried in turn); not
-short (the pendulum went over the top, or passed it too fast to be caught), the rung
-before. The rung is kept across falls and hand-overs (the
+the rung above, past the top the main plan again (a rung that fell short on a rig the
+main plan suits, by a kick or a bad start, is not kept); not short (the pendulum went
+over the top, or passed it too fast to be caught: less friction, or a joint that gains
+energy), the rung below, at the bottom it stays. The rung is kept across falls and hand-overs (the
 rig's friction stays), and only a reset (forget) returns to the main plan. Measured
 on configs/campaigns/friction_wide.toml (docs/controller.md): one plan for 1e-2 N m s
 at the full bounds fails half the nominal rigs (it overshoots them); the main plan
@@ -49,15 +50,15 @@ def in_start_box(x, design: Design) -> bool:
 class PlanTracker:
     def __init__(self) -> None:
         self.k = -1
-        self.rung = 0
+        self.rung = 0        # the ladder's rung (design.plan_rungs); forget() sets the start
 
     def reset(self) -> None:
         """Off the plan (a hand-over, a reset); the rung stays."""
         self.k = -1
 
-    def forget(self) -> None:
+    def forget(self, design: Design) -> None:
         """Back to the main plan (a reset: another rig, or a fresh start)."""
-        self.rung = 0
+        self.rung = design.plan_start if design.plan_length else 0
 
     def _climb(self, x, design: Design) -> None:
         """The ladder's step on leaving the plan at x (the module's docstring)."""
@@ -67,7 +68,7 @@ class PlanTracker:
         sc = design.config.swingup
         if (pendulum_energy(x, design.config.plant, sc.energy)
                 < pendulum_energy(design.x_ref, design.config.plant, sc.energy)):
-            self.rung = self.rung + 1 if self.rung + 1 < n else 0
+            self.rung = self.rung + 1 if self.rung + 1 < n else design.plan_start
         else:
             self.rung = max(self.rung - 1, 0)
 
