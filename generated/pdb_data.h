@@ -108,7 +108,7 @@
 #define PDB_COMP_ESTIMATE 1
 #define PDB_COMP_INTENT_FILTER 1
 #define PDB_PLAN_RUNGS 2
-#define PDB_PLAN_START 0
+#define PDB_PLAN_MAIN_RUNG 0
 #define PDB_LADDER_LEN_SUM 150
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */

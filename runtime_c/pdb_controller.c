@@ -136,17 +136,18 @@ static double swingup_torque(const double y[4], double surplus)
 #if PDB_PLAN_LEN > 0
 #ifndef PDB_PLAN_RUNGS
 #define PDB_PLAN_RUNGS 1   /* the data of a design without alternates (export.ladder_ints) */
-#define PDB_PLAN_START 0
+#define PDB_PLAN_MAIN_RUNG 0
 #endif
 
 /* The plan of rung r (the ladder in ascending order of pendulum friction: the
- * alternates, the main plan at PDB_PLAN_START): its length, states ((len + 1) x 4),
+ * alternates, the main plan at PDB_PLAN_MAIN_RUNG): its length, states ((len + 1) x 4),
  * torques and gains (len x 4). */
 static int plan_rung(int r, const double **x, const double **u, const double **k)
 {
 #if PDB_PLAN_RUNGS > 1
-    if (r != PDB_PLAN_START) {
-        int a = r < PDB_PLAN_START ? r : r - 1;
+    /* a rung outside the ladder (a workspace not from pdb_init/pdb_reset): the main plan */
+    if (r >= 0 && r < PDB_PLAN_RUNGS && r != PDB_PLAN_MAIN_RUNG) {
+        int a = r < PDB_PLAN_MAIN_RUNG ? r : r - 1;
         int s = PDB_LADDER_START[a];
         *x = PDB_LADDER_X + 4 * (s + a);
         *u = PDB_LADDER_U + s;
@@ -172,7 +173,7 @@ static void plan_climb(pdb_ws_t *ws, const double y[4])
         return;
     }
     if (pendulum_energy(y) < PDB_PEND_E_REF) {
-        ws->plan_rung = ws->plan_rung < PDB_PLAN_RUNGS - 1 ? ws->plan_rung + 1 : PDB_PLAN_START;
+        ws->plan_rung = ws->plan_rung < PDB_PLAN_RUNGS - 1 ? ws->plan_rung + 1 : PDB_PLAN_MAIN_RUNG;
     } else if (ws->plan_rung > 0) {
         --ws->plan_rung;
     }
@@ -451,7 +452,7 @@ pdb_status_t pdb_reset(pdb_ws_t *ws)
     ws->mode = PDB_MODE_SWINGUP;
     ws->plan_k = -1;
 #if PDB_PLAN_LEN > 0
-    ws->plan_rung = PDB_PLAN_START;
+    ws->plan_rung = PDB_PLAN_MAIN_RUNG;
 #endif
     ws->comp_coulomb = PDB_COMP_COULOMB1;
     pdb_est_reset(&ws->est);

@@ -67,7 +67,7 @@ typedef struct {
     int sw_valid;                 /* those two are from the previous step */
     int plan_k;                   /* planned swing-up: this step's plan sample (-1: off the plan) */
     int plan_rung;                /* and its plan, the ladder's rung in ascending order of
-                                     pendulum friction (the main one: PDB_PLAN_START, where a
+                                     pendulum friction (the main one: PDB_PLAN_MAIN_RUNG, where a
                                      reset puts it; kept across falls and hand-overs) */
     long sw_steps;                /* recovery: energy-law steps since the law took over */
     double comp_d;                /* compensation: the disturbance observer's torque estimate */
@@ -109,7 +109,7 @@ const double *pdb_perturbations(const pdb_ws_t *ws);
 int pdb_n_perturbations(void);   /* PDB_N, for bindings */
 /* The planned swing-up's rung, the plan the next swing-up from the start box tracks: the
  * ladder in ascending order of pendulum friction (swingup.plan.alternates with the main
- * plan in its place, PDB_PLAN_START when it has alternates, else 0); -1 if ws is NULL. */
+ * plan in its place, PDB_PLAN_MAIN_RUNG when it has alternates, else 0); -1 if ws is NULL. */
 int pdb_plan_rung(const pdb_ws_t *ws);
 /* The QP's iteration cap (tests use a tiny one); returns PDB_ERR_ARG if < 1. */
 pdb_status_t pdb_set_max_iter(int max_iter);

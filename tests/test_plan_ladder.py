@@ -209,3 +209,56 @@ def test_an_alternate_without_a_plan_is_a_one_line_error_naming_it(cfg):
     msg = str(e.value)
     assert "swing-up plan (alternates)" in msg and "swingup.plan.alternates[0]" in msg
     assert "torque = 0.05" in msg and "\n" not in msg
+
+
+def test_alternates_need_a_pendulum_that_stands_up(cfg):
+    """alternates where the pendulum hangs at x* (up-down: the energy the ladder compares
+    with is the lowest there is, so it could never climb): refused, naming the key. With
+    the plan off they go unused, as the plan's other keys."""
+    from pendubot_codegen.config import _validate
+    down = replace_section(cfg, "task", equilibrium="up-down")
+    with pytest.raises(ConfigError, match=r"swingup.plan.alternates = 1: not for "
+                                          r"task.equilibrium = 'up-down'"):
+        _validate(down)
+    off = replace_section(cfg, "swingup.plan", enabled=False)   # (mid: up-down needs a plan)
+    _validate(off)
+    assert make_design(off).plan_rungs == []
+
+
+@pytest.fixture(scope="module")
+def both_sides(cfg, tmp_path_factory):
+    """A ladder with an alternate below the main plan and one above, generated and built."""
+    from conftest import built_library
+    from pendubot_codegen.config import PlanRung
+    c = replace_section(cfg, "swingup.plan", alternates=PlanLadder((
+        PlanRung(-2e-3, 0.7, 0.5), PlanRung(1e-2, 1.0, 1.0))))
+    return (c,) + built_library(c, tmp_path_factory, "ladder-both")
+
+
+def test_c_matches_python_up_and_down_a_ladder_around_its_main_plan(both_sides):
+    """Main plan in the middle (rung 1): C starts there after a reset as Python does, and
+    on a pendulum with more friction (it climbs) and one that gains energy at its joint
+    (it steps down) C and Python take the same rungs at every step, the same trajectory."""
+    from pendubot.cside.cbinding import CController
+    c, d, lib, h = both_sides
+    assert d.plan_start == 1
+    moves = set()
+    for b2 in (8e-3, -6e-3):
+        runs = {}
+        for name, ctl in (("python", Controller(d)), ("c", CController(lib, h))):
+            rungs = []
+            step = ctl.step
+
+            def logged(x, step=step, ctl=ctl, rungs=rungs, name=name):
+                r = step(x)
+                rungs.append(ctl.plan.rung if name == "python" else ctl.plan_rung)
+                return r
+            ctl.step = logged
+            tr = simulate(c, ctl, initial_state(c), 8.0, plant=dataclasses.replace(c.plant, b2=b2))
+            runs[name] = (tr, np.array(rungs))
+        (tp, rp), (tc, rc) = runs["python"], runs["c"]
+        assert np.max(np.abs(tc.x - tp.x)) <= 1e-9, b2
+        assert np.array_equal(rc, rp), b2
+        assert rp[0] == 1
+        moves |= {int(v) for v in np.diff(rp) if v}
+    assert moves >= {1, -1}, moves      # a climb and a descent were seen

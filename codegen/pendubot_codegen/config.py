@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .task import DEFAULT as DEFAULT_EQUILIBRIUM, EQUILIBRIA, START
+from .task import DEFAULT as DEFAULT_EQUILIBRIUM, EQUILIBRIA, START, pendulum_up
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -817,6 +817,13 @@ def _validate(cfg: Config) -> None:
     _require(all(0 <= v <= _WEIGHT[1] for v in pl.q.v), "swingup.plan.q", list(pl.q.v),
              f"every weight must be from 0 to {_WEIGHT[1]:g}")
     _require(pl.substeps >= 1, "swingup.plan.substeps", pl.substeps, "must be >= 1")
+    if pl.alternates.rungs and pl.enabled:   # (with the plan off they go, as its other keys)
+        # the ladder steps by the pendulum's energy against x*'s: where the pendulum hangs
+        # at x* (up-down) that is the lowest there is, so no abort could climb
+        _require(pendulum_up(EQUILIBRIA[cfg.task.equilibrium]), "swingup.plan.alternates",
+                 len(pl.alternates.rungs), f"not for task.equilibrium = "
+                 f"{cfg.task.equilibrium!r}: the ladder compares the pendulum's energy with "
+                 "the upright's, and its pendulum hangs there")
     before = None
     for i, rung in enumerate(pl.alternates.rungs):
         key = f"swingup.plan.alternates[{i}]"

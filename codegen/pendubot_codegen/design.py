@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,7 +98,7 @@ class Design:
     def plan_length(self) -> int:
         return int(self.plan_u.shape[0])
 
-    @property
+    @functools.cached_property
     def plan_rungs(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """(x, u, K) of every plan of the ladder in ascending order of its pendulum friction:
         the alternates, with the main plan at plan_start; [] without a plan."""

@@ -279,14 +279,14 @@ def ladder_ints(design: Design) -> list[tuple[str, int]]:
     """The plan ladder's size (the main plan and its alternates), with alternates only:
     a design without them keeps its data's bytes (the C takes 1 when it is absent)."""
     n = int(design.ladder_len.size)
-    return [("PLAN_RUNGS", 1 + n), ("PLAN_START", design.plan_start),
+    return [("PLAN_RUNGS", 1 + n), ("PLAN_MAIN_RUNG", design.plan_start),
             ("LADDER_LEN_SUM", int(design.ladder_len.sum()))] if n else []
 
 
 def ladder_arrays(design: Design) -> list[tuple[str, str, str]]:
     """The alternate plans one after the other (Design.ladder_*): alternate i's torques
     and gains from sample LADDER_START[i], its states from row LADDER_START[i] + i; rung r
-    of the ladder is alternate r below PDB_PLAN_START, the main plan at it, r - 1 above."""
+    of the ladder is alternate r below PDB_PLAN_MAIN_RUNG, the main plan at it, r - 1 above."""
     if design.ladder_len.size == 0:
         return []
     return [("LADDER_X", "( PDB_LADDER_LEN_SUM + PDB_PLAN_RUNGS - 1 ) * 4", c_array(design.ladder_x)),

@@ -70,11 +70,12 @@ def cmd_design(args) -> int:
           f"({d.N} amplitude, {d.Mdu.shape[0]} rate, {d.W.shape[0]} terminal), S = {d.s:.6f} I")
     if d.plan_length:
         pl, T = cfg.swingup.plan, cfg.mpc.T
-        plans = [(pl.pendulum_friction, pl.torque)] + [
-            (r.pendulum_friction, r.torque) for r in pl.alternates.rungs]
+        plans = [(r.pendulum_friction, r.torque) for r in pl.alternates.rungs]
+        plans.insert(d.plan_start, (pl.pendulum_friction, pl.torque))   # the ladder's order
         print("swing-up    plan " + "; then ".join(
             f"{len(u) * T:.2f} s for b2 = {b2:g} N m s at {tq:g} of the torque"
-            for (b2, tq), (_, u, _) in zip(plans, d.plan_rungs)))
+            + (" (main)" if i == d.plan_start and len(plans) > 1 else "")
+            for i, ((b2, tq), (_, u, _)) in enumerate(zip(plans, d.plan_rungs))))
     print(f"wrote       {out / 'design.json'}")
     return 0
 

@@ -141,7 +141,8 @@ class CController:
 
     @property
     def plan_rung(self) -> int:
-        """The plan the next planned swing-up tracks (0: the main one; pdb_plan_rung)."""
+        """The plan the next planned swing-up tracks (pdb_plan_rung): its rung in
+        Design.plan_rungs, the main plan's at Design.plan_start."""
         return int(self.lib.pdb_plan_rung(self.ws))
 
     def set_max_iter(self, n: int) -> None:

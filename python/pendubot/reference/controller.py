@@ -45,7 +45,7 @@ class Controller:
         self.mpc = BalancingMpc(design, backend, **solver_overrides)
         self.estimator = AngleEstimator(design)
         self.surplus = SurplusState()
-        self.plan = PlanTracker()
+        self.plan = PlanTracker(design)
         self.comp = compensation.Compensator(design)
         self.compensate = compensation.enabled(design)
         self.energy_steps = design.config.recovery.energy_steps(design.config.mpc.T)

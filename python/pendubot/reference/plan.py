@@ -48,9 +48,10 @@ def in_start_box(x, design: Design) -> bool:
 
 
 class PlanTracker:
-    def __init__(self) -> None:
+    def __init__(self, design: Design | None = None) -> None:
         self.k = -1
-        self.rung = 0        # the ladder's rung (design.plan_rungs); forget() sets the start
+        # the ladder's rung (design.plan_rungs): the main plan's, as forget() puts it
+        self.rung = design.plan_start if design is not None and design.plan_length else 0
 
     def reset(self) -> None:
         """Off the plan (a hand-over, a reset); the rung stays."""

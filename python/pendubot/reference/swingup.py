@@ -53,16 +53,6 @@ def pendulum_energy(x, p: Plant, variant: str) -> float:
     return 0.5 * th2 * w * w + th5 * p.g * (cos_th - 1.0)
 
 
-def total_energy(x, p: Plant) -> float:
-    """Numpy twin of model.total_energy_expr: both links' kinetic and potential energy
-    (zero potential at q1 = q1 + q2 = 0)."""
-    th1, th2, th3, th4, th5 = thetas(p)
-    c2 = math.cos(x[2])
-    kin = 0.5 * ((th1 + th2 + 2.0 * th3 * c2) * x[1] * x[1]
-                 + 2.0 * (th2 + th3 * c2) * x[1] * x[3] + th2 * x[3] * x[3])
-    return kin + p.g * (th4 * math.sin(x[0]) + th5 * math.sin(x[0] + x[2]))
-
-
 def _sign(v: float) -> float:
     return 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
 
