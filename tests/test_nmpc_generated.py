@@ -76,13 +76,18 @@ def test_build_links_the_nmpc_with_the_linear_mpc(gen, tmp_path, capsys):
     assert subprocess.run([str(exe)]).returncode == 0
 
 
+def _run_json(cmd: str, folder, tmp_path, capsys, *extra) -> tuple[int, str, dict]:
+    """`pendubot CMD` on route.toml's short route and `folder`: exit code, what it printed,
+    its --json report."""
+    js = tmp_path / f"{cmd}.json"
+    rc = main([cmd, "--config", str(ROUTE_CFG), "--generated", str(folder), "--build-dir",
+               str(tmp_path / f"{cmd}-build"), *extra, "--json", str(js)] + SHORT)
+    return rc, capsys.readouterr().out, json.loads(js.read_text())
+
+
 def test_verify_nmpc(gen, tmp_path, capsys):
-    js = tmp_path / "v.json"
-    rc = main(["verify", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
-               str(tmp_path / "vb"), "--json", str(js)] + SHORT)
-    out = capsys.readouterr().out
+    rc, out, r = _run_json("verify", gen, tmp_path, capsys)
     assert rc == 0, out
-    r = json.loads(js.read_text())
     assert r["route"]["complete_c"] and r["route"]["complete_python"]
     assert r["route"]["max_torque_gap"] <= 1e-9
     assert r["sanitized"]["passed"] and not r["sanitized"]["report"]
@@ -188,11 +193,7 @@ def test_verify_catches_a_folder_whose_constants_are_not_the_configurations(gen,
     first, tail = rest.split(",", 1)
     (bad / "pdb_nmpc_data.c").write_text(head + "pdb_nmpc_Q[16] = {" + repr(float(first) * 5) + "," + tail)
     write_manifest(bad)
-    js = tmp_path / "v.json"
-    rc = main(["verify", "--config", str(ROUTE_CFG), "--generated", str(bad), "--build-dir",
-               str(tmp_path / "vb"), "--no-sanitizers", "--json", str(js)] + SHORT)
-    capsys.readouterr()
-    r = json.loads(js.read_text())
+    rc, _, r = _run_json("verify", bad, tmp_path, capsys, "--no-sanitizers")
     assert rc == 1 and r["route"]["passed"] and not r["task_leg"]["passed"]
 
 
@@ -205,12 +206,8 @@ def _have_cross_tools() -> bool:
 def test_pil_nmpc(gen, tmp_path, capsys):
     """The host C's calls replayed on the Cortex-M7: the same torques (to 1e-9) and statuses,
     instruction counts and stack figures reported."""
-    js = tmp_path / "pil.json"
-    rc = main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
-               str(tmp_path / "pil"), "--json", str(js)] + SHORT)
-    out = capsys.readouterr().out
+    rc, out, r = _run_json("pil", gen, tmp_path, capsys)
     assert rc == 0, out
-    r = json.loads(js.read_text())
     assert r["passed"] and r["statuses_identical"]
     g = r["torque_gap"]
     assert g["pil_vs_host_c"] <= 1e-9 and g["host_c_vs_python"] <= 1e-9

@@ -159,25 +159,31 @@ def test_alternates_below_the_main_plan_put_it_in_its_place(cfg):
     assert Controller(d).plan.rung == 1
 
 
-def test_a_pendulum_with_more_friction_is_caught_on_the_next_rung(cfg, design, lib_default):
-    """On a pendulum with 8e-3 N m s (the main plan assumes 2.5e-3): the main plan falls
-    short, the ladder climbs, and the alternate's swing-up is caught and held. C and
-    Python alike: the same trajectory (1e-9), the same rung at every step."""
+def _c_and_python_rungs(c, design, lib, h, plant, seconds: float = 8.0):
+    """The closed loop of the Python reference and of the C library from the default
+    touch on `plant`: each (trajectory, the rung after every step)."""
     from pendubot.cside.cbinding import CController
-    lib, h = lib_default
-    heavy = dataclasses.replace(cfg.plant, b2=8e-3)
     runs = {}
     for name, ctl in (("python", Controller(design)), ("c", CController(lib, h))):
         rungs = []
         step = ctl.step
 
-        def logged(x, step=step, ctl=ctl, rungs=rungs):
+        def logged(x, step=step, ctl=ctl, rungs=rungs, name=name):
             r = step(x)
             rungs.append(ctl.plan.rung if name == "python" else ctl.plan_rung)
             return r
         ctl.step = logged
-        runs[name] = (simulate(cfg, ctl, initial_state(cfg), 8.0, plant=heavy), np.array(rungs))
-    (tp, rp), (tc, rc) = runs["python"], runs["c"]
+        runs[name] = (simulate(c, ctl, initial_state(c), seconds, plant=plant), np.array(rungs))
+    return runs["python"], runs["c"]
+
+
+def test_a_pendulum_with_more_friction_is_caught_on_the_next_rung(cfg, design, lib_default):
+    """On a pendulum with 8e-3 N m s (the main plan assumes 2.5e-3): the main plan falls
+    short, the ladder climbs, and the alternate's swing-up is caught and held. C and
+    Python alike: the same trajectory (1e-9), the same rung at every step."""
+    lib, h = lib_default
+    heavy = dataclasses.replace(cfg.plant, b2=8e-3)
+    (tp, rp), (tc, rc) = _c_and_python_rungs(cfg, design, lib, h, heavy)
     assert np.max(np.abs(tc.x - tp.x)) <= 1e-9
     assert np.array_equal(rc, rp)
     first = int(np.argmax(rp == 1))
@@ -239,24 +245,11 @@ def test_c_matches_python_up_and_down_a_ladder_around_its_main_plan(both_sides):
     """Main plan in the middle (rung 1): C starts there after a reset as Python does, and
     on a pendulum with more friction (it climbs) and one that gains energy at its joint
     (it steps down) C and Python take the same rungs at every step, the same trajectory."""
-    from pendubot.cside.cbinding import CController
     c, d, lib, h = both_sides
     assert d.plan_start == 1
     moves = set()
     for b2 in (8e-3, -6e-3):
-        runs = {}
-        for name, ctl in (("python", Controller(d)), ("c", CController(lib, h))):
-            rungs = []
-            step = ctl.step
-
-            def logged(x, step=step, ctl=ctl, rungs=rungs, name=name):
-                r = step(x)
-                rungs.append(ctl.plan.rung if name == "python" else ctl.plan_rung)
-                return r
-            ctl.step = logged
-            tr = simulate(c, ctl, initial_state(c), 8.0, plant=dataclasses.replace(c.plant, b2=b2))
-            runs[name] = (tr, np.array(rungs))
-        (tp, rp), (tc, rc) = runs["python"], runs["c"]
+        (tp, rp), (tc, rc) = _c_and_python_rungs(c, d, lib, h, dataclasses.replace(c.plant, b2=b2))
         assert np.max(np.abs(tc.x - tp.x)) <= 1e-9, b2
         assert np.array_equal(rc, rp), b2
         assert rp[0] == 1

@@ -128,25 +128,8 @@ class PlanLadder:
                 "rate = fraction}")
         if not isinstance(value, list):
             raise ConfigError(f"{key} = {value!r}: must be {form}")
-        rungs = []
-        for i, item in enumerate(value):
-            where = f"{key}[{i}]"
-            if not isinstance(item, dict):
-                raise ConfigError(f"{where} = {item!r}: must be a table ({form})")
-            unknown = sorted(set(item) - {"pendulum_friction", "torque", "rate"})
-            if unknown:
-                raise ConfigError(f"{where}.{unknown[0]}: unknown key (known here: "
-                                  "pendulum_friction, torque, rate)")
-            vals = {}
-            for name in ("pendulum_friction", "torque", "rate"):
-                if name not in item:
-                    raise ConfigError(f"{where}.{name}: missing")
-                v = item[name]
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                    raise ConfigError(f"{where}.{name} = {v!r}: must be a finite number")
-                vals[name] = float(v)
-            rungs.append(PlanRung(**vals))
-        return cls(tuple(rungs))
+        # each table as any section is read (unknown and missing keys, types; _build)
+        return cls(tuple(_build(PlanRung, item, f"{key}[{i}].") for i, item in enumerate(value)))
 
 
 @dataclass(frozen=True)
