@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   ba3c53fd66b8c5b4c63fe394bc4923bad94be15ec1505974b5c5a7468325e10c
+ * Design hash:   b1f3becdd3a087f0c48b9905b3cd4bcd173c56d3d41f1ec4a677997238b58a48
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "ba3c53fd66b8c5b4c63fe394bc4923bad94be15ec1505974b5c5a7468325e10c"
+#define PDB_DESIGN_HASH "b1f3becdd3a087f0c48b9905b3cd4bcd173c56d3d41f1ec4a677997238b58a48"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -56,7 +56,7 @@
 #define PDB_ENTER_Q1 (0.6)
 #define PDB_ENTER_PEND (0.25)
 #define PDB_ENTER_DPEND (6.0)
-#define PDB_ENTER_COST (150.0)
+#define PDB_ENTER_COST (400.0)
 #define PDB_EXIT_Q1 (1.2)
 #define PDB_EXIT_PEND (0.6)
 #define PDB_EXIT_DPEND (12.0)
@@ -66,10 +66,10 @@
 #define PDB_COMP_GAIN (0.09516258196404037)
 #define PDB_COMP_LIMIT (0.2)
 #define PDB_COMP_COULOMB1 (0.0)
-#define PDB_COMP_COULOMB_GAIN (0.1)
+#define PDB_COMP_COULOMB_GAIN (0.03)
 #define PDB_COMP_COULOMB_MAX (0.1)
 #define PDB_COMP_COULOMB_WIDTH (0.02)
-#define PDB_COMP_COULOMB_INTENT (0.01)
+#define PDB_COMP_COULOMB_INTENT (0.005)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
 #define PDB_EST_GATE_MARGIN (0.1)
 #define PDB_EST_ANGLE_RANGE (1000000.0)
@@ -107,9 +107,9 @@
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1
 #define PDB_COMP_INTENT_FILTER 1
-#define PDB_PLAN_RUNGS 2
+#define PDB_PLAN_RUNGS 3
 #define PDB_PLAN_MAIN_RUNG 0
-#define PDB_LADDER_LEN_SUM 150
+#define PDB_LADDER_LEN_SUM 350
 
 /* Work-array sizes of the generated model functions (pdb_model.c) */
 #define PDB_F_SZ_ARG 2

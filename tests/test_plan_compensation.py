@@ -250,10 +250,11 @@ def _friction_sequence(design, fc, d0, steps, rng):
 
 def test_coulomb_fit_converges_to_the_generating_friction(cfg, design, rng):
     """On the linear model with a friction of exactly the fit's form, the estimate
-    converges to its magnitude and the fit's offset to the model's offset."""
+    converges to its magnitude and the fit's offset to the model's offset (4000 samples:
+    at the default's step of 0.03 the error has shrunk past 1e-6 well before)."""
     c = compensation.Compensator(design)
     fc, d0 = 0.04, -0.015
-    seq = _friction_sequence(design, fc, d0, 1000, rng)
+    seq = _friction_sequence(design, fc, d0, 4000, rng)
     c.update(np.append(seq[0][0], 0.0), 0.0)
     for e, u in seq[1:]:
         c.update(np.append(e, 0.0), u)
@@ -354,13 +355,13 @@ def test_new_keys_are_checked(cfg, section, key, value, msg):
 
 def test_coulomb_estimate_needs_the_observer(cfg):
     from pendubot_codegen.config import _validate
-    with pytest.raises(ConfigError, match="compensation.coulomb_gain = 0.1: the estimate needs the observer's residual"):
+    with pytest.raises(ConfigError, match=f"compensation.coulomb_gain = {cfg.compensation.coulomb_gain}: the estimate needs the observer's residual"):
         _validate(replace_section(cfg, "compensation", observer_tau=0.0))
 
 
 def test_an_estimate_clipped_to_zero_is_refused(cfg):
     from pendubot_codegen.config import _validate
-    with pytest.raises(ConfigError, match="compensation.coulomb_gain = 0.1: an estimate clipped to compensation.coulomb_max = 0 stays 0"):
+    with pytest.raises(ConfigError, match=f"compensation.coulomb_gain = {cfg.compensation.coulomb_gain}: an estimate clipped to compensation.coulomb_max = 0 stays 0"):
         _validate(replace_section(cfg, "compensation", coulomb_max=0.0))
 
 

@@ -223,7 +223,9 @@ def test_alternates_need_a_pendulum_that_stands_up(cfg):
     the plan off they go unused, as the plan's other keys."""
     from pendubot_codegen.config import _validate
     down = replace_section(cfg, "task", equilibrium="up-down")
-    with pytest.raises(ConfigError, match=r"swingup.plan.alternates = 1: not for "
+    n = len(cfg.swingup.plan.alternates.rungs)
+    assert n >= 1
+    with pytest.raises(ConfigError, match=rf"swingup.plan.alternates = {n}: not for "
                                           r"task.equilibrium = 'up-down'"):
         _validate(down)
     off = replace_section(cfg, "swingup.plan", enabled=False)   # (mid: up-down needs a plan)
