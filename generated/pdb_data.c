@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   b1f3becdd3a087f0c48b9905b3cd4bcd173c56d3d41f1ec4a677997238b58a48
+ * Design hash:   2981ff2cf853424e252248b1f34a852e038e0205f5c5884950c0b2aca9597e9f
  */
 #include "pdb_data.h"
 

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   b1f3becdd3a087f0c48b9905b3cd4bcd173c56d3d41f1ec4a677997238b58a48
+ * Design hash:   2981ff2cf853424e252248b1f34a852e038e0205f5c5884950c0b2aca9597e9f
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "b1f3becdd3a087f0c48b9905b3cd4bcd173c56d3d41f1ec4a677997238b58a48"
+#define PDB_DESIGN_HASH "2981ff2cf853424e252248b1f34a852e038e0205f5c5884950c0b2aca9597e9f"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -62,7 +62,7 @@
 #define PDB_EXIT_DPEND (12.0)
 #define PDB_PLAN_START_ANGLE (0.3)
 #define PDB_PLAN_START_RATE (2.0)
-#define PDB_PLAN_ABORT (0.8)
+#define PDB_PLAN_ABORT (1.3)
 #define PDB_COMP_GAIN (0.09516258196404037)
 #define PDB_COMP_LIMIT (0.2)
 #define PDB_COMP_COULOMB1 (0.0)

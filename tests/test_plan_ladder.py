@@ -115,7 +115,9 @@ def test_the_ladder_climbs_when_short_and_steps_back_when_over(cfg, design):
     t = PlanTracker()
     t.forget(design)
     assert t.rung == start
-    low = EQUILIBRIA["down-down"] + np.array([0.0, 0.0, 1.0, 0.0])   # 1 rad off, hanging
+    off = cfg.swingup.plan.abort + 0.2                               # beyond abort, below level
+    assert off < math.pi / 2
+    low = EQUILIBRIA["down-down"] + np.array([0.0, 0.0, off, 0.0])
     high = design.x_ref + np.array([0.0, 0.0, 0.0, 8.0])             # upright and spinning
     assert _pendulum_energy(low, cfg.plant) < 0 < _pendulum_energy(high, cfg.plant)
     seen = []
@@ -250,7 +252,7 @@ def test_c_matches_python_up_and_down_a_ladder_around_its_main_plan(both_sides):
     c, d, lib, h = both_sides
     assert d.plan_start == 1
     moves = set()
-    for b2 in (8e-3, -6e-3):
+    for b2 in (8e-3, -8e-3):
         (tp, rp), (tc, rc) = _c_and_python_rungs(c, d, lib, h, dataclasses.replace(c.plant, b2=b2))
         assert np.max(np.abs(tc.x - tp.x)) <= 1e-9, b2
         assert np.array_equal(rc, rp), b2
