@@ -4,6 +4,7 @@ on finite-difference Jacobians, the closed form of a first-order lag, the truth 
 with Coulomb friction, and the C library (C vs Python)."""
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -250,11 +251,12 @@ def _friction_sequence(design, fc, d0, steps, rng):
 
 def test_coulomb_fit_converges_to_the_generating_friction(cfg, design, rng):
     """On the linear model with a friction of exactly the fit's form, the estimate
-    converges to its magnitude and the fit's offset to the model's offset (4000 samples:
-    at the default's step of 0.03 the error has shrunk past 1e-6 well before)."""
+    converges to its magnitude and the fit's offset to the model's offset (the samples
+    scaled by 1 / coulomb_gain: 4000 at the default's 0.03, where 1e-6 is reached at
+    about 1100)."""
     c = compensation.Compensator(design)
     fc, d0 = 0.04, -0.015
-    seq = _friction_sequence(design, fc, d0, 4000, rng)
+    seq = _friction_sequence(design, fc, d0, int(120 / cfg.compensation.coulomb_gain), rng)
     c.update(np.append(seq[0][0], 0.0), 0.0)
     for e, u in seq[1:]:
         c.update(np.append(e, 0.0), u)
@@ -266,7 +268,8 @@ def test_coulomb_estimate_is_kept_over_a_hand_over_and_clipped(cfg, design, rng)
     c = Controller(design)
     comp = c.comp
     assert comp.coulomb == cfg.compensation.coulomb1
-    seq = _friction_sequence(design, 0.5, 0.0, 400, rng)   # beyond coulomb_max
+    # beyond coulomb_max, long enough for the configured step to get there
+    seq = _friction_sequence(design, 0.5, 0.0, int(40 / cfg.compensation.coulomb_gain), rng)
     for e, u in seq:
         comp.update(np.append(e, 0.0), u)
     assert comp.coulomb == cfg.compensation.coulomb_max
@@ -355,14 +358,14 @@ def test_new_keys_are_checked(cfg, section, key, value, msg):
 
 def test_coulomb_estimate_needs_the_observer(cfg):
     from pendubot_codegen.config import _validate
-    with pytest.raises(ConfigError, match=f"compensation.coulomb_gain = {cfg.compensation.coulomb_gain}: the estimate needs the observer's residual"):
-        _validate(replace_section(cfg, "compensation", observer_tau=0.0))
+    with pytest.raises(ConfigError, match=re.escape("compensation.coulomb_gain = 0.1: the estimate needs the observer's residual")):
+        _validate(replace_section(cfg, "compensation", coulomb_gain=0.1, observer_tau=0.0))
 
 
 def test_an_estimate_clipped_to_zero_is_refused(cfg):
     from pendubot_codegen.config import _validate
-    with pytest.raises(ConfigError, match=f"compensation.coulomb_gain = {cfg.compensation.coulomb_gain}: an estimate clipped to compensation.coulomb_max = 0 stays 0"):
-        _validate(replace_section(cfg, "compensation", coulomb_max=0.0))
+    with pytest.raises(ConfigError, match=re.escape("compensation.coulomb_gain = 0.1: an estimate clipped to compensation.coulomb_max = 0 stays 0")):
+        _validate(replace_section(cfg, "compensation", coulomb_gain=0.1, coulomb_max=0.0))
 
 
 def test_disturbance_state_needs_the_ekf(cfg):

@@ -115,9 +115,9 @@ def test_the_ladder_climbs_when_short_and_steps_back_when_over(cfg, design):
     t = PlanTracker()
     t.forget(design)
     assert t.rung == start
-    off = cfg.swingup.plan.abort + 0.2                               # beyond abort, below level
-    assert off < math.pi / 2
-    low = EQUILIBRIA["down-down"] + np.array([0.0, 0.0, off, 0.0])
+    # both angles beyond abort, the pendulum itself still hanging (q1 + q2 as at rest)
+    off = cfg.swingup.plan.abort + 0.2
+    low = EQUILIBRIA["down-down"] + np.array([off, 0.0, -off, 0.0])
     high = design.x_ref + np.array([0.0, 0.0, 0.0, 8.0])             # upright and spinning
     assert _pendulum_energy(low, cfg.plant) < 0 < _pendulum_energy(high, cfg.plant)
     seen = []
@@ -192,6 +192,8 @@ def test_a_pendulum_with_more_friction_is_caught_on_the_next_rung(cfg, design, l
     assert rp[0] == 0 and first > 0, "the main plan was caught: not the case this test is for"
     assert not np.any(tp.mode[:first] == supervisor.BALANCING)
     assert np.all(tp.mode[-100:] == supervisor.BALANCING)
+    caught = int(np.argmax(tp.mode == supervisor.BALANCING))
+    assert rp[caught] == 1, "caught on another rung than the next one"
 
 
 @pytest.fixture(scope="module")
@@ -251,11 +253,10 @@ def test_c_matches_python_up_and_down_a_ladder_around_its_main_plan(both_sides):
     (it steps down) C and Python take the same rungs at every step, the same trajectory."""
     c, d, lib, h = both_sides
     assert d.plan_start == 1
-    moves = set()
-    for b2 in (8e-3, -8e-3):
+    for b2, way in ((8e-3, 1), (-8e-3, -1)):     # more friction climbs, less descends
         (tp, rp), (tc, rc) = _c_and_python_rungs(c, d, lib, h, dataclasses.replace(c.plant, b2=b2))
         assert np.max(np.abs(tc.x - tp.x)) <= 1e-9, b2
         assert np.array_equal(rc, rp), b2
         assert rp[0] == 1
-        moves |= {int(v) for v in np.diff(rp) if v}
-    assert moves >= {1, -1}, moves      # a climb and a descent were seen
+        moves = [int(v) for v in np.diff(rp) if v]
+        assert moves and moves[0] == way, (b2, moves)
