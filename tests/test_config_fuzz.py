@@ -49,9 +49,14 @@ REVIEW_PAIRS = [{"mpc.r": 1e6, "plant.I1": 1e9}]
 def paper() -> dict:
     """The paper's configuration, with one swing-up plan length tried instead of four: a
     plant the fuzz has made impossible to swing up costs one IPOPT run, not four (the
-    longer plans are tested in test_plan_compensation.py)."""
+    longer plans are tested in test_plan_compensation.py). Of the ladder only its first
+    alternate is kept: the default's second needs a 2 s plan, which one length refuses,
+    and the ladder's own cases are in test_plan_ladder.py."""
     raw = tomllib.loads(PAPER.read_text())
-    raw["swingup"]["plan"]["duration_max"] = raw["swingup"]["plan"]["duration"]
+    pl = raw["swingup"]["plan"]
+    pl["duration_max"] = pl["duration"]
+    if "alternates" in pl:
+        pl["alternates"] = pl["alternates"][:1]
     return raw
 
 
