@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   2981ff2cf853424e252248b1f34a852e038e0205f5c5884950c0b2aca9597e9f
+ * Design hash:   779f104d4aa3dcbe5747e3a1f0816da63c15d0bd0b61a893da41efc5f585601f
  */
 #include "pdb_data.h"
 

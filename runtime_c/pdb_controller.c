@@ -138,6 +138,9 @@ static double swingup_torque(const double y[4], double surplus)
 #define PDB_PLAN_RUNGS 1   /* the data of a design without alternates (export.ladder_ints) */
 #define PDB_PLAN_MAIN_RUNG 0
 #endif
+#ifndef PDB_PLAN_CLIMB_MARGIN
+#define PDB_PLAN_CLIMB_MARGIN 0.0   /* (export.ladder_scalars: with alternates only) */
+#endif
 
 /* The plan of rung r (the ladder in ascending order of pendulum friction: the
  * alternates, the main plan at PDB_PLAN_MAIN_RUNG): its length, states ((len + 1) x 4),
@@ -164,7 +167,7 @@ static int plan_rung(int r, const double **x, const double **u, const double **k
 }
 
 /* A swing-up left its plan (the abort, or the end without a catch) at state y: the
- * pendulum's energy short of the equilibrium's, the rung above (a plan for more pendulum
+ * pendulum's energy short of the equilibrium's plus PDB_PLAN_CLIMB_MARGIN, the rung above (a plan for more pendulum
  * friction; past the top, the main plan again); not short (it went over, or passed too
  * fast to be caught), the rung below, at the bottom it stays (plan.py, PlanTracker._climb). */
 static void plan_climb(pdb_ws_t *ws, const double y[4])
@@ -172,7 +175,7 @@ static void plan_climb(pdb_ws_t *ws, const double y[4])
     if (PDB_PLAN_RUNGS < 2) {
         return;
     }
-    if (pendulum_energy(y) < PDB_PEND_E_REF) {
+    if (pendulum_energy(y) < PDB_PEND_E_REF + PDB_PLAN_CLIMB_MARGIN) {
         ws->plan_rung = ws->plan_rung < PDB_PLAN_RUNGS - 1 ? ws->plan_rung + 1 : PDB_PLAN_MAIN_RUNG;
     } else if (ws->plan_rung > 0) {
         --ws->plan_rung;

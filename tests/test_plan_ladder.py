@@ -85,12 +85,15 @@ def test_each_alternate_follows_the_model_within_its_own_bounds(cfg, design):
 def test_a_design_without_alternates_writes_none(cfg):
     """No ladder in design.json without alternates (a design of before keeps its hash);
     with them, the plans' lengths and the keys as the TOML has them."""
-    plain = replace_section(cfg, "swingup.plan", alternates=PlanLadder())
+    plain = replace_section(cfg, "swingup.plan", alternates=PlanLadder(), climb_margin=0.0)
     d = make_design(plain)
     out = contract.design_dict(d)
     assert d.ladder_len.size == 0 and len(d.plan_rungs) == 1
     assert not set(contract.LADDER_FIELDS) & set(out)
     assert "alternates" not in out["config"]["swingup"]["plan"]
+    assert "climb_margin" not in out["config"]["swingup"]["plan"]
+    from pendubot_codegen.export import ladder_scalars
+    assert ladder_scalars(d) == []                # no PDB_PLAN_CLIMB_MARGIN: the C's 0
     full = contract.design_dict(make_design(cfg))
     assert full["config"]["swingup"]["plan"]["alternates"] == [
         dataclasses.asdict(r) for r in cfg.swingup.plan.alternates.rungs]
@@ -140,6 +143,37 @@ def test_the_ladder_climbs_when_short_and_steps_back_when_over(cfg, design):
     assert t.rung == 1
     t.forget(design)
     assert t.rung == start
+
+
+def test_the_climb_margin_counts_a_pass_near_the_upright_as_short(cfg, design):
+    """Leaving the plan at the upright with the pendulum's energy above the upright's by
+    half the margin: short (climb); by twice the margin: over (step down). Energies in
+    closed form: at q1 + q2 = pi/2 only the kinetic term, theta2 w^2 / 2, is left."""
+    margin = cfg.swingup.plan.climb_margin
+    assert margin > 0 and design.plan_start == 0 and len(design.plan_rungs) >= 2
+    th2 = cfg.plant.I2 + cfg.plant.m2 * cfg.plant.lc2 ** 2
+    for excess, rung in ((0.5 * margin, 1), (2.0 * margin, 0)):
+        w = math.sqrt(2.0 * excess / th2)
+        x = design.x_ref + np.array([0.0, 0.0, 0.0, w])
+        assert math.isclose(_pendulum_energy(x, cfg.plant), excess, rel_tol=1e-12)
+        t = PlanTracker()
+        t.forget(design)
+        t.rung = 1
+        t.k = 5                                   # near the plan's start: far off it
+        assert t.torque(x, 0.0, design) is None and t.k == -1
+        assert t.rung == (2 if excess < margin else 0), excess
+    # with no margin the same half-margin pass steps down
+    plain = dataclasses.replace(design, config=replace_section(cfg, "swingup.plan", climb_margin=0.0))
+    t = PlanTracker()
+    t.rung, t.k = 1, 5
+    x = design.x_ref + np.array([0.0, 0.0, 0.0, math.sqrt(margin / th2)])
+    assert t.torque(x, 0.0, plain) is None and t.rung == 0
+
+
+def test_a_negative_climb_margin_is_refused_naming_it(cfg):
+    from pendubot_codegen.config import _validate
+    with pytest.raises(ConfigError, match=r"swingup.plan.climb_margin = -0.1: out of range"):
+        _validate(replace_section(cfg, "swingup.plan", climb_margin=-0.1))
 
 
 def test_alternates_below_the_main_plan_put_it_in_its_place(cfg):

@@ -162,6 +162,10 @@ class Plan:
     # ascending order of friction (the ladder: plan.py). Empty: the main plan alone.
     # Not written to design.json when empty (contract.py)
     alternates: PlanLadder = PlanLadder()
+    # the ladder's step (plan.py): a swing-up that leaves its plan with the pendulum's energy
+    # (eq. 10) below the upright's plus this counts as short (the next try climbs), at or
+    # above as over (it steps down). Not written to design.json at 0 (contract.py)
+    climb_margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -646,6 +650,7 @@ _RANGES = {
     "swingup.plan.pendulum_friction": _FRICTION, "swingup.plan.r": _WEIGHT,
     "swingup.plan.substeps": (1, 50, "1 to 50 RK4 steps per sample"),
     "swingup.plan.velocity_weight": (0.0, 1e3, "a weight from 0 to 1e3 (0: none)"),
+    "swingup.plan.climb_margin": (0.0, 1e3, "an energy from 0 to 1e3 (0: the upright's itself)"),
     "switching.enter_q1": _ANGLE, "switching.exit_q1": _ANGLE,
     "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,
     "switching.enter_dpendulum": _RATE, "switching.exit_dpendulum": _RATE,

@@ -184,7 +184,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("EST_GATE_MARGIN", cfg.estimator.gate_margin),
             ("EST_ANGLE_RANGE", cfg.estimator.angle_range),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
-        ] + mhe_scalars(cfg) + [
+        ] + mhe_scalars(cfg) + ladder_scalars(design) + [
             # the recovery's brake and its rest box, about START_Q1, START_Q2 (hanging)
             ("REC_BRAKE_ENERGY", cfg.recovery.brake_energy), ("REC_BRAKE_KP", cfg.recovery.brake_kp),
             ("REC_BRAKE_KD", cfg.recovery.brake_kd), ("REC_REST_ANGLE", cfg.recovery.rest_angle),
@@ -281,6 +281,14 @@ def ladder_ints(design: Design) -> list[tuple[str, int]]:
     n = int(design.ladder_len.size)
     return [("PLAN_RUNGS", 1 + n), ("PLAN_MAIN_RUNG", design.plan_start),
             ("LADDER_LEN_SUM", int(design.ladder_len.sum()))] if n else []
+
+
+def ladder_scalars(design: Design) -> list[tuple[str, float]]:
+    """The ladder's climb margin (swingup.plan.climb_margin), with alternates only (the C
+    takes 0 when it is absent)."""
+    if design.ladder_len.size == 0:
+        return []
+    return [("PLAN_CLIMB_MARGIN", design.config.swingup.plan.climb_margin)]
 
 
 def ladder_arrays(design: Design) -> list[tuple[str, str, str]]:

@@ -17,7 +17,9 @@ A hand-over to balancing (or a reset) puts the tracker off the plan.
 The ladder (issue 18, item 3: the pumping adapts to the energy the rig actually
 gains). When a swing-up leaves its plan (the abort, or the end without a catch), the
 pendulum's energy (the swing-up law's, swingup.energy, of the design's model) at that
-state is compared with the equilibrium's: short of it (the rig dissipates more than
+state is compared with the equilibrium's plus swingup.plan.climb_margin: short of it
+(a swing-up left late, with the abort at 1.3 rad, may leave near the upright's energy
+without having been caught: the margin counts it as short; the rig dissipates more than
 the plan assumed: more pendulum friction, a heavier pendulum), the next swing-up tracks
 the rung above, past the top the main plan again (a rung that fell short on a rig the
 main plan suits, by a kick or a bad start, is not kept); not short (the pendulum went
@@ -68,7 +70,8 @@ class PlanTracker:
             return
         sc = design.config.swingup
         if (pendulum_energy(x, design.config.plant, sc.energy)
-                < pendulum_energy(design.x_ref, design.config.plant, sc.energy)):
+                < pendulum_energy(design.x_ref, design.config.plant, sc.energy)
+                + sc.plan.climb_margin):
             self.rung = self.rung + 1 if self.rung + 1 < n else design.plan_start
         else:
             self.rung = max(self.rung - 1, 0)
