@@ -167,9 +167,10 @@ static int plan_rung(int r, const double **x, const double **u, const double **k
 }
 
 /* A swing-up left its plan (the abort, or the end without a catch) at state y: the
- * pendulum's energy short of the equilibrium's plus PDB_PLAN_CLIMB_MARGIN, the rung above (a plan for more pendulum
- * friction; past the top, the main plan again); not short (it went over, or passed too
- * fast to be caught), the rung below, at the bottom it stays (plan.py, PlanTracker._climb). */
+ * pendulum's energy short of the equilibrium's plus PDB_PLAN_CLIMB_MARGIN, the rung
+ * above (a plan for more pendulum friction; past the top, the main plan again); not
+ * short (it went over, or passed too fast to be caught), the rung below, at the bottom
+ * it stays (plan.py, PlanTracker._climb). */
 static void plan_climb(pdb_ws_t *ws, const double y[4])
 {
     if (PDB_PLAN_RUNGS < 2) {

@@ -17,10 +17,10 @@ A hand-over to balancing (or a reset) puts the tracker off the plan.
 The ladder (issue 18, item 3: the pumping adapts to the energy the rig actually
 gains). When a swing-up leaves its plan (the abort, or the end without a catch), the
 pendulum's energy (the swing-up law's, swingup.energy, of the design's model) at that
-state is compared with the equilibrium's plus swingup.plan.climb_margin: short of it
-(a swing-up left late, with the abort at 1.3 rad, may leave near the upright's energy
-without having been caught: the margin counts it as short; the rig dissipates more than
-the plan assumed: more pendulum friction, a heavier pendulum), the next swing-up tracks
+state is compared with the equilibrium's plus swingup.plan.climb_margin (a plan left
+late, with a large abort, may be left near the upright's energy without a catch: the
+margin counts that as short). Short of it (the rig dissipates more than the plan
+assumed: more pendulum friction, a heavier pendulum), the next swing-up tracks
 the rung above, past the top the main plan again (a rung that fell short on a rig the
 main plan suits, by a kick or a bad start, is not kept); not short (the pendulum went
 over the top, or passed it too fast to be caught: less friction, or a joint that gains
@@ -52,8 +52,9 @@ def in_start_box(x, design: Design) -> bool:
 class PlanTracker:
     def __init__(self, design: Design | None = None) -> None:
         self.k = -1
-        # the ladder's rung (design.plan_rungs): the main plan's, as forget() puts it
-        self.rung = design.plan_start if design is not None and design.plan_length else 0
+        self.rung = 0      # the ladder's rung (design.plan_rungs): the main plan's
+        if design is not None:
+            self.forget(design)
 
     def reset(self) -> None:
         """Off the plan (a hand-over, a reset); the rung stays."""
