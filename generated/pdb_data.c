@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   779f104d4aa3dcbe5747e3a1f0816da63c15d0bd0b61a893da41efc5f585601f
+ * Design hash:   cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee
  */
 #include "pdb_data.h"
 

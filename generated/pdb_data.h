@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   779f104d4aa3dcbe5747e3a1f0816da63c15d0bd0b61a893da41efc5f585601f
+ * Design hash:   cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "779f104d4aa3dcbe5747e3a1f0816da63c15d0bd0b61a893da41efc5f585601f"
+#define PDB_DESIGN_HASH "cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -74,6 +74,7 @@
 #define PDB_EST_GATE_MARGIN (0.1)
 #define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
+#define PDB_EST_COULOMB_WIDTH (0.03)
 #define PDB_PLAN_CLIMB_MARGIN (0.05)
 #define PDB_REC_BRAKE_ENERGY (0.3)
 #define PDB_REC_BRAKE_KP (0.2)
@@ -108,6 +109,7 @@
 #define PDB_COMP_FEEDFORWARD 1
 #define PDB_COMP_ESTIMATE 1
 #define PDB_COMP_INTENT_FILTER 1
+#define PDB_EST_COULOMB 1
 #define PDB_PLAN_RUNGS 3
 #define PDB_PLAN_MAIN_RUNG 0
 #define PDB_LADDER_LEN_SUM 350

@@ -16,6 +16,10 @@
 #define EST_PI 3.14159265358979323846
 #define EN PDB_EST_N   /* the EKF's state: 4, or 5 with the disturbance */
 
+#ifndef PDB_EST_COULOMB
+#define PDB_EST_COULOMB 0   /* 1 with PDB_EST_COULOMB_WIDTH (export.est_coulomb_*: when set) */
+#endif
+
 /* a in [-pi, pi) as it is (no rounding of a small difference), else wrapped there */
 static double wrap_angle(double a)
 {
@@ -133,7 +137,19 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
                      double F[16], double G[4])
 {
 #if PDB_EST_N == 5
-    pdb_est_model_step(x, u + e->d, xn, F, G);
+    u += e->d;
+#endif
+#if PDB_EST_COULOMB
+    {
+        /* the arm's Coulomb friction, held over the sample at the smooth sign of the rate
+         * it starts from: a reversal turns it at once, where d alone would take its time
+         * constant to follow (the arm hunting about a stick) */
+        const double t = tanh(x[1] / PDB_EST_COULOMB_WIDTH);
+        const double slope = e->coulomb * (1.0 - t * t) / PDB_EST_COULOMB_WIDTH;
+        int i;
+        pdb_est_model_step(x, u - e->coulomb * t, xn, F, G);
+        for (i = 0; i < 4; ++i) F[4 * i + 1] -= G[i] * slope;
+    }
 #else
     (void)e;
     pdb_est_model_step(x, u, xn, F, G);

@@ -49,6 +49,9 @@ typedef struct {
     double xd[4];        /* the difference estimate of this step */
     double x[4];         /* the filter's estimate */
     double d;            /* ekf with PDB_EST_N = 5: the torque disturbance estimate (N m) */
+    double coulomb;      /* the arm's Coulomb friction the EKF's model steps with (N m; set
+                          * by the controller before each pdb_est_measure: with
+                          * PDB_EST_COULOMB_WIDTH, its compensation's estimate) */
     double P[25];        /* the covariance (ekf) of (x, d), PDB_EST_N x PDB_EST_N row-major */
     double x_hat[4];     /* what the controller got at the last angle step */
     double u_hist[PDB_EST_DELAY_MAX];   /* ring of the torques u_prev of the last steps */

@@ -121,8 +121,9 @@ def test_the_ekf_told_of_the_delay_estimates_the_present_state(cfg, d, disturban
     one d samples old, wrong by far more (and the swing-up fails on it for d >= 3)."""
     err = {}
     for told in (0, d):
+        # (no Coulomb friction in the EKF's model: the plant here has none)
         c = replace_section(cfg, "estimator", kind="ekf", delay=told,
-                            disturbance_noise=disturbance)
+                            disturbance_noise=disturbance, coulomb_width=0.0)
         xs, est, _ = _exact_loop(c, d)
         err[told] = float(np.max(np.abs(est[200:] - xs[200:])))
         if told == d:
@@ -138,7 +139,7 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
     """At every step the controller's estimate is the filter's (at instant k-d+1, after
     its update at k-d and one prediction with u(k-d)) propagated here by RK4 (kf: the
     linearized model) through u(k-d+1) .. u(k-1), the torques this test recorded (the
-    EKF with its torque disturbance added)."""
+    EKF with its torque disturbance added and the arm's Coulomb friction taken away)."""
     c = replace_section(cfg, "estimator", kind=kind, delay=d, disturbance_noise=disturbance)
     design = make_design(c)
     ctrl = Controller(design)
@@ -165,7 +166,11 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
                     e[0], e[2] = _wrap(e[0]), _wrap(e[2])
                     y = y + (Ad @ e + Bd * u - e)
                 else:
-                    y = _rk4(f, y, u + (est.d if disturbance else 0.0), c.mpc.T,
+                    # with the arm's Coulomb friction of the model (estimator.coulomb_width,
+                    # at the estimate c the controller handed over), held over the sample
+                    w = est.coulomb_width
+                    fr = est.coulomb * math.tanh(y[1] / w) if w > 0 else 0.0
+                    y = _rk4(f, y, u + (est.d if disturbance else 0.0) - fr, c.mpc.T,
                              c.estimator.substeps)
             gap = max(gap, float(np.max(np.abs(ctrl.estimate() - y))))
             checked += 1

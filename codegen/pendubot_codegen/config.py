@@ -320,6 +320,13 @@ class Estimator:
     mhe_window: int = 20
     mhe_iterations: int = 1
     mhe_huber: float = 10.0
+    # ekf: > 0 steps the model with the arm's Coulomb friction, c tanh(dq1 / coulomb_width)
+    # (rad/s) at the compensation's current estimate c ([compensation] coulomb1, coulomb_gain),
+    # so that the rates follow a reversal at once instead of waiting for d; 0: not modelled.
+    # Read by the ekf with a Coulomb friction in [compensation] only (estimator.coulomb_width()
+    # there: the other kinds, or no friction to take c from, leave it out). Not written to
+    # design.json at 0 (contract.config_dict): other designs keep their hash.
+    coulomb_width: float = 0.0
 
 
 #: [estimator] keys of the MHE only: design.json holds them when not at their defaults
@@ -936,6 +943,8 @@ def _validate(cfg: Config) -> None:
                  f'is for kind = "mhe" only (kind is {e.kind!r})')
     _require(e.disturbance_initial > 0, "estimator.disturbance_initial", e.disturbance_initial,
              "must be > 0")
+    _require(e.coulomb_width == 0 or 1e-3 <= e.coulomb_width <= 10.0, "estimator.coulomb_width",
+             e.coulomb_width, "must be 0 (no friction in the model) or a rate from 1e-3 to 10 rad/s")
     for key, val, lo in (("estimator.process_noise", e.process_noise.v, 0.0),
                          ("estimator.angle_noise", e.angle_noise.v, 1e-12)):
         _require(all(lo <= v <= 1e3 for v in val), key, list(val),

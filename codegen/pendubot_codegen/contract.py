@@ -67,6 +67,8 @@ def config_dict(cfg) -> dict:
     # keys added after designs were committed: written when set, so those keep their hash
     if cfg.swingup.plan.velocity_weight == Plan.velocity_weight:
         d["swingup"]["plan"].pop("velocity_weight")
+    if cfg.estimator.coulomb_width == Estimator.coulomb_width:
+        d["estimator"].pop("coulomb_width")
     if cfg.swingup.plan.climb_margin == Plan.climb_margin:
         d["swingup"]["plan"].pop("climb_margin")
     if cfg.swingup.plan.alternates == Plan.alternates:

@@ -41,3 +41,14 @@ def ekf_covariances(cfg) -> tuple[np.ndarray, np.ndarray]:
         Q = np.block([[Q, np.zeros((4, 1))], [np.zeros((1, 4)), np.array([[e.disturbance_noise ** 2]])]])
         p0.append(e.disturbance_initial ** 2)
     return Q, np.diag(p0)
+
+
+def coulomb_width(cfg) -> float:
+    """The width (rad/s) of the arm's Coulomb friction in the EKF's model
+    (estimator.coulomb_width), 0 where it has no effect: another kind of estimator, or no
+    Coulomb friction in [compensation] (coulomb1 and coulomb_gain 0) to take c from. So a
+    configuration may switch its estimator's kind, or its compensation off, alone."""
+    from .compensation import coulomb_feedforward
+    e = cfg.estimator
+    return e.coulomb_width if e.kind == "ekf" and coulomb_feedforward(cfg) else 0.0
+

@@ -38,7 +38,7 @@ from .design import Design
 from .qp import osqp_settings, qp_matrices
 from .qp_stages import riccati_data, riccati_functions
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
-from .estimator import ekf_covariances, kalman_gain, noise_covariances
+from .estimator import coulomb_width, ekf_covariances, kalman_gain, noise_covariances
 from .task import START, x_ref as equilibrium_state
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
@@ -184,7 +184,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
             ("EST_GATE_MARGIN", cfg.estimator.gate_margin),
             ("EST_ANGLE_RANGE", cfg.estimator.angle_range),
             ("FEAS_TOL", 10 * max(so.eps_abs, 1e-9)),
-        ] + mhe_scalars(cfg) + ladder_scalars(design) + [
+        ] + mhe_scalars(cfg) + est_coulomb_scalars(cfg) + ladder_scalars(design) + [
             # the recovery's brake and its rest box, about START_Q1, START_Q2 (hanging)
             ("REC_BRAKE_ENERGY", cfg.recovery.brake_energy), ("REC_BRAKE_KP", cfg.recovery.brake_kp),
             ("REC_BRAKE_KD", cfg.recovery.brake_kd), ("REC_REST_ANGLE", cfg.recovery.rest_angle),
@@ -219,7 +219,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("COMP_ESTIMATE", int(cfg.compensation.coulomb_gain > 0)),
                  ("COMP_INTENT_FILTER", int(cfg.compensation.coulomb_intent_tau > 0))]
                 + ([("QP_BACKEND_RICCATI", 1)] + ric["ints"] if ric else [])
-                + mhe_ints(cfg) + ladder_ints(design),
+                + mhe_ints(cfg) + est_coulomb_ints(cfg) + ladder_ints(design),
         "arrays": [
             ("K", "n", c_array(design.K)),
             ("P4", "16", c_array(design.P[:4, :4])),
@@ -321,6 +321,18 @@ def mhe_ints(cfg) -> list[tuple[str, int]]:
 
 def mhe_scalars(cfg) -> list[tuple[str, float]]:
     return [("EST_MHE_HUBER", cfg.estimator.mhe_huber)] if cfg.estimator.kind == "mhe" else []
+
+
+def est_coulomb_scalars(cfg) -> list[tuple[str, float]]:
+    """The EKF's Coulomb width (estimator.coulomb_width) where it acts, with
+    est_coulomb_ints: without them the C model has no friction term (pdb_estimator.c's
+    PDB_EST_COULOMB 0), so other designs keep their bytes."""
+    w = coulomb_width(cfg)
+    return [("EST_COULOMB_WIDTH", w)] if w > 0 else []
+
+
+def est_coulomb_ints(cfg) -> list[tuple[str, int]]:
+    return [("EST_COULOMB", 1)] if coulomb_width(cfg) > 0 else []
 
 
 def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:

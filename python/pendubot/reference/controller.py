@@ -174,6 +174,7 @@ class Controller:
         if q.shape != (2,):
             raise ValueError(f"measured angles q have shape {q.shape}, expected (2,)")
         u_prev = self.u_prev
+        self.estimator.coulomb = self.comp.coulomb   # the friction the EKF models (coulomb_width)
         res = self.step(self.estimator.measure(q, self.mode, u_prev))
         res.rejected = self.estimator.missing
         self.estimator.after_step(res.u, res.mode, u_prev)

@@ -45,7 +45,7 @@ import math
 import numpy as np
 
 from pendubot_codegen.config import ESTIMATOR_DELAY_MAX as DELAY_MAX
-from pendubot_codegen.estimator import ekf_covariances, kalman_gain, noise_covariances
+from pendubot_codegen.estimator import coulomb_width, ekf_covariances, kalman_gain, noise_covariances
 from pendubot_codegen.model import estimator_step_function
 
 from pendubot.reference.supervisor import BALANCING
@@ -72,6 +72,7 @@ class AngleEstimator:
         self.gate, self.gate_rate, self.gate_margin = e.gate, e.gate_rate.v, e.gate_margin
         self.gate_max_missing, self.angle_range = e.gate_max_missing, e.angle_range
         self.x_ref = np.array(design.x_ref[:4], float)
+        self.coulomb_width = coulomb_width(cfg)   # 0: no friction in the model
         Q, R = noise_covariances(cfg)
         self.R = np.diag(R).copy()
         self.Q, self.P0 = ekf_covariances(cfg)     # n x n: n = 5 with the disturbance state
@@ -95,6 +96,7 @@ class AngleEstimator:
         self.filtering = False     # the filter holds an estimate (ekf: from the first pair; kf: in balancing)
         self.x = np.zeros(4)
         self.d = 0.0               # the torque disturbance estimate (n = 5)
+        self.coulomb = 0.0         # the arm's Coulomb friction the model steps with (set by the controller)
         self.P = self.P0.copy()
         self.x_hat = np.full(4, math.nan)
         self.u_hist = [0.0] * DELAY_MAX   # ring of the torques u_prev of the last steps
@@ -163,9 +165,28 @@ class AngleEstimator:
             if self.kind == "kf":
                 x = self._kf_step(x, u)
             else:
-                xn, _, _ = self._predict_fn(x, u + self.d if self.n == 5 else u)
-                x = np.asarray(xn).reshape(4)
+                x, _, _ = self._model_step(x, u)
         return x
+
+    def _model_step(self, x, u: float):
+        """The EKF's model step from x under u (+ d with n = 5, minus the arm's Coulomb
+        friction c tanh(dq1 / coulomb_width) when that is set): xn, F = d xn / d x
+        (4 x 4) and G = d xn / d u, as pdb_estimator.c's ekf_step."""
+        if self.n == 5:
+            u = u + self.d
+        if self.coulomb_width > 0:
+            t = math.tanh(x[1] / self.coulomb_width)
+            slope = self.coulomb * (1.0 - t * t) / self.coulomb_width
+            xn, F, G = self._predict_fn(x, u - self.coulomb * t)
+            F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
+            G = np.asarray(G).reshape(4)
+            for i in range(4):
+                F[i, 1] -= G[i] * slope
+        else:
+            xn, F, G = self._predict_fn(x, u)
+            F = np.asarray(F).reshape(4, 4).T
+            G = np.asarray(G).reshape(4)
+        return np.asarray(xn).reshape(4), F, G
 
     def _predict(self, u: float) -> None:
         if self.kind == "kf":
@@ -175,16 +196,13 @@ class AngleEstimator:
             self.mhe.predict(u)
             self._mhe_sync()
             return
+        xn, F, G = self._model_step(self.x, u)
         if self.n == 5:
-            xn, F, G = self._predict_fn(self.x, u + self.d)
             Fa = np.eye(5)
-            Fa[:4, :4] = np.asarray(F).reshape(4, 4).T   # the generated function gives it row-major
-            Fa[:4, 4] = np.asarray(G).reshape(4)
+            Fa[:4, :4] = F
+            Fa[:4, 4] = G
             F = Fa
-        else:
-            xn, F, _ = self._predict_fn(self.x, u)
-            F = np.asarray(F).reshape(4, 4).T     # the generated function gives it row-major
-        self.x = np.asarray(xn).reshape(4)
+        self.x = xn
         self.P = F @ self.P @ F.T + self.Q
         self.P = 0.5 * (self.P + self.P.T)
 
