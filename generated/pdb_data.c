@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee
+ * Design hash:   328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045
  */
 #include "pdb_data.h"
 

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee
+ * Design hash:   328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "cee698cd921aa38e7955e603c3b99db1988a35b8dbe1db4cb05f536fb303aeee"
+#define PDB_DESIGN_HASH "328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -74,7 +74,7 @@
 #define PDB_EST_GATE_MARGIN (0.1)
 #define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
-#define PDB_EST_COULOMB_WIDTH (0.03)
+#define PDB_EST_COULOMB_WIDTH (0.05)
 #define PDB_PLAN_CLIMB_MARGIN (0.05)
 #define PDB_REC_BRAKE_ENERGY (0.3)
 #define PDB_REC_BRAKE_KP (0.2)

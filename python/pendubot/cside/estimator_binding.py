@@ -14,7 +14,8 @@ class EstState(C.Structure):
     """pdb_est_t (runtime_c/pdb_estimator.h), field for field."""
     _fields_ = [("seen", C.c_int), ("gap", C.c_int), ("missing", C.c_int), ("filtering", C.c_int),
                 ("q_prev", C.c_double * 2), ("rate", C.c_double * 2), ("xd", C.c_double * 4),
-                ("x", C.c_double * 4), ("d", C.c_double), ("P", C.c_double * 25),
+                ("x", C.c_double * 4), ("d", C.c_double), ("coulomb", C.c_double),
+                ("P", C.c_double * 25),
                 ("x_hat", C.c_double * 4), ("u_hist", C.c_double * 4), ("u_head", C.c_int)]
 
 
@@ -44,6 +45,17 @@ class CEstimator:
     @property
     def d(self) -> float:
         return float(self.st.d)
+
+    @property
+    def coulomb(self) -> float:
+        """The arm's Coulomb friction the EKF's model steps with (PDB_EST_COULOMB; 0 after
+        reset): the library's controller hands its estimate over, a caller of this binding
+        sets it before measure()."""
+        return float(self.st.coulomb)
+
+    @coulomb.setter
+    def coulomb(self, c: float) -> None:
+        self.st.coulomb = float(c)
 
     def reset(self) -> None:
         self.lib.pdb_est_reset(self.buf)
