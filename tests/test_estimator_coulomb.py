@@ -120,9 +120,9 @@ def test_c_equals_python_with_the_friction_in_the_model(c_estimate):
     plain = Controller(make_design(replace_section(c, "estimator", coulomb_width=0.0)))
     plain.reset()
     diff = 0.0
-    for q in qs:
+    for k, q in enumerate(qs):
         plain.step_angles(q)
-        diff = max(diff, float(np.max(np.abs(plain.estimate() - est_c[len(qs) - 1]))))
+        diff = max(diff, float(np.max(np.abs(plain.estimate() - est_c[k]))))
     assert diff > 1e-6                                  # ... and the EKF used it
     assert abs(_wrap(xs[-1][2] - math.pi)) < 0.1        # it swung up and balanced
 
