@@ -131,8 +131,9 @@ void pdb_est_model_step(const double x[4], double u, double xn[4], double F[16],
     pdb_est_predict(arg, res, iw, w, 0);
 }
 
-/* The EKF's model step from x with torque u (+ e->d with PDB_EST_N = 5): xn, and the
- * Jacobians F = d xn / d x (row-major) and G = d xn / d u */
+/* The EKF's model step from x with torque u (+ e->d with PDB_EST_N = 5, minus the arm's
+ * Coulomb friction with PDB_EST_COULOMB): xn, and the Jacobians F = d xn / d x
+ * (row-major) and G = d xn / d u */
 static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[4],
                      double F[16], double G[4])
 {
@@ -143,9 +144,13 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
     {
         /* the arm's Coulomb friction, held over the sample at the smooth sign of the rate
          * it starts from: a reversal turns it at once, where d alone would take its time
-         * constant to follow (the arm hunting about a stick) */
-        const double t = tanh(x[1] / PDB_EST_COULOMB_WIDTH);
-        const double slope = e->coulomb * (1.0 - t * t) / PDB_EST_COULOMB_WIDTH;
+         * constant to follow (the arm hunting about a stick). The sign is never steeper
+         * than c PDB_KF_BD[1] (the friction's slope that stops the arm in one sample at
+         * x*): held over a sample, a steeper one would turn the model's rate over every
+         * sample (an unstable step) */
+        const double w = fmax(PDB_EST_COULOMB_WIDTH, PDB_KF_BD[1] * e->coulomb);
+        const double t = tanh(x[1] / w);
+        const double slope = e->coulomb * (1.0 - t * t) / w;
         int i;
         pdb_est_model_step(x, u - e->coulomb * t, xn, F, G);
         for (i = 0; i < 4; ++i) F[4 * i + 1] -= G[i] * slope;

@@ -6,12 +6,13 @@
  * a stationary Kalman filter on the linearized model, PDB_KF_*, in balancing), 2 "ekf"
  * (an extended Kalman filter on the generated model step pdb_est_predict, both
  * modes; with PDB_EST_N = 5 its state has a torque disturbance d, the model stepping
- * with u + d). With PDB_EST_DELAY = d (0 .. PDB_EST_DELAY_MAX) the angles of step k
+ * with u + d; with PDB_EST_COULOMB also minus the arm's Coulomb friction at e->coulomb,
+ * held over the sample). With PDB_EST_DELAY = d (0 .. PDB_EST_DELAY_MAX) the angles of step k
  * are of instant k-d: the filter (ekf; kf while it filters) holds its estimate and
  * covariance at the measured instant, updates there and predicts one sample with
  * u(k-d); the controller gets that estimate carried on to instant k through the d-1
  * torques applied since, u(k-d+1) .. u(k-1) (the model's step only; the EKF's with
- * u + d), taken from a ring of the last PDB_EST_DELAY_MAX u_prev. PDB_EST_KIND 3 "mhe":
+ * u + d and its friction), taken from a ring of the last PDB_EST_DELAY_MAX u_prev. PDB_EST_KIND 3 "mhe":
  * the moving-horizon estimator of pdb_mhe.h on the same model step and state, in the
  * EKF's place (its start, update and prediction; delay, gate and branch as the EKF's). The difference
  * estimate (PDB_EST_KIND 0, and 1 in swing-up) is that of the measured instant. Innovations are

@@ -3,18 +3,16 @@ compensation's estimate. Against independent truths: a plant stepped here with e
 that friction (the estimate is then the plant's state), the Jacobian against finite
 differences, and the C angle step against the Python reference on a plant with Coulomb
 friction while the estimate moves."""
-import json
 import math
 import re
 
 import numpy as np
 import pytest
 
-from conftest import replace_section
+from conftest import built_library, replace_section
 from test_estimator import RES, _wrap
 from test_estimator_delay import _rk4
 
-from pendubot.cside.build import build
 from pendubot.cside.cbinding import CController
 from pendubot.reference.controller import Controller
 from pendubot.reference.estimator import AngleEstimator
@@ -40,19 +38,24 @@ def _friction_step(f, x, u, c, w, T, substeps):
     return _rk4(f, x, u - c * math.tanh(x[1] / w), T, substeps)
 
 
-def _loop(cfg, steps=500, quantize=False, ctrl=None):
-    """The controller on the friction plant; returns true states, estimates, torques and
-    the angles it was fed."""
-    ctrl = ctrl or Controller(make_design(cfg))
+def _loop(cfg, steps=500, quantize=False, ctrl=None, delay=0):
+    """The controller on the friction plant, fed its angles `delay` samples late; returns
+    true states, estimates, torques and the angles it was fed."""
+    design = make_design(cfg)
+    ctrl = ctrl or Controller(design)
     ctrl.reset()
     f = build_model(cfg.plant).f
-    w = cfg.estimator.coulomb_width or 0.03
+    # the model's smooth sign: coulomb_width, or the slope that stops the arm in one sample
+    # at x* (Bd[1] c) where that is wider
+    w = max(cfg.estimator.coulomb_width or 0.03, float(np.asarray(design.Bd).reshape(4)[1]) * C_ARM)
     x = X0.copy()
-    xs, est, us, qs = [], [], [], []
-    for _ in range(steps):
+    xs, est, us, qs, hist = [], [], [], [], []
+    for k in range(steps):
         q = np.array([x[0], x[2]])
         if quantize:
             q = RES * np.floor(q / RES)
+        hist.append(q)
+        q = hist[max(0, k - delay)]
         qs.append(q)
         r = ctrl.step_angles(q)
         xs.append(x.copy())
@@ -91,15 +94,27 @@ def test_the_friction_term_jacobian_against_finite_differences(cfg):
         assert np.max(np.abs(fu - G)) <= 1e-6
 
 
-@pytest.fixture(scope="module")
-def c_estimate(tmp_path_factory, cfg):
+def test_the_held_friction_never_turns_the_model_rate_over(cfg, design):
+    """At any width, however narrow, and up to the most c may reach: the model's step at x*
+    keeps d dq1' / d dq1 within (-1, 1), so the held friction cannot flip the rate's sign
+    every sample (a width of 1e-3 rad/s alone would make it -G1 c / w, about -100)."""
+    for c in (0.01, 0.05, cfg.compensation.coulomb_max):
+        est = AngleEstimator(make_design(_with(cfg, 1e-3)))
+        est.coulomb = c
+        x = np.array(design.x_ref[:4], float)
+        _, F, _ = est._model_step(x, 0.0)
+        assert -1.0 < F[1, 1] < 1.0, (c, F[1, 1])
+
+
+@pytest.fixture(scope="module", params=[0, 2], ids=["delay0", "delay2"])
+def c_estimate(request, tmp_path_factory, cfg):
     """The C controller of the friction-modelling EKF with the Coulomb estimate moving
-    (coulomb1 0, coulomb_gain as the default's)."""
-    c = _with(cfg, 0.03, coulomb1=0.0, gain=0.03)
-    d = make_design(c)
-    gen = tmp_path_factory.mktemp("gen-coulomb")
-    generate(d, gen)
-    return c, d, gen, CController(build(gen), json.loads((gen / "design.json").read_text())["hash"])
+    (coulomb1 0, coulomb_gain as the default's), with no delay and with two samples (the
+    look-ahead through the delay steps the same friction)."""
+    c = replace_section(_with(cfg, 0.03, coulomb1=0.0, gain=0.03), "estimator",
+                        delay=request.param)
+    d, lib, h = built_library(c, tmp_path_factory, f"coulomb-{request.param}")
+    return c, d, CController(lib, h)
 
 
 def test_c_equals_python_with_the_friction_in_the_model(c_estimate):
@@ -107,8 +122,8 @@ def test_c_equals_python_with_the_friction_in_the_model(c_estimate):
     the estimate c fitted on the way: the C angle step and the Python one, torque and
     estimate, step for step; and the term is in play (c grew, the estimate differs from
     the same EKF's without it)."""
-    c, d, _, cc = c_estimate
-    xs, est_c, u_c, qs = _loop(c, steps=900, quantize=True, ctrl=cc)
+    c, d, cc = c_estimate
+    xs, est_c, u_c, qs = _loop(c, steps=900, quantize=True, ctrl=cc, delay=c.estimator.delay)
     p = Controller(d)
     p.reset()
     gap = 0.0
@@ -127,18 +142,21 @@ def test_c_equals_python_with_the_friction_in_the_model(c_estimate):
     assert abs(_wrap(xs[-1][2] - math.pi)) < 0.1        # it swung up and balanced
 
 
-def test_the_macros_and_the_key_only_where_the_term_acts(cfg, c_estimate, tmp_path):
-    _, _, gen, _ = c_estimate
-    h = (gen / "pdb_data.h").read_text()
+def test_the_macros_and_the_key_only_where_the_term_acts(cfg, tmp_path):
+    generate(make_design(_with(cfg, 0.03)), tmp_path / "on")
+    h = (tmp_path / "on" / "pdb_data.h").read_text()
     assert re.search(r"#define PDB_EST_COULOMB 1\b", h)
     assert re.search(r"#define PDB_EST_COULOMB_WIDTH \(0\.03\)", h)
     off = _with(cfg, 0.0)
     assert "coulomb_width" not in config_dict(off)["estimator"]   # other designs keep their hash
+    assert config_dict(_with(cfg, 0.03))["estimator"]["coulomb_width"] == 0.03
     # another kind, or no Coulomb friction to model: no term (a configuration may switch
     # either alone)
     for c in (replace_section(_with(cfg, 0.03), "estimator", kind="kf", disturbance_noise=0.0),
+              replace_section(_with(cfg, 0.03), "estimator", kind="mhe"),
               _with(cfg, 0.03, coulomb1=0.0, gain=0.0)):
         assert coulomb_width(c) == 0.0
+        assert "coulomb_width" not in config_dict(c)["estimator"]   # the hash of 0's design
         out = tmp_path / c.estimator.kind / str(c.compensation.coulomb1)
         generate(make_design(c), out)
         assert "PDB_EST_COULOMB" not in (out / "pdb_data.h").read_text()

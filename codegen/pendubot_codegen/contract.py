@@ -16,6 +16,7 @@ import numpy as np
 
 from .config import MHE_KEYS, ConfigError, Estimator, Plan
 from .design import Design, design_arrays
+from .estimator import coulomb_width
 
 SCHEMA_VERSION = 1
 
@@ -67,7 +68,7 @@ def config_dict(cfg) -> dict:
     # keys added after designs were committed: written when set, so those keep their hash
     if cfg.swingup.plan.velocity_weight == Plan.velocity_weight:
         d["swingup"]["plan"].pop("velocity_weight")
-    if cfg.estimator.coulomb_width == Estimator.coulomb_width:
+    if coulomb_width(cfg) == 0:   # where it does not act (0, another kind, no friction to model)
         d["estimator"].pop("coulomb_width")
     if cfg.swingup.plan.climb_margin == Plan.climb_margin:
         d["swingup"]["plan"].pop("climb_margin")

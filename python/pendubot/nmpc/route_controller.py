@@ -119,6 +119,8 @@ class RouteController:
         if self.est is None:
             raise ConfigError("the route's angle step needs the estimator's library")
         u_prev = self.u
+        # (est.coulomb stays 0: a route's configuration has no [estimator] coulomb_width, and
+        # the EKF's friction term would want the linear MPC's Coulomb estimate handed over)
         self.x_hat = self.est.measure(q, u_prev)
         if math.isfinite(self.est.d):
             self.d_f = self.d_a * self.d_f + (1.0 - self.d_a) * self.est.d

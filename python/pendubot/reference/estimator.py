@@ -158,7 +158,7 @@ class AngleEstimator:
 
     def _ahead(self) -> np.ndarray:
         """The filter's estimate (at instant k-d+1 once predicted) carried to instant k
-        through u(k-d+1) .. u(k-1): the model's step only (the EKF's with u + d)."""
+        through u(k-d+1) .. u(k-1): the model's step only (the EKF's _model_step)."""
         x = self.x.copy()
         for j in range(self.delay - 1, 0, -1):
             u = self._u_back(j)
@@ -170,13 +170,16 @@ class AngleEstimator:
 
     def _model_step(self, x, u: float):
         """The EKF's model step from x under u (+ d with n = 5, minus the arm's Coulomb
-        friction c tanh(dq1 / coulomb_width) when that is set): xn, F = d xn / d x
-        (4 x 4) and G = d xn / d u, as pdb_estimator.c's ekf_step."""
+        friction c tanh(dq1 / w) when coulomb_width is set, w = max(coulomb_width, c Bd[1])):
+        xn, F = d xn / d x (4 x 4) and G = d xn / d u, as pdb_estimator.c's ekf_step."""
         if self.n == 5:
             u = u + self.d
         if self.coulomb_width > 0:
-            t = math.tanh(x[1] / self.coulomb_width)
-            slope = self.coulomb * (1.0 - t * t) / self.coulomb_width
+            # never steeper than the slope that stops the arm in one sample at x* (held over
+            # the sample, a steeper one turns the model's rate over every sample)
+            w = max(self.coulomb_width, float(self.Bd[1]) * self.coulomb)
+            t = math.tanh(x[1] / w)
+            slope = self.coulomb * (1.0 - t * t) / w
             xn, F, G = self._predict_fn(x, u - self.coulomb * t)
             F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
             G = np.asarray(G).reshape(4)
