@@ -176,7 +176,8 @@ def c_variant(request, cfg, tmp_path_factory):
     d = make_design(c)
     gen = tmp_path_factory.mktemp(f"gen-{kind}-{delay}")
     generate(d, gen)
-    return c, d, CController(build(gen), json.loads((gen / "design.json").read_text())["hash"])
+    lib = build(gen, tmp_path_factory.mktemp(f"build-{kind}-{delay}"))   # not the source tree's build/
+    return c, d, CController(lib, json.loads((gen / "design.json").read_text())["hash"])
 
 
 def test_c_estimator_equals_the_python_reference(c_variant):

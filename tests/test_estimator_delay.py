@@ -195,7 +195,8 @@ def c_variant(request, cfg, tmp_path_factory):
     gen = tmp_path_factory.mktemp(f"gen-{kind}-{delay}")
     generate(d, gen)
     assert f"#define PDB_EST_DELAY {delay}\n" in (gen / "pdb_data.h").read_text()
-    return c, d, CController(build(gen), json.loads((gen / "design.json").read_text())["hash"])
+    lib = build(gen, tmp_path_factory.mktemp(f"build-{kind}-{delay}"))   # not the source tree's build/
+    return c, d, CController(lib, json.loads((gen / "design.json").read_text())["hash"])
 
 
 def _own_loop(ctrl, c, steps, delay, nan_at=(400, 401)):
