@@ -82,8 +82,11 @@ def run_campaign(sc: Scenario, cfg: Config, exe, runs: int | None = None,
         # (kept across exec), so they stay quiet until the client closes the cluster
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
+            # CRITICAL: a worker's heartbeat in flight when the cluster closes logs an ERROR
+            # with a traceback after a good campaign (2 of 30 campaigns here); a task that
+            # fails reaches the client as its future's exception and is recorded either way
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+                                   dashboard_address=":0", silence_logs=logging.CRITICAL)
         finally:
             signal.signal(signal.SIGINT, previous)
         client = Client(cluster)
