@@ -324,8 +324,8 @@ class Estimator:
     # (rad/s) at the compensation's current estimate c ([compensation] coulomb1, coulomb_gain),
     # so that the rates follow a reversal at once instead of waiting for d; 0: not modelled.
     # Read by the ekf with a Coulomb friction in [compensation] only (estimator.coulomb_width()
-    # there: the other kinds, or no friction to take c from, leave it out). Not written to
-    # design.json at 0 (contract.config_dict): other designs keep their hash.
+    # there: the other kinds, or no friction to take c from, leave it out). Written to
+    # design.json only where it acts (contract.config_dict): other designs keep their hash.
     coulomb_width: float = 0.0
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
+from .compensation import coulomb_feedforward
+
 C_ANGLES = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
 
@@ -48,7 +50,6 @@ def coulomb_width(cfg) -> float:
     (estimator.coulomb_width), 0 where it has no effect: another kind of estimator, or no
     Coulomb friction in [compensation] (coulomb1 and coulomb_gain 0) to take c from. So a
     configuration may switch its estimator's kind, or its compensation off, alone."""
-    from .compensation import coulomb_feedforward
     e = cfg.estimator
     return e.coulomb_width if e.kind == "ekf" and coulomb_feedforward(cfg) else 0.0
 

@@ -174,21 +174,19 @@ class AngleEstimator:
         xn, F = d xn / d x (4 x 4) and G = d xn / d u, as pdb_estimator.c's ekf_step."""
         if self.n == 5:
             u = u + self.d
+        slope = 0.0
         if self.coulomb_width > 0:
             # never steeper than the slope that stops the arm in one sample at x* (held over
             # the sample, a steeper one turns the model's rate over every sample)
             w = max(self.coulomb_width, float(self.Bd[1]) * self.coulomb)
             t = math.tanh(x[1] / w)
             slope = self.coulomb * (1.0 - t * t) / w
-            xn, F, G = self._predict_fn(x, u - self.coulomb * t)
-            F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
-            G = np.asarray(G).reshape(4)
-            for i in range(4):
-                F[i, 1] -= G[i] * slope
-        else:
-            xn, F, G = self._predict_fn(x, u)
-            F = np.asarray(F).reshape(4, 4).T
-            G = np.asarray(G).reshape(4)
+            u = u - self.coulomb * t
+        xn, F, G = self._predict_fn(x, u)
+        F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
+        G = np.asarray(G).reshape(4)
+        if self.coulomb_width > 0:
+            F[:, 1] -= G * slope
         return np.asarray(xn).reshape(4), F, G
 
     def _predict(self, u: float) -> None:
