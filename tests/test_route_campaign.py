@@ -125,6 +125,23 @@ def test_route_draws_are_per_run_and_leave_the_rig_unchanged():
                                np.array(r0.x0) - EQUILIBRIA["down-down"])
 
 
+def test_route_from_anywhere_starts_where_anywhere_does():
+    """route_anywhere_rig_top.toml's run i is anywhere_rig.toml's run i: the same rig and the
+    same start, not moved to the route's first equilibrium (a touch route's is moved)."""
+    from pendubot.sim.rig import draw_run
+    cfg = load_config(ROUTE_CFG)
+    sc = load_scenario(ROOT / "configs" / "campaigns" / "route_anywhere_rig_top.toml")
+    plain = load_scenario(ROOT / "configs" / "campaigns" / "anywhere_rig.toml")
+    for i in (0, 7):
+        r0, r1 = draw_run(plain, cfg, i), draw_route_run(sc, cfg, i).rig
+        assert r0.p == r1.p and r0.offset == r1.offset and r0.x0 == r1.x0
+        q1, dq1, q2, dq2 = r1.x0   # anywhere.toml's box, not a touch of hanging
+        assert -math.pi <= q1 < math.pi and -math.pi <= q2 < math.pi
+        assert abs(dq1) <= 6.0 and abs(dq2) <= 12.0
+    starts = [draw_route_run(sc, cfg, i).rig.x0 for i in range(20)]
+    assert max(abs(x[2]) for x in starts) > 1.0   # spread over the turn
+
+
 def test_c_route_equals_python_route(tmp_path):
     """The generated C RTI and the Python RTI along mid -> up-up -> mid (the reference and
     terminal weight changing at the leg's end, the stage weights at each arrival and

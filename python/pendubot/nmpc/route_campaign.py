@@ -3,7 +3,8 @@
 A route scenario is a campaign scenario (sim/scenario.py) with a [route] table: its truth
 (drawn parameters, friction, offsets) and measurement (encoder angles, delays, glitches)
 are drawn per run exactly as for the linear MPC's campaigns (sim/rig.draw_run, the same
-seeds), the start is the route's first equilibrium touched as [initial] says, and each
+seeds), the start is the route's first equilibrium touched as [initial] says (or, with
+[initial] kind = "anywhere", any state, the first leg flown from there), and each
 leg's dwell is drawn from route.dwell (its own stream, so the rigs do not change with it).
 The configuration's NMPC (the generated C; [nmpc]) runs behind the estimator of the
 configuration's built library (nmpc/route_controller.py), in Python on sim/rig.simulate_rig.
@@ -65,12 +66,14 @@ def route_spec(sc: Scenario, index: int) -> RouteSpec:
 
 
 def draw_route_run(sc: Scenario, cfg: Config, index: int) -> RouteRunSpec:
-    """Run `index`: the rig of draw_run, its touch moved to the route's first equilibrium,
-    and long enough for every leg's timeout and dwell (the run stops when the route does)."""
+    """Run `index`: the rig of draw_run, its touch moved to the route's first equilibrium
+    (an "anywhere" start stays where draw_run put it), and long enough for every leg's
+    timeout and dwell (the run stops when the route does)."""
     rs = route_spec(sc, index)
     rig = draw_run(sc, cfg, index)
-    touch = np.array(rig.x0) - np.array(EQUILIBRIA["down-down"])
-    x0 = np.array(EQUILIBRIA[rs.legs[0]]) + touch
+    x0 = np.array(rig.x0, float)
+    if sc.initial.kind == "touch":
+        x0 = np.array(EQUILIBRIA[rs.legs[0]]) + (x0 - np.array(EQUILIBRIA["down-down"]))
     longest = sum(rs.leg_timeout + rs.settle + d for d in rs.dwells) + 1.0
     return RouteRunSpec(dataclasses.replace(rig, x0=tuple(float(v) for v in x0), duration=longest), rs)
 

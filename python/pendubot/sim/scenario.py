@@ -375,8 +375,12 @@ def _validate_route(sc: Scenario, raw_route: dict | None = None, raw: dict | Non
     _require(len(names) >= 2, "route.legs", r.legs, "needs a start and at least one more equilibrium")
     for a, b in zip(names, names[1:]):
         _require(a != b, "route.legs", r.legs, f"{a!r} twice in a row (a leg must move)")
-    _require(sc.initial.kind == "touch", "initial.kind", sc.initial.kind,
-             'a route starts at its first equilibrium, touched: only "touch"')
+    # "touch": at the route's first equilibrium, touched; "anywhere": any state, the first
+    # leg (from the first equilibrium's name) flown from there ("balance" has no meaning:
+    # a route's first leg starts where no design balances)
+    _require(sc.initial.kind in ("touch", "anywhere"), "initial.kind", sc.initial.kind,
+             'a route starts at its first equilibrium touched ("touch") or from any state '
+             '("anywhere")')
     _range_in(r.dwell, "route.dwell", 0.0, 600.0, "must lie within [0, 600] s")
     for key, lo, hi in (("settle", 0.0, 60.0), ("tol_angle", 1e-6, math.pi),
                         ("tol_rate", 1e-6, 100.0), ("leg_timeout", 0.01, 3600.0)):
