@@ -1,14 +1,18 @@
 """The NMPC (the RTI of python/pendubot/nmpc, or its C: runtime_c/pdb_nmpc.c) behind DFKI's
-controller interface, on one of their benchmarks (configs/campaigns/dfki/*.toml): what the
-NMPC scores there before it is a controller kind of the pipeline. The RTI is re-initialised
-at a restart; its state is their measured x (--rates state) or the angles with backward
-differences over the NMPC's interval (--rates difference).
+controller interface on one of their benchmarks (configs/campaigns/dfki/*.toml), with its
+horizon, interval, weights and rate bound given here instead of by a configuration: the
+sweep that chose configs/dfki_nmpc.toml's [nmpc]. The controller is the pipeline's
+(nmpc/route_controller.regulator: the reference at the nearest turns, moved after a spin,
+the RTI restarted after failed QPs and at each of their restarts); its state is their
+measured x (--rates state) or the EKF of a built library on the angles (--rates ekf).
 
-    python benchmarks/dfki_nmpc.py --backend c --scenario configs/campaigns/dfki/robustness_v2.toml
+    python benchmarks/dfki_nmpc.py --scenario configs/campaigns/dfki/simulation_v3.toml --runs 5 \\
+        --N 100 --dt 0.01 --du 6 --Q 300,1,300,1
     python benchmarks/dfki_nmpc.py --backend python --scenario configs/campaigns/dfki/simulation_v3.toml --runs 1
 
 Prints the leaderboard table of the runs (--runs N: the first N of the scenario; the Python
-RTI takes about 10 ms a sample, the C about 0.1 ms).
+RTI takes about 10 ms a sample, the C about 0.1 ms). The same controller from a
+configuration: `pendubot campaign --config configs/dfki_nmpc.toml --generated DIR --scenario ...`.
 """
 from __future__ import annotations
 
@@ -27,54 +31,9 @@ from pendubot.integrations.dfki_benchmark import (load_dfki_scenario, run_one, s
                                                   table_lines)
 from pendubot.integrations.double_pendulum import PendubotController  # noqa: E402
 from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config  # noqa: E402
-from pendubot.nmpc.rti import Rti  # noqa: E402
+from pendubot.nmpc.route import CRti, PythonRti  # noqa: E402
+from pendubot.nmpc.route_controller import regulator  # noqa: E402
 from pendubot_codegen.config import load_config  # noqa: E402
-
-
-class NmpcAsC:
-    """The RTI (Python or C) with the C controller's step/reset, for PendubotController."""
-
-    def __init__(self, ocp, ref, backend: str, rates: str, build_dir: Path, est_lib=None):
-        self.ref, self.dt, self.rates, self.backend = ref, ocp.dt, rates, backend
-        if rates == "ekf":   # the linear MPC library's EKF (pdb_estimator.h), fed our torque
-            from pendubot.cside.estimator_binding import CEstimator
-            self.est = CEstimator(est_lib)
-        if backend == "c":
-            from pendubot.cside.nmpc_cbinding import CNmpc, build_for
-            lib, _ = build_for(ocp, ref, build_dir)
-            self.c = CNmpc(lib)
-        else:
-            self.rti = Rti(ocp, ref)
-        self.reset()
-
-    def reset(self):
-        self.u, self.fresh, self.q = 0.0, True, None
-        if self.rates == "ekf":
-            self.est.reset()
-
-    def step(self, x):
-        x = np.asarray(x, float).copy()
-        if self.rates == "ekf":
-            xh = self.est.measure(np.array([x[0], x[2]]), self.u)
-            x = xh if np.all(np.isfinite(xh)) else x
-        elif self.rates == "difference":
-            q = (x[0], x[2])
-            x[1] = 0.0 if self.q is None else (q[0] - self.q[0]) / self.dt
-            x[3] = 0.0 if self.q is None else (q[1] - self.q[1]) / self.dt
-            self.q = q
-        if self.backend == "c":
-            if self.fresh:
-                self.c.reset(x, 0.0, self.ref)
-            u = self.c.step(x, self.ref).u
-        else:
-            if self.fresh:
-                self.rti.reset(x, 0.0)
-            u = self.rti.step(x, self.u).u
-        self.fresh = False
-        u_prev, self.u = self.u, float(u) if np.isfinite(u) else 0.0
-        if self.rates == "ekf":
-            self.est.after_step(self.u, u_prev)
-        return type("Step", (), {"u": self.u})()
 
 
 def main(argv=None) -> int:
@@ -85,28 +44,37 @@ def main(argv=None) -> int:
     ap.add_argument("--N", type=int, default=50)
     ap.add_argument("--dt", type=float, default=0.02)
     ap.add_argument("--R", type=float, default=1.0)
-    ap.add_argument("--du", type=float, default=1.0, help="rate bound, N m per sample")
+    ap.add_argument("--Q", default="1,1,1,0.1", help="Q's diagonal (q1, dq1, q2, dq2)")
+    ap.add_argument("--du", type=float, default=1.0, help="rate bound, N m per NMPC interval")
     ap.add_argument("--hold", default="zoh")
     ap.add_argument("--backend", choices=("python", "c"), default="c")
-    ap.add_argument("--rates", choices=("state", "difference", "ekf"), default="state",
-                    help="ekf: the angles into the EKF of the linear MPC's library (--est-lib; its T "
-                         "must be --dt)")
+    ap.add_argument("--rates", choices=("state", "ekf"), default="state",
+                    help="ekf: the angles into the EKF of --est-lib (`pendubot build` of --config)")
     ap.add_argument("--est-lib", default=None, help="libpdb.so of `pendubot build` for --config")
     ap.add_argument("--build", default="out/dfki-nmpc", help="where the C NMPC is generated and built")
     a = ap.parse_args(argv)
     cfg = load_config(a.config)
     lim = cfg.mpc.u_max
-    ocp = ocp_from_config(cfg, N=a.N, dt=a.dt, R=a.R, u_min=-lim, u_max=lim,
+    Q = np.diag([float(v) for v in a.Q.split(",")])
+    if Q.shape != (4, 4):
+        ap.error(f"--Q = {a.Q!r}: four numbers, the diagonal")
+    ocp = ocp_from_config(cfg, N=a.N, dt=a.dt, R=a.R, Q=Q, u_min=-lim, u_max=lim,
                           du_min=-a.du, du_max=a.du)
     ref = equilibrium_reference(cfg.task.equilibrium)
-    if a.rates == "ekf" and (a.est_lib is None or abs(a.dt - cfg.mpc.T) > 1e-12):
-        ap.error(f"--rates ekf needs --est-lib and --dt = the configuration's T ({cfg.mpc.T})")
-    ctl = PendubotController(NmpcAsC(ocp, ref, a.backend, a.rates, Path(a.build), a.est_lib), a.dt,
-                             measure="state", hold=a.hold)
+    if a.rates == "ekf" and a.est_lib is None:
+        ap.error("--rates ekf needs --est-lib")
+    est = None
+    if a.rates == "ekf":
+        from pendubot.cside.estimator_binding import CEstimator
+        est = CEstimator(a.est_lib)
+    rti = CRti(ocp, ref, Path(a.build)) if a.backend == "c" else PythonRti(ocp, ref)
+    reg = regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt, est,
+                    (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max))
+    ctl = PendubotController(reg, cfg.mpc.T, measure="angles" if est else "state", hold=a.hold)
     sc = load_dfki_scenario(a.scenario)
     specs = sc.specs()[:a.runs] if a.runs else sc.specs()
-    print(f"NMPC ({a.backend}) N = {a.N}, dt = {a.dt} s, R = {a.R}, |du| <= {a.du}, hold {a.hold}, "
-          f"rates {a.rates}, on {sc.name}: {len(specs)} runs")
+    print(f"NMPC ({a.backend}) N = {a.N}, dt = {a.dt} s, Q = diag({a.Q}), R = {a.R}, |du| <= {a.du}, "
+          f"hold {a.hold}, rates {a.rates}, on {sc.name}: {len(specs)} runs")
     t0 = time.perf_counter()
     rows = [run_one(sc, spec, ctl) for spec in specs]
     s = summarize(sc, rows)

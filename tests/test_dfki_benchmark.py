@@ -323,18 +323,15 @@ def dfki_generated(tmp_path_factory):
     return cfg_path, gen
 
 
-def test_generated_c_swings_their_plant_up(dfki_generated):
-    """make_controller's C controller, called every 0.002 s by a numpy RK4 of their
-    equations (the loop of their simulator, written here): up at 10 s on their test."""
-    cfg, gen = dfki_generated
-    ctl = make_controller(cfg, gen)
-    ctl.init()
-    p, dt = LEADERBOARD, 0.002
-    x, t = np.zeros(4), 0.0
-    heights = []
-    for _ in range(5000):
+def their_loop(ctl, x, n: int, t: float = 0.0, p: DfkiPlant = LEADERBOARD, dt: float = 0.002):
+    """n calls of ctl every dt, each followed by a numpy RK4 step of their equations (the
+    loop of their simulator, written here): the last state and time, the end effector's
+    heights; every torque within their 6 N m on the shoulder, none on the elbow."""
+    x, heights = np.asarray(x, float), []
+    _, _, _, _, B = their_matrices(p, x)
+    for _ in range(n):
         u = ctl.get_control_output(x, t)
-        M, C, G, F, B = their_matrices(p, x)
+        assert abs(u[0]) <= 6.0 and u[1] == 0.0
 
         def f(y):
             Mi, Ci, Gi, Fi, _ = their_matrices(p, y)
@@ -346,10 +343,51 @@ def test_generated_c_swings_their_plant_up(dfki_generated):
         x = x + dt * (k1 + 2 * (k2 + k3) + k4) / 6
         t += dt
         heights.append(ee_height(p, x[0], x[1]))
-        assert abs(u[0]) <= 6.0 and u[1] == 0.0
+    return x, t, np.array(heights)
+
+
+def test_generated_c_swings_their_plant_up(dfki_generated):
+    """make_controller's C controller, called every 0.002 s by a numpy RK4 of their
+    equations: up at 10 s on their test."""
+    cfg, gen = dfki_generated
+    ctl = make_controller(cfg, gen)
+    ctl.init()
+    x, t, heights = their_loop(ctl, np.zeros(4), 5000)
     assert S.final_success(x, (math.pi, 0, 0, 0), (0.35, 0.35, 1.0, 1.0))
     assert ctl.steps == 1000                      # one C step per 0.01 s
     assert np.all(np.array(heights[-2500:]) > 0.45)   # up for the last 5 s at least
+
+
+@pytest.fixture(scope="module")
+def dfki_nmpc_generated(tmp_path_factory):
+    from pendubot_codegen.design import make_design
+    from pendubot_codegen.export import generate
+    cfg_path = ROOT / "configs" / "dfki_nmpc.toml"
+    gen = tmp_path_factory.mktemp("dfki_nmpc") / "generated"
+    generate(make_design(load_config(cfg_path)), gen)
+    return cfg_path, gen
+
+
+def test_generated_nmpc_reaches_the_top_from_anywhere_and_after_a_reset(dfki_nmpc_generated):
+    """controller.kind = "nmpc" behind their interface (the generated NMPC, the EKF on the
+    angles): from a posture three turns on with both links moving, the top within 3 s and
+    held; then their v3 reset (the calls stop for 0.2 s while the pendulum is put elsewhere)
+    restarts it, and it reaches the top again from hanging. Their success test on the
+    wrapped state; a reference 3 turns away would have it unwind them first."""
+    cfg, gen = dfki_nmpc_generated
+    ctl = make_controller(cfg, gen)
+    ctl.init()
+    x0 = np.array([3 * 2 * math.pi + 1.0, -0.5, 2.0, -3.0])
+    x, t, h = their_loop(ctl, x0, 2500)
+    assert S.final_success(x, (math.pi, 0, 0, 0), (0.35, 0.35, 1.0, 1.0))
+    assert np.all(h[-500:] > 0.45)                       # up for the last second at least
+    assert abs(x[0] - x0[0]) < 2 * math.pi               # not a turn unwound
+    assert ctl.restarts == 0
+    x, t, h = their_loop(ctl, np.zeros(4), 2500, t=t + 0.2)
+    assert ctl.restarts == 1
+    assert S.final_success(x, (math.pi, 0, 0, 0), (0.35, 0.35, 1.0, 1.0))
+    assert np.all(h[-500:] > 0.45)
+    assert ctl.steps == 1000                             # one step a 0.01 s (since init)
 
 
 def test_benchmark_runs_and_scores(dfki_generated):

@@ -335,10 +335,23 @@ def run_one(sc: DfkiScenario, spec: tuple, controller) -> dict:
 _W: dict = {}
 
 
-def _worker_init(sc, config, generated):
+def _worker_init(sc, config, generated, nmpc_lib=None):
     from .double_pendulum import make_controller
     _W["sc"] = sc
-    _W["ctl"] = make_controller(config, generated, sc.measure, sc.hold)
+    _W["ctl"] = make_controller(config, generated, sc.measure, sc.hold, nmpc_lib=nmpc_lib)
+
+
+def _nmpc_lib(config, generated) -> str | None:
+    """controller.kind = "nmpc": its library built here, once, before the workers load it."""
+    from pendubot.command_common import generated_lib
+    from pendubot_codegen.config import load_config
+    from pendubot_codegen.design import make_design
+    from .double_pendulum import build_nmpc_for
+    cfg = load_config(config)
+    if cfg.controller.kind != "nmpc":
+        return None
+    lib, _ = generated_lib(make_design(cfg), Path(generated))
+    return str(build_nmpc_for(cfg, lib, Path(generated)))
 
 
 def _worker_run(spec):
@@ -354,7 +367,8 @@ def run_benchmark(sc: DfkiScenario, config, generated, workers: int | None = Non
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
-    with ctx.Pool(workers, _worker_init, (sc, str(config), str(generated))) as pool:
+    nmpc_lib = _nmpc_lib(config, generated)
+    with ctx.Pool(workers, _worker_init, (sc, str(config), str(generated), nmpc_lib)) as pool:
         for row in pool.imap(_worker_run, specs, chunksize=1):
             rows.append(row)
             if progress and (len(rows) % 10 == 0 or len(rows) == len(specs)):

@@ -147,11 +147,18 @@ class PendubotController(_Base):
 
 
 def make_controller(config, generated, measure: str = "angles", hold: str = "zoh",
-                    gap: float | None = None) -> PendubotController:
+                    gap: float | None = None, nmpc_lib=None) -> PendubotController:
     """The controller of `config` (a pendubot TOML) from the C generated in `generated`
     (`pendubot generate --config CONFIG --out DIR`), built there if needed (as `pendubot
     build --generated DIR`). The folder must hold this configuration's design (checked:
-    a ConfigError names both otherwise)."""
+    a ConfigError names both otherwise).
+
+    controller.kind = "lmpc": the linear MPC's pdb_step_angles / pdb_step. "nmpc": the
+    NMPC of [nmpc] (its generated pdb_nmpc_* C) bringing the pendubot to the task's
+    equilibrium from any state (nmpc/route_controller.regulator), its rates from the
+    linear MPC library's estimator (measure = "angles") or their state; it runs every
+    [nmpc] dt, the estimator every [mpc] T. nmpc_lib: that NMPC already built (the path
+    of build_nmpc_for), else built beside the library."""
     from pendubot.command_common import generated_lib
     from pendubot.cside.cbinding import CController
     from pendubot_codegen.config import load_config
@@ -160,4 +167,37 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     generated = Path(generated)
     cfg = load_config(config)
     lib, have = generated_lib(make_design(cfg), generated)
+    if cfg.controller.kind == "nmpc":
+        return PendubotController(_nmpc_regulator(cfg, lib, generated, nmpc_lib), cfg.mpc.T,
+                                  measure, hold, gap)
     return PendubotController(CController(lib, have, generated), cfg.mpc.T, measure, hold, gap)
+
+
+def build_nmpc_for(cfg, lib: Path, generated: Path) -> Path:
+    """The NMPC of `generated` (controller.kind = "nmpc") built beside the linear MPC's
+    library `lib`: the shared library's path (build it once, then hand the path to each
+    process: the build writes its objects in place)."""
+    from pendubot.cside.nmpc_cbinding import load_generated
+    from pendubot.nmpc.problem import ocp_from_config
+    out = Path(lib).parent / "nmpc"
+    load_generated(ocp_from_config(cfg), generated, out)
+    return out / "libpdb_nmpc.so"
+
+
+def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
+    from pendubot.cside.estimator_binding import CEstimator
+    from pendubot.cside.nmpc_cbinding import CNmpcLib
+    from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
+    from pendubot.nmpc.route import CRti
+    from pendubot.nmpc.route_controller import regulator
+    from pendubot_codegen.nmpc_export import rows_per_stage
+    if cfg.estimator.kind == "kf":
+        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
+                          'mode only, which the NMPC does not have: "ekf" or "difference"')
+    ocp = ocp_from_config(cfg)
+    path = Path(nmpc_lib) if nmpc_lib is not None else build_nmpc_for(cfg, lib, generated)
+    ref = equilibrium_reference(cfg.task.equilibrium)
+    rti = CRti(ocp, ref, lib=CNmpcLib(path, ocp.N, max(max(rows_per_stage(ocp)), 1)))
+    bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
+    return regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt, CEstimator(lib), bounds,
+                     hold=cfg.nmpc.hold_weights)

@@ -195,3 +195,25 @@ class RouteController:
                 c = min(max(self.u_nmpc - d, self.u + dlo), self.u + dhi)
                 self.u = min(max(c, lo), hi)
         return RouteStep(self.u, self.seq.leg, status, 0)
+
+
+#: the one leg's dwell and timeout of a regulator (RouteSpec's largest): the leg logic only
+#: places and moves the reference and switches the weights; the NMPC holds on after either
+REGULATOR_DWELL, REGULATOR_TIMEOUT = 600.0, 3600.0
+
+
+def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | None,
+              bounds: tuple, hold: tuple | None = None) -> RouteController:
+    """The NMPC bringing the pendubot to the equilibrium `target` from any state and
+    holding it for as long as it is called (DFKI's interface, their random resets): a
+    RouteController on a route of one leg. Its leg logic sets the reference at the turns
+    nearest the first state it gets (a multi-turn encoder's 20 rad is not 3 turns to
+    unwind), moves it by whole turns after a spin (Sequencer.recentre, which restarts the
+    RTI cold), restarts the RTI after RESTART_AFTER failed QPs, and switches to the hold
+    weights once the equilibrium is reached. When the leg's dwell (or timeout) is over
+    the route ends, but the NMPC goes on holding that reference; reset() starts over from
+    the next state. (Measured on their v3 board: the NMPC tracking the top at 0 and pi
+    whatever the turns of the state spun up to 700 rad/s after the third reset.)"""
+    start = "mid" if target == "down-down" else "down-down"   # names the leg only
+    spec = RouteSpec((start, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
+    return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold)
