@@ -23,6 +23,11 @@ What it measures. measure = "angles" (the default) steps pdb_step_angles on the 
 angles only (the configured estimator makes the rates, as on the paper's rig: their
 velocity noise does not reach it); "state" steps pdb_step on their full state.
 
+Which controller. The configuration's controller.kind: "lmpc", the linear MPC's
+pdb_step_angles / pdb_step (swing-up, catch, balancing, recovery); "nmpc", the NMPC of its
+[nmpc] (the generated pdb_nmpc_* C) regulating to the task's equilibrium from any state,
+on the same library's EKF (measure = "angles") or their state (configs/dfki_nmpc.toml).
+
 Without their package installed this class stands alone with the same methods; with
 it, it is an AbstractController (their filter, friction and gravity compensation hooks
 then apply as for any of their controllers; all off by default). One controller per
