@@ -7,7 +7,7 @@ the RTI restarted after failed QPs and at each of their restarts); its state is 
 measured x (--rates state) or the EKF of a built library on the angles (--rates ekf).
 
     python benchmarks/dfki_nmpc.py --scenario configs/campaigns/dfki/simulation_v3.toml --runs 5 \\
-        --N 100 --dt 0.01 --du 6 --Q 300,1,300,1
+        --N 100 --dt 0.01 --du 6 --Q 300,1,300,1 [--qp-max-iter 200 --spin-rate 30 --spin-kd 1]
     python benchmarks/dfki_nmpc.py --backend python --scenario configs/campaigns/dfki/simulation_v3.toml --runs 1
 
 Prints the leaderboard table of the runs (--runs N: the first N of the scenario; the Python
@@ -46,6 +46,9 @@ def main(argv=None) -> int:
     ap.add_argument("--R", type=float, default=1.0)
     ap.add_argument("--Q", default="1,1,1,0.1", help="Q's diagonal (q1, dq1, q2, dq2)")
     ap.add_argument("--du", type=float, default=1.0, help="rate bound, N m per NMPC interval")
+    ap.add_argument("--spin-rate", type=float, default=0.0, help="[nmpc] spin_rate, rad/s (0: no brake)")
+    ap.add_argument("--spin-kd", type=float, default=1.0, help="[nmpc] spin_kd, N m s/rad")
+    ap.add_argument("--qp-max-iter", type=int, default=None, help="[nmpc] qp_max_iter (default: --config's)")
     ap.add_argument("--hold", default="zoh")
     ap.add_argument("--backend", choices=("python", "c"), default="c")
     ap.add_argument("--rates", choices=("state", "ekf"), default="state",
@@ -58,8 +61,9 @@ def main(argv=None) -> int:
     Q = np.diag([float(v) for v in a.Q.split(",")])
     if Q.shape != (4, 4):
         ap.error(f"--Q = {a.Q!r}: four numbers, the diagonal")
+    extra = {} if a.qp_max_iter is None else {"qp_max_iter": a.qp_max_iter}
     ocp = ocp_from_config(cfg, N=a.N, dt=a.dt, R=a.R, Q=Q, u_min=-lim, u_max=lim,
-                          du_min=-a.du, du_max=a.du)
+                          du_min=-a.du, du_max=a.du, **extra)
     ref = equilibrium_reference(cfg.task.equilibrium)
     if a.rates == "ekf" and a.est_lib is None:
         ap.error("--rates ekf needs --est-lib")
@@ -69,11 +73,12 @@ def main(argv=None) -> int:
         est = CEstimator(a.est_lib)
     rti = CRti(ocp, ref, Path(a.build)) if a.backend == "c" else PythonRti(ocp, ref)
     reg = regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt, est,
-                    (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max))
+                    (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max), spin=(a.spin_rate, a.spin_kd))
     ctl = PendubotController(reg, cfg.mpc.T, measure="angles" if est else "state", hold=a.hold)
     sc = load_dfki_scenario(a.scenario)
     specs = sc.specs()[:a.runs] if a.runs else sc.specs()
     print(f"NMPC ({a.backend}) N = {a.N}, dt = {a.dt} s, Q = diag({a.Q}), R = {a.R}, |du| <= {a.du}, "
+          f"QP iterations <= {ocp.qp_max_iter}, spin brake {a.spin_rate} rad/s / {a.spin_kd}, "
           f"hold {a.hold}, rates {a.rates}, on {sc.name}: {len(specs)} runs")
     t0 = time.perf_counter()
     rows = [run_one(sc, spec, ctl) for spec in specs]

@@ -390,6 +390,34 @@ def test_generated_nmpc_reaches_the_top_from_anywhere_and_after_a_reset(dfki_nmp
     assert ctl.steps == 1000                             # one step a 0.01 s (since init)
 
 
+def test_nmpc_interface_refuses_what_it_cannot_fly(dfki_nmpc_generated, tmp_path):
+    """An NMPC configuration behind their interface with the kf (its filter needs the linear
+    MPC's balancing mode) or swing_up = "lmpc" (a route campaign's leg): one ConfigError
+    naming the key, from run_benchmark before any worker starts (not a pool restarting a
+    failing worker for ever)."""
+    from pendubot.integrations.double_pendulum import check_nmpc_interface
+    cfg, gen = dfki_nmpc_generated
+    text = Path(cfg).read_text()
+    sc = load_dfki_scenario(SCEN / "simulation_v3.toml")
+    for edits, key in (((('kind = "ekf"', 'kind = "kf"'), ("disturbance_noise = 3e-3", "disturbance_noise = 0.0")),
+                        "estimator.kind"),
+                       ((("spin_kd = 1.0\n", 'spin_kd = 1.0\nswing_up = "lmpc"\n'),), "nmpc.swing_up")):
+        t = text
+        for old, new in edits:
+            assert old in t
+            t = t.replace(old, new, 1)
+        bad = tmp_path / f"{key}.toml"
+        bad.write_text(t)
+        with pytest.raises(ConfigError, match=key):
+            check_nmpc_interface(load_config(bad))
+        from pendubot_codegen.design import make_design
+        from pendubot_codegen.export import generate
+        g = tmp_path / f"gen-{key}"
+        generate(make_design(load_config(bad)), g)
+        with pytest.raises(ConfigError, match=key):
+            run_benchmark(sc, bad, g, workers=2, runs=1, progress=False)
+
+
 def test_benchmark_runs_and_scores(dfki_generated):
     """A few runs of each criterion through the worker pool; the table has our row and
     the published ones."""

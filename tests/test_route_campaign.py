@@ -285,6 +285,39 @@ def test_lmpc_flies_its_leg_then_the_nmpc_cold():
     assert rti.u_prevs == [0.2]   # the NMPC starts from the torque the linear MPC applied last
 
 
+def test_no_state_ramps_the_torque_to_zero_and_restarts_the_nmpc_cold():
+    """NaN in: the torque goes to 0 at the rate bound (as the linear MPC's NONFINITE ramp),
+    not held; when a state comes back the RTI is reset at it (its guess is stale)."""
+    from pendubot.nmpc.route_controller import STATUS_NO_STATE, regulator
+    rti = _FakeRti(0.9)
+    ctl = regulator(rti, "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.25, 0.25))
+    np.testing.assert_allclose([ctl.step(TOP).u for _ in range(4)], [0.25, 0.5, 0.75, 0.9])
+    assert rti.resets == 1
+    gone = [ctl.step(np.full(4, np.nan)) for _ in range(6)]
+    assert [r.status for r in gone] == [STATUS_NO_STATE] * 6
+    np.testing.assert_allclose([r.u for r in gone], [0.65, 0.4, 0.15, 0.0, 0.0, 0.0], atol=1e-12)
+    assert ctl.no_state == 6
+    assert ctl.step(TOP).u == 0.25 and rti.resets == 2   # cold, from the 0 N m applied last
+    assert rti.u_prevs[-1] == 0.0
+
+
+def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
+    """[nmpc] spin_rate 20 rad/s, spin_kd 0.5: a pendulum at 25 rad/s gets u = -0.5 dq1 within
+    the torque and rate bounds (the NMPC not asked); below the rate the NMPC again, reset."""
+    from pendubot.nmpc.route_controller import STATUS_SPIN, regulator
+    rti = _FakeRti(0.3)
+    ctl = regulator(rti, "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.5, 0.5), spin=(20.0, 0.5))
+    spinning = TOP + [0.0, 4.0, 0.0, 25.0]
+    r = [ctl.step(spinning) for _ in range(3)]
+    assert [x.status for x in r] == [STATUS_SPIN] * 3 and rti.resets == 0
+    np.testing.assert_allclose([x.u for x in r], [-0.5, -1.0, -1.0])   # -2 N m wanted, bounded
+    assert ctl.spins == 3
+    assert ctl.step(TOP + [0.0, 4.0, 0.0, 19.0]).u == -0.5   # 0.3 asked, 0.5 a sample from -1
+    assert rti.resets == 1 and rti.u_prevs == [-1.0]
+    off = regulator(_FakeRti(0.3), "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.5, 0.5))
+    assert off.step(spinning).u == 0.3   # (0, 0): no brake
+
+
 def _judged(truth, u, est, spec):
     """judge() on a hand-made run: the sequencer fed `est` (what the controller saw), the
     trajectory's truth `truth` and torques `u`."""

@@ -445,6 +445,12 @@ class Nmpc:
     # transfer wants Q, R, holding a stiffer law; hold_Q empty and hold_R 0: Q and R
     hold_Q: tuple = ()
     hold_R: float = 0.0
+    # a brake for a spin (the routes' and the regulator's controller, nmpc/route_controller.py):
+    # while either rate of the state is above spin_rate (rad/s) the arm is braked,
+    # u = -spin_kd dq1 within the torque and rate bounds, and the NMPC starts cold after it;
+    # from a fast spin a 1 s horizon finds no way back and its QPs fail; 0: no brake
+    spin_rate: float = 0.0
+    spin_kd: float = 0.0           # N m s/rad
 
     @property
     def Q_array(self) -> np.ndarray:
@@ -1027,6 +1033,12 @@ def _validate_nmpc(cfg: Config) -> None:
              "(the condensed dense QP)")
     _require(nm.swing_up in ("nmpc", "lmpc"), "nmpc.swing_up", nm.swing_up,
              'must be "nmpc" or "lmpc" (the linear MPC swings up to the task\'s equilibrium)')
+    _require(math.isfinite(nm.spin_rate) and 0 <= nm.spin_rate <= 1e4, "nmpc.spin_rate",
+             nm.spin_rate, "must be 0 (no brake) or a rate up to 1e4 rad/s")
+    _require(math.isfinite(nm.spin_kd) and 0 <= nm.spin_kd <= 1e3, "nmpc.spin_kd", nm.spin_kd,
+             "must be from 0 to 1e3 N m s/rad")
+    _require(nm.spin_rate == 0 or nm.spin_kd > 0, "nmpc.spin_kd", nm.spin_kd,
+             f"must be above 0 with nmpc.spin_rate = {nm.spin_rate!r} (a brake that does not brake)")
     _require(nm.dt == 0 or T_MIN <= nm.dt <= T_MAX, "nmpc.dt", nm.dt,
              f"must be 0 (mpc.T) or from {T_MIN:g} to {T_MAX:g} s")
     for name in ("u_min", "du_min"):

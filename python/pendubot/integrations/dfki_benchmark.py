@@ -368,6 +368,9 @@ def run_benchmark(sc: DfkiScenario, config, generated, workers: int | None = Non
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
     nmpc_lib = _nmpc_lib(config, generated)
+    # a worker's controller made here first: an error in a pool's initializer would restart
+    # the worker for ever instead of reaching the user
+    _worker_init(sc, str(config), str(generated), nmpc_lib)
     with ctx.Pool(workers, _worker_init, (sc, str(config), str(generated), nmpc_lib)) as pool:
         for row in pool.imap(_worker_run, specs, chunksize=1):
             rows.append(row)

@@ -178,14 +178,30 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     return PendubotController(CController(lib, have, generated), cfg.mpc.T, measure, hold, gap)
 
 
+def check_nmpc_interface(cfg) -> None:
+    """What the NMPC behind this interface refuses (a ConfigError naming the value); called
+    before any worker starts, so a pool does not restart a failing worker for ever."""
+    if cfg.estimator.kind == "kf":
+        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
+                          'mode only, which the NMPC does not have: "ekf", "mhe" or "difference"')
+    if cfg.nmpc.swing_up == "lmpc":
+        raise ConfigError('nmpc.swing_up = "lmpc": behind DFKI\'s interface the NMPC regulates '
+                          'alone (the linear MPC\'s leg is a route campaign\'s, '
+                          'configs/route.toml); "nmpc" here')
+
+
 def build_nmpc_for(cfg, lib: Path, generated: Path) -> Path:
     """The NMPC of `generated` (controller.kind = "nmpc") built beside the linear MPC's
-    library `lib`: the shared library's path (build it once, then hand the path to each
-    process: the build writes its objects in place)."""
+    library `lib`: the shared library's path. Under the build folder's lock (cside/build),
+    as two processes on one folder would write the same objects; build it once, then
+    hand the path to each process."""
+    from pendubot.cside.build import _locked
     from pendubot.cside.nmpc_cbinding import load_generated
     from pendubot.nmpc.problem import ocp_from_config
+    check_nmpc_interface(cfg)
     out = Path(lib).parent / "nmpc"
-    load_generated(ocp_from_config(cfg), generated, out)
+    with _locked(out):
+        load_generated(ocp_from_config(cfg), generated, out)
     return out / "libpdb_nmpc.so"
 
 
@@ -196,13 +212,11 @@ def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
     from pendubot.nmpc.route import CRti
     from pendubot.nmpc.route_controller import regulator
     from pendubot_codegen.nmpc_export import rows_per_stage
-    if cfg.estimator.kind == "kf":
-        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
-                          'mode only, which the NMPC does not have: "ekf" or "difference"')
+    check_nmpc_interface(cfg)
     ocp = ocp_from_config(cfg)
     path = Path(nmpc_lib) if nmpc_lib is not None else build_nmpc_for(cfg, lib, generated)
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=CNmpcLib(path, ocp.N, max(max(rows_per_stage(ocp)), 1)))
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
     return regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt, CEstimator(lib), bounds,
-                     hold=cfg.nmpc.hold_weights)
+                     hold=cfg.nmpc.hold_weights, spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd))

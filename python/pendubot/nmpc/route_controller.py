@@ -23,8 +23,9 @@ from pendubot.cside.estimator_binding import CEstimator
 from .problem import equilibrium_reference
 from .route import RESTART_AFTER, HoldSwitch, RouteSpec, Sequencer, wrapped_error
 
-#: pdb_nmpc_status_t's 0 (ok) and the runtime's codes this adapter adds for its own cases
-STATUS_OK, STATUS_NO_STATE = 0, 100
+#: pdb_nmpc_status_t's 0 (ok) and the codes this adapter adds for its own cases: no state
+#: (the torque ramped toward 0), the spin brake ([nmpc] spin_rate)
+STATUS_OK, STATUS_NO_STATE, STATUS_SPIN = 0, 100, 101
 
 #: the fraction of the route's tolerances the controller asks of its estimate before it calls a
 #: leg reached: the campaign judges the truth against the whole tolerances, and at the edge the
@@ -57,7 +58,8 @@ class RouteController:
     def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
-                 lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None):
+                 lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
+                 spin: tuple = (0.0, 0.0)):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -78,13 +80,17 @@ class RouteController:
         next leg starts, the transfer's (the ocp's) otherwise; None: the transfer's always.
         Measured on route_rig.toml (200 runs, u_tighten 0.1): the transfer's weights at the
         top leave a limit cycle of +-0.05 rad with a period of 2.5-3 s on the rigs whose
-        arm is off the model (off_target); Q's angles 10 once there hold them."""
+        arm is off the model (off_target); Q's angles 10 once there hold them.
+        spin: ([nmpc] spin_rate, spin_kd) the arm braked while a rate of the state is above
+        spin_rate, the NMPC cold after it; (0, 0): never. Measured on DFKI's v3 board (the
+        first 30 runs, their state): 0.461 without, 0.702 at 30 rad/s and 1 N m s/rad."""
         self.rti, self.spec, self.T = rti, spec, T
         self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
         self.d_a = math.exp(-T / d_tau) if d_tau > 0 else 0.0
         self.every = decimation(dt, T)
         self.hold = hold
+        self.spin_rate, self.spin_kd = spin
         self.est = estimator
         self.reset()
 
@@ -97,7 +103,8 @@ class RouteController:
         self.d_f = 0.0          # the low-passed disturbance estimate
         self.restarts = 0       # RTI cold starts after RESTART_AFTER failed QPs
         self.qp_failures = 0    # NMPC samples whose QP failed (the fallback's torque)
-        self.no_state = 0       # samples without a state (missing angles not bridged): held
+        self.no_state = 0       # samples without a state (missing angles not bridged): ramped to 0
+        self.spins = 0          # samples braked by the spin brake
         self.k0 = 0             # the sample the NMPC was (re)started at: its intervals' phase
         self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
         self.weights = HoldSwitch(self.rti, self.hold)
@@ -150,9 +157,8 @@ class RouteController:
 
     def _control(self, x, lmpc_step) -> RouteStep:
         k, self.k = self.k, self.k + 1
-        if not np.all(np.isfinite(x)) and not self.lmpc_on:   # no state: hold
-            self.no_state += 1
-            return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+        if not np.all(np.isfinite(x)) and not self.lmpc_on:
+            return self._no_state()
         if np.all(np.isfinite(x)):
             self.seq.observe(k, x)
         if self.seq.state == "running" and self._on_lmpc_leg():
@@ -166,8 +172,12 @@ class RouteController:
         if self.lmpc_on:   # its leg ended: the NMPC from here, cold
             self.lmpc_on, self.fresh = False, True
         if not np.all(np.isfinite(x)):
-            self.no_state += 1
-            return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+            return self._no_state()
+        if self.spin_rate > 0 and max(abs(x[1]), abs(x[3])) > self.spin_rate:
+            self.spins += 1
+            self.u = self.u_nmpc = self._within_bounds(-self.spin_kd * x[1])
+            self.fresh = True
+            return RouteStep(self.u, self.seq.leg, STATUS_SPIN, 0)
         status = STATUS_OK
         if (k - self.k0) % self.every == 0 or self.fresh:
             ref = self.seq.ref
@@ -196,6 +206,21 @@ class RouteController:
                 self.u = min(max(c, lo), hi)
         return RouteStep(self.u, self.seq.leg, status, 0)
 
+    def _within_bounds(self, u: float) -> float:
+        """u within the torque bounds and the rate bounds from the torque applied last."""
+        lo, hi, dlo, dhi = self.bounds
+        return min(max(min(max(u, self.u + dlo), self.u + dhi), lo), hi)
+
+    def _no_state(self) -> RouteStep:
+        """No state (the estimator's ramp, or NaN given): the torque toward 0 at the rate
+        bound, as the linear MPC's PDB_ERR_NONFINITE ramp, and the NMPC cold when a state
+        comes back (its guess is of a state long gone; holding the last torque of a swing
+        drives the rig on blind)."""
+        self.no_state += 1
+        self.u = self.u_nmpc = self._within_bounds(0.0)
+        self.fresh = True
+        return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+
 
 #: the one leg's dwell and timeout of a regulator (RouteSpec's largest): the leg logic only
 #: places and moves the reference and switches the weights; the NMPC holds on after either
@@ -203,17 +228,17 @@ REGULATOR_DWELL, REGULATOR_TIMEOUT = 600.0, 3600.0
 
 
 def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | None,
-              bounds: tuple, hold: tuple | None = None) -> RouteController:
+              bounds: tuple, hold: tuple | None = None, spin: tuple = (0.0, 0.0)) -> RouteController:
     """The NMPC bringing the pendubot to the equilibrium `target` from any state and
     holding it for as long as it is called (DFKI's interface, their random resets): a
-    RouteController on a route of one leg. Its leg logic sets the reference at the turns
-    nearest the first state it gets (a multi-turn encoder's 20 rad is not 3 turns to
+    RouteController on a route of one leg, from `target` to itself (its weights start as
+    the transfer's for that reference). Its leg logic sets the reference at the turns
+    nearest the first state it gets (a multi-turn encoder's 20 rad are not 3 turns to
     unwind), moves it by whole turns after a spin (Sequencer.recentre, which restarts the
-    RTI cold), restarts the RTI after RESTART_AFTER failed QPs, and switches to the hold
-    weights once the equilibrium is reached. When the leg's dwell (or timeout) is over
-    the route ends, but the NMPC goes on holding that reference; reset() starts over from
-    the next state. (Measured on their v3 board: the NMPC tracking the top at 0 and pi
-    whatever the turns of the state spun up to 700 rad/s after the third reset.)"""
-    start = "mid" if target == "down-down" else "down-down"   # names the leg only
-    spec = RouteSpec((start, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
-    return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold)
+    RTI cold), restarts the RTI after RESTART_AFTER failed QPs, brakes a spin (`spin`),
+    and switches to the hold weights once the equilibrium is reached, keeping them until
+    reset() (a fall without a restart is flown on them). When the leg's dwell (or
+    timeout) is over the route ends, but the NMPC goes on holding that reference; reset()
+    starts over from the next state."""
+    spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
+    return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin)
