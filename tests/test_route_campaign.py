@@ -316,6 +316,11 @@ def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
     assert rti.resets == 1 and rti.u_prevs == [-1.0]
     off = regulator(_FakeRti(0.3), "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.5, 0.5))
     assert off.step(spinning).u == 0.3   # (0, 0): no brake
+    # the counters a reset zeroes are kept in totals()
+    ctl.reset()
+    assert ctl.spins == 0 and ctl.totals()["spins"] == 3
+    ctl.step(spinning)
+    assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4}
 
 
 def _judged(truth, u, est, spec):

@@ -318,12 +318,17 @@ def run_one(sc: DfkiScenario, spec: tuple, controller) -> dict:
         plant = plant.with_(tl2=sc.reset_plant_tl2)
     controller.reset()
     controller.init()
+    inner = getattr(controller, "c", None)
+    before = inner.totals() if hasattr(inner, "totals") else None
     t0 = time.perf_counter()
     tr = simulate(plant, controller, sc.x0, sc.t_final, sc.dt, imp, rng, resets)
     row["wall_s"] = time.perf_counter() - t0
     row["success"] = S.final_success(tr.X[-1], sc.goal, sc.epsilon)
     row.update({f"x{i}": float(tr.X[-1][i]) for i in range(4)})
     row["restarts"] = getattr(controller, "restarts", 0)
+    if before is not None:   # the NMPC's (nmpc/route_controller.py), over the run's every restart
+        after = inner.totals()
+        row.update({f"nmpc_{k}": after[k] - before[k] for k in after})
     if sc.kind == "performance":
         row.update(S.performance_v2(tr, sc.plant, sc.t_final))
     elif sc.kind == "resets":

@@ -94,7 +94,19 @@ class RouteController:
         self.est = estimator
         self.reset()
 
+    #: the counters a reset zeroes, summed over resets by totals()
+    COUNTERS = ("restarts", "qp_failures", "no_state", "spins")
+
+    def totals(self) -> dict:
+        """Each counter summed over every run since the controller was made (a benchmark's
+        restarts reset it many times a run: the counters alone would keep the last span's)."""
+        return {c: self._before.get(c, 0) + getattr(self, c) for c in self.COUNTERS}
+
     def reset(self) -> None:
+        if hasattr(self, "seq"):   # not the first: keep what the counters had
+            self._before = self.totals()
+        else:
+            self._before = {}
         sp = self.spec
         self.seq = Sequencer(dataclasses.replace(sp, tol_angle=MARGIN * sp.tol_angle,
                                                  tol_rate=MARGIN * sp.tol_rate), self.T)
