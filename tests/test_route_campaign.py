@@ -323,6 +323,40 @@ def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
     assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4}
 
 
+class _FailingRti(_FakeRti):
+    """Its QPs fail with the given statuses in turn (0: solved)."""
+
+    def __init__(self, u, statuses):
+        super().__init__(u)
+        self.statuses, self.status = list(statuses), 0
+
+    def step(self, x, ref):
+        self.status = self.statuses.pop(0) if self.statuses else 0
+        self.fails = 0 if self.status in (0, 1) else self.fails + 1
+        return self.u
+
+
+def test_regulator_restarts_at_once_on_a_diverged_guess_the_route_after_five():
+    """Non-finite QP data (status 6, the guess diverged): the regulator resets the RTI at the
+    next sample; another failure (status 3) waits for RESTART_AFTER in a row, as a route's
+    controller does for both."""
+    from pendubot.nmpc.route import RESTART_AFTER
+    from pendubot.nmpc.route_controller import RouteController, regulator
+    for statuses, reg_resets, route_resets in (([6, 0, 0, 0, 0, 0, 0, 0], 2, 1),
+                                               ([3, 3, 3, 3, 3, 0, 0, 0], 2, 2)):
+        rti = _FailingRti(0.0, statuses)
+        ctl = regulator(rti, "up-up", 0.01, 0.01, None, bounds=(-1, 1, -1, 1))
+        for _ in range(RESTART_AFTER + 3):
+            ctl.step(TOP)
+        assert rti.resets == reg_resets, statuses
+        rti = _FailingRti(0.0, statuses)
+        ctl = RouteController(rti, RouteSpec(("mid", "up-up"), dwell=100.0, leg_timeout=100.0),
+                              0.01, 0.01, None, bounds=(-1, 1, -1, 1))
+        for _ in range(RESTART_AFTER + 3):
+            ctl.step(TOP)
+        assert rti.resets == route_resets, statuses
+
+
 def _judged(truth, u, est, spec):
     """judge() on a hand-made run: the sequencer fed `est` (what the controller saw), the
     trajectory's truth `truth` and torques `u`."""

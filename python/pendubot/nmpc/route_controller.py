@@ -23,6 +23,8 @@ from pendubot.cside.estimator_binding import CEstimator
 from .problem import equilibrium_reference
 from .route import RESTART_AFTER, HoldSwitch, RouteSpec, Sequencer, wrapped_error
 
+#: pdb_nmpc_status_t's PDB_NMPC_QP_BADARG: the QP's data not finite, the guess diverged
+NMPC_QP_BADARG = 6
 #: pdb_nmpc_status_t's 0 (ok) and the codes this adapter adds for its own cases: no state
 #: (the torque ramped toward 0), the spin brake ([nmpc] spin_rate)
 STATUS_OK, STATUS_NO_STATE, STATUS_SPIN = 0, 100, 101
@@ -59,7 +61,7 @@ class RouteController:
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
                  lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
-                 spin: tuple = (0.0, 0.0)):
+                 spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -83,7 +85,13 @@ class RouteController:
         arm is off the model (off_target); Q's angles 10 once there hold them.
         spin: ([nmpc] spin_rate, spin_kd) the arm braked while a rate of the state is above
         spin_rate, the NMPC cold after it; (0, 0): never. Measured on DFKI's v3 board (the
-        first 30 runs, their state): 0.461 without, 0.702 at 30 rad/s and 1 N m s/rad."""
+        first 30 runs, their state): 0.461 without, 0.702 at 30 rad/s and 1 N m s/rad.
+        restart_bad_guess: a QP whose data is not finite (the guess diverged) restarts the
+        RTI cold at the next sample instead of after RESTART_AFTER failures (a diverged
+        guess gives no better QP the next sample). Measured on DFKI's v3 board (100 runs,
+        configs/dfki_nmpc.toml): the mean 0.686 -> 0.713; the route campaigns keep the
+        RESTART_AFTER rule (21 such samples in route_rig.toml's first 300 runs, not
+        measured with it)."""
         self.rti, self.spec, self.T = rti, spec, T
         self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
@@ -91,6 +99,7 @@ class RouteController:
         self.every = decimation(dt, T)
         self.hold = hold
         self.spin_rate, self.spin_kd = spin
+        self.restart_bad_guess = restart_bad_guess
         self.est = estimator
         self.reset()
 
@@ -196,7 +205,9 @@ class RouteController:
             if self.seq.recentre(x):
                 ref, self.fresh = self.seq.ref, True
             self.weights.update(self.seq)
-            if self.rti.fails >= RESTART_AFTER:
+            bad_guess = self.restart_bad_guess and self.rti.fails and \
+                getattr(self.rti, "status", STATUS_OK) == NMPC_QP_BADARG
+            if self.rti.fails >= RESTART_AFTER or bad_guess:
                 self.fresh = True
                 self.restarts += 1
             if self.fresh:   # u_prev within the NMPC's bounds (the linear MPC's may be wider)
@@ -247,10 +258,12 @@ def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | Non
     the transfer's for that reference). Its leg logic sets the reference at the turns
     nearest the first state it gets (a multi-turn encoder's 20 rad are not 3 turns to
     unwind), moves it by whole turns after a spin (Sequencer.recentre, which restarts the
-    RTI cold), restarts the RTI after RESTART_AFTER failed QPs, brakes a spin (`spin`),
+    RTI cold), restarts the RTI after RESTART_AFTER failed QPs or at once on a diverged
+    guess (restart_bad_guess), brakes a spin (`spin`),
     and switches to the hold weights once the equilibrium is reached, keeping them until
     reset() (a fall without a restart is flown on them). When the leg's dwell (or
     timeout) is over the route ends, but the NMPC goes on holding that reference; reset()
     starts over from the next state."""
     spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
-    return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin)
+    return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin,
+                           restart_bad_guess=True)
