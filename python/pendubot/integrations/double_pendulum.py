@@ -181,9 +181,8 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
 def check_nmpc_interface(cfg) -> None:
     """What the NMPC behind this interface refuses (a ConfigError naming the value); called
     before any worker starts, so a pool does not restart a failing worker for ever."""
-    if cfg.estimator.kind == "kf":
-        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
-                          'mode only, which the NMPC does not have: "ekf", "mhe" or "difference"')
+    from pendubot.nmpc.route_controller import check_estimator
+    check_estimator(cfg)
     if cfg.nmpc.swing_up == "lmpc":
         raise ConfigError('nmpc.swing_up = "lmpc": behind DFKI\'s interface the NMPC regulates '
                           'alone (the linear MPC\'s leg is a route campaign\'s, '
@@ -212,9 +211,12 @@ def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
     from pendubot.nmpc.route import CRti
     from pendubot.nmpc.route_controller import regulator
     from pendubot_codegen.nmpc_export import rows_per_stage
-    check_nmpc_interface(cfg)
+    if nmpc_lib is None:   # build_nmpc_for checks the configuration first
+        nmpc_lib = build_nmpc_for(cfg, lib, generated)
+    else:
+        check_nmpc_interface(cfg)
     ocp = ocp_from_config(cfg)
-    path = Path(nmpc_lib) if nmpc_lib is not None else build_nmpc_for(cfg, lib, generated)
+    path = Path(nmpc_lib)
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=CNmpcLib(path, ocp.N, max(max(rows_per_stage(ocp)), 1)))
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)

@@ -39,7 +39,7 @@ from .problem import Ocp, equilibrium_reference, ocp_from_config
 from .route import RouteSpec, leg_results, parse_route, within, wrapped_error
 from pendubot.cside.estimator_binding import CEstimator
 
-from .route_controller import RouteController
+from .route_controller import RouteController, check_estimator
 
 #: a run's classes, the success first; "error": the run raised (its message in the row)
 CLASSES = ("complete", "timeout", "off_target", "out_of_bounds", "nonfinite", "error")
@@ -152,9 +152,7 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
     the leg from down-down to the task's equilibrium is the linear MPC's (that library)."""
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
-    if cfg.estimator.kind == "kf":
-        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
-                          'mode only, which a route\'s NMPC does not have: "ekf" or "difference"')
+    check_estimator(cfg)
     if cfg.nmpc.swing_up == "lmpc":
         m = cfg.mpc
         if (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):

@@ -224,9 +224,7 @@ class RouteController:
                 e = wrapped_error(x, ref.x)
                 near = max(abs(e[0]), abs(e[2])) < self.disturbance
                 d = min(max(self.d_f, -self.d_max), self.d_max) if near else 0.0
-                lo, hi, dlo, dhi = self.bounds
-                c = min(max(self.u_nmpc - d, self.u + dlo), self.u + dhi)
-                self.u = min(max(c, lo), hi)
+                self.u = self._within_bounds(self.u_nmpc - d)
         return RouteStep(self.u, self.seq.leg, status, 0)
 
     def _within_bounds(self, u: float) -> float:
@@ -243,6 +241,14 @@ class RouteController:
         self.u = self.u_nmpc = self._within_bounds(0.0)
         self.fresh = True
         return RouteStep(self.u, self.seq.leg, STATUS_NO_STATE, 0)
+
+
+def check_estimator(cfg) -> None:
+    """The estimators an NMPC runs on (its routes' and the regulator's): the kf's filter runs
+    in the linear MPC's balancing mode only; a ConfigError naming it."""
+    if cfg.estimator.kind == "kf":
+        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
+                          'mode only, which the NMPC does not have: "ekf", "mhe" or "difference"')
 
 
 #: the one leg's dwell and timeout of a regulator (RouteSpec's largest): the leg logic only
