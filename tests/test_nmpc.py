@@ -353,6 +353,17 @@ def _raw(**tables):
     ({"nmpc": {"x_min": [0, 0, 0, 0], "x_max": [1, 1, 0, 1]}}, "nmpc.x_min = [0.0, 0.0, 0.0, 0.0]: entry 2"),
     ({"nmpc": {"qp_solver": "hpipm"}}, "nmpc.qp_solver = 'hpipm': must be"),
     ({"nmpc": {"horizon": 10}}, "nmpc.horizon: unknown key"),
+    ({"nmpc": {"estimator": {"delay": 1}}}, "is the NMPC's own estimator: only with controller.kind"),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"lag": 1}}},
+     "nmpc.estimator.lag: unknown key (the [estimator] keys: kind, delay"),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"delay": 9}}},
+     "nmpc.estimator.delay = 9: "),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"delay": 1.5}}},
+     "nmpc.estimator.delay = 1.5: must be an integer"),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"process_noise": [1, 2]}}},
+     "nmpc.estimator.process_noise"),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": 3}},
+     "nmpc.estimator = 3: must be a table of [estimator] keys"),
 ])
 def test_bad_nmpc_values_are_named(tables, expected):
     if expected is None:
@@ -362,6 +373,38 @@ def test_bad_nmpc_values_are_named(tables, expected):
     with pytest.raises(ConfigError) as e:
         config_from_dict(_raw(**tables))
     assert expected in str(e.value) and "\n" not in str(e.value)
+
+
+def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
+    """[nmpc.estimator]: its keys replace [estimator]'s for the NMPC's own estimator, the rest
+    [estimator]'s, as a linear MPC (nothing recurses); generate writes that estimator's own
+    generated folder inside (checked as any), and regenerating without the table removes it.
+    A configuration without it keeps its design hash: no key added to design.json."""
+    import json
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR, nmpc_estimator_config
+    from pendubot_codegen.contract import check_generated
+    from pendubot_codegen.design import make_design
+    from pendubot_codegen.export import generate
+    base = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02})
+    plain = config_from_dict(base)
+    assert nmpc_estimator_config(plain) is None
+    raw = _raw(controller={"kind": "nmpc"},
+               nmpc={"N": 20, "dt": 0.02, "estimator": {"delay": 1, "process_noise": [1e-5, 1e-2, 1e-5, 1e-2]}})
+    cfg = config_from_dict(raw)
+    own = nmpc_estimator_config(cfg)
+    assert own.estimator.delay == 1 and own.estimator.process_noise.v == (1e-5, 1e-2, 1e-5, 1e-2)
+    assert own.estimator.angle_noise == cfg.estimator.angle_noise and cfg.estimator.delay == plain.estimator.delay
+    assert own.controller.kind == "lmpc" and not own.nmpc.estimator.v
+    generate(make_design(cfg), tmp_path)
+    sub = tmp_path / NMPC_ESTIMATOR_DIR
+    assert check_generated(sub)["hash"] == json.loads((sub / "design.json").read_text())["hash"]
+    assert check_generated(tmp_path)    # the parent's manifest lists the subfolder's files
+    assert json.loads((sub / "design.json").read_text())["config"]["estimator"]["delay"] == 1
+    got = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]["estimator"]
+    assert got == {"delay": 1, "process_noise": {"v": [1e-5, 1e-2, 1e-5, 1e-2]}}
+    generate(make_design(plain), tmp_path)
+    assert not sub.exists() and check_generated(tmp_path)
+    assert "estimator" not in json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
 
 
 def test_defaults_resolve_from_mpc_and_generate_takes_nmpc(cfg, tmp_path):

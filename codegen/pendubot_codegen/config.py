@@ -399,6 +399,38 @@ class TerminalWeight:
         return self.v == "dare"
 
 
+@dataclass(frozen=True)
+class EstimatorOverrides:
+    """[nmpc.estimator]: [estimator] keys the NMPC's own estimator takes instead of the
+    linear MPC's (the rest are [estimator]'s), as (key, value) pairs in the file's order;
+    empty: the NMPC runs on the linear MPC's estimator. With them `pendubot generate`
+    writes a second estimator (NMPC_ESTIMATOR_DIR, nmpc_estimator_config) and the NMPC runs
+    on it, while the linear MPC's angle step keeps its own (their boards measured the two
+    apart: docs/dfki.md)."""
+    v: tuple = ()
+
+    @classmethod
+    def from_toml(cls, value, key: str):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key} = {value!r}: must be a table of [estimator] keys")
+        hints = typing.get_type_hints(Estimator)
+        known = [f.name for f in dataclasses.fields(Estimator)]
+        items = []
+        for k, v in value.items():
+            if k not in known:
+                raise ConfigError(f"{key}.{k}: unknown key (the [estimator] keys: {', '.join(known)})")
+            items.append((k, _convert(hints[k], v, f"{key}.{k}")))
+        return cls(tuple(items))
+
+    def as_dict(self) -> dict:
+        return dict(self.v)
+
+
+#: the folder, inside a generated folder, of the NMPC's own estimator ([nmpc.estimator]):
+#: a generated folder of its own (nmpc_estimator_config's design), built as any other
+NMPC_ESTIMATOR_DIR = "nmpc_estimator"
+
+
 #: [nmpc] x_min / x_max entries at or beyond this magnitude: that side has no bound
 NMPC_NO_BOUND = 1e6
 
@@ -451,6 +483,9 @@ class Nmpc:
     # from a fast spin a 1 s horizon finds no way back and its QPs fail; 0: no brake
     spin_rate: float = 0.0
     spin_kd: float = 0.0           # N m s/rad
+    # the NMPC's own estimator: [estimator] keys that replace the linear MPC's for it
+    # (EstimatorOverrides); empty: the linear MPC's estimator
+    estimator: EstimatorOverrides = EstimatorOverrides()
 
     @property
     def Q_array(self) -> np.ndarray:
@@ -989,6 +1024,7 @@ def _validate(cfg: Config) -> None:
              c.coulomb_gain, "an estimate clipped to compensation.coulomb_max = 0 stays 0: "
              "set coulomb_max > 0, or coulomb_gain = 0")
     _validate_nmpc(cfg)
+    _validate_nmpc_estimator(cfg)
     p, m = cfg.plant, cfg.mpc
     rate = plant_rate_bound(p)
     _require(TIME_RATIO_MIN <= m.T * rate <= TIME_RATIO_MAX, "mpc.T", m.T,
@@ -1007,6 +1043,34 @@ def _check_weight_matrix(key: str, M: np.ndarray) -> None:
              "must be positive semi-definite")
     _require(float(np.abs(M).max()) <= _WEIGHT[1], key, shown,
              f"out of range: every entry from 0 to {_WEIGHT[1]:g} in magnitude ({_WEIGHT[2]})")
+
+
+def nmpc_estimator_config(cfg: Config) -> Config | None:
+    """The configuration of the NMPC's own estimator ([nmpc.estimator]): cfg with those
+    [estimator] keys, as a linear MPC (its generated folder's library carries the
+    estimator; [controller] and [nmpc] at their defaults, so nothing recurses); None
+    without them."""
+    over = cfg.nmpc.estimator.as_dict()
+    if not over:
+        return None
+    return dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, **over),
+                               controller=Controller(), nmpc=Nmpc())
+
+
+def _validate_nmpc_estimator(cfg: Config) -> None:
+    """[nmpc.estimator]: only for the NMPC, and the estimator it makes checked as
+    [estimator] is, its errors named under nmpc.estimator."""
+    over = cfg.nmpc.estimator.as_dict()
+    if not over:
+        return
+    _require(cfg.controller.kind == "nmpc", "nmpc.estimator", over,
+             'is the NMPC\'s own estimator: only with controller.kind = "nmpc"')
+    try:
+        _validate(nmpc_estimator_config(cfg))
+    except ConfigError as exc:
+        msg = str(exc)
+        raise ConfigError("nmpc." + msg if msg.startswith("estimator.")
+                          else f"nmpc.estimator = {over!r}: {msg}") from None
 
 
 def _validate_nmpc(cfg: Config) -> None:

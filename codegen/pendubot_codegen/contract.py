@@ -72,6 +72,13 @@ def config_dict(cfg) -> dict:
         d["estimator"].pop("coulomb_width")
     if cfg.swingup.plan.climb_margin == Plan.climb_margin:
         d["swingup"]["plan"].pop("climb_margin")
+    if "nmpc" in d:   # [nmpc.estimator] (added later): written when set, as the TOML has it
+        over = cfg.nmpc.estimator.as_dict()
+        if over:   # each key as [estimator]'s is written
+            est = dataclasses.asdict(dataclasses.replace(cfg.estimator, **over))
+            d["nmpc"]["estimator"] = {k: est[k] for k in over}
+        else:
+            d["nmpc"].pop("estimator")
     if cfg.swingup.plan.alternates == Plan.alternates:
         d["swingup"]["plan"].pop("alternates")
     else:   # as the TOML has it: a list of tables

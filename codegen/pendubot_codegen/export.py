@@ -14,6 +14,9 @@
     pdb_nmpc_model.c/.h            CasADi: the NMPC's RK4 shooting map and its Jacobian, and
     pdb_nmpc_data.c/.h             its OCP's constants (nmpc_export.py; controller.kind
                                    "nmpc" only, for runtime_c/pdb_nmpc.c)
+    nmpc_estimator/                [nmpc.estimator] only: the NMPC's own estimator, a whole
+                                   generated folder of the linear MPC with those [estimator]
+                                   keys (config.nmpc_estimator_config), built as any other
 
 Output is deterministic: CasADi writes no timestamp, OSQP's timestamp lines are
 normalized, floats are written by repr (they round-trip), and nothing names the
@@ -34,7 +37,8 @@ import numpy as np
 import osqp
 
 from . import contract
-from .design import Design
+from .config import NMPC_ESTIMATOR_DIR, nmpc_estimator_config
+from .design import Design, make_design
 from .qp import osqp_settings, qp_matrices
 from .qp_stages import riccati_data, riccati_functions
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
@@ -450,6 +454,13 @@ def generate(design: Design, out: Path) -> dict:
     else:
         for name in NMPC_FILES:
             (out / name).unlink(missing_ok=True)
+    # [nmpc.estimator]: the NMPC's own estimator, a generated folder of its own inside this
+    # one (its design is the linear MPC's with those [estimator] keys; built as any other)
+    est_cfg = nmpc_estimator_config(design.config)
+    if est_cfg is not None:
+        generate(make_design(est_cfg), out / NMPC_ESTIMATOR_DIR)
+    elif (out / NMPC_ESTIMATOR_DIR).is_dir():
+        shutil.rmtree(out / NMPC_ESTIMATOR_DIR)
     # last: the digests of whatever files the folder now holds (checked by build and use)
     contract.write_manifest(out)
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())

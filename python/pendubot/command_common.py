@@ -36,6 +36,23 @@ def generated_lib(d, generated: Path, sanitize: bool = False):
     return build(generated, sanitize=sanitize), have
 
 
+def nmpc_estimator_lib(cfg, lib, generated: Path):
+    """The library whose estimator the NMPC runs on: `lib` (the linear MPC's, built from
+    `generated`), or with [nmpc.estimator] the one of generated/nmpc_estimator (that
+    estimator's own generated folder, written by `pendubot generate`), built if needed."""
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR, nmpc_estimator_config
+    from pendubot_codegen.design import make_design
+    est_cfg = nmpc_estimator_config(cfg)
+    if est_cfg is None:
+        return lib
+    folder = Path(generated) / NMPC_ESTIMATOR_DIR
+    if not (folder / "design.json").is_file():
+        raise ConfigError(f"--generated = {str(generated)!r}: no {NMPC_ESTIMATOR_DIR}/ there, which "
+                          "[nmpc.estimator] needs: regenerate it (pendubot generate --config ... "
+                          f"--out {generated})")
+    return generated_lib(make_design(est_cfg), folder)[0]
+
+
 def generated_hash(d, generated: Path) -> str:
     """The design hash of `generated`; refused (ConfigError) when the folder is damaged
     or was generated from another design than d."""

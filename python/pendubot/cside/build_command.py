@@ -29,4 +29,9 @@ def cmd_build(args) -> int:
     nmpc = lib.with_name("libpdb_nmpc.a")
     if nmpc.is_file() and (Path(args.generated) / "pdb_nmpc_data.h").is_file():   # kind "nmpc"
         print(f"built       {nmpc} (the NMPC)")
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
+    own = Path(args.generated) / NMPC_ESTIMATOR_DIR
+    if (own / "pdb_data.h").is_file():   # [nmpc.estimator]: the NMPC's own estimator's library
+        est = build(own, None, sanitize=args.sanitize)
+        print(f"built       {est} (the NMPC's estimator, [nmpc.estimator])")
     return 0

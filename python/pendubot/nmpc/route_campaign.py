@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot_codegen.config import Config, ConfigError
+from pendubot_codegen.config import Config, ConfigError, nmpc_estimator_config
 from pendubot_codegen.task import EQUILIBRIA
 
 from pendubot.sim.rig import draw_run, drawn_row, simulate_rig
@@ -152,7 +152,7 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
     the leg from down-down to the task's equilibrium is the linear MPC's (that library)."""
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
-    check_estimator(cfg)
+    check_estimator(nmpc_estimator_config(cfg) or cfg)   # the estimator the route flies on
     if cfg.nmpc.swing_up == "lmpc":
         m = cfg.mpc
         if (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
@@ -162,7 +162,16 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
                               "is judged against one set")
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=nmpc_lib) if controller == "c" else PythonRti(ocp, ref)
-    est = CEstimator(est_lib) if est_lib is not None else None
+    if est_lib is not None and cfg.nmpc.estimator.v:
+        # [nmpc.estimator]: the route's estimator (both controllers fly on its estimate) is
+        # the NMPC's own, of the generated folder's nmpc_estimator/
+        from pendubot.command_common import nmpc_estimator_lib
+        if generated is None:
+            raise ConfigError("nmpc.estimator: the NMPC's own estimator needs the generated "
+                              "folder (its nmpc_estimator/)")
+        est = CEstimator(nmpc_estimator_lib(cfg, est_lib, Path(generated)))
+    else:
+        est = CEstimator(est_lib) if est_lib is not None else None
     legs = ("down-down", "mid")   # replaced by each run's route
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
     lmpc = lmpc_leg = None
