@@ -208,6 +208,26 @@ def test_swing_up_key_is_checked():
     assert load_config(ROUTE_CFG).nmpc.swing_up == "lmpc"
 
 
+def test_the_nmpc_estimator_library_is_its_own_folder_or_the_linear_mpcs(tmp_path):
+    """[nmpc.estimator]: the NMPC's estimator is the library of the generated folder's
+    nmpc_estimator/ (refused, naming it, when the folder lacks it or is not given);
+    without the table, the linear MPC's library itself."""
+    import tomllib
+    from pendubot.command_common import nmpc_estimator_lib
+    from pendubot.nmpc.route_campaign import make_route_controller
+    from pendubot_codegen.config import config_from_dict
+    plain = load_config(ROUTE_CFG)
+    assert nmpc_estimator_lib(plain, "lib.so", tmp_path) == "lib.so"
+    raw = tomllib.loads(ROUTE_CFG.read_text())
+    raw["nmpc"]["estimator"] = {"delay": 0}
+    own = config_from_dict(raw)
+    with pytest.raises(ConfigError, match="no nmpc_estimator/ there"):
+        nmpc_estimator_lib(own, "lib.so", tmp_path)
+    with pytest.raises(ConfigError, match="nmpc.estimator: the NMPC's own estimator needs the "
+                                          "generated folder"):
+        make_route_controller(own, None, "lib.so", "python", generated=None)
+
+
 class _FakeRti:
     def __init__(self, u):
         self.u, self.fails, self.resets, self.u_prevs = u, 0, 0, []
@@ -320,7 +340,69 @@ def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
     ctl.reset()
     assert ctl.spins == 0 and ctl.totals()["spins"] == 3
     ctl.step(spinning)
-    assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4}
+    assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4,
+                            "lmpc_samples": 0}
+
+
+class _LoggingEst(_FakeEst):
+    """A fixed estimate; the torques it is told were applied, as (u, u_prev)."""
+
+    def __init__(self, x):
+        super().__init__(0.0)
+        self.x, self.applied = np.asarray(x, float), []
+
+    def after_step(self, u, u_prev):
+        self.applied.append((u, u_prev))
+
+
+class _BrakingLmpc:
+    """A linear MPC's controller whose angle step is in the given modes in turn (2: brake)."""
+
+    def __init__(self, modes):
+        self.modes, self.calls, self.resets = list(modes), 0, 0
+
+    def reset(self):
+        self.resets += 1
+
+    def set_history(self, mode, u):
+        pass
+
+    def step_angles(self, q):
+        self.calls += 1
+        mode = self.modes.pop(0)
+        return type("R", (), {"u": -5.0 if mode == 2 else 0.2, "mode": mode, "status": 0,
+                              "iterations": 3})()
+
+    def step(self, x):
+        raise AssertionError("the regulator's linear MPC runs its own angle step")
+
+
+def test_regulator_flies_the_linear_mpc_until_its_first_brake_then_the_nmpc():
+    """[nmpc] swing_up = "lmpc" behind DFKI's interface: the linear MPC's own angle step
+    from the start (plan, balancing) until the first sample it brakes, whose torque is not
+    applied; the NMPC from that sample, cold from the torque applied last, for good (the
+    linear MPC not asked again) until reset(), which gives the start back to the linear MPC.
+    The NMPC's estimator is told every torque applied."""
+    from pendubot.nmpc.route_controller import regulator
+    lm, rti, est = _BrakingLmpc([0] * 5 + [1] * 3 + [2] + [0] * 3), _FakeRti(-0.4), _LoggingEst(TOP)
+    ctl = regulator(rti, "up-up", 0.01, 0.01, est, bounds=(-1, 1, -1, 1), lmpc=lm)
+    us = [ctl.step_angles(np.zeros(2)).u for _ in range(12)]
+    assert us == [0.2] * 8 + [-0.4] * 4            # never the brake's -5 N m
+    assert lm.calls == 9                           # 8 flown, the 9th braked, then never again
+    assert rti.resets == 1 and rti.u_prevs == [0.2]
+    assert [a for a, _ in est.applied] == us
+    assert [b for _, b in est.applied] == [0.0] + us[:-1]
+    assert ctl.lmpc_samples == 8 and ctl.totals()["lmpc_samples"] == 8
+    ctl.reset()
+    assert ctl.step_angles(np.zeros(2)).u == 0.2 and lm.calls == 10   # the start is its again
+    assert ctl.totals()["lmpc_samples"] == 9
+
+
+def test_lmpc_until_is_checked():
+    from pendubot.nmpc.route_controller import RouteController
+    with pytest.raises(ConfigError, match="lmpc_until = 'never'"):
+        RouteController(_FakeRti(0.0), RouteSpec(("mid", "up-up")), 0.01, 0.01, None,
+                        lmpc_until="never")
 
 
 class _FailingRti(_FakeRti):

@@ -182,11 +182,16 @@ def check_nmpc_interface(cfg) -> None:
     """What the NMPC behind this interface refuses (a ConfigError naming the value); called
     before any worker starts, so a pool does not restart a failing worker for ever."""
     from pendubot.nmpc.route_controller import check_estimator
-    check_estimator(cfg)
-    if cfg.nmpc.swing_up == "lmpc":
-        raise ConfigError('nmpc.swing_up = "lmpc": behind DFKI\'s interface the NMPC regulates '
-                          'alone (the linear MPC\'s leg is a route campaign\'s, '
-                          'configs/route.toml); "nmpc" here')
+    from pendubot_codegen.config import nmpc_estimator_config
+    # the estimator the NMPC runs on: [nmpc.estimator]'s when it has one (the linear MPC's
+    # own angle step, swing_up = "lmpc", may then be a kf's)
+    own = nmpc_estimator_config(cfg)
+    try:
+        check_estimator(own or cfg)
+    except ConfigError as exc:
+        if own is not None and "kind" in cfg.nmpc.estimator.as_dict():
+            raise ConfigError(f"nmpc.{exc}") from None
+        raise
 
 
 def build_nmpc_for(cfg, lib: Path, generated: Path) -> Path:
@@ -205,6 +210,7 @@ def build_nmpc_for(cfg, lib: Path, generated: Path) -> Path:
 
 
 def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
+    from pendubot.command_common import nmpc_estimator_lib
     from pendubot.cside.estimator_binding import CEstimator
     from pendubot.cside.nmpc_cbinding import CNmpcLib
     from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
@@ -220,5 +226,11 @@ def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=CNmpcLib(path, ocp.N, max(max(rows_per_stage(ocp)), 1)))
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
-    return regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt, CEstimator(lib), bounds,
-                     hold=cfg.nmpc.hold_weights, spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd))
+    lmpc = None
+    if cfg.nmpc.swing_up == "lmpc":   # its plan from rest and its balancing, until its first brake
+        from pendubot.cside.cbinding import CController
+        lmpc = CController(lib, generated=generated)
+    return regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt,
+                     CEstimator(nmpc_estimator_lib(cfg, lib, generated)), bounds,
+                     hold=cfg.nmpc.hold_weights, spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd),
+                     lmpc=lmpc)

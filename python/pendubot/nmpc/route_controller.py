@@ -20,6 +20,8 @@ from pendubot_codegen.config import ConfigError
 
 from pendubot.cside.estimator_binding import CEstimator
 
+from pendubot.reference.supervisor import BRAKE
+
 from .problem import equilibrium_reference
 from .route import RESTART_AFTER, HoldSwitch, RouteSpec, Sequencer, wrapped_error
 
@@ -61,7 +63,8 @@ class RouteController:
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
                  lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
-                 spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False):
+                 spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False,
+                 lmpc_until: str = "leg_end"):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -91,7 +94,18 @@ class RouteController:
         guess gives no better QP the next sample). Measured on DFKI's v3 board (100 runs,
         configs/dfki_nmpc.toml): the mean 0.686 -> 0.713; the route campaigns keep the
         RESTART_AFTER rule (21 such samples in route_rig.toml's first 300 runs, not
-        measured with it)."""
+        measured with it).
+        lmpc_until: how long the linear MPC flies its leg. "leg_end" (a route's): to the
+        leg's end, on this controller's estimate (its full-state step); "brake" (the
+        regulator's, [nmpc] swing_up = "lmpc" behind DFKI's interface): from the run's start
+        on its own angle step (its own estimator, [estimator]) until its first sample in
+        brake mode (the plan lost, a fall, a state off the plan: PDB_MODE_BRAKE), the NMPC
+        from that sample on (cold) until reset(); meanwhile this controller's estimator (the
+        NMPC's, [nmpc.estimator]) follows the torques applied. Measured on DFKI's robustness
+        board (722 runs): the plan then the NMPC 0.956, either alone 0.937 / 0.884."""
+        if lmpc_until not in ("leg_end", "brake"):
+            raise ConfigError(f'lmpc_until = {lmpc_until!r}: must be "leg_end" or "brake"')
+        self.lmpc_until = lmpc_until
         self.rti, self.spec, self.T = rti, spec, T
         self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
@@ -104,7 +118,7 @@ class RouteController:
         self.reset()
 
     #: the counters a reset zeroes, summed over resets by totals()
-    COUNTERS = ("restarts", "qp_failures", "no_state", "spins")
+    COUNTERS = ("restarts", "qp_failures", "no_state", "spins", "lmpc_samples")
 
     def totals(self) -> dict:
         """Each counter summed over every run since the controller was made (a benchmark's
@@ -128,6 +142,8 @@ class RouteController:
         self.spins = 0          # samples braked by the spin brake
         self.k0 = 0             # the sample the NMPC was (re)started at: its intervals' phase
         self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
+        self.lmpc_done = False  # lmpc_until "brake": it braked, the NMPC's from there
+        self.lmpc_samples = 0   # samples whose torque was the linear MPC's
         self.weights = HoldSwitch(self.rti, self.hold)
         self.weights.start(equilibrium_reference(self.spec.legs[0]))
         self.x_hat = np.full(4, math.nan)
@@ -156,7 +172,11 @@ class RouteController:
         # not its angle step: that one's estimator would have to start again at each
         # hand-over, or follow torques it did not choose (measured: a recovery that began
         # with its EKF reset threw the pendulum to 24 rad/s)
-        r = self._control(self.x_hat, lambda: self.lmpc.step(self.x_hat))
+        if self.lmpc_until == "brake":
+            step = lambda: self.lmpc.step_angles(q)      # noqa: E731 (its own estimator)
+        else:
+            step = lambda: self.lmpc.step(self.x_hat)    # noqa: E731
+        r = self._control(self.x_hat, step)
         self.est.after_step(r.u, u_prev)
         return r
 
@@ -171,7 +191,7 @@ class RouteController:
 
     def _on_lmpc_leg(self) -> bool:
         lg = self.seq.legs[-1] if self.seq.legs else None
-        if lg is None or self.lmpc is None or self.lmpc_leg is None:
+        if lg is None or self.lmpc is None or self.lmpc_leg is None or self.lmpc_done:
             return False
         start = self.spec.legs[len(self.seq.legs) - 1]
         return (start, lg.target) == tuple(self.lmpc_leg)
@@ -188,8 +208,11 @@ class RouteController:
                 self.lmpc.set_history(0, min(max(self.u, self.bounds[0]), self.bounds[1]))
                 self.lmpc_on = True
             r = lmpc_step()
-            self.u = self.u_nmpc = float(r.u)
-            return RouteStep(self.u, self.seq.leg, int(r.status), int(r.iterations))
+            if not (self.lmpc_until == "brake" and int(r.mode) == BRAKE):
+                self.lmpc_samples += 1
+                self.u = self.u_nmpc = float(r.u)
+                return RouteStep(self.u, self.seq.leg, int(r.status), int(r.iterations))
+            self.lmpc_done = True    # its brake's torque not applied: the NMPC from this sample
         if self.lmpc_on:   # its leg ended: the NMPC from here, cold
             self.lmpc_on, self.fresh = False, True
         if not np.all(np.isfinite(x)):
@@ -257,7 +280,8 @@ REGULATOR_DWELL, REGULATOR_TIMEOUT = 600.0, 3600.0
 
 
 def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | None,
-              bounds: tuple, hold: tuple | None = None, spin: tuple = (0.0, 0.0)) -> RouteController:
+              bounds: tuple, hold: tuple | None = None, spin: tuple = (0.0, 0.0),
+              lmpc=None) -> RouteController:
     """The NMPC bringing the pendubot to the equilibrium `target` from any state and
     holding it for as long as it is called (DFKI's interface, their random resets): a
     RouteController on a route of one leg, from `target` to itself (its weights start as
@@ -269,7 +293,12 @@ def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | Non
     and switches to the hold weights once the equilibrium is reached, keeping them until
     reset() (a fall without a restart is flown on them). When the leg's dwell (or
     timeout) is over the route ends, but the NMPC goes on holding that reference; reset()
-    starts over from the next state."""
+    starts over from the next state.
+    lmpc: the linear MPC's controller ([nmpc] swing_up = "lmpc"): it flies each start (its
+    plan from rest, its balancing) until its first brake, the NMPC from there until reset()
+    (RouteController's lmpc_until = "brake")."""
     spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
     return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin,
-                           restart_bad_guess=True)
+                           restart_bad_guess=True, lmpc=lmpc,
+                           lmpc_leg=(target, target) if lmpc is not None else None,
+                           lmpc_until="brake")
