@@ -358,14 +358,19 @@ def test_generated_c_swings_their_plant_up(dfki_generated):
     assert np.all(np.array(heights[-2500:]) > 0.45)   # up for the last 5 s at least
 
 
-@pytest.fixture(scope="module")
-def dfki_nmpc_generated(tmp_path_factory):
+def _generated(name: str, tmp_path_factory):
+    """configs/<name>.toml and a folder generated from it (built on first use)."""
     from pendubot_codegen.design import make_design
     from pendubot_codegen.export import generate
-    cfg_path = ROOT / "configs" / "dfki_nmpc.toml"
-    gen = tmp_path_factory.mktemp("dfki_nmpc") / "generated"
+    cfg_path = ROOT / "configs" / f"{name}.toml"
+    gen = tmp_path_factory.mktemp(name) / "generated"
     generate(make_design(load_config(cfg_path)), gen)
     return cfg_path, gen
+
+
+@pytest.fixture(scope="module")
+def dfki_nmpc_generated(tmp_path_factory):
+    return _generated("dfki_nmpc", tmp_path_factory)
 
 
 def test_generated_nmpc_reaches_the_top_from_anywhere_and_after_a_reset(dfki_nmpc_generated):
@@ -391,17 +396,18 @@ def test_generated_nmpc_reaches_the_top_from_anywhere_and_after_a_reset(dfki_nmp
 
 
 def test_nmpc_interface_refuses_what_it_cannot_fly(dfki_nmpc_generated, tmp_path):
-    """An NMPC configuration behind their interface with the kf (its filter needs the linear
-    MPC's balancing mode) or swing_up = "lmpc" (a route campaign's leg): one ConfigError
-    naming the key, from run_benchmark before any worker starts (not a pool restarting a
-    failing worker for ever)."""
+    """An NMPC configuration behind their interface whose NMPC would run on the kf (its
+    filter needs the linear MPC's balancing mode), in [estimator] or in [nmpc.estimator]:
+    one ConfigError naming the key, from run_benchmark before any worker starts (not a pool
+    restarting a failing worker for ever)."""
     from pendubot.integrations.double_pendulum import check_nmpc_interface
     cfg, gen = dfki_nmpc_generated
     text = Path(cfg).read_text()
     sc = load_dfki_scenario(SCEN / "simulation_v3.toml")
     for edits, key in (((('kind = "ekf"', 'kind = "kf"'), ("disturbance_noise = 3e-3", "disturbance_noise = 0.0")),
                         "estimator.kind"),
-                       ((("spin_kd = 1.0\n", 'spin_kd = 1.0\nswing_up = "lmpc"\n'),), "nmpc.swing_up")):
+                       ((("spin_kd = 1.0\n", 'spin_kd = 1.0\n\n[nmpc.estimator]\nkind = "kf"\n'
+                          "disturbance_noise = 0.0\n"),), "nmpc.estimator.kind")):
         t = text
         for old, new in edits:
             assert old in t
@@ -416,6 +422,33 @@ def test_nmpc_interface_refuses_what_it_cannot_fly(dfki_nmpc_generated, tmp_path
         generate(make_design(load_config(bad)), g)
         with pytest.raises(ConfigError, match=key):
             run_benchmark(sc, bad, g, workers=2, runs=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def dfki_plan_nmpc_generated(tmp_path_factory):
+    return _generated("dfki_plan_nmpc", tmp_path_factory)
+
+
+def test_plan_then_nmpc_behind_their_interface(dfki_plan_nmpc_generated):
+    """[nmpc] swing_up = "lmpc" behind their interface, on their equations: from hanging at
+    rest the linear MPC's plan swings up and its balancing holds (the NMPC never asked);
+    after their v3 reset into a state off any plan (arm 1 rad out, both links moving) the
+    linear MPC brakes at once and the NMPC, on its own EKF ([nmpc.estimator], the generated
+    folder's nmpc_estimator/), brings it to the top and holds it."""
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
+    cfg, gen = dfki_plan_nmpc_generated
+    assert (gen / NMPC_ESTIMATOR_DIR / "design.json").is_file()
+    ctl = make_controller(cfg, gen)
+    ctl.init()
+    x, t, h = their_loop(ctl, np.zeros(4), 2500)
+    reg = ctl.c
+    assert S.final_success(x, (math.pi, 0, 0, 0), (0.35, 0.35, 1.0, 1.0))
+    assert np.all(h[-250:] > 0.45)
+    assert not reg.lmpc_done and reg.lmpc_samples == 500     # every sample its
+    x, t, h = their_loop(ctl, np.array([1.0, 0.5, 3.0, -4.0]), 2000, t=t + 0.2)
+    assert ctl.restarts == 1 and reg.lmpc_done and reg.lmpc_samples <= 1
+    assert S.final_success(x, (math.pi, 0, 0, 0), (0.35, 0.35, 1.0, 1.0))
+    assert np.all(h[-500:] > 0.45)
 
 
 def test_benchmark_runs_and_scores(dfki_generated):
