@@ -424,6 +424,20 @@ def test_nmpc_interface_refuses_what_it_cannot_fly(dfki_nmpc_generated, tmp_path
             run_benchmark(sc, bad, g, workers=2, runs=1, progress=False)
 
 
+def test_plan_then_nmpc_needs_the_linear_mpcs_brake():
+    """swing_up = "lmpc" behind their interface hands over at the linear MPC's first brake:
+    refused, naming the key, where the linear MPC has none (mid without [recovery])."""
+    import tomllib
+    from pendubot.integrations.double_pendulum import check_nmpc_interface
+    from pendubot_codegen.config import config_from_dict
+    raw = tomllib.loads((ROOT / "configs" / "paper.toml").read_text())
+    raw["controller"], raw["nmpc"] = {"kind": "nmpc"}, {"swing_up": "lmpc"}
+    check_nmpc_interface(config_from_dict(raw))
+    raw["recovery"] = dict(raw["recovery"], enabled=False)
+    with pytest.raises(ConfigError, match='nmpc.swing_up = "lmpc": .* \\[recovery\\] enabled = true'):
+        check_nmpc_interface(config_from_dict(raw))
+
+
 @pytest.fixture(scope="module")
 def dfki_plan_nmpc_generated(tmp_path_factory):
     return _generated("dfki_plan_nmpc", tmp_path_factory)

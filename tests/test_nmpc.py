@@ -364,6 +364,11 @@ def _raw(**tables):
      "nmpc.estimator.process_noise"),
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": 3}},
      "nmpc.estimator = 3: must be a table of [estimator] keys"),
+    # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"kind": "kf"}}},
+     "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.003: "),
+    ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"coulomb_width": 0.05}}},
+     "nmpc.estimator.coulomb_width = 0.05: the NMPC's estimator is handed no Coulomb estimate"),
 ])
 def test_bad_nmpc_values_are_named(tables, expected):
     if expected is None:
@@ -405,6 +410,22 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
     assert "estimator" not in json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
+
+
+def test_the_nmpcs_estimator_is_checked_where_it_comes_from():
+    """The kf refused for the NMPC ([nmpc.estimator]'s when it has one, [estimator]'s else),
+    named by the key it comes from; the linear MPC's own kf with an ekf of the NMPC's passes."""
+    from pendubot.nmpc.route_controller import check_estimator
+    own_kf = config_from_dict(_raw(controller={"kind": "nmpc"},
+                                   nmpc={"estimator": {"kind": "kf", "disturbance_noise": 0.0}}))
+    with pytest.raises(ConfigError, match='^nmpc.estimator.kind = "kf"'):
+        check_estimator(own_kf)
+    raw = _raw(controller={"kind": "nmpc"}, nmpc={"estimator": {"kind": "ekf", "disturbance_noise": 3e-3}})
+    raw["estimator"] = dict(raw["estimator"], kind="kf", disturbance_noise=0.0)
+    check_estimator(config_from_dict(raw))
+    raw["nmpc"] = {}
+    with pytest.raises(ConfigError, match='^estimator.kind = "kf"'):
+        check_estimator(config_from_dict(raw))
 
 
 def test_defaults_resolve_from_mpc_and_generate_takes_nmpc(cfg, tmp_path):

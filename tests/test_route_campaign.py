@@ -398,6 +398,19 @@ def test_regulator_flies_the_linear_mpc_until_its_first_brake_then_the_nmpc():
     assert ctl.totals()["lmpc_samples"] == 9
 
 
+def test_the_regulators_linear_mpc_holds_past_the_legs_dwell():
+    """lmpc_until = "brake": only a brake ends the linear MPC's flight, not the end of the
+    one leg's dwell (a rig balanced for longer than it stays the linear MPC's)."""
+    from pendubot.nmpc.route_controller import RouteController
+    lm = _BrakingLmpc([1] * 100)
+    ctl = RouteController(_FakeRti(-0.4), RouteSpec(("up-up", "up-up"), dwell=0.05, settle=0.01,
+                                                    leg_timeout=1.0),
+                          0.01, 0.01, _LoggingEst(TOP), bounds=(-1, 1, -1, 1), lmpc=lm,
+                          lmpc_leg=("up-up", "up-up"), lmpc_until="brake")
+    us = [ctl.step_angles(np.zeros(2)).u for _ in range(100)]
+    assert ctl.done() and us == [0.2] * 100 and lm.calls == 100
+
+
 def test_lmpc_until_is_checked():
     from pendubot.nmpc.route_controller import RouteController
     with pytest.raises(ConfigError, match="lmpc_until = 'never'"):

@@ -1065,12 +1065,18 @@ def _validate_nmpc_estimator(cfg: Config) -> None:
         return
     _require(cfg.controller.kind == "nmpc", "nmpc.estimator", over,
              'is the NMPC\'s own estimator: only with controller.kind = "nmpc"')
+    _require("coulomb_width" not in over, "nmpc.estimator.coulomb_width", over.get("coulomb_width"),
+             "the NMPC's estimator is handed no Coulomb estimate (the linear MPC's compensation "
+             "makes it), so its EKF models none: leave the key out")
     try:
         _validate(nmpc_estimator_config(cfg))
     except ConfigError as exc:
         msg = str(exc)
-        raise ConfigError("nmpc." + msg if msg.startswith("estimator.")
-                          else f"nmpc.estimator = {over!r}: {msg}") from None
+        key = msg.split(" ", 1)[0].split(":", 1)[0]
+        if key.startswith("estimator.") and key[len("estimator."):] in over:
+            raise ConfigError("nmpc." + msg) from None
+        # a value of [estimator] (or elsewhere) that the table's keys make wrong
+        raise ConfigError(f"nmpc.estimator = {over!r}: with it, {msg}") from None
 
 
 def _validate_nmpc(cfg: Config) -> None:

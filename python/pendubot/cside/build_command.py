@@ -32,6 +32,7 @@ def cmd_build(args) -> int:
     from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
     own = Path(args.generated) / NMPC_ESTIMATOR_DIR
     if (own / "pdb_data.h").is_file():   # [nmpc.estimator]: the NMPC's own estimator's library
-        est = build(own, None, sanitize=args.sanitize)
+        est = build(own, Path(args.build_dir) / NMPC_ESTIMATOR_DIR if args.build_dir else None,
+                    sanitize=args.sanitize)
         print(f"built       {est} (the NMPC's estimator, [nmpc.estimator])")
     return 0

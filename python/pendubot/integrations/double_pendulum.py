@@ -26,7 +26,9 @@ velocity noise does not reach it); "state" steps pdb_step on their full state.
 Which controller. The configuration's controller.kind: "lmpc", the linear MPC's
 pdb_step_angles / pdb_step (swing-up, catch, balancing, recovery); "nmpc", the NMPC of its
 [nmpc] (the generated pdb_nmpc_* C) regulating to the task's equilibrium from any state,
-on the same library's EKF (measure = "angles") or their state (configs/dfki_nmpc.toml).
+on the same library's EKF or [nmpc.estimator]'s own (measure = "angles") or their state
+(configs/dfki_nmpc.toml); with [nmpc] swing_up = "lmpc" the linear MPC's own step flies
+each start until its first brake, the NMPC after it (configs/dfki_plan_nmpc.toml).
 
 Without their package installed this class stands alone with the same methods; with
 it, it is an AbstractController (their filter, friction and gravity compensation hooks
@@ -161,9 +163,10 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     controller.kind = "lmpc": the linear MPC's pdb_step_angles / pdb_step. "nmpc": the
     NMPC of [nmpc] (its generated pdb_nmpc_* C) bringing the pendubot to the task's
     equilibrium from any state (nmpc/route_controller.regulator), its rates from the
-    linear MPC library's estimator (measure = "angles") or their state; it runs every
-    [nmpc] dt, the estimator every [mpc] T. nmpc_lib: that NMPC already built (the path
-    of build_nmpc_for), else built beside the library."""
+    linear MPC library's estimator or [nmpc.estimator]'s own (measure = "angles") or their
+    state; it runs every [nmpc] dt, the estimator every [mpc] T; with [nmpc] swing_up =
+    "lmpc" the linear MPC flies each start until its first brake. nmpc_lib: that NMPC
+    already built (the path of build_nmpc_for), else built beside the library."""
     from pendubot.command_common import generated_lib
     from pendubot.cside.cbinding import CController
     from pendubot_codegen.config import load_config
@@ -182,16 +185,11 @@ def check_nmpc_interface(cfg) -> None:
     """What the NMPC behind this interface refuses (a ConfigError naming the value); called
     before any worker starts, so a pool does not restart a failing worker for ever."""
     from pendubot.nmpc.route_controller import check_estimator
-    from pendubot_codegen.config import nmpc_estimator_config
-    # the estimator the NMPC runs on: [nmpc.estimator]'s when it has one (the linear MPC's
-    # own angle step, swing_up = "lmpc", may then be a kf's)
-    own = nmpc_estimator_config(cfg)
-    try:
-        check_estimator(own or cfg)
-    except ConfigError as exc:
-        if own is not None and "kind" in cfg.nmpc.estimator.as_dict():
-            raise ConfigError(f"nmpc.{exc}") from None
-        raise
+    check_estimator(cfg)   # (with swing_up = "lmpc" the linear MPC keeps its own, any kind)
+    if cfg.nmpc.swing_up == "lmpc" and not cfg.recovery.enabled:
+        raise ConfigError('nmpc.swing_up = "lmpc": behind this interface the NMPC takes over at '
+                          "the linear MPC's first brake, which needs [recovery] enabled = true "
+                          "(without it the linear MPC never brakes and the NMPC never flies)")
 
 
 def build_nmpc_for(cfg, lib: Path, generated: Path) -> Path:

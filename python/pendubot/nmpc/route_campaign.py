@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot_codegen.config import Config, ConfigError, nmpc_estimator_config
+from pendubot_codegen.config import Config, ConfigError
 from pendubot_codegen.task import EQUILIBRIA
 
 from pendubot.sim.rig import draw_run, drawn_row, simulate_rig
@@ -152,7 +152,7 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
     the leg from down-down to the task's equilibrium is the linear MPC's (that library)."""
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
-    check_estimator(nmpc_estimator_config(cfg) or cfg)   # the estimator the route flies on
+    check_estimator(cfg)   # the estimator the route flies on
     if cfg.nmpc.swing_up == "lmpc":
         m = cfg.mpc
         if (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):

@@ -1,6 +1,9 @@
-"""A route on a rig: the NMPC (the generated C, or the Python RTI) fed by the linear MPC's
-estimator (runtime_c/pdb_estimator.c in the configuration's built library, the same EKF
-the angle step runs), with the leg logic of nmpc/route.py on the estimate.
+"""A route on a rig: the NMPC (the generated C, or the Python RTI) fed by an estimator
+(runtime_c/pdb_estimator.c in a built library: the configuration's, the same EKF the linear
+MPC's angle step runs, or with [nmpc.estimator] the NMPC's own), with the leg logic of
+nmpc/route.py on the estimate. The regulator (regulator()) is the same controller on a
+route of one leg, behind DFKI's interface; with a linear MPC (swing_up = "lmpc") it flies
+that one's own angle step until its first brake (lmpc_until = "brake").
 
 `RouteController` has the methods sim/rig.simulate_rig calls (reset, set_history,
 step_angles, estimate, step), so a route runs on the campaign's simulated rigs: drawn
@@ -168,10 +171,11 @@ class RouteController:
         self.x_hat = self.est.measure(q, u_prev)
         if math.isfinite(self.est.d):
             self.d_f = self.d_a * self.d_f + (1.0 - self.d_a) * self.est.d
-        # the linear MPC's full-state step on this estimate (the same EKF as its angle step's),
-        # not its angle step: that one's estimator would have to start again at each
-        # hand-over, or follow torques it did not choose (measured: a recovery that began
-        # with its EKF reset threw the pendulum to 24 rad/s)
+        # a route's leg: the linear MPC's full-state step on this estimate (the same EKF as
+        # its angle step's), not its angle step: that one's estimator would have to start again
+        # at each hand-over, or follow torques it did not choose (measured: a recovery that
+        # began with its EKF reset threw the pendulum to 24 rad/s). The regulator's linear MPC
+        # flies first, from the start: its own angle step, its own estimator (no hand-over back)
         if self.lmpc_until == "brake":
             step = lambda: self.lmpc.step_angles(q)      # noqa: E731 (its own estimator)
         else:
@@ -202,7 +206,8 @@ class RouteController:
             return self._no_state()
         if np.all(np.isfinite(x)):
             self.seq.observe(k, x)
-        if self.seq.state == "running" and self._on_lmpc_leg():
+        # (the regulator's linear MPC holds on past the one leg's dwell: only its brake ends it)
+        if (self.lmpc_until == "brake" or self.seq.state == "running") and self._on_lmpc_leg():
             if not self.lmpc_on:   # bumpless: its rate limit from the torque applied last
                 self.lmpc.reset()
                 self.lmpc.set_history(0, min(max(self.u, self.bounds[0]), self.bounds[1]))
@@ -267,10 +272,15 @@ class RouteController:
 
 
 def check_estimator(cfg) -> None:
-    """The estimators an NMPC runs on (its routes' and the regulator's): the kf's filter runs
-    in the linear MPC's balancing mode only; a ConfigError naming it."""
-    if cfg.estimator.kind == "kf":
-        raise ConfigError('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing '
+    """The estimator an NMPC runs on (its routes' and the regulator's: [nmpc.estimator]'s
+    when it has one, else [estimator]'s): the kf's filter runs in the linear MPC's balancing
+    mode only; a ConfigError naming the key it comes from."""
+    from pendubot_codegen.config import nmpc_estimator_config
+    own = nmpc_estimator_config(cfg)
+    if (own or cfg).estimator.kind == "kf":
+        key = ("nmpc.estimator.kind" if own is not None and "kind" in cfg.nmpc.estimator.as_dict()
+               else "estimator.kind")
+        raise ConfigError(f'{key} = "kf": its filter runs in the linear MPC\'s balancing '
                           'mode only, which the NMPC does not have: "ekf", "mhe" or "difference"')
 
 
