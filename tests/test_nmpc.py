@@ -364,6 +364,15 @@ def _raw(**tables):
      "nmpc.estimator.process_noise"),
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": 3}},
      "nmpc.estimator = 3: must be a table of [estimator] keys"),
+    ({"nmpc": {"lost_Q": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
+     "nmpc.lost_Q = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], "
+     "[0.0, 0.0, 0.0, 1.0]]: is read with nmpc.swing_up = \"lmpc\" only"),
+    ({"nmpc": {"swing_up": "lmpc", "lost_R": 3.0, "hold_R": 2.0}},
+     "nmpc.lost_R = 3.0: and nmpc.hold_Q / hold_R: not both"),
+    ({"nmpc": {"swing_up": "lmpc", "lost_Q": [[1, 0], [0, 1]]}}, "nmpc.lost_Q = [[1.0, 0.0], [0.0, 1.0]]: must be 4 x 4"),
+    ({"nmpc": {"swing_up": "lmpc", "lost_Q": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
+     "nmpc.lost_Q"),
+    ({"nmpc": {"swing_up": "lmpc", "lost_R": -1.0}}, "nmpc.lost_R = -1.0: must be 0 (nmpc.R) or from"),
     # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"kind": "kf"}}},
      "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.003: "),
@@ -409,7 +418,8 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     assert got == {"delay": 1, "process_noise": {"v": [1e-5, 1e-2, 1e-5, 1e-2]}}
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
-    assert "estimator" not in json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
+    written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
+    assert not {"estimator", "lost_Q", "lost_R"} & set(written)   # keys at their defaults: absent
 
 
 def test_the_nmpcs_estimator_is_checked_where_it_comes_from():

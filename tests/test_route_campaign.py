@@ -341,7 +341,7 @@ def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
     assert ctl.spins == 0 and ctl.totals()["spins"] == 3
     ctl.step(spinning)
     assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4,
-                            "lmpc_samples": 0}
+                            "lmpc_samples": 0, "lost_takeovers": 0}
 
 
 class _LoggingEst(_FakeEst):
@@ -396,6 +396,39 @@ def test_regulator_flies_the_linear_mpc_until_its_first_brake_then_the_nmpc():
     ctl.reset()
     assert ctl.step_angles(np.zeros(2)).u == 0.2 and lm.calls == 10   # the start is its again
     assert ctl.totals()["lmpc_samples"] == 9
+
+
+class _WeightedRti(_FakeRti):
+    """A fake RTI with the ocp's weights and a log of set_weights calls."""
+
+    def __init__(self, u):
+        super().__init__(u)
+        self.ocp = type("Ocp", (), {"Q": np.diag([300.0, 1, 300, 1]), "R": 1.0})()
+        self.weights = []
+
+    def set_weights(self, Q, R, ref):
+        self.weights.append((float(np.asarray(Q)[0, 0]), R))
+
+
+def test_lost_weights_after_a_flown_linear_mpc_only_until_reset():
+    """[nmpc] lost_Q: the NMPC takes the lost weights at its take-over when the linear MPC
+    flew first (here 3 samples, then its brake), keeps them through the run, and reset()
+    puts the ocp's back; a start the linear MPC braked at once keeps the ocp's."""
+    from pendubot.nmpc.route_controller import regulator
+    lost = (np.diag([5.0, 1, 5, 1]), 1.0)
+    rti = _WeightedRti(-0.4)
+    ctl = regulator(rti, "up-up", 0.01, 0.01, _LoggingEst(TOP), bounds=(-1, 1, -1, 1),
+                    lmpc=_BrakingLmpc([0, 0, 0, 2] + [2] * 5), lost=lost)
+    us = [ctl.step_angles(np.zeros(2)).u for _ in range(6)]
+    assert us == [0.2] * 3 + [-0.4] * 3
+    assert rti.weights == [(5.0, 1.0)] and rti.resets == 1 and ctl.lost_takeovers == 1
+    ctl.reset()
+    assert rti.weights == [(5.0, 1.0), (300.0, 1.0)]     # the ocp's again for the next start
+    us = [ctl.step_angles(np.zeros(2)).u for _ in range(3)]   # braked at once: no flight
+    assert us == [-0.4] * 3 and rti.weights == [(5.0, 1.0), (300.0, 1.0)]
+    assert ctl.totals()["lost_takeovers"] == 1
+    ctl.reset()
+    assert len(rti.weights) == 2                           # nothing to restore
 
 
 def test_the_regulators_linear_mpc_holds_past_the_legs_dwell():

@@ -483,6 +483,12 @@ class Nmpc:
     # from a fast spin a 1 s horizon finds no way back and its QPs fail; 0: no brake
     spin_rate: float = 0.0
     spin_kd: float = 0.0           # N m s/rad
+    # the regulator's (DFKI's interface) with swing_up = "lmpc": the NMPC's stage weights from
+    # its take-over after the linear MPC flew (its plan lost or its balancing fallen: the model
+    # is off, and a gentler law brings more such pendulums up) until the next restart; a start
+    # the linear MPC braked at once keeps Q, R. lost_Q empty and lost_R 0: Q and R
+    lost_Q: tuple = ()
+    lost_R: float = 0.0
     # the NMPC's own estimator: [estimator] keys that replace the linear MPC's for it
     # (EstimatorOverrides); empty: the linear MPC's estimator
     estimator: EstimatorOverrides = EstimatorOverrides()
@@ -505,6 +511,15 @@ class Nmpc:
         else:
             Q = self.Q_array
         return Q, (self.hold_R or self.R)
+
+    @property
+    def lost_weights(self) -> tuple | None:
+        """(Q, R) after a flown linear MPC lost its pendulum, or None (Q and R throughout)."""
+        if not self.lost_Q and self.lost_R == 0:
+            return None
+        Q = (np.array(self.lost_Q, float) + np.array(self.lost_Q, float).T) / 2 if self.lost_Q \
+            else self.Q_array
+        return Q, (self.lost_R or self.R)
 
     def resolved(self, mpc: "Mpc") -> "Nmpc":
         """This table with its 0 entries (dt and the bounds) taken from [mpc]."""
@@ -1096,6 +1111,20 @@ def _validate_nmpc(cfg: Config) -> None:
         _check_weight_matrix("nmpc.hold_Q", np.array(nm.hold_Q, float))
     _require(nm.hold_R == 0 or _WEIGHT[0] <= nm.hold_R <= _WEIGHT[1], "nmpc.hold_R", nm.hold_R,
              f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
+    if nm.lost_Q:
+        _require(len(nm.lost_Q) == 4 and all(len(row) == 4 for row in nm.lost_Q), "nmpc.lost_Q",
+                 [list(r) for r in nm.lost_Q], "must be 4 x 4 (state order q1, dq1, q2, dq2), "
+                 "or absent (nmpc.Q)")
+        _check_weight_matrix("nmpc.lost_Q", np.array(nm.lost_Q, float))
+    _require(nm.lost_R == 0 or _WEIGHT[0] <= nm.lost_R <= _WEIGHT[1], "nmpc.lost_R", nm.lost_R,
+             f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
+    if nm.lost_weights is not None:
+        key, val = ("nmpc.lost_Q", [list(r) for r in nm.lost_Q]) if nm.lost_Q else ("nmpc.lost_R", nm.lost_R)
+        _require(nm.swing_up == "lmpc", key, val,
+                 'is read with nmpc.swing_up = "lmpc" only (the weights after the linear MPC flew)')
+        _require(nm.hold_weights is None, key, val,
+                 "and nmpc.hold_Q / hold_R: not both (the hold weights would replace these at "
+                 "the equilibrium); leave one pair out")
     if not nm.terminal.is_dare:
         _check_weight_matrix("nmpc.terminal", np.array(nm.terminal.v, float))
     _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,

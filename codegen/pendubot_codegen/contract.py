@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import MHE_KEYS, ConfigError, Estimator, Plan
+from .config import MHE_KEYS, ConfigError, Estimator, Nmpc, Plan
 from .design import Design, design_arrays
 from .estimator import coulomb_width
 
@@ -72,6 +72,10 @@ def config_dict(cfg) -> dict:
         d["estimator"].pop("coulomb_width")
     if cfg.swingup.plan.climb_margin == Plan.climb_margin:
         d["swingup"]["plan"].pop("climb_margin")
+    if "nmpc" in d:   # lost_Q, lost_R (added later): written when set, so NMPC designs keep their hash
+        for key in ("lost_Q", "lost_R"):
+            if getattr(cfg.nmpc, key) == getattr(Nmpc, key):
+                d["nmpc"].pop(key)
     if "nmpc" in d:   # [nmpc.estimator] (added later): written when set, as the TOML has it
         over = cfg.nmpc.estimator.as_dict()
         if over:   # each key as [estimator]'s is written

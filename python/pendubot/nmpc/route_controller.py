@@ -67,7 +67,7 @@ class RouteController:
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
                  lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
                  spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False,
-                 lmpc_until: str = "leg_end"):
+                 lmpc_until: str = "leg_end", lost: tuple | None = None):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -105,10 +105,16 @@ class RouteController:
         brake mode (the plan lost, a fall, a state off the plan: PDB_MODE_BRAKE), the NMPC
         from that sample on (cold) until reset(); meanwhile this controller's estimator (the
         NMPC's, [nmpc.estimator]) follows the torques applied. Measured on DFKI's robustness
-        board (722 runs): the plan then the NMPC 0.956, either alone 0.937 / 0.884."""
+        board (722 runs): the plan then the NMPC 0.956, either alone 0.937 / 0.884.
+        lost: ([nmpc] lost_weights, with lmpc_until "brake") the NMPC's stage weights (Q, R)
+        from its take-over after the linear MPC flew at least one sample (its plan lost or its
+        balancing fallen: the model is off) until reset(), which restores the ocp's; a start
+        the linear MPC braked at once keeps the ocp's. None: never."""
         if lmpc_until not in ("leg_end", "brake"):
             raise ConfigError(f'lmpc_until = {lmpc_until!r}: must be "leg_end" or "brake"')
         self.lmpc_until = lmpc_until
+        self.lost = lost
+        self.lost_on = False    # the lost weights in the RTI (restored by reset)
         self.rti, self.spec, self.T = rti, spec, T
         self.lmpc, self.lmpc_leg = lmpc, lmpc_leg
         self.bounds, self.disturbance, self.d_max = bounds, disturbance, d_max
@@ -121,7 +127,7 @@ class RouteController:
         self.reset()
 
     #: the counters a reset zeroes, summed over resets by totals()
-    COUNTERS = ("restarts", "qp_failures", "no_state", "spins", "lmpc_samples")
+    COUNTERS = ("restarts", "qp_failures", "no_state", "spins", "lmpc_samples", "lost_takeovers")
 
     def totals(self) -> dict:
         """Each counter summed over every run since the controller was made (a benchmark's
@@ -147,6 +153,12 @@ class RouteController:
         self.lmpc_on = False    # the linear MPC flying this leg (reset at its start)
         self.lmpc_done = False  # lmpc_until "brake": it braked, the NMPC's from there
         self.lmpc_samples = 0   # samples whose torque was the linear MPC's
+        self.lost_takeovers = 0  # take-overs on the lost weights
+        self._lost_due = False  # the next RTI reset takes the lost weights
+        if self.lost_on:        # the RTI back to the ocp's weights for the next start
+            o = self.rti.ocp
+            self.rti.set_weights(o.Q, o.R, equilibrium_reference(self.spec.legs[0]))
+            self.lost_on = False
         self.weights = HoldSwitch(self.rti, self.hold)
         self.weights.start(equilibrium_reference(self.spec.legs[0]))
         self.x_hat = np.full(4, math.nan)
@@ -218,6 +230,7 @@ class RouteController:
                 self.u = self.u_nmpc = float(r.u)
                 return RouteStep(self.u, self.seq.leg, int(r.status), int(r.iterations))
             self.lmpc_done = True    # its brake's torque not applied: the NMPC from this sample
+            self._lost_due = self.lost is not None and self.lmpc_samples > 0
         if self.lmpc_on:   # its leg ended: the NMPC from here, cold
             self.lmpc_on, self.fresh = False, True
         if not np.all(np.isfinite(x)):
@@ -243,6 +256,10 @@ class RouteController:
                 self.u_nmpc = min(max(self.u_nmpc, lo), hi)
                 self.rti.reset(x, self.u_nmpc, ref)
                 self.fresh, self.k0 = False, k
+                if self._lost_due:   # (the weights stay through later restarts until reset())
+                    self.rti.set_weights(*self.lost, ref)
+                    self._lost_due, self.lost_on = False, True
+                    self.lost_takeovers += 1
             u = self.rti.step(x, ref)
             status = getattr(self.rti, "status", STATUS_OK)
             if self.rti.fails:
@@ -291,7 +308,7 @@ REGULATOR_DWELL, REGULATOR_TIMEOUT = 600.0, 3600.0
 
 def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | None,
               bounds: tuple, hold: tuple | None = None, spin: tuple = (0.0, 0.0),
-              lmpc=None) -> RouteController:
+              lmpc=None, lost: tuple | None = None) -> RouteController:
     """The NMPC bringing the pendubot to the equilibrium `target` from any state and
     holding it for as long as it is called (DFKI's interface, their random resets): a
     RouteController on a route of one leg, from `target` to itself (its weights start as
@@ -306,9 +323,9 @@ def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | Non
     starts over from the next state.
     lmpc: the linear MPC's controller ([nmpc] swing_up = "lmpc"): it flies each start (its
     plan from rest, its balancing) until its first brake, the NMPC from there until reset()
-    (RouteController's lmpc_until = "brake")."""
+    (RouteController's lmpc_until = "brake"), on the `lost` weights after a flight."""
     spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
     return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin,
                            restart_bad_guess=True, lmpc=lmpc,
                            lmpc_leg=(target, target) if lmpc is not None else None,
-                           lmpc_until="brake")
+                           lmpc_until="brake", lost=lost)
