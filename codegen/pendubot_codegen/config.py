@@ -1104,20 +1104,15 @@ def _validate_nmpc(cfg: Config) -> None:
     _require(len(Q) == 4 and all(len(row) == 4 for row in Q), "nmpc.Q", [list(r) for r in Q],
              "must be 4 x 4 (state order q1, dq1, q2, dq2)")
     _check_weight_matrix("nmpc.Q", nm.Q_array)
-    if nm.hold_Q:
-        _require(len(nm.hold_Q) == 4 and all(len(row) == 4 for row in nm.hold_Q), "nmpc.hold_Q",
-                 [list(r) for r in nm.hold_Q], "must be 4 x 4 (state order q1, dq1, q2, dq2), "
-                 "or absent (nmpc.Q)")
-        _check_weight_matrix("nmpc.hold_Q", np.array(nm.hold_Q, float))
-    _require(nm.hold_R == 0 or _WEIGHT[0] <= nm.hold_R <= _WEIGHT[1], "nmpc.hold_R", nm.hold_R,
-             f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
-    if nm.lost_Q:
-        _require(len(nm.lost_Q) == 4 and all(len(row) == 4 for row in nm.lost_Q), "nmpc.lost_Q",
-                 [list(r) for r in nm.lost_Q], "must be 4 x 4 (state order q1, dq1, q2, dq2), "
-                 "or absent (nmpc.Q)")
-        _check_weight_matrix("nmpc.lost_Q", np.array(nm.lost_Q, float))
-    _require(nm.lost_R == 0 or _WEIGHT[0] <= nm.lost_R <= _WEIGHT[1], "nmpc.lost_R", nm.lost_R,
-             f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
+    for pair in ("hold", "lost"):   # the other weight pairs: absent (Q, R) or as Q and R are
+        Qp, Rp = getattr(nm, f"{pair}_Q"), getattr(nm, f"{pair}_R")
+        if Qp:
+            _require(len(Qp) == 4 and all(len(row) == 4 for row in Qp), f"nmpc.{pair}_Q",
+                     [list(r) for r in Qp], "must be 4 x 4 (state order q1, dq1, q2, dq2), "
+                     "or absent (nmpc.Q)")
+            _check_weight_matrix(f"nmpc.{pair}_Q", np.array(Qp, float))
+        _require(Rp == 0 or _WEIGHT[0] <= Rp <= _WEIGHT[1], f"nmpc.{pair}_R", Rp,
+                 f"must be 0 (nmpc.R) or from {_WEIGHT[0]:g} to {_WEIGHT[1]:g}")
     if nm.lost_weights is not None:
         key, val = ("nmpc.lost_Q", [list(r) for r in nm.lost_Q]) if nm.lost_Q else ("nmpc.lost_R", nm.lost_R)
         _require(nm.swing_up == "lmpc", key, val,
