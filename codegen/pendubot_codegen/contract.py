@@ -72,12 +72,11 @@ def config_dict(cfg) -> dict:
         d["estimator"].pop("coulomb_width")
     if cfg.swingup.plan.climb_margin == Plan.climb_margin:
         d["swingup"]["plan"].pop("climb_margin")
-    if "nmpc" in d:   # lost_Q, lost_R (added later): written when set, so NMPC designs keep their hash
+    if "nmpc" in d:   # keys added later, written when set, so NMPC designs keep their hash
         for key in ("lost_Q", "lost_R"):
             if getattr(cfg.nmpc, key) == getattr(Nmpc, key):
                 d["nmpc"].pop(key)
-    if "nmpc" in d:   # [nmpc.estimator] (added later): written when set, as the TOML has it
-        over = cfg.nmpc.estimator.as_dict()
+        over = cfg.nmpc.estimator.as_dict()   # [nmpc.estimator]: as the TOML has it
         if over:   # each key as [estimator]'s is written
             est = dataclasses.asdict(dataclasses.replace(cfg.estimator, **over))
             d["nmpc"]["estimator"] = {k: est[k] for k in over}

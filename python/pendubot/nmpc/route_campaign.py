@@ -162,16 +162,13 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
                               "is judged against one set")
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=nmpc_lib) if controller == "c" else PythonRti(ocp, ref)
-    if est_lib is not None and cfg.nmpc.estimator.v:
-        # [nmpc.estimator]: the route's estimator (both controllers fly on its estimate) is
-        # the NMPC's own, of the generated folder's nmpc_estimator/
-        from pendubot.command_common import nmpc_estimator_lib
-        if generated is None:
-            raise ConfigError("nmpc.estimator: the NMPC's own estimator needs the generated "
-                              "folder (its nmpc_estimator/)")
-        est = CEstimator(nmpc_estimator_lib(cfg, est_lib, Path(generated)))
-    else:
-        est = CEstimator(est_lib) if est_lib is not None else None
+    # the route's estimator (both controllers fly on its estimate): with [nmpc.estimator] the
+    # NMPC's own, of the generated folder's nmpc_estimator/, else est_lib's
+    from pendubot.command_common import nmpc_estimator_lib
+    if est_lib is not None and cfg.nmpc.estimator.v and generated is None:
+        raise ConfigError("nmpc.estimator: the NMPC's own estimator needs the generated "
+                          "folder (its nmpc_estimator/)")
+    est = CEstimator(nmpc_estimator_lib(cfg, est_lib, generated)) if est_lib is not None else None
     legs = ("down-down", "mid")   # replaced by each run's route
     bounds = (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max)
     lmpc = lmpc_leg = None
