@@ -6,9 +6,9 @@ plant the closed loop tracks the plan to within a few thousandths of that score 
 0.6926 predicted against 0.691 for configs/dfki_leaderboard.toml, 0.690 against 0.694 for
 its 1.9 s variant), so the score of the plan itself, held as their 500 Hz loop holds ours
 (hold "ramp"), then at rest at the top to 10 s, says what a plan of that family can score.
-This scans the plan's duration, velocity weight and arm range (configuration keys) and its
-torque-change weight (swingup_plan.DU_WEIGHT, a constant of the code, 10) and prints one row
-each, best last:
+This scans the plan's duration, velocity weight, torque-change weight and arm range
+([swingup.plan] duration, velocity_weight, du_weight, arm_range) and prints one row each,
+best last:
 
     python benchmarks/dfki_plan_score.py
     python benchmarks/dfki_plan_score.py --duration 2.0 2.5 --velocity-weight 0.03 0.06 --du-weight 10 30
@@ -38,17 +38,17 @@ THEIR_DT = 0.002     # their loop's step (simulation_v2.toml's dfki.run.dt)
 T_FINAL = 10.0
 
 
-def plan_score(cfg, du_weight: float) -> tuple[dict, float]:
-    """Their five measures and the score of cfg's plan, held linearly over each sample at
-    their 500 Hz, then at rest at the top to T_FINAL."""
-    old = SP.DU_WEIGHT
-    SP.DU_WEIGHT = du_weight
-    try:
+def plan_score(cfg, plan=None) -> tuple[dict, float]:
+    """Their five measures and the score of cfg's plan (or of plan = (x, u), states and
+    torques at cfg's sample time), held linearly over each sample at their 500 Hz, then
+    at rest at the top to T_FINAL."""
+    if plan is None:
         F = SP.plan_model(cfg)
         M = int(round(cfg.swingup.plan.duration / cfg.mpc.T))
         x, u, _ = SP._solve(cfg, F, M, np.array(SP.equilibrium_state(cfg.task.equilibrium)))
-    finally:
-        SP.DU_WEIGHT = old
+    else:
+        x, u = plan
+        M = len(u)
     n = int(round(cfg.mpc.T / THEIR_DT))
     U, prev = [], 0.0
     for k in range(M):
@@ -84,11 +84,11 @@ def main(argv=None) -> int:
     grid = list(itertools.product(a.duration, a.velocity_weight, a.du_weight, a.arm_range))
     for n, (d, vw, duw, ar) in enumerate(grid, 1):
         pl = dataclasses.replace(cfg0.swingup.plan, duration=d, duration_max=d,
-                                 velocity_weight=vw, arm_range=ar)
+                                 velocity_weight=vw, du_weight=duw, arm_range=ar)
         cfg = dataclasses.replace(cfg0, swingup=dataclasses.replace(cfg0.swingup, plan=pl))
         print(f"\r  plan {n}/{len(grid)}", end="", file=sys.stderr, flush=True)
         try:
-            c, s = plan_score(cfg, duw)
+            c, s = plan_score(cfg)
         except SP.PlanError as exc:
             print(f"\n  duration {d}, velocity weight {vw}, du weight {duw}, arm range {ar}: {exc}",
                   file=sys.stderr)

@@ -132,6 +132,36 @@ def test_the_velocity_weight_trades_the_rates_for_torque(cfg, design):
     assert config_dict(heavy)["swingup"]["plan"]["velocity_weight"] == 0.1
 
 
+def test_the_torque_change_weight_smooths_the_plan(cfg, design):
+    """[swingup.plan] du_weight above its default 10: the plan's torque changes (squared,
+    summed, the ends' included) fall against the default plan's, it still ends at the
+    equilibrium; the key is in design.json only when set."""
+    from pendubot_codegen.contract import config_dict
+    smooth = replace_section(cfg, "swingup.plan", du_weight=100.0)
+    dU = lambda U: float(np.sum(np.diff(np.concatenate([[0.0], U, [0.0]])) ** 2))  # noqa: E731
+    d = make_design(smooth)
+    assert dU(d.plan_u) < 0.8 * dU(design.plan_u)
+    np.testing.assert_allclose(d.plan_x[-1], EQUILIBRIA["mid"], atol=1e-10)
+    assert "du_weight" not in config_dict(cfg)["swingup"]["plan"]
+    assert config_dict(smooth)["swingup"]["plan"]["du_weight"] == 100.0
+
+
+def test_the_plan_minimises_the_configured_cost(cfg):
+    """The objective IPOPT reports is the cost of [swingup.plan]'s weights recomputed from
+    the plan's own torques and states (sum u^2 + du_weight sum du^2 + arm_rate_weight
+    sum dq1^2 + velocity_weight sum (dq1^2 + dq2^2)), for weights other than the defaults."""
+    import pendubot_codegen.swingup_plan as SP
+    c = replace_section(cfg, "swingup.plan", du_weight=3.0, arm_rate_weight=0.05,
+                        velocity_weight=0.02)
+    pl = c.swingup.plan
+    M = int(round(pl.duration / c.mpc.T))
+    x, u, J = SP._solve(c, SP.plan_model(c), M, np.array(EQUILIBRIA["mid"]))
+    du = np.diff(np.concatenate([[0.0], u, [0.0]]))
+    mine = (np.sum(u ** 2) + pl.du_weight * np.sum(du ** 2) + pl.arm_rate_weight * np.sum(x[:, 1] ** 2)
+            + pl.velocity_weight * np.sum(x[:, 1] ** 2 + x[:, 3] ** 2))
+    assert J == pytest.approx(float(mine), rel=1e-9)
+
+
 def test_an_impossible_plan_is_a_design_error_naming_the_stage(cfg):
     """0.1 s (and no longer) is too short to swing up with 0.7 N m: IPOPT fails, and the
     design says which stage, which keys, and what to change."""
@@ -334,6 +364,8 @@ def test_coulomb_feedforward_stops_the_hunting(cfg, design, coulomb1):
     ("swingup.plan", "substeps", 0, "swingup.plan.substeps = 0"),
     ("swingup.plan", "velocity_weight", -0.1, "swingup.plan.velocity_weight = -0.1"),
     ("swingup.plan", "velocity_weight", 2e3, "swingup.plan.velocity_weight = 2000.0"),
+    ("swingup.plan", "du_weight", -1.0, "swingup.plan.du_weight = -1.0"),
+    ("swingup.plan", "arm_rate_weight", 2e3, "swingup.plan.arm_rate_weight = 2000.0"),
     ("compensation", "observer_tau", 0.001, "compensation.observer_tau = 0.001: must be 0 (off) or at least mpc.T"),
     ("compensation", "observer_limit", 1.5, "compensation.observer_limit = 1.5"),
     ("compensation", "coulomb1", -0.1, "compensation.coulomb1 = -0.1"),

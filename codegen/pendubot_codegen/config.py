@@ -155,9 +155,14 @@ class Plan:
     abort: float = 0.8
     substeps: int = 4               # RK4 steps per sample of the plan's model
     # the weight of both rates' squares in the plan's cost, beside the torque's (0: the arm's
-    # alone, at swingup_plan.ARM_RATE_WEIGHT): a slower, less whirling swing-up (the DFKI
-    # simulation board's velocity cost). Not written to design.json at 0 (contract.py)
+    # alone, at arm_rate_weight): a slower, less whirling swing-up (the DFKI simulation
+    # board's velocity cost). Not written to design.json at 0 (contract.py)
     velocity_weight: float = 0.0
+    # the weights of the torque's changes and of the arm's rate in the plan's cost (the
+    # torque's own is 1): a smoother torque, a calmer arm. Not written to design.json at
+    # these defaults (contract.py)
+    du_weight: float = 10.0
+    arm_rate_weight: float = 0.01
     # plans for other pendulum frictions, each with its own torque and rate fractions, in
     # ascending order of friction (the ladder: plan.py). Empty: the main plan alone.
     # Not written to design.json when empty (contract.py)
@@ -713,6 +718,8 @@ _RANGES = {
     "swingup.plan.pendulum_friction": _FRICTION, "swingup.plan.r": _WEIGHT,
     "swingup.plan.substeps": (1, 50, "1 to 50 RK4 steps per sample"),
     "swingup.plan.velocity_weight": (0.0, 1e3, "a weight from 0 to 1e3 (0: none)"),
+    "swingup.plan.du_weight": (0.0, 1e3, "a weight from 0 to 1e3 (0: none)"),
+    "swingup.plan.arm_rate_weight": (0.0, 1e3, "a weight from 0 to 1e3 (0: none)"),
     "swingup.plan.climb_margin": (0.0, 1e3, "an energy from 0 to 1e3 (0: the upright's itself)"),
     "switching.enter_q1": _ANGLE, "switching.exit_q1": _ANGLE,
     "switching.enter_pendulum": _ANGLE, "switching.exit_pendulum": _ANGLE,

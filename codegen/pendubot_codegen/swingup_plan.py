@@ -9,7 +9,8 @@ easy, and the tracking feedback absorbs what the model got wrong. The target is
 the task's x_ref (config [task], task.py): mid, up-up or up-down.
 
 The plan (one nonlinear program, IPOPT through CasADi's Opti):
-    min  sum u_k^2 + 10 sum (u_k - u_k-1)^2 + 0.01 sum dq1_k^2
+    min  sum u_k^2 + du_weight sum (u_k - u_k-1)^2 + arm_rate_weight sum dq1_k^2
+         + velocity_weight sum (dq1_k^2 + dq2_k^2)   (defaults 10, 0.01 and 0)
     s.t. x_k+1 = F(x_k, u_k)   (RK4 of eqs. 4-5, `substeps` per sample, b2 =
                                  pendulum_friction), x_0 = down-down, x_M = x_f,
          |u_k| <= torque * bound, |u_k - u_k-1| <= rate * rate bound (u_-1 = u_M = 0),
@@ -47,7 +48,6 @@ from .task import START, plan_target, x_ref as equilibrium_state
 DIGITS = 12        # significant digits kept of the plan's states and torques
 IPOPT_ITER_MAX = 150    # the paper's plant converges in 25-35; an impossible plan fails fast
 DURATION_STEP = 0.5     # s: the next duration tried when no plan exists within the last
-DU_WEIGHT, ARM_RATE_WEIGHT = 10.0, 0.01
 
 
 class PlanError(RuntimeError):
@@ -117,7 +117,7 @@ def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
     opti.subject_to(opti.bounded(du_lo, dU, du_hi))
     path = ca.DM(arm_path).T
     opti.subject_to(opti.bounded(path - pl.arm_range, X[0, :], path + pl.arm_range))
-    J = ca.sumsqr(U) + DU_WEIGHT * ca.sumsqr(dU) + ARM_RATE_WEIGHT * ca.sumsqr(X[1, :])
+    J = ca.sumsqr(U) + pl.du_weight * ca.sumsqr(dU) + pl.arm_rate_weight * ca.sumsqr(X[1, :])
     if pl.velocity_weight > 0:   # (absent at 0: the same problem, to the bit, as before the key)
         J = J + pl.velocity_weight * (ca.sumsqr(X[1, :]) + ca.sumsqr(X[3, :]))
     opti.minimize(J)
