@@ -98,13 +98,13 @@ def _guess(M: int, T: float, x0: np.ndarray, xf: np.ndarray) -> tuple[np.ndarray
             x0[2] + (xf[2] - x0[2]) * s ** 2)
 
 
-def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
+def plan_problem(cfg: Config, F: ca.Function, M: int, x0: np.ndarray, xf: np.ndarray):
+    """The plan's constraints (the module's docstring) on an Opti problem of M samples from
+    x0 to xf: (opti, X (4 x M + 1), U (1 x M), dU (its changes, the ends' included)); the
+    objective is the caller's."""
     m, pl = cfg.mpc, cfg.swingup.plan
-    x0 = equilibrium_state(START)
-    xf = plan_target(x0, x_ref)
     u_lo, u_hi = pl.torque * m.u_min, pl.torque * m.u_max
     du_lo, du_hi = pl.rate * m.du_min, pl.rate * m.du_max
-    q1_guess, q2_guess = _guess(M, m.T, x0, xf)
     arm_path = x0[0] + (xf[0] - x0[0]) * np.linspace(0.0, 1.0, M + 1)
     opti = ca.Opti()
     X, U = opti.variable(4, M + 1), opti.variable(1, M)
@@ -117,6 +117,15 @@ def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
     opti.subject_to(opti.bounded(du_lo, dU, du_hi))
     path = ca.DM(arm_path).T
     opti.subject_to(opti.bounded(path - pl.arm_range, X[0, :], path + pl.arm_range))
+    return opti, X, U, dU
+
+
+def _solve(cfg: Config, F: ca.Function, M: int, x_ref: np.ndarray):
+    m, pl = cfg.mpc, cfg.swingup.plan
+    x0 = equilibrium_state(START)
+    xf = plan_target(x0, x_ref)
+    q1_guess, q2_guess = _guess(M, m.T, x0, xf)
+    opti, X, U, dU = plan_problem(cfg, F, M, x0, xf)
     J = ca.sumsqr(U) + pl.du_weight * ca.sumsqr(dU) + pl.arm_rate_weight * ca.sumsqr(X[1, :])
     if pl.velocity_weight > 0:   # (absent at 0: the same problem, to the bit, as before the key)
         J = J + pl.velocity_weight * (ca.sumsqr(X[1, :]) + ca.sumsqr(X[3, :]))
