@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045
+ * Design hash:   622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4
  */
 #include "pdb_data.h"
 
@@ -5602,12 +5602,12 @@ const double PDB_COMP_BD[4] = {
 
 const double PDB_EST_Q[PDB_EST_N * PDB_EST_N] = {
     1e-12, 0.0, 0.0, 0.0,
-    0.0, 0.0, 9e-06, 0.0,
+    0.0, 0.0, 0.0001, 0.0,
     0.0, 0.0, 0.0, 0.0,
     1e-12, 0.0, 0.0, 0.0,
-    0.0, 0.0, 9e-06, 0.0,
+    0.0, 0.0, 0.0001, 0.0,
     0.0, 0.0, 0.0, 0.0,
-    9e-06
+    2.5e-05
 };
 
 const double PDB_EST_R[2] = {
@@ -5620,8 +5620,8 @@ const double PDB_EST_P0[PDB_EST_N] = {
 };
 
 const double PDB_KF_L[8] = {
-    0.33610228819286425, 0.00022434910357896435, 6.690868577912011, 0.19591838460225017,
-    0.00022434910357896438, 0.4097059577583967, -0.1761471674512327, 10.57836540678942
+    0.5698948267699723, -0.001962665096009487, 22.16250350822178, 0.09142732853745511,
+    -0.0019626650960094874, 0.6155890756848278, -0.5375636402315127, 27.434198787255703
 };
 
 const double PDB_KF_AD[16] = {

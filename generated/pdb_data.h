@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045
+ * Design hash:   622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "328b8d62a18430e6280c6c520aaa794e145c306b1b968ad755ab863b96374045"
+#define PDB_DESIGN_HASH "622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -98,7 +98,7 @@
 #define PDB_QP_WARM_SHIFT 0
 #define PDB_QP_MAX_ITER 400
 #define PDB_EST_KIND 2
-#define PDB_EST_DELAY 0
+#define PDB_EST_DELAY 1
 #define PDB_EST_N 5
 #define PDB_EST_GATE 1
 #define PDB_EST_GATE_MAX_MISSING 10
