@@ -111,8 +111,11 @@ def c_estimate(request, tmp_path_factory, cfg):
     """The C controller of the friction-modelling EKF with the Coulomb estimate moving
     (coulomb1 0, coulomb_gain as the default's), with no delay and with two samples (the
     look-ahead through the delay steps the same friction)."""
+    # the noises this loop was sized for (the default's of before 2026-12-24): with the
+    # default's quicker rates the estimate stays below 0.005 N m in its 9 s at delay 2
     c = replace_section(_with(cfg, 0.03, coulomb1=0.0, gain=0.03), "estimator",
-                        delay=request.param)
+                        delay=request.param, disturbance_noise=3e-3,
+                        process_noise=type(cfg.estimator.process_noise)((1e-6, 3e-3, 1e-6, 3e-3)))
     d, lib, h = built_library(c, tmp_path_factory, f"coulomb-{request.param}")
     return c, d, CController(lib, h)
 

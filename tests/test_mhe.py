@@ -207,8 +207,13 @@ def test_mhe_keys_leave_other_designs_hash_and_data_alone(cfg, tmp_path):
 
 def _kick_run(cfg, kind, kick=(0.0, 0.0, 0.0, 2.0), seconds=3.0, **kw):
     """Balancing from the equilibrium on 8000-count angles, a kick at 0.3 s: the rate
-    errors (dq1, dq2) of the angle step's estimate 0.1 s after it, and whether it held."""
-    e = dataclasses.replace(cfg.estimator, kind=kind, **kw)
+    errors (dq1, dq2) of the angle step's estimate 0.1 s after it, and whether it held.
+    The angles come without delay here, so the estimator is told none; the noises are the
+    default's of before 2026-12-24 (quiet rates, where the MHE's Huber weights matter: with
+    the default's rates of 1e-2 the EKF alone recovers from this kick, 0.0049 rad/s)."""
+    pn = type(cfg.estimator.process_noise)((1e-6, 3e-3, 1e-6, 3e-3))
+    e = dataclasses.replace(cfg.estimator, kind=kind,
+                            **{"delay": 0, "process_noise": pn, "disturbance_noise": 3e-3, **kw})
     d = make_design(dataclasses.replace(cfg, estimator=e))
     c = Controller(d)
     c.set_history(BALANCING, 0.0, 0.0)

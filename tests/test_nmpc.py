@@ -375,7 +375,7 @@ def _raw(**tables):
     ({"nmpc": {"swing_up": "lmpc", "lost_R": -1.0}}, "nmpc.lost_R = -1.0: must be 0 (nmpc.R) or from"),
     # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"kind": "kf"}}},
-     "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.003: "),
+     "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.005: "),
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"coulomb_width": 0.05}}},
      "nmpc.estimator.coulomb_width = 0.05: the NMPC's estimator is handed no Coulomb estimate"),
 ])

@@ -402,7 +402,9 @@ def test_an_estimate_clipped_to_zero_is_refused(cfg):
 
 def test_disturbance_state_needs_the_ekf(cfg):
     from pendubot_codegen.config import _validate
-    with pytest.raises(ConfigError, match='estimator.disturbance_noise = 0.003: a disturbance state needs kind = "ekf"'):
+    with pytest.raises(ConfigError, match=re.escape(f"estimator.disturbance_noise = "
+                                                    f"{cfg.estimator.disturbance_noise!r}: a disturbance "
+                                                    'state needs kind = "ekf"')):
         _validate(replace_section(cfg, "estimator", kind="kf"))
 
 
