@@ -505,26 +505,27 @@ class Nmpc:
         M = np.array(self.Q, dtype=float)
         return (M + M.T) / 2
 
-    @property
-    def hold_weights(self) -> tuple | None:
-        """(Q, R) for holding, or None when they are the transfer's (no switch)."""
-        if not self.hold_Q and self.hold_R == 0:
+    def _pair(self, Q, R) -> tuple | None:
+        """(Q symmetrized, R) of another weight pair, each absent entry this table's own;
+        None when both are absent."""
+        if not Q and R == 0:
             return None
-        if self.hold_Q:
-            M = np.array(self.hold_Q, float)
+        if Q:
+            M = np.array(Q, float)
             Q = (M + M.T) / 2
         else:
             Q = self.Q_array
-        return Q, (self.hold_R or self.R)
+        return Q, (R or self.R)
+
+    @property
+    def hold_weights(self) -> tuple | None:
+        """(Q, R) for holding, or None when they are the transfer's (no switch)."""
+        return self._pair(self.hold_Q, self.hold_R)
 
     @property
     def lost_weights(self) -> tuple | None:
         """(Q, R) after a flown linear MPC lost its pendulum, or None (Q and R throughout)."""
-        if not self.lost_Q and self.lost_R == 0:
-            return None
-        Q = (np.array(self.lost_Q, float) + np.array(self.lost_Q, float).T) / 2 if self.lost_Q \
-            else self.Q_array
-        return Q, (self.lost_R or self.R)
+        return self._pair(self.lost_Q, self.lost_R)
 
     def resolved(self, mpc: "Mpc") -> "Nmpc":
         """This table with its 0 entries (dt and the bounds) taken from [mpc]."""

@@ -66,13 +66,11 @@ def config_dict(cfg) -> dict:
         if getattr(cfg.estimator, key) == getattr(Estimator, key):
             d["estimator"].pop(key)
     # keys added after designs were committed: written when set, so those keep their hash
-    for key in ("velocity_weight", "du_weight", "arm_rate_weight"):
+    for key in ("velocity_weight", "du_weight", "arm_rate_weight", "climb_margin"):
         if getattr(cfg.swingup.plan, key) == getattr(Plan, key):
             d["swingup"]["plan"].pop(key)
     if coulomb_width(cfg) == 0:   # where it does not act (0, another kind, no friction to model)
         d["estimator"].pop("coulomb_width")
-    if cfg.swingup.plan.climb_margin == Plan.climb_margin:
-        d["swingup"]["plan"].pop("climb_margin")
     if "nmpc" in d:   # keys added later, written when set, so NMPC designs keep their hash
         for key in ("lost_Q", "lost_R"):
             if getattr(cfg.nmpc, key) == getattr(Nmpc, key):
