@@ -373,6 +373,9 @@ def _raw(**tables):
     ({"nmpc": {"swing_up": "lmpc", "lost_Q": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
      "nmpc.lost_Q"),
     ({"nmpc": {"swing_up": "lmpc", "lost_R": -1.0}}, "nmpc.lost_R = -1.0: must be 0 (nmpc.R) or from"),
+    ({"nmpc": {"guess_rate": -1.0}}, "nmpc.guess_rate = -1.0: must be 0 (no check) or a rate up to 1e4"),
+    ({"nmpc": {"guess_rate": float("nan")}}, "nmpc.guess_rate = nan: must be finite"),
+    ({"nmpc": {"guess_rate": 2e4}}, "nmpc.guess_rate = 20000.0: must be 0 (no check)"),
     # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"kind": "kf"}}},
      "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.005: "),
@@ -419,7 +422,10 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
     written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
-    assert not {"estimator", "lost_Q", "lost_R"} & set(written)   # keys at their defaults: absent
+    assert not {"estimator", "lost_Q", "lost_R", "guess_rate"} & set(written)   # defaults: absent
+    raw = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "guess_rate": 60.0})
+    generate(make_design(config_from_dict(raw)), tmp_path)   # set: written (another design)
+    assert json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]["guess_rate"] == 60.0
 
 
 def test_the_nmpcs_estimator_is_checked_where_it_comes_from():

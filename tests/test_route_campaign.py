@@ -341,7 +341,52 @@ def test_spin_brake_takes_the_arm_above_the_rate_then_the_nmpc_cold():
     assert ctl.spins == 0 and ctl.totals()["spins"] == 3
     ctl.step(spinning)
     assert ctl.totals() == {"restarts": 0, "qp_failures": 0, "no_state": 0, "spins": 4,
-                            "lmpc_samples": 0, "lost_takeovers": 0}
+                            "lmpc_samples": 0, "lost_takeovers": 0, "diverged_guesses": 0}
+
+
+class _DivergingRti(_FakeRti):
+    """A fake RTI whose guess's largest rate after each step is scripted."""
+
+    def __init__(self, u, rates):
+        super().__init__(u)
+        self.rates, self.asked = list(rates), 0
+
+    def guess_rate_max(self):
+        self.asked += 1
+        return self.rates.pop(0)
+
+
+def test_a_guess_past_guess_rate_restarts_the_rti_cold_at_the_next_sample():
+    """[nmpc] guess_rate 60 rad/s: a sample whose guess has a rate above 60 keeps its solved
+    torque and the RTI starts cold at the next NMPC sample (from the torque applied last);
+    one at 60 or below goes on warm; 0 never asks the RTI (nor needs the method)."""
+    from pendubot.nmpc.route_controller import regulator
+    rti = _DivergingRti(0.3, [10.0, 61.0, 60.0, 5.0])
+    ctl = regulator(rti, "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.5, 0.5), guess_rate=60.0)
+    assert ctl.step(TOP).u == 0.3 and rti.resets == 1          # the first sample: cold
+    assert ctl.step(TOP).u == 0.3 and rti.resets == 1          # the guess at 61 rad/s ...
+    assert ctl.diverged_guesses == 1 and ctl.restarts == 1
+    ctl.step(TOP)                                              # ... cold at the next sample
+    assert rti.resets == 2 and rti.u_prevs[-1] == 0.3
+    ctl.step(TOP)
+    assert rti.resets == 2 and ctl.diverged_guesses == 1 and rti.asked == 4   # 60: not above
+    assert ctl.totals()["diverged_guesses"] == 1
+    off = regulator(_FakeRti(0.3), "up-up", 0.01, 0.01, None, bounds=(-1, 1, -0.5, 0.5))
+    assert [off.step(TOP).u for _ in range(3)] == [0.3] * 3 and off.diverged_guesses == 0
+
+
+def test_the_guess_rate_the_check_reads_is_the_guesss():
+    """PythonRti.guess_rate_max after a cold reset is the state's largest rate (every node
+    of a cold guess is the state), and after steps the largest |rate| over the plan's nodes."""
+    from pendubot.nmpc.problem import equilibrium_reference
+    from pendubot.nmpc.route import PythonRti
+    ocp = ocp_from_config(load_config(ROUTE_CFG), N=10)
+    rti = PythonRti(ocp, equilibrium_reference("up-up"))
+    x = TOP + [0.2, -3.0, 0.1, 7.5]
+    rti.reset(x, 0.0, equilibrium_reference("up-up"))
+    assert rti.guess_rate_max() == 7.5
+    rti.step(x, equilibrium_reference("up-up"))
+    assert rti.guess_rate_max() == np.abs(rti.rti.Zb[:, [1, 3]]).max() > 0
 
 
 class _LoggingEst(_FakeEst):

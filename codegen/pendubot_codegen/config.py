@@ -488,6 +488,11 @@ class Nmpc:
     # from a fast spin a 1 s horizon finds no way back and its QPs fail; 0: no brake
     spin_rate: float = 0.0
     spin_kd: float = 0.0           # N m s/rad
+    # a diverged guess (the regulator's and the routes' controller): a sample whose RTI guess
+    # has a rate above guess_rate (rad/s) at any node restarts the RTI cold at the next sample;
+    # a full Gauss-Newton step from a poor linearization can throw the guess's nodes to
+    # thousands of rad/s, where the next QPs fail and their fallback replays that plan; 0: never
+    guess_rate: float = 0.0
     # the regulator's (DFKI's interface) with swing_up = "lmpc": the NMPC's stage weights from
     # its take-over after the linear MPC flew (its plan lost or its balancing fallen: the model
     # is off, and a gentler law brings more such pendulums up) until the next restart; a start
@@ -1139,6 +1144,8 @@ def _validate_nmpc(cfg: Config) -> None:
              nm.spin_rate, "must be 0 (no brake) or a rate up to 1e4 rad/s")
     _require(math.isfinite(nm.spin_kd) and 0 <= nm.spin_kd <= 1e3, "nmpc.spin_kd", nm.spin_kd,
              "must be from 0 to 1e3 N m s/rad")
+    _require(math.isfinite(nm.guess_rate) and 0 <= nm.guess_rate <= 1e4, "nmpc.guess_rate",
+             nm.guess_rate, "must be 0 (no check) or a rate up to 1e4 rad/s")
     _require(nm.spin_rate == 0 or nm.spin_kd > 0, "nmpc.spin_kd", nm.spin_kd,
              f"must be above 0 with nmpc.spin_rate = {nm.spin_rate!r} (a brake that does not brake)")
     _require(nm.dt == 0 or T_MIN <= nm.dt <= T_MAX, "nmpc.dt", nm.dt,

@@ -231,4 +231,4 @@ def _nmpc_regulator(cfg, lib: Path, generated: Path, nmpc_lib=None):
     return regulator(rti, cfg.task.equilibrium, cfg.mpc.T, ocp.dt,
                      CEstimator(nmpc_estimator_lib(cfg, lib, generated)), bounds,
                      hold=cfg.nmpc.hold_weights, spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd),
-                     lmpc=lmpc, lost=cfg.nmpc.lost_weights)
+                     lmpc=lmpc, lost=cfg.nmpc.lost_weights, guess_rate=cfg.nmpc.guess_rate)

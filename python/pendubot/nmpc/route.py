@@ -306,6 +306,10 @@ class PythonRti:
         self.u = s.u
         return self.u
 
+    def guess_rate_max(self) -> float:
+        """The largest |rate| of the guess's nodes (the route controller's guess_rate check)."""
+        return float(np.abs(self.rti.Zb[:, [1, 3]]).max())
+
 
 class CRti:
     """The generated C RTI (cside/nmpc_cbinding.py), its terminal weight set per reference
@@ -356,6 +360,11 @@ class CRti:
         self.status = s.status
         self.fails = 0 if s.status in (0, 1) else self.fails + 1   # PDB_NMPC_OK, _QP_MAXITER
         return s.u
+
+    def guess_rate_max(self) -> float:
+        """The largest |rate| of the guess's nodes (pdb_nmpc_guess_z; the route controller's
+        guess_rate check)."""
+        return float(np.abs(self.c.Zb[:, [1, 3]]).max())
 
 
 def equilibrium_reference_key(ref: Reference) -> tuple:

@@ -180,7 +180,8 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
         lmpc, lmpc_leg = CController(est_lib, generated=generated), ("down-down", cfg.task.equilibrium)
     return RouteController(rti, RouteSpec(legs), cfg.mpc.T, ocp.dt, est, bounds,
                            lmpc=lmpc, lmpc_leg=lmpc_leg, hold=cfg.nmpc.hold_weights,
-                           spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd)), ocp
+                           spin=(cfg.nmpc.spin_rate, cfg.nmpc.spin_kd),
+                           guess_rate=cfg.nmpc.guess_rate), ocp
 
 
 def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated):

@@ -67,7 +67,8 @@ class RouteController:
                  disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
                  lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
                  spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False,
-                 lmpc_until: str = "leg_end", lost: tuple | None = None):
+                 lmpc_until: str = "leg_end", lost: tuple | None = None,
+                 guess_rate: float = 0.0):
         """bounds: (u_min, u_max, du_min, du_max) of the commanded torque (du per NMPC
         interval); disturbance: within this many rad of the reference (both angles) the
         EKF's torque-disturbance estimate is subtracted from the NMPC's torque (offset-free
@@ -109,7 +110,15 @@ class RouteController:
         lost: ([nmpc] lost_weights, with lmpc_until "brake") the NMPC's stage weights (Q, R)
         from its take-over after the linear MPC flew at least one sample (its plan lost or its
         balancing fallen: the model is off) until reset(), which restores the ocp's; a start
-        the linear MPC braked at once keeps the ocp's. None: never."""
+        the linear MPC braked at once keeps the ocp's. None: never.
+        guess_rate: ([nmpc] guess_rate) a sample whose RTI guess, after its QP, has a rate
+        above this (rad/s) at any node restarts the RTI cold at the next NMPC sample (this
+        sample's torque is the solved QP's); 0: never. A full Gauss-Newton step taken from a
+        poor linearization (a cold guess at a fast state) can throw the guess's nodes to
+        thousands of rad/s; the QPs linearized there then fail and their fallback replays the
+        diverged plan's torques. Measured on DFKI's v3 board (configs/dfki_nmpc.toml, their
+        first 20 runs): the mean 0.699 without, 0.722 at 60 rad/s (0.719 at 80, 0.716 at
+        120)."""
         if lmpc_until not in ("leg_end", "brake"):
             raise ConfigError(f'lmpc_until = {lmpc_until!r}: must be "leg_end" or "brake"')
         self.lmpc_until = lmpc_until
@@ -123,11 +132,13 @@ class RouteController:
         self.hold = hold
         self.spin_rate, self.spin_kd = spin
         self.restart_bad_guess = restart_bad_guess
+        self.guess_rate = guess_rate
         self.est = estimator
         self.reset()
 
     #: the counters a reset zeroes, summed over resets by totals()
-    COUNTERS = ("restarts", "qp_failures", "no_state", "spins", "lmpc_samples", "lost_takeovers")
+    COUNTERS = ("restarts", "qp_failures", "no_state", "spins", "lmpc_samples", "lost_takeovers",
+                "diverged_guesses")
 
     def totals(self) -> dict:
         """Each counter summed over every run since the controller was made (a benchmark's
@@ -154,6 +165,7 @@ class RouteController:
         self.lmpc_done = False  # lmpc_until "brake": it braked, the NMPC's from there
         self.lmpc_samples = 0   # samples whose torque was the linear MPC's
         self.lost_takeovers = 0  # take-overs on the lost weights
+        self.diverged_guesses = 0  # solved samples whose guess went past guess_rate (cold next)
         self._lost_due = False  # the next RTI reset takes the lost weights
         if self.lost_on:        # the RTI back to the ocp's weights for the next start
             o = self.rti.ocp
@@ -264,6 +276,10 @@ class RouteController:
             status = getattr(self.rti, "status", STATUS_OK)
             if self.rti.fails:
                 self.qp_failures += 1
+            elif self.guess_rate > 0 and self.rti.guess_rate_max() > self.guess_rate:
+                self.diverged_guesses += 1
+                self.restarts += 1
+                self.fresh = True
             if math.isfinite(u):
                 self.u_nmpc = float(u)
                 e = wrapped_error(x, ref.x)
@@ -308,7 +324,7 @@ REGULATOR_DWELL, REGULATOR_TIMEOUT = 600.0, 3600.0
 
 def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | None,
               bounds: tuple, hold: tuple | None = None, spin: tuple = (0.0, 0.0),
-              lmpc=None, lost: tuple | None = None) -> RouteController:
+              lmpc=None, lost: tuple | None = None, guess_rate: float = 0.0) -> RouteController:
     """The NMPC bringing the pendubot to the equilibrium `target` from any state and
     holding it for as long as it is called (DFKI's interface, their random resets): a
     RouteController on a route of one leg, from `target` to itself (its weights start as
@@ -323,9 +339,10 @@ def regulator(rti, target: str, T: float, dt: float, estimator: CEstimator | Non
     starts over from the next state.
     lmpc: the linear MPC's controller ([nmpc] swing_up = "lmpc"): it flies each start (its
     plan from rest, its balancing) until its first brake, the NMPC from there until reset()
-    (RouteController's lmpc_until = "brake"), on the `lost` weights after a flight."""
+    (RouteController's lmpc_until = "brake"), on the `lost` weights after a flight;
+    guess_rate: RouteController's (a diverged guess restarts the RTI cold)."""
     spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
     return RouteController(rti, spec, T, dt, estimator, bounds, hold=hold, spin=spin,
                            restart_bad_guess=True, lmpc=lmpc,
                            lmpc_leg=(target, target) if lmpc is not None else None,
-                           lmpc_until="brake", lost=lost)
+                           lmpc_until="brake", lost=lost, guess_rate=guess_rate)
