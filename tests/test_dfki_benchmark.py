@@ -406,10 +406,13 @@ def test_nmpc_interface_refuses_what_it_cannot_fly(dfki_nmpc_generated, tmp_path
     sc = load_dfki_scenario(SCEN / "simulation_v3.toml")
     for edits, key in (((('kind = "ekf"', 'kind = "kf"'), ("disturbance_noise = 3e-3", "disturbance_noise = 0.0")),
                         "estimator.kind"),
-                       ((("spin_kd = 1.0\n", 'spin_kd = 1.0\n\n[nmpc.estimator]\nkind = "kf"\n'
-                          "disturbance_noise = 0.0\n"),), "nmpc.estimator.kind")):
+                       (((None, '\n[nmpc.estimator]\nkind = "kf"\ndisturbance_noise = 0.0\n'),),
+                        "nmpc.estimator.kind")):
         t = text
         for old, new in edits:
+            if old is None:   # a table appended after the file's last ([nmpc]'s keys)
+                t += new
+                continue
             assert old in t
             t = t.replace(old, new, 1)
         bad = tmp_path / f"{key}.toml"
