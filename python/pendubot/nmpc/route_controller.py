@@ -156,7 +156,7 @@ class RouteController:
         self.u, self.k, self.fresh = 0.0, 0, True
         self.u_nmpc = 0.0       # the NMPC's own torque (its model's), u_prev of its state
         self.d_f = 0.0          # the low-passed disturbance estimate
-        self.restarts = 0       # RTI cold starts after RESTART_AFTER failed QPs
+        self.restarts = 0       # cold RTI starts (RESTART_AFTER failures, a bad or diverged guess)
         self.qp_failures = 0    # NMPC samples whose QP failed (the fallback's torque)
         self.no_state = 0       # samples without a state (missing angles not bridged): ramped to 0
         self.spins = 0          # samples braked by the spin brake
