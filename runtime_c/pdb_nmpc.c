@@ -9,6 +9,12 @@
  *   u_min <= u_k + dz_k[4] + dv_k <= u_max, du_min <= Vb_k + dv_k <= du_max,
  *   x_min <= x_k + dx_k <= x_max (k >= 1, finite sides only);
  * stage N: Q_N = diag(2 P, 0), q_N = (2 P (x_N - x_r), 0), the box rows.
+ *
+ * The tangent feedback (pdb_nmpc.h): the QP above solved in the preparation with dz_0 = 0 at
+ * the predicted z_0; the measurement's dz_0 then moves the solution along the QP's
+ * sensitivity, dv_k = K_k dz_k, dz_{k+1} = A_k dz_k + B_k dv_k: the Newton system's at the
+ * IPM's last iterate, whose barrier weights lam / t (large on a row active at the solution,
+ * small on one inactive) stand for the active set, so no QP is solved on the measurement.
  */
 #include "pdb_nmpc.h"
 
@@ -188,6 +194,19 @@ pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws)
     ws->prepared = 0;
     ws->need_last = 0;
     ws->have_guess = 0;
+    ws->feedback_kind = PDB_NMPC_FEEDBACK;
+    ws->advanced = 0;
+    ws->predict = 0;
+    return PDB_NMPC_OK;
+}
+
+pdb_nmpc_status_t pdb_nmpc_set_feedback(pdb_nmpc_ws_t *ws, int kind)
+{
+    if (ws == NULL || (kind != PDB_NMPC_FEEDBACK_QP && kind != PDB_NMPC_FEEDBACK_TANGENT))
+        return PDB_NMPC_ERR_ARG;
+    ws->feedback_kind = kind;
+    ws->advanced = 0;
+    ws->predict = 0;
     return PDB_NMPC_OK;
 }
 
@@ -196,6 +215,7 @@ pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[NX * N
     if (ws == NULL || P == NULL || !all_finite(P, NX * NX)) return PDB_NMPC_ERR_ARG;
     memcpy(ws->P, P, sizeof ws->P);
     set_terminal_hessian(ws);
+    ws->advanced = 0;   /* another QP: the tangent's solved again at the next feedback */
     if (ws->have_guess) gradients(ws);
     return PDB_NMPC_OK;
 }
@@ -236,6 +256,7 @@ pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[NX * NX
     memcpy(ws->Qw, Q, sizeof ws->Qw);
     ws->Rw = R;
     set_stage_hessians(ws);
+    ws->advanced = 0;
     ws->work.analysed = 0;   /* the stages' constant data changed: the next QP analysed anew */
     if (ws->have_guess) gradients(ws);
     return PDB_NMPC_OK;
@@ -259,8 +280,18 @@ pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[NX], double u
     }
     ws->u_prev = u_prev;
     ws->need_last = 0;
+    ws->predict = 0;
     ws->have_guess = 1;
     return pdb_nmpc_prepare(ws);
+}
+
+/* The tangent's QP solution for the predicted z_0 (dz_0 = 0). */
+static void advance(pdb_nmpc_ws_t *ws)
+{
+    static const double zero[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    (void)pdb_ocp_qp_resolve(&ws->qp, zero, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
+                             &ws->work, &ws->sol);
+    ws->advanced = 1;
 }
 
 pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
@@ -270,6 +301,15 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
     if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
     ws->cs_res[0] = xn;
     ws->cs_res[1] = J;
+    if (ws->predict) {   /* tangent: z_0 the model's image of the last measurement, u held */
+        const double up = ws->u_prev;
+        ws->cs_arg[0] = ws->z_meas;
+        ws->cs_arg[1] = &up;
+        pdb_nmpc_F_jac(ws->cs_arg, ws->cs_res, ws->cs_iw, ws->cs_w, 0);
+        for (i = 0; i < NX; ++i) ws->Zb[0][i] = xn[i];
+        ws->Zb[0][NX] = up;
+        ws->predict = 0;
+    }
     for (k = 0; k < PDB_NMPC_N; ++k) {
         pdb_ocp_qp_t *qp = &ws->qp;
         const double uk = ws->Zb[k][NX] + ws->Vb[k];
@@ -290,7 +330,32 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
     gradients(ws);
     ws->need_last = 0;
     ws->prepared = 1;
+    ws->advanced = 0;
+    if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) advance(ws);
     return PDB_NMPC_OK;
+}
+
+/* The tangent's step: the advanced solution plus its first-order change for dz0 (pdb_nmpc.c's
+ * head), added to the guess. */
+static void apply_tangent(pdb_nmpc_ws_t *ws, const double dz0[NZ])
+{
+    double d[NZ], y[NZ];
+    int k, i, j;
+    memcpy(d, dz0, sizeof d);
+    for (k = 0; k < PDB_NMPC_N; ++k) {
+        const double *A = ws->qp.A[k], *B = ws->qp.B[k], *K = ws->work.K[k];
+        double e = 0.0;
+        for (j = 0; j < NZ; ++j) e += K[j] * d[j];
+        for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j] + d[j];
+        ws->Vb[k] += ws->sol.v[k] + e;
+        for (i = 0; i < NZ; ++i) {
+            double s = B[i] * e;
+            for (j = 0; j < NZ; ++j) s += A[i * NZ + j] * d[j];
+            y[i] = s;
+        }
+        memcpy(d, y, sizeof d);
+    }
+    for (j = 0; j < NZ; ++j) ws->Zb[PDB_NMPC_N][j] += ws->sol.z[PDB_NMPC_N][j] + d[j];
 }
 
 static void shift(pdb_nmpc_ws_t *ws)
@@ -300,6 +365,7 @@ static void shift(pdb_nmpc_ws_t *ws)
     ws->Vb[PDB_NMPC_N - 1] = 0.0;
     ws->need_last = 1;
     ws->prepared = 0;
+    ws->advanced = 0;
 }
 
 pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
@@ -308,7 +374,7 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
     pdb_nmpc_status_t status = PDB_NMPC_OK;
     double z0[NZ], dz0[NZ], uo;
     const double up = ws ? ws->u_prev : 0.0;
-    int k, j, accept = 0;
+    int k, j, accept = 0, tangent = 0;
     if (info) {
         info->status = PDB_NMPC_ERR_ARG;
         info->qp_status = -1;
@@ -318,16 +384,24 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
     if (x_meas == NULL || !all_finite(x_meas, NX) ||
         (ref != NULL && (!all_finite(ref->x, NX) || !isfinite(ref->u)))) {
         status = PDB_NMPC_ERR_NONFINITE;
+        ws->predict = 0;   /* nothing measured to predict from: z_0 stays the plan's */
     } else {
         if (ref != NULL && (memcmp(ref->x, ws->ref.x, sizeof ws->ref.x) != 0 || ref->u != ws->ref.u)) {
             ws->ref = *ref;
             gradients(ws);
+            ws->advanced = 0;
         }
         for (j = 0; j < NX; ++j) z0[j] = x_meas[j];
         z0[NX] = up;
         for (j = 0; j < NZ; ++j) dz0[j] = z0[j] - ws->Zb[0][j];
-        pdb_ocp_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
-                     &ws->work, &ws->sol);
+        if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) {
+            if (!ws->advanced) advance(ws);
+            /* the gains are the last factorization's: a QP solved without one is solved for dz0 */
+            tangent = ws->sol.iterations > 0;
+        }
+        if (!tangent)
+            pdb_ocp_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
+                               &ws->work, &ws->sol);
         if (info) {
             info->qp_status = ws->sol.status;
             info->qp_iterations = ws->sol.iterations;
@@ -343,16 +417,23 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
             accept = 0;
             status = PDB_NMPC_QP_NUMERICAL;
         }
-        if (accept) {
+        if (accept && tangent) {
+            apply_tangent(ws, dz0);
+        } else if (accept) {
             for (k = 0; k <= PDB_NMPC_N; ++k)
                 for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
             for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
         }
         for (j = 0; j < NZ; ++j) ws->Zb[0][j] = z0[j];
+        if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) {
+            memcpy(ws->z_meas, z0, sizeof ws->z_meas);
+            ws->predict = 1;
+        }
     }
-    if (accept) {
+    if (accept && !tangent) {
         uo = up + ws->Vb[0];
-    } else {   /* the previous plan's torque, within the rate bounds */
+    } else {   /* the previous plan's torque, or the tangent's (first order in dz0, so the
+                  QP's rate bounds are not kept by it): within the rate bounds */
         uo = clip(up + ws->Vb[0], up + PDB_NMPC_DU_MIN, up + PDB_NMPC_DU_MAX);
     }
     if (!isfinite(uo)) uo = up;

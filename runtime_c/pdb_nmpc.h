@@ -14,6 +14,17 @@
  *        each sample:  pdb_nmpc_feedback(ws, x_meas, &ref, &u, &info);   apply u at once
  *                      pdb_nmpc_prepare(ws);                             before the next sample
  * or pdb_nmpc_step (feedback, then prepare).
+ *
+ * Two feedbacks (PDB_NMPC_FEEDBACK, [nmpc] feedback; pdb_nmpc_set_feedback):
+ *   PDB_NMPC_FEEDBACK_QP (0): the feedback solves the prepared QP for the measured z_0 (Diehl's RTI).
+ *   PDB_NMPC_FEEDBACK_TANGENT (1): the advanced step (Zavala and Biegler's asNMPC on the RTI):
+ *     the preparation predicts z_0 (the model from the last measurement under the torque just
+ *     applied), linearizes there and solves the QP for that z_0; the feedback takes that
+ *     solution corrected to first order in dz_0 = z_0 measured - predicted, by the closed-loop
+ *     gains K_k of the IPM's last Riccati factorization (its barrier terms keep a bound that is
+ *     active at the solution active), the torque then clipped to the rate and torque bounds.
+ *     The measurement-to-torque work is O(N) vector operations, no QP. A QP changed after the
+ *     preparation (new weights, terminal weight or reference) is solved again in that feedback.
  */
 #ifndef PDB_NMPC_H
 #define PDB_NMPC_H
@@ -39,6 +50,13 @@ typedef enum {
     PDB_NMPC_QP_BADARG = 6        /* the QP's data not finite (e.g. a diverged guess): fallback */
 } pdb_nmpc_status_t;
 
+/* The feedback kinds (above). */
+#define PDB_NMPC_FEEDBACK_QP 0
+#define PDB_NMPC_FEEDBACK_TANGENT 1
+#ifndef PDB_NMPC_FEEDBACK   /* pdb_nmpc_data.h defines it when [nmpc] feedback is not "qp" */
+#define PDB_NMPC_FEEDBACK PDB_NMPC_FEEDBACK_QP
+#endif
+
 /* The tracked point: a state and the torque holding it (f(x, u) = 0). */
 typedef struct {
     double x[PDB_NMPC_NX];
@@ -62,6 +80,10 @@ typedef struct {
     int have_guess;                           /* reset was called */
     int prepared;                             /* the QP is built for the current guess */
     int need_last;                            /* shifted: z_N is the last interval's image */
+    int feedback_kind;                        /* PDB_NMPC_FEEDBACK_QP or _TANGENT */
+    int advanced;                             /* tangent: sol is the QP's for the predicted z_0 */
+    int predict;                              /* tangent: the next preparation predicts z_0 */
+    double z_meas[PDB_NMPC_NZ];               /* tangent: the last feedback's (x measured, u applied) */
     pdb_ocp_qp_t qp;
     pdb_ocp_qp_sol_t sol;
     pdb_ocp_qp_work_t work;
@@ -93,6 +115,10 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[PDB_N
 /* feedback, then prepare (the feedback's status). */
 pdb_nmpc_status_t pdb_nmpc_step(pdb_nmpc_ws_t *ws, const double x_meas[PDB_NMPC_NX],
                                 const pdb_nmpc_ref_t *ref, double *u, pdb_nmpc_info_t *info);
+/* The feedback kind from now on (PDB_NMPC_FEEDBACK_QP or _TANGENT; init sets
+ * PDB_NMPC_FEEDBACK); a prepared QP is solved for the tangent's at the next feedback.
+ * PDB_NMPC_ERR_ARG for another kind (nothing changed). */
+pdb_nmpc_status_t pdb_nmpc_set_feedback(pdb_nmpc_ws_t *ws, int kind);
 /* Another terminal weight (4 x 4 row-major, e.g. the DARE's at a new reference, computed
  * offline); the prepared QP is updated with it. PDB_NMPC_ERR_ARG if not finite. */
 pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[PDB_NMPC_NX * PDB_NMPC_NX]);
@@ -105,7 +131,8 @@ pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMP
 /* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
-/* The last feedback's QP solution (for tests). */
+/* The last feedback's QP solution (for tests; the tangent's: the QP's for the predicted z_0,
+ * dz_0 = 0, before the feedback's first-order correction). */
 const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
 const pdb_ocp_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
 int pdb_nmpc_horizon(void);        /* PDB_NMPC_N */

@@ -13,6 +13,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -376,6 +377,9 @@ def _raw(**tables):
     ({"nmpc": {"guess_rate": -1.0}}, "nmpc.guess_rate = -1.0: must be 0 (no check) or a rate up to 1e4"),
     ({"nmpc": {"guess_rate": float("nan")}}, "nmpc.guess_rate = nan: must be finite"),
     ({"nmpc": {"guess_rate": 2e4}}, "nmpc.guess_rate = 20000.0: must be 0 (no check)"),
+    ({"nmpc": {"feedback": "sensitivity"}}, "nmpc.feedback = 'sensitivity': must be \"qp\""),
+    ({"nmpc": {"feedback": "tangent", "qp_solver": "daqp"}},
+     "nmpc.feedback = 'tangent': needs nmpc.qp_solver = \"riccati\""),
     # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
     ({"controller": {"kind": "nmpc"}, "nmpc": {"estimator": {"kind": "kf"}}},
      "nmpc.estimator = {'kind': 'kf'}: with it, estimator.disturbance_noise = 0.005: "),
@@ -456,3 +460,55 @@ def test_defaults_resolve_from_mpc_and_generate_takes_nmpc(cfg, tmp_path):
     assert ocp_from_config(n_cfg).dt == 0.02
     generate(make_design(n_cfg), tmp_path)   # the NMPC's C beside the linear MPC's
     assert "#define PDB_NMPC_N 20 " in (tmp_path / "pdb_nmpc_data.h").read_text()
+
+
+# --- the tangent feedback (the advanced step) ------------------------------------------------
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ipm_gains_are_the_qp_solutions_derivative(seed):
+    """riccati_ipm's K (its last Newton system's gains): swept along the stages from a change
+    dz_0, they give the solution's change to first order: against finite differences of the
+    solution map (two solves, eps = 1e-5) on random QPs with tight rows."""
+    rng = np.random.default_rng(seed)
+    qp, z0 = random_qp(rng)
+    s0 = riccati_ipm.solve(qp, z0)
+    assert s0.status == 0 and s0.K is not None and s0.K.shape == (qp.N, 1, 5)
+    d = rng.standard_normal(5)
+    eps = 1e-5
+    fd = (riccati_ipm.solve(qp, z0 + eps * d).v - s0.v) / eps
+    dz, dv = d.copy(), []
+    for k in range(qp.N):
+        e = s0.K[k] @ dz
+        dv.append(e)
+        dz = qp.A[k] @ dz + qp.B[k] @ e
+    assert np.abs(fd - np.array(dv)).max() <= 1e-3 * np.abs(fd).max()
+
+
+def test_tangent_feedback_is_the_qp_feedback_to_first_order(cfg):
+    """From one guess, a measurement eps away from the state prepared for: the tangent's
+    torque is the QP's but for O(eps^2) (here the QP is affine in dz_0 where its active set
+    holds: to the barrier's rounding), and it is not the unperturbed torque."""
+    ocp = ocp_from_config(cfg, N=40)
+    ref = equilibrium_reference("up-up")
+    x = TOP + np.array([0.05, 0.1, -0.08, 0.0])
+    d = np.array([1.0, -2.0, 0.5, 3.0])
+    rq, rt = Rti(ocp, ref), Rti(dataclasses.replace(ocp, feedback="tangent"), ref)
+    rt.reset(x, 0.0)
+    u0 = rt.feedback(x, 0.0).u
+    for eps in (1e-2, 1e-3):
+        rq.reset(x, 0.0)
+        rt.reset(x, 0.0)
+        uq, ut = rq.feedback(x + eps * d, 0.0).u, rt.feedback(x + eps * d, 0.0).u
+        assert abs(ut - uq) <= 1e-3 * abs(uq - u0) + 1e-9, (eps, ut, uq, u0)
+        assert abs(uq - u0) >= 10 * eps * 1e-3
+
+
+def test_tangent_closed_loop_reaches_the_top(cfg):
+    """mid -> top (test_rti_closed_loop's) with the tangent feedback: no QP on the measurement,
+    the same equilibrium reached, within the bounds; its QPs solved in the preparations."""
+    ocp = dataclasses.replace(ocp_from_config(cfg, N=50), feedback="tangent")
+    run = run_closed_loop(ocp, MID, lambda k: equilibrium_reference("up-up"), 500)
+    assert np.all(run.qp_status == 0)
+    assert np.abs(run.u).max() <= ocp.u_max + 1e-12
+    assert np.abs(np.diff(run.u)).max() <= ocp.du_max + 1e-12
+    assert np.abs(_wrap(run.x[-1] - TOP)).max() <= 1e-2

@@ -289,6 +289,57 @@ def test_c_rti_equals_python_forced_reference_and_back(cfg, lib50):
     assert abs(us[149] - forced.u) <= 5e-2
 
 
+def test_c_tangent_rti_equals_python_mid_to_top(cfg, tmp_path):
+    """[nmpc] feedback = "tangent" generated (PDB_NMPC_FEEDBACK 1): the C's advanced step (the
+    QP solved in the preparation at the predicted z_0, the measurement taken to first order)
+    equals the Python's along mid -> top, torques, states, plans and iterations."""
+    import dataclasses
+    ocp = dataclasses.replace(ocp_from_config(cfg, N=50), feedback="tangent")
+    ref = equilibrium_reference("up-up")
+    lib, _ = build_for(ocp, ref, tmp_path)
+    header = "".join(p.read_text() for p in tmp_path.rglob("pdb_nmpc_data.h"))
+    assert "#define PDB_NMPC_FEEDBACK 1 " in header
+    run = run_closed_loop(ocp, MID, lambda k: ref, 500)
+    xs, us, st, it, plans = c_closed_loop(lib, ocp, MID, lambda k: ref, 500)
+    assert np.all(st == 0) and np.all(run.qp_status == 0)
+    assert np.array_equal(it, run.qp_iterations)
+    du, dx, dplan = np.abs(us - run.u).max(), np.abs(xs - run.x).max(), np.abs(plans - run.plan_u).max()
+    print(f"tangent, C vs Python along mid -> top: max |du| {du:.2e}, |dx| {dx:.2e}, |d plan| {dplan:.2e}")
+    assert du <= TOL and dx <= TOL and dplan <= TOL
+
+
+def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
+    """pdb_nmpc_set_feedback on a QP-feedback build; the reference moving between samples
+    (its QP solved again at the feedback, the terminal weight by pdb_nmpc_set_terminal
+    before): the Python's torques and iterations. Another kind is refused, nothing changed."""
+    import dataclasses
+    ocp, lib = lib50
+    ocp_t = dataclasses.replace(ocp, feedback="tangent")
+    forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
+    top = Reference(TOP, 0.0)
+    fns = stage_functions(ocp)
+    reference = lambda k: forced if k < 150 else top                 # noqa: E731
+    run = run_closed_loop(ocp_t, TOP, reference, 300)
+    c = CNmpc(lib)
+    assert c.set_feedback("sensitivity") == 5 and c.set_feedback("tangent") == 0
+    plant = build_model(ocp.plant, substeps=20)
+    x, ref, us, it = TOP.copy(), reference(0), [], []
+    assert c.set_terminal(terminal_weight(ocp, fns, ref)) == 0 and c.reset(x, 0.0, ref) == 0
+    for k in range(300):
+        r = reference(k)
+        if r is not ref:
+            assert c.set_terminal(terminal_weight(ocp, fns, r)) == 0
+        ref = r
+        s = c.step(x, r)
+        assert s.status == 0
+        us.append(s.u)
+        it.append(s.qp_iterations)
+        x = plant.step(x, s.u, ocp.dt)
+    assert np.array_equal(it, run.qp_iterations)
+    assert np.abs(np.array(us) - run.u).max() <= TOL
+    assert abs(us[149] - forced.u) <= 5e-2
+
+
 # --- failure paths ------------------------------------------------------------------------
 
 def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path):
@@ -355,6 +406,7 @@ lib = CNmpcLib(sys.argv[1], 50, 4)
 ref = equilibrium_reference("up-up")
 plant = build_model(ocp.plant, substeps=20)
 c = CNmpc(lib)
+assert c.set_feedback(sys.argv[3]) == 0
 x = np.array([-np.pi / 2, 0.0, np.pi, 0.0])
 c.reset(x, 0.0, ref)
 us, st = [], []
@@ -366,7 +418,8 @@ print(json.dumps({"u": us, "status": st}))
 """
 
 
-def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path):
+@pytest.mark.parametrize("feedback", ["qp", "tangent"])
+def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path, feedback):
     """The closed loop (with a non-finite sample) on a -fsanitize=address,undefined build,
     in a python with the sanitizers' runtimes preloaded; the same torques as the plain build."""
     ocp, _ = lib50
@@ -374,7 +427,7 @@ def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path):
     _, san = build_for(ocp, ref, tmp_path, sanitize=True, opt="-O1")
     script = tmp_path / "loop.py"
     script.write_text(SANITIZED_LOOP)
-    out = subprocess.run([sys.executable, str(script), str(san), str(PAPER)], env=sanitizer_env(),
+    out = subprocess.run([sys.executable, str(script), str(san), str(PAPER), feedback], env=sanitizer_env(),
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
@@ -383,6 +436,7 @@ def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path):
     _, lib = lib50
     plant = build_model(ocp.plant, substeps=20)
     c = CNmpc(lib)
+    assert c.set_feedback(feedback) == 0
     x = MID.copy()
     c.reset(x, 0.0, ref)
     us = []

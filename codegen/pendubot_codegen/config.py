@@ -468,6 +468,12 @@ class Nmpc:
     qp_solver: str = "riccati"
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
+    # the feedback on a measurement: "qp", the prepared QP solved for the measured state
+    # (Diehl's RTI); "tangent", the advanced step: the QP solved in the preparation for the
+    # state the model predicts, the measurement's deviation from it then taken to first order
+    # by that QP's last Riccati gains, so the measurement-to-torque work has no QP in it
+    # (runtime_c/pdb_nmpc.h; qp_solver "riccati" only)
+    feedback: str = "qp"
     # who flies a route's leg from hanging (down-down) to the task's equilibrium: "nmpc",
     # or "lmpc": the linear MPC's swing-up and balancing (the generated C of [mpc] and
     # [swingup]), the NMPC taking over at the leg's end (nmpc/route_controller.py)
@@ -1138,6 +1144,11 @@ def _validate_nmpc(cfg: Config) -> None:
     _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,
              'must be "riccati" (the interior-point method on the stages) or "daqp" '
              "(the condensed dense QP)")
+    _require(nm.feedback in ("qp", "tangent"), "nmpc.feedback", nm.feedback,
+             'must be "qp" (the QP solved on the measurement) or "tangent" (the advanced step: '
+             "solved before it, the measurement taken to first order)")
+    _require(nm.feedback == "qp" or nm.qp_solver == "riccati", "nmpc.feedback", nm.feedback,
+             f'needs nmpc.qp_solver = "riccati" (the gains are its Riccati\'s), not {nm.qp_solver!r}')
     _require(nm.swing_up in ("nmpc", "lmpc"), "nmpc.swing_up", nm.swing_up,
              'must be "nmpc" or "lmpc" (the linear MPC swings up to the task\'s equilibrium)')
     _require(math.isfinite(nm.spin_rate) and 0 <= nm.spin_rate <= 1e4, "nmpc.spin_rate",

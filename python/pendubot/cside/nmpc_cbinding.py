@@ -204,6 +204,10 @@ class CNmpc:
     def prepare(self) -> int:
         return self.L.lib.pdb_nmpc_prepare(self.p)
 
+    def set_feedback(self, kind: str) -> int:
+        """pdb_nmpc_set_feedback: "qp" or "tangent" (another name: the C's refusal, 5)."""
+        return self.L.lib.pdb_nmpc_set_feedback(self.p, {"qp": 0, "tangent": 1}.get(kind, -1))
+
     def set_terminal(self, P) -> int:
         P = np.ascontiguousarray(P, float).reshape(-1)
         return self.L.lib.pdb_nmpc_set_terminal(self.p, P.ctypes.data_as(C.POINTER(C.c_double)))

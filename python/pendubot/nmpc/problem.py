@@ -39,6 +39,7 @@ class Ocp:
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
     u_tighten: float = 0.0   # N m off both torque bounds at stages 1..N-1 (u_0 keeps them)
+    feedback: str = "qp"     # "qp" or "tangent" (rti.py: the advanced step)
 
 
 def ocp_from_config(cfg: Config, **overrides) -> Ocp:
@@ -52,7 +53,7 @@ def ocp_from_config(cfg: Config, **overrides) -> Ocp:
                   R=nm.R, terminal=terminal, u_min=nm.u_min, u_max=nm.u_max,
                   du_min=nm.du_min, du_max=nm.du_max, x_min=x_min, x_max=x_max,
                   qp_solver=nm.qp_solver, qp_tol=nm.qp_tol, qp_max_iter=nm.qp_max_iter,
-                  u_tighten=nm.u_tighten)
+                  u_tighten=nm.u_tighten, feedback=nm.feedback)
     fields.update(overrides)
     return Ocp(**fields)
 

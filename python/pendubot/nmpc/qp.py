@@ -56,6 +56,9 @@ class QpSolution:
     lam: list
     iterations: int
     status: int
+    # the closed-loop gains dv_k = K_k dz_k (N x nv x nz) of the solver's last Newton system
+    # (riccati_ipm: its barrier weights' Riccati; None: no factorization, or another solver)
+    K: np.ndarray | None = None
 
 
 def two_sided_rows(Cz, Cv, lo, hi):

@@ -198,7 +198,7 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
     pi = np.zeros((N + 1, nz))
     t = np.where(mask, np.maximum(st.h - _mv(st.Gz, z), 1.0), 1.0)
     lam = mask.astype(float)
-    status, it, mu0 = 1, 0, 1.0
+    status, it, mu0, fac = 1, 0, 1.0, None
     for it in range(max_iter + 1):
         rv, rz, re, ri = _residuals(st, b, z, v, pi, lam, t)
         mu = float(np.sum(lam * t)) / max(m, 1)
@@ -240,4 +240,5 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
             status = 2
             break
     lam_out = [lam[k, :n].copy() for k, n in enumerate(st.rows)]
-    return QpSolution(z, v[:N].copy(), pi, lam_out, it, status)
+    return QpSolution(z, v[:N].copy(), pi, lam_out, it, status,
+                      None if fac is None else fac[3].copy())

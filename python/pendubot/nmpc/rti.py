@@ -9,6 +9,14 @@ v_k = u_k - u_{k-1}; dynamics.py):
   feedback (once x(t) arrives): dz_0 = (x(t), u applied last) - Zb_0, solve that QP, take
   the full step Zb += dz, Vb += dv and apply u_0 = u_{-1} + Vb_0.
 
+With ocp.feedback = "tangent" (the advanced step, Zavala and Biegler's asNMPC on the RTI) the
+QP is solved in the preparation instead, for the z_0 the model predicts from the last
+measurement under the torque applied; the feedback then moves that solution to first order
+in dz_0 = z_0 measured - predicted along the QP's sensitivity (dv_k = K_k dz_k with the IPM's
+last Riccati gains, whose barrier weights keep an active bound active), the torque clipped
+to the rate and torque bounds: no QP on the measurement. A QP changed after its preparation
+(weights, reference) is solved again at the feedback. runtime_c/pdb_nmpc.c does the same.
+
 The stage cost is linear least squares, so Gauss-Newton's Hessian is its exact Hessian
 (2 Q, 2 R); the model's second derivatives are left out. If the QP fails the torque is the
 previous plan's (the shifted guess's u_0, within the bounds) and the status says so.
@@ -124,6 +132,8 @@ class Rti:
         self.set_reference(ref)
         self.Zb = self.Vb = self.qp = None
         self.prep_s = 0.0
+        self.adv = None        # tangent: the QP's solution for the predicted z_0 (dz_0 = 0)
+        self._z_meas = None    # tangent: (x measured, u applied) of the last feedback, predicted from
 
     def set_weights(self, Q, R: float, P=None) -> None:
         """Other stage weights from the next preparation on (pdb_nmpc_set_weights), and the
@@ -135,6 +145,7 @@ class Rti:
             raise ValueError(f"set_weights: Q = {Q.tolist()}, R = {R!r}: Q must be a symmetric "
                              "positive semi-definite 4 x 4 and R > 0")
         self.ocp = dataclasses.replace(self.ocp, Q=Q, R=float(R))
+        self.adv = None
         if P is not None:
             self.P = np.asarray(P, float)
         else:
@@ -147,18 +158,29 @@ class Rti:
         if key not in self._P_cache:
             self._P_cache[key] = terminal_weight(self.ocp, self.fns, ref)
         self.ref, self.P = ref, self._P_cache[key]
+        self.adv = None
 
     def reset(self, x, u_prev: float = 0.0) -> None:
         """A cold guess (every stage at x, the torque held at u_prev), prepared."""
         z = np.append(np.asarray(x, float), u_prev)
         self.Zb = np.tile(z, (self.ocp.N + 1, 1))
         self.Vb = np.zeros((self.ocp.N, NV))
+        self._z_meas = None
         self.prepare()
 
     def prepare(self) -> float:
-        """Linearize around the current guess and build the QP; returns its time (s)."""
+        """Linearize around the current guess and build the QP (tangent: z_0 predicted first,
+        the QP solved after); returns its time (s)."""
         t0 = time.perf_counter()
+        if self._z_meas is not None:   # tangent: z_0 the model's image of the last measurement
+            x, u = self._z_meas
+            self.Zb[0, :NX] = np.array(self.fns.F(x, u)).reshape(NX)
+            self.Zb[0, NX] = u
+            self._z_meas = None
         self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+        self.adv = None
+        if self.ocp.feedback == "tangent":
+            self.adv = self.solve_qp(np.zeros(NZ))
         self.prep_s = time.perf_counter() - t0
         return self.prep_s
 
@@ -178,18 +200,48 @@ class Rti:
         """Insert the measured state, solve the prepared QP, update the guess, give u_0."""
         t0 = time.perf_counter()
         z0 = np.append(np.asarray(x, float), u_prev)
-        sol = self.solve_qp(z0 - self.Zb[0])
+        dz0 = z0 - self.Zb[0]
+        tangent = False
+        if self.ocp.feedback == "tangent":
+            if self.adv is None:   # the QP changed after its preparation
+                self.adv = self.solve_qp(np.zeros(NZ))
+            sol = self.adv
+            tangent = sol.K is not None   # the gains are its last factorization's
+        if not tangent:
+            sol = self.solve_qp(dz0)
         if sol.status in (0, 1) and np.all(np.isfinite(sol.v)):
-            self.Zb = self.Zb + sol.z
-            self.Vb = self.Vb + sol.v
+            if tangent:
+                dz, dv = self._tangent(sol, dz0)
+                self.Zb = self.Zb + sol.z + dz
+                self.Vb = self.Vb + sol.v + dv
+            else:
+                self.Zb = self.Zb + sol.z
+                self.Vb = self.Vb + sol.v
             self.Zb[0] = z0
             u = float(u_prev + self.Vb[0, 0])
+            if tangent:   # first order in dz_0: the QP's rate bounds are not kept by it
+                u = min(max(u, u_prev + self.ocp.du_min), u_prev + self.ocp.du_max)
         else:   # keep the previous plan's torque, within the torque and rate bounds
             self.Zb[0] = z0
             u = float(self.Zb[0, NX] + self.Vb[0, 0])
             u = min(max(u, u_prev + self.ocp.du_min), u_prev + self.ocp.du_max)
         u = min(max(u, self.ocp.u_min), self.ocp.u_max)
+        if self.ocp.feedback == "tangent" and np.all(np.isfinite(z0)):
+            self._z_meas = (z0[:NX].copy(), u)   # the measurement and the torque applied on it
         return RtiStep(u, sol.status, sol.iterations, self.prep_s, time.perf_counter() - t0)
+
+    def _tangent(self, sol, dz0):
+        """The solution's first-order change for dz_0: dv_k = K_k dz_k,
+        dz_{k+1} = A_k dz_k + B_k dv_k (pdb_nmpc.c's apply_tangent)."""
+        N = self.ocp.N
+        dz, dv = np.zeros((N + 1, NZ)), np.zeros((N, NV))
+        d = dz0.copy()
+        for k in range(N):
+            e = sol.K[k] @ d
+            dz[k], dv[k] = d, e
+            d = self.qp.A[k] @ d + self.qp.B[k] @ e
+        dz[N] = d
+        return dz, dv
 
     @property
     def plan_x(self) -> np.ndarray:
