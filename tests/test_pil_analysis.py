@@ -67,3 +67,21 @@ def test_the_timer_must_count_instructions():
         pil.parse_output(lines, 1, 0)
     out = pil.parse_output(lines[:3] + ["calib 50000 2000000", "cap 5 100 3"] + lines[4:], 1, 0)
     assert out.loop[0, 4] == 12 * 40 and out.caps == [(5, 4000, 3)]
+
+
+def test_nmpc_status_agreement_lets_only_solved_qps_part_in_iterations():
+    """pil_nmpc.status_agreement: the outcomes must be equal everywhere; iteration counts may
+    differ only where both QPs were solved (status 0), and those samples are listed."""
+    import numpy as np
+    from pendubot.target.pil_nmpc import status_agreement
+    host = np.array([[0, 0, 5], [0, 0, 77], [1, 1, 50], [2, 2, 3]])
+    same = status_agreement(host.copy(), host)
+    assert same == {"statuses_identical": True, "iterations_apart": []}
+    board = host.copy()
+    board[1, 2] = 75                                   # a solved QP two iterations sooner
+    assert status_agreement(board, host) == {"statuses_identical": True, "iterations_apart": [(1, 75, 77)]}
+    board[2, 2] = 49                                   # a QP at its cap: not the same solve
+    assert not status_agreement(board, host)["statuses_identical"]
+    board = host.copy()
+    board[3, 1] = 0                                    # another outcome
+    assert not status_agreement(board, host)["statuses_identical"]
