@@ -426,10 +426,14 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
     written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
-    assert not {"estimator", "lost_Q", "lost_R", "guess_rate"} & set(written)   # defaults: absent
-    raw = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "guess_rate": 60.0})
+    assert not {"estimator", "lost_Q", "lost_R", "guess_rate", "feedback"} & set(written)   # defaults: absent
+    assert "PDB_NMPC_FEEDBACK " not in (tmp_path / "pdb_nmpc_data.h").read_text()
+    raw = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "guess_rate": 60.0,
+                                                  "feedback": "tangent"})
     generate(make_design(config_from_dict(raw)), tmp_path)   # set: written (another design)
-    assert json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]["guess_rate"] == 60.0
+    written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
+    assert written["guess_rate"] == 60.0 and written["feedback"] == "tangent"
+    assert "#define PDB_NMPC_FEEDBACK 1 " in (tmp_path / "pdb_nmpc_data.h").read_text()
 
 
 def test_the_nmpcs_estimator_is_checked_where_it_comes_from():
