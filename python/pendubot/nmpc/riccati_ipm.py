@@ -170,6 +170,10 @@ def _max_step(x, dx):
     return float(np.min(-x[neg] / dx[neg])) if np.any(neg) else np.inf
 
 
+#: Complementarity below TOL_FLOOR times the cost's scale g is rounding: the tolerance is at
+#: least that (solve's docstring).
+TOL_FLOOR = 1e-14
+
 #: Past mean complementarity MU_FLOOR * tol the barrier weights lam / t grow past 1e13 and the
 #: iterations only amplify rounding (measured: residuals from 1e-9 to 8 within 10 iterations,
 #: the returned iterate then far off, or a Riccati pivot lost two iterations on): the solve
@@ -179,9 +183,19 @@ MU_FLOOR = 1e-3
 
 def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
           max_iter: int = 50) -> QpSolution:
-    """The QP's solution from a cold start (v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1).
+    """The QP's solution from a cold start (v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = g / t
+    with g = max(1, max |q|, max |r|)).
 
-    Stops when the mean complementarity lam't / m is <= tol and every other KKT residual's
+    The multipliers start at the cost's scale: a QP's multipliers scale with its cost, and
+    from lam = 1 a QP whose gradients are 1e5 (the NMPC's angle weights on a state half a turn
+    off) spent 150 iterations at steps of 1e-4 before its barrier weights caught up (the
+    NMPC's cold samples on configs/dfki_plan_nmpc.toml: median 22 -> 13 iterations, the most 161
+    -> 45; the closed loop's warm samples unchanged, median 5).
+    The complementarity tolerance is at least TOL_FLOOR g for the same reason (an absolute 1e-10
+    on a cost of 1e6 asks the slacks of the active rows for 1e-16, past rounding: a Riccati pivot
+    was lost).
+
+    Stops when the mean complementarity lam't / m is <= max(tol, TOL_FLOOR g) and every other KKT residual's
     largest entry <= res_tol times the first iterate's (at least 1; rounding keeps those near
     1e-12 times the data as the barrier weights grow, so they get their own, looser and
     relative tolerance: an absolute one at the rounding floor is met or missed by rounding
@@ -197,7 +211,9 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
     v = np.zeros((N + 1, nv))
     pi = np.zeros((N + 1, nz))
     t = np.where(mask, np.maximum(st.h - _mv(st.Gz, z), 1.0), 1.0)
-    lam = mask.astype(float)
+    g = max([1.0] + [float(np.abs(x).max()) for x in list(qp.q) + list(qp.r) if np.size(x)])
+    lam = np.where(mask, g / t, 0.0)
+    tol = max(tol, TOL_FLOOR * g)
     status, it, mu0, fac = 1, 0, 1.0, None
     for it in range(max_iter + 1):
         rv, rz, re, ri = _residuals(st, b, z, v, pi, lam, t)
