@@ -213,6 +213,7 @@ pdb_nmpc_status_t pdb_nmpc_set_feedback(pdb_nmpc_ws_t *ws, int kind)
 pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[NX * NX])
 {
     if (ws == NULL || P == NULL || !all_finite(P, NX * NX)) return PDB_NMPC_ERR_ARG;
+    if (memcmp(P, ws->P, sizeof ws->P) == 0) return PDB_NMPC_OK;   /* the same QP: kept as prepared */
     memcpy(ws->P, P, sizeof ws->P);
     set_terminal_hessian(ws);
     ws->advanced = 0;   /* another QP: the tangent's solved again at the next feedback */
@@ -335,27 +336,44 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
     return PDB_NMPC_OK;
 }
 
-/* The tangent's step: the advanced solution plus its first-order change for dz0 (pdb_nmpc.c's
- * head), added to the guess. */
-static void apply_tangent(pdb_nmpc_ws_t *ws, const double dz0[NZ])
+/* The tangent's first-order change for dz0 (pdb_nmpc.c's head) into ws->tz, ws->tv; 1 if the
+ * advanced solution plus it keeps every row within 1e-6 (1 + |h|), 0 if it leaves one (the
+ * active set changed: the QP is then solved for dz0). */
+static int tangent_step(pdb_nmpc_ws_t *ws, const double dz0[NZ])
 {
-    double d[NZ], y[NZ];
-    int k, i, j;
-    memcpy(d, dz0, sizeof d);
-    for (k = 0; k < PDB_NMPC_N; ++k) {
-        const double *A = ws->qp.A[k], *B = ws->qp.B[k], *K = ws->work.K[k];
+    const pdb_ocp_qp_t *qp = &ws->qp;
+    int k, i, j, fits = 1;
+    memcpy(ws->tz[0], dz0, sizeof ws->tz[0]);
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        const double *d = ws->tz[k];
         double e = 0.0;
-        for (j = 0; j < NZ; ++j) e += K[j] * d[j];
-        for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j] + d[j];
-        ws->Vb[k] += ws->sol.v[k] + e;
-        for (i = 0; i < NZ; ++i) {
-            double s = B[i] * e;
-            for (j = 0; j < NZ; ++j) s += A[i * NZ + j] * d[j];
-            y[i] = s;
+        if (k < PDB_NMPC_N) {
+            const double *A = qp->A[k], *B = qp->B[k], *K = ws->work.K[k];
+            for (j = 0; j < NZ; ++j) e += K[j] * d[j];
+            ws->tv[k] = e;
+            for (i = 0; i < NZ; ++i) {
+                double s = B[i] * e;
+                for (j = 0; j < NZ; ++j) s += A[i * NZ + j] * d[j];
+                ws->tz[k + 1][i] = s;
+            }
         }
-        memcpy(d, y, sizeof d);
+        for (i = 0; i < qp->m[k]; ++i) {
+            double r = (k < PDB_NMPC_N) ? qp->Gv[k][i] * (ws->sol.v[k] + e) : 0.0;
+            for (j = 0; j < NZ; ++j) r += qp->Gz[k][i * NZ + j] * (ws->sol.z[k][j] + d[j]);
+            if (r - qp->h[k][i] > 1e-6 * (1.0 + fabs(qp->h[k][i]))) fits = 0;
+        }
     }
-    for (j = 0; j < NZ; ++j) ws->Zb[PDB_NMPC_N][j] += ws->sol.z[PDB_NMPC_N][j] + d[j];
+    return fits;
+}
+
+/* The advanced solution plus the tangent's change, added to the guess. */
+static void apply_tangent(pdb_nmpc_ws_t *ws)
+{
+    int k, j;
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j] + ws->tz[k][j];
+        if (k < PDB_NMPC_N) ws->Vb[k] += ws->sol.v[k] + ws->tv[k];
+    }
 }
 
 static void shift(pdb_nmpc_ws_t *ws)
@@ -396,8 +414,14 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
         for (j = 0; j < NZ; ++j) dz0[j] = z0[j] - ws->Zb[0][j];
         if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) {
             if (!ws->advanced) advance(ws);
-            /* the gains are the last factorization's: a QP solved without one is solved for dz0 */
-            tangent = ws->sol.iterations > 0;
+            if (ws->sol.status != PDB_OCP_QP_SOLVED && ws->sol.status != PDB_OCP_QP_MAXITER) {
+                tangent = 1;   /* the QP failed at the prediction: its status and the fallback */
+            } else {
+                /* the gains are the last factorization's: a QP solved without one, or a step
+                   that leaves a row, is solved for dz0 */
+                tangent = ws->sol.iterations > 0 && all_finite(ws->sol.v, PDB_NMPC_N) &&
+                          tangent_step(ws, dz0);
+            }
         }
         if (!tangent)
             pdb_ocp_qp_resolve(&ws->qp, dz0, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL, PDB_NMPC_QP_MAX_ITER,
@@ -418,7 +442,7 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
             status = PDB_NMPC_QP_NUMERICAL;
         }
         if (accept && tangent) {
-            apply_tangent(ws, dz0);
+            apply_tangent(ws);
         } else if (accept) {
             for (k = 0; k <= PDB_NMPC_N; ++k)
                 for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];

@@ -22,9 +22,13 @@
  *     applied), linearizes there and solves the QP for that z_0; the feedback takes that
  *     solution corrected to first order in dz_0 = z_0 measured - predicted, by the closed-loop
  *     gains K_k of the IPM's last Riccati factorization (its barrier terms keep a bound that is
- *     active at the solution active), the torque then clipped to the rate and torque bounds.
- *     The measurement-to-torque work is O(N) vector operations, no QP. A QP changed after the
- *     preparation (new weights, terminal weight or reference) is solved again in that feedback.
+ *     active at the solution active). The measurement-to-torque work is one O(N) sweep of those
+ *     gains and a check of every stage's rows, no QP. The QP is solved for the measured z_0
+ *     instead (as PDB_NMPC_FEEDBACK_QP) when the first-order step leaves a row by more than
+ *     1e-6 (1 + |h|) (the active set changed: a bound met, or a QP infeasible at the
+ *     measurement), and when the QP changed after the preparation (new weights, another
+ *     terminal weight, another reference); the torque is clipped to the rate and torque
+ *     bounds. The statuses are those of the QP whose solution the torque comes from.
  */
 #ifndef PDB_NMPC_H
 #define PDB_NMPC_H
@@ -40,7 +44,8 @@
  * (u_prev + v_0 of the shifted guess) clipped to the rate bounds around u_prev, then to the
  * torque bounds (rti.Rti.feedback's fallback). */
 typedef enum {
-    PDB_NMPC_OK = 0,              /* QP solved to tolerance; u = u_prev + v_0 */
+    PDB_NMPC_OK = 0,              /* QP solved to tolerance; u = u_prev + v_0 (tangent: of the
+                                     first-order step, clipped) */
     PDB_NMPC_QP_MAXITER = 1,      /* QP at its iteration cap; its iterate taken (as the Python) */
     PDB_NMPC_QP_NUMERICAL = 2,    /* QP: a pivot not positive or a non-finite iterate: fallback */
     PDB_NMPC_QP_INFEASIBLE = 3,   /* QP diverged (infeasible): fallback */
@@ -56,6 +61,9 @@ typedef enum {
 #ifndef PDB_NMPC_FEEDBACK   /* pdb_nmpc_data.h defines it when [nmpc] feedback is not "qp" */
 #define PDB_NMPC_FEEDBACK PDB_NMPC_FEEDBACK_QP
 #endif
+#if PDB_NMPC_FEEDBACK != PDB_NMPC_FEEDBACK_QP && PDB_NMPC_FEEDBACK != PDB_NMPC_FEEDBACK_TANGENT
+#error "PDB_NMPC_FEEDBACK must be PDB_NMPC_FEEDBACK_QP (0) or PDB_NMPC_FEEDBACK_TANGENT (1)"
+#endif
 
 /* The tracked point: a state and the torque holding it (f(x, u) = 0). */
 typedef struct {
@@ -65,7 +73,8 @@ typedef struct {
 
 typedef struct {
     int status;         /* pdb_nmpc_status_t */
-    int qp_status;      /* pdb_ocp_qp_status_t of this feedback's QP (-1: no QP solved) */
+    int qp_status;      /* pdb_ocp_qp_status_t of the QP the torque comes from (-1: none; the
+                           tangent: the preparation's, or this feedback's when it solved one) */
     int qp_iterations;  /* IPM iterations */
 } pdb_nmpc_info_t;
 
@@ -84,6 +93,8 @@ typedef struct {
     int advanced;                             /* tangent: sol is the QP's for the predicted z_0 */
     int predict;                              /* tangent: the next preparation predicts z_0 */
     double z_meas[PDB_NMPC_NZ];               /* tangent: the last feedback's (x measured, u applied) */
+    double tz[PDB_NMPC_N + 1][PDB_NMPC_NZ];   /* tangent: the first-order change of z ... */
+    double tv[PDB_NMPC_N];                    /* ... and of v for the measurement's dz_0 */
     pdb_ocp_qp_t qp;
     pdb_ocp_qp_sol_t sol;
     pdb_ocp_qp_work_t work;
@@ -103,11 +114,12 @@ pdb_nmpc_status_t pdb_nmpc_init(pdb_nmpc_ws_t *ws);
 pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[PDB_NMPC_NX], double u_prev,
                                  const pdb_nmpc_ref_t *ref);
 /* Preparation: (after a feedback's shift) the last node as the image of the held torque,
- * linearize the shooting map at every stage along the guess, build the QP's vectors. */
+ * linearize the shooting map at every stage along the guess, build the QP's vectors (the
+ * tangent: z_0 predicted first, the QP solved after; its status is the next feedback's). */
 pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws);
-/* Feedback: dz_0 = (x_meas, u_prev) - z_0 of the guess, solve the prepared QP, take the full
- * step, write u = u_prev + v_0 (or the fallback's), remember it as u_prev, shift the guess
- * one sample. ref: the reference of this sample (NULL: unchanged); if it differs from the
+/* Feedback: dz_0 = (x_meas, u_prev) - z_0 of the guess, solve the prepared QP (the tangent:
+ * take the prepared solution to first order in dz_0, above), take the full step, write
+ * u = u_prev + v_0 (or the fallback's), remember it as u_prev, shift the guess one sample. ref: the reference of this sample (NULL: unchanged); if it differs from the
  * prepared one, the QP's gradients are rebuilt for it here (affine in ref; P is kept: set it
  * with pdb_nmpc_set_terminal). info may be NULL. */
 pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[PDB_NMPC_NX],
@@ -131,8 +143,8 @@ pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMP
 /* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
-/* The last feedback's QP solution (for tests; the tangent's: the QP's for the predicted z_0,
- * dz_0 = 0, before the feedback's first-order correction). */
+/* The last QP solution (for tests): the last feedback's; with the tangent feedback, after a
+ * preparation, that preparation's (for the predicted z_0, dz_0 = 0). */
 const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
 const pdb_ocp_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
 int pdb_nmpc_horizon(void);        /* PDB_NMPC_N */

@@ -342,11 +342,14 @@ def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
 
 # --- failure paths ------------------------------------------------------------------------
 
-def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path):
+@pytest.mark.parametrize("feedback", ["qp", "tangent"])
+def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path, feedback):
     """test_nmpc's infeasible case (a state the box cannot hold): status 3 on both sides,
-    the same torque, within the rate and torque bounds."""
+    the same torque, within the rate and torque bounds. With the tangent feedback the QP was
+    solved for the predicted state, feasible: its first-order step leaves the box, so the QP
+    is solved for the measurement there and then, and the failure is this sample's."""
     ocp = ocp_from_config(cfg, N=30, x_min=-np.full(4, np.inf),
-                          x_max=np.array([np.inf, 0.5, np.inf, np.inf]))
+                          x_max=np.array([np.inf, 0.5, np.inf, np.inf]), feedback=feedback)
     ref = equilibrium_reference("up-up")
     lib, _ = build_for(ocp, ref, tmp_path)
     x = TOP + np.array([0.1, 0.0, -0.1, 0.0])
@@ -366,6 +369,55 @@ def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path):
     assert abs(ca_.u - again.u) <= TOL and ca_.status == again.qp_status
     assert first.u + ocp.du_min - 1e-12 <= cb.u <= first.u + ocp.du_max + 1e-12
     assert ocp.u_min <= cb.u <= ocp.u_max
+
+
+def test_tangent_feedback_is_the_qp_feedback_to_first_order_in_c(lib50):
+    """The C's tangent torque for a measurement eps off the prepared state against the C's
+    QP torque from the same guess: equal but for O(eps^2) (test_nmpc's, on the C), and moved."""
+    ocp, lib = lib50
+    ref = equilibrium_reference("up-up")
+    x = TOP + np.array([0.05, 0.1, -0.08, 0.0])
+    d = np.array([1.0, -2.0, 0.5, 3.0])
+    cq, ct = CNmpc(lib), CNmpc(lib)
+    assert ct.set_feedback("tangent") == 0
+    assert ct.reset(x, 0.0, ref) == 0
+    u0 = ct.feedback(x, ref).u
+    for eps in (1e-2, 1e-3):
+        assert cq.reset(x, 0.0, ref) == 0 and ct.reset(x, 0.0, ref) == 0
+        sq, st = cq.feedback(x + eps * d, ref), ct.feedback(x + eps * d, ref)
+        assert sq.status == 0 and st.status == 0
+        assert abs(st.u - sq.u) <= 1e-3 * abs(sq.u - u0) + 1e-9, (eps, st.u, sq.u, u0)
+        assert abs(sq.u - u0) >= 10 * eps * 1e-3
+
+
+def test_tangent_weights_and_a_nonfinite_measurement_as_the_python(cfg, lib50):
+    """The tangent feedback through the route's wrappers (PythonRti, CRti): new stage weights
+    mid-run (the QP changed after its preparation: solved again at the feedback) and a
+    non-finite measurement (no QP, the previous plan's torque, the guess kept): the same
+    torques; the NaN sample's torque finite and within the bounds on both."""
+    import dataclasses
+    from pendubot.nmpc.route import CRti, PythonRti
+    ocp, lib = lib50
+    ocp = dataclasses.replace(ocp, feedback="tangent")
+    ref = equilibrium_reference("up-up")
+    py, c = PythonRti(ocp, ref), CRti(ocp, ref, lib=lib)
+    assert c.c.set_feedback("tangent") == 0
+    plant = build_model(ocp.plant, substeps=20)
+    x = TOP + np.array([0.3, 0.0, -0.3, 0.0])
+    py.reset(x, 0.0, ref)
+    c.reset(x, 0.0, ref)
+    soft = (np.diag([0.5, 0.5, 0.5, 0.05]), 20.0)
+    for k in range(120):
+        if k == 40:
+            py.set_weights(*soft, ref)
+            c.set_weights(*soft, ref)
+        xm = x * np.nan if k == 80 else x
+        up, uc = py.step(xm, ref), c.step(xm, ref)
+        assert abs(up - uc) <= TOL, (k, up, uc)
+        assert np.isfinite(uc) and ocp.u_min <= uc <= ocp.u_max
+        if k == 80:
+            assert c.status == 4 and py.status == -1
+        x = plant.step(x, uc, ocp.dt)
 
 
 def test_nonfinite_measurement_and_bad_calls(lib50):

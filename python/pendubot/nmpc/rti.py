@@ -14,8 +14,10 @@ QP is solved in the preparation instead, for the z_0 the model predicts from the
 measurement under the torque applied; the feedback then moves that solution to first order
 in dz_0 = z_0 measured - predicted along the QP's sensitivity (dv_k = K_k dz_k with the IPM's
 last Riccati gains, whose barrier weights keep an active bound active), the torque clipped
-to the rate and torque bounds: no QP on the measurement. A QP changed after its preparation
-(weights, reference) is solved again at the feedback. runtime_c/pdb_nmpc.c does the same.
+to the rate and torque bounds: no QP on the measurement. When that step leaves a row by more
+than 1e-6 (1 + |h|) (the active set changed, or the QP is infeasible at the measurement) the
+QP is solved for the measured z_0 instead, as is a QP changed after its preparation (weights,
+reference). runtime_c/pdb_nmpc.c does the same.
 
 The stage cost is linear least squares, so Gauss-Newton's Hessian is its exact Hessian
 (2 Q, 2 R); the model's second derivatives are left out. If the QP fails the torque is the
@@ -200,20 +202,29 @@ class Rti:
         """Insert the measured state, solve the prepared QP, update the guess, give u_0."""
         t0 = time.perf_counter()
         z0 = np.append(np.asarray(x, float), u_prev)
+        if not np.all(np.isfinite(z0)):   # pdb_nmpc's PDB_NMPC_ERR_NONFINITE: no QP, the guess kept
+            u = float(u_prev + self.Vb[0, 0])
+            u = min(max(u, u_prev + self.ocp.du_min), u_prev + self.ocp.du_max)
+            u = min(max(u if math.isfinite(u) else u_prev, self.ocp.u_min), self.ocp.u_max)
+            self._z_meas = None
+            return RtiStep(u, -1, 0, self.prep_s, time.perf_counter() - t0)
         dz0 = z0 - self.Zb[0]
         tangent = False
         if self.ocp.feedback == "tangent":
             if self.adv is None:   # the QP changed after its preparation
                 self.adv = self.solve_qp(np.zeros(NZ))
             sol = self.adv
-            tangent = sol.K is not None   # the gains are its last factorization's
+            if sol.status not in (0, 1):
+                tangent = True     # failed at the prediction: its status and the fallback
+            elif sol.K is not None and np.all(np.isfinite(sol.v)):   # the last factorization's gains
+                dz, dv = self._tangent(sol, dz0)
+                tangent = self._keeps_rows(sol, dz, dv)   # else the active set changed
         if not tangent:
             sol = self.solve_qp(dz0)
         if sol.status in (0, 1) and np.all(np.isfinite(sol.v)):
-            if tangent:
-                dz, dv = self._tangent(sol, dz0)
-                self.Zb = self.Zb + sol.z + dz
-                self.Vb = self.Vb + sol.v + dv
+            if tangent:   # added as pdb_nmpc.c's apply_tangent adds
+                self.Zb = self.Zb + (sol.z + dz)
+                self.Vb = self.Vb + (sol.v + dv)
             else:
                 self.Zb = self.Zb + sol.z
                 self.Vb = self.Vb + sol.v
@@ -226,7 +237,7 @@ class Rti:
             u = float(self.Zb[0, NX] + self.Vb[0, 0])
             u = min(max(u, u_prev + self.ocp.du_min), u_prev + self.ocp.du_max)
         u = min(max(u, self.ocp.u_min), self.ocp.u_max)
-        if self.ocp.feedback == "tangent" and np.all(np.isfinite(z0)):
+        if self.ocp.feedback == "tangent":
             self._z_meas = (z0[:NX].copy(), u)   # the measurement and the torque applied on it
         return RtiStep(u, sol.status, sol.iterations, self.prep_s, time.perf_counter() - t0)
 
@@ -242,6 +253,20 @@ class Rti:
             d = self.qp.A[k] @ d + self.qp.B[k] @ e
         dz[N] = d
         return dz, dv
+
+    def _keeps_rows(self, sol, dz, dv) -> bool:
+        """Whether the advanced solution plus the first-order change keeps every stage's rows
+        within 1e-6 (1 + |h|) (pdb_nmpc.c's tangent_step)."""
+        qp, N = self.qp, self.ocp.N
+        for k in range(N + 1):
+            if not len(qp.h[k]):
+                continue
+            r = qp.Gz[k] @ (sol.z[k] + dz[k])
+            if k < N:
+                r = r + qp.Gv[k] @ (sol.v[k] + dv[k])
+            if np.any(r - qp.h[k] > 1e-6 * (1.0 + np.abs(qp.h[k]))):
+                return False
+        return True
 
     @property
     def plan_x(self) -> np.ndarray:
@@ -266,5 +291,6 @@ class Rti:
         """A full SQP step on a fixed state (no shift): feedback, then re-linearize there.
         Repeated, this is Gauss-Newton SQP converging to the NLP's solution."""
         out = self.feedback(x, u_prev)
+        self._z_meas = None   # the same state again: nothing to predict
         self.prepare()
         return out
