@@ -97,17 +97,19 @@ def sample_figures(rec: Recorder, out: dict) -> dict:
                 **per_sample([e[0] for e in rec.events], call, prep))
 
 
-def at_cap(s: dict, cap: int) -> dict:
+def at_cap(s: dict, cap: int, tangent: bool = False) -> dict:
     """The bound on a sample whose QP runs to its cap (nmpc.qp_max_iter): the feedback's
     cost per interior-point iteration as the upper envelope over the samples (its increase
     over the cheapest feedback of the fewest iterations, per extra iteration), each sample
     carried on at that cost from its own iterations to the cap, plus the dearest
     preparation and the dearest calls before a feedback. An extrapolation: a route's
     samples stop well below the cap. cap_within_target: the largest cap whose bound meets
-    the target, None when none does (not even the fewest iterations seen)."""
+    the target, None when none does (not even the fewest iterations seen). tangent ([nmpc]
+    feedback = "tangent"): not estimated, a feedback's iterations being those of the QP the
+    preparation before it solved."""
     it, fb = s["status"][:, 2], s["feedback"]
     none = dict(per_iteration=None, qp_cap=cap, sample_at_cap=None, cap_within_target=None)
-    if it.size == 0:
+    if it.size == 0 or tangent:
         return {**none, "samples_at_cap": 0, "samples_capped": 0, "measured_at_cap": None}
     lo = it.min()
     base = float(fb[it == lo].min())
@@ -154,14 +156,14 @@ def run_pil_nmpc(cfg, generated: Path, build_dir: Path, legs: tuple, dwell: floa
     elf = build_firmware(generated, build_dir / "m7", rec)
     out = parse_output(run_qemu(elf, timeout_s=1800.0), len(rec.events))
     s = sample_figures(rec, out)
-    cap = at_cap(s, ocp.qp_max_iter)
+    cap = at_cap(s, ocp.qp_max_iter, tangent=ocp.feedback == "tangent")
     cold = slice(len(s["u"]) - len(u_stress), len(s["u"]))
     it_cold = s["status"][cold, 2]
     n = min(len(py.u), len(host.u))
     budget = cfg.nmpc.resolved(cfg.mpc).dt * mhz * 1e6
     worst = float(s["total"].max())
     return dict(
-        board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
+        board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf), feedback=ocp.feedback,
         route=dict(legs=list(legs), dwell_s=dwell, samples=len(host.u), complete=host.complete,
                    python_complete=py.complete, python_samples=len(py.u),
                    task_leg_samples=len(u_leg), samples_replayed=len(s["u"])),
@@ -238,6 +240,9 @@ def print_report(r: dict, dt: float) -> None:
     print(f"at {ins['mhz']:g} MHz, one instruction a cycle (an estimate: confirm on the part): worst "
           f"sample {ins['worst_ms_at_mhz']:.2f} ms of dt = {dt * 1e3:g} ms; the issue's target "
           f"{m(ins['target'])} (T/2 of 10 ms): {'met' if ins['within_target'] else 'NOT met'}")
+    if ins["sample_at_cap"] is None and r.get("feedback") == "tangent":
+        print("bound       not estimated: with the tangent feedback a sample's QP is solved in the "
+              "preparation before it (the measured samples above)")
     if ins["sample_at_cap"] is not None:
         at = (f"measured {m(ins['measured_at_cap'])} at most over the {ins['samples_at_cap']} samples "
               "that reached it; " if ins["measured_at_cap"] is not None else "")
