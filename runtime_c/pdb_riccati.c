@@ -28,6 +28,7 @@
 
 #define NZ PDB_OCP_QP_NZ
 #define TOL_FLOOR 1e-14   /* riccati_ipm.TOL_FLOOR */
+#define LAM_SCALE 0.01    /* riccati_ipm.LAM_SCALE */
 #define TAU 0.995
 
 size_t pdb_ocp_qp_size(void) { return sizeof(pdb_ocp_qp_t); }
@@ -895,7 +896,7 @@ static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, doub
                       int max_iter, pdb_ocp_qp_work_t *w, pdb_ocp_qp_sol_t *s)
 {
     int N, n, k, i, j, it, mtot = w->mtot, status = PDB_OCP_QP_MAXITER;
-    double mu0 = 1.0, rscale = 1.0, lam0 = 1.0;
+    double mu0 = 1.0, rscale = 1.0, g = 1.0, lam0;
     double *lam, *t, *dlam, *dt, *W, *rc, *mask, *tinv;
     N = qp->N;
     n = (N + 1) * PDB_OCP_QP_MMAX;      /* the rows' vectors, flat, padded to PDB_OCP_QP_MMAX a stage */
@@ -911,14 +912,15 @@ static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, doub
     memset(w->ri, 0, (size_t)n * sizeof *dt);
     memset(w->dlam, 0, (size_t)n * sizeof *dt);
     memset(w->dt, 0, (size_t)n * sizeof *dt);
-    /* cold start; the multipliers at the cost's gradient's scale (riccati_ipm.solve) */
+    /* cold start; the multipliers at a hundredth of the cost's gradient's scale (riccati_ipm.solve) */
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
     for (k = 0; k <= N; ++k) {
-        for (j = 0; j < NZ; ++j) lam0 = fabs(qp->q[k][j]) > lam0 ? fabs(qp->q[k][j]) : lam0;
-        if (k < N) lam0 = fabs(qp->r[k]) > lam0 ? fabs(qp->r[k]) : lam0;
+        for (j = 0; j < NZ; ++j) g = fabs(qp->q[k][j]) > g ? fabs(qp->q[k][j]) : g;
+        if (k < N) g = fabs(qp->r[k]) > g ? fabs(qp->r[k]) : g;
     }
+    lam0 = LAM_SCALE * g > 1.0 ? LAM_SCALE * g : 1.0;
     /* complementarity below 1e-14 of the cost's scale is rounding (riccati_ipm.TOL_FLOOR) */
-    if (tol < TOL_FLOOR * lam0) tol = TOL_FLOOR * lam0;
+    if (tol < TOL_FLOOR * g) tol = TOL_FLOOR * g;
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
         for (i = 0; i < PDB_OCP_QP_MMAX; ++i) {

@@ -107,8 +107,9 @@ typedef struct {
     double linv[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];/* 1 / lam (padding: 1) */
 } pdb_ocp_qp_work_t;
 
-/* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = g / t with g
- * the largest |q|, |r| and at least 1: the multipliers at the cost's scale) to max(tol, 1e-14 g)
+/* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = max(1, g / 100)
+ * / t with g the largest |q|, |r| and at least 1: the multipliers at the cost's scale) to
+ * max(tol, 1e-14 g)
  * tol (mean complementarity) and res_tol (largest other KKT residual) in at most max_iter
  * iterations. Returns sol->status; sol is always written (PDB_OCP_QP_BADARG: zeros). */
 pdb_ocp_qp_status_t pdb_ocp_qp_solve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,

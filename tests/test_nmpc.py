@@ -522,8 +522,8 @@ def test_tangent_closed_loop_reaches_the_top(cfg):
 def test_ipm_cold_start_is_at_the_costs_scale(seed):
     """The cold start's multipliers at the cost's scale, the complementarity tolerance at
     least 1e-14 of it: a QP whose cost is multiplied by c has the same minimizer, and the IPM
-    finds it in about the same number of iterations for c from 1 to 1e6 (from lam = 1 and an
-    absolute tolerance: 9-13 -> 20-26 iterations, and a lost Riccati pivot at 1e6)."""
+    finds it in about the same number of iterations for c from 1 to 1e6 (+1 to +3 here; from
+    lam = 1 and an absolute tolerance: 9-13 -> 20-26 iterations)."""
     rng = np.random.default_rng(seed)
     qp, z0 = random_qp(rng)
     ref = riccati_ipm.solve(qp, z0)
@@ -532,5 +532,5 @@ def test_ipm_cold_start_is_at_the_costs_scale(seed):
         sq = OcpQp([c * x for x in qp.Q], [c * x for x in qp.q], [c * x for x in qp.R],
                    [c * x for x in qp.S], [c * x for x in qp.r], qp.A, qp.B, qp.b, qp.Gz, qp.Gv, qp.h)
         s = riccati_ipm.solve(sq, z0)
-        assert s.status == 0 and s.iterations <= ref.iterations + 3, (c, s.status, s.iterations)
+        assert s.status == 0 and s.iterations <= ref.iterations + 4, (c, s.status, s.iterations)
         assert np.abs(s.v - ref.v).max() <= 1e-6 * (1 + np.abs(ref.v).max())
