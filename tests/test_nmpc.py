@@ -339,6 +339,7 @@ def _raw(**tables):
 @pytest.mark.parametrize("tables,expected", [
     ({"controller": {"kind": "mpc"}}, "controller.kind = 'mpc': must be"),
     ({"nmpc": {"N": 0}}, "nmpc.N = 0: out of range"),
+    ({"nmpc": {"N": 1}}, "nmpc.N = 1: out of range: a horizon of 2 to"),
     ({"nmpc": {"N": 2.5}}, "nmpc.N = 2.5: must be an integer"),
     ({"nmpc": {"substeps": 0}}, "nmpc.substeps = 0: out of range"),
     ({"nmpc": {"R": -1.0}}, "nmpc.R = -1.0: out of range"),

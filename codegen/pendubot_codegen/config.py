@@ -775,7 +775,8 @@ _RANGES = {
 # [nmpc]'s ranges, apart from _RANGES: the design of [mpc] does not read them (the in-range
 # fuzz of tests/test_config_fuzz.py draws its keys from _RANGES and designs each draw)
 _NMPC_RANGES = {
-    "nmpc.N": (1, N_MAX, f"a horizon of 1 to {N_MAX} intervals (each is a stage of the QP)"),
+    "nmpc.N": (2, N_MAX, f"a horizon of 2 to {N_MAX} intervals (each is a stage of the QP; the generated C does not "
+               "compile for 1: its one-stage arrays trip -Werror=array-bounds)"),
     "nmpc.substeps": (1, 50, "1 to 50 RK4 steps per interval (each costs the preparation's time)"),
     "nmpc.R": _WEIGHT,
     "nmpc.qp_tol": (1e-14, 1e-3, "a tolerance from 1e-14 to 1e-3"),
