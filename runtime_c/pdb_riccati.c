@@ -28,7 +28,9 @@
 
 #define NZ PDB_OCP_QP_NZ
 #define TOL_FLOOR 1e-14   /* riccati_ipm.TOL_FLOOR */
-#define LAM_SCALE 0.01    /* riccati_ipm.LAM_SCALE */
+#ifndef PDB_NMPC_QP_LAM_SCALE   /* [nmpc] qp_lam_scale: pdb_nmpc_data.h defines it when set */
+#define PDB_NMPC_QP_LAM_SCALE 0.0
+#endif
 #define TAU 0.995
 
 size_t pdb_ocp_qp_size(void) { return sizeof(pdb_ocp_qp_t); }
@@ -912,22 +914,22 @@ static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, doub
     memset(w->ri, 0, (size_t)n * sizeof *dt);
     memset(w->dlam, 0, (size_t)n * sizeof *dt);
     memset(w->dt, 0, (size_t)n * sizeof *dt);
-    /* cold start; the multipliers at a hundredth of the cost's gradient's scale (riccati_ipm.solve) */
+    /* cold start; the multipliers at PDB_NMPC_QP_LAM_SCALE of the cost's gradient (riccati_ipm.solve) */
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
     for (k = 0; k <= N; ++k) {
         for (j = 0; j < NZ; ++j) g = fabs(qp->q[k][j]) > g ? fabs(qp->q[k][j]) : g;
         if (k < N) g = fabs(qp->r[k]) > g ? fabs(qp->r[k]) : g;
     }
-    lam0 = LAM_SCALE * g > 1.0 ? LAM_SCALE * g : 1.0;
-    /* complementarity below 1e-14 of the cost's scale is rounding (riccati_ipm.TOL_FLOOR) */
-    if (tol < TOL_FLOOR * g) tol = TOL_FLOOR * g;
+    lam0 = PDB_NMPC_QP_LAM_SCALE * g > 1.0 ? PDB_NMPC_QP_LAM_SCALE * g : 1.0;
+    /* complementarity below 1e-14 of the multipliers' scale is rounding (riccati_ipm.TOL_FLOOR) */
+    if (tol < TOL_FLOOR * lam0) tol = TOL_FLOOR * lam0;
     for (k = 0; k <= N; ++k) {
         const int m = qp->m[k];
         for (i = 0; i < PDB_OCP_QP_MMAX; ++i) {
             if (i < m) {
                 const double slack = qp->h[k][i] - row_z(qp, w, k, i, s->z[k]);
                 s->t[k][i] = slack > 1.0 ? slack : 1.0;
-                s->lam[k][i] = lam0 / s->t[k][i];
+                s->lam[k][i] = PDB_NMPC_QP_LAM_SCALE > 0.0 ? lam0 / s->t[k][i] : 1.0;
                 w->hh[k][i] = qp->h[k][i];
             } else {
                 s->t[k][i] = 1.0;

@@ -28,7 +28,7 @@
 
 /* The solver's outcome (the numbers of riccati_ipm.QpSolution.status). */
 typedef enum {
-    PDB_OCP_QP_SOLVED = 0,      /* mean complementarity <= max(tol, 1e-14 g) (g: the cold start's) and every KKT residual <= res_tol
+    PDB_OCP_QP_SOLVED = 0,      /* mean complementarity <= max(tol, 1e-14 lam0) (lam0: the cold start's) and every KKT residual <= res_tol
                                times the first iterate's largest (at least 1) */
     PDB_OCP_QP_MAXITER = 1,     /* the iteration cap was reached, or complementarity fell below
                                1e-3 tol before the residuals met theirs (the rounding floor);
@@ -107,9 +107,9 @@ typedef struct {
     double linv[PDB_OCP_QP_NMAX + 1][PDB_OCP_QP_MMAX];/* 1 / lam (padding: 1) */
 } pdb_ocp_qp_work_t;
 
-/* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = max(1, g / 100)
- * / t with g the largest |q|, |r| and at least 1: the multipliers at the cost's scale) to
- * max(tol, 1e-14 g)
+/* Solve qp from z0 (cold start: v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1, or with
+ * [nmpc] qp_lam_scale > 0 lam = lam0 / t, lam0 = max(1, PDB_NMPC_QP_LAM_SCALE g), g the largest
+ * |q|, |r| and at least 1: the multipliers at the cost's scale) to max(tol, 1e-14 lam0)
  * tol (mean complementarity) and res_tol (largest other KKT residual) in at most max_iter
  * iterations. Returns sol->status; sol is always written (PDB_OCP_QP_BADARG: zeros). */
 pdb_ocp_qp_status_t pdb_ocp_qp_solve(const pdb_ocp_qp_t *qp, const double z0[PDB_OCP_QP_NZ], double tol,

@@ -378,6 +378,8 @@ def _raw(**tables):
     ({"nmpc": {"guess_rate": -1.0}}, "nmpc.guess_rate = -1.0: must be 0 (no check) or a rate up to 1e4"),
     ({"nmpc": {"guess_rate": float("nan")}}, "nmpc.guess_rate = nan: must be finite"),
     ({"nmpc": {"guess_rate": 2e4}}, "nmpc.guess_rate = 20000.0: must be 0 (no check)"),
+    ({"nmpc": {"qp_lam_scale": -1.0}}, "nmpc.qp_lam_scale = -1.0: must be 0 (the multipliers start at 1)"),
+    ({"nmpc": {"qp_lam_scale": 1.0, "qp_solver": "daqp"}}, "nmpc.qp_lam_scale = 1.0: is the interior-point"),
     ({"nmpc": {"feedback": "sensitivity"}}, "nmpc.feedback = 'sensitivity': must be \"qp\""),
     ({"nmpc": {"feedback": "tangent", "qp_solver": "daqp"}},
      "nmpc.feedback = 'tangent': needs nmpc.qp_solver = \"riccati\""),
@@ -427,7 +429,7 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
     written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
-    assert not {"estimator", "lost_Q", "lost_R", "guess_rate", "feedback"} & set(written)   # defaults: absent
+    assert not {"estimator", "lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale"} & set(written)
     assert "PDB_NMPC_FEEDBACK " not in (tmp_path / "pdb_nmpc_data.h").read_text()
     raw = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "guess_rate": 60.0,
                                                   "feedback": "tangent"})
@@ -521,17 +523,17 @@ def test_tangent_closed_loop_reaches_the_top(cfg):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_ipm_cold_start_is_at_the_costs_scale(seed):
-    """The cold start's multipliers at the cost's scale, the complementarity tolerance at
-    least 1e-14 of it: a QP whose cost is multiplied by c has the same minimizer, and the IPM
+    """The cold start's multipliers at the cost's scale (lam_scale 1), the complementarity
+    tolerance at least 1e-14 of it: a QP whose cost is multiplied by c has the same minimizer, and the IPM
     finds it in about the same number of iterations for c from 1 to 1e6 (+1 to +3 here; from
     lam = 1 and an absolute tolerance: 9-13 -> 20-26 iterations)."""
     rng = np.random.default_rng(seed)
     qp, z0 = random_qp(rng)
-    ref = riccati_ipm.solve(qp, z0)
+    ref = riccati_ipm.solve(qp, z0, lam_scale=1.0)
     assert ref.status == 0
     for c in (1e2, 1e4, 1e6):
         sq = OcpQp([c * x for x in qp.Q], [c * x for x in qp.q], [c * x for x in qp.R],
                    [c * x for x in qp.S], [c * x for x in qp.r], qp.A, qp.B, qp.b, qp.Gz, qp.Gv, qp.h)
-        s = riccati_ipm.solve(sq, z0)
+        s = riccati_ipm.solve(sq, z0, lam_scale=1.0)
         assert s.status == 0 and s.iterations <= ref.iterations + 4, (c, s.status, s.iterations)
         assert np.abs(s.v - ref.v).max() <= 1e-6 * (1 + np.abs(ref.v).max())

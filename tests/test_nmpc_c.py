@@ -340,6 +340,33 @@ def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
     assert abs(us[149] - forced.u) <= 5e-2
 
 
+def test_c_ipm_cold_start_at_the_gradients_scale_as_the_python(cfg, tmp_path):
+    """[nmpc] qp_lam_scale = 1 generated (PDB_NMPC_QP_LAM_SCALE): cold samples from far states
+    under large angle weights (gradients of 1e4 and more) take the Python's iterations and
+    torques, and fewer iterations than from multipliers of 1."""
+    import dataclasses
+    from pendubot.cside.nmpc_record import stress_states
+    base = ocp_from_config(cfg, N=30, Q=np.diag([300.0, 1.0, 300.0, 1.0]), R=1.0)
+    ocp = dataclasses.replace(base, qp_lam_scale=1.0)
+    ref = equilibrium_reference("up-up")
+    lib, _ = build_for(ocp, ref, tmp_path)
+    header = "".join(p.read_text() for p in tmp_path.rglob("pdb_nmpc_data.h"))
+    assert "#define PDB_NMPC_QP_LAM_SCALE 1.0 " in header
+    xs, ups = stress_states(ocp, 20, 3)
+    c, py, py0 = CNmpc(lib), Rti(ocp, ref), Rti(base, ref)
+    its, its0 = [], []
+    for x, up in zip(xs, ups):
+        assert c.reset(x, float(up), ref) == 0
+        sc = c.step(x, ref)
+        py.reset(x, float(up))
+        sp = py.step(x, float(up))
+        py0.reset(x, float(up))
+        its0.append(py0.step(x, float(up)).qp_iterations)
+        assert sc.qp_iterations == sp.qp_iterations and abs(sc.u - sp.u) <= TOL
+        its.append(sp.qp_iterations)
+    assert sum(its) < sum(its0), (its, its0)
+
+
 # --- failure paths ------------------------------------------------------------------------
 
 @pytest.mark.parametrize("feedback", ["qp", "tangent"])

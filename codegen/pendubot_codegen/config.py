@@ -468,6 +468,11 @@ class Nmpc:
     qp_solver: str = "riccati"
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
+    # the IPM's cold-start multipliers, as a fraction of the QP's largest gradient g:
+    # lam = max(1, qp_lam_scale g) / t (0: 1 / t). A QP's multipliers scale with its cost: from
+    # lam = 1 a cold QP with gradients of 1e5 (a reset half a turn from the reference under
+    # large angle weights) spent 150 iterations at steps of 1e-4 (nmpc/riccati_ipm.py)
+    qp_lam_scale: float = 0.0
     # the feedback on a measurement: "qp", the prepared QP solved for the measured state
     # (Diehl's RTI); "tangent", the advanced step: the QP solved in the preparation for the
     # state the model predicts, the measurement's deviation from it then taken to first order
@@ -1145,6 +1150,11 @@ def _validate_nmpc(cfg: Config) -> None:
     _require(nm.qp_solver in ("riccati", "daqp"), "nmpc.qp_solver", nm.qp_solver,
              'must be "riccati" (the interior-point method on the stages) or "daqp" '
              "(the condensed dense QP)")
+    _require(math.isfinite(nm.qp_lam_scale) and 0 <= nm.qp_lam_scale <= 1e3, "nmpc.qp_lam_scale",
+             nm.qp_lam_scale, "must be 0 (the multipliers start at 1) or a fraction of the QP's "
+             "largest gradient up to 1e3")
+    _require(nm.qp_lam_scale == 0 or nm.qp_solver == "riccati", "nmpc.qp_lam_scale", nm.qp_lam_scale,
+             f'is the interior-point method\'s: needs nmpc.qp_solver = "riccati", not {nm.qp_solver!r}')
     _require(nm.feedback in ("qp", "tangent"), "nmpc.feedback", nm.feedback,
              'must be "qp" (the QP solved on the measurement) or "tangent" (the advanced step: '
              "solved before it, the measurement taken to first order)")

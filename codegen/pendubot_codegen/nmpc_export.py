@@ -133,6 +133,9 @@ def render_data(ocp, ref, P, fn: ca.Function) -> tuple[str, str]:
         ("PDB_NMPC_CASADI_SZ_IW", str(max(fn.sz_iw(), 1)), ""),
         ("PDB_NMPC_CASADI_SZ_W", str(max(fn.sz_w(), 1)), ""),
     ]
+    if getattr(ocp, "qp_lam_scale", 0.0):   # pdb_riccati.c defaults to 0 (the multipliers at 1)
+        defs.append(("PDB_NMPC_QP_LAM_SCALE", _num(ocp.qp_lam_scale),
+                     "IPM: cold-start multipliers max(1, this g) / t, g the largest gradient"))
     if getattr(ocp, "feedback", "qp") == "tangent":   # pdb_nmpc.h defaults to the QP's
         defs.append(("PDB_NMPC_FEEDBACK", "1", "the tangent feedback: the QP solved in the preparation"))
     x_min_on = np.isfinite(ocp.x_min).astype(int)

@@ -173,7 +173,6 @@ def _max_step(x, dx):
 #: Complementarity below TOL_FLOOR times the cost's scale g is rounding: the tolerance is at
 #: least that (solve's docstring).
 TOL_FLOOR = 1e-14
-LAM_SCALE = 0.01
 
 #: Past mean complementarity MU_FLOOR * tol the barrier weights lam / t grow past 1e13 and the
 #: iterations only amplify rounding (measured: residuals from 1e-9 to 8 within 10 iterations,
@@ -183,23 +182,23 @@ MU_FLOOR = 1e-3
 
 
 def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
-          max_iter: int = 50) -> QpSolution:
-    """The QP's solution from a cold start (v = 0, z = 0 but z_0, t = max(h - G w, 1),
-    lam = max(1, LAM_SCALE g) / t with g = max(1, max |q|, max |r|)).
+          max_iter: int = 50, lam_scale: float = 0.0) -> QpSolution:
+    """The QP's solution from a cold start (v = 0, z = 0 but z_0, t = max(h - G w, 1), lam = 1;
+    with lam_scale > 0, [nmpc] qp_lam_scale, lam = lam0 / t, lam0 = max(1, lam_scale g),
+    g = max(1, max |q|, max |r|)).
 
-    The multipliers start at the cost's scale: a QP's multipliers scale with its cost, and
-    from lam = 1 a QP whose gradients are 1e5 (the NMPC's angle weights on a state half a turn
-    off) spent 150 iterations at steps of 1e-4 before its barrier weights caught up. At a
-    hundredth of it (LAM_SCALE, measured): configs/dfki_plan_nmpc.toml's 100 cold samples median
-    24 -> 12 iterations, p90 69 -> 21, the most 175 -> 90; route.toml's at its cap of 13: 73 -> 46
-    of 100; route.toml's route (warm samples) 5.81 -> 5.78 iterations a sample. At g itself the
-    cold samples' most was 44 but the route's samples took 6.59 (their multipliers smaller
-    than g), at g / 10 74 and 5.99.
-    The complementarity tolerance is at least TOL_FLOOR g for the same reason (an absolute 1e-10
-    on a cost of 1e6 asks the slacks of the active rows for 1e-16, past rounding: a Riccati pivot
-    was lost).
+    A QP's multipliers scale with its cost: from lam = 1 a QP whose gradients are 1e5 (the
+    NMPC's angle weights on a state half a turn off) spent 150 iterations at steps of 1e-4
+    before its barrier weights caught up. Measured (lam_scale 0 / 0.01 / 1):
+    configs/dfki_plan_nmpc.toml's 100 cold samples median 24 / 12 / 12 iterations, p90 69 / 21 /
+    19, the most 175 / 90 / 44; route.toml's route of warm samples 5.81 / 5.78 / 6.59 a sample
+    (their multipliers well below g), its cold samples at the cap of 13: 73 / 46 / 30 of 100.
+    Which is best is the problem's: a campaign decides (the DFKI files take 1).
+    The complementarity tolerance is at least TOL_FLOOR lam0, lam0 = max(1, lam_scale g), for the
+    same reason (an absolute 1e-10 with multipliers of 1e6 asks the slacks of the active rows for
+    1e-16, past rounding: a Riccati pivot was lost); at lam_scale 0 (lam0 = 1) it is tol.
 
-    Stops when the mean complementarity lam't / m is <= max(tol, TOL_FLOOR g) and every other KKT residual's
+    Stops when the mean complementarity lam't / m is <= max(tol, TOL_FLOOR lam0) and every other KKT residual's
     largest entry <= res_tol times the first iterate's (at least 1; rounding keeps those near
     1e-12 times the data as the barrier weights grow, so they get their own, looser and
     relative tolerance: an absolute one at the rounding floor is met or missed by rounding
@@ -216,8 +215,9 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
     pi = np.zeros((N + 1, nz))
     t = np.where(mask, np.maximum(st.h - _mv(st.Gz, z), 1.0), 1.0)
     g = max([1.0] + [float(np.abs(x).max()) for x in list(qp.q) + list(qp.r) if np.size(x)])
-    lam = np.where(mask, max(1.0, LAM_SCALE * g) / t, 0.0)
-    tol = max(tol, TOL_FLOOR * g)
+    lam0 = max(1.0, lam_scale * g)
+    lam = np.where(mask, lam0 / t if lam_scale > 0 else 1.0, 0.0)
+    tol = max(tol, TOL_FLOOR * lam0)
     status, it, mu0, fac = 1, 0, 1.0, None
     for it in range(max_iter + 1):
         rv, rz, re, ri = _residuals(st, b, z, v, pi, lam, t)

@@ -196,7 +196,8 @@ class Rti:
         o = self.ocp
         if o.qp_solver == "daqp":
             return condensed.solve(self.qp, dz0)
-        return riccati_ipm.solve(self.qp, dz0, tol=o.qp_tol, max_iter=o.qp_max_iter)
+        return riccati_ipm.solve(self.qp, dz0, tol=o.qp_tol, max_iter=o.qp_max_iter,
+                                 lam_scale=o.qp_lam_scale)
 
     def feedback(self, x, u_prev: float) -> RtiStep:
         """Insert the measured state, solve the prepared QP, update the guess, give u_0."""
