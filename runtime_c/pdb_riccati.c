@@ -916,7 +916,7 @@ static int solve_core(const pdb_ocp_qp_t *qp, const double *z0, double tol, doub
     memset(w->dt, 0, (size_t)n * sizeof *dt);
     /* cold start; the multipliers at PDB_NMPC_QP_LAM_SCALE of the cost's gradient (riccati_ipm.solve) */
     for (j = 0; j < NZ; ++j) s->z[0][j] = z0[j];
-    for (k = 0; k <= N; ++k) {
+    for (k = 0; PDB_NMPC_QP_LAM_SCALE > 0.0 && k <= N; ++k) {   /* g only read when scaled */
         for (j = 0; j < NZ; ++j) g = fabs(qp->q[k][j]) > g ? fabs(qp->q[k][j]) : g;
         if (k < N) g = fabs(qp->r[k]) > g ? fabs(qp->r[k]) : g;
     }

@@ -469,7 +469,7 @@ class Nmpc:
     qp_tol: float = 1e-10
     qp_max_iter: int = 50
     # the IPM's cold-start multipliers, as a fraction of the QP's largest gradient g:
-    # lam = max(1, qp_lam_scale g) / t (0: 1 / t). A QP's multipliers scale with its cost: from
+    # lam = max(1, qp_lam_scale g) / t (0: lam = 1). A QP's multipliers scale with its cost: from
     # lam = 1 a cold QP with gradients of 1e5 (a reset half a turn from the reference under
     # large angle weights) spent 150 iterations at steps of 1e-4 (nmpc/riccati_ipm.py)
     qp_lam_scale: float = 0.0

@@ -170,8 +170,8 @@ def _max_step(x, dx):
     return float(np.min(-x[neg] / dx[neg])) if np.any(neg) else np.inf
 
 
-#: Complementarity below TOL_FLOOR times the cost's scale g is rounding: the tolerance is at
-#: least that (solve's docstring).
+#: Complementarity below TOL_FLOOR times the starting multipliers' scale lam0 is rounding: the
+#: tolerance is at least that (solve's docstring).
 TOL_FLOOR = 1e-14
 
 #: Past mean complementarity MU_FLOOR * tol the barrier weights lam / t grow past 1e13 and the
@@ -214,7 +214,8 @@ def solve(qp: OcpQp, z0, tol: float = 1e-10, res_tol: float = 1e-9,
     v = np.zeros((N + 1, nv))
     pi = np.zeros((N + 1, nz))
     t = np.where(mask, np.maximum(st.h - _mv(st.Gz, z), 1.0), 1.0)
-    g = max([1.0] + [float(np.abs(x).max()) for x in list(qp.q) + list(qp.r) if np.size(x)])
+    g = max([1.0] + [float(np.abs(x).max()) for x in list(qp.q) + list(qp.r) if np.size(x)]) \
+        if lam_scale > 0 else 1.0
     lam0 = max(1.0, lam_scale * g)
     lam = np.where(mask, lam0 / t if lam_scale > 0 else 1.0, 0.0)
     tol = max(tol, TOL_FLOOR * lam0)
