@@ -295,22 +295,14 @@ static void advance(pdb_nmpc_ws_t *ws)
     ws->advanced = 1;
 }
 
-pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
+/* The QP of one Gauss-Newton step at the current guess: the shooting map linearized at
+ * every stage, the defects, the rows' sides and the gradients. */
+static void linearize(pdb_nmpc_ws_t *ws)
 {
     double xn[NX], J[NX * NZ];
     int k, i;
-    if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
     ws->cs_res[0] = xn;
     ws->cs_res[1] = J;
-    if (ws->predict) {   /* tangent: z_0 the model's image of the last measurement, u held */
-        const double up = ws->u_prev;
-        ws->cs_arg[0] = ws->z_meas;
-        ws->cs_arg[1] = &up;
-        pdb_nmpc_F_jac(ws->cs_arg, ws->cs_res, ws->cs_iw, ws->cs_w, 0);
-        for (i = 0; i < NX; ++i) ws->Zb[0][i] = xn[i];
-        ws->Zb[0][NX] = up;
-        ws->predict = 0;
-    }
     for (k = 0; k < PDB_NMPC_N; ++k) {
         pdb_ocp_qp_t *qp = &ws->qp;
         const double uk = ws->Zb[k][NX] + ws->Vb[k];
@@ -330,11 +322,49 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
     for (k = 0; k <= PDB_NMPC_N; ++k) stage_h(ws, k, ws->qp.h[k]);
     gradients(ws);
     ws->need_last = 0;
+}
+
+pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
+{
+    static const double zero[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    int k, j, it;
+    if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
+    if (ws->predict) {   /* tangent: z_0 the model's image of the last measurement, u held */
+        double xn[NX], J[NX * NZ];
+        const double up = ws->u_prev;
+        ws->cs_res[0] = xn;
+        ws->cs_res[1] = J;
+        ws->cs_arg[0] = ws->z_meas;
+        ws->cs_arg[1] = &up;
+        pdb_nmpc_F_jac(ws->cs_arg, ws->cs_res, ws->cs_iw, ws->cs_w, 0);
+        for (j = 0; j < NX; ++j) ws->Zb[0][j] = xn[j];
+        ws->Zb[0][NX] = up;
+        ws->predict = 0;
+    }
+    linearize(ws);
+    /* [nmpc] sqp_iterations > 1: full Gauss-Newton steps at this z_0 first (the QP solved
+       with dz_0 = 0, its step taken, the model linearized again), so the QP left for the
+       feedback is the last of PDB_NMPC_SQP_ITERATIONS; a QP that fails ends them there */
+    ws->sqp_steps = 1;
+    for (it = 1; it < PDB_NMPC_SQP_ITERATIONS; ++it) {
+        (void)pdb_ocp_qp_resolve(&ws->qp, zero, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL,
+                                 PDB_NMPC_QP_MAX_ITER, &ws->work, &ws->sol);
+        if ((ws->sol.status != PDB_OCP_QP_SOLVED && ws->sol.status != PDB_OCP_QP_MAXITER) ||
+            !all_finite(ws->sol.v, PDB_NMPC_N) || !all_finite(&ws->sol.z[0][0], (PDB_NMPC_N + 1) * NZ))
+            break;
+        for (k = 0; k <= PDB_NMPC_N; ++k)
+            for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
+        for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
+        linearize(ws);
+        ws->sqp_steps = it + 1;
+    }
     ws->prepared = 1;
     ws->advanced = 0;
     if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) advance(ws);
     return PDB_NMPC_OK;
 }
+
+int pdb_nmpc_sqp_steps(const pdb_nmpc_ws_t *ws) { return ws ? ws->sqp_steps : 0; }
 
 /* The tangent's first-order change for dz0 (pdb_nmpc.c's head) into ws->tz, ws->tv; 1 if the
  * advanced solution plus it keeps every row within 1e-6 (1 + |h|), 0 if it leaves one (the

@@ -65,6 +65,19 @@ typedef enum {
 #error "PDB_NMPC_FEEDBACK must be PDB_NMPC_FEEDBACK_QP (0) or PDB_NMPC_FEEDBACK_TANGENT (1)"
 #endif
 
+/* QPs a sample ([nmpc] sqp_iterations; pdb_nmpc_data.h defines it when not 1). 1: the RTI,
+ * one Gauss-Newton step a sample. K > 1: each preparation first takes K - 1 full steps at
+ * its z_0 (the QP solved with dz_0 = 0, the step added to the guess, the model linearized
+ * again; ended early by a QP that fails), so the feedback's QP is the K-th; with the tangent
+ * feedback this is the advanced step on an NLP solved (nearly) at the predicted state, and
+ * the measurement-to-torque work is unchanged. The preparation costs about K times the RTI's. */
+#ifndef PDB_NMPC_SQP_ITERATIONS
+#define PDB_NMPC_SQP_ITERATIONS 1
+#endif
+#if PDB_NMPC_SQP_ITERATIONS < 1
+#error "PDB_NMPC_SQP_ITERATIONS must be at least 1"
+#endif
+
 /* The tracked point: a state and the torque holding it (f(x, u) = 0). */
 typedef struct {
     double x[PDB_NMPC_NX];
@@ -95,6 +108,7 @@ typedef struct {
     double z_meas[PDB_NMPC_NZ];               /* tangent: the last feedback's (x measured, u applied) */
     double tz[PDB_NMPC_N + 1][PDB_NMPC_NZ];   /* tangent: the first-order change of z ... */
     double tv[PDB_NMPC_N];                    /* ... and of v for the measurement's dz_0 */
+    int sqp_steps;                            /* Gauss-Newton linearizations of the last preparation */
     pdb_ocp_qp_t qp;
     pdb_ocp_qp_sol_t sol;
     pdb_ocp_qp_work_t work;
@@ -115,7 +129,8 @@ pdb_nmpc_status_t pdb_nmpc_reset(pdb_nmpc_ws_t *ws, const double x[PDB_NMPC_NX],
                                  const pdb_nmpc_ref_t *ref);
 /* Preparation: (after a feedback's shift) the last node as the image of the held torque,
  * linearize the shooting map at every stage along the guess, build the QP's vectors (the
- * tangent: z_0 predicted first, the QP solved after; its status is the next feedback's). */
+ * tangent: z_0 predicted first, the QP solved after; its status is the next feedback's);
+ * PDB_NMPC_SQP_ITERATIONS - 1 full steps at z_0 before that QP (above). */
 pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws);
 /* Feedback: dz_0 = (x_meas, u_prev) - z_0 of the guess, solve the prepared QP (the tangent:
  * take the prepared solution to first order in dz_0, above), take the full step, write
@@ -141,6 +156,9 @@ pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[PDB_NM
 pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMPC_NX * PDB_NMPC_NX],
                                        double R);
 /* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
+/* The linearizations the last preparation made: 1 + the extra steps it took (at most
+ * PDB_NMPC_SQP_ITERATIONS; fewer when a QP failed); 0 for ws NULL. */
+int pdb_nmpc_sqp_steps(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
 /* The last QP solution (for tests): the last feedback's; with the tangent feedback, after a

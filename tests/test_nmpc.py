@@ -252,6 +252,31 @@ def test_rti_iterated_converges_to_ipopt(cfg, bounds, active, gap):
     assert np.abs(rti.Zb[:, :4] - nlp.x).max() <= gap
 
 
+@pytest.mark.parametrize("feedback", ["qp", "tangent"])
+def test_sqp_iterations_solve_the_nlp_before_the_feedback(cfg, feedback):
+    """[nmpc] sqp_iterations = K: the preparation's K - 1 full steps at z_0 and the feedback's
+    QP are K Gauss-Newton steps, so from a cold guess the first plan is IPOPT's NLP solution
+    (the independent transcription), where the RTI's one step is far from it."""
+    import dataclasses
+    base = ocp_from_config(cfg, N=30, u_min=-0.5, u_max=0.5, du_min=-0.1, du_max=0.1,
+                           feedback=feedback)
+    ref = equilibrium_reference("up-up")
+    x0 = TOP + np.array([0.25, 0.0, -0.35, 1.0])
+    nlp = solve_nlp(base, ref, x0, 0.0)
+    assert nlp.status == "Solve_Succeeded"
+    gaps = {}
+    for K in (1, 20):
+        rti = Rti(dataclasses.replace(base, sqp_iterations=K), ref)
+        rti.reset(x0, 0.0)
+        assert rti.sqp_steps == K
+        step = rti.feedback(x0, 0.0)
+        assert step.qp_status == 0
+        gaps[K] = (np.abs(rti.plan_u - nlp.u).max(), np.abs(rti.plan_x - nlp.x).max())
+    print(f"{feedback}: plan vs IPOPT after 1 / 20 QPs: {gaps}")
+    assert min(gaps[1]) > 1e-3          # one step from a cold guess: not the NLP's solution
+    assert max(gaps[20]) <= 1e-6        # IPOPT's barrier keeps it ~1e-8 inside the active rows
+
+
 def test_rti_with_an_active_state_box_converges_to_ipopt(cfg):
     """The same with the arm's rate boxed below its unconstrained peak (0.70 rad/s there)."""
     x_max = np.array([np.inf, 0.63, np.inf, np.inf])
@@ -381,6 +406,10 @@ def _raw(**tables):
     ({"nmpc": {"qp_lam_scale": -1.0}}, "nmpc.qp_lam_scale = -1.0: must be 0 (the multipliers start at 1)"),
     ({"nmpc": {"qp_lam_scale": 1.0, "qp_solver": "daqp"}}, "nmpc.qp_lam_scale = 1.0: is the interior-point"),
     ({"nmpc": {"feedback": "sensitivity"}}, "nmpc.feedback = 'sensitivity': must be \"qp\""),
+    ({"nmpc": {"sqp_iterations": 0}}, "nmpc.sqp_iterations = 0: out of range: 1 (the real-time iteration)"),
+    ({"nmpc": {"sqp_iterations": 21}}, "nmpc.sqp_iterations = 21: out of range"),
+    ({"nmpc": {"sqp_iterations": 2.5}}, "nmpc.sqp_iterations = 2.5"),
+    ({"nmpc": {"sqp_iterations": "3"}}, "nmpc.sqp_iterations = '3'"),
     ({"nmpc": {"feedback": "tangent", "qp_solver": "daqp"}},
      "nmpc.feedback = 'tangent': needs nmpc.qp_solver = \"riccati\""),
     # a key of [estimator] the table makes wrong is named as [estimator]'s, with the table
@@ -429,14 +458,18 @@ def test_nmpc_estimator_overrides_and_its_generated_folder(tmp_path):
     generate(make_design(plain), tmp_path)
     assert not sub.exists() and check_generated(tmp_path)
     written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
-    assert not {"estimator", "lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale"} & set(written)
-    assert "PDB_NMPC_FEEDBACK " not in (tmp_path / "pdb_nmpc_data.h").read_text()
+    assert not {"estimator", "lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale",
+                "sqp_iterations"} & set(written)
+    header = (tmp_path / "pdb_nmpc_data.h").read_text()
+    assert "PDB_NMPC_FEEDBACK " not in header and "PDB_NMPC_SQP_ITERATIONS" not in header
     raw = _raw(controller={"kind": "nmpc"}, nmpc={"N": 20, "dt": 0.02, "guess_rate": 60.0,
-                                                  "feedback": "tangent"})
+                                                  "feedback": "tangent", "sqp_iterations": 3})
     generate(make_design(config_from_dict(raw)), tmp_path)   # set: written (another design)
     written = json.loads((tmp_path / "design.json").read_text())["config"]["nmpc"]
     assert written["guess_rate"] == 60.0 and written["feedback"] == "tangent"
-    assert "#define PDB_NMPC_FEEDBACK 1 " in (tmp_path / "pdb_nmpc_data.h").read_text()
+    assert written["sqp_iterations"] == 3
+    header = (tmp_path / "pdb_nmpc_data.h").read_text()
+    assert "#define PDB_NMPC_FEEDBACK 1 " in header and "#define PDB_NMPC_SQP_ITERATIONS 3 " in header
 
 
 def test_the_nmpcs_estimator_is_checked_where_it_comes_from():

@@ -308,6 +308,31 @@ def test_c_tangent_rti_equals_python_mid_to_top(cfg, tmp_path):
     assert du <= TOL and dx <= TOL and dplan <= TOL
 
 
+@pytest.mark.parametrize("feedback", ["qp", "tangent"])
+def test_c_sqp_iterations_equal_python_mid_to_top(cfg, tmp_path, feedback):
+    """[nmpc] sqp_iterations = 3 generated (PDB_NMPC_SQP_ITERATIONS): the C's preparation takes
+    the Python's two extra Gauss-Newton steps at z_0 (pdb_nmpc_sqp_steps), and the closed
+    loop from mid to the top has the Python's torques, states, plans and iterations."""
+    import dataclasses
+    ocp = dataclasses.replace(ocp_from_config(cfg, N=50), feedback=feedback, sqp_iterations=3)
+    ref = equilibrium_reference("up-up")
+    lib, _ = build_for(ocp, ref, tmp_path)
+    header = "".join(p.read_text() for p in tmp_path.rglob("pdb_nmpc_data.h"))
+    assert "#define PDB_NMPC_SQP_ITERATIONS 3 " in header
+    c = CNmpc(lib)
+    assert c.reset(MID, 0.0, ref) == 0 and c.sqp_steps == 3
+    run = run_closed_loop(ocp, MID, lambda k: ref, 500)
+    xs, us, st, it, plans = c_closed_loop(lib, ocp, MID, lambda k: ref, 500)
+    assert np.all(st == 0) and np.all(run.qp_status == 0)
+    assert np.array_equal(it, run.qp_iterations)
+    du, dx, dplan = np.abs(us - run.u).max(), np.abs(xs - run.x).max(), np.abs(plans - run.plan_u).max()
+    print(f"sqp_iterations 3, {feedback}, C vs Python along mid -> top: max |du| {du:.2e}, "
+          f"|dx| {dx:.2e}, |d plan| {dplan:.2e}")
+    assert du <= TOL and dx <= TOL and dplan <= TOL
+    err = np.abs((xs[-1] - TOP + np.pi) % (2 * np.pi) - np.pi).max()
+    assert err <= 1e-2
+
+
 def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
     """pdb_nmpc_set_feedback on a QP-feedback build; the reference moving between samples
     (its QP solved again at the feedback, the terminal weight by pdb_nmpc_set_terminal
@@ -480,7 +505,7 @@ from pendubot_codegen.model import build_model
 from pendubot_codegen.config import load_config
 from pendubot.cside.nmpc_cbinding import CNmpc, CNmpcLib
 from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
-ocp = ocp_from_config(load_config(sys.argv[2]), N=50)
+ocp = ocp_from_config(load_config(sys.argv[2]), N=50, sqp_iterations=int(sys.argv[4]))
 lib = CNmpcLib(sys.argv[1], 50, 4)
 ref = equilibrium_reference("up-up")
 plant = build_model(ocp.plant, substeps=20)
@@ -497,22 +522,26 @@ print(json.dumps({"u": us, "status": st}))
 """
 
 
-@pytest.mark.parametrize("feedback", ["qp", "tangent"])
-def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path, feedback):
+@pytest.mark.parametrize("feedback,sqp", [("qp", 1), ("tangent", 1), ("tangent", 2)])
+def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path, feedback, sqp):
     """The closed loop (with a non-finite sample) on a -fsanitize=address,undefined build,
-    in a python with the sanitizers' runtimes preloaded; the same torques as the plain build."""
-    ocp, _ = lib50
+    in a python with the sanitizers' runtimes preloaded; the same torques as the plain build
+    (the RTI with both feedbacks, and two QPs a sample: [nmpc] sqp_iterations)."""
+    import dataclasses
+    ocp, lib = lib50
     ref = equilibrium_reference("up-up")
+    if sqp != 1:
+        ocp = dataclasses.replace(ocp, sqp_iterations=sqp)
+        lib, _ = build_for(ocp, ref, tmp_path / "plain")
     _, san = build_for(ocp, ref, tmp_path, sanitize=True, opt="-O1")
     script = tmp_path / "loop.py"
     script.write_text(SANITIZED_LOOP)
-    out = subprocess.run([sys.executable, str(script), str(san), str(PAPER), feedback], env=sanitizer_env(),
-                         capture_output=True, text=True, timeout=600)
+    out = subprocess.run([sys.executable, str(script), str(san), str(PAPER), feedback, str(sqp)],
+                         env=sanitizer_env(), capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
     # the plain build on the same loop
-    _, lib = lib50
     plant = build_model(ocp.plant, substeps=20)
     c = CNmpc(lib)
     assert c.set_feedback(feedback) == 0

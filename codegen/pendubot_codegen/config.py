@@ -479,6 +479,10 @@ class Nmpc:
     # by that QP's last Riccati gains, so the measurement-to-torque work has no QP in it
     # (runtime_c/pdb_nmpc.h; qp_solver "riccati" only)
     feedback: str = "qp"
+    # QPs a sample: 1, the real-time iteration (one Gauss-Newton step a sample); K > 1, each
+    # preparation takes K - 1 full steps at its z_0 first (runtime_c/pdb_nmpc.h), so the
+    # NLP is nearly solved there, at about K times the preparation's cost (not the feedback's)
+    sqp_iterations: int = 1
     # who flies a route's leg from hanging (down-down) to the task's equilibrium: "nmpc",
     # or "lmpc": the linear MPC's swing-up and balancing (the generated C of [mpc] and
     # [swingup]), the NMPC taking over at the leg's end (nmpc/route_controller.py)
@@ -786,6 +790,8 @@ _NMPC_RANGES = {
     "nmpc.R": _WEIGHT,
     "nmpc.qp_tol": (1e-14, 1e-3, "a tolerance from 1e-14 to 1e-3"),
     "nmpc.qp_max_iter": (1, 1000, "1 to 1000 interior-point iterations (it bounds the feedback)"),
+    "nmpc.sqp_iterations": (1, 20, "1 (the real-time iteration) to 20 QPs a sample (each costs "
+                            "about the preparation's time)"),
 }
 
 

@@ -72,7 +72,8 @@ def config_dict(cfg) -> dict:
     if coulomb_width(cfg) == 0:   # where it does not act (0, another kind, no friction to model)
         d["estimator"].pop("coulomb_width")
     if "nmpc" in d:   # keys added later, written when set, so NMPC designs keep their hash
-        for key in ("lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale"):
+        for key in ("lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale",
+                    "sqp_iterations"):
             if getattr(cfg.nmpc, key) == getattr(Nmpc, key):
                 d["nmpc"].pop(key)
         over = cfg.nmpc.estimator.as_dict()   # [nmpc.estimator]: as the TOML has it

@@ -136,6 +136,9 @@ def render_data(ocp, ref, P, fn: ca.Function) -> tuple[str, str]:
     if getattr(ocp, "qp_lam_scale", 0.0):   # pdb_riccati.c defaults to 0 (the multipliers at 1)
         defs.append(("PDB_NMPC_QP_LAM_SCALE", _num(ocp.qp_lam_scale),
                      "IPM: cold-start multipliers max(1, this g) / t, g the largest gradient"))
+    if getattr(ocp, "sqp_iterations", 1) != 1:   # pdb_nmpc.h defaults to 1 (the RTI)
+        defs.append(("PDB_NMPC_SQP_ITERATIONS", str(int(ocp.sqp_iterations)),
+                     "QPs a sample: the preparation's full steps at z_0 first"))
     if getattr(ocp, "feedback", "qp") == "tangent":   # pdb_nmpc.h defaults to the QP's
         defs.append(("PDB_NMPC_FEEDBACK", "1", "the tangent feedback: the QP solved in the preparation"))
     x_min_on = np.isfinite(ocp.x_min).astype(int)

@@ -242,6 +242,11 @@ class CNmpc:
     def plan_u(self) -> np.ndarray:
         return self.Zb[:-1, 4] + self.Vb
 
+    @property
+    def sqp_steps(self) -> int:
+        """pdb_nmpc_sqp_steps: the linearizations of the last preparation."""
+        return int(self.L.lib.pdb_nmpc_sqp_steps(self.p))
+
 
 def build_for(ocp, ref, out: Path, sanitize: bool = False, opt: str = "-O2", P=None,
               extra_sources: tuple = (), extra_flags: tuple = ()) -> tuple[CNmpcLib, Path]:

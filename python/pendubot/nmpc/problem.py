@@ -41,6 +41,7 @@ class Ocp:
     u_tighten: float = 0.0   # N m off both torque bounds at stages 1..N-1 (u_0 keeps them)
     feedback: str = "qp"     # "qp" or "tangent" (rti.py: the advanced step)
     qp_lam_scale: float = 0.0   # the IPM's cold-start multipliers (riccati_ipm.solve's lam_scale)
+    sqp_iterations: int = 1  # QPs a sample (rti.Rti.prepare: K - 1 full steps at z_0 first)
 
 
 def ocp_from_config(cfg: Config, **overrides) -> Ocp:
@@ -54,7 +55,8 @@ def ocp_from_config(cfg: Config, **overrides) -> Ocp:
                   R=nm.R, terminal=terminal, u_min=nm.u_min, u_max=nm.u_max,
                   du_min=nm.du_min, du_max=nm.du_max, x_min=x_min, x_max=x_max,
                   qp_solver=nm.qp_solver, qp_tol=nm.qp_tol, qp_max_iter=nm.qp_max_iter,
-                  u_tighten=nm.u_tighten, feedback=nm.feedback, qp_lam_scale=nm.qp_lam_scale)
+                  u_tighten=nm.u_tighten, feedback=nm.feedback, qp_lam_scale=nm.qp_lam_scale,
+                  sqp_iterations=nm.sqp_iterations)
     fields.update(overrides)
     return Ocp(**fields)
 

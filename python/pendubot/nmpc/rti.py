@@ -135,6 +135,7 @@ class Rti:
         self.Zb = self.Vb = self.qp = None
         self.prep_s = 0.0
         self.adv = None        # tangent: the QP's solution for the predicted z_0 (dz_0 = 0)
+        self.sqp_steps = 0     # the linearizations of the last preparation (pdb_nmpc_sqp_steps)
         self._z_meas = None    # tangent: (x measured, u applied) of the last feedback, predicted from
 
     def set_weights(self, Q, R: float, P=None) -> None:
@@ -172,7 +173,9 @@ class Rti:
 
     def prepare(self) -> float:
         """Linearize around the current guess and build the QP (tangent: z_0 predicted first,
-        the QP solved after); returns its time (s)."""
+        the QP solved after); with ocp.sqp_iterations = K > 1, K - 1 full Gauss-Newton steps
+        at z_0 first (the QP solved for dz_0 = 0, its step taken, linearized again; a QP that
+        fails ends them), so the feedback's QP is the K-th. Returns its time (s)."""
         t0 = time.perf_counter()
         if self._z_meas is not None:   # tangent: z_0 the model's image of the last measurement
             x, u = self._z_meas
@@ -180,6 +183,16 @@ class Rti:
             self.Zb[0, NX] = u
             self._z_meas = None
         self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+        self.sqp_steps = 1
+        for _ in range(self.ocp.sqp_iterations - 1):   # full steps at z_0 first (pdb_nmpc.c)
+            sol = self.solve_qp(np.zeros(NZ))
+            if sol.status not in (0, 1) or not (np.all(np.isfinite(sol.v))
+                                                and np.all(np.isfinite(sol.z))):
+                break
+            self.Zb = self.Zb + sol.z
+            self.Vb = self.Vb + sol.v
+            self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+            self.sqp_steps += 1
         self.adv = None
         if self.ocp.feedback == "tangent":
             self.adv = self.solve_qp(np.zeros(NZ))
