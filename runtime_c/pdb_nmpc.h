@@ -155,14 +155,17 @@ pdb_nmpc_status_t pdb_nmpc_set_terminal(pdb_nmpc_ws_t *ws, const double P[PDB_NM
  * that goes with them by pdb_nmpc_set_terminal. PDB_NMPC_ERR_ARG otherwise (nothing changed). */
 pdb_nmpc_status_t pdb_nmpc_set_weights(pdb_nmpc_ws_t *ws, const double Q[PDB_NMPC_NX * PDB_NMPC_NX],
                                        double R);
-/* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 /* The linearizations the last preparation made: 1 + the extra steps it took (at most
- * PDB_NMPC_SQP_ITERATIONS; fewer when a QP failed); 0 for ws NULL. */
+ * PDB_NMPC_SQP_ITERATIONS; fewer when a QP failed); 0 for ws NULL. A new reference, new
+ * weights or a new terminal weight rebuild the prepared QP without steps or linearizations. */
 int pdb_nmpc_sqp_steps(const pdb_nmpc_ws_t *ws);
+/* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
-/* The last QP solution (for tests): the last feedback's; with the tangent feedback, after a
- * preparation, that preparation's (for the predicted z_0, dz_0 = 0). */
+/* The last QP solution (for tests): the last feedback's; after a preparation, that
+ * preparation's last QP solved (the tangent's for the predicted z_0, dz_0 = 0; with
+ * PDB_NMPC_SQP_ITERATIONS > 1 and the QP feedback, its last extra step's, or the failed one
+ * that ended them). */
 const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
 const pdb_ocp_qp_t *pdb_nmpc_qp(const pdb_nmpc_ws_t *ws);
 int pdb_nmpc_horizon(void);        /* PDB_NMPC_N */

@@ -333,6 +333,25 @@ def test_c_sqp_iterations_equal_python_mid_to_top(cfg, tmp_path, feedback):
     assert err <= 1e-2
 
 
+def test_c_sqp_iterations_with_a_moving_reference_as_the_python(cfg, tmp_path):
+    """sqp_iterations = 3, tangent feedback, the reference moved between samples (a forced
+    equilibrium, then the top): a new reference rebuilds the prepared QP on both sides, no
+    extra steps on it, and the C keeps the Python's torques and iterations."""
+    import dataclasses
+    ocp = dataclasses.replace(ocp_from_config(cfg, N=50), feedback="tangent", sqp_iterations=3)
+    lib, _ = build_for(ocp, equilibrium_reference("up-up"), tmp_path)
+    forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
+    top = Reference(TOP, 0.0)
+    fns = stage_functions(ocp)
+    reference = lambda k: forced if k < 150 else top                 # noqa: E731
+    run = run_closed_loop(ocp, TOP, reference, 300)
+    xs, us, st, it, _ = c_closed_loop(lib, ocp, TOP, reference, 300,
+                                      P_of=lambda r: terminal_weight(ocp, fns, r))
+    assert np.all(st == 0) and np.array_equal(it, run.qp_iterations)
+    assert np.abs(us - run.u).max() <= TOL and np.abs(xs - run.x).max() <= TOL
+    assert abs(us[149] - forced.u) <= 5e-2
+
+
 def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
     """pdb_nmpc_set_feedback on a QP-feedback build; the reference moving between samples
     (its QP solved again at the feedback, the terminal weight by pdb_nmpc_set_terminal
@@ -421,6 +440,33 @@ def test_infeasible_qp_takes_the_previous_plan_as_the_python(cfg, tmp_path, feed
     assert abs(ca_.u - again.u) <= TOL and ca_.status == again.qp_status
     assert first.u + ocp.du_min - 1e-12 <= cb.u <= first.u + ocp.du_max + 1e-12
     assert ocp.u_min <= cb.u <= ocp.u_max
+
+
+@pytest.mark.parametrize("feedback", ["qp", "tangent"])
+def test_sqp_iterations_through_a_failed_qp_as_the_python(cfg, tmp_path, feedback):
+    """sqp_iterations = 3 on the infeasible case above: each side takes the same number of
+    Gauss-Newton steps a preparation (pdb_nmpc_sqp_steps against Rti.sqp_steps), the same
+    torques and statuses; with the tangent feedback the preparation after the bad sample
+    predicts a state the box cannot hold, so its first extra QP fails and ends the steps."""
+    ocp = ocp_from_config(cfg, N=30, x_min=-np.full(4, np.inf), x_max=np.array([np.inf, 0.5, np.inf, np.inf]),
+                          feedback=feedback, sqp_iterations=3)
+    ref = equilibrium_reference("up-up")
+    lib, _ = build_for(ocp, ref, tmp_path)
+    x = TOP + np.array([0.1, 0.0, -0.1, 0.0])
+    states = [x, x + np.array([0.0, 2.0, 0.0, 0.0]), x, x]
+    rti, c = Rti(ocp, ref), CNmpc(lib)
+    rti.reset(x, 0.0)
+    assert c.reset(x, 0.0, ref) == 0
+    assert rti.sqp_steps == c.sqp_steps == 3
+    u, steps = 0.0, []
+    for xs in states:
+        sp, sc = rti.step(xs, u), c.step(xs, ref)
+        assert abs(sp.u - sc.u) <= TOL and sp.qp_status == sc.qp_status
+        assert rti.sqp_steps == c.sqp_steps
+        steps.append(c.sqp_steps)
+        u = sp.u
+    if feedback == "tangent":
+        assert steps[1] == 1 and steps[-1] == 3, steps
 
 
 def test_tangent_feedback_is_the_qp_feedback_to_first_order_in_c(lib50):
@@ -522,7 +568,7 @@ print(json.dumps({"u": us, "status": st}))
 """
 
 
-@pytest.mark.parametrize("feedback,sqp", [("qp", 1), ("tangent", 1), ("tangent", 2)])
+@pytest.mark.parametrize("feedback,sqp", [("qp", 1), ("tangent", 1), ("qp", 2), ("tangent", 2)])
 def test_closed_loop_under_sanitizers(cfg, lib50, tmp_path, feedback, sqp):
     """The closed loop (with a non-finite sample) on a -fsanitize=address,undefined build,
     in a python with the sanitizers' runtimes preloaded; the same torques as the plain build

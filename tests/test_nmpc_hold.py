@@ -55,7 +55,7 @@ def _loop(ocp, lib, samples, switch_at=None, Q=HOLD_Q, R=1.0):
     for k in range(samples):
         if k == switch_at:
             py.set_weights(Q, R)
-            py.prepare()
+            py.rebuild()
             A, B = (np.array(m) for m in py.fns.F_jac(ref.x, ref.u))
             P = solve_discrete_are(A, B.reshape(4, 1), Q, np.array([[R]]))   # scipy's, not ours
             assert np.abs(P - py.P).max() <= 1e-8 * np.abs(P).max()
@@ -68,6 +68,16 @@ def _loop(ocp, lib, samples, switch_at=None, Q=HOLD_Q, R=1.0):
         u = s.u
         x = plant.step(x, u, ocp.dt)
     return np.array(us_py), np.array(us_c), np.array(plans)
+
+
+def test_set_weights_with_sqp_iterations_c_equals_python(tmp_path):
+    """[nmpc] sqp_iterations = 3 with the weights switched at run time: the switch rebuilds the
+    prepared QP (no extra Gauss-Newton steps on it, in the C as in the Python) and the two stay
+    together."""
+    ocp = ocp_from_config(load_config(PAPER), N=20, dt=0.02, u_tighten=0.3, sqp_iterations=3)
+    lib, _ = build_for(ocp, equilibrium_reference("up-up"), tmp_path)
+    up, uc, _ = _loop(ocp, lib, 120, switch_at=60)
+    assert np.abs(up - uc).max() <= TOL
 
 
 def test_set_weights_c_equals_python_and_changes_the_law(lib20):

@@ -123,6 +123,8 @@ class CNmpcLib:
                                          C.POINTER(C.c_double), C.POINTER(self.Info)]
         L.pdb_nmpc_set_terminal.argtypes = [C.c_void_p, C.POINTER(C.c_double)]
         L.pdb_nmpc_set_weights.argtypes = [C.c_void_p, C.POINTER(C.c_double), C.c_double]
+        L.pdb_nmpc_sqp_steps.argtypes = [C.c_void_p]
+        L.pdb_nmpc_sqp_steps.restype = C.c_int
         L.pdb_nmpc_status_str.restype = C.c_char_p
         self._work = C.create_string_buffer(L.pdb_ocp_qp_work_size())
 

@@ -44,7 +44,7 @@ def run_closed_loop(ocp: Ocp, x0, reference: Callable[[int], Reference], samples
         ref = reference(k)
         if ref is not rti.ref:
             rti.set_reference(ref)
-            rti.prepare()          # the QP of the new reference (counted in this sample's prep)
+            rti.rebuild()          # the QP of the new reference (as the C's feedback rebuilds it)
         s = rti.step(x, u)
         rows.append((s.u, s.qp_status, s.qp_iterations, s.prep_s, s.feedback_s, ref.x,
                      rti.plan_x, rti.plan_u))

@@ -294,12 +294,12 @@ class PythonRti:
         self.rti.set_weights(Q, R)
         self.rti.set_reference(ref)
         if self.rti.Zb is not None:   # not yet reset: its reset prepares
-            self.rti.prepare()
+            self.rti.rebuild()
 
     def step(self, x, ref: Reference) -> float:
         if ref is not self.rti.ref:
             self.rti.set_reference(ref)
-            self.rti.prepare()
+            self.rti.rebuild()
         s = self.rti.step(x, self.u)
         self.status = s.qp_status
         self.fails = 0 if s.qp_status in (0, 1) else self.fails + 1

@@ -128,6 +128,10 @@ class Rti:
     """The RTI controller: reset(x, u_prev) once, then step(x, u_prev) each sample."""
 
     def __init__(self, ocp: Ocp, ref: Reference, fns: StageFunctions | None = None):
+        K = ocp.sqp_iterations   # (the configuration checks its own; an override here too)
+        if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or K < 1:
+            raise ValueError(f"sqp_iterations = {K!r}: must be a whole number of QPs a sample, "
+                             "at least 1")
         self.ocp = ocp
         self.fns = fns or stage_functions(ocp)
         self._P_cache: dict = {}
@@ -198,6 +202,14 @@ class Rti:
             self.adv = self.solve_qp(np.zeros(NZ))
         self.prep_s = time.perf_counter() - t0
         return self.prep_s
+
+    def rebuild(self) -> None:
+        """The prepared QP built again at the same guess, for new weights or a new reference
+        (as pdb_nmpc_set_weights, set_terminal and a new ref at the feedback rebuild the C's
+        Hessians and gradients): nothing linearized anew, no prediction, no extra Gauss-Newton
+        steps; the tangent's QP solved at the next feedback."""
+        self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+        self.adv = None
 
     def shift(self) -> None:
         """The guess one sample on; the new last interval holds the last torque (v = 0)."""
