@@ -277,6 +277,12 @@ def test_c_rti_equals_python_forced_reference_and_back(cfg, lib50):
     """The reference moves between samples (test_nmpc's forced equilibrium), the terminal
     weight handed to the C by pdb_nmpc_set_terminal (the DARE is offline)."""
     ocp, lib = lib50
+    _forced_reference_and_back(cfg, ocp, lib)
+
+
+def _forced_reference_and_back(cfg, ocp, lib):
+    """Both RTIs 150 samples on a forced reference, then 150 on the top: the same torques,
+    states and iterations, and the forced one's torque reached."""
     forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
     top = Reference(TOP, 0.0)
     fns = stage_functions(ocp)
@@ -340,16 +346,7 @@ def test_c_sqp_iterations_with_a_moving_reference_as_the_python(cfg, tmp_path):
     import dataclasses
     ocp = dataclasses.replace(ocp_from_config(cfg, N=50), feedback="tangent", sqp_iterations=3)
     lib, _ = build_for(ocp, equilibrium_reference("up-up"), tmp_path)
-    forced = forced_reference(cfg.plant, np.pi / 2 - 0.4)
-    top = Reference(TOP, 0.0)
-    fns = stage_functions(ocp)
-    reference = lambda k: forced if k < 150 else top                 # noqa: E731
-    run = run_closed_loop(ocp, TOP, reference, 300)
-    xs, us, st, it, _ = c_closed_loop(lib, ocp, TOP, reference, 300,
-                                      P_of=lambda r: terminal_weight(ocp, fns, r))
-    assert np.all(st == 0) and np.array_equal(it, run.qp_iterations)
-    assert np.abs(us - run.u).max() <= TOL and np.abs(xs - run.x).max() <= TOL
-    assert abs(us[149] - forced.u) <= 5e-2
+    _forced_reference_and_back(cfg, ocp, lib)
 
 
 def test_c_tangent_set_at_run_time_with_a_moving_reference(cfg, lib50):
