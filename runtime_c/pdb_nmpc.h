@@ -162,8 +162,8 @@ int pdb_nmpc_sqp_steps(const pdb_nmpc_ws_t *ws);
 /* The guess (after a feedback: the plan, shifted): z_0..z_N (N+1 x 5) and v_0..v_{N-1}. */
 const double *pdb_nmpc_guess_z(const pdb_nmpc_ws_t *ws);
 const double *pdb_nmpc_guess_v(const pdb_nmpc_ws_t *ws);
-/* The last QP solution (for tests): the last feedback's; after a preparation, that
- * preparation's last QP solved (the tangent's for the predicted z_0, dz_0 = 0; with
+/* The last QP solution (for tests): the last feedback's; after a preparation that solved
+ * one, that preparation's last (the tangent's for the predicted z_0, dz_0 = 0; with
  * PDB_NMPC_SQP_ITERATIONS > 1 and the QP feedback, its last extra step's, or the failed one
  * that ended them). */
 const pdb_ocp_qp_sol_t *pdb_nmpc_qp_solution(const pdb_nmpc_ws_t *ws);
