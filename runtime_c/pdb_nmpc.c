@@ -324,10 +324,19 @@ static void linearize(pdb_nmpc_ws_t *ws)
     ws->need_last = 0;
 }
 
+/* The QP's solution added to the guess: a full Gauss-Newton step. */
+static void add_step(pdb_nmpc_ws_t *ws)
+{
+    int k, j;
+    for (k = 0; k <= PDB_NMPC_N; ++k)
+        for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
+    for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
+}
+
 pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
 {
     static const double zero[NZ] = {0.0, 0.0, 0.0, 0.0, 0.0};
-    int k, j, it;
+    int j, it;
     if (ws == NULL || !ws->have_guess) return PDB_NMPC_ERR_ARG;
     if (ws->predict) {   /* tangent: z_0 the model's image of the last measurement, u held */
         double xn[NX], J[NX * NZ];
@@ -346,21 +355,22 @@ pdb_nmpc_status_t pdb_nmpc_prepare(pdb_nmpc_ws_t *ws)
        with dz_0 = 0, its step taken, the model linearized again), so the QP left for the
        feedback is the last of PDB_NMPC_SQP_ITERATIONS; a QP that fails ends them there */
     ws->sqp_steps = 1;
+    ws->advanced = 0;
     for (it = 1; it < PDB_NMPC_SQP_ITERATIONS; ++it) {
         (void)pdb_ocp_qp_resolve(&ws->qp, zero, PDB_NMPC_QP_TOL, PDB_NMPC_QP_RES_TOL,
                                  PDB_NMPC_QP_MAX_ITER, &ws->work, &ws->sol);
         if ((ws->sol.status != PDB_OCP_QP_SOLVED && ws->sol.status != PDB_OCP_QP_MAXITER) ||
-            !all_finite(ws->sol.v, PDB_NMPC_N) || !all_finite(&ws->sol.z[0][0], (PDB_NMPC_N + 1) * NZ))
+            !all_finite(ws->sol.v, PDB_NMPC_N) || !all_finite(&ws->sol.z[0][0], (PDB_NMPC_N + 1) * NZ)) {
+            ws->advanced = 1;   /* sol is this QP's for dz_0 = 0: the tangent's, not solved again */
             break;
-        for (k = 0; k <= PDB_NMPC_N; ++k)
-            for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
-        for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
+        }
+        add_step(ws);
         linearize(ws);
         ws->sqp_steps = it + 1;
     }
     ws->prepared = 1;
-    ws->advanced = 0;
-    if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) advance(ws);
+    if (ws->feedback_kind != PDB_NMPC_FEEDBACK_TANGENT) ws->advanced = 0;
+    else if (!ws->advanced) advance(ws);
     return PDB_NMPC_OK;
 }
 
@@ -422,7 +432,7 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
     pdb_nmpc_status_t status = PDB_NMPC_OK;
     double z0[NZ], dz0[NZ], uo;
     const double up = ws ? ws->u_prev : 0.0;
-    int k, j, accept = 0, tangent = 0;
+    int j, accept = 0, tangent = 0;
     if (info) {
         info->status = PDB_NMPC_ERR_ARG;
         info->qp_status = -1;
@@ -474,9 +484,7 @@ pdb_nmpc_status_t pdb_nmpc_feedback(pdb_nmpc_ws_t *ws, const double x_meas[NX],
         if (accept && tangent) {
             apply_tangent(ws);
         } else if (accept) {
-            for (k = 0; k <= PDB_NMPC_N; ++k)
-                for (j = 0; j < NZ; ++j) ws->Zb[k][j] += ws->sol.z[k][j];
-            for (k = 0; k < PDB_NMPC_N; ++k) ws->Vb[k] += ws->sol.v[k];
+            add_step(ws);
         }
         for (j = 0; j < NZ; ++j) ws->Zb[0][j] = z0[j];
         if (ws->feedback_kind == PDB_NMPC_FEEDBACK_TANGENT) {

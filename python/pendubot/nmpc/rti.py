@@ -186,28 +186,31 @@ class Rti:
             self.Zb[0, :NX] = np.array(self.fns.F(x, u)).reshape(NX)
             self.Zb[0, NX] = u
             self._z_meas = None
-        self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+        self.rebuild()
         self.sqp_steps = 1
         for _ in range(self.ocp.sqp_iterations - 1):   # full steps at z_0 first (pdb_nmpc.c)
             sol = self.solve_qp(np.zeros(NZ))
             if sol.status not in (0, 1) or not (np.all(np.isfinite(sol.v))
                                                 and np.all(np.isfinite(sol.z))):
+                self.adv = sol   # this QP's for dz_0 = 0: the tangent's, not solved again
                 break
             self.Zb = self.Zb + sol.z
             self.Vb = self.Vb + sol.v
-            self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
+            self.rebuild()
             self.sqp_steps += 1
-        self.adv = None
-        if self.ocp.feedback == "tangent":
+        if self.ocp.feedback != "tangent":
+            self.adv = None
+        elif self.adv is None:
             self.adv = self.solve_qp(np.zeros(NZ))
         self.prep_s = time.perf_counter() - t0
         return self.prep_s
 
     def rebuild(self) -> None:
-        """The prepared QP built again at the same guess, for new weights or a new reference
-        (as pdb_nmpc_set_weights, set_terminal and a new ref at the feedback rebuild the C's
-        Hessians and gradients): nothing linearized anew, no prediction, no extra Gauss-Newton
-        steps; the tangent's QP solved at the next feedback."""
+        """The QP built at the current guess (prepare's, after its prediction and after each
+        extra step). Alone: the prepared QP for new weights or a new reference at the same
+        guess, as pdb_nmpc_set_weights, set_terminal and a new ref at the feedback rebuild the
+        C's Hessians and gradients (no prediction, no extra Gauss-Newton steps); the tangent's
+        QP then solved at the next feedback."""
         self.qp = build_qp(self.ocp, self.fns, self.ref, self.P, self.Zb, self.Vb)
         self.adv = None
 
