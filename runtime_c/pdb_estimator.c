@@ -16,6 +16,9 @@
 #define EST_PI 3.14159265358979323846
 #define EN PDB_EST_N   /* the EKF's state: 4, or 5 with the disturbance */
 
+#ifndef PDB_EST_STICK
+#define PDB_EST_STICK 0   /* 1: the Coulomb friction by velocity stepping (export.est_coulomb_ints) */
+#endif
 #ifndef PDB_EST_COULOMB
 #define PDB_EST_COULOMB 0   /* 1 with PDB_EST_COULOMB_WIDTH (export.est_coulomb_*: when set) */
 #endif
@@ -142,6 +145,29 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
 #endif
 #if PDB_EST_COULOMB
     {
+#if PDB_EST_STICK
+        /* velocity stepping: the friction over the sample is the torque that stops the
+         * arm's friction-free rate within it when at most c can (the arm stays stuck: its
+         * rate, and what u and d do to it, held at 0), else c against that rate. The
+         * smooth sign below cannot be that steep, and its model arm creeps through a stick
+         * the rig's arm sits in: the rates and the observer then hunt (docs/estimator.md) */
+        double f;
+        int i, j;
+        pdb_est_model_step(x, u, xn, F, G);
+        f = G[1] > 0.0 ? xn[1] / G[1] : 0.0;
+        if (G[1] > 0.0 && fabs(f) <= e->coulomb) {
+            const double F1[4] = {F[4], F[5], F[6], F[7]};
+            const double G1 = G[1];
+            for (i = 0; i < 4; ++i) {
+                xn[i] -= G[i] * f;
+                for (j = 0; j < 4; ++j) F[4 * i + j] -= G[i] * F1[j] / G1;
+            }
+            for (i = 0; i < 4; ++i) G[i] = 0.0;
+        } else if (G[1] > 0.0) {   /* (G[1] = d dq1 / d u > 0 on any pendubot's model) */
+            f = copysign(e->coulomb, f);
+            for (i = 0; i < 4; ++i) xn[i] -= G[i] * f;
+        }
+#else
         /* the arm's Coulomb friction, held over the sample at the smooth sign of the rate
          * it starts from: a reversal turns it at once, where d alone would take its time
          * constant to follow (the arm hunting about a stick). The sign is never steeper
@@ -154,6 +180,7 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
         int i;
         pdb_est_model_step(x, u - e->coulomb * t, xn, F, G);
         for (i = 0; i < 4; ++i) F[4 * i + 1] -= G[i] * slope;
+#endif
     }
 #else
     (void)e;

@@ -27,8 +27,9 @@ X0 = np.array([-math.pi / 2, 0, 0.05, 0.5])    # hanging, a small push: the swin
 C_ARM = 0.04                                    # N m: the plant's Coulomb friction here
 
 
-def _with(cfg, width, coulomb1=C_ARM, gain=0.0):
-    c = replace_section(cfg, "estimator", kind="ekf", delay=0, coulomb_width=width)
+def _with(cfg, width, coulomb1=C_ARM, gain=0.0, model="smooth"):
+    c = replace_section(cfg, "estimator", kind="ekf", delay=0, coulomb_width=width,
+                        coulomb_model=model)
     return replace_section(c, "compensation", coulomb1=coulomb1, coulomb_gain=gain)
 
 
@@ -106,17 +107,20 @@ def test_the_held_friction_never_turns_the_model_rate_over(cfg, design):
         assert -1.0 < F[1, 1] < 1.0, (c, F[1, 1])
 
 
-@pytest.fixture(scope="module", params=[0, 2], ids=["delay0", "delay2"])
+@pytest.fixture(scope="module", params=[(0, "smooth"), (2, "smooth"), (0, "stick"), (2, "stick")],
+                ids=["delay0", "delay2", "stick-delay0", "stick-delay2"])
 def c_estimate(request, tmp_path_factory, cfg):
     """The C controller of the friction-modelling EKF with the Coulomb estimate moving
     (coulomb1 0, coulomb_gain as the default's), with no delay and with two samples (the
     look-ahead through the delay steps the same friction)."""
     # the noises this loop was sized for (the default's of before 2026-12-24): with the
     # default's quicker rates the estimate stays below 0.005 N m in its 9 s at delay 2
-    c = replace_section(_with(cfg, 0.03, coulomb1=0.0, gain=0.03), "estimator",
-                        delay=request.param, disturbance_noise=3e-3,
+    delay, model = request.param
+    c = replace_section(_with(cfg, 0.03 if model == "smooth" else 0.0, coulomb1=0.0, gain=0.03,
+                              model=model), "estimator",
+                        delay=delay, disturbance_noise=3e-3,
                         process_noise=type(cfg.estimator.process_noise)((1e-6, 3e-3, 1e-6, 3e-3)))
-    d, lib, h = built_library(c, tmp_path_factory, f"coulomb-{request.param}")
+    d, lib, h = built_library(c, tmp_path_factory, f"coulomb-{delay}-{model}")
     return c, d, CController(lib, h)
 
 
@@ -135,7 +139,8 @@ def test_c_equals_python_with_the_friction_in_the_model(c_estimate):
         gap = max(gap, abs(r.u - u_c[k]), float(np.max(np.abs(p.estimate() - est_c[k]))))
     assert gap <= 1e-9
     assert p.comp.coulomb > 0.005                       # the estimate moved ...
-    plain = Controller(make_design(replace_section(c, "estimator", coulomb_width=0.0)))
+    plain = Controller(make_design(replace_section(c, "estimator", coulomb_width=0.0,
+                                                   coulomb_model="smooth")))
     plain.reset()
     diff = 0.0
     for k, q in enumerate(qs):
@@ -170,3 +175,92 @@ def test_the_macros_and_the_key_only_where_the_term_acts(cfg, tmp_path):
 def test_a_width_out_of_range_is_named(cfg, bad):
     with pytest.raises(ConfigError, match=re.escape(f"estimator.coulomb_width = {bad!r}")):
         _validate(replace_section(cfg, "estimator", coulomb_width=bad))
+
+
+def _stick_estimator(cfg, c=C_ARM):
+    est = AngleEstimator(make_design(_with(cfg, 0.0, model="stick")))
+    est.coulomb = c
+    return est
+
+
+def _free_step(est, x, u):
+    xn, _, G = est._predict_fn(x, u)
+    return np.asarray(xn).reshape(4), np.asarray(G).reshape(4)
+
+
+def test_the_stick_model_holds_the_arm_while_c_can_and_slides_beyond(cfg):
+    """Velocity stepping against its definition: from the arm at rest, a torque whose
+    friction-free step would leave the arm's rate within c G1 (G1 = d dq1' / d u) leaves it
+    at exactly 0; beyond, the rate is the friction-free one less c G1 (first order in c:
+    the step of u - c against the model stepped here at u - c, to 1e-6); the two meet at
+    the edge (no jump)."""
+    est = _stick_estimator(cfg)
+    x = np.array([-math.pi / 2 + 0.01, 0.0, math.pi - 0.01, 0.0])   # near mid, arm at rest
+    x0, G0 = _free_step(est, x, 0.0)
+    u_edge = -x0[1] / G0[1] + C_ARM   # where the friction-free rate reaches c G1 (first order)
+    for u in (0.0, 0.5 * u_edge, u_edge - 1e-9):
+        xn, _, G = est._model_step(x, u)
+        assert xn[1] == pytest.approx(0.0, abs=1e-12), u
+        assert not np.any(G), u          # stuck: the torque and d do not reach the step
+    for u in (u_edge + 1e-6, u_edge + 0.05, 0.3):
+        xn, _, _ = est._model_step(x, u)
+        exact, _ = _free_step(est, x, u - C_ARM)
+        assert np.max(np.abs(xn - exact)) <= 1e-6, u
+        assert xn[1] > 0, u
+    lo = est._model_step(x, u_edge - 1e-9)[0]
+    hi = est._model_step(x, u_edge + 1e-9)[0]
+    assert np.max(np.abs(hi - lo)) <= 1e-7
+
+
+def test_the_stick_model_jacobian_against_finite_differences(cfg):
+    """F and G of both regimes (stuck, sliding either way) against central differences.
+    F is first order in the friction torque f: it leaves out the input gain's slope
+    (xn = xn0 - G f, and d G / d x f is not in F, as in the smooth model), so the
+    differences are matched with that term added back from G's own differences."""
+    est = _stick_estimator(cfg)
+    h = 1e-7
+    for x, u, stuck in ((np.array([-1.5, 1e-4, 3.1, 0.02]), 0.01, True),
+                        (np.array([-1.5, 0.3, 3.1, -0.5]), 0.1, False),
+                        (np.array([-1.6, -0.4, 3.2, 0.5]), -0.05, False)):
+        _, F, G = est._model_step(x, u)
+        x0, G0 = _free_step(est, x, u)
+        f = x0[1] / G0[1] if stuck else math.copysign(C_ARM, x0[1])
+        assert (abs(x0[1] / G0[1]) <= C_ARM) == stuck
+        for j in range(4):
+            dx = np.zeros(4)
+            dx[j] = h
+            fd = (est._model_step(x + dx, u)[0] - est._model_step(x - dx, u)[0]) / (2 * h)
+            dG = (_free_step(est, x + dx, u)[1] - _free_step(est, x - dx, u)[1]) / (2 * h)
+            left_out = -dG * f + (G0 * f * dG[1] / G0[1] if stuck else 0.0)
+            assert np.max(np.abs(fd - (F[:, j] + left_out))) <= 1e-6, (x, j)
+            assert np.max(np.abs(left_out)) <= C_ARM * np.max(np.abs(dG)) * 2 + 1e-12
+        fu = (est._model_step(x, u + h)[0] - est._model_step(x, u - h)[0]) / (2 * h)
+        dG = (_free_step(est, x, u + h)[1] - _free_step(est, x, u - h)[1]) / (2 * h)
+        left_out = -dG * f + (G0 * f * dG[1] / G0[1] if stuck else 0.0)
+        assert np.max(np.abs(fu - (G + left_out))) <= 1e-6, x
+
+
+def test_the_stick_macro_and_key_only_when_chosen(cfg, tmp_path):
+    stick = _with(cfg, 0.0, model="stick")
+    generate(make_design(stick), tmp_path / "stick")
+    h = (tmp_path / "stick" / "pdb_data.h").read_text()
+    assert re.search(r"#define PDB_EST_COULOMB 1\b", h)
+    assert re.search(r"#define PDB_EST_STICK 1\b", h)
+    assert "PDB_EST_COULOMB_WIDTH" not in h
+    assert config_dict(stick)["estimator"]["coulomb_model"] == "stick"
+    smooth = _with(cfg, 0.03)
+    assert "coulomb_model" not in config_dict(smooth)["estimator"]   # older designs keep their hash
+    generate(make_design(smooth), tmp_path / "smooth")
+    assert "PDB_EST_STICK" not in (tmp_path / "smooth" / "pdb_data.h").read_text()
+
+
+@pytest.mark.parametrize("bad", ["sticky", "", "Stick"])
+def test_a_coulomb_model_not_known_is_named(cfg, bad):
+    with pytest.raises(ConfigError, match=re.escape(f"estimator.coulomb_model = {bad!r}")):
+        _validate(replace_section(cfg, "estimator", coulomb_model=bad))
+
+
+def test_a_width_with_the_stick_model_is_named(cfg):
+    with pytest.raises(ConfigError, match=r"estimator.coulomb_width = 0.05: must be 0 with "
+                                          r'coulomb_model = "stick"'):
+        _validate(replace_section(cfg, "estimator", coulomb_model="stick", coulomb_width=0.05))

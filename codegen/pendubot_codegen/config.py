@@ -332,6 +332,12 @@ class Estimator:
     # there: the other kinds, or no friction to take c from, leave it out). Written to
     # design.json only where it acts (contract.config_dict): other designs keep their hash.
     coulomb_width: float = 0.0
+    # ekf: how that friction is stepped. "smooth": c tanh(dq1 / coulomb_width) held over the
+    # sample; "stick": velocity stepping (the friction over the sample stops the arm when
+    # at most c can, else it is c against the rate; coulomb_width then 0), which the smooth
+    # sign cannot be steep enough for (docs/estimator.md). Written to design.json when not
+    # "smooth" (contract.config_dict): other designs keep their hash.
+    coulomb_model: str = "smooth"
 
 
 #: [estimator] keys of the MHE only: design.json holds them when not at their defaults
@@ -1032,6 +1038,10 @@ def _validate(cfg: Config) -> None:
              "must be > 0")
     _require(e.coulomb_width == 0 or 1e-3 <= e.coulomb_width <= 10.0, "estimator.coulomb_width",
              e.coulomb_width, "must be 0 (no friction in the model) or a rate from 1e-3 to 10 rad/s")
+    _require(e.coulomb_model in ("smooth", "stick"), "estimator.coulomb_model", e.coulomb_model,
+             'must be "smooth" (c tanh(dq1 / coulomb_width)) or "stick" (velocity stepping)')
+    _require(e.coulomb_model != "stick" or e.coulomb_width == 0, "estimator.coulomb_width",
+             e.coulomb_width, 'must be 0 with coulomb_model = "stick" (the stick model has no width)')
     for key, val, lo in (("estimator.process_noise", e.process_noise.v, 0.0),
                          ("estimator.angle_noise", e.angle_noise.v, 1e-12)):
         _require(all(lo <= v <= 1e3 for v in val), key, list(val),

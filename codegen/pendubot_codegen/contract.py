@@ -71,6 +71,8 @@ def config_dict(cfg) -> dict:
             d["swingup"]["plan"].pop(key)
     if coulomb_width(cfg) == 0:   # where it does not act (0, another kind, no friction to model)
         d["estimator"].pop("coulomb_width")
+    if cfg.estimator.coulomb_model == Estimator.coulomb_model:   # added later: written when set
+        d["estimator"].pop("coulomb_model")
     if "nmpc" in d:   # keys added later, written when set, so NMPC designs keep their hash
         for key in ("lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale",
                     "sqp_iterations"):

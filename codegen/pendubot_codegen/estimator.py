@@ -53,3 +53,15 @@ def coulomb_width(cfg) -> float:
     e = cfg.estimator
     return e.coulomb_width if e.kind == "ekf" and coulomb_feedforward(cfg) else 0.0
 
+
+def coulomb_model(cfg) -> str:
+    """How the EKF's model steps the arm's Coulomb friction: "none" where it has none (as
+    coulomb_width), else estimator.coulomb_model ("smooth": the width's tanh; "stick":
+    velocity stepping, the sample's friction stopping the arm when at most c can)."""
+    e = cfg.estimator
+    if e.kind != "ekf" or not coulomb_feedforward(cfg):
+        return "none"
+    if e.coulomb_model == "stick":
+        return "stick"
+    return "smooth" if e.coulomb_width > 0 else "none"
+

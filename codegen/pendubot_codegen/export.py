@@ -42,7 +42,7 @@ from .design import Design, make_design
 from .qp import osqp_settings, qp_matrices
 from .qp_stages import riccati_data, riccati_functions
 from .compensation import coulomb_feedforward, intent_gain, observer_direction, observer_gain
-from .estimator import coulomb_width, ekf_covariances, kalman_gain, noise_covariances
+from .estimator import coulomb_model, coulomb_width, ekf_covariances, kalman_gain, noise_covariances
 from .task import START, x_ref as equilibrium_state
 from .model import (EQUILIBRIA, TRUTH_PARAMS, dynamics_expr, estimator_step_function,
                     pendulum_energy_expr, rk4_expr, total_energy_expr, truth_functions)
@@ -336,7 +336,8 @@ def est_coulomb_scalars(cfg) -> list[tuple[str, float]]:
 
 
 def est_coulomb_ints(cfg) -> list[tuple[str, int]]:
-    return [("EST_COULOMB", 1)] if coulomb_width(cfg) > 0 else []
+    m = coulomb_model(cfg)
+    return ([("EST_COULOMB", 1)] if m != "none" else []) + ([("EST_STICK", 1)] if m == "stick" else [])
 
 
 def estimator_arrays(design: Design) -> list[tuple[str, str, str]]:

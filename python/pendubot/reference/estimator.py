@@ -45,7 +45,7 @@ import math
 import numpy as np
 
 from pendubot_codegen.config import ESTIMATOR_DELAY_MAX as DELAY_MAX
-from pendubot_codegen.estimator import coulomb_width, ekf_covariances, kalman_gain, noise_covariances
+from pendubot_codegen.estimator import coulomb_model, coulomb_width, ekf_covariances, kalman_gain, noise_covariances
 from pendubot_codegen.model import estimator_step_function
 
 from pendubot.reference.supervisor import BALANCING
@@ -72,7 +72,8 @@ class AngleEstimator:
         self.gate, self.gate_rate, self.gate_margin = e.gate, e.gate_rate.v, e.gate_margin
         self.gate_max_missing, self.angle_range = e.gate_max_missing, e.angle_range
         self.x_ref = np.array(design.x_ref[:4], float)
-        self.coulomb_width = coulomb_width(cfg)   # 0: no friction in the model
+        self.coulomb_width = coulomb_width(cfg)   # 0: no friction in the model (or "stick")
+        self.coulomb_stick = coulomb_model(cfg) == "stick"
         Q, R = noise_covariances(cfg)
         self.R = np.diag(R).copy()
         self.Q, self.P0 = ekf_covariances(cfg)     # n x n: n = 5 with the disturbance state
@@ -174,6 +175,8 @@ class AngleEstimator:
         xn, F = d xn / d x (4 x 4) and G = d xn / d u, as pdb_estimator.c's ekf_step."""
         if self.n == 5:
             u = u + self.d
+        if self.coulomb_stick:
+            return self._stick_step(x, u)
         slope = 0.0
         if self.coulomb_width > 0:
             # never steeper than the slope that stops the arm in one sample at x* (held over
@@ -188,6 +191,27 @@ class AngleEstimator:
         if self.coulomb_width > 0:
             F[:, 1] -= G * slope
         return np.asarray(xn).reshape(4), F, G
+
+    def _stick_step(self, x, u: float):
+        """The model step with the arm's Coulomb friction by velocity stepping
+        (estimator.coulomb_model = "stick"): the friction over the sample is the torque f
+        that stops the arm's friction-free rate within it when |f| <= c (stuck: the arm's
+        rate 0, and F's rows and G with it, as the step does not depend on them there),
+        else c against that rate; xn(u - f) taken to first order in f, as pdb_estimator.c."""
+        xn, F, G = self._predict_fn(x, u)
+        xn = np.asarray(xn).reshape(4).copy()
+        F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
+        G = np.asarray(G).reshape(4).copy()
+        if G[1] <= 0:   # (d dq1 / d u > 0 on any pendubot's model)
+            return xn, F, G
+        f = xn[1] / G[1]
+        if abs(f) <= self.coulomb:
+            xn -= G * f
+            F -= np.outer(G, F[1]) / G[1]
+            G = np.zeros(4)
+        else:
+            xn -= G * math.copysign(self.coulomb, f)
+        return xn, F, G
 
     def _predict(self, u: float) -> None:
         if self.kind == "kf":
