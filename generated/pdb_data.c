@@ -1,7 +1,7 @@
 /*
  * pdb_data.c: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4
+ * Design hash:   90ff0c03e6b4bdeb00a9ccb38e2a027d340929e3253a656df0e60961b0991141
  */
 #include "pdb_data.h"
 

@@ -1,7 +1,7 @@
 /*
  * pdb_data.h: controller data of one pendubot design. Generated: do not edit.
  * Configuration: paper.toml
- * Design hash:   622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4
+ * Design hash:   90ff0c03e6b4bdeb00a9ccb38e2a027d340929e3253a656df0e60961b0991141
  * QP backend: daqp
  * Tools: casadi 3.8.2, daqp 0.11.0, jinja2 3.1.6, numpy 2.4.6, scipy 1.17.1
  *
@@ -12,7 +12,7 @@
 #ifndef PDB_DATA_H
 #define PDB_DATA_H
 
-#define PDB_DESIGN_HASH "622723edc24aab34f2e80d5e4ec00ed59b5921ccf2041e8ad86c9ddd88d199a4"
+#define PDB_DESIGN_HASH "90ff0c03e6b4bdeb00a9ccb38e2a027d340929e3253a656df0e60961b0991141"
 #define PDB_TASK "mid"
 #define PDB_N_STATE 5
 #define PDB_N 100
@@ -68,13 +68,12 @@
 #define PDB_COMP_COULOMB1 (0.0)
 #define PDB_COMP_COULOMB_GAIN (0.03)
 #define PDB_COMP_COULOMB_MAX (0.1)
-#define PDB_COMP_COULOMB_WIDTH (0.02)
-#define PDB_COMP_COULOMB_INTENT (0.005)
+#define PDB_COMP_COULOMB_WIDTH (0.1)
+#define PDB_COMP_COULOMB_INTENT (0.002)
 #define PDB_COMP_INTENT_GAIN (0.3934693402873666)
 #define PDB_EST_GATE_MARGIN (0.1)
 #define PDB_EST_ANGLE_RANGE (1000000.0)
 #define PDB_FEAS_TOL (1e-06)
-#define PDB_EST_COULOMB_WIDTH (0.05)
 #define PDB_PLAN_CLIMB_MARGIN (0.05)
 #define PDB_REC_BRAKE_ENERGY (0.3)
 #define PDB_REC_BRAKE_KP (0.2)
@@ -110,6 +109,7 @@
 #define PDB_COMP_ESTIMATE 1
 #define PDB_COMP_INTENT_FILTER 1
 #define PDB_EST_COULOMB 1
+#define PDB_EST_STICK 1
 #define PDB_PLAN_RUNGS 3
 #define PDB_PLAN_MAIN_RUNG 0
 #define PDB_LADDER_LEN_SUM 350

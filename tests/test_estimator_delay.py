@@ -123,13 +123,28 @@ def test_the_ekf_told_of_the_delay_estimates_the_present_state(cfg, d, disturban
     for told in (0, d):
         # (no Coulomb friction in the EKF's model: the plant here has none)
         c = replace_section(cfg, "estimator", kind="ekf", delay=told,
-                            disturbance_noise=disturbance, coulomb_width=0.0)
+                            disturbance_noise=disturbance, coulomb_width=0.0,
+                            coulomb_model="smooth")
         xs, est, _ = _exact_loop(c, d)
         err[told] = float(np.max(np.abs(est[200:] - xs[200:])))
         if told == d:
             assert abs(_wrap(xs[-1][2] - math.pi)) < 0.05   # swung up and balancing
     assert err[d] <= 1e-9, err
     assert err[0] >= 1e-3, err
+
+
+def _stick_rk4(f, y, u, coulomb, T, substeps):
+    """The arm's Coulomb friction by velocity stepping ([estimator] coulomb_model = "stick",
+    the default's) on this file's RK4: the friction-free step, its input gain by central
+    differences, the torque that stops the arm within the sample when at most c, else c
+    against its rate, taken to first order."""
+    y0 = _rk4(f, y, u, T, substeps)
+    h = 1e-5
+    g = (_rk4(f, y, u + h, T, substeps) - _rk4(f, y, u - h, T, substeps)) / (2 * h)
+    fr = y0[1] / g[1]
+    if abs(fr) > coulomb:
+        fr = math.copysign(coulomb, fr)
+    return y0 - g * fr
 
 
 @pytest.mark.parametrize("kind,disturbance", [("ekf", 3e-3), ("ekf", 0.0), ("kf", 0.0)])
@@ -165,6 +180,9 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
                     e = y - xr
                     e[0], e[2] = _wrap(e[0]), _wrap(e[2])
                     y = y + (Ad @ e + Bd * u - e)
+                elif est.coulomb_stick:
+                    y = _stick_rk4(f, y, u + (est.d if disturbance else 0.0), est.coulomb,
+                                   c.mpc.T, c.estimator.substeps)
                 else:
                     # with the arm's Coulomb friction of the model (estimator.coulomb_width,
                     # at the estimate c the controller handed over), held over the sample

@@ -298,8 +298,9 @@ def test_coulomb_estimate_is_kept_over_a_hand_over_and_clipped(cfg, design, rng)
     c = Controller(design)
     comp = c.comp
     assert comp.coulomb == cfg.compensation.coulomb1
-    # beyond coulomb_max, long enough for the configured step to get there
-    seq = _friction_sequence(design, 0.5, 0.0, int(40 / cfg.compensation.coulomb_gain), rng)
+    # beyond coulomb_max, long enough for the configured step and sign to get there (the
+    # wider the fit's sign, the smaller s at these rates and the slower the estimate)
+    seq = _friction_sequence(design, 0.5, 0.0, int(100 / cfg.compensation.coulomb_gain), rng)
     for e, u in seq:
         comp.update(np.append(e, 0.0), u)
     assert comp.coulomb == cfg.compensation.coulomb_max
