@@ -685,7 +685,7 @@ pdb_status_t pdb_step_angles(pdb_ws_t *ws, const double q[2], double *u, pdb_inf
         return PDB_ERR_ARG;
     }
     u_prev = ws->u_prev;
-    ws->est.coulomb = ws->comp_coulomb;   /* the friction the EKF models (PDB_EST_COULOMB_WIDTH) */
+    ws->est.coulomb = ws->comp_coulomb;   /* the friction the EKF models (PDB_EST_COULOMB) */
     pdb_est_measure(&ws->est, q, u_prev, x);
     st = pdb_step(ws, x, u, info);
     info->rejected = ws->est.missing;

@@ -127,10 +127,13 @@ def test_filters_estimate_the_rates_better_than_differences(cfg):
     the true rate, RMS over the last second, of each filter and of the backward
     differences of the same quantized angles (the same loop: its torques, the law's
     sign's chatter among them, are the filter's own). Measured: the EKF 0.58 of the
-    differences' error (0.57 with the default of 2026-12-24), the kf less; a filter that
-    only smoothed the differences, or lagged them, would not be below 0.65. (Against the
-    difference kind's own loop, as this test was first written, the default of
-    2026-12-24 was 0.50 by a hair: another loop, other torques.)"""
+    differences' error (0.57 with the default of 2026-12-24), the kf 0.28. This shows the
+    filters well below the raw differences, not below any smoother of them: on the same
+    loop an exponential average of the differences (0.5) scores 0.56 and a 6-tap moving
+    average 0.50 (an independent review's figures); the EKF's worth is in the swing-up's
+    fast motion, the delay and the disturbance (the tests of those). (Against the
+    difference kind's own loop, as this test was first written (bar 0.5), the default of
+    2026-12-24 gave 0.48 and this one 0.52: other loops, other torques.)"""
     x0 = X_MID + np.array([0.02, 0.0, -0.03, 0.0])
     for kind in ("kf", "ekf"):
         c = with_estimator(cfg, kind=kind)

@@ -250,6 +250,15 @@ def test_the_stick_macro_and_key_only_when_chosen(cfg, tmp_path):
     assert config_dict(stick)["estimator"]["coulomb_model"] == "stick"
     smooth = _with(cfg, 0.03)
     assert "coulomb_model" not in config_dict(smooth)["estimator"]   # older designs keep their hash
+    # where it does not act (another kind, no Coulomb friction to model): neither the macro
+    # nor the key, so the design's hash is the one without it
+    for c in (replace_section(stick, "estimator", kind="kf", disturbance_noise=0.0),
+              _with(cfg, 0.0, coulomb1=0.0, gain=0.0, model="stick")):
+        assert "coulomb_model" not in config_dict(c)["estimator"]
+        assert config_dict(c) == config_dict(replace_section(c, "estimator", coulomb_model="smooth"))
+        out = tmp_path / f"off-{c.estimator.kind}-{c.compensation.coulomb1}"
+        generate(make_design(c), out)
+        assert "PDB_EST_STICK" not in (out / "pdb_data.h").read_text()
     generate(make_design(smooth), tmp_path / "smooth")
     assert "PDB_EST_STICK" not in (tmp_path / "smooth" / "pdb_data.h").read_text()
 

@@ -139,23 +139,34 @@ def _stick_rk4(f, y, u, coulomb, T, substeps):
     differences, the torque that stops the arm within the sample when at most c, else c
     against its rate, taken to first order."""
     y0 = _rk4(f, y, u, T, substeps)
-    h = 1e-5
+    h = 1e-4   # the step is nearly affine in u: the difference's rounding, not its truncation, rules
     g = (_rk4(f, y, u + h, T, substeps) - _rk4(f, y, u - h, T, substeps)) / (2 * h)
     fr = y0[1] / g[1]
-    if abs(fr) > coulomb:
+    stuck = abs(fr) <= coulomb
+    if not stuck:
         fr = math.copysign(coulomb, fr)
-    return y0 - g * fr
+    return y0 - g * fr, stuck
 
 
-@pytest.mark.parametrize("kind,disturbance", [("ekf", 3e-3), ("ekf", 0.0), ("kf", 0.0)])
+@pytest.mark.parametrize("kind,disturbance,friction", [
+    ("ekf", 3e-3, None), ("ekf", 0.0, None), ("kf", 0.0, None),
+    ("ekf", 3e-3, "stick"), ("ekf", 3e-3, "smooth")])
 @pytest.mark.parametrize("d", [2, 3, 4])
 def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
-        cfg, d, kind, disturbance):
+        cfg, d, kind, disturbance, friction):
     """At every step the controller's estimate is the filter's (at instant k-d+1, after
     its update at k-d and one prediction with u(k-d)) propagated here by RK4 (kf: the
     linearized model) through u(k-d+1) .. u(k-1), the torques this test recorded (the
-    EKF with its torque disturbance added and the arm's Coulomb friction taken away)."""
+    EKF with its torque disturbance added and the arm's Coulomb friction taken away).
+    `friction`: the EKF's model with the arm's Coulomb friction at a fixed 0.04 N m
+    (coulomb1, no fit), as a stick or at the smooth sign of 0.05 rad/s, so that the
+    look-ahead steps through stuck samples (counted); None: the default's (its fit stays
+    near 0 on this plant without friction)."""
     c = replace_section(cfg, "estimator", kind=kind, delay=d, disturbance_noise=disturbance)
+    if friction is not None:
+        c = replace_section(c, "estimator", coulomb_model=friction,
+                            coulomb_width=0.05 if friction == "smooth" else 0.0)
+        c = replace_section(c, "compensation", coulomb1=0.04, coulomb_gain=0.0)
     design = make_design(c)
     ctrl = Controller(design)
     ctrl.reset()
@@ -164,7 +175,7 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
     Ad, Bd, xr = np.array(design.Ad), np.array(design.Bd).reshape(4), np.array(design.x_ref[:4])
     # the kf filters in balancing only: from near the top, the ekf from the swing-up's start
     x = _start(c).copy()
-    hist, us, checked = [], [], 0
+    hist, us, checked, stuck_steps = [], [], 0, 0
     gap = 0.0
     for k in range(500):
         hist.append(RES * np.floor(np.array([x[0], x[2]]) / RES))
@@ -181,8 +192,9 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
                     e[0], e[2] = _wrap(e[0]), _wrap(e[2])
                     y = y + (Ad @ e + Bd * u - e)
                 elif est.coulomb_stick:
-                    y = _stick_rk4(f, y, u + (est.d if disturbance else 0.0), est.coulomb,
-                                   c.mpc.T, c.estimator.substeps)
+                    y, stuck = _stick_rk4(f, y, u + (est.d if disturbance else 0.0), est.coulomb,
+                                          c.mpc.T, c.estimator.substeps)
+                    stuck_steps += stuck
                 else:
                     # with the arm's Coulomb friction of the model (estimator.coulomb_width,
                     # at the estimate c the controller handed over), held over the sample
@@ -196,6 +208,8 @@ def test_the_estimate_is_the_delayed_one_propagated_through_the_torques_since(
         x = m.step(x, r.u, c.mpc.T)
     assert checked > 400, checked
     assert gap <= 1e-11, gap
+    if friction == "stick":
+        assert stuck_steps >= 20, stuck_steps
 
 
 # --- C against the Python reference -----------------------------------------------------

@@ -16,7 +16,7 @@ import numpy as np
 
 from .config import MHE_KEYS, ConfigError, Estimator, Nmpc, Plan
 from .design import Design, design_arrays
-from .estimator import coulomb_width
+from .estimator import coulomb_model, coulomb_width
 
 SCHEMA_VERSION = 1
 
@@ -71,7 +71,7 @@ def config_dict(cfg) -> dict:
             d["swingup"]["plan"].pop(key)
     if coulomb_width(cfg) == 0:   # where it does not act (0, another kind, no friction to model)
         d["estimator"].pop("coulomb_width")
-    if cfg.estimator.coulomb_model == Estimator.coulomb_model:   # added later: written when set
+    if coulomb_model(cfg) != "stick":   # added later: written where it acts, so others keep their hash
         d["estimator"].pop("coulomb_model")
     if "nmpc" in d:   # keys added later, written when set, so NMPC designs keep their hash
         for key in ("lost_Q", "lost_R", "guess_rate", "feedback", "qp_lam_scale",
