@@ -43,18 +43,24 @@ def run(cfg, coulomb1: float, seconds: float):
                              "initial": {"kind": "balance"},
                              "truth": {"friction": {"coulomb1": coulomb1, "width": 0.01}}})
     spec = dataclasses.replace(draw_run(sc, cfg, 0), x0=tuple(X_MID + np.array(OFFSET)))
-    ctrl = Controller(design)
-    est = []
+    return fly(cfg, spec, lambda ctrl: ctrl.comp.coulomb, design)
+
+
+def fly(cfg, spec, probe, design=None):
+    """The run `spec` in the Python reference: its trajectory, and probe(controller) after
+    each balancing step's compensation (benchmarks/stick_cycle.py uses it too)."""
+    ctrl = Controller(design or make_design(cfg))
+    log = []
     update = ctrl.comp.update
 
-    def logged(e, u_prev):         # the estimate after each balancing step
+    def logged(e, u_prev):
         out = update(e, u_prev)
-        est.append(ctrl.comp.coulomb)
+        log.append(probe(ctrl))
         return out
     ctrl.comp.update = logged
     _, rk4 = truth_functions(cfg.simulation.substeps)
     tr = simulate_rig(spec, ctrl, rk4, cfg.mpc.T)
-    return tr, np.array(est)
+    return tr, np.array(log)
 
 
 def main() -> int:

@@ -23,12 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot.reference.controller import Controller
-from pendubot.sim.rig import draw_run, simulate_rig
+from friction_cycle import fly
+
+from pendubot.sim.rig import draw_run
 from pendubot.sim.scenario import load_scenario
 from pendubot_codegen.config import load_config
 from pendubot_codegen.design import make_design
-from pendubot_codegen.model import TRUTH_PARAMS, truth_functions
+from pendubot_codegen.model import TRUTH_PARAMS
 
 COUNT = 2 * math.pi / 8000
 REPO = Path(__file__).resolve().parents[1]
@@ -44,20 +45,9 @@ def variants(cfg):
     return [("smooth sign (2026-12-24)", before), ("stick (the default)", cfg)]
 
 
-def fly(cfg, spec):
-    """The run in the Python reference: true states, and (d_hat, c) per balancing step."""
-    ctrl = Controller(make_design(cfg))
-    log = []
-    update = ctrl.comp.update
-
-    def logged(e, u_prev):
-        v = update(e, u_prev)
-        log.append((len(log), ctrl.comp.d_hat, ctrl.comp.coulomb))
-        return v
-    ctrl.comp.update = logged
-    _, rk4 = truth_functions(cfg.simulation.substeps)
-    tr = simulate_rig(spec, ctrl, rk4, cfg.mpc.T)
-    return tr, np.array(log)
+def fly_logged(cfg, spec):
+    """The run in the Python reference: its trajectory, and (step, d_hat, c) per balancing step."""
+    return fly(cfg, spec, lambda ctrl: (0, ctrl.comp.d_hat, ctrl.comp.coulomb))
 
 
 def main() -> None:
@@ -76,7 +66,7 @@ def main() -> None:
     for i in a.runs:
         spec = draw_run(sc, cfg, i)
         for name, c in variants(cfg):
-            tr, log = fly(c, spec)
+            tr, log = fly_logged(c, spec)
             e = np.array([(x[0] - q1_ref + math.pi) % (2 * math.pi) - math.pi for x in tr.x[-n:]]) / COUNT
             traces[(i, name)] = (np.arange(len(tr.x))[-n:] * T, e, log[-n:, 1] if len(log) >= n else None)
             c_end = log[-1, 2] if len(log) else math.nan
