@@ -150,7 +150,9 @@ static void ekf_step(const pdb_est_t *e, const double x[4], double u, double xn[
          * arm's friction-free rate within it when at most c can (the arm stays stuck: its
          * rate, and what u and d do to it, held at 0), else c against that rate. The
          * smooth sign below cannot be that steep, and its model arm creeps through a stick
-         * the rig's arm sits in: the rates and the observer then hunt (docs/estimator.md) */
+         * the rig's arm sits in: the rates and the observer then hunt. The price: in a stuck
+         * sample the rate's and d's gains are 0, so a creep the model does not predict is
+         * not seen until the torque exceeds c (docs/estimator.md) */
         double f;
         int i, j;
         pdb_est_model_step(x, u, xn, F, G);

@@ -335,8 +335,8 @@ class Estimator:
     # ekf: how that friction is stepped. "smooth": c tanh(dq1 / coulomb_width) held over the
     # sample; "stick": velocity stepping (the friction over the sample stops the arm when
     # at most c can, else it is c against the rate; coulomb_width then 0), which the smooth
-    # sign cannot be steep enough for (docs/estimator.md). Written to design.json when not
-    # "smooth" (contract.config_dict): other designs keep their hash.
+    # sign cannot be steep enough for (docs/estimator.md). Written to design.json only where
+    # "stick" acts (contract.config_dict): other designs keep their hash.
     coulomb_model: str = "smooth"
 
 
