@@ -185,12 +185,16 @@ class AngleEstimator:
             t = math.tanh(x[1] / w)
             slope = self.coulomb * (1.0 - t * t) / w
             u = u - self.coulomb * t
-        xn, F, G = self._predict_fn(x, u)
-        F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
-        G = np.asarray(G).reshape(4)
+        xn, F, G = self._free_step(x, u)
         if self.coulomb_width > 0:
             F[:, 1] -= G * slope
-        return np.asarray(xn).reshape(4), F, G
+        return xn, F, G
+
+    def _free_step(self, x, u: float):
+        """The generated model step as arrays: xn, F (4 x 4), G, each a copy."""
+        xn, F, G = self._predict_fn(x, u)
+        F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
+        return np.asarray(xn).reshape(4).copy(), F, np.asarray(G).reshape(4).copy()
 
     def _stick_step(self, x, u: float):
         """The model step with the arm's Coulomb friction by velocity stepping
@@ -198,10 +202,7 @@ class AngleEstimator:
         that stops the arm's friction-free rate within it when |f| <= c (stuck: the arm's
         rate 0, and F's rows and G with it, as the step does not depend on them there),
         else c against that rate; xn(u - f) taken to first order in f, as pdb_estimator.c."""
-        xn, F, G = self._predict_fn(x, u)
-        xn = np.asarray(xn).reshape(4).copy()
-        F = np.asarray(F).reshape(4, 4).T.copy()   # the generated function gives it row-major
-        G = np.asarray(G).reshape(4).copy()
+        xn, F, G = self._free_step(x, u)
         if G[1] <= 0:   # (d dq1 / d u > 0 on any pendubot's model)
             return xn, F, G
         f = xn[1] / G[1]
