@@ -14,6 +14,8 @@
     pdb_nmpc_model.c/.h            CasADi: the NMPC's RK4 shooting map and its Jacobian, and
     pdb_nmpc_data.c/.h             its OCP's constants (nmpc_export.py; controller.kind
                                    "nmpc" only, for runtime_c/pdb_nmpc.c)
+    pdb_route_data.c/.h            the route supervisor's constants (route_export.py;
+                                   "nmpc" without [nmpc.estimator], for runtime_c/pdb_route.c)
     nmpc_estimator/                [nmpc.estimator] only: the NMPC's own estimator, a whole
                                    generated folder of the linear MPC with those [estimator]
                                    keys (config.nmpc_estimator_config), built as any other
@@ -454,6 +456,13 @@ def generate(design: Design, out: Path) -> dict:
         export_from_design(design, out)
     else:
         for name in NMPC_FILES:
+            (out / name).unlink(missing_ok=True)
+    # and the route supervisor's constants (runtime_c/pdb_route.c), where it can run
+    from . import route_export
+    if not route_export.unsupported(design.config):
+        route_export.export_route(design.config, out)
+    else:
+        for name in route_export.FILES:
             (out / name).unlink(missing_ok=True)
     # [nmpc.estimator]: the NMPC's own estimator, a generated folder of its own inside this
     # one (its design is the linear MPC's with those [estimator] keys; built as any other)

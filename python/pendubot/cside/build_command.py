@@ -29,6 +29,9 @@ def cmd_build(args) -> int:
     nmpc = lib.with_name("libpdb_nmpc.a")
     if nmpc.is_file() and (Path(args.generated) / "pdb_nmpc_data.h").is_file():   # kind "nmpc"
         print(f"built       {nmpc} (the NMPC)")
+    route = lib.with_name("libpdb_route.so")
+    if route.is_file() and (Path(args.generated) / "pdb_route_data.h").is_file():
+        print(f"built       {route} and libpdb_route.a (the route supervisor, runtime_c/pdb_route.c)")
     from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
     own = Path(args.generated) / NMPC_ESTIMATOR_DIR
     if (own / "pdb_data.h").is_file():   # [nmpc.estimator]: the NMPC's own estimator's library

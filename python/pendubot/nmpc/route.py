@@ -331,8 +331,9 @@ class CRti:
         from .dynamics import terminal_weight
         Q, R = self.weights
         key = (equilibrium_reference_key(ref), tuple(Q.ravel()), R)
-        if key not in self._P:
-            self._P[key] = terminal_weight(dataclasses.replace(self.ocp, Q=Q, R=R), self.fns, ref)
+        if key not in self._P:   # at the equilibrium's own turn: the same P whichever comes first
+            self._P[key] = terminal_weight(dataclasses.replace(self.ocp, Q=Q, R=R), self.fns,
+                                           canonical_reference(ref))
         if self.c.set_terminal(self._P[key]) != 0:
             raise ValueError(f"pdb_nmpc_set_terminal: refused the DARE's P at {list(ref.x)}")
         self._ref = ref
@@ -372,6 +373,19 @@ def equilibrium_reference_key(ref: Reference) -> tuple:
     x = np.array(ref.x, float)
     x[[0, 2]] = np.round(((x[[0, 2]] + math.pi) % (2 * math.pi) - math.pi), 12)
     return tuple(x) + (round(float(ref.u), 12),)
+
+
+def canonical_reference(ref: Reference) -> Reference:
+    """The equilibrium of Fig. 2 (task.EQUILIBRIA) that ref is at whole turns of, as task.py
+    gives it, or ref itself (a forced reference): where the terminal weight is computed, so
+    that it does not depend on the turn a leg's reference happens to be at (the route
+    supervisor's C has one P per equilibrium, pendubot_codegen/route_export.py)."""
+    key = equilibrium_reference_key(ref)
+    for name in EQUILIBRIA:
+        r0 = equilibrium_reference(name)
+        if equilibrium_reference_key(r0) == key:
+            return r0
+    return ref
 
 
 def make_rti(ocp: Ocp, ref: Reference, controller: str = "python", build_dir=None):

@@ -184,14 +184,42 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
                            guess_rate=cfg.nmpc.guess_rate), ocp
 
 
-def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated):
+#: the supervisors a route campaign flies: the Python one (nmpc/route_controller.py) on the C
+#: NMPC, estimator and linear MPC, or all of it in C (runtime_c/pdb_route.c)
+SUPERVISORS = ("python", "c")
+
+
+def choose_supervisor(cfg: Config, supervisor: str | None) -> str:
+    """--supervisor: "c" where the folder has the route supervisor's C
+    (route_export.unsupported says why not), "python" otherwise; None: that choice."""
+    from pendubot_codegen.route_export import unsupported
+    why = unsupported(cfg)
+    if supervisor is None:
+        return "python" if why else "c"
+    if supervisor not in SUPERVISORS:
+        raise ConfigError(f"--supervisor = {supervisor!r}: {' or '.join(SUPERVISORS)}")
+    if supervisor == "c" and why:
+        raise ConfigError(f"--supervisor c: {why}")
+    return supervisor
+
+
+def route_library(est_lib) -> Path:
+    """libpdb_route.so beside the folder's built libpdb.so."""
+    return Path(est_lib).with_name("libpdb_route.so")
+
+
+def _worker_init(sc, cfg, nmpc_path, est_lib, controller, generated, supervisor="python"):
     from pendubot_codegen.model import truth_functions
     from pendubot.cside.nmpc_cbinding import CNmpcLib
     from pendubot_codegen.nmpc_export import rows_per_stage
     ocp = ocp_from_config(cfg)
-    lib = (CNmpcLib(nmpc_path, ocp.N, max(max(rows_per_stage(ocp)), 1))
-           if controller == "c" else None)
-    _W["ctl"], _W["ocp"] = make_route_controller(cfg, lib, est_lib, controller, generated)
+    if supervisor == "c":
+        from pendubot.cside.route_cbinding import CRoute
+        _W["ctl"], _W["ocp"] = CRoute(route_library(est_lib), cfg.mpc.T), ocp
+    else:
+        lib = (CNmpcLib(nmpc_path, ocp.N, max(max(rows_per_stage(ocp)), 1))
+               if controller == "c" else None)
+        _W["ctl"], _W["ocp"] = make_route_controller(cfg, lib, est_lib, controller, generated)
     _W["rk4"] = truth_functions(cfg.simulation.substeps)[1]
     _W["sc"], _W["cfg"] = sc, cfg
 
@@ -215,19 +243,20 @@ def build_nmpc(cfg: Config, out: Path) -> Path:
 
 
 def run_route_campaign(sc: Scenario, cfg: Config, nmpc_path, est_lib, workers=None, runs=None,
-                       progress: bool = True, controller: str = "c", generated=None) -> list[dict]:
-    """Every run of sc (or its first `runs`) on `workers` processes (default: the cores)."""
+                       progress: bool = True, controller: str = "c", generated=None,
+                       supervisor: str = "python") -> list[dict]:
+    """Every run of sc (or its first `runs`) on `workers` processes (default: the cores);
+    supervisor: "python" or "c" (SUPERVISORS)."""
     n = runs if runs is not None else sc.campaign.runs
     workers = max(1, min(workers or os.cpu_count() or 1, n))
+    init = (sc, cfg, str(nmpc_path) if nmpc_path else None, str(est_lib) if est_lib else None,
+            controller, str(generated) if generated else None, supervisor)
     # everything a worker builds, built once here first: an error in a pool's initializer
     # would restart the worker forever instead of reaching the user
-    _worker_init(sc, cfg, str(nmpc_path) if nmpc_path else None, str(est_lib) if est_lib else None,
-                 controller, str(generated) if generated else None)
+    _worker_init(*init)
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
-    with ctx.Pool(workers, _worker_init, (sc, cfg, str(nmpc_path) if nmpc_path else None,
-                                          str(est_lib) if est_lib else None, controller,
-                                          str(generated) if generated else None)) as pool:
+    with ctx.Pool(workers, _worker_init, init) as pool:
         for row in pool.imap_unordered(_worker_run, range(n), chunksize=1):
             rows.append(row)
             if progress and (len(rows) % 10 == 0 or len(rows) == n):

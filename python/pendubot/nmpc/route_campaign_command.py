@@ -10,7 +10,8 @@ from pathlib import Path
 
 from pendubot_codegen.config import ConfigError
 
-from .route_campaign import CLASSES, build_nmpc, run_route_campaign, summarize, table_lines
+from .route_campaign import (CLASSES, build_nmpc, choose_supervisor, route_library,
+                             run_route_campaign, summarize, table_lines)
 
 #: the campaign options a route scenario has no use for, and why
 _UNUSED = {"scheduler": "its runs go to local processes, not a Dask cluster",
@@ -32,6 +33,11 @@ def cmd_route_campaign(args, scenarios) -> int:
     from pendubot.command_common import generated_lib, load_design
     cfg, d = load_design(args)
     est_lib, _ = generated_lib(d, Path(args.generated))   # the estimator the rig's angles go through
+    supervisor = choose_supervisor(cfg, getattr(args, "supervisor", None))
+    if supervisor == "c" and not route_library(est_lib).is_file():
+        raise ConfigError(f"--supervisor c: no {route_library(est_lib)} (the folder "
+                          f"{args.generated} was not generated from this configuration?)")
+    print(f"supervisor  {supervisor} ({'runtime_c/pdb_route.c' if supervisor == 'c' else 'nmpc/route_controller.py'})")
     base = Path(args.out or "out/campaign")
     nmpc_lib = build_nmpc(cfg, base / "nmpc_c")
     summaries = []
@@ -39,7 +45,8 @@ def cmd_route_campaign(args, scenarios) -> int:
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         out.mkdir(parents=True, exist_ok=True)
         rows = run_route_campaign(sc, cfg, nmpc_lib, est_lib, args.workers, args.runs,
-                                  not args.no_progress, generated=Path(args.generated))
+                                  not args.no_progress, generated=Path(args.generated),
+                                  supervisor=supervisor)
         s = summarize(sc, rows)
         summaries.append(s)
         print(f"{sc.name}: route {' -> '.join(s['route'])}, {s['runs']} runs")

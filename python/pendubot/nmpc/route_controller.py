@@ -40,6 +40,11 @@ STATUS_OK, STATUS_NO_STATE, STATUS_SPIN = 0, 100, 101
 #: estimate was inside while the truth was 0.049-0.052 rad off in the settle window)
 MARGIN = 0.8
 
+#: RouteController's offset-free holding (its docstring says what each is and how it was
+#: chosen): within DISTURBANCE rad of the reference the estimator's torque disturbance,
+#: low-passed with D_TAU s and clipped to D_MAX N m, is taken off the NMPC's torque
+DISTURBANCE, D_TAU, D_MAX = 0.6, 0.2, 0.1
+
 @dataclass(frozen=True)
 class RouteStep:
     """What simulate_rig records per sample: mode is the leg index."""
@@ -64,7 +69,7 @@ class RouteController:
 
     def __init__(self, rti, spec: RouteSpec, T: float, dt: float, estimator: CEstimator | None,
                  bounds: tuple = (-math.inf, math.inf, -math.inf, math.inf),
-                 disturbance: float = 0.6, d_tau: float = 0.2, d_max: float = 0.1,
+                 disturbance: float = DISTURBANCE, d_tau: float = D_TAU, d_max: float = D_MAX,
                  lmpc=None, lmpc_leg: tuple | None = None, hold: tuple | None = None,
                  spin: tuple = (0.0, 0.0), restart_bad_guess: bool = False,
                  lmpc_until: str = "leg_end", lost: tuple | None = None,

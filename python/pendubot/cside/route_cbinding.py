@@ -1,0 +1,197 @@
+"""The route supervisor's C (runtime_c/pdb_route.c, libpdb_route.so of a folder generated for
+controller.kind = "nmpc") through ctypes, behind the methods of
+nmpc/route_controller.RouteController that sim/rig.simulate_rig and the route campaigns call
+(reset, set_history, step_angles, step, estimate, done; spec, seq, T and the counters), so a
+route campaign flies either (`pendubot campaign --supervisor c`)."""
+from __future__ import annotations
+
+import ctypes as C
+from pathlib import Path
+
+import numpy as np
+
+from pendubot_codegen.config import ConfigError
+from pendubot_codegen.task import EQUILIBRIA
+
+from pendubot.nmpc.problem import Reference
+from pendubot.nmpc.route import LegEvents, RouteSpec, check_spec
+from pendubot.nmpc.route_controller import RouteStep
+
+_DP = C.POINTER(C.c_double)
+LEGS_MAX = 8
+#: pdb_route_state_t
+STATES = ("running", "complete", "timeout")
+#: pdb_route_status_t's messages come from pdb_route_status_str
+
+
+class Spec(C.Structure):
+    """pdb_route_spec_t."""
+    _fields_ = [("n_legs", C.c_int), ("legs", C.c_int * (LEGS_MAX + 1)),
+                ("dwell", C.c_double * LEGS_MAX), ("settle", C.c_double),
+                ("tol_angle", C.c_double), ("tol_rate", C.c_double), ("leg_timeout", C.c_double)]
+
+
+class Leg(C.Structure):
+    """pdb_route_leg_t."""
+    _fields_ = [("target", C.c_int), ("ref_x", C.c_double * 4), ("ref_u", C.c_double),
+                ("k_start", C.c_long), ("k_reached", C.c_long), ("k_end", C.c_long)]
+
+
+class Head(C.Structure):
+    """pdb_route_t up to x_hat, field for field (the estimator and the two controllers'
+    workspaces follow; the binding holds them as bytes)."""
+    _fields_ = [("spec", Spec), ("have_spec", C.c_int), ("settle_n", C.c_long),
+                ("timeout_n", C.c_long), ("state", C.c_int), ("n_started", C.c_int),
+                ("legs", Leg * LEGS_MAX), ("inside", C.c_long), ("recentred", C.c_int),
+                ("ref_version", C.c_long), ("hold_leg", C.c_int), ("hold_switches", C.c_int),
+                ("weights", C.c_int), ("term_version", C.c_long), ("u", C.c_double),
+                ("u_nmpc", C.c_double), ("d_f", C.c_double), ("k", C.c_long), ("k0", C.c_long),
+                ("fresh", C.c_int), ("nmpc_fails", C.c_int), ("nmpc_status", C.c_int),
+                ("lmpc_on", C.c_int), ("restarts", C.c_long), ("qp_failures", C.c_long),
+                ("no_state", C.c_long), ("spins", C.c_long), ("lmpc_samples", C.c_long),
+                ("diverged_guesses", C.c_long), ("x_hat", C.c_double * 4)]
+
+
+class Out(C.Structure):
+    """pdb_route_out_t."""
+    _fields_ = [("u", C.c_double), ("leg", C.c_int), ("source", C.c_int), ("status", C.c_int),
+                ("iterations", C.c_int)]
+
+
+class _SeqView:
+    """What route_campaign.judge reads of a Sequencer, from the C's leg events."""
+
+    def __init__(self, head: Head, spec: RouteSpec, dt: float):
+        names = tuple(EQUILIBRIA)
+        self.spec, self.dt, self.settle_n = spec, dt, int(head.settle_n)
+        self.state = STATES[head.state]
+        self.legs = []
+        for i in range(head.n_started):
+            lg = head.legs[i]
+            self.legs.append(LegEvents(
+                names[lg.target], Reference(np.array(lg.ref_x, float), float(lg.ref_u)),
+                int(lg.k_start), None if lg.k_reached < 0 else int(lg.k_reached),
+                None if lg.k_end < 0 else int(lg.k_end)))
+        self.recentred = int(head.recentred)
+
+    @property
+    def leg(self) -> int:
+        return len(self.legs) - 1
+
+
+class CRoute:
+    """libpdb_route.so's supervisor (pdb_route.h): one per process (the linear MPC's QP
+    workspace is the library's)."""
+
+    def __init__(self, lib_path, T: float, spec: RouteSpec | None = None):
+        lib_path = Path(lib_path)
+        if not lib_path.is_file():
+            raise ConfigError(f"{lib_path}: no route supervisor's library (generate with "
+                              'controller.kind = "nmpc" and build)')
+        self.lib = C.CDLL(str(lib_path))
+        L = self.lib
+        L.pdb_route_size.restype = C.c_size_t
+        for fn in ("pdb_route_init", "pdb_route_reset"):
+            getattr(L, fn).argtypes = [C.c_void_p]
+        L.pdb_route_set.argtypes = [C.c_void_p, C.POINTER(Spec)]
+        L.pdb_route_set_history.argtypes = [C.c_void_p, C.c_double]
+        L.pdb_route_step_angles.argtypes = [C.c_void_p, _DP, C.POINTER(Out)]
+        L.pdb_route_step.argtypes = [C.c_void_p, _DP, C.POINTER(Out)]
+        L.pdb_route_done.argtypes = [C.c_void_p]
+        L.pdb_route_status_str.restype = C.c_char_p
+        size = L.pdb_route_size()
+        if size <= C.sizeof(Head):
+            raise RuntimeError(f"{lib_path}: pdb_route_t is {size} bytes, its head alone "
+                               f"{C.sizeof(Head)} in the binding")
+        self._mem = (C.c_double * ((size + 7) // 8))()
+        self.buf = C.cast(self._mem, C.c_void_p)
+        self.head = Head.from_buffer(self._mem)
+        self._call("pdb_route_init", L.pdb_route_init(self.buf))
+        self.T = float(T)
+        self.spec = spec
+        self._out = Out()
+        self._v4 = (C.c_double * 4)()
+        self._q = (C.c_double * 2)()
+
+    def _call(self, name: str, st: int) -> None:
+        if st != 0:
+            raise ValueError(f"{name}: {self.lib.pdb_route_status_str(st).decode()}")
+
+    def _set(self, sp: RouteSpec) -> None:
+        check_spec(sp)
+        names = tuple(EQUILIBRIA)
+        n = len(sp.legs) - 1
+        for name in sp.legs:
+            if name not in names:
+                raise ConfigError(f"route legs: {name!r} is not an equilibrium (known: "
+                                  f"{', '.join(names)})")
+        if not 1 <= n <= LEGS_MAX:
+            raise ConfigError(f"route legs = {sp.legs!r}: needs a start and 1 to {LEGS_MAX} more "
+                              "equilibria (the C supervisor's PDB_ROUTE_LEGS_MAX)")
+        for a, b in zip(sp.legs, sp.legs[1:]):
+            if a == b:
+                raise ConfigError(f"route legs = {sp.legs!r}: {a!r} twice in a row (a leg must move)")
+        s = Spec()
+        s.n_legs = n
+        for i, name in enumerate(sp.legs):
+            s.legs[i] = names.index(name)
+        for i in range(n):
+            s.dwell[i] = sp.dwells[i] if sp.dwells else sp.dwell
+        s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = (sp.settle, sp.tol_angle, sp.tol_rate,
+                                                            sp.leg_timeout)
+        self._call("pdb_route_set", self.lib.pdb_route_set(self.buf, C.byref(s)))
+
+    # -- RouteController's methods -------------------------------------------------------
+    def reset(self) -> None:
+        if self.spec is None:
+            raise ConfigError("the C route supervisor has no route: set .spec first")
+        self._set(self.spec)
+        self._call("pdb_route_reset", self.lib.pdb_route_reset(self.buf))
+
+    def set_history(self, mode, u, u_prev) -> None:   # noqa: ARG002 (simulate_rig's API)
+        self._call("pdb_route_set_history", self.lib.pdb_route_set_history(self.buf, float(u)))
+
+    def _result(self, name: str, st: int) -> RouteStep:
+        if st == 1 or st == 2:   # an argument or a missing route: not a sample to go on with
+            self._call(name, st)
+        o = self._out
+        self.last_status = st    # PDB_ROUTE_ERR_NMPC (3): the sample ran the no-state ramp
+        self.source = int(o.source)
+        return RouteStep(float(o.u), int(o.leg), int(o.status), int(o.iterations))
+
+    def step_angles(self, q) -> RouteStep:
+        self._q[0], self._q[1] = float(q[0]), float(q[1])
+        return self._result("pdb_route_step_angles", self.lib.pdb_route_step_angles(
+            self.buf, self._q, C.byref(self._out)))
+
+    def step(self, y) -> RouteStep:
+        for i in range(4):
+            self._v4[i] = float(y[i])
+        return self._result("pdb_route_step", self.lib.pdb_route_step(
+            self.buf, self._v4, C.byref(self._out)))
+
+    def estimate(self) -> np.ndarray:
+        return np.array(self.head.x_hat, float)
+
+    def done(self) -> bool:
+        return bool(self.lib.pdb_route_done(self.buf))
+
+    @property
+    def seq(self) -> _SeqView:
+        return _SeqView(self.head, self.spec, self.T)
+
+    @property
+    def u(self) -> float:
+        return float(self.head.u)
+
+    @property
+    def d_f(self) -> float:
+        return float(self.head.d_f)
+
+    restarts = property(lambda self: int(self.head.restarts))
+    qp_failures = property(lambda self: int(self.head.qp_failures))
+    no_state = property(lambda self: int(self.head.no_state))
+    spins = property(lambda self: int(self.head.spins))
+    lmpc_samples = property(lambda self: int(self.head.lmpc_samples))
+    diverged_guesses = property(lambda self: int(self.head.diverged_guesses))
+    hold_switches = property(lambda self: int(self.head.hold_switches))

@@ -1,0 +1,404 @@
+/*
+ * pdb_route.c: the route supervisor (pdb_route.h), sample for sample the arithmetic of
+ * python/pendubot/nmpc/route_controller.py (RouteController._control, lmpc_until
+ * "leg_end") and nmpc/route.py (Sequencer, HoldSwitch, nearest_turn, wrapped_error), so
+ * that the two give the same torques (tests/test_route_c.py).
+ */
+#include "pdb_route.h"
+
+#include <math.h>
+#include <string.h>
+
+#define TWO_PI 6.283185307179586
+
+/* Python's float %: the remainder with the divisor's sign. */
+static double pymod(double a, double m)
+{
+    double r = fmod(a, m);
+    if (r != 0.0 && (r < 0.0) != (m < 0.0)) r += m;
+    return r;
+}
+
+/* Python's round() of a float to a whole number: half to even (the default rounding mode). */
+static double pyround(double a) { return nearbyint(a); }
+
+static double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+static int all_finite(const double x[4])
+{
+    return isfinite(x[0]) && isfinite(x[1]) && isfinite(x[2]) && isfinite(x[3]);
+}
+
+/* route.nearest_turn: r's two angles moved by whole turns to the nearest of x's. */
+static void nearest_turn(const double x[4], const double r0[4], double r[4])
+{
+    int i;
+    memcpy(r, r0, 4 * sizeof r[0]);
+    for (i = 0; i < 4; i += 2) r[i] += 2.0 * 3.141592653589793 * pyround((x[i] - r[i]) / TWO_PI);
+}
+
+/* route.wrapped_error: x - r, the angles' differences wrapped into [-pi, pi). */
+static void wrapped_error(const double x[4], const double r[4], double e[4])
+{
+    int i;
+    for (i = 0; i < 4; ++i) e[i] = x[i] - r[i];
+    for (i = 0; i < 4; i += 2) e[i] = pymod(e[i] + 3.141592653589793, TWO_PI) - 3.141592653589793;
+}
+
+static int within(const pdb_route_t *r, const double x[4], const double ref[4])
+{
+    double e[4];
+    wrapped_error(x, ref, e);
+    return fabs(e[0]) < r->spec.tol_angle && fabs(e[2]) < r->spec.tol_angle &&
+           fabs(e[1]) < r->spec.tol_rate && fabs(e[3]) < r->spec.tol_rate;
+}
+
+static int range_ok(double v, double lo, double hi) { return isfinite(v) && v >= lo && v <= hi; }
+
+/* -- the leg logic (Sequencer) --------------------------------------------------------- */
+
+static pdb_route_leg_t *leg_now(pdb_route_t *r) { return &r->legs[r->n_started - 1]; }
+
+static void start_leg(pdb_route_t *r, int li, long k, const double x[4])
+{
+    pdb_route_leg_t *lg = &r->legs[li];
+    const int eq = r->spec.legs[li + 1];
+    lg->target = eq;
+    nearest_turn(x, PDB_ROUTE_EQ_X[eq], lg->ref_x);
+    lg->ref_u = PDB_ROUTE_EQ_U[eq];
+    lg->k_start = k;
+    lg->k_reached = lg->k_end = -1;
+    r->n_started = li + 1;
+    r->inside = 0;
+    ++r->ref_version;
+}
+
+/* Sequencer.recentre: 1 when the leg's reference moved by whole turns to the state's. */
+static int recentre(pdb_route_t *r, const double x[4])
+{
+    pdb_route_leg_t *lg = leg_now(r);
+    double moved[4];
+    if (!(fabs(x[0] - lg->ref_x[0]) > PDB_ROUTE_RECENTRE * 2.0 * 3.141592653589793 ||
+          fabs(x[2] - lg->ref_x[2]) > PDB_ROUTE_RECENTRE * 2.0 * 3.141592653589793))
+        return 0;
+    nearest_turn(x, lg->ref_x, moved);
+    memcpy(lg->ref_x, moved, sizeof moved);
+    ++r->recentred;
+    ++r->ref_version;
+    return 1;
+}
+
+/* Sequencer.observe (x finite). */
+static void observe(pdb_route_t *r, long k, const double x[4])
+{
+    pdb_route_leg_t *lg;
+    if (r->state != PDB_ROUTE_RUNNING) return;
+    if (r->n_started == 0) start_leg(r, 0, k, x);
+    lg = leg_now(r);
+    if (lg->k_end >= 0 && k >= lg->k_end) {
+        if (r->n_started == r->spec.n_legs) {
+            r->state = PDB_ROUTE_COMPLETE;
+            return;
+        }
+        start_leg(r, r->n_started, k, x);
+        lg = leg_now(r);
+    }
+    r->inside = within(r, x, lg->ref_x) ? r->inside + 1 : 0;
+    if (lg->k_reached < 0) {
+        if (r->inside >= r->settle_n) {
+            const long dw = (long)pyround(r->spec.dwell[r->n_started - 1] / PDB_ROUTE_T);
+            lg->k_reached = k - r->settle_n + 1;
+            lg->k_end = lg->k_reached + (r->settle_n > dw ? r->settle_n : dw);
+        } else if (k - lg->k_start >= r->timeout_n) {
+            r->state = PDB_ROUTE_TIMEOUT;
+            lg->k_end = k;
+        }
+    }
+}
+
+/* -- the NMPC's weights and terminal weight (CRti, HoldSwitch) ------------------------- */
+
+static int set_terminal(pdb_route_t *r)
+{
+    const int eq = leg_now(r)->target;
+    const double *P = r->weights ? PDB_ROUTE_P_HOLD[eq] : PDB_ROUTE_P_TRANSFER[eq];
+    r->term_version = r->ref_version;
+    return pdb_nmpc_set_terminal(&r->nmpc, P) == PDB_NMPC_OK ? 0 : -1;
+}
+
+static int set_weights(pdb_route_t *r, int hold)
+{
+    const int st = hold ? pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_HOLD, PDB_ROUTE_R_HOLD)
+                        : pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
+    if (st != PDB_NMPC_OK) return -1;
+    r->weights = hold;
+    return set_terminal(r);
+}
+
+/* HoldSwitch.update: the hold weights from the first sample the leg's equilibrium is
+ * within the tolerances until the next leg starts. */
+static int update_weights(pdb_route_t *r)
+{
+    int inside;
+    if (!PDB_ROUTE_HOLD || r->n_started == 0) return 0;
+    inside = r->inside > 0 || leg_now(r)->k_reached >= 0;
+    if (r->hold_leg != r->n_started - 1 && inside) {
+        r->hold_leg = r->n_started - 1;
+        ++r->hold_switches;
+        return set_weights(r, 1);
+    }
+    if (r->hold_leg >= 0 && r->hold_leg != r->n_started - 1) {
+        r->hold_leg = -1;
+        ++r->hold_switches;
+        return set_weights(r, 0);
+    }
+    return 0;
+}
+
+/* -- the controller (RouteController) ------------------------------------------------- */
+
+/* The torque within its bounds and the rate bounds about the torque applied last. */
+static double within_bounds(const pdb_route_t *r, double u)
+{
+    return clamp(clamp(u, r->u + PDB_ROUTE_DU_MIN, r->u + PDB_ROUTE_DU_MAX), PDB_ROUTE_U_MIN,
+                 PDB_ROUTE_U_MAX);
+}
+
+static void put(pdb_route_out_t *out, const pdb_route_t *r, int source, int status, int iterations)
+{
+    out->u = r->u;
+    out->leg = r->n_started - 1;
+    out->source = source;
+    out->status = status;
+    out->iterations = iterations;
+}
+
+static void no_state(pdb_route_t *r, pdb_route_out_t *out)
+{
+    ++r->no_state;
+    r->u = r->u_nmpc = within_bounds(r, 0.0);
+    r->fresh = 1;
+    put(out, r, PDB_ROUTE_SRC_NO_STATE, PDB_ROUTE_STATUS_NO_STATE, 0);
+}
+
+static int on_lmpc_leg(const pdb_route_t *r)
+{
+    if (PDB_ROUTE_LMPC_TARGET < 0 || r->n_started == 0) return 0;
+    return r->spec.legs[r->n_started - 1] == PDB_ROUTE_LMPC_START &&
+           r->legs[r->n_started - 1].target == PDB_ROUTE_LMPC_TARGET;
+}
+
+static double guess_rate_max(const pdb_route_t *r)
+{
+    const double *z = pdb_nmpc_guess_z(&r->nmpc);
+    double m = 0.0;
+    int k;
+    for (k = 0; k <= PDB_NMPC_N; ++k) {
+        const double a = fabs(z[PDB_NMPC_NZ * k + 1]), b = fabs(z[PDB_NMPC_NZ * k + 3]);
+        if (a > m) m = a;
+        if (b > m) m = b;
+    }
+    return m;
+}
+
+static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_out_t *out)
+{
+    const long k = r->k++;
+    const int finite = all_finite(x);
+    pdb_nmpc_ref_t ref;
+    double e[4], u;
+    int st;
+    if (!finite && !r->lmpc_on) {
+        no_state(r, out);
+        return PDB_ROUTE_OK;
+    }
+    if (finite) observe(r, k, x);
+    if (r->state == PDB_ROUTE_RUNNING && on_lmpc_leg(r)) {
+        pdb_info_t info;
+        double ul;
+        if (!r->lmpc_on) {   /* bumpless: its rate limit from the torque applied last */
+            pdb_reset(&r->lmpc);
+            pdb_set_history(&r->lmpc, 0, clamp(r->u, PDB_ROUTE_U_MIN, PDB_ROUTE_U_MAX), 0.0);
+            r->lmpc_on = 1;
+        }
+        pdb_step(&r->lmpc, x, &ul, &info);
+        ++r->lmpc_samples;
+        r->u = r->u_nmpc = ul;
+        put(out, r, PDB_ROUTE_SRC_LMPC, info.status, info.iterations);
+        return PDB_ROUTE_OK;
+    }
+    if (r->lmpc_on) {   /* its leg ended: the NMPC from here, cold */
+        r->lmpc_on = 0;
+        r->fresh = 1;
+    }
+    if (!finite) {
+        no_state(r, out);
+        return PDB_ROUTE_OK;
+    }
+    if (PDB_ROUTE_SPIN_RATE > 0.0 && (fabs(x[1]) > PDB_ROUTE_SPIN_RATE || fabs(x[3]) > PDB_ROUTE_SPIN_RATE)) {
+        ++r->spins;
+        r->u = r->u_nmpc = within_bounds(r, -PDB_ROUTE_SPIN_KD * x[1]);
+        r->fresh = 1;
+        put(out, r, PDB_ROUTE_SRC_SPIN, PDB_ROUTE_STATUS_SPIN, 0);
+        return PDB_ROUTE_OK;
+    }
+    if ((k - r->k0) % PDB_ROUTE_EVERY != 0 && !r->fresh) {   /* the torque held between */
+        put(out, r, PDB_ROUTE_SRC_NMPC, PDB_NMPC_OK, 0);
+        return PDB_ROUTE_OK;
+    }
+    if (recentre(r, x)) r->fresh = 1;
+    if (update_weights(r) != 0) goto refused;
+    if (r->nmpc_fails >= PDB_ROUTE_RESTART_AFTER) {
+        r->fresh = 1;
+        ++r->restarts;
+    }
+    memcpy(ref.x, leg_now(r)->ref_x, sizeof ref.x);
+    ref.u = leg_now(r)->ref_u;
+    if (r->fresh) {
+        r->u_nmpc = clamp(r->u_nmpc, PDB_ROUTE_U_MIN, PDB_ROUTE_U_MAX);
+        if (pdb_nmpc_reset(&r->nmpc, x, r->u_nmpc, &ref) != PDB_NMPC_OK || set_terminal(r) != 0)
+            goto refused;
+        r->nmpc_fails = 0;
+        r->nmpc_status = 0;
+        r->fresh = 0;
+        r->k0 = k;
+    }
+    if (r->term_version != r->ref_version && set_terminal(r) != 0) goto refused;
+    st = pdb_nmpc_step(&r->nmpc, x, &ref, &u, NULL);
+    r->nmpc_status = st;
+    r->nmpc_fails = (st == PDB_NMPC_OK || st == PDB_NMPC_QP_MAXITER) ? 0 : r->nmpc_fails + 1;
+    if (r->nmpc_fails) {
+        ++r->qp_failures;
+    } else if (PDB_ROUTE_GUESS_RATE > 0.0 && guess_rate_max(r) > PDB_ROUTE_GUESS_RATE) {
+        ++r->diverged_guesses;
+        ++r->restarts;
+        r->fresh = 1;
+    }
+    if (isfinite(u)) {
+        double d = 0.0;
+        r->u_nmpc = u;
+        wrapped_error(x, ref.x, e);
+        if ((fabs(e[0]) > fabs(e[2]) ? fabs(e[0]) : fabs(e[2])) < PDB_ROUTE_DISTURBANCE)
+            d = clamp(r->d_f, -PDB_ROUTE_D_MAX, PDB_ROUTE_D_MAX);
+        r->u = within_bounds(r, r->u_nmpc - d);
+    }
+    put(out, r, PDB_ROUTE_SRC_NMPC, st, 0);
+    return PDB_ROUTE_OK;
+refused:
+    no_state(r, out);
+    return PDB_ROUTE_ERR_NMPC;
+}
+
+/* -- the calls ------------------------------------------------------------------------ */
+
+pdb_route_status_t pdb_route_init(pdb_route_t *r)
+{
+    if (r == NULL) return PDB_ROUTE_ERR_ARG;
+    memset(r, 0, sizeof *r);
+    if (pdb_init(&r->lmpc) != PDB_OK || pdb_nmpc_init(&r->nmpc) != PDB_NMPC_OK)
+        return PDB_ROUTE_ERR_INIT;
+    pdb_est_reset(&r->est);
+    r->n_started = 0;
+    return PDB_ROUTE_OK;
+}
+
+pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *s)
+{
+    int i;
+    if (r == NULL || s == NULL || s->n_legs < 1 || s->n_legs > PDB_ROUTE_LEGS_MAX)
+        return PDB_ROUTE_ERR_ARG;
+    for (i = 0; i <= s->n_legs; ++i) {
+        if (s->legs[i] < 0 || s->legs[i] >= PDB_ROUTE_N_EQ) return PDB_ROUTE_ERR_ARG;
+        if (i > 0 && s->legs[i] == s->legs[i - 1]) return PDB_ROUTE_ERR_ARG;
+    }
+    for (i = 0; i < s->n_legs; ++i)
+        if (!range_ok(s->dwell[i], 0.0, 600.0)) return PDB_ROUTE_ERR_ARG;
+    if (!range_ok(s->settle, 0.0, 60.0) || !range_ok(s->tol_angle, 1e-6, 3.141592653589793) ||
+        !range_ok(s->tol_rate, 1e-6, 100.0) || !range_ok(s->leg_timeout, 0.01, 3600.0))
+        return PDB_ROUTE_ERR_ARG;
+    r->spec = *s;
+    r->spec.tol_angle = PDB_ROUTE_MARGIN * s->tol_angle;
+    r->spec.tol_rate = PDB_ROUTE_MARGIN * s->tol_rate;
+    r->settle_n = (long)pyround(s->settle / PDB_ROUTE_T);
+    if (r->settle_n < 1) r->settle_n = 1;
+    r->timeout_n = (long)pyround(s->leg_timeout / PDB_ROUTE_T);
+    r->have_spec = 1;
+    return PDB_ROUTE_OK;
+}
+
+pdb_route_status_t pdb_route_reset(pdb_route_t *r)
+{
+    int i;
+    if (r == NULL) return PDB_ROUTE_ERR_ARG;
+    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    r->state = PDB_ROUTE_RUNNING;
+    r->n_started = 0;
+    r->inside = 0;
+    r->recentred = 0;
+    r->u = r->u_nmpc = r->d_f = 0.0;
+    r->k = r->k0 = 0;
+    r->fresh = 1;
+    r->lmpc_on = 0;
+    r->restarts = r->qp_failures = r->no_state = r->spins = r->lmpc_samples = 0;
+    r->diverged_guesses = 0;
+    r->hold_leg = -1;
+    r->hold_switches = 0;
+    for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
+    pdb_est_reset(&r->est);
+    /* HoldSwitch.start: the transfer's weights, the terminal weight of the route's start */
+    if (PDB_ROUTE_HOLD) {
+        const int st = pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
+        r->weights = 0;
+        if (st != PDB_NMPC_OK || pdb_nmpc_set_terminal(&r->nmpc, PDB_ROUTE_P_TRANSFER[r->spec.legs[0]]) != PDB_NMPC_OK)
+            return PDB_ROUTE_ERR_NMPC;
+    }
+    r->term_version = r->ref_version - 1;   /* not the first leg's: set at its first sample */
+    return PDB_ROUTE_OK;
+}
+
+pdb_route_status_t pdb_route_set_history(pdb_route_t *r, double u_prev)
+{
+    if (r == NULL || !isfinite(u_prev)) return PDB_ROUTE_ERR_ARG;
+    r->u = r->u_nmpc = u_prev;
+    return PDB_ROUTE_OK;
+}
+
+pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_route_out_t *out)
+{
+    double u_prev;
+    pdb_route_status_t st;
+    if (r == NULL || q == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
+    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    u_prev = r->u;
+    pdb_est_measure(&r->est, q, u_prev, r->x_hat);
+#if PDB_EST_N == 5
+    if (isfinite(r->est.d)) r->d_f = PDB_ROUTE_D_A * r->d_f + (1.0 - PDB_ROUTE_D_A) * r->est.d;
+#endif
+    st = control(r, r->x_hat, out);
+    pdb_est_after_step(&r->est, out->u, 0, u_prev);
+    return st;
+}
+
+pdb_route_status_t pdb_route_step(pdb_route_t *r, const double x[4], pdb_route_out_t *out)
+{
+    if (r == NULL || x == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
+    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    memcpy(r->x_hat, x, sizeof r->x_hat);
+    return control(r, r->x_hat, out);
+}
+
+int pdb_route_state(const pdb_route_t *r) { return r == NULL ? -1 : r->state; }
+int pdb_route_done(const pdb_route_t *r) { return r != NULL && r->state != PDB_ROUTE_RUNNING; }
+const double *pdb_route_estimate(const pdb_route_t *r) { return r == NULL ? NULL : r->x_hat; }
+size_t pdb_route_size(void) { return sizeof(pdb_route_t); }
+
+const char *pdb_route_status_str(int status)
+{
+    switch (status) {
+    case PDB_ROUTE_OK: return "ok";
+    case PDB_ROUTE_ERR_ARG: return "bad argument (NULL, or a route or value out of range)";
+    case PDB_ROUTE_ERR_INIT: return "not initialized (pdb_route_init failed, or no pdb_route_set)";
+    case PDB_ROUTE_ERR_NMPC: return "the NMPC refused a cold start or a weight: no-state ramp";
+    default: return "unknown status";
+    }
+}

@@ -1,0 +1,191 @@
+"""The route supervisor's C (runtime_c/pdb_route.c, cside/route_cbinding.py) against the Python
+supervisor it ports (nmpc/route_controller.RouteController on the same C NMPC, estimator and
+linear MPC): the same torque at every sample, to the bit, on the campaigns' rigs (from rest and
+from anywhere, a route that times out, glitched angles), the same judged rows; its refusals of
+bad routes; the closed loop under ASan and UBSan."""
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendubot.cside.build import build, build_folder
+from pendubot.cside.nmpc_cbinding import CNmpcLib, sanitizer_env
+from pendubot.cside.route_cbinding import CRoute
+from pendubot.nmpc.problem import ocp_from_config
+from pendubot.nmpc.route import RouteSpec
+from pendubot.nmpc.route_campaign import (build_nmpc, choose_supervisor, draw_route_run, judge,
+                                          make_route_controller)
+from pendubot.sim.rig import simulate_rig
+from pendubot.sim.scenario import load_scenario
+from pendubot_codegen.config import ConfigError, load_config
+from pendubot_codegen.export import generate
+from pendubot_codegen.design import make_design
+from pendubot_codegen.model import build_model, truth_functions
+from pendubot_codegen.task import EQUILIBRIA
+from pendubot_codegen.nmpc_export import rows_per_stage
+
+ROOT = Path(__file__).resolve().parents[1]
+ROUTE_CFG = ROOT / "configs" / "route.toml"
+SC = ROOT / "configs" / "campaigns"
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """(cfg, generated folder, libpdb.so) of configs/route.toml."""
+    cfg = load_config(ROUTE_CFG)
+    gen = tmp_path_factory.mktemp("route_c") / "generated"
+    generate(make_design(cfg), gen)
+    return cfg, gen, build(gen, tmp_path_factory.mktemp("route_c_build"))
+
+
+@pytest.fixture(scope="module")
+def pair(built, tmp_path_factory):
+    """(the Python supervisor, the C one, the ocp, the truth's RK4) on one build."""
+    cfg, gen, lib = built
+    ocp = ocp_from_config(cfg)
+    nmpc = CNmpcLib(build_nmpc(cfg, tmp_path_factory.mktemp("route_c_nmpc")), ocp.N,
+                    max(max(rows_per_stage(ocp)), 1))
+    py, _ = make_route_controller(cfg, nmpc, lib, "c", gen)
+    return py, CRoute(lib.with_name("libpdb_route.so"), cfg.mpc.T), ocp, truth_functions(
+        cfg.simulation.substeps)[1]
+
+
+def _fly(ctl, spec, rk4):
+    ctl.spec = spec.route
+    return simulate_rig(spec.rig, ctl, rk4, ctl.T, until=lambda k: ctl.done())
+
+
+@pytest.mark.parametrize("scenario, index, glitched", [
+    ("route_rig_top.toml", 0, False),     # down-down -> mid (the linear MPC) -> up-up
+    ("route_rig_top.toml", 67, False),    # a route whose top times out (the NMPC cold again)
+    ("route_anywhere_rig_top.toml", 3, False),   # from a spinning start
+    ("route_rig.toml", 5, True),          # four legs, on angles with jumps, NaNs, dropouts
+])
+def test_c_supervisor_is_the_python_one(built, pair, scenario, index, glitched):
+    cfg = built[0]
+    py, c, ocp, rk4 = pair
+    sc = load_scenario(SC / scenario)
+    spec = draw_route_run(sc, cfg, index)
+    if glitched:
+        spec = dataclasses.replace(spec, rig=dataclasses.replace(
+            spec.rig, glitch_seed=7, glitch_rate=1.0, glitch_size=(0.5, 1.5), nonfinite_rate=1.0,
+            dropout_rate=1.0, dropout_max=5, freeze_rate=1.0, freeze_max=5))
+    t_py, t_c = _fly(py, spec, rk4), _fly(c, spec, rk4)
+    assert len(t_py.u) == len(t_c.u) > 500
+    np.testing.assert_array_equal(t_c.u, t_py.u)
+    np.testing.assert_array_equal(t_c.mode, t_py.mode)       # the leg index
+    np.testing.assert_array_equal(t_c.status, t_py.status)
+    if glitched:
+        assert t_c.glitches > 0
+    r_py, r_c = judge(spec, py, t_py, ocp), judge(spec, c, t_c, ocp)
+    assert r_c == r_py
+    for name in ("restarts", "qp_failures", "no_state", "hold_switches"):
+        assert getattr(c, name) == getattr(py, name), name
+    if index == 67:
+        assert r_c["class"] == "timeout"
+
+
+def test_full_state_step_holds_the_route(pair):
+    """pdb_route_step on the exact state, nominal plant: down-down -> mid -> up-up reached."""
+    c, ocp = pair[1], pair[2]
+    c.spec = RouteSpec(("down-down", "mid", "up-up"), dwell=1.0)
+    c.reset()
+    x = np.array(EQUILIBRIA["down-down"]) + [0.0, 0.0, 0.05, 0.0]
+    plant = build_model(ocp.plant, substeps=10)
+    for _ in range(3000):
+        r = c.step(x)
+        x = plant.step(x, r.u, 0.01)
+        if c.done():
+            break
+    seq = c.seq
+    assert seq.state == "complete" and [lg.target for lg in seq.legs] == ["mid", "up-up"]
+    assert all(lg.k_reached is not None for lg in seq.legs)
+    assert abs(x[0] - np.pi / 2) < 0.05 and abs(x[2]) < 0.05
+
+
+@pytest.mark.parametrize("field, value, says", [
+    ("legs", ("mid",), "needs"),
+    ("legs", ("mid", "mid"), "twice"),
+    ("legs", ("mid", "top"), "not an equilibrium"),
+    ("dwell", -1.0, "dwell"),
+    ("tol_angle", float("nan"), "tol_angle"),
+    ("leg_timeout", 1e9, "leg_timeout"),
+])
+def test_bad_routes_are_named(pair, field, value, says):
+    """The binding checks as the Python does (route.check_spec, parse_route's rules), the C
+    again (PDB_ROUTE_ERR_ARG), nothing changed."""
+    c = pair[1]
+    good = RouteSpec(("down-down", "mid"))
+    c.spec = dataclasses.replace(good, **{field: value})
+    with pytest.raises((ConfigError, ValueError), match=says):
+        c.reset()
+    c.spec = good
+    c.reset()
+
+
+def test_c_refuses_what_the_binding_would_not_send(pair):
+    """pdb_route_set itself: a leg index out of range, two legs the same, a NaN dwell: ERR_ARG."""
+    import ctypes as C
+    from pendubot.cside.route_cbinding import Spec
+    c = pair[1]
+    for legs, dwell in (((0, 9), 1.0), ((1, 1), 1.0), ((0, 1), float("nan"))):
+        s = Spec()
+        s.n_legs, s.legs[0], s.legs[1], s.dwell[0] = 1, legs[0], legs[1], dwell
+        s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = 0.5, 0.05, 0.5, 10.0
+        assert c.lib.pdb_route_set(c.buf, C.byref(s)) == 1
+    assert c.lib.pdb_route_step_angles(None, None, None) == 1
+
+
+def test_supervisor_choice(built):
+    cfg = built[0]
+    assert choose_supervisor(cfg, None) == "c"
+    assert choose_supervisor(cfg, "python") == "python"
+    with pytest.raises(ConfigError, match="--supervisor"):
+        choose_supervisor(cfg, "matlab")
+    own = load_config(ROOT / "configs" / "dfki_plan_nmpc.toml")   # an NMPC with its own estimator
+    assert choose_supervisor(own, None) == "python"
+    with pytest.raises(ConfigError, match="nmpc.estimator"):
+        choose_supervisor(own, "c")
+
+
+SANITIZED = r"""
+import json, sys
+from pathlib import Path
+import numpy as np
+sys.path[:0] = [sys.argv[3], sys.argv[4]]
+from pendubot.cside.route_cbinding import CRoute
+from pendubot.nmpc.route import RouteSpec
+c = CRoute(Path(sys.argv[1]), 0.01, RouteSpec(("down-down", "mid", "up-up"), dwell=0.5))
+c.reset()
+q = np.loadtxt(sys.argv[2])
+print(json.dumps([c.step_angles(qk).u for qk in q]))
+"""
+
+
+def test_route_under_sanitizers(built, pair, tmp_path):
+    """The C supervisor on a -fsanitize=address,undefined build, fed the angles of a plain run
+    (with a NaN sample and a 1 rad jump): no report, the plain build's torques."""
+    cfg, gen, _ = built
+    c, rk4 = pair[1], pair[3]
+    spec = draw_route_run(load_scenario(SC / "route_rig_top.toml"), cfg, 1)
+    c.spec = RouteSpec(("down-down", "mid", "up-up"), dwell=0.5)
+    c.reset()
+    tr = simulate_rig(dataclasses.replace(spec.rig, duration=6.0), c, rk4, cfg.mpc.T)
+    q = tr.y[:, [0, 2]].copy()   # the estimates the plain run flew on: fed back as angles here
+    q[150] = np.nan
+    q[400, 1] += 1.0
+    c.reset()
+    plain = [c.step_angles(qk).u for qk in q]
+    san = build_folder(gen, tmp_path / "san", sanitize=True) / "libpdb_route.so"
+    np.savetxt(tmp_path / "q.txt", q)
+    (tmp_path / "run.py").write_text(SANITIZED)
+    out = subprocess.run([sys.executable, str(tmp_path / "run.py"), str(san), str(tmp_path / "q.txt"),
+                          str(ROOT / "python"), str(ROOT / "codegen")], env=sanitizer_env(),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
+    np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), plain)
