@@ -187,6 +187,14 @@ if(PDB_EXCITE_DIR)
   target_compile_definitions(pendubot_target PRIVATE PDB_EXCITE)
 endif()
 target_link_libraries(pendubot_target PRIVATE pdb_controller)
+if(PDB_HAVE_ROUTE)   # the same loop with the route supervisor in the controller's place
+  add_executable(pendubot_target_route runtime_c/target/pdb_target.c runtime_c/target/pdb_driver_sim.c
+    runtime_c/target/pdb_driver_udp.c runtime_c/target/pdb_packet.c $<TARGET_OBJECTS:pdb_plant>)
+  target_include_directories(pendubot_target_route PRIVATE "${G}" runtime_c runtime_c/target)
+  target_compile_options(pendubot_target_route PRIVATE ${PDB_STRICT})
+  target_compile_definitions(pendubot_target_route PRIVATE PDB_ROUTE)
+  target_link_libraries(pendubot_target_route PRIVATE pdb_route)
+endif()
 
 # campaigns: the controller on simulated rigs (the truth plant pdb_plant.c, the
 # measurement chain and the run metrics), one run per input line

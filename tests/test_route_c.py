@@ -189,3 +189,46 @@ def test_route_under_sanitizers(built, pair, tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
     np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), plain)
+
+
+def test_target_flies_the_route(built, tmp_path, capsys):
+    """`pendubot target run` with controller.kind = "nmpc": pendubot_target_route in real time
+    on the sim driver's encoder angles, down-down -> mid, held at mid to the end; the legs the
+    Python leg logic finds again in the telemetry are the ones the C printed."""
+    from pendubot.cli import main
+    cfg, gen, _ = built
+    rc = main(["target", "run", "--config", str(ROUTE_CFG), "--generated", str(gen),
+               "--duration", "4", "--route", "down-down,mid", "--dwell", "0.5",
+               "--out", str(tmp_path), "--target-arg=--angles-only", "--target-arg=1",
+               "--target-arg=--counts-per-rev", "--target-arg=8000"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["complete"] and m["held_at_end"] and m["timing"]["steps"] == 400
+    t_py = m["legs"][0]["t_start_s"] + m["legs"][0]["time_to_reach_s"]
+    assert f"mid reached at {t_py:.2f} s" in m["target"]
+    assert (tmp_path / "route.png").is_file()
+
+
+@pytest.mark.parametrize("opts, says", [
+    (["--route", "down-down,top"], "not an equilibrium"),
+    (["--dwell", "-1"], "dwell"),
+])
+def test_target_route_options_named(built, tmp_path, capsys, opts, says):
+    from pendubot.cli import main
+    _, gen, _ = built
+    assert main(["target", "run", "--config", str(ROUTE_CFG), "--generated", str(gen),
+                 "--duration", "1", "--out", str(tmp_path), *opts]) == 2
+    assert says in capsys.readouterr().err
+    assert not (tmp_path / "telemetry.csv").exists()   # refused before the target ran
+
+
+def test_target_exe_names_a_bad_route(built):
+    """The executable's own check (a caller other than `pendubot target run`): exit 2, named."""
+    exe = built[2].parent / "pendubot_target_route"
+    p = subprocess.run([str(exe), "--route", "mid,mid", "--duration", "0.1"], capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 2 and "--route = mid,mid" in p.stderr
+    p = subprocess.run([str(exe), "--tol-angle", "9", "--duration", "0.1"], capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 2 and "out of range" in p.stderr

@@ -252,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--truth-coulomb", default=None, metavar="C1,C2",
                     help="with --truth-scale: Coulomb friction of the joints, N m")
     tp.add_argument("--sanitize", action="store_true", help="with --excite: the ASan + UBSan build")
+    tp.add_argument("--route", default=None,
+                    help='controller.kind = "nmpc": the route flown by the route supervisor\'s C '
+                         "(default down-down,mid,up-up)")
+    tp.add_argument("--dwell", type=float, default=None,
+                    help='controller.kind = "nmpc": s held at each equilibrium (default 2)')
     tp.set_defaults(func=_command("pendubot.target.command", "cmd_target_run"))
 
     sp = sub.add_parser("pil", help="processor in the loop: the controller on a Cortex-M7 under QEMU")

@@ -36,6 +36,13 @@
  * --duration); the sim plant starts hanging at rest unless --x0 is given. It ends
  * when the torque is back at 0 after the signal (exit 0) or after a stop: a measured
  * angle or rate left the box, or no finite measurement (exit 4).
+ * Route (pendubot_target_route, this file built with -DPDB_ROUTE against libpdb_route.a, for
+ * controller.kind = "nmpc"): the route supervisor (pdb_route.h) in the controller's place,
+ *   [--route A,B,...] the equilibria (default down-down,mid,up-up; names of pdb_route_data.h)
+ *   [--dwell S] s held at each (default 2), [--settle S] (0.5), [--tol-angle RAD] (0.05),
+ *   [--tol-rate RAD_S] (0.5), [--leg-timeout S] (10): nmpc/route.py's RouteSpec.
+ * It logs the leg index as the mode, the torque's source's status as the status; after the
+ * route ends the NMPC holds its last equilibrium until --duration is over.
  * Exit status: 0 done, 1 driver failed to start, 2 bad arguments, 3 overrun limit,
  * 4 the excitation stopped (the box, or no measurement).
  */
@@ -53,6 +60,9 @@
 #include <time.h>
 
 #include "pdb_controller.h"
+#ifdef PDB_ROUTE
+#include "pdb_route.h"
+#endif
 #include "pdb_driver.h"
 #include "pdb_driver_sim.h"
 #include "pdb_driver_udp.h"
@@ -135,6 +145,7 @@ static int parse_list(const char *s, double *x, int n)
     return i == n;
 }
 
+#ifndef PDB_ROUTE
 /* the controller's step on what the driver read (y: in, and out: the state acted on) */
 static void control_step(pdb_ws_t *ws, uint32_t io, double y[4], double *u, pdb_info_t *info)
 {
@@ -149,6 +160,55 @@ static void control_step(pdb_ws_t *ws, uint32_t io, double y[4], double *u, pdb_
         (void)pdb_step(ws, y, u, info);
     }
 }
+#endif
+
+#ifdef PDB_ROUTE
+static pdb_route_t route;
+
+/* the route supervisor's step in the controller's place (the same inputs) */
+static void route_step(uint32_t io, double y[4], double *u, pdb_info_t *info)
+{
+    pdb_route_out_t out;
+    if (io & PDB_IO_TIMEOUT) {
+        const double none[2] = {NAN, NAN};
+        (void)pdb_route_step_angles(&route, none, &out);
+    } else if (io & PDB_IO_ANGLES) {
+        const double q[2] = {y[0], y[2]};
+        (void)pdb_route_step_angles(&route, q, &out);
+        memcpy(y, pdb_route_estimate(&route), 4 * sizeof y[0]);
+    } else {
+        (void)pdb_route_step(&route, y, &out);
+    }
+    *u = out.u;
+    info->mode = out.leg;
+    info->status = out.status;
+    info->iterations = out.iterations;
+}
+
+/* "a,b,c": equilibrium names of pdb_route_data.h into spec->legs */
+static int parse_route(const char *s, pdb_route_spec_t *spec)
+{
+    char buf[256], *tok, *save = NULL;
+    int n = 0, j;
+    if (strlen(s) >= sizeof buf) {
+        return 0;
+    }
+    strcpy(buf, s);
+    for (tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
+        if (n > PDB_ROUTE_LEGS_MAX) {
+            return 0;
+        }
+        for (j = 0; j < PDB_ROUTE_N_EQ && strcmp(tok, PDB_ROUTE_EQ_NAME[j]) != 0; ++j) {
+        }
+        if (j == PDB_ROUTE_N_EQ || (n > 0 && spec->legs[n - 1] == j)) {
+            return 0;
+        }
+        spec->legs[n++] = j;
+    }
+    spec->n_legs = n - 1;
+    return n >= 2;
+}
+#endif
 
 #ifdef PDB_EXCITE
 static pdb_exc_t exc;
@@ -230,7 +290,11 @@ static int write_log(const char *path, long n, const pdb_driver_t *drv, const do
 
 int main(int argc, char **argv)
 {
+#ifdef PDB_ROUTE
+    static pdb_route_spec_t spec;
+#else
     static pdb_ws_t ws;
+#endif
     static pdb_sim_t sim;
     static pdb_udp_t udp;
     pdb_driver_t drv;
@@ -252,10 +316,47 @@ int main(int argc, char **argv)
     udp.max_angle = 1000.0;   /* a multi-turn encoder may count many turns; 1e3 rad is 159 */
     udp.max_rate = 1000.0;    /* no pendubot link turns at 160 rev/s */
     udp.fd = -1;
+#ifdef PDB_ROUTE
+    {
+        static const char *route_opts[] = {"--route", "--dwell", "--settle", "--tol-angle",
+                                           "--tol-rate", "--leg-timeout"};
+        double dwell = 2.0;
+        int j;
+        memset(&spec, 0, sizeof spec);
+        (void)parse_route("down-down,mid,up-up", &spec);
+        spec.settle = 0.5;
+        spec.tol_angle = 0.05;
+        spec.tol_rate = 0.5;
+        spec.leg_timeout = 10.0;
+        for (i = 1; i + 1 < argc; i += 2) {   /* the route's options first; the rest below */
+            for (j = 0; j < 6 && strcmp(argv[i], route_opts[j]) != 0; ++j) {
+            }
+            if (j == 0 && !parse_route(argv[i + 1], &spec)) {
+                return bad(argv[i], argv[i + 1], "must be 2 to 9 equilibria (down-down, mid, up-down, "
+                           "up-up), comma-separated, no two in a row the same");
+            }
+            if (j > 0 && j < 6 && !parse_double(argv[i + 1], j == 1 ? &dwell : j == 2 ? &spec.settle
+                                                : j == 3 ? &spec.tol_angle : j == 4 ? &spec.tol_rate
+                                                : &spec.leg_timeout)) {
+                return bad(argv[i], argv[i + 1], "must be a finite number");
+            }
+            if (j < 6) {   /* taken: blanked for the loop below */
+                argv[i] = NULL;
+            }
+        }
+        for (j = 0; j < PDB_ROUTE_LEGS_MAX; ++j) {
+            spec.dwell[j] = dwell;
+        }
+    }
+#endif
     for (i = 1; i < argc; ++i) {
         const char *o = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         double d;
         long l;
+        if (o == NULL) {   /* a route option, taken above */
+            ++i;
+            continue;
+        }
         if (v == NULL) {
             fprintf(stderr, "pendubot_target: %s: needs a value (every option takes one)\n", o);
             return 2;
@@ -392,7 +493,28 @@ int main(int argc, char **argv)
     (void)sigaction(SIGINT, &sa, NULL);
     (void)sigaction(SIGTERM, &sa, NULL);
 
-    if (pdb_init(&ws) != PDB_OK || drv.open(drv.state) != 0) {
+#ifdef PDB_ROUTE
+    if (excite) {
+        return bad("--excite", "1", "the route's target plays no experiment (pendubot_target does)");
+    }
+    if (pdb_route_init(&route) != PDB_ROUTE_OK) {
+        fprintf(stderr, "pendubot_target: pdb_route_init failed\n");
+        return 1;
+    }
+    if (pdb_route_set(&route, &spec) != PDB_ROUTE_OK) {
+        return bad("the route", "--dwell/--settle/--tol-angle/--tol-rate/--leg-timeout",
+                   "out of range (dwell 0..600 s, settle 0..60 s, tol-angle 1e-6..pi, "
+                   "tol-rate 1e-6..100, leg-timeout 0.01..3600 s)");
+    }
+    (void)pdb_route_reset(&route);
+    snprintf(what, sizeof what, ", route supervisor (pdb_route.c), %d legs", spec.n_legs);
+#endif
+#ifdef PDB_ROUTE
+#define CONTROLLER_INIT_OK 1   /* pdb_route_init did the linear MPC's */
+#else
+#define CONTROLLER_INIT_OK (pdb_init(&ws) == PDB_OK)
+#endif
+    if (!CONTROLLER_INIT_OK || drv.open(drv.state) != 0) {
         drv.close(drv.state);
         return 1;
     }
@@ -416,7 +538,11 @@ int main(int argc, char **argv)
         wake = now_ns();
         io = drv.read(drv.state, (uint32_t)k, r->y);
         if (!excite) {
+#ifdef PDB_ROUTE
+            route_step(io, r->y, &u, &info);
+#else
             control_step(&ws, io, r->y, &u, &info);
+#endif
         } else if (!excite_step(io, r->y, &u, &info)) {
             break;   /* the experiment is over, the torque back at 0: this sample is not logged */
         }
@@ -478,6 +604,22 @@ int main(int argc, char **argv)
                udp.stats.received, udp.stats.rejected_bad, udp.stats.rejected_old,
                udp.stats.rejected_implausible, udp.stats.stale_steps, udp.stats.timeout_steps);
     }
+#ifdef PDB_ROUTE
+    {
+        static const char *states[] = {"running", "complete", "a leg timed out"};
+        int j;
+        printf(", route %s", states[pdb_route_state(&route)]);
+        for (j = 0; j < route.n_started; ++j) {
+            const pdb_route_leg_t *lg = &route.legs[j];
+            if (lg->k_reached >= 0) {
+                printf("%s%s reached at %.2f s", j ? ", " : ": ", PDB_ROUTE_EQ_NAME[lg->target],
+                       lg->k_reached * PDB_ROUTE_T);
+            } else {
+                printf("%s%s not reached", j ? ", " : ": ", PDB_ROUTE_EQ_NAME[lg->target]);
+            }
+        }
+    }
+#endif
 #ifdef PDB_EXCITE
     if (excite) {
         printf(", excitation %.12s: %ld of %ld signal samples played, %s", pdb_exc_data.id,

@@ -26,6 +26,12 @@ def cmd_target_run(args) -> int:
     if not args.duration > 0:
         raise ConfigError(f"--duration = {args.duration!r}: must be > 0")
     check_number("--duration", args.duration, 1e-3, 3600.0, "s of real time")
+    if cfg.controller.kind == "nmpc":
+        return _target_route(args, cfg, d)
+    for name in ("route", "dwell"):
+        if getattr(args, name, None) is not None:
+            raise ConfigError(f"--{name}: for controller.kind = \"nmpc\" (the route supervisor's "
+                              f"target); {cfg.source} has {cfg.controller.kind!r}")
     if args.plant_arg:
         from pendubot.target.udp_plant import parse_args as plant_options
         if args.driver != "udp":
@@ -90,3 +96,81 @@ def _target_excite(args) -> int:
     for line in lines:
         print(line)
     return rc
+
+
+def _target_route(args, cfg, d) -> int:
+    """controller.kind = "nmpc": pendubot_target_route (the route supervisor's C,
+    runtime_c/pdb_route.c) flies --route on the driver's plant; its legs are found again from
+    the telemetry (the state it acted on) by the Python leg logic, and drawn."""
+    import json
+    import numpy as np
+    from pendubot.nmpc.problem import ocp_from_config
+    from pendubot.nmpc.route import RouteRun, RouteSpec, Sequencer, leg_results, parse_route, route_metrics
+    from pendubot.nmpc.route_controller import MARGIN
+    from pendubot.nmpc.route_figure import fig_route
+    from pendubot.sim.simulate import write_csv
+    from pendubot.target.run import launch, plot_timing, read_telemetry, timing_summary
+    from pendubot_codegen.route_export import unsupported
+    why = unsupported(cfg)
+    if why:
+        raise ConfigError(f"target run with {cfg.source}: {why}")
+    legs = parse_route(args.route or "down-down,mid,up-up")
+    dwell = 2.0 if args.dwell is None else args.dwell
+    spec = RouteSpec(legs, dwell=dwell)
+    from pendubot.nmpc.route import check_spec
+    check_spec(spec)
+    lib, _ = generated_lib(d, Path(args.generated))
+    exe = lib.parent / "pendubot_target_route"
+    if not exe.is_file():
+        raise ConfigError(f"{exe}: not built (the folder {args.generated} was not generated from "
+                          f"this configuration?)")
+    out = Path(args.out)
+    targs = ["--duration", repr(float(args.duration)), "--route", ",".join(legs),
+             "--dwell", repr(float(dwell)), *(args.target_arg or ())]
+    _, res = launch(cfg, lib.parent, out, args.driver, targs, args.plant_arg or (),
+                    args.duration * 3 + 30, exe_name="pendubot_target_route")
+    T = cfg.mpc.T
+    traj = read_telemetry(res["telemetry"], T)
+    x = traj.x[: len(traj.u)]
+    seq = Sequencer(RouteSpec(legs, dwell=dwell, tol_angle=MARGIN * spec.tol_angle,
+                              tol_rate=MARGIN * spec.tol_rate), T)
+    for k in range(len(x)):
+        if np.all(np.isfinite(x[k])) and not seq.observe(k, x[k]) and seq.state != "running":
+            break
+    ocp = ocp_from_config(cfg)
+    lr = leg_results(seq, traj.x, traj.u, (ocp.u_min, ocp.u_max), (ocp.du_min, ocp.du_max), len(x))
+    ref = np.zeros((len(x), 4))
+    for lg in seq.legs:
+        ref[lg.k_start:] = lg.ref.x
+    run = RouteRun(RouteSpec(legs, dwell=dwell), T, traj.t[: len(x)], x, traj.u, ref, traj.mode, lr)
+    m = route_metrics(run)
+    e = np.abs(np.array(lr[-1].final_error)) if lr else np.full(4, np.inf)
+    held = bool(run.complete and max(e[0], e[2]) < spec.tol_angle and max(e[1], e[3]) < spec.tol_rate)
+    m.update(config=cfg.source, runner=f"pendubot_target_route --driver {args.driver}",
+             timing=timing_summary(traj), target=res["target_stdout"], held_at_end=held)
+    if "plant" in res:
+        m["plant"] = res["plant"]
+    write_csv(traj, out / "trajectory.csv")
+    (out / "metrics.json").write_text(json.dumps(m, indent=1, default=float) + "\n", encoding="utf-8")
+    fig_route(run, out / "route.png", (ocp.u_min, ocp.u_max),
+              title=f"route {' -> '.join(legs)} on the real-time target ({args.driver}): "
+                    f"{'complete' if run.complete else 'INCOMPLETE'}")
+    plot_timing(traj, out / "timing.png", f"pendubot_target_route --driver {args.driver}: every step")
+    print(f"route {' -> '.join(legs)} on pendubot_target_route ({args.driver}; the route supervisor's C, "
+          f"dwell {dwell} s)")
+    for leg in m["legs"]:
+        t = leg["time_to_reach_s"]
+        print(f"  -> {leg['target']:9s} " + (f"reached in {t:5.2f} s" if t is not None else "NOT reached")
+              + f", max |u| {leg['max_abs_u']:.3f} N m")
+    print(f"route {'complete' if run.complete else 'INCOMPLETE'}; at the end "
+          + ", ".join(f"{v:+.2e}" for v in (lr[-1].final_error if lr else ()))
+          + f" off {lr[-1].target if lr else '-'} ({'held' if held else 'NOT held'})")
+    tm = m["timing"]
+    print(f"target                  {res['target_stdout']}")
+    print(f"timing                  {tm['overruns']} overruns; execution median {tm['exec_us']['median']:.1f} µs, "
+          f"max {tm['exec_us']['max']:.1f} µs; start jitter median {tm['jitter_us']['median']:.1f} µs, "
+          f"max {tm['jitter_us']['max']:.1f} µs")
+    if res["target_stderr"]:
+        print(f"target said             {res['target_stderr']}")
+    print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, route.png, timing.png")
+    return 0 if held else 1

@@ -67,12 +67,12 @@ def run_target(cfg: Config, build_dir: Path, out: Path, driver: str = "sim", dur
 
 
 def launch(cfg: Config, build_dir: Path, out: Path, driver: str, target_args, plant_args,
-           timeout_s: float, accept=(0, 3)) -> tuple:
-    """Start pendubot_target from build_dir (and, for udp, the Python plant) with these
-    arguments, wait, and return (the process result, a dict of its outputs' paths and
-    words). Exit 2 (a bad option, named) is a ConfigError; an exit code not in accept,
-    a RuntimeError."""
-    exe = Path(build_dir) / "pendubot_target"
+           timeout_s: float, accept=(0, 3), exe_name: str = "pendubot_target") -> tuple:
+    """Start pendubot_target (or exe_name: pendubot_target_route) from build_dir (and, for
+    udp, the Python plant) with these arguments, wait, and return (the process result, a
+    dict of its outputs' paths and words). Exit 2 (a bad option, named) is a ConfigError;
+    an exit code not in accept, a RuntimeError."""
+    exe = Path(build_dir) / exe_name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "telemetry.csv"
@@ -103,7 +103,7 @@ def launch(cfg: Config, build_dir: Path, out: Path, driver: str, target_args, pl
     if plant is not None and plant_out is not None and plant.returncode == 2:
         raise ConfigError("udp plant: " + plant_out[1].strip().splitlines()[-1])
     if p.returncode not in accept or not log.is_file():
-        raise RuntimeError(f"pendubot_target exited with {p.returncode}:\n{p.stderr[-2000:]}"
+        raise RuntimeError(f"{exe_name} exited with {p.returncode}:\n{p.stderr[-2000:]}"
                            + (f"\nplant: {plant_out[1][-2000:]}" if plant_out else ""))
     res = dict(returncode=p.returncode, target_stdout=p.stdout.strip(), target_stderr=p.stderr.strip(),
                telemetry=str(log))
