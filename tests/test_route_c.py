@@ -5,6 +5,8 @@ from anywhere, a route that times out, glitched angles), the same judged rows; i
 bad routes; the closed loop under ASan and UBSan."""
 import dataclasses
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -232,3 +234,40 @@ def test_target_exe_names_a_bad_route(built):
     p = subprocess.run([str(exe), "--tol-angle", "9", "--duration", "0.1"], capture_output=True,
                        text=True, timeout=30)
     assert p.returncode == 2 and "out of range" in p.stderr
+
+
+def _have_cross_tools() -> bool:
+    return all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm"))
+
+
+@pytest.mark.skipif(not _have_cross_tools() and os.environ.get("PDB_REQUIRE_PIL") != "1",
+                    reason="needs gcc-arm-none-eabi and qemu-system-arm (.ci/run installs them)")
+def test_supervisor_on_the_board(built, tmp_path, capsys):
+    """`pendubot pil --supervisor`: a rig's route (route_rig_top's run 2, 8000-count angles) on
+    the Cortex-M7 under QEMU: the host's torques to rounding, the same legs, sources and
+    statuses at every sample, each sample within T at 480 MHz (instruction counts)."""
+    from pendubot.cli import main
+    _, gen, _ = built
+    js = tmp_path / "pil.json"
+    rc = main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
+               str(tmp_path / "b"), "--supervisor", "--run", "2", "--json", str(js)])
+    assert rc == 0, capsys.readouterr().out
+    r = json.loads(js.read_text())
+    assert r["torque_gap"] <= 1e-6 and r["legs_identical"] and r["sources_identical"]
+    assert r["run"]["host_class"] == "complete" and r["run"]["samples"] > 1000
+    assert set(r["instructions"]["by_source"]) == {"lmpc", "nmpc"}
+    assert r["instructions"]["within_T"] and r["stack_measured_bytes"] > 1000
+
+
+@pytest.mark.parametrize("opts, says", [
+    (["--supervisor", "--route", "mid,up-up"], "--route: not with --supervisor"),
+    (["--supervisor", "--scenario", str(SC / "rig.toml")], "not a route scenario"),
+    (["--supervisor", "--run", "5000"], "--run = 5000"),
+    (["--run", "1"], "--run: with --supervisor only"),
+])
+def test_pil_supervisor_options_named(built, tmp_path, capsys, opts, says):
+    from pendubot.cli import main
+    _, gen, _ = built
+    assert main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
+                 str(tmp_path), *opts]) == 2
+    assert says in capsys.readouterr().err

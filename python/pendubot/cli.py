@@ -272,6 +272,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="controller.kind = \"nmpc\": the route replayed (default "
                          "down-down,mid,up-up,up-down,mid)")
     sp.add_argument("--dwell", type=float, default=None, help="NMPC: s held at each equilibrium (default 1)")
+    sp.add_argument("--supervisor", action="store_true",
+                    help='controller.kind = "nmpc": the route supervisor\'s firmware instead (the '
+                         "estimator, both controllers, the leg logic), fed a rig's measured angles")
+    sp.add_argument("--scenario", default=None,
+                    help="with --supervisor: the route scenario whose run is replayed "
+                         "(default configs/campaigns/route_rig_top.toml)")
+    sp.add_argument("--run", type=int, default=None, help="with --supervisor: its run (default 0)")
     sp.add_argument("--json", default=None)
     sp.set_defaults(func=_command("pendubot.target.pil_command", "cmd_pil"))
 

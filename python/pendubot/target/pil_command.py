@@ -16,6 +16,11 @@ def cmd_pil(args) -> int:
     from pendubot.sim.simulate import write_json
     from pendubot.cside.verify import TORQUE_GAP, random_cases, reference_run
     cfg, d = load_design(args)
+    if getattr(args, "supervisor", False):
+        return cmd_pil_route(cfg, d, args)
+    for opt in ("scenario", "run"):
+        if getattr(args, opt, None) is not None:
+            raise ConfigError(f"--{opt}: with --supervisor only (the route supervisor's PIL)")
     legs, dwell = route_options(args, cfg)
     linear_mpc_options(args, cfg, {"cases": 200, "seed": 0})
     if cfg.controller.kind == "nmpc":
@@ -124,3 +129,42 @@ def cmd_pil_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
 #: N m: the NMPC's C against the Python RTI along closed loops (issue 20), and the board's
 #: against the host's
 TORQUE_GAP_NMPC = 1e-9
+
+
+#: the route scenario whose run the supervisor's PIL replays by default (issue 18's up-up rig)
+DEFAULT_SUPERVISOR_SCENARIO = "configs/campaigns/route_rig_top.toml"
+
+
+def cmd_pil_route(cfg, d, args) -> int:
+    """The route supervisor's PIL (target/pil_route.py): a rig's measured angles on the board."""
+    from pendubot.nmpc.route_campaign import route_library
+    from pendubot.sim.scenario import load_scenario
+    from pendubot.sim.simulate import write_json
+    from pendubot.target import pil_nmpc, pil_route
+    from pendubot_codegen.route_export import unsupported
+    why = unsupported(cfg)
+    if why:
+        raise ConfigError(f"--supervisor: {why}")
+    for opt in ("route", "dwell", "cases", "seed"):
+        if getattr(args, opt, None) is not None:
+            raise ConfigError(f"--{opt}: not with --supervisor (the route and its dwells are the "
+                              "scenario's run)")
+    pil_nmpc.check_mhz(args.mhz)
+    index = 0 if args.run is None else args.run
+    sc = load_scenario(Path(args.scenario or DEFAULT_SUPERVISOR_SCENARIO))
+    if not sc.is_route:
+        raise ConfigError(f"--scenario {sc.source}: not a route scenario (no [route] table)")
+    if not 0 <= index < sc.campaign.runs:
+        raise ConfigError(f"--run = {index!r}: the scenario has runs 0..{sc.campaign.runs - 1}")
+    lib, _ = generated_lib(d, Path(args.generated))   # the hash check, and the host build
+    r = pil_route.run_pil_route(cfg, Path(args.generated), Path(args.build_dir),
+                                route_library(lib), sc, index, mhz=args.mhz)
+    ok = (r["torque_gap"] <= pil_route.TORQUE_GAP and r["legs_identical"]
+          and r["sources_identical"] and r["statuses_identical"])
+    r["passed"] = ok
+    pil_route.print_report(r)
+    print("passed" if ok else "FAILED: the board's torques, legs or sources differ from the host's")
+    if args.json:
+        write_json(r, args.json)
+        print(f"wrote {args.json}")
+    return 0 if ok else 1
