@@ -243,7 +243,7 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         return PDB_ROUTE_OK;
     }
     if ((k - r->k0) % PDB_ROUTE_EVERY != 0 && !r->fresh) {   /* the torque held between */
-        put(out, r, PDB_ROUTE_SRC_NMPC, PDB_NMPC_OK, 0);
+        put(out, r, PDB_ROUTE_SRC_HELD, PDB_NMPC_OK, 0);
         return PDB_ROUTE_OK;
     }
     if (recentre(r, x)) r->fresh = 1;

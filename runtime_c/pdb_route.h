@@ -53,11 +53,11 @@ typedef enum {
  * two controllers' own (pdb_status_t from the linear MPC, pdb_nmpc_status_t from the NMPC). */
 typedef enum {
     PDB_ROUTE_SRC_LMPC = 0,       /* the linear MPC's leg: out.status is its pdb_status_t */
-    PDB_ROUTE_SRC_NMPC = 1,       /* the NMPC (or its torque held between its samples):
-                                     out.status its pdb_nmpc_status_t (0 between samples) */
+    PDB_ROUTE_SRC_NMPC = 1,       /* the NMPC's sample: out.status its pdb_nmpc_status_t */
     PDB_ROUTE_SRC_NO_STATE = 2,   /* no state (the estimator's angles missing, not bridged):
                                      the torque toward 0 at the rate bound, the NMPC cold after */
-    PDB_ROUTE_SRC_SPIN = 3        /* a rate above PDB_ROUTE_SPIN_RATE: the arm braked */
+    PDB_ROUTE_SRC_SPIN = 3,       /* a rate above PDB_ROUTE_SPIN_RATE: the arm braked */
+    PDB_ROUTE_SRC_HELD = 4        /* the NMPC's torque held between its samples (status 0) */
 } pdb_route_source_t;
 #define PDB_ROUTE_STATUS_NO_STATE 100   /* out.status of PDB_ROUTE_SRC_NO_STATE */
 #define PDB_ROUTE_STATUS_SPIN 101       /* out.status of PDB_ROUTE_SRC_SPIN */

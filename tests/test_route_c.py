@@ -255,7 +255,7 @@ def test_supervisor_on_the_board(built, tmp_path, capsys):
     r = json.loads(js.read_text())
     assert r["torque_gap"] <= 1e-6 and r["legs_identical"] and r["sources_identical"]
     assert r["run"]["host_class"] == "complete" and r["run"]["samples"] > 1000
-    assert set(r["instructions"]["by_source"]) == {"lmpc", "nmpc"}
+    assert set(r["instructions"]["by_source"]) == {"lmpc", "nmpc", "held"}
     assert r["instructions"]["within_T"] and r["stack_measured_bytes"] > 1000
 
 

@@ -154,6 +154,9 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     r["task_leg"] = VN.task_leg_gap(cfg, lib, ocp)
     r["cold"] = VN.cold_gap(cfg, lib, ocp)
     r["failure_paths"] = VN.failure_paths(lib, ocp)
+    from pendubot.command_common import generated_lib
+    est_lib, _ = generated_lib(d, generated)
+    r["supervisor"] = VN.supervisor_gap(cfg, generated, est_lib, lib)
     ro, sa, nl, fp, tl = r["route"], r["sanitized"], r["nlp"], r["failure_paths"], r["task_leg"]
     rows = [("route (C vs Python RTI)", f"max |u_C - u_Py|, {ro['samples']} samples of "
              f"{' -> '.join(legs)}; complete C {ro['complete_c']}, Python {ro['complete_python']}",
@@ -173,6 +176,15 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
                      + (f"; report: {sa['report'][:60]}" if sa["report"] else "; no report"),
                      "-" if sa["max_torque_gap"] is None else f"{sa['max_torque_gap']:.1e}",
                      f"{sa['threshold']:.0e}", sa["passed"]))
+    sv = r["supervisor"]
+    if sv.get("skipped"):
+        rows.append(("route supervisor (C vs Python)", sv["skipped"], "-", "-", None))
+    else:
+        rows.append(("route supervisor (C vs Python)", f"max |u_C - u_Py|, {sv['samples']} samples of "
+                     f"run {sv['index']} of {sv['scenario']} from encoder angles ({sv['legs_reached_c']} "
+                     f"of {sv['legs']} legs reached); legs and statuses identical: "
+                     f"{sv['legs_and_statuses_identical']}", f"{sv['max_torque_gap']:.1e}",
+                     f"{sv['threshold']:.0e}", sv["passed"]))
     st = ", ".join(f"{k} {v}" for k, v in nl["statuses"].items())
     rows.append(("RTI vs converged NLP", f"|u_RTI - u_IPOPT| at {nl['converged']} of {nl['samples']} "
                  f"samples of the route (IPOPT: {st}), median {nl['median_torque_gap'] or 0:.1e}; "

@@ -66,6 +66,44 @@ def route_gap(cfg, generated: Path, build_dir: Path, legs, dwell: float, nlp_sam
                 u_c=c.u), py_rti.snaps, ocp
 
 
+#: the route campaign run the route supervisor's check flies (issue 18's up-up on the rig)
+SUPERVISOR_SCENARIO = Path("configs") / "campaigns" / "route_rig_top.toml"
+
+
+def supervisor_gap(cfg, generated: Path, est_lib: Path, nmpc_lib, index: int = 0) -> dict:
+    """The route supervisor's C (libpdb_route.so, runtime_c/pdb_route.c) against its Python
+    twin (nmpc/route_controller.py on the same C NMPC, estimator and linear MPC) along run
+    `index` of route_rig_top.toml: a simulated rig, encoder angles, one sample of delay."""
+    from pendubot_codegen.model import truth_functions
+    from pendubot_codegen.route_export import unsupported
+    from pendubot.cside.build import source_dir
+    from pendubot.cside.route_cbinding import CRoute
+    from pendubot.nmpc.route_campaign import draw_route_run, make_route_controller, route_library
+    from pendubot.sim.rig import simulate_rig
+    from pendubot.sim.scenario import load_scenario
+    why = unsupported(cfg)
+    if why:
+        return dict(skipped=f"skipped ({why})", passed=None)
+    sc = load_scenario(source_dir() / SUPERVISOR_SCENARIO)
+    spec = draw_route_run(sc, cfg, index)
+    rk4 = truth_functions(cfg.simulation.substeps)[1]
+    py, _ = make_route_controller(cfg, nmpc_lib, est_lib, "c", generated)
+    c = CRoute(route_library(est_lib), cfg.mpc.T)
+    runs = []
+    for ctl in (c, py):
+        ctl.spec = spec.route
+        runs.append(simulate_rig(spec.rig, ctl, rk4, cfg.mpc.T, until=lambda k, ctl=ctl: ctl.done()))
+    tc, tp = runs
+    n = min(len(tc.u), len(tp.u))
+    gap = float(np.abs(tc.u[:n] - tp.u[:n]).max())
+    same = bool(len(tc.u) == len(tp.u) and np.array_equal(tc.mode, tp.mode)
+                and np.array_equal(tc.status, tp.status))
+    return dict(scenario=str(SUPERVISOR_SCENARIO), index=index, samples=len(tc.u),
+                python_samples=len(tp.u), legs_reached_c=sum(lg.k_reached is not None for lg in c.seq.legs),
+                legs=len(spec.route.legs) - 1, max_torque_gap=gap, legs_and_statuses_identical=same,
+                threshold=TORQUE_GAP, passed=bool(same and gap <= TORQUE_GAP))
+
+
 def task_leg_gap(cfg, lib, ocp) -> dict:
     """The leg from hanging to the task's equilibrium on the folder's own constants (the C
     initialized, reset and stepped with no reference: its generated x_ref, u_ref, P, Q and

@@ -19,7 +19,7 @@ from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration
                                  image_sizes, run_qemu, worst_stack)
 
 #: pdb_route_source_t
-SOURCES = ("lmpc", "nmpc", "no_state", "spin")
+SOURCES = ("lmpc", "nmpc", "no_state", "spin", "held")
 #: N m: the board's torques against the host's (another libm and FPU: the same inputs, the
 #: same decisions, torques apart by rounding)
 TORQUE_GAP = 1e-6
