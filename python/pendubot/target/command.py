@@ -54,16 +54,20 @@ def cmd_target_run(args) -> int:
     plot_timing(traj, out / "timing.png", f"pendubot_target --driver {args.driver}: every step")
     for line in summary_lines(m):
         print(line)
-    tm = res["timing"]
+    _print_target(res, res["timing"])
+    print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, fig6_states.png, "
+          "fig5_snapshots.png, timing.png")
+    return 0 if m["balanced"] else 1
+
+
+def _print_target(res: dict, tm: dict) -> None:
+    """What the target printed, and its timing (run.timing_summary)."""
     print(f"target                  {res['target_stdout']}")
     print(f"timing                  {tm['overruns']} overruns; execution median {tm['exec_us']['median']:.1f} µs, "
           f"max {tm['exec_us']['max']:.1f} µs; start jitter median {tm['jitter_us']['median']:.1f} µs, "
           f"max {tm['jitter_us']['max']:.1f} µs")
     if res["target_stderr"]:
         print(f"target said             {res['target_stderr']}")
-    print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, fig6_states.png, "
-          "fig5_snapshots.png, timing.png")
-    return 0 if m["balanced"] else 1
 
 
 def _target_excite(args) -> int:
@@ -165,12 +169,6 @@ def _target_route(args, cfg, d) -> int:
     print(f"route {'complete' if run.complete else 'INCOMPLETE'}; at the end "
           + ", ".join(f"{v:+.2e}" for v in (lr[-1].final_error if lr else ()))
           + f" off {lr[-1].target if lr else '-'} ({'held' if held else 'NOT held'})")
-    tm = m["timing"]
-    print(f"target                  {res['target_stdout']}")
-    print(f"timing                  {tm['overruns']} overruns; execution median {tm['exec_us']['median']:.1f} µs, "
-          f"max {tm['exec_us']['max']:.1f} µs; start jitter median {tm['jitter_us']['median']:.1f} µs, "
-          f"max {tm['jitter_us']['max']:.1f} µs")
-    if res["target_stderr"]:
-        print(f"target said             {res['target_stderr']}")
+    _print_target(res, m["timing"])
     print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, route.png, timing.png")
     return 0 if held else 1

@@ -58,19 +58,29 @@ def write_states_header(xs: np.ndarray, cases, path: Path, caps=(), angles=None)
                     "#endif\n")
 
 
-def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases, caps=(),
-                   angles=None) -> Path:
+def cross_build(generated: Path, build_dir: Path, write_header, header_dir_var: str,
+                target: str | None) -> Path:
+    """A PIL firmware: the build folder made, its data header written there by
+    write_header(folder), CMake configured for the Cortex-M7 with -D`header_dir_var` naming
+    that folder, `target` (None: all) built; the folder."""
     check_tools()
     src = source_dir()
     build_dir = Path(build_dir).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
-    write_states_header(states, cases, build_dir / "pdb_pil_states.h", caps, angles)
+    write_header(build_dir)
     cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
            f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
            f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
-           f"-DPDB_PIL_STATES_DIR={build_dir}"]
-    configure_and_build(cfg, build_dir)
-    return build_dir / "pdb_pil.elf"
+           f"-D{header_dir_var}={build_dir}"]
+    configure_and_build(cfg, build_dir, target=target)
+    return build_dir
+
+
+def build_firmware(generated: Path, build_dir: Path, states: np.ndarray, cases, caps=(),
+                   angles=None) -> Path:
+    d = cross_build(generated, build_dir, lambda b: write_states_header(
+        states, cases, b / "pdb_pil_states.h", caps, angles), "PDB_PIL_STATES_DIR", None)
+    return d / "pdb_pil.elf"
 
 
 def run_qemu(elf: Path, timeout_s: float = 300.0) -> list[str]:

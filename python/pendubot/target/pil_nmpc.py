@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot.cside.build import configure_and_build, source_dir
 from pendubot.cside.nmpc_record import (SAMPLES, Recorder, per_sample, python_stress,
                                        python_task_leg, record_route, record_stress)
-from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
+from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, cross_build,
                                  image_sizes, run_qemu, worst_stack)
 
 #: the issue's figure for an NMPC step on the M7: half of T = 10 ms at 480 MHz, one
@@ -44,17 +43,9 @@ def write_events_header(rec: Recorder, path: Path) -> None:
 
 
 def build_firmware(generated: Path, build_dir: Path, rec: Recorder) -> Path:
-    check_tools()
-    src = source_dir()
-    build_dir = Path(build_dir).resolve()
-    build_dir.mkdir(parents=True, exist_ok=True)
-    write_events_header(rec, build_dir / "pdb_pil_nmpc_events.h")
-    cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
-           f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
-           f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
-           f"-DPDB_PIL_NMPC_DIR={build_dir}"]
-    configure_and_build(cfg, build_dir, target="pdb_pil_nmpc")
-    return build_dir / "pdb_pil_nmpc.elf"
+    d = cross_build(generated, build_dir, lambda b: write_events_header(rec, b / "pdb_pil_nmpc_events.h"),
+                    "PDB_PIL_NMPC_DIR", "pdb_pil_nmpc")
+    return d / "pdb_pil_nmpc.elf"
 
 
 def parse_output(lines: list[str], n_events: int) -> dict:

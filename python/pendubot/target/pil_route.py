@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot.cside.build import configure_and_build, source_dir
-from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, check_tools,
+from pendubot.target.pil import (INSTRUCTIONS_PER_TICK, _rows, check_calibration, cross_build,
                                  image_sizes, run_qemu, worst_stack)
 
 #: pdb_route_source_t
@@ -80,17 +79,9 @@ def write_angles_header(route, q: np.ndarray, path: Path) -> None:
 
 
 def build_firmware(generated: Path, build_dir: Path, route, q: np.ndarray) -> Path:
-    check_tools()
-    src = source_dir()
-    build_dir = Path(build_dir).resolve()
-    build_dir.mkdir(parents=True, exist_ok=True)
-    write_angles_header(route, q, build_dir / "pdb_pil_route_angles.h")
-    cfg = ["cmake", "-S", str(src), "-B", str(build_dir),
-           f"-DCMAKE_TOOLCHAIN_FILE={src / 'cmake' / 'arm-none-eabi-cortex-m7.cmake'}",
-           f"-DPDB_GENERATED_DIR={Path(generated).resolve()}", "-DCMAKE_BUILD_TYPE=Release",
-           f"-DPDB_PIL_ROUTE_DIR={build_dir}"]
-    configure_and_build(cfg, build_dir, target="pdb_pil_route")
-    return build_dir / "pdb_pil_route.elf"
+    d = cross_build(generated, build_dir, lambda b: write_angles_header(
+        route, q, b / "pdb_pil_route_angles.h"), "PDB_PIL_ROUTE_DIR", "pdb_pil_route")
+    return d / "pdb_pil_route.elf"
 
 
 def parse_output(lines: list[str], n: int) -> dict:
