@@ -271,3 +271,34 @@ def test_pil_supervisor_options_named(built, tmp_path, capsys, opts, says):
     assert main(["pil", "--config", str(ROUTE_CFG), "--generated", str(gen), "--build-dir",
                  str(tmp_path), *opts]) == 2
     assert says in capsys.readouterr().err
+
+
+def test_spin_brake_guess_restarts_and_recentre_as_the_python(tmp_path_factory):
+    """configs/dfki_nmpc.toml (DFKI's plant; the NMPC flies every leg, [nmpc] spin_rate 30
+    rad/s, guess_rate 60 rad/s) from route_anywhere_rig_top's spinning starts: the paths the
+    route campaigns' configuration never takes (the spin brake, a diverged guess's cold
+    restart, a reference moved by a turn), the same torques to the bit and the same counts."""
+    cfg = load_config(ROOT / "configs" / "dfki_nmpc.toml")
+    gen = tmp_path_factory.mktemp("dfki_route") / "generated"
+    generate(make_design(cfg), gen)
+    lib = build(gen, tmp_path_factory.mktemp("dfki_route_build"))
+    ocp = ocp_from_config(cfg)
+    nmpc = CNmpcLib(build_nmpc(cfg, tmp_path_factory.mktemp("dfki_route_nmpc")), ocp.N,
+                    max(max(rows_per_stage(ocp)), 1))
+    py, _ = make_route_controller(cfg, nmpc, lib, "c", gen)
+    c = CRoute(lib.with_name("libpdb_route.so"), cfg.mpc.T)
+    rk4 = truth_functions(cfg.simulation.substeps)[1]
+    sc = load_scenario(SC / "route_anywhere_rig_top.toml")
+    seen = dict(spins=0, diverged_guesses=0, recentred=0)
+    for index in (1, 3):
+        spec = draw_route_run(sc, cfg, index)
+        t_py, t_c = _fly(py, spec, rk4), _fly(c, spec, rk4)
+        np.testing.assert_array_equal(t_c.u, t_py.u)
+        np.testing.assert_array_equal(t_c.status, t_py.status)
+        for name in ("spins", "diverged_guesses", "restarts", "qp_failures"):
+            assert getattr(c, name) == getattr(py, name), name
+        assert c.seq.recentred == py.seq.recentred
+        seen["spins"] += c.spins
+        seen["diverged_guesses"] += c.diverged_guesses
+        seen["recentred"] += c.seq.recentred
+    assert all(v > 0 for v in seen.values()), seen   # each path taken
