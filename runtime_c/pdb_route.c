@@ -7,6 +7,7 @@
 #include "pdb_route.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 #define TWO_PI 6.283185307179586
@@ -19,7 +20,8 @@ static double pymod(double a, double m)
     return r;
 }
 
-/* Python's round() of a float to a whole number: half to even (the default rounding mode). */
+/* Python's round() of a float to a whole number: half to even (nearbyint in the default
+ * rounding mode, FE_TONEAREST, which nothing here changes). */
 static double pyround(double a) { return nearbyint(a); }
 
 static double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
@@ -59,7 +61,7 @@ static int range_ok(double v, double lo, double hi) { return isfinite(v) && v >=
 
 static pdb_route_leg_t *leg_now(pdb_route_t *r) { return &r->legs[r->n_started - 1]; }
 
-static void start_leg(pdb_route_t *r, int li, long k, const double x[4])
+static void start_leg(pdb_route_t *r, int li, int64_t k, const double x[4])
 {
     pdb_route_leg_t *lg = &r->legs[li];
     const int eq = r->spec.legs[li + 1];
@@ -89,14 +91,14 @@ static int recentre(pdb_route_t *r, const double x[4])
 }
 
 /* Sequencer.observe (x finite). */
-static void observe(pdb_route_t *r, long k, const double x[4])
+static void observe(pdb_route_t *r, int64_t k, const double x[4])
 {
     pdb_route_leg_t *lg;
     if (r->state != PDB_ROUTE_RUNNING) return;
     if (r->n_started == 0) start_leg(r, 0, k, x);
     lg = leg_now(r);
     if (lg->k_end >= 0 && k >= lg->k_end) {
-        if (r->n_started == r->spec.n_legs) {
+        if (r->n_started >= r->spec.n_legs) {
             r->state = PDB_ROUTE_COMPLETE;
             return;
         }
@@ -106,7 +108,7 @@ static void observe(pdb_route_t *r, long k, const double x[4])
     r->inside = within(r, x, lg->ref_x) ? r->inside + 1 : 0;
     if (lg->k_reached < 0) {
         if (r->inside >= r->settle_n) {
-            const long dw = (long)pyround(r->spec.dwell[r->n_started - 1] / PDB_ROUTE_T);
+            const int64_t dw = (int64_t)pyround(r->spec.dwell[r->n_started - 1] / PDB_ROUTE_T);
             lg->k_reached = k - r->settle_n + 1;
             lg->k_end = lg->k_reached + (r->settle_n > dw ? r->settle_n : dw);
         } else if (k - lg->k_start >= r->timeout_n) {
@@ -136,21 +138,20 @@ static int set_weights(pdb_route_t *r, int hold)
 }
 
 /* HoldSwitch.update: the hold weights from the first sample the leg's equilibrium is
- * within the tolerances until the next leg starts. */
+ * within the tolerances until the next leg starts (the switch counted once made). */
 static int update_weights(pdb_route_t *r)
 {
     int inside;
     if (!PDB_ROUTE_HOLD || r->n_started == 0) return 0;
     inside = r->inside > 0 || leg_now(r)->k_reached >= 0;
     if (r->hold_leg != r->n_started - 1 && inside) {
+        if (set_weights(r, 1) != 0) return -1;
         r->hold_leg = r->n_started - 1;
         ++r->hold_switches;
-        return set_weights(r, 1);
-    }
-    if (r->hold_leg >= 0 && r->hold_leg != r->n_started - 1) {
+    } else if (r->hold_leg >= 0 && r->hold_leg != r->n_started - 1) {
+        if (set_weights(r, 0) != 0) return -1;
         r->hold_leg = -1;
         ++r->hold_switches;
-        return set_weights(r, 0);
     }
     return 0;
 }
@@ -188,25 +189,27 @@ static int on_lmpc_leg(const pdb_route_t *r)
            r->legs[r->n_started - 1].target == PDB_ROUTE_LMPC_TARGET;
 }
 
+/* The largest |rate| of the guess's nodes; NaN if any is (as numpy's max: no restart then). */
 static double guess_rate_max(const pdb_route_t *r)
 {
     const double *z = pdb_nmpc_guess_z(&r->nmpc);
     double m = 0.0;
-    int k;
-    for (k = 0; k <= PDB_NMPC_N; ++k) {
-        const double a = fabs(z[PDB_NMPC_NZ * k + 1]), b = fabs(z[PDB_NMPC_NZ * k + 3]);
-        if (a > m) m = a;
-        if (b > m) m = b;
-    }
+    int k, j;
+    for (k = 0; k <= PDB_NMPC_N; ++k)
+        for (j = 1; j <= 3; j += 2) {
+            const double a = fabs(z[PDB_NMPC_NZ * k + j]);
+            if (isnan(a)) return a;
+            if (a > m) m = a;
+        }
     return m;
 }
 
 static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_out_t *out)
 {
-    const long k = r->k++;
+    const int64_t k = r->k++;
     const int finite = all_finite(x);
     pdb_nmpc_ref_t ref;
-    double e[4], u;
+    double e[4], u = NAN;
     int st;
     if (!finite && !r->lmpc_on) {
         no_state(r, out);
@@ -218,7 +221,8 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         double ul;
         if (!r->lmpc_on) {   /* bumpless: its rate limit from the torque applied last */
             pdb_reset(&r->lmpc);
-            pdb_set_history(&r->lmpc, 0, clamp(r->u, PDB_ROUTE_U_MIN, PDB_ROUTE_U_MAX), 0.0);
+            if (pdb_set_history(&r->lmpc, 0, clamp(r->u, PDB_ROUTE_U_MIN, PDB_ROUTE_U_MAX), 0.0) != PDB_OK)
+                goto refused;   /* (the bounds are the linear MPC's: route_export refuses others) */
             r->lmpc_on = 1;
         }
         pdb_step(&r->lmpc, x, &ul, &info);
@@ -259,13 +263,11 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         if (pdb_nmpc_reset(&r->nmpc, x, r->u_nmpc, &ref) != PDB_NMPC_OK || set_terminal(r) != 0)
             goto refused;
         r->nmpc_fails = 0;
-        r->nmpc_status = 0;
         r->fresh = 0;
         r->k0 = k;
     }
     if (r->term_version != r->ref_version && set_terminal(r) != 0) goto refused;
     st = pdb_nmpc_step(&r->nmpc, x, &ref, &u, NULL);
-    r->nmpc_status = st;
     r->nmpc_fails = (st == PDB_NMPC_OK || st == PDB_NMPC_QP_MAXITER) ? 0 : r->nmpc_fails + 1;
     if (r->nmpc_fails) {
         ++r->qp_failures;
@@ -286,27 +288,31 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
     return PDB_ROUTE_OK;
 refused:
     no_state(r, out);
-    return PDB_ROUTE_ERR_NMPC;
+    return PDB_ROUTE_ERR_REFUSED;
 }
 
 /* -- the calls ------------------------------------------------------------------------ */
 
 pdb_route_status_t pdb_route_init(pdb_route_t *r)
 {
+    int i;
     if (r == NULL) return PDB_ROUTE_ERR_ARG;
     memset(r, 0, sizeof *r);
+    for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
     if (pdb_init(&r->lmpc) != PDB_OK || pdb_nmpc_init(&r->nmpc) != PDB_NMPC_OK)
         return PDB_ROUTE_ERR_INIT;
     pdb_est_reset(&r->est);
-    r->n_started = 0;
+    r->hold_leg = -1;
+    r->initialized = 1;
     return PDB_ROUTE_OK;
 }
 
 pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *s)
 {
     int i;
-    if (r == NULL || s == NULL || s->n_legs < 1 || s->n_legs > PDB_ROUTE_LEGS_MAX)
-        return PDB_ROUTE_ERR_ARG;
+    if (r == NULL || s == NULL) return PDB_ROUTE_ERR_ARG;
+    if (!r->initialized) return PDB_ROUTE_ERR_INIT;
+    if (s->n_legs < 1 || s->n_legs > PDB_ROUTE_LEGS_MAX) return PDB_ROUTE_ERR_ARG;
     for (i = 0; i <= s->n_legs; ++i) {
         if (s->legs[i] < 0 || s->legs[i] >= PDB_ROUTE_N_EQ) return PDB_ROUTE_ERR_ARG;
         if (i > 0 && s->legs[i] == s->legs[i - 1]) return PDB_ROUTE_ERR_ARG;
@@ -314,14 +320,10 @@ pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *s)
     for (i = 0; i < s->n_legs; ++i)
         if (!range_ok(s->dwell[i], 0.0, 600.0)) return PDB_ROUTE_ERR_ARG;
     if (!range_ok(s->settle, 0.0, 60.0) || !range_ok(s->tol_angle, 1e-6, 3.141592653589793) ||
-        !range_ok(s->tol_rate, 1e-6, 100.0) || !range_ok(s->leg_timeout, 0.01, 3600.0))
+        !range_ok(s->tol_rate, 1e-6, 100.0) || !range_ok(s->leg_timeout, 0.01, 3600.0) ||
+        !(PDB_ROUTE_MARGIN * s->tol_angle >= 1e-6) || !(PDB_ROUTE_MARGIN * s->tol_rate >= 1e-6))
         return PDB_ROUTE_ERR_ARG;
-    r->spec = *s;
-    r->spec.tol_angle = PDB_ROUTE_MARGIN * s->tol_angle;
-    r->spec.tol_rate = PDB_ROUTE_MARGIN * s->tol_rate;
-    r->settle_n = (long)pyround(s->settle / PDB_ROUTE_T);
-    if (r->settle_n < 1) r->settle_n = 1;
-    r->timeout_n = (long)pyround(s->leg_timeout / PDB_ROUTE_T);
+    r->next = *s;
     r->have_spec = 1;
     return PDB_ROUTE_OK;
 }
@@ -330,7 +332,13 @@ pdb_route_status_t pdb_route_reset(pdb_route_t *r)
 {
     int i;
     if (r == NULL) return PDB_ROUTE_ERR_ARG;
-    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    if (!r->initialized || !r->have_spec) return PDB_ROUTE_ERR_INIT;
+    r->spec = r->next;
+    r->spec.tol_angle = PDB_ROUTE_MARGIN * r->next.tol_angle;
+    r->spec.tol_rate = PDB_ROUTE_MARGIN * r->next.tol_rate;
+    r->settle_n = (int64_t)pyround(r->next.settle / PDB_ROUTE_T);
+    if (r->settle_n < 1) r->settle_n = 1;
+    r->timeout_n = (int64_t)pyround(r->next.leg_timeout / PDB_ROUTE_T);
     r->state = PDB_ROUTE_RUNNING;
     r->n_started = 0;
     r->inside = 0;
@@ -345,12 +353,13 @@ pdb_route_status_t pdb_route_reset(pdb_route_t *r)
     r->hold_switches = 0;
     for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
     pdb_est_reset(&r->est);
+    r->ready = 1;
     /* HoldSwitch.start: the transfer's weights, the terminal weight of the route's start */
     if (PDB_ROUTE_HOLD) {
         const int st = pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
         r->weights = 0;
         if (st != PDB_NMPC_OK || pdb_nmpc_set_terminal(&r->nmpc, PDB_ROUTE_P_TRANSFER[r->spec.legs[0]]) != PDB_NMPC_OK)
-            return PDB_ROUTE_ERR_NMPC;
+            return PDB_ROUTE_ERR_REFUSED;
     }
     r->term_version = r->ref_version - 1;   /* not the first leg's: set at its first sample */
     return PDB_ROUTE_OK;
@@ -359,6 +368,7 @@ pdb_route_status_t pdb_route_reset(pdb_route_t *r)
 pdb_route_status_t pdb_route_set_history(pdb_route_t *r, double u_prev)
 {
     if (r == NULL || !isfinite(u_prev)) return PDB_ROUTE_ERR_ARG;
+    if (!r->ready) return PDB_ROUTE_ERR_INIT;
     r->u = r->u_nmpc = u_prev;
     return PDB_ROUTE_OK;
 }
@@ -368,7 +378,7 @@ pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_
     double u_prev;
     pdb_route_status_t st;
     if (r == NULL || q == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
-    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    if (!r->ready) return PDB_ROUTE_ERR_INIT;
     u_prev = r->u;
     pdb_est_measure(&r->est, q, u_prev, r->x_hat);
 #if PDB_EST_N == 5
@@ -382,7 +392,7 @@ pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_
 pdb_route_status_t pdb_route_step(pdb_route_t *r, const double x[4], pdb_route_out_t *out)
 {
     if (r == NULL || x == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
-    if (!r->have_spec) return PDB_ROUTE_ERR_INIT;
+    if (!r->ready) return PDB_ROUTE_ERR_INIT;
     memcpy(r->x_hat, x, sizeof r->x_hat);
     return control(r, r->x_hat, out);
 }
@@ -391,14 +401,16 @@ int pdb_route_state(const pdb_route_t *r) { return r == NULL ? -1 : r->state; }
 int pdb_route_done(const pdb_route_t *r) { return r != NULL && r->state != PDB_ROUTE_RUNNING; }
 const double *pdb_route_estimate(const pdb_route_t *r) { return r == NULL ? NULL : r->x_hat; }
 size_t pdb_route_size(void) { return sizeof(pdb_route_t); }
+size_t pdb_route_head_size(void) { return offsetof(pdb_route_t, x_hat) + sizeof(double[4]); }
+int pdb_route_legs_max(void) { return PDB_ROUTE_LEGS_MAX; }
 
 const char *pdb_route_status_str(int status)
 {
     switch (status) {
     case PDB_ROUTE_OK: return "ok";
     case PDB_ROUTE_ERR_ARG: return "bad argument (NULL, or a route or value out of range)";
-    case PDB_ROUTE_ERR_INIT: return "not initialized (pdb_route_init failed, or no pdb_route_set)";
-    case PDB_ROUTE_ERR_NMPC: return "the NMPC refused a cold start or a weight: no-state ramp";
+    case PDB_ROUTE_ERR_INIT: return "not ready (pdb_route_init failed, no pdb_route_set before the reset, or no reset before the step)";
+    case PDB_ROUTE_ERR_REFUSED: return "a controller refused a start or a weight: the no-state ramp";
     default: return "unknown status";
     }
 }

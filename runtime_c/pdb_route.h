@@ -29,6 +29,7 @@
 #define PDB_ROUTE_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "pdb_controller.h"
 #include "pdb_nmpc.h"
@@ -43,10 +44,13 @@ typedef enum {
     PDB_ROUTE_ERR_ARG = 1,    /* a NULL argument, or a route or value out of its range (below);
                                  nothing was changed */
     PDB_ROUTE_ERR_INIT = 2,   /* pdb_init or pdb_nmpc_init failed (the folder's files not
-                                 generated together), or a call before pdb_route_set */
-    PDB_ROUTE_ERR_NMPC = 3    /* the NMPC refused a cold start or a weight (pdb_nmpc_reset,
-                                 _set_weights, _set_terminal: a state or reference not finite);
-                                 the torque of that sample is the no-state ramp's */
+                                 generated together; then every later call returns it), a
+                                 reset before pdb_route_set, or a step or set_history before
+                                 pdb_route_reset; nothing was done */
+    PDB_ROUTE_ERR_REFUSED = 3 /* a controller refused a start or a weight (pdb_nmpc_reset,
+                                 _set_weights, _set_terminal, pdb_set_history: a state or
+                                 reference not finite); that sample's torque is the no-state
+                                 ramp's (out is written) */
 } pdb_route_status_t;
 
 /* Where a sample's torque came from (out.source), and the codes out.status takes beside the
@@ -54,8 +58,9 @@ typedef enum {
 typedef enum {
     PDB_ROUTE_SRC_LMPC = 0,       /* the linear MPC's leg: out.status is its pdb_status_t */
     PDB_ROUTE_SRC_NMPC = 1,       /* the NMPC's sample: out.status its pdb_nmpc_status_t */
-    PDB_ROUTE_SRC_NO_STATE = 2,   /* no state (the estimator's angles missing, not bridged):
-                                     the torque toward 0 at the rate bound, the NMPC cold after */
+    PDB_ROUTE_SRC_NO_STATE = 2,   /* no state (the estimator's angles missing, not bridged),
+                                     or PDB_ROUTE_ERR_REFUSED: the torque toward 0 at the rate
+                                     bound, the NMPC cold after */
     PDB_ROUTE_SRC_SPIN = 3,       /* a rate above PDB_ROUTE_SPIN_RATE: the arm braked */
     PDB_ROUTE_SRC_HELD = 4        /* the NMPC's torque held between its samples (status 0) */
 } pdb_route_source_t;
@@ -66,10 +71,11 @@ typedef enum {
 typedef enum { PDB_ROUTE_RUNNING = 0, PDB_ROUTE_COMPLETE = 1, PDB_ROUTE_TIMEOUT = 2 } pdb_route_state_t;
 
 /* A route (nmpc/route.py's RouteSpec): legs[0..n_legs] equilibrium indices (the order of
- * PDB_ROUTE_EQ_X; the first the start, no two in a row the same), the dwell of each leg
- * (s, 0..600), settle (s, 0..60), tol_angle (rad, 1e-6..pi) and tol_rate (rad/s, 1e-6..100)
- * of reached, leg_timeout (s, 0.01..3600). The controller asks PDB_ROUTE_MARGIN of the
- * tolerances of its estimate before it calls a leg reached. */
+ * PDB_ROUTE_EQ_X; the first the start, no two in a row the same; entries past n_legs are not
+ * read), the dwell of each leg (s, 0..600), settle (s, 0..60), tol_angle (rad, 1e-6..pi) and
+ * tol_rate (rad/s, 1e-6..100) of reached, leg_timeout (s, 0.01..3600). The controller asks
+ * PDB_ROUTE_MARGIN of the tolerances of its estimate before it calls a leg reached (those
+ * must be 1e-6 or more too, as the Python's Sequencer checks). */
 typedef struct {
     int n_legs;
     int legs[PDB_ROUTE_LEGS_MAX + 1];
@@ -85,9 +91,9 @@ typedef struct {
     int target;          /* equilibrium index */
     double ref_x[4];     /* its reference: the equilibrium at the turns nearest the state */
     double ref_u;
-    long k_start;
-    long k_reached;
-    long k_end;
+    int64_t k_start;
+    int64_t k_reached;
+    int64_t k_end;
 } pdb_route_leg_t;
 
 typedef struct {
@@ -99,31 +105,33 @@ typedef struct {
 } pdb_route_out_t;
 
 typedef struct {
-    pdb_route_spec_t spec;      /* as set, tolerances at PDB_ROUTE_MARGIN */
-    int have_spec;
-    long settle_n, timeout_n;   /* in samples */
+    pdb_route_spec_t spec;      /* the run's, tolerances at PDB_ROUTE_MARGIN */
+    pdb_route_spec_t next;      /* as set: the next reset's */
+    int initialized;            /* pdb_route_init succeeded */
+    int have_spec;              /* next holds a route */
+    int ready;                  /* reset since init: a run is on */
+    int64_t settle_n, timeout_n;   /* in samples */
     /* the leg logic (Sequencer) */
     int state;                  /* pdb_route_state_t */
     int n_started;              /* legs started */
     pdb_route_leg_t legs[PDB_ROUTE_LEGS_MAX];
-    long inside;                /* samples in a row within the tolerances */
+    int64_t inside;             /* samples in a row within the tolerances */
     int recentred;              /* references moved by whole turns after a spin */
-    long ref_version;           /* +1 at each change of the tracked reference */
+    int64_t ref_version;        /* +1 at each change of the tracked reference */
     /* the weight switch (HoldSwitch) */
     int hold_leg;               /* the leg on the hold weights, -1: none */
     int hold_switches;
     int weights;                /* 0: the transfer's (the OCP's), 1: the hold's */
-    long term_version;          /* the reference (ref_version) the terminal weight is for */
+    int64_t term_version;       /* the reference (ref_version) the terminal weight is for */
     /* the controller */
     double u, u_nmpc;           /* the torque applied last; the NMPC's own (its u_prev) */
     double d_f;                 /* the low-passed disturbance estimate */
-    long k, k0;                 /* this sample; the sample the NMPC was (re)started at */
+    int64_t k, k0;              /* this sample; the sample the NMPC was (re)started at */
     int fresh;                  /* the NMPC starts cold at its next sample */
     int nmpc_fails;             /* NMPC samples in a row whose QP failed (kept across resets,
                                    as the NMPC's own; a cold start zeroes it) */
-    int nmpc_status;
     int lmpc_on;                /* the linear MPC flying its leg */
-    long restarts, qp_failures, no_state, spins, lmpc_samples, diverged_guesses;
+    int64_t restarts, qp_failures, no_state, spins, lmpc_samples, diverged_guesses;
     double x_hat[4];            /* the estimate of the last angle step */
     pdb_est_t est;              /* the route's estimator */
     pdb_ws_t lmpc;              /* the linear MPC */
@@ -132,13 +140,13 @@ typedef struct {
 
 /* Both controllers' constants (pdb_init, pdb_nmpc_init), no route yet. */
 pdb_route_status_t pdb_route_init(pdb_route_t *r);
-/* The route from the next reset on; PDB_ROUTE_ERR_ARG (nothing changed) for a value out of
- * the ranges above. */
+/* The route from the next reset on (a run in progress keeps its own); PDB_ROUTE_ERR_ARG
+ * (nothing changed) for a value out of the ranges above. */
 pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *spec);
 /* A new run: the route from its first leg, the estimator empty, the torque 0, the NMPC on the
  * transfer's weights (cold at its first sample). PDB_ROUTE_ERR_INIT before pdb_route_set. */
 pdb_route_status_t pdb_route_reset(pdb_route_t *r);
-/* The torque applied last (a run that starts from a known torque); finite. */
+/* The torque applied last (a run that starts from a known torque, after the reset); finite. */
 pdb_route_status_t pdb_route_set_history(pdb_route_t *r, double u_prev);
 /* One sample from the two measured angles (rad; non-finite: missing). */
 pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_route_out_t *out);
@@ -150,6 +158,10 @@ int pdb_route_done(const pdb_route_t *r);
 /* The estimate of the last angle step (4). */
 const double *pdb_route_estimate(const pdb_route_t *r);
 size_t pdb_route_size(void);
+/* For bindings that read the fields up to x_hat: their extent (offsetof x_hat + its size),
+ * and PDB_ROUTE_LEGS_MAX. */
+size_t pdb_route_head_size(void);
+int pdb_route_legs_max(void);
 const char *pdb_route_status_str(int status);
 
 #endif /* PDB_ROUTE_H */

@@ -142,6 +142,32 @@ def test_c_refuses_what_the_binding_would_not_send(pair):
     assert c.lib.pdb_route_step_angles(None, None, None) == 1
 
 
+def test_a_route_set_mid_run_waits_for_the_reset(pair):
+    """pdb_route_set during a run changes the next run's route, not this one's (a shorter
+    route set after its legs had started would have overrun the leg table), and a step
+    before any reset is refused (PDB_ROUTE_ERR_INIT, nothing run)."""
+    import ctypes as C
+    from pendubot.cside.route_cbinding import Spec
+    c = pair[1]
+    fresh = CRoute(c.lib._name, c.T, RouteSpec(("down-down", "mid")))
+    with pytest.raises(ValueError, match="not ready"):
+        fresh.step([0.0, 0.0, 0.0, 0.0])
+    long_route = ("down-down", "mid", "up-up", "up-down", "mid", "up-up")
+    c.spec = RouteSpec(long_route, dwell=0.0, settle=0.01)
+    c.reset()
+    for k in range(4):   # at each leg's equilibrium: a leg reached and ended every sample
+        c.step(np.array(EQUILIBRIA[long_route[k + 1]]))
+    assert len(c.seq.legs) == 4
+    s = Spec()
+    s.n_legs, s.legs[0], s.legs[1], s.dwell[0] = 1, 0, 1, 0.0
+    s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = 0.5, 0.05, 0.5, 10.0
+    assert c.lib.pdb_route_set(c.buf, C.byref(s)) == 0
+    for _ in range(3):   # the fifth leg, then the end of the route
+        c.step(np.array(EQUILIBRIA[long_route[-1]]))
+    seq = c.seq
+    assert [lg.target for lg in seq.legs] == list(long_route[1:]) and seq.state == "complete"
+
+
 def test_supervisor_choice(built):
     cfg = built[0]
     assert choose_supervisor(cfg, None) == "c"
@@ -152,6 +178,14 @@ def test_supervisor_choice(built):
     assert choose_supervisor(own, None) == "python"
     with pytest.raises(ConfigError, match="nmpc.estimator"):
         choose_supervisor(own, "c")
+    # what the Python supervisor refuses, the C is not chosen for either
+    from conftest import replace_section
+    kf = replace_section(cfg, "estimator", kind="kf")
+    with pytest.raises(ConfigError, match='"kf"'):
+        choose_supervisor(kf, "c")
+    wide = replace_section(cfg, "nmpc", u_min=-0.8, u_max=0.8)
+    with pytest.raises(ConfigError, match="must be the linear MPC's"):
+        choose_supervisor(wide, "c")
 
 
 SANITIZED = r"""
@@ -233,7 +267,10 @@ def test_target_exe_names_a_bad_route(built):
     assert p.returncode == 2 and "--route = mid,mid" in p.stderr
     p = subprocess.run([str(exe), "--tol-angle", "9", "--duration", "0.1"], capture_output=True,
                        text=True, timeout=30)
-    assert p.returncode == 2 and "out of range" in p.stderr
+    assert p.returncode == 2 and "--tol-angle = 9: must be 1.25e-6..pi" in p.stderr
+    p = subprocess.run([str(exe), "--route", "mid,,up-up", "--duration", "0.1"], capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 2 and "--route = mid,,up-up" in p.stderr
 
 
 def _have_cross_tools() -> bool:

@@ -24,6 +24,12 @@ from .task import EQUILIBRIA
 FILES = ("pdb_route_data.h", "pdb_route_data.c")
 
 
+def _macro(v, kind=float) -> str:
+    """A macro's value, parenthesized when negative (as an operand it stays one)."""
+    t = str(int(v)) if kind is int else _num(v)
+    return f"({t})" if t.startswith("-") else t
+
+
 def _arr(name: str, values, shape: str) -> tuple[str, str]:
     a = np.asarray(values, float)
     if a.ndim == 1:
@@ -41,6 +47,18 @@ def unsupported(cfg) -> str:
         return ("nmpc.estimator: the route supervisor's C (runtime_c/pdb_route.c) runs on the "
                 "linear MPC's [estimator] (the folder's pdb_estimator.c); an NMPC with an "
                 "estimator of its own is flown by the Python supervisor only")
+    # the Python supervisor's own refusals (route_controller.check_estimator, route_campaign.
+    # make_route_controller), so that neither flies what the other would not
+    if cfg.estimator.kind == "kf":
+        return ('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing mode only, '
+                'which the NMPC does not have: "ekf", "mhe" or "difference"')
+    if cfg.nmpc.swing_up == "lmpc":
+        from pendubot.nmpc.problem import ocp_from_config
+        o, m = ocp_from_config(cfg), cfg.mpc
+        if (o.u_min, o.u_max, o.du_min, o.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
+            return (f'nmpc.swing_up = "lmpc": the NMPC\'s torque and rate bounds ({o.u_min}, '
+                    f"{o.u_max}, {o.du_min}, {o.du_max}) must be the linear MPC's ({m.u_min}, "
+                    f"{m.u_max}, {m.du_min}, {m.du_max}): a leg is judged against one set")
     return ""
 
 
@@ -88,10 +106,10 @@ def render(c: dict) -> tuple[str, str]:
         ("PDB_ROUTE_N_EQ", str(n), "equilibria: " + ", ".join(f"{i} {m}" for i, m in enumerate(c["names"]))),
         ("PDB_ROUTE_T", _num(c["T"]), "s, the estimator's (the linear MPC's) sample"),
         ("PDB_ROUTE_EVERY", str(c["every"]), "samples per NMPC interval ([nmpc] dt / T)"),
-        ("PDB_ROUTE_U_MIN", _num(lo), "N m, the NMPC's torque and rate bounds"),
-        ("PDB_ROUTE_U_MAX", _num(hi), ""),
-        ("PDB_ROUTE_DU_MIN", _num(dlo), "N m per NMPC interval"),
-        ("PDB_ROUTE_DU_MAX", _num(dhi), ""),
+        ("PDB_ROUTE_U_MIN", _macro(lo), "N m, the NMPC's torque and rate bounds"),
+        ("PDB_ROUTE_U_MAX", _macro(hi), ""),
+        ("PDB_ROUTE_DU_MIN", _macro(dlo), "N m per NMPC interval"),
+        ("PDB_ROUTE_DU_MAX", _macro(dhi), ""),
         ("PDB_ROUTE_HOLD", str(c["hold"]), "[nmpc] hold_Q, hold_R given: switched to once reached"),
         ("PDB_ROUTE_R_TRANSFER", _num(c["R_transfer"]), "the OCP's R"),
         ("PDB_ROUTE_R_HOLD", _num(c["R_hold"]), "hold_R (the OCP's without hold weights)"),
@@ -104,8 +122,8 @@ def render(c: dict) -> tuple[str, str]:
         ("PDB_ROUTE_SPIN_RATE", _num(c["spin_rate"]), "rad/s ([nmpc] spin_rate; 0: no brake)"),
         ("PDB_ROUTE_SPIN_KD", _num(c["spin_kd"]), "N m s/rad"),
         ("PDB_ROUTE_GUESS_RATE", _num(c["guess_rate"]), "rad/s ([nmpc] guess_rate; 0: no check)"),
-        ("PDB_ROUTE_LMPC_START", str(c["lmpc_start"]), "the linear MPC's leg: from (-1: none) ..."),
-        ("PDB_ROUTE_LMPC_TARGET", str(c["lmpc_target"]), "... to the task's equilibrium"),
+        ("PDB_ROUTE_LMPC_START", _macro(c["lmpc_start"], int), "the linear MPC's leg: from (-1: none) ..."),
+        ("PDB_ROUTE_LMPC_TARGET", _macro(c["lmpc_target"], int), "... to the task's equilibrium"),
     ]
     arrays = [
         _arr("PDB_ROUTE_EQ_X", c["eq_x"], f"[{n}][4]"),

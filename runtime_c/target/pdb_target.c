@@ -185,12 +185,13 @@ static void route_step(uint32_t io, double y[4], double *u, pdb_info_t *info)
     info->iterations = out.iterations;
 }
 
-/* "a,b,c": equilibrium names of pdb_route_data.h into spec->legs */
+/* "a,b,c": equilibrium names of pdb_route_data.h into spec->legs (no empty name) */
 static int parse_route(const char *s, pdb_route_spec_t *spec)
 {
     char buf[256], *tok, *save = NULL;
     int n = 0, j;
-    if (strlen(s) >= sizeof buf) {
+    const size_t len = strlen(s);
+    if (len == 0 || len >= sizeof buf || s[0] == ',' || s[len - 1] == ',' || strstr(s, ",,") != NULL) {
         return 0;
     }
     strcpy(buf, s);
@@ -320,8 +321,19 @@ int main(int argc, char **argv)
     {
         static const char *route_opts[] = {"--route", "--dwell", "--settle", "--tol-angle",
                                            "--tol-rate", "--leg-timeout"};
-        double dwell = 2.0;
+        /* each value's range (pdb_route_set's; the tolerances at PDB_ROUTE_MARGIN >= 1e-6) */
+        static const double lo[] = {0.0, 0.0, 0.0, 1.25e-6, 1.25e-6, 0.01};
+        static const double hi[] = {0.0, 600.0, 60.0, 3.141592653589793, 100.0, 3600.0};
+        static const char *why[] = {"", "must be 0..600 s", "must be 0..60 s", "must be 1.25e-6..pi rad",
+                                    "must be 1.25e-6..100 rad/s", "must be 0.01..3600 s"};
+        double dwell = 2.0, *val[6];
         int j;
+        val[0] = NULL;
+        val[1] = &dwell;
+        val[2] = &spec.settle;
+        val[3] = &spec.tol_angle;
+        val[4] = &spec.tol_rate;
+        val[5] = &spec.leg_timeout;
         memset(&spec, 0, sizeof spec);
         (void)parse_route("down-down,mid,up-up", &spec);
         spec.settle = 0.5;
@@ -335,10 +347,8 @@ int main(int argc, char **argv)
                 return bad(argv[i], argv[i + 1], "must be 2 to 9 equilibria (down-down, mid, up-down, "
                            "up-up), comma-separated, no two in a row the same");
             }
-            if (j > 0 && j < 6 && !parse_double(argv[i + 1], j == 1 ? &dwell : j == 2 ? &spec.settle
-                                                : j == 3 ? &spec.tol_angle : j == 4 ? &spec.tol_rate
-                                                : &spec.leg_timeout)) {
-                return bad(argv[i], argv[i + 1], "must be a finite number");
+            if (j > 0 && j < 6 && (!parse_double(argv[i + 1], val[j]) || *val[j] < lo[j] || *val[j] > hi[j])) {
+                return bad(argv[i], argv[i + 1], why[j]);
             }
             if (j < 6) {   /* taken: blanked for the loop below */
                 argv[i] = NULL;
@@ -501,12 +511,11 @@ int main(int argc, char **argv)
         fprintf(stderr, "pendubot_target: pdb_route_init failed\n");
         return 1;
     }
-    if (pdb_route_set(&route, &spec) != PDB_ROUTE_OK) {
-        return bad("the route", "--dwell/--settle/--tol-angle/--tol-rate/--leg-timeout",
-                   "out of range (dwell 0..600 s, settle 0..60 s, tol-angle 1e-6..pi, "
-                   "tol-rate 1e-6..100, leg-timeout 0.01..3600 s)");
+    if (pdb_route_set(&route, &spec) != PDB_ROUTE_OK || pdb_route_reset(&route) != PDB_ROUTE_OK) {
+        fprintf(stderr, "pendubot_target: the route supervisor refused the route (pdb_route_set, "
+                "pdb_route_reset)\n");
+        return 1;
     }
-    (void)pdb_route_reset(&route);
     snprintf(what, sizeof what, ", route supervisor (pdb_route.c), %d legs", spec.n_legs);
 #endif
 #ifdef PDB_ROUTE

@@ -34,22 +34,24 @@ class Spec(C.Structure):
 class Leg(C.Structure):
     """pdb_route_leg_t."""
     _fields_ = [("target", C.c_int), ("ref_x", C.c_double * 4), ("ref_u", C.c_double),
-                ("k_start", C.c_long), ("k_reached", C.c_long), ("k_end", C.c_long)]
+                ("k_start", C.c_int64), ("k_reached", C.c_int64), ("k_end", C.c_int64)]
 
 
 class Head(C.Structure):
     """pdb_route_t up to x_hat, field for field (the estimator and the two controllers'
-    workspaces follow; the binding holds them as bytes)."""
-    _fields_ = [("spec", Spec), ("have_spec", C.c_int), ("settle_n", C.c_long),
-                ("timeout_n", C.c_long), ("state", C.c_int), ("n_started", C.c_int),
-                ("legs", Leg * LEGS_MAX), ("inside", C.c_long), ("recentred", C.c_int),
-                ("ref_version", C.c_long), ("hold_leg", C.c_int), ("hold_switches", C.c_int),
-                ("weights", C.c_int), ("term_version", C.c_long), ("u", C.c_double),
-                ("u_nmpc", C.c_double), ("d_f", C.c_double), ("k", C.c_long), ("k0", C.c_long),
-                ("fresh", C.c_int), ("nmpc_fails", C.c_int), ("nmpc_status", C.c_int),
-                ("lmpc_on", C.c_int), ("restarts", C.c_long), ("qp_failures", C.c_long),
-                ("no_state", C.c_long), ("spins", C.c_long), ("lmpc_samples", C.c_long),
-                ("diverged_guesses", C.c_long), ("x_hat", C.c_double * 4)]
+    workspaces follow; the binding holds them as bytes). Checked at load against
+    pdb_route_head_size and pdb_route_legs_max."""
+    _fields_ = [("spec", Spec), ("next", Spec), ("initialized", C.c_int), ("have_spec", C.c_int),
+                ("ready", C.c_int), ("settle_n", C.c_int64), ("timeout_n", C.c_int64),
+                ("state", C.c_int), ("n_started", C.c_int), ("legs", Leg * LEGS_MAX),
+                ("inside", C.c_int64), ("recentred", C.c_int), ("ref_version", C.c_int64),
+                ("hold_leg", C.c_int), ("hold_switches", C.c_int), ("weights", C.c_int),
+                ("term_version", C.c_int64), ("u", C.c_double), ("u_nmpc", C.c_double),
+                ("d_f", C.c_double), ("k", C.c_int64), ("k0", C.c_int64), ("fresh", C.c_int),
+                ("nmpc_fails", C.c_int), ("lmpc_on", C.c_int), ("restarts", C.c_int64),
+                ("qp_failures", C.c_int64), ("no_state", C.c_int64), ("spins", C.c_int64),
+                ("lmpc_samples", C.c_int64), ("diverged_guesses", C.c_int64),
+                ("x_hat", C.c_double * 4)]
 
 
 class Out(C.Structure):
@@ -99,10 +101,12 @@ class CRoute:
         L.pdb_route_step.argtypes = [C.c_void_p, _DP, C.POINTER(Out)]
         L.pdb_route_done.argtypes = [C.c_void_p]
         L.pdb_route_status_str.restype = C.c_char_p
-        size = L.pdb_route_size()
-        if size <= C.sizeof(Head):
-            raise RuntimeError(f"{lib_path}: pdb_route_t is {size} bytes, its head alone "
-                               f"{C.sizeof(Head)} in the binding")
+        L.pdb_route_head_size.restype = C.c_size_t
+        size, head = L.pdb_route_size(), L.pdb_route_head_size()
+        if head != C.sizeof(Head) or L.pdb_route_legs_max() != LEGS_MAX or size <= head:
+            raise RuntimeError(f"{lib_path}: pdb_route_t's head is {head} bytes and "
+                               f"PDB_ROUTE_LEGS_MAX {L.pdb_route_legs_max()}; the binding's "
+                               f"{C.sizeof(Head)} and {LEGS_MAX}")
         self._mem = (C.c_double * ((size + 7) // 8))()
         self.buf = C.cast(self._mem, C.c_void_p)
         self.head = Head.from_buffer(self._mem)
@@ -152,10 +156,10 @@ class CRoute:
         self._call("pdb_route_set_history", self.lib.pdb_route_set_history(self.buf, float(u)))
 
     def _result(self, name: str, st: int) -> RouteStep:
-        if st == 1 or st == 2:   # an argument or a missing route: not a sample to go on with
+        if st == 1 or st == 2:   # an argument, or not ready: not a sample to go on with
             self._call(name, st)
         o = self._out
-        self.last_status = st    # PDB_ROUTE_ERR_NMPC (3): the sample ran the no-state ramp
+        self.last_status = st    # PDB_ROUTE_ERR_REFUSED (3): the sample ran the no-state ramp
         self.source = int(o.source)
         return RouteStep(float(o.u), int(o.leg), int(o.status), int(o.iterations))
 

@@ -118,6 +118,11 @@ def _target_route(args, cfg, d) -> int:
     why = unsupported(cfg)
     if why:
         raise ConfigError(f"target run with {cfg.source}: {why}")
+    for a in args.target_arg or ():   # the route's own options: the legs are found again with them
+        if a.split("=")[0] in ("--route", "--dwell", "--settle", "--tol-angle", "--tol-rate",
+                               "--leg-timeout"):
+            raise ConfigError(f"--target-arg={a}: give the route with --route and --dwell (the "
+                              "telemetry's legs are found again with the route's tolerances)")
     legs = parse_route(args.route or "down-down,mid,up-up")
     dwell = 2.0 if args.dwell is None else args.dwell
     spec = RouteSpec(legs, dwell=dwell)
