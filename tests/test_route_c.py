@@ -339,3 +339,16 @@ def test_spin_brake_guess_restarts_and_recentre_as_the_python(tmp_path_factory):
         seen["diverged_guesses"] += c.diverged_guesses
         seen["recentred"] += c.seq.recentred
     assert all(v > 0 for v in seen.values()), seen   # each path taken
+
+
+def test_supervisor_bench_replays_the_loop(built):
+    """`pendubot bench`'s supervisor rows: the harness (runtime_c/pdb_route_replay.c) fed the
+    recorded angles reproduces the host loop's torques and sources (else it raises), the
+    samples split by source, every time positive."""
+    from pendubot.cside.bench_nmpc import bench_supervisor, supervisor_lines
+    cfg, _, lib = built
+    s = bench_supervisor(cfg, lib.with_name("libpdb_route.so"), repeats=2)
+    assert s["samples"] > 1000 and set(s["by_source_us"]) == {"lmpc", "nmpc", "held"}
+    assert sum(v["samples"] for v in s["by_source_us"].values()) == s["samples"]
+    assert all(v["median"] > 0 for v in s["by_source_us"].values())
+    assert any("every sample" in ln for ln in supervisor_lines(s))

@@ -62,6 +62,14 @@ def cmd_bench_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     b["design_hash"] = h
     for line in BN.table_lines(b):
         print(line)
+    from pendubot.command_common import generated_lib
+    from pendubot.nmpc.route_campaign import route_library
+    lib, _ = generated_lib(d, generated)
+    sv = BN.bench_supervisor(cfg, route_library(lib), b["repeats"])
+    if sv is not None:
+        b["supervisor"] = sv
+        for line in BN.supervisor_lines(sv):
+            print(line)
     BN.plot(b, out / "bench_nmpc.png")
     for key in ("t", "leg", "sample_us_all"):
         b.pop(key)

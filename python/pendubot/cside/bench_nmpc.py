@@ -130,3 +130,60 @@ def plot(r: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def bench_supervisor(cfg, route_lib: Path, repeats: int, index: int = 0) -> dict | None:
+    """The route supervisor's C (pdb_route_step_angles) along run `index` of route_rig_top.toml
+    (a rig's measured angles, as `pendubot pil --supervisor` replays them), timed on the host by
+    runtime_c/pdb_route_replay.c, best of `repeats` per sample, apart by the torque's source;
+    None where the configuration has no C supervisor."""
+    import ctypes as C
+    from pendubot_codegen.route_export import unsupported
+    from pendubot.cside.build import source_dir
+    from pendubot.cside.route_cbinding import CRoute
+    from pendubot.cside.verify_nmpc import SUPERVISOR_SCENARIO
+    from pendubot.sim.scenario import load_scenario
+    from pendubot.target.pil_route import SOURCES, record
+    if unsupported(cfg):
+        return None
+    route, q, host, row = record(cfg, route_lib, load_scenario(source_dir() / SUPERVISOR_SCENARIO), index)
+    c = CRoute(route_lib, cfg.mpc.T, route)
+    c.reset()   # (the route set; the harness resets again)
+    n = len(q)
+    qa = np.ascontiguousarray(q, float)
+    u, src, t = np.zeros(n), np.zeros(n, np.int32), np.zeros(n)
+    f = c.lib.pdb_route_replay
+    dp, ip = C.POINTER(C.c_double), C.POINTER(C.c_int)
+    f.argtypes = [C.c_void_p, dp, C.c_int, dp, ip, dp]
+    best = np.full(n, np.inf)
+    for _ in range(repeats):
+        st = f(c.buf, qa.ctypes.data_as(dp), n, u.ctypes.data_as(dp), src.ctypes.data_as(ip),
+               t.ctypes.data_as(dp))
+        if st != 0:
+            raise RuntimeError(f"pdb_route_replay: status {st}")
+        if not (np.array_equal(u, host[:, 0]) and np.array_equal(src, host[:, 2].astype(np.int32))):
+            raise RuntimeError("the supervisor's replay is not the recorded loop")
+        best = np.minimum(best, t)
+    by = {}
+    for s_, name in enumerate(SOURCES):
+        m = src == s_
+        if m.any():
+            by[name] = dict(samples=int(m.sum()), **stats(best[m] * 1e6))
+    return dict(scenario=str(SUPERVISOR_SCENARIO), index=index, samples=n, repeats=repeats,
+                host_class=row["class"], sample_us=stats(best * 1e6), by_source_us=by,
+                route_t_bytes=int(c.lib.pdb_route_size()))
+
+
+def supervisor_lines(s: dict) -> list[str]:
+    def row(name, v):
+        return f"| {name} | {v['median']:.1f} | {v['p99']:.1f} | {v['max']:.1f} |"
+    what = {"lmpc": "the linear MPC's leg (estimator, supervisor, its step)",
+            "nmpc": "an NMPC sample (estimator, leg logic, feedback and preparation)",
+            "held": "between the NMPC's samples (estimator, leg logic)",
+            "no_state": "no state (the ramp)", "spin": "the spin brake"}
+    return ["", f"The route supervisor's C, pdb_route_step_angles from the angles: run {s['index']} of "
+            f"{s['scenario']} ({s['samples']} samples, {s['host_class']}), best of {s['repeats']} "
+            f"repeats per sample; pdb_route_t {s['route_t_bytes']} B (no heap)",
+            "", "| sample | median (us) | p99 (us) | max (us) |", "|---|---|---|---|"] + [
+            row(f"{what.get(k, k)}, {v['samples']} samples", v) for k, v in s["by_source_us"].items()] + [
+            row("every sample", s["sample_us"])]
