@@ -352,3 +352,29 @@ def test_supervisor_bench_replays_the_loop(built):
     assert sum(v["samples"] for v in s["by_source_us"].values()) == s["samples"]
     assert all(v["median"] > 0 for v in s["by_source_us"].values())
     assert any("every sample" in ln for ln in supervisor_lines(s))
+
+
+def test_target_starts_at_the_routes_first_equilibrium(built, tmp_path, capsys):
+    """A route from mid starts the sim plant at mid (touched), not hanging: mid -> up-up by the
+    NMPC alone, the arm never near hanging."""
+    from pendubot.cli import main
+    _, gen, _ = built
+    rc = main(["target", "run", "--config", str(ROUTE_CFG), "--generated", str(gen),
+               "--duration", "5", "--route", "mid,up-up", "--dwell", "0.5", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    x = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3, 4))
+    assert abs(x[0, 0] + np.pi / 2) < 1e-9 and abs(x[0, 2] - np.pi) < 0.1   # mid, touched
+    assert x[:, 0].min() > -np.pi / 2 - 0.5                                  # no swing from hanging
+    assert "every leg reached" in out
+
+
+def test_route_campaign_refuses_a_linear_mpc_configuration(tmp_path, capsys):
+    """A route is the NMPC's: a route scenario with the default (linear MPC) configuration is
+    refused before anything runs, naming both."""
+    from pendubot.cli import main
+    assert main(["campaign", "--scenario", str(SC / "route_top.toml"), "--runs", "2",
+                 "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert 'controller.kind is "nmpc"' in err and "route_top.toml" in err
+    assert not (tmp_path / "c").exists()

@@ -74,7 +74,10 @@ def generated_hash(d, generated: Path) -> str:
         raise ConfigError(
             f"--generated = {str(generated)!r}: holds design {have[:12]}... made from {made_from}, "
             f"but the configuration {Path(d.config.source).name} gives {want[:12]}...: pass the "
-            f"--config it was made from, or regenerate it (pendubot generate --config ... --out {generated})")
+            f"--config it was made from, or generate a folder of this configuration's and pass it "
+            f"(pendubot generate --config {d.config.source} --out DIR, then --generated DIR"
+            + ("; the committed generated/ is the default configuration's" if generated.name == "generated"
+               else "") + ")")
     return have
 
 

@@ -32,6 +32,10 @@ def cmd_route_campaign(args, scenarios) -> int:
         raise ConfigError(f"--runs = {args.runs!r}: must be in [1, 10000000]")
     from pendubot.command_common import generated_lib, load_design
     cfg, d = load_design(args)
+    if cfg.controller.kind != "nmpc":   # a route is the NMPC's: the linear MPC balances one equilibrium
+        raise ConfigError(f"--scenario {scenarios[0].source}: a route scenario needs a configuration "
+                          f'whose controller.kind is "nmpc" ({cfg.source} has {cfg.controller.kind!r}); '
+                          "e.g. --config configs/route.toml")
     est_lib, _ = generated_lib(d, Path(args.generated))   # the estimator the rig's angles go through
     supervisor = choose_supervisor(cfg, getattr(args, "supervisor", None))
     if supervisor == "c" and not route_library(est_lib).is_file():

@@ -136,6 +136,13 @@ def _target_route(args, cfg, d) -> int:
     out = Path(args.out)
     targs = ["--duration", repr(float(args.duration)), "--route", ",".join(legs),
              "--dwell", repr(float(dwell)), *(args.target_arg or ())]
+    if not any(a.split("=")[0] == "--x0" for a in args.target_arg or ()):
+        # the sim plant starts at the route's first equilibrium, touched as `simulate` touches
+        # hanging (the target's own default is hanging)
+        from pendubot_codegen.task import EQUILIBRIA
+        s = cfg.simulation
+        x0 = np.array(EQUILIBRIA[legs[0]], float) + [0.0, 0.0, s.touch_q2, s.touch_dq2]
+        targs += ["--x0", ",".join(repr(float(v)) for v in x0)]
     _, res = launch(cfg, lib.parent, out, args.driver, targs, args.plant_arg or (),
                     args.duration * 3 + 30, exe_name="pendubot_target_route")
     T = cfg.mpc.T
@@ -166,13 +173,19 @@ def _target_route(args, cfg, d) -> int:
                     f"{'complete' if run.complete else 'INCOMPLETE'}")
     plot_timing(traj, out / "timing.png", f"pendubot_target_route --driver {args.driver}: every step")
     print(f"route {' -> '.join(legs)} on pendubot_target_route ({args.driver}; the route supervisor's C, "
-          f"dwell {dwell} s)")
+          f"dwell {dwell} s; each leg's time from its own start)")
     for leg in m["legs"]:
         t = leg["time_to_reach_s"]
         print(f"  -> {leg['target']:9s} " + (f"reached in {t:5.2f} s" if t is not None else "NOT reached")
               + f", max |u| {leg['max_abs_u']:.3f} N m")
-    print(f"route {'complete' if run.complete else 'INCOMPLETE'}; at the end "
-          + ", ".join(f"{v:+.2e}" for v in (lr[-1].final_error if lr else ()))
+    import re
+    st = re.search(r"route (complete|running|a leg timed out)", res["target_stdout"])
+    m["c_state"] = st.group(1) if st else None
+    print(("every leg reached" if run.complete else "NOT every leg reached")
+          + (f" (the supervisor's route: {m['c_state']}"
+             + (", its last dwell not over when the run ended" if m["c_state"] == "running" else "")
+             + ")" if m["c_state"] else "")
+          + "; at the end " + ", ".join(f"{v:+.2e}" for v in (lr[-1].final_error if lr else ()))
           + f" off {lr[-1].target if lr else '-'} ({'held' if held else 'NOT held'})")
     _print_target(res, m["timing"])
     print(f"wrote {out}/telemetry.csv, trajectory.csv, metrics.json, route.png, timing.png")

@@ -144,7 +144,8 @@ def cmd_pil_route(cfg, d, args) -> int:
     from pendubot_codegen.route_export import unsupported
     why = unsupported(cfg)
     if why:
-        raise ConfigError(f"--supervisor: {why}")
+        raise ConfigError(f"--supervisor with {cfg.source}: {why}"
+                          + (" (e.g. --config configs/route.toml)" if cfg.controller.kind != "nmpc" else ""))
     for opt in ("route", "dwell", "cases", "seed"):
         if getattr(args, opt, None) is not None:
             raise ConfigError(f"--{opt}: not with --supervisor (the route and its dwells are the "
