@@ -216,7 +216,7 @@ def test_route_under_sanitizers(built, pair, tmp_path):
     q[400, 1] += 1.0
     c.reset()
     plain = [c.step_angles(qk).u for qk in q]
-    san = build_folder(gen, tmp_path / "san", sanitize=True) / "libpdb_route.so"
+    san = build_folder(gen, tmp_path / "san", sanitize=True, target="pdb_route_shared") / "libpdb_route.so"
     np.savetxt(tmp_path / "q.txt", q)
     (tmp_path / "run.py").write_text(SANITIZED)
     out = subprocess.run([sys.executable, str(tmp_path / "run.py"), str(san), str(tmp_path / "q.txt"),
@@ -318,7 +318,10 @@ def test_spin_brake_guess_restarts_and_recentre_as_the_python(tmp_path_factory):
     cfg = load_config(ROOT / "configs" / "dfki_nmpc.toml")
     gen = tmp_path_factory.mktemp("dfki_route") / "generated"
     generate(make_design(cfg), gen)
-    lib = build(gen, tmp_path_factory.mktemp("dfki_route_build"))
+    b = tmp_path_factory.mktemp("dfki_route_build")
+    for target in ("pdb_shared", "pdb_route_shared"):   # the two libraries this test loads
+        build_folder(gen, b, target=target)
+    lib = b / "libpdb.so"
     ocp = ocp_from_config(cfg)
     nmpc = CNmpcLib(build_nmpc(cfg, tmp_path_factory.mktemp("dfki_route_nmpc")), ocp.N,
                     max(max(rows_per_stage(ocp)), 1))

@@ -154,8 +154,12 @@ def cmd_verify_nmpc(cfg, d, args, legs: tuple, dwell: float) -> int:
     r["task_leg"] = VN.task_leg_gap(cfg, lib, ocp)
     r["cold"] = VN.cold_gap(cfg, lib, ocp)
     r["failure_paths"] = VN.failure_paths(lib, ocp)
-    from pendubot.command_common import generated_lib
-    est_lib, _ = generated_lib(d, generated)
+    from pendubot_codegen.route_export import unsupported
+    est_lib = None
+    if not unsupported(cfg):   # the two libraries the supervisor's check loads, and no more
+        from pendubot.cside.build import build_folder
+        for target in ("pdb_shared", "pdb_route_shared"):
+            est_lib = build_folder(generated, build_dir / "supervisor", target=target) / "libpdb.so"
     r["supervisor"] = VN.supervisor_gap(cfg, generated, est_lib, lib)
     ro, sa, nl, fp, tl = r["route"], r["sanitized"], r["nlp"], r["failure_paths"], r["task_leg"]
     rows = [("route (C vs Python RTI)", f"max |u_C - u_Py|, {ro['samples']} samples of "
