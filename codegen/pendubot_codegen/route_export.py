@@ -47,18 +47,14 @@ def unsupported(cfg) -> str:
         return ("nmpc.estimator: the route supervisor's C (runtime_c/pdb_route.c) runs on the "
                 "linear MPC's [estimator] (the folder's pdb_estimator.c); an NMPC with an "
                 "estimator of its own is flown by the Python supervisor only")
-    # the Python supervisor's own refusals (route_controller.check_estimator, route_campaign.
-    # make_route_controller), so that neither flies what the other would not
-    if cfg.estimator.kind == "kf":
-        return ('estimator.kind = "kf": its filter runs in the linear MPC\'s balancing mode only, '
-                'which the NMPC does not have: "ekf", "mhe" or "difference"')
-    if cfg.nmpc.swing_up == "lmpc":
-        from pendubot.nmpc.problem import ocp_from_config
-        o, m = ocp_from_config(cfg), cfg.mpc
-        if (o.u_min, o.u_max, o.du_min, o.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
-            return (f'nmpc.swing_up = "lmpc": the NMPC\'s torque and rate bounds ({o.u_min}, '
-                    f"{o.u_max}, {o.du_min}, {o.du_max}) must be the linear MPC's ({m.u_min}, "
-                    f"{m.u_max}, {m.du_min}, {m.du_max}): a leg is judged against one set")
+    # the Python supervisor's own refusals, so that neither flies what the other would not
+    from pendubot.nmpc.route_campaign import check_lmpc_bounds
+    from pendubot.nmpc.route_controller import check_estimator
+    for check in (check_estimator, check_lmpc_bounds):
+        try:
+            check(cfg)
+        except ConfigError as exc:
+            return str(exc)
     return ""
 
 
@@ -78,7 +74,7 @@ def route_constants(cfg) -> dict:
     Qh, Rh = (np.asarray(hold[0], float), float(hold[1])) if hold is not None else (ocp.Q, ocp.R)
     P_t = [terminal_weight(ocp, fns, equilibrium_reference(n)) for n in names]
     oh = dataclasses.replace(ocp, Q=Qh, R=Rh)
-    P_h = [terminal_weight(oh, fns, equilibrium_reference(n)) for n in names]
+    P_h = P_t if hold is None else [terminal_weight(oh, fns, equilibrium_reference(n)) for n in names]
     T = cfg.mpc.T
     lmpc = cfg.nmpc.swing_up == "lmpc"
     return {

@@ -144,6 +144,19 @@ def run_one(spec: RouteRunSpec, ctl: RouteController, truth_rk4, ocp: Ocp, sc: S
 _W: dict = {}
 
 
+def check_lmpc_bounds(cfg: Config, ocp: Ocp | None = None) -> None:
+    """With [nmpc] swing_up = "lmpc" the NMPC's torque and rate bounds must be the linear
+    MPC's (a leg is judged against one set); a ConfigError naming both."""
+    if cfg.nmpc.swing_up != "lmpc":
+        return
+    o, m = ocp or ocp_from_config(cfg), cfg.mpc
+    if (o.u_min, o.u_max, o.du_min, o.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
+        raise ConfigError(f'nmpc.swing_up = "lmpc": the NMPC\'s torque and rate bounds '
+                          f"({o.u_min}, {o.u_max}, {o.du_min}, {o.du_max}) must be the "
+                          f"linear MPC's ({m.u_min}, {m.u_max}, {m.du_min}, {m.du_max}): a leg "
+                          "is judged against one set")
+
+
 def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
                           generated=None) -> tuple:
     """(RouteController, ocp) for cfg's [nmpc] on the estimator of est_lib (the library
@@ -153,13 +166,7 @@ def make_route_controller(cfg: Config, nmpc_lib, est_lib, controller: str = "c",
     from .route import CRti, PythonRti
     ocp = ocp_from_config(cfg)
     check_estimator(cfg)   # the estimator the route flies on
-    if cfg.nmpc.swing_up == "lmpc":
-        m = cfg.mpc
-        if (ocp.u_min, ocp.u_max, ocp.du_min, ocp.du_max) != (m.u_min, m.u_max, m.du_min, m.du_max):
-            raise ConfigError(f'nmpc.swing_up = "lmpc": the NMPC\'s torque and rate bounds '
-                              f"({ocp.u_min}, {ocp.u_max}, {ocp.du_min}, {ocp.du_max}) must be the "
-                              f"linear MPC's ({m.u_min}, {m.u_max}, {m.du_min}, {m.du_max}): a leg "
-                              "is judged against one set")
+    check_lmpc_bounds(cfg, ocp)
     ref = equilibrium_reference(cfg.task.equilibrium)
     rti = CRti(ocp, ref, lib=nmpc_lib) if controller == "c" else PythonRti(ocp, ref)
     # the route's estimator (both controllers fly on its estimate): with [nmpc.estimator] the

@@ -109,7 +109,8 @@ def _target_route(args, cfg, d) -> int:
     import json
     import numpy as np
     from pendubot.nmpc.problem import ocp_from_config
-    from pendubot.nmpc.route import RouteRun, RouteSpec, Sequencer, leg_results, parse_route, route_metrics
+    from pendubot.nmpc.route import (RouteRun, RouteSpec, Sequencer, check_spec, leg_results,
+                                     parse_route, route_metrics)
     from pendubot.nmpc.route_controller import MARGIN
     from pendubot.nmpc.route_figure import fig_route
     from pendubot.sim.simulate import write_csv
@@ -126,7 +127,6 @@ def _target_route(args, cfg, d) -> int:
     legs = parse_route(args.route or "down-down,mid,up-up")
     dwell = 2.0 if args.dwell is None else args.dwell
     spec = RouteSpec(legs, dwell=dwell)
-    from pendubot.nmpc.route import check_spec
     check_spec(spec)
     lib, _ = generated_lib(d, Path(args.generated))
     exe = lib.parent / "pendubot_target_route"
