@@ -252,7 +252,8 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
     }
     if (recentre(r, x)) r->fresh = 1;
     if (update_weights(r) != 0) goto refused;
-    if (r->nmpc_fails >= PDB_ROUTE_RESTART_AFTER) {
+    if (r->nmpc_fails >= PDB_ROUTE_RESTART_AFTER ||
+        (r->spec.restart_bad_guess && r->nmpc_fails && r->nmpc_status == PDB_NMPC_QP_BADARG)) {
         r->fresh = 1;
         ++r->restarts;
     }
@@ -263,11 +264,13 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         if (pdb_nmpc_reset(&r->nmpc, x, r->u_nmpc, &ref) != PDB_NMPC_OK || set_terminal(r) != 0)
             goto refused;
         r->nmpc_fails = 0;
+        r->nmpc_status = PDB_NMPC_OK;
         r->fresh = 0;
         r->k0 = k;
     }
     if (r->term_version != r->ref_version && set_terminal(r) != 0) goto refused;
     st = pdb_nmpc_step(&r->nmpc, x, &ref, &u, NULL);
+    r->nmpc_status = st;
     r->nmpc_fails = (st == PDB_NMPC_OK || st == PDB_NMPC_QP_MAXITER) ? 0 : r->nmpc_fails + 1;
     if (r->nmpc_fails) {
         ++r->qp_failures;
@@ -315,13 +318,14 @@ pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *s)
     if (s->n_legs < 1 || s->n_legs > PDB_ROUTE_LEGS_MAX) return PDB_ROUTE_ERR_ARG;
     for (i = 0; i <= s->n_legs; ++i) {
         if (s->legs[i] < 0 || s->legs[i] >= PDB_ROUTE_N_EQ) return PDB_ROUTE_ERR_ARG;
-        if (i > 0 && s->legs[i] == s->legs[i - 1]) return PDB_ROUTE_ERR_ARG;
+        if (i > 0 && s->n_legs > 1 && s->legs[i] == s->legs[i - 1]) return PDB_ROUTE_ERR_ARG;
     }
     for (i = 0; i < s->n_legs; ++i)
         if (!range_ok(s->dwell[i], 0.0, 600.0)) return PDB_ROUTE_ERR_ARG;
     if (!range_ok(s->settle, 0.0, 60.0) || !range_ok(s->tol_angle, 1e-6, 3.141592653589793) ||
         !range_ok(s->tol_rate, 1e-6, 100.0) || !range_ok(s->leg_timeout, 0.01, 3600.0) ||
-        !(PDB_ROUTE_MARGIN * s->tol_angle >= 1e-6) || !(PDB_ROUTE_MARGIN * s->tol_rate >= 1e-6))
+        !(PDB_ROUTE_MARGIN * s->tol_angle >= 1e-6) || !(PDB_ROUTE_MARGIN * s->tol_rate >= 1e-6) ||
+        (s->restart_bad_guess != 0 && s->restart_bad_guess != 1))
         return PDB_ROUTE_ERR_ARG;
     r->next = *s;
     r->have_spec = 1;

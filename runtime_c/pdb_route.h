@@ -71,11 +71,19 @@ typedef enum {
 typedef enum { PDB_ROUTE_RUNNING = 0, PDB_ROUTE_COMPLETE = 1, PDB_ROUTE_TIMEOUT = 2 } pdb_route_state_t;
 
 /* A route (nmpc/route.py's RouteSpec): legs[0..n_legs] equilibrium indices (the order of
- * PDB_ROUTE_EQ_X; the first the start, no two in a row the same; entries past n_legs are not
- * read), the dwell of each leg (s, 0..600), settle (s, 0..60), tol_angle (rad, 1e-6..pi) and
- * tol_rate (rad/s, 1e-6..100) of reached, leg_timeout (s, 0.01..3600). The controller asks
- * PDB_ROUTE_MARGIN of the tolerances of its estimate before it calls a leg reached (those
- * must be 1e-6 or more too, as the Python's Sequencer checks). */
+ * PDB_ROUTE_EQ_X; the first the start, no two in a row the same but in a route of one leg,
+ * the regulator's below; entries past n_legs are not read), the dwell of each leg (s,
+ * 0..600), settle (s, 0..60), tol_angle (rad, 1e-6..pi) and tol_rate (rad/s, 1e-6..100) of
+ * reached, leg_timeout (s, 0.01..3600). The controller asks PDB_ROUTE_MARGIN of the
+ * tolerances of its estimate before it calls a leg reached (those must be 1e-6 or more too,
+ * as the Python's Sequencer checks).
+ * The regulator (nmpc/route_controller.regulator, behind DFKI's interface): one leg from an
+ * equilibrium to itself, dwell 600 s and leg_timeout 3600 s, restart_bad_guess 1: it brings
+ * the pendubot to that equilibrium from any state and holds it; after the leg's end the NMPC
+ * goes on holding. restart_bad_guess (0 or 1): 1, a QP whose data was not finite
+ * (PDB_NMPC_QP_BADARG: the guess diverged) restarts the NMPC cold at its next sample instead
+ * of after PDB_ROUTE_RESTART_AFTER failed samples in a row (a diverged guess gives no better
+ * QP the next sample); 0, a route's rule. */
 typedef struct {
     int n_legs;
     int legs[PDB_ROUTE_LEGS_MAX + 1];
@@ -84,6 +92,7 @@ typedef struct {
     double tol_angle;
     double tol_rate;
     double leg_timeout;
+    int restart_bad_guess;
 } pdb_route_spec_t;
 
 /* One leg's events, in samples since the reset (-1: not (yet)). */
@@ -130,6 +139,7 @@ typedef struct {
     int fresh;                  /* the NMPC starts cold at its next sample */
     int nmpc_fails;             /* NMPC samples in a row whose QP failed (kept across resets,
                                    as the NMPC's own; a cold start zeroes it) */
+    int nmpc_status;            /* the last NMPC sample's pdb_nmpc_status_t (kept likewise) */
     int lmpc_on;                /* the linear MPC flying its leg */
     int64_t restarts, qp_failures, no_state, spins, lmpc_samples, diverged_guesses;
     double x_hat[4];            /* the estimate of the last angle step */

@@ -111,7 +111,7 @@ def test_full_state_step_holds_the_route(pair):
 
 @pytest.mark.parametrize("field, value, says", [
     ("legs", ("mid",), "needs"),
-    ("legs", ("mid", "mid"), "twice"),
+    ("legs", ("down-down", "mid", "mid"), "twice"),   # (alone, mid -> mid is the regulator's)
     ("legs", ("mid", "top"), "not an equilibrium"),
     ("dwell", -1.0, "dwell"),
     ("tol_angle", float("nan"), "tol_angle"),
@@ -130,15 +130,24 @@ def test_bad_routes_are_named(pair, field, value, says):
 
 
 def test_c_refuses_what_the_binding_would_not_send(pair):
-    """pdb_route_set itself: a leg index out of range, two legs the same, a NaN dwell: ERR_ARG."""
+    """pdb_route_set itself: a leg index out of range, two legs the same in a route of more
+    than one leg, a NaN dwell, a restart_bad_guess neither 0 nor 1: ERR_ARG; one leg from an
+    equilibrium to itself (the regulator's) taken."""
     import ctypes as C
     from pendubot.cside.route_cbinding import Spec
     c = pair[1]
-    for legs, dwell in (((0, 9), 1.0), ((1, 1), 1.0), ((0, 1), float("nan"))):
+    for legs, dwell, bad_guess, want in (((0, 9), 1.0, 0, 1), ((0, 1, 1), 1.0, 0, 1),
+                                         ((0, 1), float("nan"), 0, 1), ((0, 1), 1.0, 2, 1),
+                                         ((1, 1), 1.0, 1, 0)):
         s = Spec()
-        s.n_legs, s.legs[0], s.legs[1], s.dwell[0] = 1, legs[0], legs[1], dwell
+        s.n_legs = len(legs) - 1
+        for i, leg in enumerate(legs):
+            s.legs[i] = leg
+        for i in range(s.n_legs):
+            s.dwell[i] = dwell
         s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = 0.5, 0.05, 0.5, 10.0
-        assert c.lib.pdb_route_set(c.buf, C.byref(s)) == 1
+        s.restart_bad_guess = bad_guess
+        assert c.lib.pdb_route_set(c.buf, C.byref(s)) == want, legs
     assert c.lib.pdb_route_step_angles(None, None, None) == 1
 
 

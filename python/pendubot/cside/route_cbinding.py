@@ -15,9 +15,12 @@ from pendubot_codegen.task import EQUILIBRIA
 
 from pendubot.nmpc.problem import Reference
 from pendubot.nmpc.route import LegEvents, RouteSpec, check_spec
-from pendubot.nmpc.route_controller import RouteStep
+from pendubot.nmpc.route_controller import (REGULATOR_DWELL, REGULATOR_TIMEOUT, RouteController,
+                                             RouteStep)
 
 _DP = C.POINTER(C.c_double)
+#: RouteController's counters (the Head's fields of the same names)
+COUNTERS = RouteController.COUNTERS
 LEGS_MAX = 8
 #: pdb_route_state_t
 STATES = ("running", "complete", "timeout")
@@ -28,7 +31,8 @@ class Spec(C.Structure):
     """pdb_route_spec_t."""
     _fields_ = [("n_legs", C.c_int), ("legs", C.c_int * (LEGS_MAX + 1)),
                 ("dwell", C.c_double * LEGS_MAX), ("settle", C.c_double),
-                ("tol_angle", C.c_double), ("tol_rate", C.c_double), ("leg_timeout", C.c_double)]
+                ("tol_angle", C.c_double), ("tol_rate", C.c_double), ("leg_timeout", C.c_double),
+                ("restart_bad_guess", C.c_int)]
 
 
 class Leg(C.Structure):
@@ -48,7 +52,8 @@ class Head(C.Structure):
                 ("hold_leg", C.c_int), ("hold_switches", C.c_int), ("weights", C.c_int),
                 ("term_version", C.c_int64), ("u", C.c_double), ("u_nmpc", C.c_double),
                 ("d_f", C.c_double), ("k", C.c_int64), ("k0", C.c_int64), ("fresh", C.c_int),
-                ("nmpc_fails", C.c_int), ("lmpc_on", C.c_int), ("restarts", C.c_int64),
+                ("nmpc_fails", C.c_int), ("nmpc_status", C.c_int), ("lmpc_on", C.c_int),
+                ("restarts", C.c_int64),
                 ("qp_failures", C.c_int64), ("no_state", C.c_int64), ("spins", C.c_int64),
                 ("lmpc_samples", C.c_int64), ("diverged_guesses", C.c_int64),
                 ("x_hat", C.c_double * 4)]
@@ -83,9 +88,11 @@ class _SeqView:
 
 class CRoute:
     """libpdb_route.so's supervisor (pdb_route.h): one per process (the linear MPC's QP
-    workspace is the library's)."""
+    workspace is the library's). restart_bad_guess: pdb_route_spec_t's (the regulator's 1:
+    a QP on a diverged guess restarts the NMPC cold at once)."""
 
-    def __init__(self, lib_path, T: float, spec: RouteSpec | None = None):
+    def __init__(self, lib_path, T: float, spec: RouteSpec | None = None,
+                 restart_bad_guess: bool = False):
         lib_path = Path(lib_path)
         if not lib_path.is_file():
             raise ConfigError(f"{lib_path}: no route supervisor's library (generate with "
@@ -113,6 +120,8 @@ class CRoute:
         self._call("pdb_route_init", L.pdb_route_init(self.buf))
         self.T = float(T)
         self.spec = spec
+        self.restart_bad_guess = bool(restart_bad_guess)
+        self._before = {c: 0 for c in COUNTERS}
         self._out = Out()
         self._v4 = (C.c_double * 4)()
         self._q = (C.c_double * 2)()
@@ -133,7 +142,7 @@ class CRoute:
             raise ConfigError(f"route legs = {sp.legs!r}: needs a start and 1 to {LEGS_MAX} more "
                               "equilibria (the C supervisor's PDB_ROUTE_LEGS_MAX)")
         for a, b in zip(sp.legs, sp.legs[1:]):
-            if a == b:
+            if a == b and n > 1:   # (one leg from an equilibrium to itself: the regulator)
                 raise ConfigError(f"route legs = {sp.legs!r}: {a!r} twice in a row (a leg must move)")
         s = Spec()
         s.n_legs = n
@@ -143,6 +152,7 @@ class CRoute:
             s.dwell[i] = sp.dwells[i] if sp.dwells else sp.dwell
         s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = (sp.settle, sp.tol_angle, sp.tol_rate,
                                                             sp.leg_timeout)
+        s.restart_bad_guess = int(self.restart_bad_guess)
         self._call("pdb_route_set", self.lib.pdb_route_set(self.buf, C.byref(s)))
 
     # -- RouteController's methods -------------------------------------------------------
@@ -150,6 +160,8 @@ class CRoute:
         if self.spec is None:
             raise ConfigError("the C route supervisor has no route: set .spec first")
         self._set(self.spec)
+        if self.head.ready:   # the counters a reset zeroes, kept for totals()
+            self._before = self.totals()
         self._call("pdb_route_reset", self.lib.pdb_route_reset(self.buf))
 
     def set_history(self, mode, u, u_prev) -> None:   # noqa: ARG002 (simulate_rig's API)
@@ -192,10 +204,25 @@ class CRoute:
     def d_f(self) -> float:
         return float(self.head.d_f)
 
+    def totals(self) -> dict:
+        """RouteController.totals: each counter summed over every run since the object was
+        made (the DFKI boards reset it many times a run)."""
+        return {c: self._before[c] + getattr(self, c) for c in COUNTERS}
+
     restarts = property(lambda self: int(self.head.restarts))
     qp_failures = property(lambda self: int(self.head.qp_failures))
     no_state = property(lambda self: int(self.head.no_state))
     spins = property(lambda self: int(self.head.spins))
     lmpc_samples = property(lambda self: int(self.head.lmpc_samples))
     diverged_guesses = property(lambda self: int(self.head.diverged_guesses))
+    lost_takeovers = property(lambda self: 0)   # (no lost weights in the C: regulator_unsupported)
     hold_switches = property(lambda self: int(self.head.hold_switches))
+
+
+def c_regulator(lib_path, target: str, T: float) -> CRoute:
+    """route_controller.regulator's C: one leg from `target` to itself with the regulator's
+    dwell and timeout, a diverged guess restarting the NMPC cold at once (behind DFKI's
+    interface; the folder's configuration has no linear MPC flying first: route_export's
+    regulator_unsupported)."""
+    spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
+    return CRoute(lib_path, T, spec, restart_bad_guess=True)
