@@ -390,3 +390,81 @@ def test_route_campaign_refuses_a_linear_mpc_configuration(tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'controller.kind is "nmpc"' in err and "route_top.toml" in err
     assert not (tmp_path / "c").exists()
+
+
+def test_dfki_regulator_as_the_python(tmp_path_factory):
+    """The regulator behind DFKI's interface on its C (make_controller's supervisor "c":
+    route_cbinding.c_regulator) against the Python regulator on the same C NMPC: dfki_nmpc.toml
+    with guess_rate 0, so diverged guesses reach their QP (PDB_NMPC_QP_BADARG) and restart the
+    NMPC cold at once (restart_bad_guess). Their robustness board's run 160 (a model level) and
+    v3's run 0 (random resets: the reset and the counters summed over them): the same torques
+    and statuses at every sample, the same rows; without restart_bad_guess run 160 flies
+    otherwise, so that path is taken."""
+    from pendubot.cside.route_cbinding import c_regulator
+    from pendubot.integrations.dfki_benchmark import load_dfki_scenario, run_one
+    from pendubot.integrations.double_pendulum import PendubotController, _nmpc_regulator
+    text = (ROOT / "configs" / "dfki_nmpc.toml").read_text()
+    assert text.count("guess_rate = 60.0\n") == 1
+    cfg_path = tmp_path_factory.mktemp("dfki_reg") / "dfki_no_guess_rate.toml"
+    cfg_path.write_text(text.replace("guess_rate = 60.0\n", "guess_rate = 0.0\n"))
+    cfg = load_config(cfg_path)
+    gen = cfg_path.parent / "generated"
+    generate(make_design(cfg), gen)
+    b = tmp_path_factory.mktemp("dfki_reg_build")
+    for target in ("pdb_shared", "pdb_route_shared"):
+        build_folder(gen, b, target=target)
+    lib = b / "libpdb.so"
+    nmpc = build_nmpc(cfg, tmp_path_factory.mktemp("dfki_reg_nmpc"))
+    py = _nmpc_regulator(cfg, lib, gen, nmpc)
+    c = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T)
+
+    def fly(inner, sc, spec):
+        seen, step = [], inner.step_angles
+
+        def recorded(q):
+            r = step(q)
+            seen.append((r.u, r.status))
+            return r
+        inner.step_angles = recorded
+        try:
+            row = run_one(sc, spec, PendubotController(inner, cfg.mpc.T, sc.measure, sc.hold))
+        finally:
+            del inner.step_angles
+        row.pop("wall_s")
+        return row, np.array(seen)
+
+    for board, index in (("robustness_v2", 160), ("simulation_v3", 0)):
+        sc = load_dfki_scenario(SC / "dfki" / f"{board}.toml")
+        spec = sc.specs()[index]
+        (row_c, u_c), (row_py, u_py) = fly(c, sc, spec), fly(py, sc, spec)
+        assert len(u_c) > 900
+        np.testing.assert_array_equal(u_c, u_py)
+        assert row_c == row_py
+        if board == "robustness_v2":
+            assert (u_c[:, 1] == 6).sum() > 0   # PDB_NMPC_QP_BADARG: the path is taken
+            c.restart_bad_guess = False
+            u_rule = fly(c, sc, spec)[1]
+            c.restart_bad_guess = True
+            assert len(u_rule) != len(u_c) or not np.array_equal(u_rule, u_c)
+        else:
+            assert row_c["restarts"] > 0 and row_c["nmpc_restarts"] > 0   # their resets
+
+
+def test_regulator_supervisor_choice():
+    """make_controller's supervisor: "c" where the configuration has the C regulator, "python"
+    (with the reason named for "c") where the linear MPC flies first or the NMPC has an
+    estimator of its own; a bad value named."""
+    from pendubot.integrations.double_pendulum import choose_regulator
+    cfgs = ROOT / "configs"
+    assert choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), None) == "c"
+    assert choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), "python") == "python"
+    plan = load_config(cfgs / "dfki_plan_nmpc.toml")   # the linear MPC first
+    assert choose_regulator(plan, None) == "python"
+    with pytest.raises(ConfigError, match="first brake"):
+        choose_regulator(plan, "c")
+    nm = load_config(cfgs / "dfki_nmpc.toml")
+    own = dataclasses.replace(nm, nmpc=dataclasses.replace(nm.nmpc, estimator=plan.nmpc.estimator))
+    with pytest.raises(ConfigError, match="nmpc.estimator"):
+        choose_regulator(own, "c")
+    with pytest.raises(ConfigError, match="'rust'"):
+        choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), "rust")

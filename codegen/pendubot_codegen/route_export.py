@@ -58,6 +58,17 @@ def unsupported(cfg) -> str:
     return ""
 
 
+def regulator_unsupported(cfg) -> str:
+    """Why cfg's regulator (DFKI's interface, nmpc/route_controller.regulator) has no C
+    supervisor ("" when it has one): the routes' reasons, and the linear MPC flying each start
+    until its first brake, which the C does not fly."""
+    if cfg.controller.kind != "nmpc" or cfg.nmpc.swing_up != "lmpc":
+        return unsupported(cfg)
+    return ('nmpc.swing_up = "lmpc": the regulator\'s linear MPC flies each start until its '
+            "first brake (lmpc_until = \"brake\", [nmpc] lost_Q), which the route supervisor's "
+            "C (runtime_c/pdb_route.c) does not: flown by the Python supervisor only")
+
+
 def route_constants(cfg) -> dict:
     """The supervisor's data for cfg (controller.kind = "nmpc"): names to values."""
     from pendubot.nmpc.dynamics import stage_functions, terminal_weight

@@ -306,8 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--inject", action="append", metavar="I:KIND",
                     help="make run I crash, hang or go non-finite (to check the tool records it)")
     sp.add_argument("--supervisor", choices=("python", "c"), default=None,
-                    help="route scenarios: the route supervisor flown (default c, "
-                         "runtime_c/pdb_route.c, where the folder has it)")
+                    help="route scenarios and DFKI boards with an NMPC configuration: the "
+                         "supervisor flown (default c, runtime_c/pdb_route.c, where the "
+                         "configuration has it)")
     sp.add_argument("--replay", default=None, metavar="DIR", help="a campaign's output folder")
     sp.add_argument("--run", type=int, default=None, help="with --replay: the run's index")
     sp.set_defaults(func=_command("pendubot.sim.campaign_command", "cmd_campaign"))

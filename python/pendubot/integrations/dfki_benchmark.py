@@ -340,20 +340,22 @@ def run_one(sc: DfkiScenario, spec: tuple, controller) -> dict:
 _W: dict = {}
 
 
-def _worker_init(sc, config, generated, nmpc_lib=None):
+def _worker_init(sc, config, generated, nmpc_lib=None, supervisor=None):
     from .double_pendulum import make_controller
     _W["sc"] = sc
-    _W["ctl"] = make_controller(config, generated, sc.measure, sc.hold, nmpc_lib=nmpc_lib)
+    _W["ctl"] = make_controller(config, generated, sc.measure, sc.hold, nmpc_lib=nmpc_lib,
+                                supervisor=supervisor)
 
 
-def _nmpc_lib(config, generated) -> str | None:
-    """controller.kind = "nmpc": its library built here, once, before the workers load it."""
+def _nmpc_lib(config, generated, supervisor=None) -> str | None:
+    """controller.kind = "nmpc" on the Python supervisor: its NMPC's library built here, once,
+    before the workers load it (the C supervisor's is the folder's libpdb_route.so)."""
     from pendubot.command_common import generated_lib
     from pendubot_codegen.config import load_config
     from pendubot_codegen.design import make_design
-    from .double_pendulum import build_nmpc_for
+    from .double_pendulum import build_nmpc_for, choose_regulator
     cfg = load_config(config)
-    if cfg.controller.kind != "nmpc":
+    if cfg.controller.kind != "nmpc" or choose_regulator(cfg, supervisor) == "c":
         return None
     lib, _ = generated_lib(make_design(cfg), Path(generated))
     return str(build_nmpc_for(cfg, lib, Path(generated)))
@@ -364,19 +366,22 @@ def _worker_run(spec):
 
 
 def run_benchmark(sc: DfkiScenario, config, generated, workers: int | None = None,
-                  runs: int | None = None, progress: bool = True) -> list[dict]:
-    """Every run of sc (or its first `runs`), on `workers` processes (default: the cores)."""
+                  runs: int | None = None, progress: bool = True,
+                  supervisor: str | None = None) -> list[dict]:
+    """Every run of sc (or its first `runs`), on `workers` processes (default: the cores);
+    supervisor: make_controller's (an NMPC configuration's "c" or "python")."""
     specs = sc.specs()
     if runs is not None:
         specs = specs[:runs]
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
     rows, t0 = [], time.perf_counter()
     ctx = mp.get_context("fork")
-    nmpc_lib = _nmpc_lib(config, generated)
+    nmpc_lib = _nmpc_lib(config, generated, supervisor)
     # a worker's controller made here first: an error in a pool's initializer would restart
     # the worker for ever instead of reaching the user
-    _worker_init(sc, str(config), str(generated), nmpc_lib)
-    with ctx.Pool(workers, _worker_init, (sc, str(config), str(generated), nmpc_lib)) as pool:
+    init = (sc, str(config), str(generated), nmpc_lib, supervisor)
+    _worker_init(*init)
+    with ctx.Pool(workers, _worker_init, init) as pool:
         for row in pool.imap(_worker_run, specs, chunksize=1):
             rows.append(row)
             if progress and (len(rows) % 10 == 0 or len(rows) == len(specs)):

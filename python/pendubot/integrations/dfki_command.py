@@ -32,7 +32,14 @@ def cmd_dfki_campaign(args, paths) -> int:
     if args.table and not Path(args.table).resolve().parent.is_dir():
         raise ConfigError(f"--table = {args.table!r}: its folder does not exist")
     from pendubot.command_common import generated_lib, load_design
-    _, d = load_design(args)
+    from .double_pendulum import choose_regulator
+    cfg, d = load_design(args)
+    supervisor = getattr(args, "supervisor", None)
+    if cfg.controller.kind == "nmpc":   # named before anything is built
+        supervisor = choose_regulator(cfg, supervisor)
+    elif supervisor is not None:
+        raise ConfigError(f"--supervisor {supervisor}: for controller.kind = \"nmpc\" only (the "
+                          "linear MPC's supervisor is its C step)")
     generated_lib(d, Path(args.generated))   # refused here, once, if it is another design's
     worst, tables = math.inf, []
     for sc in scenarios:
@@ -40,7 +47,7 @@ def cmd_dfki_campaign(args, paths) -> int:
         out = base if (args.out and len(scenarios) == 1) else base / sc.name
         out.mkdir(parents=True, exist_ok=True)
         rows = run_benchmark(sc, args.config, args.generated, args.workers, args.runs,
-                             not args.no_progress)
+                             not args.no_progress, supervisor)
         s = summarize(sc, rows)
         lines = table_lines(sc, s)
         print(f"{sc.name}: {sc.description} ({s['runs']} runs, {s['successes']} ended at the goal)")

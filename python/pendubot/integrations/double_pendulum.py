@@ -154,7 +154,8 @@ class PendubotController(_Base):
 
 
 def make_controller(config, generated, measure: str = "angles", hold: str = "zoh",
-                    gap: float | None = None, nmpc_lib=None) -> PendubotController:
+                    gap: float | None = None, nmpc_lib=None,
+                    supervisor: str | None = None) -> PendubotController:
     """The controller of `config` (a pendubot TOML) from the C generated in `generated`
     (`pendubot generate --config CONFIG --out DIR`), built there if needed (as `pendubot
     build --generated DIR`). The folder must hold this configuration's design (checked:
@@ -166,7 +167,11 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     linear MPC library's estimator or [nmpc.estimator]'s own (measure = "angles") or their
     state; it runs every [nmpc] dt, the estimator every [mpc] T; with [nmpc] swing_up =
     "lmpc" the linear MPC flies each start until its first brake. nmpc_lib: that NMPC
-    already built (the path of build_nmpc_for), else built beside the library."""
+    already built (the path of build_nmpc_for), else built beside the library.
+    supervisor (controller.kind = "nmpc"): "c", the regulator's C (runtime_c/pdb_route.c,
+    the folder's libpdb_route.so: estimator, leg logic and NMPC in one C step), "python",
+    nmpc/route_controller.regulator on the C NMPC; None: "c" where the configuration has
+    it (route_export.regulator_unsupported says why not)."""
     from pendubot.command_common import generated_lib
     from pendubot.cside.cbinding import CController
     from pendubot_codegen.config import load_config
@@ -176,9 +181,34 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     cfg = load_config(config)
     lib, have = generated_lib(make_design(cfg), generated)
     if cfg.controller.kind == "nmpc":
-        return PendubotController(_nmpc_regulator(cfg, lib, generated, nmpc_lib), cfg.mpc.T,
-                                  measure, hold, gap)
+        if choose_regulator(cfg, supervisor) == "c":
+            from pendubot.cside.route_cbinding import c_regulator
+            check_nmpc_interface(cfg)
+            inner = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T)
+        else:
+            inner = _nmpc_regulator(cfg, lib, generated, nmpc_lib)
+        return PendubotController(inner, cfg.mpc.T, measure, hold, gap)
+    if supervisor is not None:
+        raise ConfigError(f"supervisor = {supervisor!r}: for controller.kind = \"nmpc\" only "
+                          "(the linear MPC's supervisor is its C step)")
     return PendubotController(CController(lib, have, generated), cfg.mpc.T, measure, hold, gap)
+
+
+SUPERVISORS = ("c", "python")
+
+
+def choose_regulator(cfg, supervisor: str | None) -> str:
+    """make_controller's supervisor for an NMPC configuration: "c" or "python" (a ConfigError
+    naming the value, or why the configuration has no C regulator)."""
+    from pendubot_codegen.route_export import regulator_unsupported
+    if supervisor is not None and supervisor not in SUPERVISORS:
+        raise ConfigError(f"supervisor = {supervisor!r}: {' or '.join(SUPERVISORS)}")
+    why = regulator_unsupported(cfg)
+    if supervisor is None:
+        return "python" if why else "c"
+    if supervisor == "c" and why:
+        raise ConfigError(f"supervisor = 'c': {why}")
+    return supervisor
 
 
 def check_nmpc_interface(cfg) -> None:

@@ -225,8 +225,8 @@ def cmd_campaign(args) -> int:
         from pendubot.nmpc.route_campaign_command import cmd_route_campaign
         return cmd_route_campaign(args, routes)
     if getattr(args, "supervisor", None):
-        raise ConfigError(f"--supervisor {args.supervisor}: for route scenarios only (a [route] "
-                          "table; configs/campaigns/route*.toml)")
+        raise ConfigError(f"--supervisor {args.supervisor}: for route scenarios (a [route] "
+                          "table; configs/campaigns/route*.toml) and DFKI boards only")
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise ConfigError(f"--workers = {args.workers!r}: must be in [1, 256]")
     if args.chunk is not None and not 1 <= args.chunk <= 100_000:
