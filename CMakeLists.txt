@@ -106,7 +106,7 @@ endif()
 # estimator, the linear MPC and the NMPC from the angles, libpdb_route.a (linked with libpdb.a
 # and libpdb_nmpc.a; libpdb_route.so holds all three, for the ctypes binding)
 if(PDB_HAVE_NMPC AND EXISTS "${G}/pdb_route_data.h")
-  add_library(pdb_route_obj OBJECT runtime_c/pdb_route.c "${G}/pdb_route_data.c")
+  add_library(pdb_route_obj OBJECT runtime_c/pdb_route.c runtime_c/pdb_route_est.c "${G}/pdb_route_data.c")
   target_include_directories(pdb_route_obj PUBLIC "${G}" runtime_c ${QP_INC})
   target_compile_options(pdb_route_obj PRIVATE ${PDB_STRICT})
   add_library(pdb_route STATIC $<TARGET_OBJECTS:pdb_route_obj>)

@@ -1,7 +1,7 @@
 /*
  * pdb_route.c: the route supervisor (pdb_route.h), sample for sample the arithmetic of
  * python/pendubot/nmpc/route_controller.py (RouteController._control, lmpc_until
- * "leg_end") and nmpc/route.py (Sequencer, HoldSwitch, nearest_turn, wrapped_error), so
+ * "leg_end" and "brake") and nmpc/route.py (Sequencer, HoldSwitch, nearest_turn, wrapped_error), so
  * that the two give the same torques (tests/test_route_c.py).
  */
 #include "pdb_route.h"
@@ -123,17 +123,20 @@ static void observe(pdb_route_t *r, int64_t k, const double x[4])
 static int set_terminal(pdb_route_t *r)
 {
     const int eq = leg_now(r)->target;
-    const double *P = r->weights ? PDB_ROUTE_P_HOLD[eq] : PDB_ROUTE_P_TRANSFER[eq];
+    const double *P = r->weights == 1 ? PDB_ROUTE_P_HOLD[eq]
+                    : r->weights == 2 ? PDB_ROUTE_P_LOST[eq] : PDB_ROUTE_P_TRANSFER[eq];
     r->term_version = r->ref_version;
     return pdb_nmpc_set_terminal(&r->nmpc, P) == PDB_NMPC_OK ? 0 : -1;
 }
 
-static int set_weights(pdb_route_t *r, int hold)
+/* which: 0 the transfer's (the OCP's), 1 the hold's, 2 the lost (CRti.set_weights) */
+static int set_weights(pdb_route_t *r, int which)
 {
-    const int st = hold ? pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_HOLD, PDB_ROUTE_R_HOLD)
-                        : pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
+    const int st = which == 1 ? pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_HOLD, PDB_ROUTE_R_HOLD)
+                 : which == 2 ? pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_LOST, PDB_ROUTE_R_LOST)
+                 : pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
     if (st != PDB_NMPC_OK) return -1;
-    r->weights = hold;
+    r->weights = which;
     return set_terminal(r);
 }
 
@@ -184,7 +187,8 @@ static void no_state(pdb_route_t *r, pdb_route_out_t *out)
 
 static int on_lmpc_leg(const pdb_route_t *r)
 {
-    if (PDB_ROUTE_LMPC_TARGET < 0 || r->n_started == 0) return 0;
+    if (PDB_ROUTE_LMPC_TARGET < 0 || r->n_started == 0 || r->lmpc_done) return 0;
+    if (r->spec.lmpc_until_brake) return 1;   /* the regulator's one leg (pdb_route_set checks it) */
     return r->spec.legs[r->n_started - 1] == PDB_ROUTE_LMPC_START &&
            r->legs[r->n_started - 1].target == PDB_ROUTE_LMPC_TARGET;
 }
@@ -204,7 +208,10 @@ static double guess_rate_max(const pdb_route_t *r)
     return m;
 }
 
-static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_out_t *out)
+/* q: the angles of pdb_route_step_angles (the regulator's linear MPC flies its own angle step
+ * on them), NULL from pdb_route_step */
+static pdb_route_status_t control(pdb_route_t *r, const double x[4], const double *q,
+                                  pdb_route_out_t *out)
 {
     const int64_t k = r->k++;
     const int finite = all_finite(x);
@@ -216,7 +223,8 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         return PDB_ROUTE_OK;
     }
     if (finite) observe(r, k, x);
-    if (r->state == PDB_ROUTE_RUNNING && on_lmpc_leg(r)) {
+    /* (the regulator's linear MPC holds on past the one leg's dwell: only its brake ends it) */
+    if ((r->spec.lmpc_until_brake || r->state == PDB_ROUTE_RUNNING) && on_lmpc_leg(r)) {
         pdb_info_t info;
         double ul;
         if (!r->lmpc_on) {   /* bumpless: its rate limit from the torque applied last */
@@ -225,11 +233,16 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
                 goto refused;   /* (the bounds are the linear MPC's: route_export refuses others) */
             r->lmpc_on = 1;
         }
-        pdb_step(&r->lmpc, x, &ul, &info);
-        ++r->lmpc_samples;
-        r->u = r->u_nmpc = ul;
-        put(out, r, PDB_ROUTE_SRC_LMPC, info.status, info.iterations);
-        return PDB_ROUTE_OK;
+        if (r->spec.lmpc_until_brake && q != NULL) pdb_step_angles(&r->lmpc, q, &ul, &info);
+        else pdb_step(&r->lmpc, x, &ul, &info);
+        if (!(r->spec.lmpc_until_brake && info.mode == PDB_MODE_BRAKE)) {
+            ++r->lmpc_samples;
+            r->u = r->u_nmpc = ul;
+            put(out, r, PDB_ROUTE_SRC_LMPC, info.status, info.iterations);
+            return PDB_ROUTE_OK;
+        }
+        r->lmpc_done = 1;   /* its brake's torque not applied: the NMPC from this sample */
+        r->lost_due = PDB_ROUTE_LOST && r->lmpc_samples > 0;
     }
     if (r->lmpc_on) {   /* its leg ended: the NMPC from here, cold */
         r->lmpc_on = 0;
@@ -267,6 +280,12 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], pdb_route_o
         r->nmpc_status = PDB_NMPC_OK;
         r->fresh = 0;
         r->k0 = k;
+        if (r->lost_due) {   /* (kept through later cold starts until the reset) */
+            if (set_weights(r, 2) != 0) goto refused;
+            r->lost_due = 0;
+            r->lost_on = 1;
+            ++r->lost_takeovers;
+        }
     }
     if (r->term_version != r->ref_version && set_terminal(r) != 0) goto refused;
     st = pdb_nmpc_step(&r->nmpc, x, &ref, &u, NULL);
@@ -304,7 +323,7 @@ pdb_route_status_t pdb_route_init(pdb_route_t *r)
     for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
     if (pdb_init(&r->lmpc) != PDB_OK || pdb_nmpc_init(&r->nmpc) != PDB_NMPC_OK)
         return PDB_ROUTE_ERR_INIT;
-    pdb_est_reset(&r->est);
+    pdb_route_est_reset(&r->est);
     r->hold_leg = -1;
     r->initialized = 1;
     return PDB_ROUTE_OK;
@@ -325,8 +344,12 @@ pdb_route_status_t pdb_route_set(pdb_route_t *r, const pdb_route_spec_t *s)
     if (!range_ok(s->settle, 0.0, 60.0) || !range_ok(s->tol_angle, 1e-6, 3.141592653589793) ||
         !range_ok(s->tol_rate, 1e-6, 100.0) || !range_ok(s->leg_timeout, 0.01, 3600.0) ||
         !(PDB_ROUTE_MARGIN * s->tol_angle >= 1e-6) || !(PDB_ROUTE_MARGIN * s->tol_rate >= 1e-6) ||
-        (s->restart_bad_guess != 0 && s->restart_bad_guess != 1))
+        (s->restart_bad_guess != 0 && s->restart_bad_guess != 1) ||
+        (s->lmpc_until_brake != 0 && s->lmpc_until_brake != 1))
         return PDB_ROUTE_ERR_ARG;
+    if (s->lmpc_until_brake && (PDB_ROUTE_LMPC_TARGET < 0 || s->n_legs != 1 ||
+                                s->legs[0] != PDB_ROUTE_LMPC_TARGET || s->legs[1] != PDB_ROUTE_LMPC_TARGET))
+        return PDB_ROUTE_ERR_ARG;   /* the regulator at the linear MPC's equilibrium only */
     r->next = *s;
     r->have_spec = 1;
     return PDB_ROUTE_OK;
@@ -350,14 +373,21 @@ pdb_route_status_t pdb_route_reset(pdb_route_t *r)
     r->u = r->u_nmpc = r->d_f = 0.0;
     r->k = r->k0 = 0;
     r->fresh = 1;
-    r->lmpc_on = 0;
+    r->lmpc_on = r->lmpc_done = r->lost_due = 0;
     r->restarts = r->qp_failures = r->no_state = r->spins = r->lmpc_samples = 0;
-    r->diverged_guesses = 0;
+    r->diverged_guesses = r->lost_takeovers = 0;
     r->hold_leg = -1;
     r->hold_switches = 0;
     for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
-    pdb_est_reset(&r->est);
+    pdb_route_est_reset(&r->est);
     r->ready = 1;
+    if (r->lost_on) {   /* the OCP's weights back for the next start */
+        if (pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER) != PDB_NMPC_OK ||
+            pdb_nmpc_set_terminal(&r->nmpc, PDB_ROUTE_P_TRANSFER[r->spec.legs[0]]) != PDB_NMPC_OK)
+            return PDB_ROUTE_ERR_REFUSED;
+        r->lost_on = 0;
+        r->weights = 0;
+    }
     /* HoldSwitch.start: the transfer's weights, the terminal weight of the route's start */
     if (PDB_ROUTE_HOLD) {
         const int st = pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER);
@@ -384,12 +414,12 @@ pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_
     if (r == NULL || q == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
     if (!r->ready) return PDB_ROUTE_ERR_INIT;
     u_prev = r->u;
-    pdb_est_measure(&r->est, q, u_prev, r->x_hat);
-#if PDB_EST_N == 5
+    pdb_route_est_measure(&r->est, q, u_prev, r->x_hat);
+#if PDB_ROUTE_EST_N == 5
     if (isfinite(r->est.d)) r->d_f = PDB_ROUTE_D_A * r->d_f + (1.0 - PDB_ROUTE_D_A) * r->est.d;
 #endif
-    st = control(r, r->x_hat, out);
-    pdb_est_after_step(&r->est, out->u, 0, u_prev);
+    st = control(r, r->x_hat, q, out);
+    pdb_route_est_after_step(&r->est, out->u, 0, u_prev);
     return st;
 }
 
@@ -398,7 +428,7 @@ pdb_route_status_t pdb_route_step(pdb_route_t *r, const double x[4], pdb_route_o
     if (r == NULL || x == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
     if (!r->ready) return PDB_ROUTE_ERR_INIT;
     memcpy(r->x_hat, x, sizeof r->x_hat);
-    return control(r, r->x_hat, out);
+    return control(r, r->x_hat, NULL, out);
 }
 
 int pdb_route_state(const pdb_route_t *r) { return r == NULL ? -1 : r->state; }
@@ -407,6 +437,23 @@ const double *pdb_route_estimate(const pdb_route_t *r) { return r == NULL ? NULL
 size_t pdb_route_size(void) { return sizeof(pdb_route_t); }
 size_t pdb_route_head_size(void) { return offsetof(pdb_route_t, x_hat) + sizeof(double[4]); }
 int pdb_route_legs_max(void) { return PDB_ROUTE_LEGS_MAX; }
+
+int pdb_route_head_offsets(size_t *out, int n)
+{
+#define F(f) offsetof(pdb_route_t, f)
+    static const size_t off[] = {
+        F(spec), F(next), F(initialized), F(have_spec), F(ready), F(settle_n), F(timeout_n),
+        F(state), F(n_started), F(legs), F(inside), F(recentred), F(ref_version), F(hold_leg),
+        F(hold_switches), F(weights), F(term_version), F(u), F(u_nmpc), F(d_f), F(k), F(k0),
+        F(fresh), F(nmpc_fails), F(nmpc_status), F(lmpc_on), F(lmpc_done), F(lost_due),
+        F(lost_on), F(restarts), F(qp_failures), F(no_state), F(spins), F(lmpc_samples),
+        F(diverged_guesses), F(lost_takeovers), F(x_hat) };
+#undef F
+    const int count = (int)(sizeof off / sizeof off[0]);
+    int i;
+    for (i = 0; out != NULL && i < n && i < count; ++i) out[i] = off[i];
+    return count;
+}
 
 const char *pdb_route_status_str(int status)
 {

@@ -83,7 +83,15 @@ typedef enum { PDB_ROUTE_RUNNING = 0, PDB_ROUTE_COMPLETE = 1, PDB_ROUTE_TIMEOUT 
  * goes on holding. restart_bad_guess (0 or 1): 1, a QP whose data was not finite
  * (PDB_NMPC_QP_BADARG: the guess diverged) restarts the NMPC cold at its next sample instead
  * of after PDB_ROUTE_RESTART_AFTER failed samples in a row (a diverged guess gives no better
- * QP the next sample); 0, a route's rule. */
+ * QP the next sample); 0, a route's rule. lmpc_until_brake (0 or 1; 1 only in a regulator at
+ * PDB_ROUTE_LMPC_TARGET, with [nmpc] swing_up = "lmpc"): the linear MPC flies from the reset
+ * on its own angle step (pdb_step_angles, its own [estimator]; the full-state step pdb_step in
+ * pdb_route_step) until its first sample in PDB_MODE_BRAKE (its plan lost, a fall, a state
+ * off the plan), whose torque is not applied; the NMPC from that sample on, cold, until the
+ * next reset, on the lost weights (PDB_ROUTE_LOST: [nmpc] lost_Q, lost_R) when the linear MPC
+ * had flown at least one sample; the route's estimator follows every torque applied meanwhile
+ * (route_controller.py's lmpc_until = "brake"). 0: a route's (the linear MPC's leg
+ * PDB_ROUTE_LMPC_START -> PDB_ROUTE_LMPC_TARGET to its end, on the route's estimate). */
 typedef struct {
     int n_legs;
     int legs[PDB_ROUTE_LEGS_MAX + 1];
@@ -93,6 +101,7 @@ typedef struct {
     double tol_rate;
     double leg_timeout;
     int restart_bad_guess;
+    int lmpc_until_brake;
 } pdb_route_spec_t;
 
 /* One leg's events, in samples since the reset (-1: not (yet)). */
@@ -130,7 +139,7 @@ typedef struct {
     /* the weight switch (HoldSwitch) */
     int hold_leg;               /* the leg on the hold weights, -1: none */
     int hold_switches;
-    int weights;                /* 0: the transfer's (the OCP's), 1: the hold's */
+    int weights;                /* 0: the transfer's (the OCP's), 1: the hold's, 2: the lost */
     int64_t term_version;       /* the reference (ref_version) the terminal weight is for */
     /* the controller */
     double u, u_nmpc;           /* the torque applied last; the NMPC's own (its u_prev) */
@@ -141,9 +150,13 @@ typedef struct {
                                    as the NMPC's own; a cold start zeroes it) */
     int nmpc_status;            /* the last NMPC sample's pdb_nmpc_status_t (kept likewise) */
     int lmpc_on;                /* the linear MPC flying its leg */
+    int lmpc_done;              /* lmpc_until_brake: it braked, the NMPC's until the reset */
+    int lost_due;               /* the NMPC's next cold start takes the lost weights */
+    int lost_on;                /* the NMPC on the lost weights (the reset restores the OCP's) */
     int64_t restarts, qp_failures, no_state, spins, lmpc_samples, diverged_guesses;
+    int64_t lost_takeovers;     /* take-overs on the lost weights */
     double x_hat[4];            /* the estimate of the last angle step */
-    pdb_est_t est;              /* the route's estimator */
+    pdb_est_t est;              /* the route's estimator (pdb_route_est_*) */
     pdb_ws_t lmpc;              /* the linear MPC */
     pdb_nmpc_ws_t nmpc;         /* the NMPC */
 } pdb_route_t;
@@ -172,6 +185,15 @@ size_t pdb_route_size(void);
  * and PDB_ROUTE_LEGS_MAX. */
 size_t pdb_route_head_size(void);
 int pdb_route_legs_max(void);
+/* The offsets of pdb_route_t's fields up to x_hat, in their order, into out[0..n-1]: how many
+ * there are (a binding compares them with its own layout; more than n: only n written). */
+int pdb_route_head_offsets(size_t *out, int n);
+
+/* The route's estimator: pdb_estimator.h's calls on pdb_route_data.h's PDB_ROUTE_EST_* data
+ * (runtime_c/pdb_route_est.c; with [nmpc.estimator] the NMPC's own, else [estimator]'s). */
+void pdb_route_est_reset(pdb_est_t *e);
+void pdb_route_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4]);
+void pdb_route_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);
 const char *pdb_route_status_str(int status);
 
 #endif /* PDB_ROUTE_H */

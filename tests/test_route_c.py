@@ -183,10 +183,10 @@ def test_supervisor_choice(built):
     assert choose_supervisor(cfg, "python") == "python"
     with pytest.raises(ConfigError, match="--supervisor"):
         choose_supervisor(cfg, "matlab")
-    own = load_config(ROOT / "configs" / "dfki_plan_nmpc.toml")   # an NMPC with its own estimator
-    assert choose_supervisor(own, None) == "python"
-    with pytest.raises(ConfigError, match="nmpc.estimator"):
-        choose_supervisor(own, "c")
+    plan = load_config(ROOT / "configs" / "dfki_plan_nmpc.toml")   # NMPC bounds not the LMPC's
+    assert choose_supervisor(plan, None) == "python"
+    with pytest.raises(ConfigError, match="must be the linear MPC's"):
+        choose_supervisor(plan, "c")
     # what the Python supervisor refuses, the C is not chosen for either
     from conftest import replace_section
     kf = replace_section(cfg, "estimator", kind="kf")
@@ -392,6 +392,26 @@ def test_route_campaign_refuses_a_linear_mpc_configuration(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
 
 
+def _fly_dfki(ctl, sc, spec):
+    """(their run's row without its wall time, (torque, status) of every C sample) of one
+    run of DFKI's board sc through their interface."""
+    from pendubot.integrations.dfki_benchmark import run_one
+    inner = ctl.c
+    seen, step = [], inner.step_angles
+
+    def recorded(q):
+        r = step(q)
+        seen.append((r.u, r.status))
+        return r
+    inner.step_angles = recorded
+    try:
+        row = run_one(sc, spec, ctl)
+    finally:
+        del inner.step_angles
+    row.pop("wall_s")
+    return row, np.array(seen)
+
+
 def test_dfki_regulator_as_the_python(tmp_path_factory):
     """The regulator behind DFKI's interface on its C (make_controller's supervisor "c":
     route_cbinding.c_regulator) against the Python regulator on the same C NMPC: dfki_nmpc.toml
@@ -401,7 +421,7 @@ def test_dfki_regulator_as_the_python(tmp_path_factory):
     and statuses at every sample, the same rows; without restart_bad_guess run 160 flies
     otherwise, so that path is taken."""
     from pendubot.cside.route_cbinding import c_regulator
-    from pendubot.integrations.dfki_benchmark import load_dfki_scenario, run_one
+    from pendubot.integrations.dfki_benchmark import load_dfki_scenario
     from pendubot.integrations.double_pendulum import PendubotController, _nmpc_regulator
     text = (ROOT / "configs" / "dfki_nmpc.toml").read_text()
     assert text.count("guess_rate = 60.0\n") == 1
@@ -419,19 +439,7 @@ def test_dfki_regulator_as_the_python(tmp_path_factory):
     c = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T)
 
     def fly(inner, sc, spec):
-        seen, step = [], inner.step_angles
-
-        def recorded(q):
-            r = step(q)
-            seen.append((r.u, r.status))
-            return r
-        inner.step_angles = recorded
-        try:
-            row = run_one(sc, spec, PendubotController(inner, cfg.mpc.T, sc.measure, sc.hold))
-        finally:
-            del inner.step_angles
-        row.pop("wall_s")
-        return row, np.array(seen)
+        return _fly_dfki(PendubotController(inner, cfg.mpc.T, sc.measure, sc.hold), sc, spec)
 
     for board, index in (("robustness_v2", 160), ("simulation_v3", 0)):
         sc = load_dfki_scenario(SC / "dfki" / f"{board}.toml")
@@ -451,20 +459,68 @@ def test_dfki_regulator_as_the_python(tmp_path_factory):
 
 
 def test_regulator_supervisor_choice():
-    """make_controller's supervisor: "c" where the configuration has the C regulator, "python"
-    (with the reason named for "c") where the linear MPC flies first or the NMPC has an
-    estimator of its own; a bad value named."""
+    """make_controller's supervisor: "c" where the configuration has the C regulator (the NMPC
+    alone, or behind the linear MPC on an EKF of its own), "python" (with the reason named for
+    "c") where the NMPC's estimator is not the linear MPC's model with other data, or the
+    estimator a kf; a bad value named."""
     from pendubot.integrations.double_pendulum import choose_regulator
     cfgs = ROOT / "configs"
     assert choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), None) == "c"
     assert choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), "python") == "python"
-    plan = load_config(cfgs / "dfki_plan_nmpc.toml")   # the linear MPC first
-    assert choose_regulator(plan, None) == "python"
-    with pytest.raises(ConfigError, match="first brake"):
-        choose_regulator(plan, "c")
-    nm = load_config(cfgs / "dfki_nmpc.toml")
-    own = dataclasses.replace(nm, nmpc=dataclasses.replace(nm.nmpc, estimator=plan.nmpc.estimator))
-    with pytest.raises(ConfigError, match="nmpc.estimator"):
-        choose_regulator(own, "c")
+    plan = load_config(cfgs / "dfki_plan_nmpc.toml")   # the linear MPC first, an EKF of its own
+    assert choose_regulator(plan, None) == "c"
+    from conftest import replace_section
+    for key, value in (("substeps", 3), ("kind", "difference"), ("disturbance_noise", 0.0)):
+        over = type(plan.nmpc.estimator)(tuple({**plan.nmpc.estimator.as_dict(), key: value}.items()))
+        other = dataclasses.replace(plan, nmpc=dataclasses.replace(plan.nmpc, estimator=over))
+        assert choose_regulator(other, None) == "python"
+        with pytest.raises(ConfigError, match="nmpc.estimator"):
+            choose_regulator(other, "c")
+    with pytest.raises(ConfigError, match='"kf"'):
+        choose_regulator(replace_section(plan, "estimator", kind="kf"), "c")
     with pytest.raises(ConfigError, match="'rust'"):
         choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), "rust")
+
+
+def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
+    """dfki_plan_nmpc.toml behind DFKI's interface, make_controller's "c" against its "python":
+    the linear MPC flying each start on its own angle step until its first brake, then the NMPC
+    on the lost weights ([nmpc] lost_Q) and its own EKF ([nmpc.estimator]: pdb_route_est.c, the
+    EKF compiled again on its delay and noises). Their robustness board's run 111 (a model
+    level: the plan lost, the NMPC takes over on the lost weights, up at the end) and v3's run 0
+    (resets, each start the plan's): the same torques and statuses at every sample, the same
+    rows, each path taken."""
+    from pendubot.cside.route_cbinding import CRoute
+    from pendubot.integrations.dfki_benchmark import load_dfki_scenario
+    from pendubot.integrations.double_pendulum import make_controller
+    from pendubot.nmpc.route_controller import RouteController
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
+    config = ROOT / "configs" / "dfki_plan_nmpc.toml"
+    cfg = load_config(config)
+    gen = tmp_path_factory.mktemp("dfki_plan") / "generated"
+    generate(make_design(cfg), gen)
+    b = tmp_path_factory.mktemp("dfki_plan_build")
+    for target in ("pdb_shared", "pdb_route_shared"):
+        build_folder(gen, b, target=target)
+    est = build_folder(gen / NMPC_ESTIMATOR_DIR, tmp_path_factory.mktemp("dfki_plan_est"),
+                       target="pdb_shared") / "libpdb.so"
+    libs = {gen.resolve(): b / "libpdb.so", (gen / NMPC_ESTIMATOR_DIR).resolve(): est}
+    # make_controller's own build (everything) replaced by the two built here
+    monkeypatch.setattr("pendubot.command_common.generated_lib",
+                        lambda d, folder, sanitize=False: (libs[Path(folder).resolve()], "test"))
+    nmpc = build_nmpc(cfg, tmp_path_factory.mktemp("dfki_plan_nmpc"))
+    for board, index in (("robustness_v2", 111), ("simulation_v3", 0)):
+        sc = load_dfki_scenario(SC / "dfki" / f"{board}.toml")
+        c = make_controller(config, gen, sc.measure, sc.hold)              # the default: the C
+        py = make_controller(config, gen, sc.measure, sc.hold, nmpc_lib=nmpc, supervisor="python")
+        assert isinstance(c.c, CRoute) and isinstance(py.c, RouteController)
+        spec = sc.specs()[index]
+        (row_c, u_c), (row_py, u_py) = _fly_dfki(c, sc, spec), _fly_dfki(py, sc, spec)
+        assert len(u_c) > 900
+        np.testing.assert_array_equal(u_c, u_py)
+        assert row_c == row_py
+        assert row_c["nmpc_lmpc_samples"] > 0
+        if board == "robustness_v2":
+            assert row_c["nmpc_lost_takeovers"] == 1 and row_c["success"]
+        else:
+            assert row_c["restarts"] > 0

@@ -459,7 +459,7 @@ def generate(design: Design, out: Path) -> dict:
             (out / name).unlink(missing_ok=True)
     # and the route supervisor's constants (runtime_c/pdb_route.c), where it can run
     from . import route_export
-    if not route_export.unsupported(design.config):
+    if route_export.generated_for(design.config):
         route_export.export_route(design.config, out)
     else:
         for name in route_export.FILES:

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError
+from .config import ConfigError, nmpc_estimator_config
 from .nmpc_export import _num, data_files
+from .estimator import ekf_covariances
 from .task import EQUILIBRIA
 
 FILES = ("pdb_route_data.h", "pdb_route_data.c")
@@ -39,34 +40,65 @@ def _arr(name: str, values, shape: str) -> tuple[str, str]:
     return f"extern const double {name}{shape};", f"const double {name}{shape} = {{\n    {body} }};"
 
 
-def unsupported(cfg) -> str:
-    """Why cfg's routes have no C supervisor ("" when they have one)."""
+#: [estimator] keys the NMPC's own estimator ([nmpc.estimator]) may set to other values than the
+#: linear MPC's for the C: its noises, delay and gate are data (pdb_route_data's PDB_ROUTE_EST_*,
+#: runtime_c/pdb_route_est.c); the others change the generated model or the code's structure
+EST_DATA_KEYS = ("delay", "process_noise", "angle_noise", "disturbance_noise",
+                 "disturbance_initial", "gate", "gate_rate", "gate_margin", "gate_max_missing",
+                 "angle_range")
+
+
+def _structural(cfg) -> str:
+    """Why cfg has no C supervisor at all, route's or regulator's ("" when it has one)."""
     if cfg.controller.kind != "nmpc":
         return f'controller.kind = {cfg.controller.kind!r}: the route supervisor needs "nmpc"'
-    if cfg.nmpc.estimator.v:
-        return ("nmpc.estimator: the route supervisor's C (runtime_c/pdb_route.c) runs on the "
-                "linear MPC's [estimator] (the folder's pdb_estimator.c); an NMPC with an "
-                "estimator of its own is flown by the Python supervisor only")
-    # the Python supervisor's own refusals, so that neither flies what the other would not
-    from pendubot.nmpc.route_campaign import check_lmpc_bounds
     from pendubot.nmpc.route_controller import check_estimator
-    for check in (check_estimator, check_lmpc_bounds):
-        try:
-            check(cfg)
-        except ConfigError as exc:
-            return str(exc)
+    try:   # the Python supervisor's own refusal, so that neither flies what the other would not
+        check_estimator(cfg)
+    except ConfigError as exc:
+        return str(exc)
+    own = nmpc_estimator_config(cfg)
+    if own is not None:
+        if own.estimator.kind != "ekf" or cfg.estimator.kind != "ekf":
+            return ("nmpc.estimator: the route supervisor's C runs an estimator of its own as a "
+                    "second \"ekf\" beside the linear MPC's (here "
+                    f"{cfg.estimator.kind!r} and {own.estimator.kind!r}): flown by the Python "
+                    "supervisor only")
+        n = (cfg.estimator.disturbance_noise > 0, own.estimator.disturbance_noise > 0)
+        if n[0] != n[1]:
+            return ("nmpc.estimator.disturbance_noise: one estimator with the disturbance state and "
+                    "the other without it (a model of another size); the route supervisor's C "
+                    "needs both alike: flown by the Python supervisor only")
+        for key in cfg.nmpc.estimator.as_dict():
+            if key not in EST_DATA_KEYS and getattr(own.estimator, key) != getattr(cfg.estimator, key):
+                return (f"nmpc.estimator.{key}: the route supervisor's C runs the NMPC's estimator "
+                        "on the linear MPC's generated model, so only its data may differ ("
+                        f"{', '.join(EST_DATA_KEYS)}): flown by the Python supervisor only")
+    return ""
+
+
+def unsupported(cfg) -> str:
+    """Why cfg's routes have no C supervisor ("" when they have one)."""
+    why = _structural(cfg)
+    if why:
+        return why
+    from pendubot.nmpc.route_campaign import check_lmpc_bounds
+    try:   # the Python route campaigns' own refusal
+        check_lmpc_bounds(cfg)
+    except ConfigError as exc:
+        return str(exc)
     return ""
 
 
 def regulator_unsupported(cfg) -> str:
     """Why cfg's regulator (DFKI's interface, nmpc/route_controller.regulator) has no C
-    supervisor ("" when it has one): the routes' reasons, and the linear MPC flying each start
-    until its first brake, which the C does not fly."""
-    if cfg.controller.kind != "nmpc" or cfg.nmpc.swing_up != "lmpc":
-        return unsupported(cfg)
-    return ('nmpc.swing_up = "lmpc": the regulator\'s linear MPC flies each start until its '
-            "first brake (lmpc_until = \"brake\", [nmpc] lost_Q), which the route supervisor's "
-            "C (runtime_c/pdb_route.c) does not: flown by the Python supervisor only")
+    supervisor ("" when it has one)."""
+    return _structural(cfg)
+
+
+def generated_for(cfg) -> bool:
+    """pdb_route_data is written for cfg (it has a C supervisor of either kind)."""
+    return not _structural(cfg)
 
 
 def route_constants(cfg) -> dict:
@@ -75,7 +107,7 @@ def route_constants(cfg) -> dict:
     from pendubot.nmpc.problem import equilibrium_reference, ocp_from_config
     from pendubot.nmpc.route import RECENTRE, RESTART_AFTER
     from pendubot.nmpc.route_controller import (D_MAX, D_TAU, DISTURBANCE, MARGIN, decimation)
-    why = unsupported(cfg)
+    why = _structural(cfg)
     if why:
         raise ConfigError(why)
     ocp = ocp_from_config(cfg)
@@ -86,9 +118,21 @@ def route_constants(cfg) -> dict:
     P_t = [terminal_weight(ocp, fns, equilibrium_reference(n)) for n in names]
     oh = dataclasses.replace(ocp, Q=Qh, R=Rh)
     P_h = P_t if hold is None else [terminal_weight(oh, fns, equilibrium_reference(n)) for n in names]
+    lost = cfg.nmpc.lost_weights
+    Ql, Rl = (np.asarray(lost[0], float), float(lost[1])) if lost is not None else (ocp.Q, ocp.R)
+    ol = dataclasses.replace(ocp, Q=Ql, R=Rl)
+    P_l = P_t if lost is None else [terminal_weight(ol, fns, equilibrium_reference(n)) for n in names]
     T = cfg.mpc.T
     lmpc = cfg.nmpc.swing_up == "lmpc"
+    est = (nmpc_estimator_config(cfg) or cfg)
+    e = est.estimator
+    Qe, P0e = ekf_covariances(est)
     return {
+        "P_lost": P_l, "lost": int(lost is not None), "Q_lost": Ql, "R_lost": Rl,
+        "est": {"delay": e.delay, "gate": int(e.gate), "gate_max_missing": e.gate_max_missing,
+                "gate_margin": e.gate_margin, "angle_range": e.angle_range,
+                "Q": np.ravel(Qe), "R": np.square(e.angle_noise.v), "P0": np.diag(P0e),
+                "gate_rate": np.asarray(e.gate_rate.v, float), "n": int(np.shape(Qe)[0])},
         "names": names, "T": T, "every": decimation(ocp.dt, T),
         "eq_x": [np.asarray(EQUILIBRIA[n], float) for n in names],
         "eq_u": [equilibrium_reference(n).u for n in names],
@@ -131,7 +175,17 @@ def render(c: dict) -> tuple[str, str]:
         ("PDB_ROUTE_GUESS_RATE", _num(c["guess_rate"]), "rad/s ([nmpc] guess_rate; 0: no check)"),
         ("PDB_ROUTE_LMPC_START", _macro(c["lmpc_start"], int), "the linear MPC's leg: from (-1: none) ..."),
         ("PDB_ROUTE_LMPC_TARGET", _macro(c["lmpc_target"], int), "... to the task's equilibrium"),
+        ("PDB_ROUTE_LOST", str(c["lost"]), "[nmpc] lost_Q, lost_R given (the regulator's, after a flight)"),
+        ("PDB_ROUTE_R_LOST", _num(c["R_lost"]), "lost_R (the OCP's without lost weights)"),
+        ("PDB_ROUTE_EST_DELAY", str(c["est"]["delay"]),
+         "the route's estimator ([nmpc.estimator], else [estimator]): pdb_route_est.c"),
+        ("PDB_ROUTE_EST_N", str(c["est"]["n"]), "its state: 4, or 5 with the disturbance"),
+        ("PDB_ROUTE_EST_GATE", str(c["est"]["gate"]), ""),
+        ("PDB_ROUTE_EST_GATE_MAX_MISSING", str(c["est"]["gate_max_missing"]), ""),
+        ("PDB_ROUTE_EST_GATE_MARGIN", _macro(c["est"]["gate_margin"]), ""),
+        ("PDB_ROUTE_EST_ANGLE_RANGE", _macro(c["est"]["angle_range"]), ""),
     ]
+    ne = c["est"]["n"]
     arrays = [
         _arr("PDB_ROUTE_EQ_X", c["eq_x"], f"[{n}][4]"),
         _arr("PDB_ROUTE_EQ_U", c["eq_u"], f"[{n}]"),
@@ -139,14 +193,20 @@ def render(c: dict) -> tuple[str, str]:
         _arr("PDB_ROUTE_P_HOLD", np.reshape(c["P_hold"], (n, 16)), f"[{n}][16]"),
         _arr("PDB_ROUTE_Q_TRANSFER", np.ravel(c["Q_transfer"]), "[16]"),
         _arr("PDB_ROUTE_Q_HOLD", np.ravel(c["Q_hold"]), "[16]"),
+        _arr("PDB_ROUTE_P_LOST", np.reshape(c["P_lost"], (n, 16)), f"[{n}][16]"),
+        _arr("PDB_ROUTE_Q_LOST", np.ravel(c["Q_lost"]), "[16]"),
+        _arr("PDB_ROUTE_EST_Q", c["est"]["Q"], f"[{ne * ne}]"),
+        _arr("PDB_ROUTE_EST_R", c["est"]["R"], "[2]"),
+        _arr("PDB_ROUTE_EST_P0", c["est"]["P0"], f"[{ne}]"),
+        _arr("PDB_ROUTE_EST_GATE_RATE", c["est"]["gate_rate"], "[2]"),
     ]
     names = ", ".join(f'"{m}"' for m in c["names"])
     arrays.append((f"extern const char *const PDB_ROUTE_EQ_NAME[{n}];",
                    f"const char *const PDB_ROUTE_EQ_NAME[{n}] = {{ {names} }};"))
     return data_files("pdb_route_data", "pendubot_codegen.route_export",
                       ["/* The route supervisor's constants (runtime_c/pdb_route.c). P_*: the DARE's terminal",
-                       " * weight of each equilibrium for the transfer's and the hold's stage weights, 4 x 4",
-                       " * row-major. */"], defs, arrays)
+                       " * weight of each equilibrium for the transfer's, the hold's and the lost stage weights,",
+                       " * 4 x 4 row-major. EST_*: the route's own estimator's data. */"], defs, arrays)
 
 
 def export_route(cfg, out: Path) -> list[str]:

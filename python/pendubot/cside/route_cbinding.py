@@ -32,7 +32,7 @@ class Spec(C.Structure):
     _fields_ = [("n_legs", C.c_int), ("legs", C.c_int * (LEGS_MAX + 1)),
                 ("dwell", C.c_double * LEGS_MAX), ("settle", C.c_double),
                 ("tol_angle", C.c_double), ("tol_rate", C.c_double), ("leg_timeout", C.c_double),
-                ("restart_bad_guess", C.c_int)]
+                ("restart_bad_guess", C.c_int), ("lmpc_until_brake", C.c_int)]
 
 
 class Leg(C.Structure):
@@ -44,7 +44,8 @@ class Leg(C.Structure):
 class Head(C.Structure):
     """pdb_route_t up to x_hat, field for field (the estimator and the two controllers'
     workspaces follow; the binding holds them as bytes). Checked at load against
-    pdb_route_head_size and pdb_route_legs_max."""
+    pdb_route_head_offsets (every field's offset), pdb_route_head_size and
+    pdb_route_legs_max."""
     _fields_ = [("spec", Spec), ("next", Spec), ("initialized", C.c_int), ("have_spec", C.c_int),
                 ("ready", C.c_int), ("settle_n", C.c_int64), ("timeout_n", C.c_int64),
                 ("state", C.c_int), ("n_started", C.c_int), ("legs", Leg * LEGS_MAX),
@@ -53,10 +54,11 @@ class Head(C.Structure):
                 ("term_version", C.c_int64), ("u", C.c_double), ("u_nmpc", C.c_double),
                 ("d_f", C.c_double), ("k", C.c_int64), ("k0", C.c_int64), ("fresh", C.c_int),
                 ("nmpc_fails", C.c_int), ("nmpc_status", C.c_int), ("lmpc_on", C.c_int),
+                ("lmpc_done", C.c_int), ("lost_due", C.c_int), ("lost_on", C.c_int),
                 ("restarts", C.c_int64),
                 ("qp_failures", C.c_int64), ("no_state", C.c_int64), ("spins", C.c_int64),
                 ("lmpc_samples", C.c_int64), ("diverged_guesses", C.c_int64),
-                ("x_hat", C.c_double * 4)]
+                ("lost_takeovers", C.c_int64), ("x_hat", C.c_double * 4)]
 
 
 class Out(C.Structure):
@@ -88,11 +90,12 @@ class _SeqView:
 
 class CRoute:
     """libpdb_route.so's supervisor (pdb_route.h): one per process (the linear MPC's QP
-    workspace is the library's). restart_bad_guess: pdb_route_spec_t's (the regulator's 1:
-    a QP on a diverged guess restarts the NMPC cold at once)."""
+    workspace is the library's). restart_bad_guess, lmpc_until ("leg_end" or "brake"):
+    pdb_route_spec_t's restart_bad_guess and lmpc_until_brake (RouteController's arguments),
+    handed to the C with the route at each reset(), so a change takes effect there."""
 
     def __init__(self, lib_path, T: float, spec: RouteSpec | None = None,
-                 restart_bad_guess: bool = False):
+                 restart_bad_guess: bool = False, lmpc_until: str = "leg_end"):
         lib_path = Path(lib_path)
         if not lib_path.is_file():
             raise ConfigError(f"{lib_path}: no route supervisor's library (generate with "
@@ -109,11 +112,16 @@ class CRoute:
         L.pdb_route_done.argtypes = [C.c_void_p]
         L.pdb_route_status_str.restype = C.c_char_p
         L.pdb_route_head_size.restype = C.c_size_t
+        L.pdb_route_head_offsets.argtypes = [C.POINTER(C.c_size_t), C.c_int]
         size, head = L.pdb_route_size(), L.pdb_route_head_size()
-        if head != C.sizeof(Head) or L.pdb_route_legs_max() != LEGS_MAX or size <= head:
-            raise RuntimeError(f"{lib_path}: pdb_route_t's head is {head} bytes and "
-                               f"PDB_ROUTE_LEGS_MAX {L.pdb_route_legs_max()}; the binding's "
-                               f"{C.sizeof(Head)} and {LEGS_MAX}")
+        offs = (C.c_size_t * len(Head._fields_))()
+        n = L.pdb_route_head_offsets(offs, len(offs))
+        mine = [getattr(Head, f[0]).offset for f in Head._fields_]
+        if (head != C.sizeof(Head) or L.pdb_route_legs_max() != LEGS_MAX or size <= head
+                or n != len(mine) or list(offs) != mine):
+            raise RuntimeError(f"{lib_path}: pdb_route_t's head is {head} bytes, {n} fields at "
+                               f"{list(offs)[:n]}, PDB_ROUTE_LEGS_MAX {L.pdb_route_legs_max()}; "
+                               f"the binding's {C.sizeof(Head)}, {len(mine)} at {mine}, {LEGS_MAX}")
         self._mem = (C.c_double * ((size + 7) // 8))()
         self.buf = C.cast(self._mem, C.c_void_p)
         self.head = Head.from_buffer(self._mem)
@@ -121,6 +129,9 @@ class CRoute:
         self.T = float(T)
         self.spec = spec
         self.restart_bad_guess = bool(restart_bad_guess)
+        if lmpc_until not in ("leg_end", "brake"):
+            raise ConfigError(f'lmpc_until = {lmpc_until!r}: must be "leg_end" or "brake"')
+        self.lmpc_until = lmpc_until
         self._before = {c: 0 for c in COUNTERS}
         self._out = Out()
         self._v4 = (C.c_double * 4)()
@@ -153,6 +164,7 @@ class CRoute:
         s.settle, s.tol_angle, s.tol_rate, s.leg_timeout = (sp.settle, sp.tol_angle, sp.tol_rate,
                                                             sp.leg_timeout)
         s.restart_bad_guess = int(self.restart_bad_guess)
+        s.lmpc_until_brake = int(self.lmpc_until == "brake")
         self._call("pdb_route_set", self.lib.pdb_route_set(self.buf, C.byref(s)))
 
     # -- RouteController's methods -------------------------------------------------------
@@ -215,14 +227,22 @@ class CRoute:
     spins = property(lambda self: int(self.head.spins))
     lmpc_samples = property(lambda self: int(self.head.lmpc_samples))
     diverged_guesses = property(lambda self: int(self.head.diverged_guesses))
-    lost_takeovers = property(lambda self: 0)   # (no lost weights in the C: regulator_unsupported)
+    lost_takeovers = property(lambda self: int(self.head.lost_takeovers))
+    lmpc_done = property(lambda self: bool(self.head.lmpc_done))
     hold_switches = property(lambda self: int(self.head.hold_switches))
 
 
-def c_regulator(lib_path, target: str, T: float) -> CRoute:
+def c_regulator(lib_path, target: str, T: float, lmpc: bool = False) -> CRoute:
     """route_controller.regulator's C: one leg from `target` to itself with the regulator's
-    dwell and timeout, a diverged guess restarting the NMPC cold at once (behind DFKI's
-    interface; the folder's configuration has no linear MPC flying first: route_export's
-    regulator_unsupported)."""
+    dwell and timeout, a diverged guess restarting the NMPC cold at once, and with `lmpc`
+    ([nmpc] swing_up = "lmpc") the linear MPC flying each start until its first brake; reset,
+    as the Python's is when made (DFKI's interface may call before its init())."""
+    if not Path(lib_path).is_file():
+        raise ConfigError(f"{lib_path}: no route supervisor's library in the build folder: build "
+                          "the generated folder again (pendubot build --generated DIR), or fly "
+                          'the Python regulator (supervisor="python")')
     spec = RouteSpec((target, target), dwell=REGULATOR_DWELL, leg_timeout=REGULATOR_TIMEOUT)
-    return CRoute(lib_path, T, spec, restart_bad_guess=True)
+    c = CRoute(lib_path, T, spec, restart_bad_guess=True,
+               lmpc_until="brake" if lmpc else "leg_end")
+    c.reset()
+    return c

@@ -184,7 +184,8 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
         if choose_regulator(cfg, supervisor) == "c":
             from pendubot.cside.route_cbinding import c_regulator
             check_nmpc_interface(cfg)
-            inner = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T)
+            inner = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T,
+                                lmpc=cfg.nmpc.swing_up == "lmpc")
         else:
             inner = _nmpc_regulator(cfg, lib, generated, nmpc_lib)
         return PendubotController(inner, cfg.mpc.T, measure, hold, gap)

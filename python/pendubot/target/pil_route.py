@@ -73,7 +73,7 @@ def write_angles_header(route, q: np.ndarray, path: Path) -> None:
         f"#define PDB_PIL_ROUTE_N {len(q)}\n"
         f"#define PDB_PIL_ROUTE_SPEC {{ {n}, {{ {', '.join(map(str, legs))} }}, "
         f"{{ {', '.join(repr(float(d)) for d in dwell)} }}, {route.settle!r}, "
-        f"{route.tol_angle!r}, {route.tol_rate!r}, {route.leg_timeout!r}, 0 }}\n"
+        f"{route.tol_angle!r}, {route.tol_rate!r}, {route.leg_timeout!r}, 0, 0 }}\n"
         "/* the measured angles (q1, q2) of each sample, NAN: missing */\n"
         f"static const double PDB_PIL_ROUTE_Q[{len(q)}][2] = {{\n{rows}\n}};\n#endif\n")
 

@@ -1,0 +1,44 @@
+/*
+ * pdb_route_est.c: the route supervisor's own estimator (pdb_route.h's r->est), the EKF of
+ * runtime_c/pdb_estimator.c compiled a second time with its data taken from the generated
+ * pdb_route_data.h (PDB_ROUTE_EST_*: the NMPC's [nmpc.estimator] delay, noises and gate, or
+ * [estimator]'s own without that table) and its functions named pdb_route_est_*, so that the
+ * linear MPC's angle step keeps its [estimator] beside it in one program (the regulator behind
+ * DFKI's interface flies the linear MPC's angle step and the NMPC's estimator side by side).
+ * The model (pdb_est_predict), the kind and the state's size are the linear MPC's folder's:
+ * pendubot_codegen/route_export._structural refuses an [nmpc.estimator] that changes them, and
+ * the checks below say so at compile time.
+ */
+#define pdb_est_reset pdb_route_est_reset
+#define pdb_est_measure pdb_route_est_measure
+#define pdb_est_after_step pdb_route_est_after_step
+#define pdb_est_size pdb_route_est_size
+#define pdb_est_model_step pdb_route_est_model_step
+#define pdb_est_kind pdb_route_est_kind
+
+#include "pdb_data.h"
+#include "pdb_route_data.h"
+
+#if PDB_EST_KIND != 2 && PDB_EST_KIND != 0
+#error "the route's estimator is the linear MPC's EKF (or differences) with its own data"
+#endif
+#if PDB_ROUTE_EST_N != PDB_EST_N
+#error "PDB_ROUTE_EST_N: the route's estimator must have the linear MPC's state"
+#endif
+
+#undef PDB_EST_DELAY
+#define PDB_EST_DELAY PDB_ROUTE_EST_DELAY
+#undef PDB_EST_GATE
+#define PDB_EST_GATE PDB_ROUTE_EST_GATE
+#undef PDB_EST_GATE_MAX_MISSING
+#define PDB_EST_GATE_MAX_MISSING PDB_ROUTE_EST_GATE_MAX_MISSING
+#undef PDB_EST_GATE_MARGIN
+#define PDB_EST_GATE_MARGIN PDB_ROUTE_EST_GATE_MARGIN
+#undef PDB_EST_ANGLE_RANGE
+#define PDB_EST_ANGLE_RANGE PDB_ROUTE_EST_ANGLE_RANGE
+#define PDB_EST_Q PDB_ROUTE_EST_Q
+#define PDB_EST_R PDB_ROUTE_EST_R
+#define PDB_EST_P0 PDB_ROUTE_EST_P0
+#define PDB_EST_GATE_RATE PDB_ROUTE_EST_GATE_RATE
+
+#include "pdb_estimator.c"
