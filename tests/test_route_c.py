@@ -392,9 +392,10 @@ def test_route_campaign_refuses_a_linear_mpc_configuration(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
 
 
-def _fly_dfki(ctl, sc, spec):
+def _fly_dfki(ctl, sc, spec, angles=None):
     """(their run's row without its wall time, (torque, status) of every C sample) of one
-    run of DFKI's board sc through their interface."""
+    run of DFKI's board sc through their interface; the angles each sample got appended to
+    `angles` if given."""
     from pendubot.integrations.dfki_benchmark import run_one
     inner = ctl.c
     seen, step = [], inner.step_angles
@@ -402,6 +403,8 @@ def _fly_dfki(ctl, sc, spec):
     def recorded(q):
         r = step(q)
         seen.append((r.u, r.status))
+        if angles is not None:
+            angles.append([float(q[0]), float(q[1])])
         return r
     inner.step_angles = recorded
     try:
@@ -410,6 +413,18 @@ def _fly_dfki(ctl, sc, spec):
         del inner.step_angles
     row.pop("wall_s")
     return row, np.array(seen)
+
+
+SANITIZED_REGULATOR = r"""
+import json, sys
+from pathlib import Path
+import numpy as np
+sys.path[:0] = [sys.argv[3], sys.argv[4]]
+from pendubot.cside.route_cbinding import c_regulator
+c = c_regulator(Path(sys.argv[1]), "up-up", 0.01, lmpc=True)
+q = np.loadtxt(sys.argv[2])
+print(json.dumps([c.step_angles(qk).u for qk in q]))
+"""
 
 
 def test_dfki_regulator_as_the_python(tmp_path_factory):
@@ -489,7 +504,8 @@ def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
     EKF compiled again on its delay and noises). Their robustness board's run 111 (a model
     level: the plan lost, the NMPC takes over on the lost weights, up at the end) and v3's run 0
     (resets, each start the plan's): the same torques and statuses at every sample, the same
-    rows, each path taken."""
+    rows, each path taken; run 111's angles replayed on an ASan/UBSan build: no report, the same
+    torques."""
     from pendubot.cside.route_cbinding import CRoute
     from pendubot.integrations.dfki_benchmark import load_dfki_scenario
     from pendubot.integrations.double_pendulum import make_controller
@@ -515,12 +531,27 @@ def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
         py = make_controller(config, gen, sc.measure, sc.hold, nmpc_lib=nmpc, supervisor="python")
         assert isinstance(c.c, CRoute) and isinstance(py.c, RouteController)
         spec = sc.specs()[index]
-        (row_c, u_c), (row_py, u_py) = _fly_dfki(c, sc, spec), _fly_dfki(py, sc, spec)
+        angles = []
+        (row_c, u_c), (row_py, u_py) = _fly_dfki(c, sc, spec, angles), _fly_dfki(py, sc, spec)
         assert len(u_c) > 900
         np.testing.assert_array_equal(u_c, u_py)
         assert row_c == row_py
         assert row_c["nmpc_lmpc_samples"] > 0
         if board == "robustness_v2":
             assert row_c["nmpc_lost_takeovers"] == 1 and row_c["success"]
+            # (one run, no restart: the angles alone decide the torques)
+            q, u_111 = np.array(angles), u_c[:, 0]
         else:
             assert row_c["restarts"] > 0
+    # the brake, the lost weights and the second EKF under ASan/UBSan: robustness run 111's
+    # angles replayed, no report, the plain build's torques
+    tmp = tmp_path_factory.mktemp("dfki_plan_san")
+    san = build_folder(gen, tmp / "san", sanitize=True, target="pdb_route_shared") / "libpdb_route.so"
+    np.savetxt(tmp / "q.txt", q)
+    (tmp / "run.py").write_text(SANITIZED_REGULATOR)
+    out = subprocess.run([sys.executable, str(tmp / "run.py"), str(san), str(tmp / "q.txt"),
+                          str(ROOT / "python"), str(ROOT / "codegen")], env=sanitizer_env(),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
+    np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), u_111)
