@@ -497,7 +497,30 @@ def test_regulator_supervisor_choice():
         choose_regulator(load_config(cfgs / "dfki_nmpc.toml"), "rust")
 
 
-def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
+@pytest.fixture(scope="module")
+def plan_built(tmp_path_factory):
+    """(config path, cfg, generated folder, {folder: libpdb.so}) of configs/dfki_plan_nmpc.toml,
+    its nmpc_estimator/ built too."""
+    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
+    config = ROOT / "configs" / "dfki_plan_nmpc.toml"
+    cfg = load_config(config)
+    gen = tmp_path_factory.mktemp("dfki_plan") / "generated"
+    generate(make_design(cfg), gen)
+    b = tmp_path_factory.mktemp("dfki_plan_build")
+    for target in ("pdb_shared", "pdb_route_shared"):
+        build_folder(gen, b, target=target)
+    est = build_folder(gen / NMPC_ESTIMATOR_DIR, tmp_path_factory.mktemp("dfki_plan_est"),
+                       target="pdb_shared") / "libpdb.so"
+    return config, cfg, gen, {gen.resolve(): b / "libpdb.so", (gen / NMPC_ESTIMATOR_DIR).resolve(): est}
+
+
+def _prebuilt(monkeypatch, libs):
+    """make_controller's own build (everything) replaced by the libraries built here."""
+    monkeypatch.setattr("pendubot.command_common.generated_lib",
+                        lambda d, folder, sanitize=False: (libs[Path(folder).resolve()], "test"))
+
+
+def test_dfki_plan_regulator_as_the_python(plan_built, tmp_path_factory, monkeypatch):
     """dfki_plan_nmpc.toml behind DFKI's interface, make_controller's "c" against its "python":
     the linear MPC flying each start on its own angle step until its first brake, then the NMPC
     on the lost weights ([nmpc] lost_Q) and its own EKF ([nmpc.estimator]: pdb_route_est.c, the
@@ -510,20 +533,8 @@ def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
     from pendubot.integrations.dfki_benchmark import load_dfki_scenario
     from pendubot.integrations.double_pendulum import make_controller
     from pendubot.nmpc.route_controller import RouteController
-    from pendubot_codegen.config import NMPC_ESTIMATOR_DIR
-    config = ROOT / "configs" / "dfki_plan_nmpc.toml"
-    cfg = load_config(config)
-    gen = tmp_path_factory.mktemp("dfki_plan") / "generated"
-    generate(make_design(cfg), gen)
-    b = tmp_path_factory.mktemp("dfki_plan_build")
-    for target in ("pdb_shared", "pdb_route_shared"):
-        build_folder(gen, b, target=target)
-    est = build_folder(gen / NMPC_ESTIMATOR_DIR, tmp_path_factory.mktemp("dfki_plan_est"),
-                       target="pdb_shared") / "libpdb.so"
-    libs = {gen.resolve(): b / "libpdb.so", (gen / NMPC_ESTIMATOR_DIR).resolve(): est}
-    # make_controller's own build (everything) replaced by the two built here
-    monkeypatch.setattr("pendubot.command_common.generated_lib",
-                        lambda d, folder, sanitize=False: (libs[Path(folder).resolve()], "test"))
+    config, cfg, gen, libs = plan_built
+    _prebuilt(monkeypatch, libs)
     nmpc = build_nmpc(cfg, tmp_path_factory.mktemp("dfki_plan_nmpc"))
     for board, index in (("robustness_v2", 111), ("simulation_v3", 0)):
         sc = load_dfki_scenario(SC / "dfki" / f"{board}.toml")
@@ -555,3 +566,34 @@ def test_dfki_plan_regulator_as_the_python(tmp_path_factory, monkeypatch):
     assert out.returncode == 0, out.stderr[-3000:]
     assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
     np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), u_111)
+
+
+@pytest.mark.skipif(not _have_cross_tools() and os.environ.get("PDB_REQUIRE_PIL") != "1",
+                    reason="needs gcc-arm-none-eabi and qemu-system-arm (.ci/run installs them)")
+def test_dfki_regulator_on_the_board(plan_built, monkeypatch, tmp_path, capsys):
+    """`pendubot pil --supervisor --scenario <a DFKI board>`: dfki_plan_nmpc's regulator on the
+    Cortex-M7 under QEMU, fed the angles of their robustness run 111 (the linear MPC, its brake,
+    the NMPC on the lost weights): the host's torques to rounding, the same sources and
+    statuses; the instruction counts reported (within T or not, the samples over it counted);
+    a board run with resets refused, named."""
+    from pendubot.cli import main
+    config, _, gen, libs = plan_built
+    _prebuilt(monkeypatch, libs)
+    js = tmp_path / "pil.json"
+    board = SC / "dfki" / "robustness_v2.toml"
+    rc = main(["pil", "--config", str(config), "--generated", str(gen), "--build-dir",
+               str(tmp_path / "b"), "--supervisor", "--scenario", str(board), "--run", "111",
+               "--json", str(js)])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    r = json.loads(js.read_text())
+    assert r["torque_gap"] <= 1e-6 and r["sources_identical"] and r["statuses_identical"]
+    assert r["run"]["regulator"] and r["run"]["lmpc_until_brake"]
+    by = r["instructions"]["by_source"]
+    assert by["lmpc"]["samples"] > 0 and by["nmpc"]["samples"] > 0
+    ins = r["instructions"]
+    assert (ins["samples_over_T"] == 0) == ins["within_T"] == ("NOT within T" not in out)
+    assert main(["pil", "--config", str(config), "--generated", str(gen), "--build-dir",
+                 str(tmp_path / "b"), "--supervisor", "--scenario",
+                 str(SC / "dfki" / "simulation_v3.toml"), "--run", "0"]) == 2
+    assert "restarts the controller" in capsys.readouterr().err

@@ -141,8 +141,10 @@ def cmd_pil_route(cfg, d, args) -> int:
     from pendubot.sim.scenario import load_scenario
     from pendubot.sim.simulate import write_json
     from pendubot.target import pil_nmpc, pil_route
-    from pendubot_codegen.route_export import unsupported
-    why = unsupported(cfg)
+    from pendubot.integrations.dfki_command import split_scenarios
+    from pendubot_codegen.route_export import regulator_unsupported, unsupported
+    board = bool(args.scenario) and bool(split_scenarios([args.scenario])[0])
+    why = (regulator_unsupported if board else unsupported)(cfg)
     if why:
         raise ConfigError(f"--supervisor with {cfg.source}: {why}"
                           + (" (e.g. --config configs/route.toml)" if cfg.controller.kind != "nmpc" else ""))
@@ -152,14 +154,21 @@ def cmd_pil_route(cfg, d, args) -> int:
                               "scenario's run)")
     pil_nmpc.check_mhz(args.mhz)
     index = 0 if args.run is None else args.run
-    sc = load_scenario(Path(args.scenario or DEFAULT_SUPERVISOR_SCENARIO))
-    if not sc.is_route:
-        raise ConfigError(f"--scenario {sc.source}: not a route scenario (no [route] table)")
-    if not 0 <= index < sc.campaign.runs:
-        raise ConfigError(f"--run = {index!r}: the scenario has runs 0..{sc.campaign.runs - 1}")
+    if board:   # DFKI's board: their run through their interface, the regulator's C
+        from pendubot.integrations.dfki_benchmark import load_dfki_scenario
+        sc = load_dfki_scenario(Path(args.scenario))
+        runs = len(sc.specs())
+    else:
+        sc = load_scenario(Path(args.scenario or DEFAULT_SUPERVISOR_SCENARIO))
+        if not sc.is_route:
+            raise ConfigError(f"--scenario {sc.source}: not a route scenario (no [route] table) "
+                              "nor a DFKI board (configs/campaigns/dfki/)")
+        runs = sc.campaign.runs
+    if not 0 <= index < runs:
+        raise ConfigError(f"--run = {index!r}: the scenario has runs 0..{runs - 1}")
     lib, _ = generated_lib(d, Path(args.generated))   # the hash check, and the host build
     r = pil_route.run_pil_route(cfg, Path(args.generated), Path(args.build_dir),
-                                route_library(lib), sc, index, mhz=args.mhz)
+                                route_library(lib), sc, index, mhz=args.mhz, config=args.config)
     ok = (r["torque_gap"] <= pil_route.TORQUE_GAP and r["legs_identical"]
           and r["sources_identical"] and r["statuses_identical"])
     r["passed"] = ok

@@ -2,7 +2,9 @@
 (runtime_c/pdb_route.c: the estimator, the linear MPC's leg, the NMPC, the leg logic)
 cross-compiled for the Cortex-M7 (QEMU's mps2-an500), fed the measured angles its host build
 was fed along a route campaign's run (a simulated rig: drawn parameters, friction, offset,
-encoder angles, delay), one pdb_route_step_angles a sample (runtime_c/pil/pdb_pil_route.c).
+encoder angles, delay), or, as DFKI's regulator (route_cbinding.c_regulator), along a run of one
+of their boards through their interface, one pdb_route_step_angles a sample
+(runtime_c/pil/pdb_pil_route.c).
 The board's torques, legs and sources are compared with the host's sample by sample; each
 sample is counted in instructions (QEMU -icount): the supervisor's whole step, what a rig's
 period must hold.
@@ -60,7 +62,31 @@ def record(cfg, route_lib: Path, scenario, index: int) -> tuple:
     return spec.route, np.array(rec.q, float), np.array(rec.out, float), row
 
 
-def write_angles_header(route, q: np.ndarray, path: Path) -> None:
+def record_regulator(config, generated: Path, board, index: int) -> tuple:
+    """(the regulator's spec, its (restart_bad_guess, lmpc_until_brake), the angles fed, the
+    host's (u, leg, source, status) per sample, their run's row) of run `index` of DFKI's
+    board (dfki_benchmark.DfkiScenario) through their interface, on the host's C regulator."""
+    from pendubot_codegen.config import ConfigError
+    from pendubot.integrations.dfki_benchmark import run_one
+    from pendubot.integrations.double_pendulum import make_controller
+    if board.measure != "angles":
+        raise ConfigError(f"--scenario {board.source}: measure = {board.measure!r}; the "
+                          "supervisor's PIL replays measured angles")
+    ctl = make_controller(config, generated, board.measure, board.hold, supervisor="c")
+    rec = _Recording(ctl.c)
+    ctl.c = rec
+    row = run_one(board, board.specs()[index], ctl)
+    if ctl.restarts:
+        raise ConfigError(f"--run = {index}: that run of {board.source} restarts the controller "
+                          f"{ctl.restarts} times (their resets); the board replays one start: a "
+                          "run of a board without resets (robustness_v2.toml, simulation_v2.toml)")
+    c = rec.ctl
+    flags = (int(c.restart_bad_guess), int(c.lmpc_until == "brake"))
+    return c.spec, flags, np.array(rec.q, float), np.array(rec.out, float), row
+
+
+def write_angles_header(route, q: np.ndarray, path: Path, flags=(0, 0)) -> None:
+    """flags: pdb_route_spec_t's (restart_bad_guess, lmpc_until_brake)."""
     from pendubot_codegen.task import EQUILIBRIA
     names = tuple(EQUILIBRIA)
     legs = [names.index(n) for n in route.legs]
@@ -73,14 +99,15 @@ def write_angles_header(route, q: np.ndarray, path: Path) -> None:
         f"#define PDB_PIL_ROUTE_N {len(q)}\n"
         f"#define PDB_PIL_ROUTE_SPEC {{ {n}, {{ {', '.join(map(str, legs))} }}, "
         f"{{ {', '.join(repr(float(d)) for d in dwell)} }}, {route.settle!r}, "
-        f"{route.tol_angle!r}, {route.tol_rate!r}, {route.leg_timeout!r}, 0, 0 }}\n"
+        f"{route.tol_angle!r}, {route.tol_rate!r}, {route.leg_timeout!r}, {int(flags[0])}, "
+        f"{int(flags[1])} }}\n"
         "/* the measured angles (q1, q2) of each sample, NAN: missing */\n"
         f"static const double PDB_PIL_ROUTE_Q[{len(q)}][2] = {{\n{rows}\n}};\n#endif\n")
 
 
-def build_firmware(generated: Path, build_dir: Path, route, q: np.ndarray) -> Path:
+def build_firmware(generated: Path, build_dir: Path, route, q: np.ndarray, flags=(0, 0)) -> Path:
     d = cross_build(generated, build_dir, lambda b: write_angles_header(
-        route, q, b / "pdb_pil_route_angles.h"), "PDB_PIL_ROUTE_DIR", "pdb_pil_route")
+        route, q, b / "pdb_pil_route_angles.h", flags), "PDB_PIL_ROUTE_DIR", "pdb_pil_route")
     return d / "pdb_pil_route.elf"
 
 
@@ -99,14 +126,21 @@ def parse_output(lines: list[str], n: int) -> dict:
 
 
 def run_pil_route(cfg, generated: Path, build_dir: Path, route_lib: Path, scenario, index: int,
-                  mhz: float = 480.0) -> dict:
+                  mhz: float = 480.0, config=None) -> dict:
     """Run `index` of `scenario` on the host's C supervisor (recorded), replayed on the board;
-    the torques compared and the per-sample instruction counts by source."""
+    the torques compared and the per-sample instruction counts by source. A DFKI board
+    (dfki_benchmark.DfkiScenario) is flown by the regulator of `config` (its file)."""
     from pendubot_codegen.contract import check_generated
     from pendubot.cside.bench import stats
     check_generated(generated)
-    route, q, host, row = record(cfg, route_lib, scenario, index)
-    elf = build_firmware(generated, Path(build_dir) / "m7_route", route, q)
+    regulator = hasattr(scenario, "specs")
+    if regulator:
+        route, flags, q, host, row = record_regulator(config, generated, scenario, index)
+        host_class = "success" if row["success"] else "not at the goal"
+    else:
+        (route, q, host, row), flags = record(cfg, route_lib, scenario, index), (0, 0)
+        host_class = row["class"]
+    elf = build_firmware(generated, Path(build_dir) / "m7_route", route, q, flags)
     b = parse_output(run_qemu(elf, timeout_s=3600.0), len(q))
     ins = b["ticks"] * INSTRUCTIONS_PER_TICK
     by = {}
@@ -119,8 +153,9 @@ def run_pil_route(cfg, generated: Path, build_dir: Path, route_lib: Path, scenar
     return dict(
         board="mps2-an500 (Cortex-M7, fpv5-d16), QEMU", elf=str(elf),
         run=dict(scenario=str(scenario.source), index=index, legs=list(route.legs),
+                 regulator=regulator, lmpc_until_brake=bool(flags[1]),
                  samples=len(q), missing_angles=int(np.count_nonzero(~np.isfinite(q).all(axis=1))),
-                 host_class=row["class"]),
+                 host_class=host_class),
         torque_gap=float(np.abs(b["u"] - host[:, 0]).max()),
         legs_identical=bool(np.all(b["leg"] == host[:, 1].astype(int))),
         sources_identical=bool(np.all(b["source"] == host[:, 2].astype(int))),
@@ -128,7 +163,8 @@ def run_pil_route(cfg, generated: Path, build_dir: Path, route_lib: Path, scenar
         instructions=dict(sample=stats(ins), by_source=by, worst=worst,
                           worst_sample_index=int(np.argmax(ins)), mhz=mhz,
                           worst_ms_at_mhz=worst / (mhz * 1e3), budget_T_at_mhz=T * mhz * 1e6,
-                          within_T=bool(worst <= T * mhz * 1e6)),
+                          within_T=bool(worst <= T * mhz * 1e6),
+                          samples_over_T=int(np.count_nonzero(ins > T * mhz * 1e6))),
         sizes=image_sizes(elf), workspace_bytes=b["ws_bytes"], stack_measured_bytes=b["stack"],
         stack_static=worst_stack(Path(build_dir) / "m7_route", root="pdb_route_step_angles"))
 
@@ -136,7 +172,9 @@ def run_pil_route(cfg, generated: Path, build_dir: Path, route_lib: Path, scenar
 def print_report(r: dict) -> None:
     ru, ins = r["run"], r["instructions"]
     print(f"board       {r['board']}")
-    print(f"route       {' -> '.join(ru['legs'])}: run {ru['index']} of {ru['scenario']}, "
+    what = (f"regulator   at {ru['legs'][0]}" + (" behind the linear MPC" if ru["lmpc_until_brake"] else "")
+            if ru.get("regulator") else f"route       {' -> '.join(ru['legs'])}")
+    print(f"{what}: run {ru['index']} of {ru['scenario']}, "
           f"{ru['samples']} samples of measured angles ({ru['missing_angles']} missing), "
           f"host: {ru['host_class']}")
     print(f"torques     max |u_PIL - u_host| {r['torque_gap']:.1e}; legs identical: "
@@ -150,7 +188,9 @@ def print_report(r: dict) -> None:
                       for k, v in ins["by_source"].items()))
     print(f"at {ins['mhz']:g} MHz, one instruction per cycle (an estimate: confirm on the part): worst "
           f"sample {ins['worst_ms_at_mhz']:.2f} ms (sample {ins['worst_sample_index']}); T is "
-          f"{ins['budget_T_at_mhz']:.0f} instructions: {'within' if ins['within_T'] else 'NOT within'} T")
+          f"{ins['budget_T_at_mhz']:.0f} instructions: "
+          + ("within T" if ins["within_T"] else f"NOT within T ({ins['samples_over_T']} of "
+                                                 f"{ru['samples']} samples over)"))
     sz, st = r["sizes"], r["stack_static"]
     print(f"image       text {sz['text']} B, data {sz['data']} B, bss {sz['bss']} B; pdb_route_t "
           f"{r['workspace_bytes']} B")
