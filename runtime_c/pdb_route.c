@@ -12,6 +12,14 @@
 
 #define TWO_PI 6.283185307179586
 
+/* The route's estimator: the NMPC's own ([nmpc.estimator]: pdb_route_est.c, the EKF on its
+ * data) or the linear MPC folder's pdb_estimator.c itself (any kind, the MHE too) */
+#if PDB_ROUTE_EST_OWN
+#define ROUTE_EST(f) pdb_route_est_##f
+#else
+#define ROUTE_EST(f) pdb_est_##f
+#endif
+
 /* Python's float %: the remainder with the divisor's sign. */
 static double pymod(double a, double m)
 {
@@ -230,7 +238,7 @@ static pdb_route_status_t control(pdb_route_t *r, const double x[4], const doubl
         if (!r->lmpc_on) {   /* bumpless: its rate limit from the torque applied last */
             pdb_reset(&r->lmpc);
             if (pdb_set_history(&r->lmpc, 0, clamp(r->u, PDB_ROUTE_U_MIN, PDB_ROUTE_U_MAX), 0.0) != PDB_OK)
-                goto refused;   /* (the bounds are the linear MPC's: route_export refuses others) */
+                goto refused;   /* (only the torque is checked: the NMPC's bounds hold it) */
             r->lmpc_on = 1;
         }
         if (r->spec.lmpc_until_brake && q != NULL) pdb_step_angles(&r->lmpc, q, &ul, &info);
@@ -323,7 +331,7 @@ pdb_route_status_t pdb_route_init(pdb_route_t *r)
     for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
     if (pdb_init(&r->lmpc) != PDB_OK || pdb_nmpc_init(&r->nmpc) != PDB_NMPC_OK)
         return PDB_ROUTE_ERR_INIT;
-    pdb_route_est_reset(&r->est);
+    ROUTE_EST(reset)(&r->est);
     r->hold_leg = -1;
     r->initialized = 1;
     return PDB_ROUTE_OK;
@@ -379,7 +387,7 @@ pdb_route_status_t pdb_route_reset(pdb_route_t *r)
     r->hold_leg = -1;
     r->hold_switches = 0;
     for (i = 0; i < 4; ++i) r->x_hat[i] = NAN;
-    pdb_route_est_reset(&r->est);
+    ROUTE_EST(reset)(&r->est);
     r->ready = 1;
     if (r->lost_on) {   /* the OCP's weights back for the next start */
         if (pdb_nmpc_set_weights(&r->nmpc, PDB_ROUTE_Q_TRANSFER, PDB_ROUTE_R_TRANSFER) != PDB_NMPC_OK ||
@@ -414,12 +422,12 @@ pdb_route_status_t pdb_route_step_angles(pdb_route_t *r, const double q[2], pdb_
     if (r == NULL || q == NULL || out == NULL) return PDB_ROUTE_ERR_ARG;
     if (!r->ready) return PDB_ROUTE_ERR_INIT;
     u_prev = r->u;
-    pdb_route_est_measure(&r->est, q, u_prev, r->x_hat);
-#if PDB_ROUTE_EST_N == 5
+    ROUTE_EST(measure)(&r->est, q, u_prev, r->x_hat);
+#if PDB_EST_N == 5   /* (the route's own has the same state: pdb_route_est.c) */
     if (isfinite(r->est.d)) r->d_f = PDB_ROUTE_D_A * r->d_f + (1.0 - PDB_ROUTE_D_A) * r->est.d;
 #endif
     st = control(r, r->x_hat, q, out);
-    pdb_route_est_after_step(&r->est, out->u, 0, u_prev);
+    ROUTE_EST(after_step)(&r->est, out->u, 0, u_prev);
     return st;
 }
 
@@ -447,7 +455,12 @@ int pdb_route_head_offsets(size_t *out, int n)
         F(hold_switches), F(weights), F(term_version), F(u), F(u_nmpc), F(d_f), F(k), F(k0),
         F(fresh), F(nmpc_fails), F(nmpc_status), F(lmpc_on), F(lmpc_done), F(lost_due),
         F(lost_on), F(restarts), F(qp_failures), F(no_state), F(spins), F(lmpc_samples),
-        F(diverged_guesses), F(lost_takeovers), F(x_hat) };
+        F(diverged_guesses), F(lost_takeovers), F(x_hat),
+        /* the run's route and a leg, field by field (a field in padding moves no offset above) */
+        F(spec.n_legs), F(spec.legs), F(spec.dwell), F(spec.settle), F(spec.tol_angle),
+        F(spec.tol_rate), F(spec.leg_timeout), F(spec.restart_bad_guess), F(spec.lmpc_until_brake),
+        F(legs[0].target), F(legs[0].ref_x), F(legs[0].ref_u), F(legs[0].k_start),
+        F(legs[0].k_reached), F(legs[0].k_end) };
 #undef F
     const int count = (int)(sizeof off / sizeof off[0]);
     int i;

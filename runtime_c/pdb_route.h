@@ -185,12 +185,14 @@ size_t pdb_route_size(void);
  * and PDB_ROUTE_LEGS_MAX. */
 size_t pdb_route_head_size(void);
 int pdb_route_legs_max(void);
-/* The offsets of pdb_route_t's fields up to x_hat, in their order, into out[0..n-1]: how many
- * there are (a binding compares them with its own layout; more than n: only n written). */
+/* The offsets of pdb_route_t's fields up to x_hat in their order, then of spec's fields and of
+ * legs[0]'s, into out[0..n-1]: how many there are (a binding compares them with its own
+ * layout; more than n: only n written). */
 int pdb_route_head_offsets(size_t *out, int n);
 
-/* The route's estimator: pdb_estimator.h's calls on pdb_route_data.h's PDB_ROUTE_EST_* data
- * (runtime_c/pdb_route_est.c; with [nmpc.estimator] the NMPC's own, else [estimator]'s). */
+/* The NMPC's own estimator ([nmpc.estimator], PDB_ROUTE_EST_OWN): pdb_estimator.h's calls on
+ * pdb_route_data.h's PDB_ROUTE_EST_* data (runtime_c/pdb_route_est.c); without it the route
+ * runs pdb_estimator.h's own calls on an instance of its own. */
 void pdb_route_est_reset(pdb_est_t *e);
 void pdb_route_est_measure(pdb_est_t *e, const double q[2], double u_prev, double x_hat[4]);
 void pdb_route_est_after_step(pdb_est_t *e, double u, int mode, double u_prev);

@@ -1,14 +1,17 @@
 /*
- * pdb_route_est.c: the route supervisor's own estimator (pdb_route.h's r->est), the EKF of
+ * pdb_route_est.c: the NMPC's own estimator ([nmpc.estimator], PDB_ROUTE_EST_OWN 1): the EKF of
  * runtime_c/pdb_estimator.c compiled a second time with its data taken from the generated
- * pdb_route_data.h (PDB_ROUTE_EST_*: the NMPC's [nmpc.estimator] delay, noises and gate, or
- * [estimator]'s own without that table) and its functions named pdb_route_est_*, so that the
- * linear MPC's angle step keeps its [estimator] beside it in one program (the regulator behind
- * DFKI's interface flies the linear MPC's angle step and the NMPC's estimator side by side).
- * The model (pdb_est_predict), the kind and the state's size are the linear MPC's folder's:
- * pendubot_codegen/route_export._structural refuses an [nmpc.estimator] that changes them, and
- * the checks below say so at compile time.
+ * pdb_route_data.h (PDB_ROUTE_EST_*: that table's delay, noises and gate) and its functions
+ * named pdb_route_est_*, so that the linear MPC's angle step keeps its [estimator] beside it in
+ * one program (the regulator behind DFKI's interface flies the linear MPC's angle step and the
+ * NMPC's estimator side by side). The model (pdb_est_predict) is the linear MPC's folder's:
+ * pendubot_codegen/route_export._structural refuses an [nmpc.estimator] of another kind,
+ * substeps or state; the kind and the state's size are checked again below. Without
+ * [nmpc.estimator] the route runs pdb_estimator.c's own calls and this file holds nothing.
  */
+#include "pdb_route_data.h"
+
+#if PDB_ROUTE_EST_OWN
 #define pdb_est_reset pdb_route_est_reset
 #define pdb_est_measure pdb_route_est_measure
 #define pdb_est_after_step pdb_route_est_after_step
@@ -19,8 +22,8 @@
 #include "pdb_data.h"
 #include "pdb_route_data.h"
 
-#if PDB_EST_KIND != 2 && PDB_EST_KIND != 0
-#error "the route's estimator is the linear MPC's EKF (or differences) with its own data"
+#if PDB_EST_KIND != 2 || PDB_ROUTE_EST_KIND != 2
+#error "the NMPC's own estimator is a second EKF beside the linear MPC's"
 #endif
 #if PDB_ROUTE_EST_N != PDB_EST_N
 #error "PDB_ROUTE_EST_N: the route's estimator must have the linear MPC's state"
@@ -42,3 +45,7 @@
 #define PDB_EST_GATE_RATE PDB_ROUTE_EST_GATE_RATE
 
 #include "pdb_estimator.c"
+
+#else
+typedef int pdb_route_est_none;   /* (ISO C: a translation unit declares something) */
+#endif

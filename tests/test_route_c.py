@@ -525,10 +525,11 @@ def test_dfki_plan_regulator_as_the_python(plan_built, tmp_path_factory, monkeyp
     the linear MPC flying each start on its own angle step until its first brake, then the NMPC
     on the lost weights ([nmpc] lost_Q) and its own EKF ([nmpc.estimator]: pdb_route_est.c, the
     EKF compiled again on its delay and noises). Their robustness board's run 111 (a model
-    level: the plan lost, the NMPC takes over on the lost weights, up at the end) and v3's run 0
-    (resets, each start the plan's): the same torques and statuses at every sample, the same
-    rows, each path taken; run 111's angles replayed on an ASan/UBSan build: no report, the same
-    torques."""
+    level: the plan lost, the NMPC takes over on the lost weights, up at the end), run 111 again
+    on the same controllers (the reset after a take-over on the lost weights: the OCP's back),
+    and v3's run 0 (15 resets: the first start flown by the linear MPC throughout, the others
+    braked at once): the same torques and statuses at every sample, the same rows; run 111's
+    angles replayed on an ASan/UBSan build: no report, the same torques."""
     from pendubot.cside.route_cbinding import CRoute
     from pendubot.integrations.dfki_benchmark import load_dfki_scenario
     from pendubot.integrations.double_pendulum import make_controller
@@ -542,18 +543,21 @@ def test_dfki_plan_regulator_as_the_python(plan_built, tmp_path_factory, monkeyp
         py = make_controller(config, gen, sc.measure, sc.hold, nmpc_lib=nmpc, supervisor="python")
         assert isinstance(c.c, CRoute) and isinstance(py.c, RouteController)
         spec = sc.specs()[index]
-        angles = []
-        (row_c, u_c), (row_py, u_py) = _fly_dfki(c, sc, spec, angles), _fly_dfki(py, sc, spec)
-        assert len(u_c) > 900
-        np.testing.assert_array_equal(u_c, u_py)
-        assert row_c == row_py
-        assert row_c["nmpc_lmpc_samples"] > 0
-        if board == "robustness_v2":
-            assert row_c["nmpc_lost_takeovers"] == 1 and row_c["success"]
-            # (one run, no restart: the angles alone decide the torques)
-            q, u_111 = np.array(angles), u_c[:, 0]
-        else:
-            assert row_c["restarts"] > 0
+        for again in ((False, True) if board == "robustness_v2" else (False,)):
+            angles = []
+            (row_c, u_c), (row_py, u_py) = _fly_dfki(c, sc, spec, angles), _fly_dfki(py, sc, spec)
+            assert len(u_c) > 900
+            np.testing.assert_array_equal(u_c, u_py)
+            assert row_c == row_py
+            assert row_c["nmpc_lmpc_samples"] > 0
+            if board == "robustness_v2":
+                assert row_c["nmpc_lost_takeovers"] == 1 and row_c["success"]
+                if not again:   # (one run, no restart: the angles alone decide the torques)
+                    q, u_111 = np.array(angles), u_c[:, 0]
+                else:           # the reset restored the OCP's weights: the first flight again
+                    np.testing.assert_array_equal(u_c[:, 0], u_111)
+            else:
+                assert row_c["restarts"] > 0
     # the brake, the lost weights and the second EKF under ASan/UBSan: robustness run 111's
     # angles replayed, no report, the plain build's torques
     tmp = tmp_path_factory.mktemp("dfki_plan_san")
@@ -597,3 +601,20 @@ def test_dfki_regulator_on_the_board(plan_built, monkeypatch, tmp_path, capsys):
                  str(tmp_path / "b"), "--supervisor", "--scenario",
                  str(SC / "dfki" / "simulation_v3.toml"), "--run", "0"]) == 2
     assert "restarts the controller" in capsys.readouterr().err
+
+
+def test_route_on_the_mhe_builds_and_flies(tmp_path_factory):
+    """An NMPC configuration whose [estimator] is the MHE (no [nmpc.estimator]): the route
+    supervisor runs the linear MPC folder's own estimator (pdb_estimator.c, any kind), its
+    library builds, and a route's first samples step."""
+    from conftest import replace_section
+    cfg = replace_section(load_config(ROUTE_CFG), "estimator", kind="mhe")
+    gen = tmp_path_factory.mktemp("route_mhe") / "generated"
+    generate(make_design(cfg), gen)
+    assert (gen / "pdb_route_data.h").is_file()
+    lib = build_folder(gen, tmp_path_factory.mktemp("route_mhe_build"),
+                       target="pdb_route_shared") / "libpdb_route.so"
+    c = CRoute(lib, cfg.mpc.T, RouteSpec(("down-down", "mid")))
+    c.reset()
+    u = [c.step_angles([-np.pi / 2, 0.01]).u for _ in range(5)]
+    assert all(np.isfinite(u)) and c.seq.legs[0].target == "mid"

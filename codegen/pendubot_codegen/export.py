@@ -212,7 +212,7 @@ def data_context(design: Design, funcs, design_hash: str, versions: dict,
                  ("QP_BACKEND_OSQP", int(so.backend == "osqp")),
                  ("QP_WARM_SHIFT", int(so.warm_start == "shift")),
                  ("QP_MAX_ITER", so.max_iter),
-                 ("EST_KIND", {"difference": 0, "kf": 1, "ekf": 2, "mhe": 3}[cfg.estimator.kind]),
+                 ("EST_KIND", EST_KIND_CODES[cfg.estimator.kind]),
                  ("EST_DELAY", cfg.estimator.delay),
                  ("EST_N", 5 if cfg.estimator.disturbance_noise > 0 else 4),
                  ("EST_GATE", int(cfg.estimator.gate)),
@@ -327,6 +327,10 @@ def mhe_ints(cfg) -> list[tuple[str, int]]:
 
 def mhe_scalars(cfg) -> list[tuple[str, float]]:
     return [("EST_MHE_HUBER", cfg.estimator.mhe_huber)] if cfg.estimator.kind == "mhe" else []
+
+
+#: [estimator] kind -> PDB_EST_KIND (runtime_c/pdb_estimator.h)
+EST_KIND_CODES = {"difference": 0, "kf": 1, "ekf": 2, "mhe": 3}
 
 
 def est_coulomb_scalars(cfg) -> list[tuple[str, float]]:

@@ -20,6 +20,7 @@ import numpy as np
 from .config import ConfigError, nmpc_estimator_config
 from .nmpc_export import _num, data_files
 from .estimator import ekf_covariances
+from .export import EST_KIND_CODES
 from .task import EQUILIBRIA
 
 FILES = ("pdb_route_data.h", "pdb_route_data.c")
@@ -129,7 +130,8 @@ def route_constants(cfg) -> dict:
     Qe, P0e = ekf_covariances(est)
     return {
         "P_lost": P_l, "lost": int(lost is not None), "Q_lost": Ql, "R_lost": Rl,
-        "est": {"delay": e.delay, "gate": int(e.gate), "gate_max_missing": e.gate_max_missing,
+        "est": {"own": int(nmpc_estimator_config(cfg) is not None),
+                "kind": EST_KIND_CODES[e.kind], "delay": e.delay, "gate": int(e.gate), "gate_max_missing": e.gate_max_missing,
                 "gate_margin": e.gate_margin, "angle_range": e.angle_range,
                 "Q": np.ravel(Qe), "R": np.square(e.angle_noise.v), "P0": np.diag(P0e),
                 "gate_rate": np.asarray(e.gate_rate.v, float), "n": int(np.shape(Qe)[0])},
@@ -177,8 +179,10 @@ def render(c: dict) -> tuple[str, str]:
         ("PDB_ROUTE_LMPC_TARGET", _macro(c["lmpc_target"], int), "... to the task's equilibrium"),
         ("PDB_ROUTE_LOST", str(c["lost"]), "[nmpc] lost_Q, lost_R given (the regulator's, after a flight)"),
         ("PDB_ROUTE_R_LOST", _num(c["R_lost"]), "lost_R (the OCP's without lost weights)"),
+        ("PDB_ROUTE_EST_OWN", str(c["est"]["own"]), "[nmpc.estimator]: the NMPC's own (pdb_route_est.c)"),
+        ("PDB_ROUTE_EST_KIND", str(c["est"]["kind"]), "its kind (2: ekf; pdb_estimator.h's codes)"),
         ("PDB_ROUTE_EST_DELAY", str(c["est"]["delay"]),
-         "the route's estimator ([nmpc.estimator], else [estimator]): pdb_route_est.c"),
+         "the route's estimator's data ([nmpc.estimator], else [estimator])"),
         ("PDB_ROUTE_EST_N", str(c["est"]["n"]), "its state: 4, or 5 with the disturbance"),
         ("PDB_ROUTE_EST_GATE", str(c["est"]["gate"]), ""),
         ("PDB_ROUTE_EST_GATE_MAX_MISSING", str(c["est"]["gate_max_missing"]), ""),

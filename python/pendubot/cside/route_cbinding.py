@@ -61,6 +61,15 @@ class Head(C.Structure):
                 ("lost_takeovers", C.c_int64), ("x_hat", C.c_double * 4)]
 
 
+def _offsets() -> list[int]:
+    """pdb_route_head_offsets' list from the binding's structures: the head's fields, then the
+    spec's and a leg's (inside spec and legs[0])."""
+    top = [getattr(Head, f[0]).offset for f in Head._fields_]
+    spec = [Head.spec.offset + getattr(Spec, f[0]).offset for f in Spec._fields_]
+    leg = [Head.legs.offset + getattr(Leg, f[0]).offset for f in Leg._fields_]
+    return top + spec + leg
+
+
 class Out(C.Structure):
     """pdb_route_out_t."""
     _fields_ = [("u", C.c_double), ("leg", C.c_int), ("source", C.c_int), ("status", C.c_int),
@@ -112,11 +121,14 @@ class CRoute:
         L.pdb_route_done.argtypes = [C.c_void_p]
         L.pdb_route_status_str.restype = C.c_char_p
         L.pdb_route_head_size.restype = C.c_size_t
+        if not hasattr(L, "pdb_route_head_offsets"):
+            raise RuntimeError(f"{lib_path}: built from an older runtime_c/pdb_route.c (no "
+                               "pdb_route_head_offsets): build the generated folder again")
         L.pdb_route_head_offsets.argtypes = [C.POINTER(C.c_size_t), C.c_int]
         size, head = L.pdb_route_size(), L.pdb_route_head_size()
-        offs = (C.c_size_t * len(Head._fields_))()
+        mine = _offsets()
+        offs = (C.c_size_t * len(mine))()
         n = L.pdb_route_head_offsets(offs, len(offs))
-        mine = [getattr(Head, f[0]).offset for f in Head._fields_]
         if (head != C.sizeof(Head) or L.pdb_route_legs_max() != LEGS_MAX or size <= head
                 or n != len(mine) or list(offs) != mine):
             raise RuntimeError(f"{lib_path}: pdb_route_t's head is {head} bytes, {n} fields at "
