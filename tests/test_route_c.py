@@ -211,6 +211,20 @@ print(json.dumps([c.step_angles(qk).u for qk in q]))
 """
 
 
+def _sanitized_replay(gen, tmp: Path, script: str, q: np.ndarray) -> list:
+    """The torques `script` prints, run on a -fsanitize=address,undefined build of gen's
+    libpdb_route.so fed the angles q; no sanitizer report (else the test fails)."""
+    san = build_folder(gen, tmp / "san", sanitize=True, target="pdb_route_shared") / "libpdb_route.so"
+    np.savetxt(tmp / "q.txt", q)
+    (tmp / "run.py").write_text(script)
+    out = subprocess.run([sys.executable, str(tmp / "run.py"), str(san), str(tmp / "q.txt"),
+                          str(ROOT / "python"), str(ROOT / "codegen")], env=sanitizer_env(),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def test_route_under_sanitizers(built, pair, tmp_path):
     """The C supervisor on a -fsanitize=address,undefined build, fed the angles of a plain run
     (with a NaN sample and a 1 rad jump): no report, the plain build's torques."""
@@ -225,15 +239,7 @@ def test_route_under_sanitizers(built, pair, tmp_path):
     q[400, 1] += 1.0
     c.reset()
     plain = [c.step_angles(qk).u for qk in q]
-    san = build_folder(gen, tmp_path / "san", sanitize=True, target="pdb_route_shared") / "libpdb_route.so"
-    np.savetxt(tmp_path / "q.txt", q)
-    (tmp_path / "run.py").write_text(SANITIZED)
-    out = subprocess.run([sys.executable, str(tmp_path / "run.py"), str(san), str(tmp_path / "q.txt"),
-                          str(ROOT / "python"), str(ROOT / "codegen")], env=sanitizer_env(),
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
-    np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), plain)
+    np.testing.assert_array_equal(_sanitized_replay(gen, tmp_path, SANITIZED, q), plain)
 
 
 def test_target_flies_the_route(built, tmp_path, capsys):
@@ -560,16 +566,8 @@ def test_dfki_plan_regulator_as_the_python(plan_built, tmp_path_factory, monkeyp
                 assert row_c["restarts"] > 0
     # the brake, the lost weights and the second EKF under ASan/UBSan: robustness run 111's
     # angles replayed, no report, the plain build's torques
-    tmp = tmp_path_factory.mktemp("dfki_plan_san")
-    san = build_folder(gen, tmp / "san", sanitize=True, target="pdb_route_shared") / "libpdb_route.so"
-    np.savetxt(tmp / "q.txt", q)
-    (tmp / "run.py").write_text(SANITIZED_REGULATOR)
-    out = subprocess.run([sys.executable, str(tmp / "run.py"), str(san), str(tmp / "q.txt"),
-                          str(ROOT / "python"), str(ROOT / "codegen")], env=sanitizer_env(),
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert "runtime error" not in out.stderr and "AddressSanitizer" not in out.stderr
-    np.testing.assert_array_equal(json.loads(out.stdout.strip().splitlines()[-1]), u_111)
+    np.testing.assert_array_equal(_sanitized_replay(
+        gen, tmp_path_factory.mktemp("dfki_plan_san"), SANITIZED_REGULATOR, q), u_111)
 
 
 @pytest.mark.skipif(not _have_cross_tools() and os.environ.get("PDB_REQUIRE_PIL") != "1",
