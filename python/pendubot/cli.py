@@ -276,9 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help='controller.kind = "nmpc": the route supervisor\'s firmware instead (the '
                          "estimator, both controllers, the leg logic), fed a rig's measured angles")
     sp.add_argument("--scenario", default=None,
-                    help="with --supervisor: the route scenario whose run is replayed "
-                         "(default configs/campaigns/route_rig_top.toml)")
-    sp.add_argument("--run", type=int, default=None, help="with --supervisor: its run (default 0)")
+                    help="with --supervisor: the route scenario whose run is replayed (default "
+                         "configs/campaigns/route_rig_top.toml), or a DFKI board without resets "
+                         "(configs/campaigns/dfki/robustness_v2.toml): its run through their "
+                         "interface, flown by the configuration's regulator")
+    sp.add_argument("--run", type=int, default=None,
+                    help="with --supervisor: its run (default 0; on robustness_v2 run 111 is one "
+                         "where the NMPC takes over, run 0 the linear MPC's throughout)")
     sp.add_argument("--json", default=None)
     sp.set_defaults(func=_command("pendubot.target.pil_command", "cmd_pil"))
 

@@ -50,7 +50,10 @@ def cmd_dfki_campaign(args, paths) -> int:
                              not args.no_progress, supervisor)
         s = summarize(sc, rows)
         lines = table_lines(sc, s)
-        print(f"{sc.name}: {sc.description} ({s['runs']} runs, {s['successes']} ended at the goal)")
+        if supervisor is not None:
+            s["supervisor"] = supervisor
+        flown = f"; the NMPC's supervisor: {supervisor}" if supervisor is not None else ""
+        print(f"{sc.name}: {sc.description} ({s['runs']} runs, {s['successes']} ended at the goal{flown})")
         print("\n".join(lines))
         _write(out, sc, rows, s)
         print(f"wrote {out}/runs.csv, summary.json" + (", scores.png" if sc.kind == "robustness" else ""))

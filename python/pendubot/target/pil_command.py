@@ -143,11 +143,21 @@ def cmd_pil_route(cfg, d, args) -> int:
     from pendubot.target import pil_nmpc, pil_route
     from pendubot.integrations.dfki_command import split_scenarios
     from pendubot_codegen.route_export import regulator_unsupported, unsupported
+    if args.scenario and not Path(args.scenario).is_file():
+        raise ConfigError(f"--scenario = {args.scenario!r}: no such file (a route scenario, "
+                          "configs/campaigns/route*.toml, or a DFKI board, configs/campaigns/dfki/)")
     board = bool(args.scenario) and bool(split_scenarios([args.scenario])[0])
     why = (regulator_unsupported if board else unsupported)(cfg)
     if why:
-        raise ConfigError(f"--supervisor with {cfg.source}: {why}"
-                          + (" (e.g. --config configs/route.toml)" if cfg.controller.kind != "nmpc" else ""))
+        hint = ""
+        if cfg.controller.kind != "nmpc":
+            hint = " (e.g. --config configs/route.toml, or configs/dfki_nmpc.toml with a DFKI board)"
+        elif not board and not regulator_unsupported(cfg):
+            hint = (" (its regulator flies a DFKI board: --scenario "
+                    "configs/campaigns/dfki/robustness_v2.toml --run 111)")
+        raise ConfigError(f"--supervisor with {cfg.source}"
+                          + (f" and --scenario {args.scenario}" if args.scenario else "")
+                          + f": {why}{hint}")
     for opt in ("route", "dwell", "cases", "seed"):
         if getattr(args, opt, None) is not None:
             raise ConfigError(f"--{opt}: not with --supervisor (the route and its dwells are the "
@@ -173,7 +183,8 @@ def cmd_pil_route(cfg, d, args) -> int:
           and r["sources_identical"] and r["statuses_identical"])
     r["passed"] = ok
     pil_route.print_report(r)
-    print("passed" if ok else "FAILED: the board's torques, legs or sources differ from the host's")
+    print("passed" if ok else f"FAILED: the board's torques (more than {pil_route.TORQUE_GAP:g} N m "
+          "apart), legs, sources or statuses differ from the host's")
     if args.json:
         write_json(r, args.json)
         print(f"wrote {args.json}")
