@@ -125,13 +125,13 @@ def route_constants(cfg) -> dict:
     P_l = P_t if lost is None else [terminal_weight(ol, fns, equilibrium_reference(n)) for n in names]
     T = cfg.mpc.T
     lmpc = cfg.nmpc.swing_up == "lmpc"
-    est = (nmpc_estimator_config(cfg) or cfg)
-    e = est.estimator
-    Qe, P0e = ekf_covariances(est)
+    own = nmpc_estimator_config(cfg)
+    e = (own or cfg).estimator
+    Qe, P0e = ekf_covariances(own or cfg)
     return {
         "P_lost": P_l, "lost": int(lost is not None), "Q_lost": Ql, "R_lost": Rl,
-        "est": {"own": int(nmpc_estimator_config(cfg) is not None),
-                "kind": EST_KIND_CODES[e.kind], "delay": e.delay, "gate": int(e.gate), "gate_max_missing": e.gate_max_missing,
+        "est": {"own": int(own is not None), "kind": EST_KIND_CODES[e.kind], "delay": e.delay,
+                "gate": int(e.gate), "gate_max_missing": e.gate_max_missing,
                 "gate_margin": e.gate_margin, "angle_range": e.angle_range,
                 "Q": np.ravel(Qe), "R": np.square(e.angle_noise.v), "P0": np.diag(P0e),
                 "gate_rate": np.asarray(e.gate_rate.v, float), "n": int(np.shape(Qe)[0])},
@@ -208,9 +208,10 @@ def render(c: dict) -> tuple[str, str]:
     arrays.append((f"extern const char *const PDB_ROUTE_EQ_NAME[{n}];",
                    f"const char *const PDB_ROUTE_EQ_NAME[{n}] = {{ {names} }};"))
     return data_files("pdb_route_data", "pendubot_codegen.route_export",
-                      ["/* The route supervisor's constants (runtime_c/pdb_route.c). P_*: the DARE's terminal",
-                       " * weight of each equilibrium for the transfer's, the hold's and the lost stage weights,",
-                       " * 4 x 4 row-major. EST_*: the route's own estimator's data. */"], defs, arrays)
+                      ["/* The route supervisor's constants (runtime_c/pdb_route.c). P_*: the DARE's",
+                       " * terminal weight of each equilibrium for the transfer's, the hold's and the",
+                       " * lost stage weights, 4 x 4 row-major. EST_*: the route's estimator's data. */"],
+                      defs, arrays)
 
 
 def export_route(cfg, out: Path) -> list[str]:
