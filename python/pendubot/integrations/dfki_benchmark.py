@@ -355,7 +355,7 @@ def _nmpc_lib(config, generated, supervisor=None) -> str | None:
     from pendubot_codegen.design import make_design
     from .double_pendulum import build_nmpc_for, choose_regulator
     cfg = load_config(config)
-    if cfg.controller.kind != "nmpc" or choose_regulator(cfg, supervisor) == "c":
+    if choose_regulator(cfg, supervisor) != "python":
         return None
     lib, _ = generated_lib(make_design(cfg), Path(generated))
     return str(build_nmpc_for(cfg, lib, Path(generated)))

@@ -34,12 +34,7 @@ def cmd_dfki_campaign(args, paths) -> int:
     from pendubot.command_common import generated_lib, load_design
     from .double_pendulum import choose_regulator
     cfg, d = load_design(args)
-    supervisor = getattr(args, "supervisor", None)
-    if cfg.controller.kind == "nmpc":   # named before anything is built
-        supervisor = choose_regulator(cfg, supervisor)
-    elif supervisor is not None:
-        raise ConfigError(f"--supervisor {supervisor}: for controller.kind = \"nmpc\" only (the "
-                          "linear MPC's supervisor is its C step)")
+    supervisor = choose_regulator(cfg, getattr(args, "supervisor", None))   # before any build
     generated_lib(d, Path(args.generated))   # refused here, once, if it is another design's
     worst, tables = math.inf, []
     for sc in scenarios:

@@ -180,8 +180,9 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
     generated = Path(generated)
     cfg = load_config(config)
     lib, have = generated_lib(make_design(cfg), generated)
+    supervisor = choose_regulator(cfg, supervisor)
     if cfg.controller.kind == "nmpc":
-        if choose_regulator(cfg, supervisor) == "c":
+        if supervisor == "c":
             from pendubot.cside.route_cbinding import c_regulator
             check_nmpc_interface(cfg)
             inner = c_regulator(lib.with_name("libpdb_route.so"), cfg.task.equilibrium, cfg.mpc.T,
@@ -189,19 +190,22 @@ def make_controller(config, generated, measure: str = "angles", hold: str = "zoh
         else:
             inner = _nmpc_regulator(cfg, lib, generated, nmpc_lib)
         return PendubotController(inner, cfg.mpc.T, measure, hold, gap)
-    if supervisor is not None:
-        raise ConfigError(f"supervisor = {supervisor!r}: for controller.kind = \"nmpc\" only "
-                          "(the linear MPC's supervisor is its C step)")
     return PendubotController(CController(lib, have, generated), cfg.mpc.T, measure, hold, gap)
 
 
 SUPERVISORS = ("c", "python")
 
 
-def choose_regulator(cfg, supervisor: str | None) -> str:
-    """make_controller's supervisor for an NMPC configuration: "c" or "python" (a ConfigError
-    naming the value, or why the configuration has no C regulator)."""
+def choose_regulator(cfg, supervisor: str | None) -> str | None:
+    """make_controller's supervisor: for an NMPC configuration "c" or "python" (a ConfigError
+    naming the value, or why the configuration has no C regulator); for a linear MPC's None
+    (its supervisor is its C step: a value given is refused)."""
     from pendubot_codegen.route_export import regulator_unsupported
+    if cfg.controller.kind != "nmpc":
+        if supervisor is not None:
+            raise ConfigError(f"supervisor = {supervisor!r}: for controller.kind = \"nmpc\" only "
+                              "(the linear MPC's supervisor is its C step)")
+        return None
     if supervisor is not None and supervisor not in SUPERVISORS:
         raise ConfigError(f"supervisor = {supervisor!r}: {' or '.join(SUPERVISORS)}")
     why = regulator_unsupported(cfg)

@@ -133,7 +133,8 @@ def run_pil_route(cfg, generated: Path, build_dir: Path, route_lib: Path, scenar
     from pendubot_codegen.contract import check_generated
     from pendubot.cside.bench import stats
     check_generated(generated)
-    regulator = hasattr(scenario, "specs")
+    from pendubot.integrations.dfki_benchmark import DfkiScenario
+    regulator = isinstance(scenario, DfkiScenario)
     if regulator:
         route, flags, q, host, row = record_regulator(config, generated, scenario, index)
         host_class = "success" if row["success"] else "not at the goal"
